@@ -252,8 +252,9 @@ class Circuit:
     steps: list[StepSpec] = field(default_factory=list)
     temp: float = 27.0
     params: dict[str, float] = field(default_factory=dict)
-    # Free-form `* circsim: key value` directives (hemodynamic roles, units, ...).
-    annotations: dict[str, str] = field(default_factory=dict)
+    # `* circsim: key value…` comment directives in order (hemodynamic roles, units, ...),
+    # as (lower-case key, rest of the line as written).
+    annotations: list[tuple[str, str]] = field(default_factory=list)
     warnings: list[Diagnostic] = field(default_factory=list)
     source: str = ""
 
