@@ -1,0 +1,180 @@
+"""circsim's own CSV waveform files: the writer, the incremental sink, and the reader.
+
+The engine hands accepted points to `CsvSink` (a `Sink`), which writes the header
+`time,V(node),...` and one row per point at full precision (`repr(float)`), flushing often
+enough that a run that fails keeps every row written so far. `write_csv` writes a finished
+`Result`; stepped results go in long format `run,<params...>,time,<signals...>`. `read_csv`
+reads both shapes back. This module does no simulation and knows no foreign formats (those
+are in `circsim.results.readers`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from circsim.results.readers.base import ReadError, decode_text, error_at, to_float
+from circsim.results.waveforms import Result
+
+FLUSH_SECONDS = 0.2
+FLUSH_ROWS = 2000
+
+
+def _header_line(cells: list[str]) -> str:
+    # csv quoting only where needed: `V(a,b)` contains a comma.
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(cells)
+    return buf.getvalue()
+
+
+def _row(values) -> str:
+    return ",".join(repr(float(v)) for v in values) + "\n"
+
+
+def _signal_names(runs: list[Result]) -> list[str]:
+    names = list(runs[0].names)
+    for r in runs[1:]:
+        if r.names != names:
+            raise ValueError("write_csv: every run of a stepped result needs the same signals")
+    return names
+
+
+def write_csv(result: Result, path: str | Path) -> None:
+    """Write `result` as circsim CSV; stepped results (`runs`) in long format."""
+    path = Path(path)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        if not result.runs:
+            f.write(_header_line(["time", *result.names]))
+            cols = [np.asarray(result.time, float)] + [
+                np.asarray(result.signals[n], float) for n in result.names
+            ]
+            data = np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
+            for row in data.tolist():
+                f.write(_row(row))
+            return
+        runs = result.runs
+        names = _signal_names(runs)
+        params: list[str] = []
+        for r in runs:
+            params += [p for p in r.params if p not in params]
+        f.write(_header_line(["run", *params, "time", *names]))
+        for i, r in enumerate(runs, start=1):
+            pvals = [float(r.params.get(p, np.nan)) for p in params]
+            cols = [np.asarray(r.time, float)] + [np.asarray(r.signals[n], float) for n in names]
+            data = np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
+            prefix = ",".join([str(i), *(repr(v) for v in pvals)]) + ","
+            for row in data.tolist():
+                f.write(prefix + _row(row))
+
+
+class CsvSink:
+    """A Sink writing circsim CSV as the points arrive.
+
+    Rows are flushed every `FLUSH_SECONDS` or `FLUSH_ROWS` rows, so after a crash or a failed
+    run the file holds a valid CSV of the points so far. A failed `finish` adds nothing to
+    the data; the CLI reports the failure.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._f = None
+        self._pending = 0
+        self._last_flush = 0.0
+        self.status: str | None = None
+        self.rows = 0
+
+    def start(self, names: list[str], units: list[str]) -> None:
+        self._f = open(self.path, "w", newline="", encoding="utf-8")
+        self._f.write(_header_line(["time", *names]))
+        self._f.flush()
+        self._last_flush = _time.monotonic()
+
+    def emit(self, t: float, values: np.ndarray) -> None:
+        if self._f is None:
+            raise RuntimeError("CsvSink.emit before start")
+        self._f.write(repr(float(t)) + "," + _row(np.asarray(values, float).tolist()))
+        self.rows += 1
+        self._pending += 1
+        if self._pending >= FLUSH_ROWS or _time.monotonic() - self._last_flush > FLUSH_SECONDS:
+            self._f.flush()
+            self._pending = 0
+            self._last_flush = _time.monotonic()
+
+    def finish(self, status: str) -> None:
+        self.status = status
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+def read_csv(path: str | Path) -> Result:
+    """Read circsim CSV (plain or long format for stepped runs) into a Result."""
+    path = str(path)
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ReadError(f"cannot read {path}: {exc.strerror or exc}") from None
+    return parse_csv_text(decode_text(data), path)
+
+
+def parse_csv_text(text: str, path: str) -> Result:
+    lines = text.splitlines()
+    try:
+        header = next(csv.reader([lines[0]])) if lines else []
+    except csv.Error as exc:
+        raise error_at(path, 1, lines[0], f"bad CSV header: {exc}") from None
+    header = [h.strip() for h in header]
+    if not header or not any(h.lower() == "time" for h in header):
+        raise error_at(
+            path, 1, lines[0] if lines else "", "a circsim CSV header starts with 'time'"
+        )
+    low = [h.lower() for h in header]
+    long_format = low[0] == "run"
+    it = low.index("time")
+    if not long_format and it != 0:
+        raise error_at(path, 1, lines[0], "a circsim CSV header starts with 'time' or 'run'")
+    rows: list[list[float]] = []
+    for n, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cells = line.split(",")
+        if len(cells) != len(header):
+            raise error_at(path, n, line, f"expected {len(header)} values, found {len(cells)}")
+        try:
+            rows.append([to_float(c) for c in cells])
+        except ValueError as exc:
+            raise error_at(path, n, line, f"not a number: {exc.args[0].strip()!r}") from None
+    arr = np.array(rows, dtype=float).reshape(len(rows), len(header))
+    if not long_format:
+        return Result(
+            time=arr[:, 0].copy(),
+            signals={h: arr[:, i].copy() for i, h in enumerate(header[1:], start=1)},
+            meta={"format": "circsim-csv", "path": path},
+        )
+    pnames = header[1:it]
+    snames = header[it + 1 :]
+    runs: list[Result] = []
+    if arr.shape[0]:
+        # A new run starts wherever the run number changes (keeps file order).
+        change = np.flatnonzero(np.diff(arr[:, 0]) != 0) + 1
+        for block in np.split(arr, change):
+            runs.append(
+                Result(
+                    time=block[:, it].copy(),
+                    signals={s: block[:, it + 1 + j].copy() for j, s in enumerate(snames)},
+                    params={p: float(block[0, 1 + j]) for j, p in enumerate(pnames)},
+                    meta={"run": int(block[0, 0])},
+                )
+            )
+    first = runs[0] if runs else Result(time=np.zeros(0), signals={s: np.zeros(0) for s in snames})
+    return Result(
+        time=first.time,
+        signals=dict(first.signals),
+        params=dict(first.params),
+        runs=runs,
+        meta={"format": "circsim-csv", "path": path, "stepped": True},
+    )

@@ -1,0 +1,191 @@
+"""SPICE3 rawfile output (ASCII `Values:` and binary `Binary:`) for circsim results.
+
+`write_raw` writes a finished `Result` (stepped results as one plot per run in one file) in
+the layout ngspice writes and reads: names lower-cased ngspice-style (`V(out)` -> `v(out)`,
+`I(Vs1)` -> `vs1#branch`), values `%.15e` in ASCII, point-major little-endian float64 in
+binary. `RawSink` is the incremental Sink: points go to a temporary file as they come, and
+`finish` (also a failed one) assembles the header with the right point count and renames
+the file into place atomically. Reading raw files is `circsim.results.readers.raw`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from circsim.results.waveforms import Result
+
+_V = re.compile(r"^\s*v\s*\((.*)\)\s*$", re.I)
+_I = re.compile(r"^\s*i\s*\((.*)\)\s*$", re.I)
+# Elements whose current is a branch unknown in ngspice, so it appears as `x#branch`.
+_BRANCH_LETTERS = "vlehVLEH"
+
+
+def raw_name(name: str) -> str:
+    """The ngspice spelling of a circsim signal name."""
+    m = _V.match(name)
+    if m:
+        return f"v({m.group(1).strip().lower()})"
+    m = _I.match(name)
+    if m:
+        dev = m.group(1).strip()
+        if dev and dev[0] in _BRANCH_LETTERS and "," not in dev:
+            return f"{dev.lower()}#branch"
+        return f"i({dev.lower()})"
+    return name.strip().lower()
+
+
+def _kind(raw: str, unit: str | None = None) -> str:
+    if raw.endswith("#branch") or raw.startswith("i("):
+        return "current"
+    if unit:
+        u = unit.strip().lower()
+        if u in ("a", "amp", "ampere", "ml/s", "current"):
+            return "current"
+    return "voltage"
+
+
+def _header(
+    title: str,
+    names: list[str],
+    units: list[str | None],
+    npoints: int,
+    binary: bool,
+    date: str | None = None,
+    plotname: str = "Transient Analysis",
+) -> str:
+    raws = [raw_name(n) for n in names]
+    lines = [
+        f"Title: {title or 'circsim'}",
+        f"Date: {date or _time.strftime('%a %b %d %H:%M:%S  %Y')}",
+        f"Plotname: {plotname}",
+        "Flags: real",
+        f"No. Variables: {len(names) + 1}",
+        f"No. Points: {npoints}",
+        "Variables:",
+        "\t0\ttime\ttime",
+    ]
+    for i, (r, u) in enumerate(zip(raws, units, strict=True), start=1):
+        lines.append(f"\t{i}\t{r}\t{_kind(r, u)}")
+    lines.append("Binary:" if binary else "Values:")
+    return "\n".join(lines) + "\n"
+
+
+def _ascii_points(data: np.ndarray, start_index: int = 0) -> str:
+    """`index\\tvalue` then `\\tvalue` lines per point, ngspice's Values: layout."""
+    out = []
+    for k, row in enumerate(data.tolist(), start=start_index):
+        out.append(f" {k}\t{row[0]:.15e}\n")
+        out.extend(f"\t{v:.15e}\n" for v in row[1:])
+        out.append("\n")
+    return "".join(out)
+
+
+def _write_plot(f, r: Result, binary: bool) -> None:
+    names = r.names
+    units = [r.units.get(n) for n in names]
+    t = np.asarray(r.time, dtype=float)
+    cols = [t] + [np.asarray(r.signals[n], dtype=float) for n in names]
+    data = np.column_stack(cols) if t.size else np.zeros((0, len(cols)))
+    title = r.title
+    f.write(_header(title, names, units, data.shape[0], binary).encode("ascii", "replace"))
+    if binary:
+        f.write(np.ascontiguousarray(data, dtype="<f8").tobytes())
+    else:
+        f.write(_ascii_points(data).encode("ascii"))
+
+
+def write_raw(result: Result, path: str | Path, binary: bool = False) -> None:
+    """Write `result` as a SPICE3 rawfile; stepped results as one plot per run."""
+    runs = result.runs or [result]
+    with open(path, "wb") as f:
+        for r in runs:
+            if not r.title:
+                r = Result(time=r.time, signals=r.signals, title=result.title, units=r.units)
+            _write_plot(f, r, binary)
+
+
+class RawSink:
+    """A Sink writing a SPICE3 rawfile: data to a temporary file, header at finish.
+
+    The header needs the point count, which is known only at the end, so the points are kept
+    as float64 in a temporary file next to the target and the raw file is assembled and
+    renamed into place at `finish`, a failed finish included (the points so far are kept).
+    """
+
+    CHUNK_POINTS = 20000
+
+    def __init__(self, path: str | Path, binary: bool = False, title: str = "circsim"):
+        self.path = Path(path)
+        self.binary = binary
+        self.title = title
+        self.names: list[str] = []
+        self.units: list[str] = []
+        self.points = 0
+        self.status: str | None = None
+        self._tmp = None
+        self._tmp_path: str | None = None
+
+    def start(self, names: list[str], units: list[str]) -> None:
+        self.names = list(names)
+        self.units = list(units) if units else [""] * len(names)
+        if len(self.units) != len(self.names):
+            self.units = (self.units + [""] * len(self.names))[: len(self.names)]
+        # Plain open() next to the target (not mkstemp) so the final file gets the usual
+        # umask permissions and os.replace stays on one filesystem.
+        self._tmp_path = f"{self.path}.{os.getpid()}.points"
+        self._tmp = open(self._tmp_path, "wb")
+
+    def emit(self, t: float, values: np.ndarray) -> None:
+        if self._tmp is None:
+            raise RuntimeError("RawSink.emit before start")
+        row = np.empty(len(self.names) + 1, dtype="<f8")
+        row[0] = t
+        row[1:] = values
+        self._tmp.write(row.tobytes())
+        self.points += 1
+
+    def finish(self, status: str) -> None:
+        self.status = status
+        if self._tmp is None:
+            return
+        self._tmp.close()
+        self._tmp = None
+        nvar = len(self.names) + 1
+        out_path = f"{self.path}.{os.getpid()}.part"
+        try:
+            with open(out_path, "wb") as out, open(self._tmp_path, "rb") as src:
+                out.write(
+                    _header(self.title, self.names, self.units, self.points, self.binary).encode(
+                        "ascii", "replace"
+                    )
+                )
+                index = 0
+                while True:
+                    chunk = src.read(8 * nvar * self.CHUNK_POINTS)
+                    if not chunk:
+                        break
+                    if self.binary:
+                        out.write(chunk)
+                    else:
+                        block = np.frombuffer(chunk, dtype="<f8").reshape(-1, nvar)
+                        out.write(_ascii_points(block, index).encode("ascii"))
+                        index += block.shape[0]
+            os.replace(out_path, self.path)
+        except BaseException:
+            if os.path.exists(out_path):
+                os.unlink(out_path)
+            raise
+        finally:
+            os.unlink(self._tmp_path)
+
+
+def read_raw(path: str | Path) -> Result:
+    """Read a SPICE3/ngspice/LTspice rawfile (see `circsim.results.readers.raw`)."""
+    from circsim.results.readers.raw import read_raw as _read
+
+    return _read(path)
