@@ -1,0 +1,405 @@
+"""Hemodynamic metrics of a cardiovascular run: beats, volumes, pressures, flows, work.
+
+This is the last stage of the pipeline for a circulation model: it takes a finished
+`Result` (from the engine or from a waveform file someone else exported) plus a map of
+*roles* (which signal is the LV pressure, the aortic flow, ...) and returns a `HemoReport`
+with per-beat and averaged metrics. Everything here is numpy on sampled waveforms: the time
+grid may be non-uniform (adaptive steps, event points), so every integral is a trapezoid on
+the samples and every beat boundary is an interpolated time. This module must not simulate,
+read files or print; `circsim.commands.hemo` does the I/O.
+
+Units are the electric-analog ones: pressures in mmHg (V), flows in mL/s (A), volumes in mL;
+cardiac output is reported in L/min (mL/s x 0.06).
+
+Beat rule (documented in docs/cardio-models.md): a beat starts at the LV pressure upstroke
+(LVP rising through 30 % of its range, with hysteresis), or, without an LV pressure, at the
+aortic valve opening (aortic flow rising through 5 % of its peak), or at the aortic pressure
+upstroke. A complete beat runs from one start to the next. Unless `beats` is given, the first
+half of the complete beats is treated as the initial transient and the rest is analysed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from circsim.errors import UsageError
+
+ML_S_TO_L_MIN = 0.06
+
+ROLES = (
+    "lv_pressure",
+    "lv_volume",
+    "aortic_pressure",
+    "aortic_flow",
+    "mitral_flow",
+    "pump_flow",
+    "atrial_pressure",
+)
+
+BEAT_METRICS = (
+    "heart_rate_bpm",
+    "cardiac_output_l_min",
+    "stroke_volume_ml",
+    "ejection_fraction",
+    "lv_edv_ml",
+    "lv_esv_ml",
+    "lv_edp_mmhg",
+    "lv_peak_pressure_mmhg",
+    "aortic_systolic_mmhg",
+    "aortic_diastolic_mmhg",
+    "aortic_mean_mmhg",
+    "stroke_work_mmhg_ml",
+    "pump_flow_l_min",
+    "regurgitant_fraction",
+)
+
+KEYS = (*BEAT_METRICS, "beats_analyzed", "cycle_to_cycle_change")
+
+# Beat-detection levels, as fractions of the signal's range (pressures) or peak (flow).
+_P_UP, _P_REARM = 0.30, 0.10
+_Q_UP, _Q_REARM = 0.05, 0.01
+
+
+@dataclass
+class Beat:
+    """One complete beat: [start, end) in seconds and its metrics (None = signal absent)."""
+
+    start: float
+    end: float
+    metrics: dict[str, float | None]
+
+
+@dataclass
+class HemoReport:
+    """Averaged metrics (`metrics`, exactly `KEYS`), the analysed beats, and notes.
+
+    For a stepped result the top level carries no metrics of its own and `runs` holds one
+    report per run, each with the run's `params`.
+    """
+
+    metrics: dict[str, float | int | None] = field(default_factory=dict)
+    beats: list[Beat] = field(default_factory=list)
+    beat_source: str | None = None
+    roles: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    params: dict[str, float] = field(default_factory=dict)
+    runs: list[HemoReport] = field(default_factory=list)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.metrics[key]
+
+    def to_dict(self, per_beat: bool = False) -> dict[str, Any]:
+        """The metrics as plain JSON-able values; `per_beat` adds a `per_beat` list."""
+        out: dict[str, Any] = {k: _plain(self.metrics.get(k)) for k in KEYS}
+        if per_beat:
+            out["per_beat"] = [
+                {"start_s": b.start, "end_s": b.end, **{k: _plain(v) for k, v in b.metrics.items()}}
+                for b in self.beats
+            ]
+        return out
+
+
+def _plain(v: Any) -> Any:
+    if v is None:
+        return None
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    f = float(v)
+    return f if np.isfinite(f) else None
+
+
+def analyze(result: Any, roles: dict[str, str], beats: int | None = None) -> HemoReport:
+    """Hemodynamic metrics of `result` (a `circsim.results.waveforms.Result`).
+
+    `roles` maps role names (see `ROLES`) to signal names in the result; a leading `-`
+    negates the signal (a flow measured with the sense source the other way round).
+    `beats` = analyse the last N complete beats (default: the second half of them).
+    """
+    if beats is not None and beats < 1:
+        raise UsageError(f"--beats must be at least 1, got {beats}")
+    unknown = sorted(set(roles) - set(ROLES))
+    if unknown:
+        raise UsageError(
+            f"unknown hemodynamic role(s) {', '.join(unknown)}; known: {', '.join(ROLES)}"
+        )
+    if getattr(result, "runs", None):
+        top = HemoReport(roles=dict(roles))
+        for run in result.runs:
+            rep = analyze(run, roles, beats)
+            rep.params = dict(getattr(run, "params", {}) or {})
+            top.runs.append(rep)
+        return top
+    return _analyze_one(result, roles, beats)
+
+
+def _signal(result: Any, name: str) -> np.ndarray:
+    neg = name.strip().startswith("-")
+    key = name.strip()[1:] if neg else name.strip()
+    try:
+        y = np.asarray(result[key], dtype=float)
+    except KeyError as exc:
+        raise UsageError(str(exc.args[0]) if exc.args else f"no signal {key!r}") from None
+    return -y if neg else y
+
+
+def _analyze_one(result: Any, roles: dict[str, str], beats: int | None) -> HemoReport:
+    t = np.asarray(result.time, dtype=float)
+    report = HemoReport(roles=dict(roles))
+    if t.size < 3:
+        raise UsageError("the result has fewer than 3 time points: nothing to analyse")
+    if np.any(np.diff(t) < 0):
+        raise UsageError("the time axis is not monotonic (a stepped file read as one run?)")
+    sig = {role: _signal(result, name) for role, name in roles.items() if name}
+    onsets, source = detect_beats(t, sig)
+    report.beat_source = source
+    n_complete = max(len(onsets) - 1, 0)
+    if n_complete == 0:
+        report.warnings.append(
+            "no complete beat found"
+            + (f" (beats detected from {source})" if source else " (no usable beat signal)")
+        )
+        report.metrics = {k: None for k in KEYS}
+        report.metrics["beats_analyzed"] = 0
+        return report
+    if beats is None:
+        n = max(1, n_complete // 2)
+    else:
+        n = min(beats, n_complete)
+        if beats > n_complete:
+            report.warnings.append(
+                f"asked for {beats} beats, the record has {n_complete} complete beats; using {n}"
+            )
+    all_beats = [
+        Beat(float(a), float(b), _beat_metrics(t, sig, float(a), float(b)))
+        for a, b in zip(onsets[:-1], onsets[1:], strict=True)
+    ]
+    for prev, cur in zip(all_beats[:-1], all_beats[1:], strict=True):
+        cur.metrics["cycle_to_cycle_change"] = _rel_change(
+            prev.metrics["lv_edv_ml"], cur.metrics["lv_edv_ml"]
+        )
+    all_beats[0].metrics["cycle_to_cycle_change"] = None
+    report.beats = all_beats[-n:]
+    report.metrics = _average(report.beats)
+    report.metrics["beats_analyzed"] = n
+    report.metrics["cycle_to_cycle_change"] = all_beats[-1].metrics["cycle_to_cycle_change"]
+    c2c = report.metrics["cycle_to_cycle_change"]
+    if c2c is not None and abs(c2c) > 1e-3:
+        report.warnings.append(
+            f"not at a periodic steady state: EDV changed by {100 * c2c:+.2f} % over the last beat"
+        )
+    if n_complete < 2:
+        report.warnings.append("only one complete beat: the initial transient is not excluded")
+    return report
+
+
+def _rel_change(prev: float | None, cur: float | None) -> float | None:
+    if prev is None or cur is None or prev == 0:
+        return None
+    return (cur - prev) / prev
+
+
+# --- beat detection --------------------------------------------------------------------
+
+
+def detect_beats(t: np.ndarray, sig: dict[str, np.ndarray]) -> tuple[np.ndarray, str | None]:
+    """Beat start times and the role they were detected from (see the module docstring)."""
+    tail = t >= t[0] + 0.5 * (t[-1] - t[0])
+    for role, kind in (("lv_pressure", "p"), ("aortic_flow", "q"), ("aortic_pressure", "p")):
+        y = sig.get(role)
+        if y is None:
+            continue
+        lvl = _levels(t, y, tail, kind)
+        if lvl is None:
+            continue
+        onsets = _upward_crossings(t, y, *lvl)
+        onsets = _drop_close(onsets)
+        if len(onsets) >= 2:
+            return onsets, role
+    return np.zeros(0), None
+
+
+def _levels(
+    t: np.ndarray, y: np.ndarray, tail: np.ndarray, kind: str
+) -> tuple[float, float] | None:
+    # Percentiles of a uniform resampling, so the dense event steps do not weigh more.
+    tt = t[tail]
+    if tt.size < 2 or tt[-1] <= tt[0]:
+        tt, yy = t, y
+    else:
+        yy = y[tail]
+    grid = np.linspace(tt[0], tt[-1], min(max(4 * tt.size, 1000), 200_000))
+    u = np.interp(grid, tt, yy)
+    if kind == "p":
+        lo, hi = np.percentile(u, [2.0, 98.0])
+        span = hi - lo
+        if not span > 1e-9 * max(1.0, abs(hi)):
+            return None
+        return lo + _P_UP * span, lo + _P_REARM * span
+    peak = np.percentile(u, 99.5)
+    if not peak > 0:
+        return None
+    return _Q_UP * peak, _Q_REARM * peak
+
+
+def _upward_crossings(t: np.ndarray, y: np.ndarray, up: float, rearm: float) -> np.ndarray:
+    """Times where y rises through `up`, counting one only after y was below `rearm`."""
+    cand = np.flatnonzero((y[:-1] < up) & (y[1:] >= up))
+    below = np.flatnonzero(y < rearm)
+    out: list[float] = []
+    last = -1
+    for i in cand:
+        # armed if some sample in (last, i] lies below the re-arm level
+        k = np.searchsorted(below, last, side="right")
+        if k < below.size and below[k] <= i:
+            y0, y1 = y[i], y[i + 1]
+            frac = (up - y0) / (y1 - y0) if y1 != y0 else 0.0
+            out.append(float(t[i] + frac * (t[i + 1] - t[i])))
+            last = i
+    return np.asarray(out)
+
+
+def _drop_close(onsets: np.ndarray) -> np.ndarray:
+    # A valve chattering across the level must not split a beat.
+    if onsets.size < 3:
+        return onsets
+    med = np.median(np.diff(onsets))
+    keep = [onsets[0]]
+    for x in onsets[1:]:
+        if x - keep[-1] >= 0.3 * med:
+            keep.append(x)
+    return np.asarray(keep)
+
+
+# --- per-beat metrics ------------------------------------------------------------------
+
+
+def _segment(t: np.ndarray, y: np.ndarray, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of y on [a, b] with interpolated values at both ends."""
+    inside = (t > a) & (t < b)
+    tt = np.concatenate(([a], t[inside], [b]))
+    yy = np.concatenate(([np.interp(a, t, y)], y[inside], [np.interp(b, t, y)]))
+    return tt, yy
+
+
+def _trapz(y: np.ndarray, x: np.ndarray) -> float:
+    return float(np.trapezoid(y, x))
+
+
+def _beat_metrics(t: np.ndarray, sig: dict[str, np.ndarray], a: float, b: float) -> dict:
+    m: dict[str, float | None] = {k: None for k in BEAT_METRICS}
+    period = b - a
+    m["heart_rate_bpm"] = 60.0 / period
+
+    vol_a = fwd_a = back_a = vol_p = fwd_p = back_m = None
+    if "aortic_flow" in sig:
+        tt, q = _segment(t, sig["aortic_flow"], a, b)
+        vol_a = _trapz(q, tt)
+        fwd_a = _trapz(np.maximum(q, 0.0), tt)
+        back_a = _trapz(np.maximum(-q, 0.0), tt)
+    if "pump_flow" in sig:
+        tt, q = _segment(t, sig["pump_flow"], a, b)
+        vol_p = _trapz(q, tt)
+        fwd_p = _trapz(np.maximum(q, 0.0), tt)
+        m["pump_flow_l_min"] = vol_p / period * ML_S_TO_L_MIN
+    if "mitral_flow" in sig:
+        tt, q = _segment(t, sig["mitral_flow"], a, b)
+        back_m = _trapz(np.maximum(-q, 0.0), tt)
+
+    t_ed = None
+    if "lv_volume" in sig:
+        v = sig["lv_volume"]
+        tt, vv = _segment(t, v, a, b)
+        i_es = int(np.argmin(vv))
+        t_es = tt[i_es]
+        m["lv_esv_ml"] = float(vv[i_es])
+        # End diastole: the largest volume between shortly before the onset and end systole,
+        # so a leak during isovolumic contraction (MR) does not hide the true EDV.
+        lo = max(float(t[0]), a - 0.25 * period)
+        t2, v2 = _segment(t, v, lo, t_es) if t_es > lo else (tt[:1], vv[:1])
+        vmax = float(v2.max())
+        # The isovolumic plateau holds the maximum too (to rounding): end diastole is where
+        # the volume first gets there, i.e. the mitral closure, not a point up the upstroke.
+        tol = max(1e-4 * (vmax - m["lv_esv_ml"]), 1e-12 * max(abs(vmax), 1.0))
+        t_ed = float(t2[int(np.argmax(v2 >= vmax - tol))])
+        m["lv_edv_ml"] = vmax
+        if m["lv_edv_ml"] > 0:
+            m["ejection_fraction"] = (m["lv_edv_ml"] - m["lv_esv_ml"]) / m["lv_edv_ml"]
+    elif "mitral_flow" in sig:
+        t_ed = _last_fall_before(t, sig["mitral_flow"], a, period)
+    elif "atrial_pressure" in sig and "lv_pressure" in sig:
+        t_ed = _last_fall_before(t, sig["atrial_pressure"] - sig["lv_pressure"], a, period)
+
+    if vol_a is not None or vol_p is not None:
+        m["stroke_volume_ml"] = (vol_a or 0.0) + (vol_p or 0.0)
+    elif m["lv_edv_ml"] is not None:
+        m["stroke_volume_ml"] = m["lv_edv_ml"] - m["lv_esv_ml"]
+    if m["stroke_volume_ml"] is not None:
+        m["cardiac_output_l_min"] = m["stroke_volume_ml"] / period * ML_S_TO_L_MIN
+
+    if "lv_pressure" in sig:
+        p = sig["lv_pressure"]
+        tt, pp = _segment(t, p, a, b)
+        m["lv_peak_pressure_mmhg"] = float(pp.max())
+        if t_ed is not None:
+            m["lv_edp_mmhg"] = float(np.interp(t_ed, t, p))
+        if "lv_volume" in sig:
+            vv = np.interp(tt, t, sig["lv_volume"])
+            m["stroke_work_mmhg_ml"] = _loop_area(vv, pp)
+
+    if "aortic_pressure" in sig:
+        tt, pa = _segment(t, sig["aortic_pressure"], a, b)
+        m["aortic_systolic_mmhg"] = float(pa.max())
+        m["aortic_diastolic_mmhg"] = float(pa.min())
+        m["aortic_mean_mmhg"] = _trapz(pa, tt) / period
+
+    if back_a is not None or back_m is not None:
+        leaving = (fwd_a or 0.0) + (fwd_p or 0.0) + (back_m or 0.0)
+        if fwd_a is None and m["lv_edv_ml"] is not None:
+            leaving = m["lv_edv_ml"] - m["lv_esv_ml"]
+        if leaving > 0:
+            m["regurgitant_fraction"] = ((back_a or 0.0) + (back_m or 0.0)) / leaving
+    return m
+
+
+def _loop_area(v: np.ndarray, p: np.ndarray) -> float:
+    """Area enclosed by the (V, P) loop, positive for the ventricle doing work (the loop
+    runs counter-clockwise in the V-P plane); the closing chord makes a polygon."""
+    vc = np.append(v, v[0])
+    pc = np.append(p, p[0])
+    return float(-np.sum(0.5 * (pc[1:] + pc[:-1]) * np.diff(vc)))
+
+
+def _last_fall_before(t: np.ndarray, y: np.ndarray, a: float, period: float) -> float | None:
+    """The last time before `a` (within half a period) where y falls to about zero (0.1 %
+    of its peak there: a flow that ends smoothly is 'closed' before it is exactly 0)."""
+    lo = max(float(t[0]), a - 0.5 * period)
+    tt, yy = _segment(t, y, lo, a)
+    yy = yy - 1e-3 * max(float(yy.max()), 0.0)
+    idx = np.flatnonzero((yy[:-1] > 0) & (yy[1:] <= 0))
+    if idx.size == 0:
+        return None
+    i = idx[-1]
+    frac = yy[i] / (yy[i] - yy[i + 1])
+    return float(tt[i] + frac * (tt[i + 1] - tt[i]))
+
+
+def _average(beats: list[Beat]) -> dict[str, float | int | None]:
+    """Mean over beats; rates and flows as totals over total time (exact for varying HR)."""
+    out: dict[str, float | int | None] = {}
+    total = sum(b.end - b.start for b in beats)
+    for k in BEAT_METRICS:
+        vals = [b.metrics[k] for b in beats]
+        if any(v is None for v in vals):
+            out[k] = None
+            continue
+        if k == "heart_rate_bpm":
+            out[k] = 60.0 * len(beats) / total
+        elif k in ("cardiac_output_l_min", "pump_flow_l_min", "aortic_mean_mmhg"):
+            # per-beat value x period = the beat's integral; sum and divide by total time
+            out[k] = sum(v * (b.end - b.start) for v, b in zip(vals, beats, strict=True)) / total
+        else:
+            out[k] = float(np.mean(vals))
+    return out
