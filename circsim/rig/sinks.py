@@ -1,0 +1,146 @@
+"""The rig's command sink: solver points in, command samples on the rate_hz grid out.
+
+`CommandSink(nodemap, writer)` implements the engine's Sink protocol (start/emit/finish). It
+turns every accepted solver point into the command samples whose grid time it has reached
+(linear interpolation between consecutive solver points, never from a coarser output), runs
+them through `circsim.rig.channels` (scale|table → clamp → slew, non-finite hold) and hands
+each sample to a command writer (`circsim.rig.writers` for files, `circsim.rig.transports` for
+UDP). It owns the alarm policy: after `alarm_count` non-finite samples, and after any failed
+run, the writer is brought to the channels' safe values and the run is stopped with
+`RigStopped`. It does no file or socket I/O itself.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+
+from circsim.errors import SimulationError
+from circsim.rig.channels import Conditioner, SignalPicker, grid_index_upto
+from circsim.rig.nodemap import NodeMap
+
+log = logging.getLogger("circsim.rig")
+
+
+class RigStopped(SimulationError):
+    """The command output was stopped safely (alarm, operator signal, stream fell behind)."""
+
+
+class CommandWriter(Protocol):
+    """Where command samples go. `open` once, `write` per sample in k order, `close` once."""
+
+    def open(self, nodemap: NodeMap) -> None: ...
+
+    def write(self, k: int, t: float, values: np.ndarray) -> None: ...
+
+    def close(self, status: str) -> None: ...
+
+
+class CommandSink:
+    """A Sink producing command samples incrementally; see the module docstring."""
+
+    def __init__(self, nodemap: NodeMap, writer: CommandWriter):
+        self.nodemap = nodemap
+        self.writer = writer
+        self.rate_hz = nodemap.rate_hz
+        self.cond = Conditioner(nodemap.channels, nodemap.rate_hz)
+        self.picker: SignalPicker | None = None
+        self.k_next = 0  # next command sample to produce
+        self._prev: tuple[float, np.ndarray] | None = None
+        self._cols: np.ndarray | None = None
+        self.stopped: str | None = None  # why the output was stopped, if it was
+        self.finished = False
+        self._stop_request: str | None = None
+
+    @property
+    def alarms(self) -> int:
+        return self.cond.alarms
+
+    @property
+    def samples(self) -> int:
+        return self.k_next
+
+    def start(self, names: Sequence[str], units: Sequence[str]) -> None:
+        self.picker = SignalPicker(self.nodemap, names)
+        self._cols = np.array(self.picker.columns, dtype=int)
+        self.writer.open(self.nodemap)
+
+    def request_stop(self, reason: str) -> None:
+        """Ask for a safe stop at the next emitted point (safe to call from a signal handler)."""
+        self._stop_request = reason
+
+    def emit(self, t: float, values: np.ndarray) -> None:
+        if self.stopped is not None:
+            raise RigStopped(f"rig output stopped: {self.stopped}")
+        external = self._stop_request or getattr(self.writer, "stopped", None)
+        if external:
+            self._safe_stop(str(external))
+            raise RigStopped(f"rig output stopped: {external}")
+        t = float(t)
+        u = np.asarray(values, dtype=float)[self._cols]  # fancy indexing copies
+        k_hi = grid_index_upto(t, self.rate_hz)
+        if k_hi >= self.k_next:
+            ks = np.arange(self.k_next, k_hi + 1)
+            tk = ks / self.rate_hz
+            if self._prev is None or t <= self._prev[0]:
+                rows = np.broadcast_to(u, (len(ks), len(u)))  # before the first point: hold it
+            else:
+                t0, u0 = self._prev
+                frac = np.clip((tk - t0) / (t - t0), 0.0, 1.0)[:, None]
+                with np.errstate(invalid="ignore"):  # inf - inf: NaN, held downstream
+                    rows = u0 + frac * (u - u0)
+            self._produce(ks, tk, rows)
+        self._prev = (t, u)
+        if self.cond.alarms >= self.nodemap.alarm_count:
+            reason = (
+                f"{self.cond.alarms} non-finite command samples (alarm_count = "
+                f"{self.nodemap.alarm_count}) at t = {t:.6g} s"
+            )
+            log.error("rig alarm: %s; ramping to safe values", reason)
+            self._safe_stop(reason)
+            raise RigStopped(f"rig output stopped: {reason}")
+
+    def _produce(self, ks: np.ndarray, tk: np.ndarray, rows: np.ndarray) -> None:
+        before = self.cond.alarms
+        out = self.cond.process(self.picker.signals(tk, rows))
+        if self.cond.alarms > before:
+            log.warning(
+                "rig: non-finite command value near t = %.6g s held at the last good value "
+                "(%d of %d allowed)",
+                tk[0],
+                self.cond.alarms,
+                self.nodemap.alarm_count,
+            )
+        write = self.writer.write
+        for m in range(len(ks)):
+            write(int(ks[m]), float(tk[m]), out[m])
+        self.k_next = int(ks[-1]) + 1
+
+    def _safe_stop(self, reason: str) -> None:
+        """Bring the output to the safe values: the writer does it if it can (a stream ramps
+        from what it last *sent*), otherwise the ramp is appended as further samples."""
+        if self.stopped is not None:
+            return
+        self.stopped = reason
+        own = getattr(self.writer, "safe_stop", None)
+        if own is not None:
+            own(reason)
+            return
+        rows = self.cond.ramp_to_safe(self.nodemap.safe_ramp_s)
+        for m in range(rows.shape[0]):
+            k = self.k_next + m
+            self.writer.write(k, k / self.rate_hz, rows[m])
+        self.k_next += rows.shape[0]
+
+    def finish(self, status: str) -> None:
+        if self.finished:
+            return
+        self.finished = True
+        if self.picker is None:  # start never came: nothing was opened
+            return
+        if status != "ok":
+            self._safe_stop(status)
+        self.writer.close(status if self.stopped is None else f"stopped: {self.stopped}")
