@@ -1,0 +1,558 @@
+"""Substituted tree -> fast callables for the simulation engine, with exact derivatives.
+
+`compile_expr` generates Python source once (common subexpressions hoisted into locals),
+compiles it with `compile()` and keeps the functions; nothing walks the tree at run time.
+The partial derivatives come from `diff`. Two backends share one code generator:
+
+- "python" (default): floats in, floats out, using the `math` module. Division by zero or a
+  math domain error raises inside the fast path; the call is then redone once by the numpy
+  backend, which follows IEEE rules, so the caller gets inf/nan instead of an exception
+  (the engine detects non-finite values and reports them with context).
+- "numpy": t and each input may be numpy arrays (a batch of circuit variants); conditionals
+  become np.where, results are broadcast to the common shape of the inputs.
+
+This module does not resolve parameters (substitute first) and does no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from circsim.errors import NotSupportedError, UnresolvedNameError
+from circsim.expr import builtins as bi
+from circsim.expr.analysis import depends_on_time, signals_of, walk
+from circsim.expr.diff import diff
+from circsim.expr.nodes import (
+    COMPARISONS,
+    Binary,
+    Call,
+    Const,
+    Expr,
+    Name,
+    Signal,
+    Ternary,
+    Unary,
+    children,
+)
+
+_CMP_PY = {"==": "==", "!=": "!=", "<": "<", "<=": "<=", ">": ">", ">=": ">="}
+
+# One-argument functions that map to a namespace function of the same spelling in both
+# backends (math.* for python, the numpy ufunc for numpy).
+_SIMPLE1 = {
+    "sqrt": "_sqrt",
+    "exp": "_exp",
+    "log": "_log",
+    "ln": "_log",
+    "log10": "_log10",
+    "sin": "_sin",
+    "cos": "_cos",
+    "tan": "_tan",
+    "asin": "_asin",
+    "acos": "_acos",
+    "atan": "_atan",
+    "arctan": "_atan",
+    "sinh": "_sinh",
+    "cosh": "_cosh",
+    "tanh": "_tanh",
+    "sgn": "_sgn",
+    "nint": "_nint",
+    "sqrt_deriv": "_sqrt_deriv",
+}
+
+
+def _py_pwrs(x: float, y: float) -> float:
+    return bi.sgn(x) * math.pow(abs(x), y)
+
+
+def _py_table_dyn(x: float, *pts: float) -> float:
+    xs, ys = pts[0::2], pts[1::2]
+    if any(not b > a for a, b in zip(xs, xs[1:], strict=False)):
+        return math.nan
+    return bi.table_value(x, xs, ys)
+
+
+def _py_table_slope_dyn(x: float, *pts: float) -> float:
+    xs, ys = pts[0::2], pts[1::2]
+    if any(not b > a for a, b in zip(xs, xs[1:], strict=False)):
+        return math.nan
+    return bi.table_slope(x, xs, ys)
+
+
+_PY_NS: dict[str, Any] = {
+    "_sqrt": math.sqrt,
+    "_exp": math.exp,
+    "_log": math.log,
+    "_log10": math.log10,
+    "_sin": math.sin,
+    "_cos": math.cos,
+    "_tan": math.tan,
+    "_asin": math.asin,
+    "_acos": math.acos,
+    "_atan": math.atan,
+    "_sinh": math.sinh,
+    "_cosh": math.cosh,
+    "_tanh": math.tanh,
+    "_atan2": math.atan2,
+    "_pow": math.pow,
+    "_pwrs": _py_pwrs,
+    "_fmod": math.fmod,
+    "_floor": math.floor,
+    "_ceil": math.ceil,
+    "_trunc": math.trunc,
+    "_sgn": bi.sgn,
+    "_nint": bi.nint,
+    "_limit": bi.limit,
+    "_sqrt_deriv": bi.sqrt_deriv,
+    "_table_dyn": _py_table_dyn,
+    "_table_slope_dyn": _py_table_slope_dyn,
+    "_inf": math.inf,
+    "_nan": math.nan,
+}
+
+
+def _np_nint(x):
+    t = np.trunc(x)
+    return np.where(np.abs(x - t) >= 0.5, t + np.sign(x), t)
+
+
+def _np_limit(x, lo, hi):
+    return np.minimum(np.maximum(x, np.minimum(lo, hi)), np.maximum(lo, hi))
+
+
+def _np_table_slope(x, xs, ys):
+    slopes = np.diff(ys) / np.diff(xs)
+    k = np.searchsorted(xs, x, side="right") - 1
+    inside = (x >= xs[0]) & (x < xs[-1])
+    return np.where(inside, slopes[np.clip(k, 0, len(slopes) - 1)], 0.0)
+
+
+def _np_split(pts):
+    xs = np.stack(np.broadcast_arrays(*pts[0::2]))
+    ys = np.stack(np.broadcast_arrays(*pts[1::2]))
+    return xs, ys
+
+
+def _np_table_dyn(x, *pts):
+    xs, ys = _np_split(pts)
+    if xs.ndim > 1:
+        raise NotSupportedError("not supported yet: table() points that vary across a batch")
+    if np.any(np.diff(xs) <= 0):
+        return np.full(np.shape(x), np.nan)
+    return np.interp(x, xs, ys)
+
+
+def _np_table_slope_dyn(x, *pts):
+    xs, ys = _np_split(pts)
+    if xs.ndim > 1:
+        raise NotSupportedError("not supported yet: table() points that vary across a batch")
+    if np.any(np.diff(xs) <= 0):
+        return np.full(np.shape(x), np.nan)
+    return _np_table_slope(x, xs, ys)
+
+
+def _np_shape(*xs) -> tuple[int, ...]:
+    return np.broadcast_shapes(*(np.shape(x) for x in xs))
+
+
+def _np_full(x, shape):
+    return np.array(np.broadcast_to(x, shape), dtype=float)
+
+
+_NP_NS: dict[str, Any] = {
+    "_sqrt": np.sqrt,
+    "_exp": np.exp,
+    "_log": np.log,
+    "_log10": np.log10,
+    "_sin": np.sin,
+    "_cos": np.cos,
+    "_tan": np.tan,
+    "_asin": np.arcsin,
+    "_acos": np.arccos,
+    "_atan": np.arctan,
+    "_sinh": np.sinh,
+    "_cosh": np.cosh,
+    "_tanh": np.tanh,
+    "_atan2": np.arctan2,
+    "_pow": np.power,
+    "_abs": np.abs,
+    "_fmod": np.fmod,
+    "_floor": np.floor,
+    "_ceil": np.ceil,
+    "_trunc": np.trunc,
+    "_sgn": np.sign,
+    "_nint": _np_nint,
+    "_limit": _np_limit,
+    "_sqrt_deriv": lambda x: 0.5 / np.sqrt(np.maximum(x, bi.SQRT_DERIV_FLOOR)),
+    "_minimum": np.minimum,
+    "_maximum": np.maximum,
+    "_where": np.where,
+    "_land": np.logical_and,
+    "_lor": np.logical_or,
+    "_lnot": np.logical_not,
+    "_interp": np.interp,
+    "_table_slope": _np_table_slope,
+    "_table_dyn": _np_table_dyn,
+    "_table_slope_dyn": _np_table_slope_dyn,
+    "_asarray": np.asarray,
+    "_shape": _np_shape,
+    "_full": _np_full,
+    "_errstate": np.errstate,
+}
+
+
+class _Gen:
+    """Generates the body of one function: a list of `_tN = ...` lines and result code."""
+
+    def __init__(self, backend: str, inputs: Sequence[Signal], ns: dict[str, Any], temp: float):
+        self.np = backend == "numpy"
+        self.index = {s: k for k, s in enumerate(inputs)}
+        self.ns = ns
+        self.temp = temp
+        self.lines: list[str] = []
+        self.temps: dict[Expr, str] = {}
+        self.shared: set[Expr] = set()
+
+    def plan(self, roots: Sequence[Expr]) -> None:
+        """Mark the non-trivial subtrees used more than once (common subexpressions)."""
+        count: dict[Expr, int] = {}
+        stack = list(roots)
+        while stack:
+            e = stack.pop()
+            if isinstance(e, Const | Name | Signal):
+                continue
+            n = count.get(e, 0) + 1
+            count[e] = n
+            if n == 1:
+                stack.extend(children(e))
+        self.shared = {e for e, n in count.items() if n > 1}
+
+    def const(self, v: float) -> str:
+        if self.np:
+            name = f"_k{len(self.ns)}"
+            self.ns[name] = np.float64(v)
+            return name
+        if math.isnan(v):
+            return "_nan"
+        if math.isinf(v):
+            return "_inf" if v > 0 else "(-_inf)"
+        return repr(float(v))
+
+    def value(self, e: Expr) -> str:
+        if e in self.temps:
+            return self.temps[e]
+        code = self._value(e)
+        if e in self.shared:
+            name = f"_t{len(self.temps)}"
+            self.lines.append(f"{name} = {code}")
+            self.temps[e] = name
+            return name
+        return code
+
+    def cond(self, e: Expr) -> str:
+        """Code for `e != 0` as a boolean (a bool array for numpy)."""
+        if e in self.temps or e in self.shared:
+            return f"({self.value(e)} != 0.0)"
+        return self.raw_cond(e)
+
+    def raw_cond(self, e: Expr) -> str:
+        if isinstance(e, Binary) and e.op in COMPARISONS:
+            return f"({self.value(e.left)} {_CMP_PY[e.op]} {self.value(e.right)})"
+        if isinstance(e, Binary) and e.op in ("&&", "||"):
+            a, b = self.cond(e.left), self.cond(e.right)
+            if self.np:
+                return f"{'_land' if e.op == '&&' else '_lor'}({a}, {b})"
+            return f"({a} {'and' if e.op == '&&' else 'or'} {b})"
+        if isinstance(e, Unary) and e.op == "!":
+            c = self.cond(e.arg)
+            return f"_lnot({c})" if self.np else f"(not {c})"
+        return f"({self.value(e)} != 0.0)"
+
+    def select(self, c: str, a: str, b: str) -> str:
+        if self.np:
+            return f"_where({c}, {a}, {b})"
+        return f"({a} if {c} else {b})"
+
+    def _value(self, e: Expr) -> str:
+        if isinstance(e, Const):
+            return self.const(e.value)
+        if isinstance(e, Signal):
+            return f"u{self.index[e]}"
+        if isinstance(e, Name):
+            if e.name == "time":
+                return "t"
+            if e.name == "temp":
+                return self.const(self.temp)
+            if e.name == "pi":
+                return self.const(math.pi)
+            raise UnresolvedNameError(f"unknown parameter '{e.name}'")
+        if isinstance(e, Unary):
+            if e.op == "-":
+                return f"(-{self.value(e.arg)})"
+            if e.op == "+":
+                return self.value(e.arg)
+            return self.select(self.raw_cond(e), self.const(1.0), self.const(0.0))
+        if isinstance(e, Ternary):
+            return self.select(self.cond(e.cond), self.value(e.a), self.value(e.b))
+        if isinstance(e, Binary):
+            op = e.op
+            if op in COMPARISONS or op in ("&&", "||"):
+                return self.select(self.raw_cond(e), self.const(1.0), self.const(0.0))
+            a, b = self.value(e.left), self.value(e.right)
+            if op == "**":
+                return self.power(a, e.right)
+            return f"({a} {op} {b})"
+        if isinstance(e, Call):
+            return self.call(e)
+        raise TypeError(f"not an expression node: {e!r}")
+
+    def power(self, a: str, exponent: Expr) -> str:
+        if (
+            not self.np
+            and isinstance(exponent, Const)
+            and exponent.value == int(exponent.value)
+            and abs(exponent.value) <= 64
+        ):
+            # float ** int never gives a complex number, unlike float ** float.
+            return f"({a} ** {int(exponent.value)})"
+        return f"_pow({a}, {self.value(exponent)})"
+
+    def call(self, e: Call) -> str:
+        f, args = e.func, e.args
+        if f in bi.STATEFUL:
+            raise NotSupportedError(
+                f"not supported yet: {f}() in a behavioural expression (it needs simulator state)"
+            )
+        if f not in bi.ARITY:
+            raise UnresolvedNameError(f"unknown function '{f}'")
+        if f == "if":
+            return self.select(self.cond(args[0]), self.value(args[1]), self.value(args[2]))
+        if f == "table" or f == "table_slope":
+            return self.table(f, args)
+        v = [self.value(a) for a in args]
+        np_ = self.np
+        if f in _SIMPLE1:
+            return f"{_SIMPLE1[f]}({v[0]})"
+        if f == "abs":
+            return f"_abs({v[0]})" if np_ else f"abs({v[0]})"
+        if f == "pow":
+            return self.power(v[0], args[1])
+        if f == "pwr":
+            return f"_pow({'_abs' if np_ else 'abs'}({v[0]}), {v[1]})"
+        if f == "pwrs":
+            if np_:
+                return f"(_sgn({v[0]}) * _pow(_abs({v[0]}), {v[1]}))"
+            return f"_pwrs({v[0]}, {v[1]})"
+        if f == "atan2":
+            return f"_atan2({v[0]}, {v[1]})"
+        if f in ("min", "max"):
+            if np_:
+                fn = "_minimum" if f == "min" else "_maximum"
+                code = v[-1]
+                for x in reversed(v[:-1]):
+                    code = f"{fn}({x}, {code})"
+                return code
+            return f"{f}({', '.join(v)})"
+        if f == "limit":
+            return f"_limit({v[0]}, {v[1]}, {v[2]})"
+        if f in ("stp", "u"):
+            return self.select(f"({v[0]} > 0.0)", self.const(1.0), self.const(0.0))
+        if f == "u2":
+            return f"_limit({v[0]}, {self.const(0.0)}, {self.const(1.0)})"
+        if f == "uramp":
+            return f"_maximum({v[0]}, 0.0)" if np_ else f"max({v[0]}, 0.0)"
+        if f in ("floor", "ceil", "int"):
+            fn = {"floor": "_floor", "ceil": "_ceil", "int": "_trunc"}[f]
+            return f"{fn}({v[0]})" if np_ else f"float({fn}({v[0]}))"
+        if f in ("mod", "fmod"):
+            return f"_fmod({v[0]}, {v[1]})"
+        raise NotSupportedError(f"not supported yet: {f}() in compiled expressions")
+
+    def table(self, f: str, args: tuple[Expr, ...]) -> str:
+        x = self.value(args[0])
+        pts = args[1:]
+        if all(isinstance(p, Const) for p in pts):
+            xs, ys = bi.split_table([p.value for p in pts])  # type: ignore[union-attr]
+            name = f"_tab{len(self.ns)}"
+            if self.np:
+                self.ns[name + "x"] = np.array(xs)
+                self.ns[name + "y"] = np.array(ys)
+                fn = "_interp" if f == "table" else "_table_slope"
+                return f"{fn}({x}, {name}x, {name}y)"
+            impl = bi.table_value if f == "table" else bi.table_slope
+            self.ns[name] = lambda x, _xs=xs, _ys=ys, _f=impl: _f(x, _xs, _ys)
+            return f"{name}({x})"
+        fn = "_table_dyn" if f == "table" else "_table_slope_dyn"
+        return f"{fn}({x}, {', '.join(self.value(p) for p in pts)})"
+
+
+def _is_affine(e: Expr) -> bool:
+    """True when e = c0(t) + sum c_k(t) u_k exactly (signals only in affine positions)."""
+
+    def free(x: Expr) -> bool:
+        return not any(isinstance(n, Signal) for n in walk(x))
+
+    def go(x: Expr) -> bool:
+        if isinstance(x, Signal) or free(x):
+            return True
+        if isinstance(x, Unary):
+            return x.op in ("-", "+") and go(x.arg)
+        if isinstance(x, Binary):
+            if x.op in ("+", "-"):
+                return go(x.left) and go(x.right)
+            if x.op == "*":
+                return (free(x.left) and go(x.right)) or (free(x.right) and go(x.left))
+            if x.op == "/":
+                return free(x.right) and go(x.left)
+            return False
+        if isinstance(x, Ternary):
+            return free(x.cond) and go(x.a) and go(x.b)
+        if isinstance(x, Call) and x.func == "if":
+            return free(x.args[0]) and go(x.args[1]) and go(x.args[2])
+        return False
+
+    return go(e)
+
+
+def _check_names(expr: Expr) -> None:
+    for n in walk(expr):
+        if isinstance(n, Name) and n.name not in ("time", "temp", "pi"):
+            if n.name == "hertz":
+                raise NotSupportedError("not supported yet: 'hertz' (frequency-domain analysis)")
+            raise UnresolvedNameError(
+                f"unknown parameter '{n.name}' in a compiled expression (substitute first)"
+            )
+        if isinstance(n, Call) and n.func in bi.STATEFUL:
+            raise NotSupportedError(
+                f"not supported yet: {n.func}() in a behavioural expression (it needs "
+                "simulator state)"
+            )
+
+
+def _build(
+    backend: str,
+    inputs: Sequence[Signal],
+    roots: Sequence[Expr],
+    temp: float,
+    fallback: Callable | None,
+    as_list: bool,
+) -> tuple[Callable, str]:
+    """Generate, compile and return one function `f(t, u)` computing `roots`."""
+    ns = dict(_NP_NS if backend == "numpy" else _PY_NS)
+    gen = _Gen(backend, inputs, ns, temp)
+    gen.plan(roots)
+    outs = [gen.value(r) for r in roots]
+    n = len(inputs)
+    head = ["def _f(t, u):"]
+    if backend == "numpy":
+        head.append("    t = _asarray(t, dtype=float)")
+        head += [f"    u{k} = _asarray(u[{k}], dtype=float)" for k in range(n)]
+        head.append(f"    _s = _shape(t{''.join(f', u{k}' for k in range(n))})")
+        body = ["with _errstate(all='ignore'):"]
+        body += ["    " + line for line in gen.lines]
+        outs = [f"_full({o}, _s)" for o in outs]
+        if as_list:
+            body.append(f"    return ({outs[0]}, [{', '.join(outs[1:])}])")
+        else:
+            body.append(f"    return {outs[0]}")
+        lines = head + ["    " + b for b in body]
+    else:
+        if n:
+            head.append(f"    {''.join(f'u{k}, ' for k in range(n))}= map(float, u)")
+        body = ["try:"]
+        body += ["    " + line for line in gen.lines]
+        if as_list:
+            body.append(f"    return ({outs[0]}, [{', '.join(outs[1:])}])")
+        else:
+            body.append(f"    return {outs[0]}")
+        body.append("except (ArithmeticError, ValueError):")
+        body.append("    return _fallback(t, u)")
+        ns["_fallback"] = fallback
+        lines = head + ["    " + b for b in body]
+    source = "\n".join(lines) + "\n"
+    code = compile(source, f"<circsim expr {backend}>", "exec")
+    exec(code, ns)  # noqa: S102 - the source is generated above from a checked tree
+    return ns["_f"], source
+
+
+class CompiledExpr:
+    """A behavioural expression compiled for fixed inputs; see compile_expr."""
+
+    def __init__(self, expr: Expr, inputs: Sequence[Signal], backend: str, temp: float):
+        self.expr = expr
+        self.inputs: tuple[Signal, ...] = tuple(inputs)
+        self.backend = backend
+        self.temp = temp
+        self.grads: tuple[Expr, ...] = tuple(diff(expr, s) for s in self.inputs)
+        self.is_affine: bool = _is_affine(expr)
+        self.time_dependent: bool = depends_on_time(expr)
+        self._np_value: Callable | None = None
+        self._np_vg: Callable | None = None
+        if backend == "numpy":
+            self.value, self.value_source = self._numpy(False)
+            self.value_and_grad, self.grad_source = self._numpy(True)
+        else:
+            self.value, self.value_source = _build(
+                "python", self.inputs, [expr], temp, self._slow_value, False
+            )
+            self.value_and_grad, self.grad_source = _build(
+                "python", self.inputs, [expr, *self.grads], temp, self._slow_vg, True
+            )
+
+    def _numpy(self, with_grad: bool) -> tuple[Callable, str]:
+        roots = [self.expr, *self.grads] if with_grad else [self.expr]
+        return _build("numpy", self.inputs, roots, self.temp, None, with_grad)
+
+    # The python backend's exception path: the same values with IEEE semantics.
+    def _slow_value(self, t: float, u: Sequence[float]) -> float:
+        if self._np_value is None:
+            self._np_value = self._numpy(False)[0]
+        return float(self._np_value(float(t), [float(x) for x in u]))
+
+    def _slow_vg(self, t: float, u: Sequence[float]) -> tuple[float, list[float]]:
+        if self._np_vg is None:
+            self._np_vg = self._numpy(True)[0]
+        v, g = self._np_vg(float(t), [float(x) for x in u])
+        return float(v), [float(x) for x in g]
+
+    def coeffs(self, t: float) -> tuple[Any, list[Any]]:
+        """(value at u = 0, gradient) at time t; exact only when is_affine."""
+        if not self.is_affine:
+            raise ValueError("coeffs() needs an affine expression (is_affine is False)")
+        return self.value_and_grad(t, [0.0] * len(self.inputs))
+
+    def __repr__(self) -> str:
+        from circsim.expr.printer import to_text
+
+        return f"CompiledExpr({to_text(self.expr)!r}, inputs={[str(s) for s in self.inputs]})"
+
+
+def compile_expr(
+    expr: Expr,
+    inputs: Sequence[Signal],
+    *,
+    backend: str = "python",
+    temp: float = 27.0,
+) -> CompiledExpr:
+    """Compile a substituted expression into value / value_and_grad functions of (t, u).
+
+    `u[k]` is the value of `inputs[k]`; every signal of `expr` must be among the inputs
+    (ValueError otherwise). `temp` is the value of the name `temp` (deg C).
+    """
+    if backend not in ("python", "numpy"):
+        raise ValueError(f"unknown backend {backend!r} (python or numpy)")
+    inputs = tuple(inputs)
+    if len(set(inputs)) != len(inputs):
+        raise ValueError(f"duplicate inputs in {[str(s) for s in inputs]}")
+    missing = [s for s in signals_of(expr) if s not in set(inputs)]
+    if missing:
+        raise ValueError(
+            f"signals {[str(s) for s in missing]} are not among the inputs "
+            f"{[str(s) for s in inputs]}"
+        )
+    _check_names(expr)
+    return CompiledExpr(expr, inputs, backend, temp)
