@@ -1,0 +1,226 @@
+"""The live UDP stream on loopback: order, layout, pacing, values, safe stops.
+
+A receiver thread in the test collects every datagram with its arrival time. Pacing checks
+are lenient (mean rate and no drift over a short run), as CI machines are loaded.
+"""
+
+from __future__ import annotations
+
+import csv
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+from rig_helpers import feed, irregular_times
+
+from circsim.rig.nodemap import load_map
+from circsim.rig.sinks import CommandSink, RigStopped
+from circsim.rig.transports import (
+    UdpCommandStream,
+    pack_binary,
+    parse_hostport,
+    unpack_binary,
+    unpack_csv,
+)
+from circsim.rig.writers import CsvCommandWriter
+
+MAP = """
+rate_hz = 200
+safe_ramp_s = 0.05
+{extra}
+
+[[channel]]
+name = "piston_mm"
+signal = "V(lv)"
+scale = 1.5
+offset = -20
+min = 0.0
+max = 150.0
+slew = 800.0
+unit = "mm"
+{safe}
+
+[[channel]]
+name = "pao_set"
+signal = "V(ao)"
+min = -20
+max = 250
+unit = "mmHg"
+"""
+
+
+class Receiver:
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.packets: list[tuple[float, bytes]] = []
+        self._stop = False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while not self._stop:
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                continue
+            self.packets.append((time.perf_counter(), data))
+
+    def close(self):
+        time.sleep(0.1)
+        self._stop = True
+        self.thread.join()
+        self.sock.close()
+
+
+@pytest.fixture
+def receiver():
+    r = Receiver()
+    yield r
+    if not r._stop:
+        r.close()
+
+
+def _wave(t):
+    return np.column_stack([60 + 40 * np.sin(2 * np.pi * t), 90 + 30 * np.cos(2 * np.pi * t)])
+
+
+NAMES = ["V(lv)", "V(ao)"]
+
+
+def _csv_rows(path):
+    with open(path, newline="") as fh:
+        return np.array(list(csv.reader(fh))[1:], dtype=float)
+
+
+def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver):
+    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    t = irregular_times(0.5, 300)
+    ref = tmp_path / "ref.csv"
+    feed(CommandSink(nm, CsvCommandWriter(str(ref))), NAMES, t, _wave(t))
+    stream = UdpCommandStream(
+        "127.0.0.1", receiver.port, record=CsvCommandWriter(str(tmp_path / "sent.csv"))
+    )
+    feed(CommandSink(nm, stream), NAMES, t, _wave(t))
+    receiver.close()
+    expected = _csv_rows(ref)
+    assert len(receiver.packets) == expected.shape[0] == 101
+    arrivals = np.array([a for a, _ in receiver.packets])
+    for i, (_, data) in enumerate(receiver.packets):
+        # the documented layout, decoded by hand rather than by the module under test
+        magic, version, count, seq, tm = struct.unpack(">IHHId", data[:20])
+        assert (magic, version, count, seq) == (0x43534D31, 1, 2, i)
+        assert data[:4] == b"CSM1" and len(data) == 20 + 8 * count
+        vals = struct.unpack(">2d", data[20:])
+        assert tm == expected[i, 0]
+        assert vals == tuple(expected[i, 1:])
+    np.testing.assert_array_equal(_csv_rows(tmp_path / "sent.csv"), expected)
+    # pacing: mean rate and no drift (arrival vs i / rate stays put), leniently
+    span = arrivals[-1] - arrivals[0]
+    assert span == pytest.approx(100 / 200, rel=0.05)
+    resid = arrivals - arrivals[0] - np.arange(len(arrivals)) / 200
+    slope = np.polyfit(np.arange(len(arrivals)) / 200, resid, 1)[0]
+    assert abs(slope) < 0.03
+    rep = stream.report
+    assert rep.packets == 101 and rep.rate_hz == pytest.approx(200, rel=0.05)
+    assert rep.stopped is None
+    assert "packets" in rep.format() and "lateness" in rep.format()
+
+
+def test_csv_packets(write_map, receiver):
+    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    t = np.linspace(0, 0.1, 30)
+    feed(
+        CommandSink(nm, UdpCommandStream("127.0.0.1", receiver.port, packet="csv")),
+        NAMES,
+        t,
+        _wave(t),
+    )
+    receiver.close()
+    assert len(receiver.packets) == 21
+    for i, (_, data) in enumerate(receiver.packets):
+        text = data.decode("ascii")
+        assert text.endswith("\n") and text.count("\n") == 1
+        fields = text.strip().split(",")
+        assert int(fields[0]) == i and float(fields[1]) == i / 200 and len(fields) == 4
+        assert unpack_csv(data)[0] == i
+
+
+def test_as_fast_as_possible_sends_everything_quickly(write_map, receiver):
+    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    t = np.linspace(0, 0.5, 50)
+    stream = UdpCommandStream("127.0.0.1", receiver.port, realtime=False)
+    t0 = time.perf_counter()
+    feed(CommandSink(nm, stream), NAMES, t, _wave(t))
+    assert time.perf_counter() - t0 < 0.4  # far quicker than the 0.5 s of model time
+    receiver.close()
+    seqs = [unpack_binary(d)[0] for _, d in receiver.packets]
+    assert seqs == list(range(101))
+
+
+def test_stop_request_ramps_from_last_sent_to_safe(write_map, receiver):
+    nm = load_map(write_map(MAP.format(extra="lead_s = 0.5", safe="safe = 10.0")))
+    t = np.linspace(0, 3.0, 600)
+    stream = UdpCommandStream("127.0.0.1", receiver.port)
+    sink = CommandSink(nm, stream)
+    threading.Timer(0.6, stream.request_stop, args=("SIGINT",)).start()
+    with pytest.raises(RigStopped):
+        feed(sink, NAMES, t, _wave(t))
+    sink.finish("stopped")
+    receiver.close()
+    got = [unpack_binary(d) for _, d in receiver.packets]
+    assert [g[0] for g in got] == list(range(len(got)))  # still in order, no gap
+    assert 0.3 < got[-1][1] < 3.0  # stopped well before the end of the model
+    piston = np.array([g[2][0] for g in got])
+    assert piston[-1] == 10.0
+    assert np.abs(np.diff(piston)).max() <= 800 / 200 + 1e-9  # the ramp obeys the slew limit
+    assert piston.min() >= 0 and piston.max() <= 150
+    assert stream.stopped == "SIGINT" and "STOPPED SAFELY" in stream.report.format()
+    assert stream.report.packets > stream.report.model_packets
+
+
+def test_falling_behind_stops_loudly_and_safely(write_map, receiver, caplog):
+    nm = load_map(
+        write_map(MAP.format(extra="lead_s = 0.05\nlate_limit_s = 0.05", safe="safe = 10.0"))
+    )
+    stream = UdpCommandStream("127.0.0.1", receiver.port, prefill_s=0.02)
+    sink = CommandSink(nm, stream)
+    sink.start(NAMES, ["", ""])
+    t = np.linspace(0, 2.0, 401)
+    rows = _wave(t)
+    with pytest.raises(RigStopped):
+        for i, (ti, r) in enumerate(zip(t, rows, strict=True)):
+            if i == 100:
+                time.sleep(0.5)  # the model stalls: the stream must notice and stop
+            sink.emit(ti, r)
+    sink.finish("stopped")
+    receiver.close()
+    assert "fell behind" in stream.stopped
+    assert "STOPPING SAFELY" in caplog.text
+    got = [unpack_binary(d) for _, d in receiver.packets]
+    assert [g[0] for g in got] == list(range(len(got)))
+    assert got[-1][2][0] == 10.0
+
+
+def test_pack_unpack_and_hostport():
+    data = pack_binary(7, 0.25, [1.0, -2.5])
+    assert unpack_binary(data)[0] == 7 and list(unpack_binary(data)[2]) == [1.0, -2.5]
+    from circsim.rig.transports import PacketError
+
+    with pytest.raises(PacketError):
+        unpack_binary(b"XSM1" + data[4:])
+    with pytest.raises(PacketError):
+        unpack_binary(data[:-1])
+    assert parse_hostport("127.0.0.1:5005") == ("127.0.0.1", 5005)
+    assert parse_hostport("[::1]:9") == ("::1", 9)
+    from circsim.errors import UsageError
+
+    for bad in ("localhost", "h:0", "h:x", ":5"):
+        with pytest.raises(UsageError):
+            parse_hostport(bad)
