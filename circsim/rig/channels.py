@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from circsim.errors import NotSupportedError, SourcePos
+from circsim.errors import CircsimError, NotSupportedError, SourcePos
 from circsim.results.waveforms import canonical_signal
 from circsim.rig.nodemap import Channel, MapError, NodeMap, SignalRef
 
@@ -27,10 +27,14 @@ from circsim.rig.nodemap import Channel, MapError, NodeMap, SignalRef
 GRID_TOL = 1e-6
 
 
-def parse_channel_expr(text: str, pos: SourcePos) -> tuple[Any, tuple[SignalRef, ...]]:
-    """Parse a `{expression}` channel signal with circsim.expr; its plain signals in order."""
+def parse_channel_expr(
+    text: str, pos: SourcePos, params: dict[str, float] | None = None
+) -> tuple[Any, tuple[SignalRef, ...]]:
+    """Parse a `{expression}` channel signal with circsim.expr, substitute the map's
+    [params], and check that it compiles; returns the tree and its plain signals in order.
+    `pos` is the position of the expression's first character."""
     try:
-        from circsim.expr import parse_expr, signals_of
+        from circsim.expr import compile_expr, parse_expr, signals_of, substitute
     except ImportError:
         raise NotSupportedError(
             "not supported yet: {expression} channel signals (the expression engine "
@@ -38,12 +42,19 @@ def parse_channel_expr(text: str, pos: SourcePos) -> tuple[Any, tuple[SignalRef,
             pos,
         ) from None
     expr = parse_expr(text, pos)
+    expr = substitute(expr, {k.lower(): v for k, v in (params or {}).items()}, pos=pos)
+    sigs = signals_of(expr)
+    try:
+        compile_expr(expr, sigs, backend="numpy")
+    except CircsimError as exc:
+        raise MapError(f"signal expression: {exc.message}", pos) from None
+    except ValueError as exc:
+        raise MapError(f"signal expression: {exc}", pos) from None
     refs = []
-    for s in signals_of(expr):
-        kind = str(s.kind).lower()
-        args = tuple(str(a) for a in s.args)
+    for s in sigs:
+        kind, args = s.kind, tuple(s.args)
         if kind not in ("v", "i") or not 1 <= len(args) <= (2 if kind == "v" else 1):
-            raise MapError(f"unsupported signal {kind}({','.join(args)}) in expression", pos)
+            raise MapError(f"unsupported signal {s} in a channel expression", pos)
         refs.append(SignalRef(kind, args))
     return expr, tuple(refs)
 
@@ -113,10 +124,11 @@ class SignalPicker:
             if ch.expr is None:
                 self._plans.append((None, keys))
             else:
-                from circsim.expr import Signal, compile_expr
+                from circsim.expr import compile_expr, signals_of
 
-                inputs = [Signal(r.kind, r.args) for r in ch.refs]
-                self._plans.append((compile_expr(ch.expr, inputs), keys))
+                # the numpy backend evaluates a whole batch of samples in one call
+                compiled = compile_expr(ch.expr, signals_of(ch.expr), backend="numpy")
+                self._plans.append((compiled, keys))
 
     def _ref(self, key: str, kept: np.ndarray) -> np.ndarray:
         a, b = self._refs[key]
@@ -130,12 +142,10 @@ class SignalPicker:
             if compiled is None:
                 out[:, j] = self._ref(keys[0], kept)
                 continue
-            u = np.column_stack([self._ref(k, kept) for k in keys]) if keys else None
-            for m in range(kept.shape[0]):
-                try:
-                    out[m, j] = float(compiled.value(float(t[m]), u[m] if u is not None else ()))
-                except (ArithmeticError, ValueError):
-                    out[m, j] = math.nan  # held and counted like any non-finite value
+            u = [self._ref(k, kept) for k in keys]
+            with np.errstate(all="ignore"):
+                y = np.asarray(compiled.value(t, u), dtype=float)
+            out[:, j] = np.broadcast_to(y, (kept.shape[0],))
         return out
 
 

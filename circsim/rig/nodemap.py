@@ -34,6 +34,7 @@ TOP_KEYS = {
     "lead_s": "stream only: how far (model seconds) the simulation may run ahead of sending",
     "beat_period_s": "one-beat tables: the beat period (else the netlist's, else detected)",
     "title": "free text, copied into file metadata",
+    "params": "table of named constants for {expression} signals, e.g. A_piston = 7.0",
 }
 CHANNEL_KEYS = {
     "name": "channel / column / field name (required, unique)",
@@ -127,6 +128,7 @@ class NodeMap:
     lead_s: float = 2.0
     beat_period_s: float | None = None
     title: str = ""
+    params: dict[str, float] = field(default_factory=dict)
 
     @property
     def names(self) -> list[str]:
@@ -319,7 +321,7 @@ def _table(r: _Reader) -> tuple[tuple[float, float], ...] | None:
     return tuple(out)
 
 
-def _channel(lines: _Lines, index: int, data: Any) -> Channel:
+def _channel(lines: _Lines, index: int, data: Any, params: dict[str, float]) -> Channel:
     if not isinstance(data, dict):
         raise MapError("[[channel]] entries must be tables", lines.pos("channel", index, None))
     r = _Reader(lines, "channel", index, data, CHANNEL_KEYS)
@@ -335,7 +337,9 @@ def _channel(lines: _Lines, index: int, data: Any) -> Channel:
         # Expressions are parsed now, so a typo is refused before the run, not mid-stream.
         from circsim.rig.channels import parse_channel_expr
 
-        expr, refs = parse_channel_expr(expr_text, r.pos("signal"))
+        spos = r.pos("signal")
+        at = spos.text.find(expr_text, spos.col - 1)
+        expr, refs = parse_channel_expr(expr_text, spos.at_col(at + 1) if at >= 0 else spos, params)
     table = _table(r)
     if table is not None and ("scale" in data or "offset" in data):
         key = "scale" if "scale" in data else "offset"
@@ -401,6 +405,21 @@ def _input(lines: _Lines, index: int, data: Any) -> Input:
     )
 
 
+def _params(lines: _Lines, raw: Any) -> dict[str, float]:
+    if not isinstance(raw, dict):
+        raise MapError("params must be a table: [params]", lines.pos("", None, "params"))
+    out = {}
+    for key, v in raw.items():
+        if not _number(v) or not math.isfinite(float(v)):
+            raise MapError(
+                f"params: {key} must be a finite number, not {v!r}", lines.pos("params", 0, key)
+            )
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", key):
+            raise MapError(f"params: {key!r} is not a name", lines.pos("params", 0, key))
+        out[key.lower()] = float(v)
+    return out
+
+
 def parse_map(text: str, path: str = "<map>") -> NodeMap:
     """A NodeMap from TOML text; `path` is only used in messages."""
     lines = _Lines(path, text)
@@ -425,7 +444,8 @@ def parse_map(text: str, path: str = "<map>") -> NodeMap:
     chans_raw = data.get("channel", [])
     if not isinstance(chans_raw, list) or not chans_raw:
         raise MapError("the map has no [[channel]] tables", top.pos("channel"))
-    channels = [_channel(lines, i, c) for i, c in enumerate(chans_raw)]
+    params = _params(lines, data.get("params", {}))
+    channels = [_channel(lines, i, c, params) for i, c in enumerate(chans_raw)]
     inputs_raw = data.get("input", [])
     if not isinstance(inputs_raw, list):
         raise MapError("input must be [[input]] tables", top.pos("input"))
@@ -458,6 +478,7 @@ def parse_map(text: str, path: str = "<map>") -> NodeMap:
         lead_s=top.number("lead_s", 2.0, positive=True),
         beat_period_s=top.number("beat_period_s", None, positive=True),
         title=top.text("title"),
+        params=params,
     )
     return nm
 

@@ -250,3 +250,58 @@ def test_detect_period_sub_sample_and_refuses_noise():
     assert detect_period(x, 200) == pytest.approx(0.8333, abs=0.2 / 200)
     with pytest.raises(SimulationError):
         detect_period(np.random.default_rng(0).normal(size=(2000, 2)), 200)
+
+
+EXPR_MAP = """
+rate_hz = 100
+
+[params]
+A_piston = 7.0   # cm^2
+V0 = 10
+
+[[channel]]
+name = "piston_mm"
+signal = "{10 * (V(lv) - V0) / A_piston}"
+min = 0
+max = 150
+
+[[channel]]
+name = "dp"
+signal = "{max(V(lv,ao), 0) + 0*time}"
+min = 0
+max = 100
+"""
+
+
+def test_expression_channels_follow_the_same_semantics(write_map, tmp_path):
+    nm = load_map(write_map(EXPR_MAP))
+    assert nm.params == {"a_piston": 7.0, "v0": 10.0}
+    t = irregular_times(1.0, 157)
+    rows = _wave(t)
+    names = ["V(ao)", "V(lv)", "I(vm)", "V(x)"]
+    rec = RecordingSink()
+    out = tmp_path / "e.csv"
+    for s in (rec, CommandSink(nm, CsvCommandWriter(str(out)))):
+        feed(s, names, t, rows)
+    _, d = _read_csv(out)
+    # the expression is evaluated on the interpolated signals at each grid time
+    grid = np.arange(101) / 100
+    lv = np.interp(grid, rec.time, rec.values[:, 1])
+    ao = np.interp(grid, rec.time, rec.values[:, 0])
+    np.testing.assert_allclose(d[:, 1], np.clip(10 * (lv - 10) / 7.0, 0, 150), atol=1e-9)
+    np.testing.assert_allclose(d[:, 2], np.clip(np.maximum(lv - ao, 0), 0, 100), atol=1e-9)
+    assert nm.required_signals() == ["V(lv)", "V(ao)"]
+
+
+def test_bad_expression_names_line_and_column(write_map):
+    from circsim.errors import CircsimError
+
+    text = EXPR_MAP.replace("/ A_piston}", "/ A_pistn}")
+    with pytest.raises(CircsimError) as ei:
+        load_map(write_map(text))
+    assert "a_pistn" in ei.value.message.lower()
+    assert ei.value.line == 9 and ei.value.col > 10
+    text = EXPR_MAP.replace("/ A_piston}", "/ }")
+    with pytest.raises(CircsimError) as ei:
+        load_map(write_map(text))
+    assert ei.value.line == 9
