@@ -1,0 +1,233 @@
+"""The device protocol and the helpers every device uses to stamp itself.
+
+A device is built from one `circsim.circuit` element. The engine calls, in order:
+`allocate(ix)` then `allocate_branches(ix)` (claim nodes, then branch unknowns),
+`setup(st, ix, smap)` (register constant stamps and the slots it will fill later, see
+`circsim.solve.mna`), then during a run
+`update(t, tv)` once per time point (only if `time_varying`) and `load(x, t, nl)` once per
+Newton iteration (only if `nonlinear`). Event devices (ideal diodes, hysteretic switches)
+also give a `switching(x)` function whose sign change is located by the step control, and
+`flip()`. Devices never see the integration method: they give charges, the integrator owns
+d/dt. Devices do no I/O and never special-case ground (index −1 slots are dropped).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from circsim.errors import SimulationError, SourcePos, UnresolvedNameError
+from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
+
+VT_300K = 1.380649e-23 * 300.15 / 1.602176634e-19  # thermal voltage at 27 °C
+
+
+@dataclass
+class TvValues:
+    """Per-step slot values: G entries, b entries, state (S) entries."""
+
+    g: np.ndarray
+    b: np.ndarray
+    s: np.ndarray
+    source_scale: float = 1.0
+
+
+@dataclass
+class NlValues:
+    """Per-iteration slot values: Jacobian entries, companion rhs, charges and dq/dx."""
+
+    g: np.ndarray
+    rhs: np.ndarray
+    q: np.ndarray
+    s: np.ndarray
+    gmin: float = 1e-12
+    limited: bool = False  # set by a device that limited its junction voltage
+
+
+class Device:
+    """Base class; subclasses set the flags they need and override the hooks."""
+
+    nonlinear = False
+    time_varying = False
+    has_events = False
+
+    def __init__(self, element) -> None:
+        self.element = element
+        self.name: str = element.name if element is not None else ""
+        self.pos: SourcePos | None = getattr(element, "pos", None)
+
+    # compile time
+    def allocate(self, ix: Unknowns) -> None:
+        """Claim nodes (and internal nodes); every device runs this before any branch."""
+        self.idx = tuple(ix.add_node(n) for n in self.element.nodes)
+
+    def allocate_branches(self, ix: Unknowns) -> None:
+        """Claim branch-current unknowns (after all nodes are numbered)."""
+
+    def setup(self, st: Stamps, ix: Unknowns) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    # run time
+    def update(self, t: float, tv: TvValues) -> None:
+        pass
+
+    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
+        pass
+
+    def next_breakpoint(self, t: float) -> float:
+        return math.inf
+
+    def init_newton(self, x: np.ndarray) -> None:
+        """Reset per-solve memory (junction voltage limiting starts from x)."""
+
+
+# ---- signals as linear functionals of x -------------------------------------------------
+
+
+class SignalMap:
+    """Resolves expression signals (`V(a)`, `V(a,b)`, `I(vx)`) to (indices, coefficients)
+    over the unknown vector, after every device has allocated its branches."""
+
+    def __init__(self, ix: Unknowns, linear_currents: dict[str, tuple[list[int], list[float]]]):
+        self.ix = ix
+        self.linear_currents = linear_currents  # e.g. I(r1) of a constant resistor
+
+    def node(self, name: str, pos=None) -> int:
+        name = name.lower()
+        if name in ("0", "gnd"):
+            return GROUND_INDEX
+        i = self.ix.node_index.get(name)
+        if i is None:
+            raise UnresolvedNameError(f"V({name}): no node named '{name}' in the circuit", pos)
+        return i
+
+    def functional(self, sig, pos=None) -> tuple[list[int], list[float]]:
+        kind, args = sig.kind, sig.args
+        if kind == "v":
+            idx, coef = [], []
+            for a, c in zip(args, (1.0, -1.0), strict=False):
+                i = self.node(a, pos)
+                if i != GROUND_INDEX:
+                    idx.append(i)
+                    coef.append(c)
+            return idx, coef
+        name = args[0].lower()
+        br = self.ix.branch_index.get(name)
+        if br is None:
+            for key in (name, _strip_capture(name)):
+                if key in self.linear_currents:
+                    return self.linear_currents[key]
+                br = self.ix.branch_index.get(key)
+                if br is not None:
+                    break
+        if br is None:
+            raise UnresolvedNameError(
+                f"I({name}): no voltage source, inductor or resistor named '{name}' "
+                "(currents in expressions are those of V, E, H, B-V sources, inductors and "
+                "constant resistors)",
+                pos,
+            )
+        return [br], [1.0]
+
+
+def _strip_capture(name: str) -> str:
+    """OrCAD Capture prefixes: `v_vin` → `vin` and the reverse are the same element."""
+    if len(name) > 2 and name[1] == "_":
+        return name[2:]
+    return name
+
+
+class CompiledInputs:
+    """An expression compiled over its signals, with the map from input gradients to
+    columns of x: d(expr)/dx[cols] = grad · M."""
+
+    def __init__(self, expr, smap: SignalMap, pos=None, extra_cols=()):
+        from circsim.expr import compile_expr, signals_of
+
+        self.signals = list(signals_of(expr))
+        self.fn = compile_expr(expr, self.signals)
+        cols: list[int] = [c for c in extra_cols if c != GROUND_INDEX]
+        funcs = []
+        for s in self.signals:
+            idx, coef = smap.functional(s, pos)
+            funcs.append((idx, coef))
+            for i in idx:
+                if i not in cols:
+                    cols.append(i)
+        self.cols = cols
+        self.M = np.zeros((len(self.signals), len(cols)))
+        where = {c: j for j, c in enumerate(cols)}
+        for k, (idx, coef) in enumerate(funcs):
+            for i, c in zip(idx, coef, strict=True):
+                self.M[k, where[i]] += c
+        self.col_array = np.asarray(cols, dtype=np.int64)
+        self.col_pos = where
+        self.is_affine = bool(self.fn.is_affine)
+        self.time_dependent = bool(self.fn.time_dependent)
+        self.constant = not self.signals and not self.time_dependent
+
+    def inputs(self, x: np.ndarray) -> np.ndarray:
+        if not self.signals:
+            return np.zeros(0)
+        return self.M @ x[self.col_array]
+
+    def value(self, t: float, x: np.ndarray) -> float:
+        return float(self.fn.value(t, self.inputs(x)))
+
+    def value_and_dx(self, t: float, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """The value and its gradient over `self.cols`."""
+        if not self.signals:
+            return float(self.fn.value(t, ())), np.zeros(len(self.cols))
+        v, g = self.fn.value_and_grad(t, self.inputs(x))
+        return float(v), np.asarray(g, dtype=float) @ self.M
+
+    def affine(self, t: float) -> tuple[float, np.ndarray]:
+        """(value at x = 0, gradient over cols) for an affine expression at time t."""
+        c0, g = self.fn.coeffs(t)
+        if not self.signals:
+            return float(c0), np.zeros(len(self.cols))
+        return float(c0), np.asarray(g, dtype=float) @ self.M
+
+
+def finite_or_raise(v: float, what: str, name: str, t: float) -> float:
+    if not math.isfinite(v):
+        raise SimulationError(f"{what} of {name} is not finite ({v}) at t={t:.6g} s")
+    return v
+
+
+class NlBranchCurrent:
+    """Stamps a nonlinear current i(x) leaving node `a` and entering node `b` (or a branch
+    equation row, when `rows` is given) with its gradient over `cols`."""
+
+    def __init__(self, st: Stamps, rows: list[tuple[int, float]], cols: list[int]):
+        self.rows = rows
+        self.cols = np.asarray(cols, dtype=np.int64)
+        self.g_slots = np.asarray(
+            [st.nl_g_slot(r, c) for r, _ in rows for c in cols], dtype=np.int64
+        )
+        self.signs = np.asarray([s for _, s in rows], dtype=float)
+        self.rhs_slots = np.asarray([st.nl_rhs_slot(r) for r, _ in rows], dtype=np.int64)
+        self.ncols = len(cols)
+
+    def write(self, nl: NlValues, x: np.ndarray, i: float, di: np.ndarray) -> None:
+        """F[row] += sign·i; companion rhs = J·x − F."""
+        xc = x[self.cols] if self.ncols else np.zeros(0)
+        lin = float(di @ xc) if self.ncols else 0.0
+        nl.g[self.g_slots] = np.outer(self.signs, di).ravel()
+        nl.rhs[self.rhs_slots] = self.signs * (lin - i)
+
+
+class NlCharge:
+    """A nonlinear charge state q(x) whose current dq/dt enters `rows`."""
+
+    def __init__(self, st: Stamps, owner: str, rows: list[tuple[int, float]], cols: list[int]):
+        self.k = st.add_state(owner, rows)
+        self.q_slot = st.nl_q_slot(self.k)
+        self.cols = np.asarray(cols, dtype=np.int64)
+        self.s_slots = np.asarray([st.nl_s_slot(self.k, c) for c in cols], dtype=np.int64)
+
+    def write(self, nl: NlValues, q: float, dq: np.ndarray) -> None:
+        nl.q[self.q_slot] = q
+        nl.s[self.s_slots] = dq

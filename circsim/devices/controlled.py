@@ -1,0 +1,128 @@
+"""Linear controlled sources E, F, G, H and behavioural sources (VALUE, TABLE, POLY, B).
+
+    E n+ n− nc+ nc− A:  branch row  v(n+,n−) − A·v(nc+,nc−) = 0
+    G n+ n− nc+ nc− g:  current g·v(nc+,nc−) from n+ through the element to n−
+    F n+ n− Vc A:       current A·I(Vc) from n+ through the element to n−
+    H n+ n− Vc r:       branch row  v(n+,n−) − r·I(Vc) = 0
+    B/E/G behavioural:  v(n+,n−) = f(time, signals)  or  current f(time, signals)
+
+A behavioural expression that is affine in its signals (coefficients may depend on time,
+as in an elastance P = E(t)·V + Po) is stamped once per time point; any other expression is
+linearised every Newton iteration with its exact symbolic derivatives. No I/O here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from circsim.devices.base import (
+    CompiledInputs,
+    Device,
+    NlBranchCurrent,
+    NlValues,
+    SignalMap,
+    TvValues,
+)
+from circsim.errors import UnresolvedNameError
+from circsim.solve.mna import Stamps, Unknowns
+
+
+def _control_branch(ix: Unknowns, name: str, owner: str, pos) -> int:
+    from circsim.devices.base import _strip_capture
+
+    for key in (name.lower(), _strip_capture(name.lower())):
+        br = ix.branch_index.get(key)
+        if br is not None:
+            return br
+    raise UnresolvedNameError(
+        f"{owner}: controlling source '{name}' is not a voltage source or inductor in the circuit",
+        pos,
+    )
+
+
+class VCVS(Device):
+    def allocate_branches(self, ix: Unknowns) -> None:
+        self.branch = ix.add_branch(self.name)
+
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        p, n, cp, cn = self.idx
+        br, a = self.branch, self.element.gain
+        st.add_branch_kcl(p, n, br)
+        st.add_g(br, p, 1.0)
+        st.add_g(br, n, -1.0)
+        st.add_g(br, cp, -a)
+        st.add_g(br, cn, a)
+
+
+class VCCS(Device):
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        p, n, cp, cn = self.idx
+        g = self.element.gain
+        st.add_g(p, cp, g)
+        st.add_g(p, cn, -g)
+        st.add_g(n, cp, -g)
+        st.add_g(n, cn, g)
+
+
+class CCCS(Device):
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        p, n = self.idx
+        c = _control_branch(ix, self.element.control, self.name, self.pos)
+        st.add_g(p, c, self.element.gain)
+        st.add_g(n, c, -self.element.gain)
+
+
+class CCVS(Device):
+    def allocate_branches(self, ix: Unknowns) -> None:
+        self.branch = ix.add_branch(self.name)
+
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        p, n = self.idx
+        br = self.branch
+        c = _control_branch(ix, self.element.control, self.name, self.pos)
+        st.add_branch_kcl(p, n, br)
+        st.add_g(br, p, 1.0)
+        st.add_g(br, n, -1.0)
+        st.add_g(br, c, -self.element.gain)
+
+
+class BehavioralSource(Device):
+    """v(n+,n−) = expr (kind "v") or a current expr from n+ to n− (kind "i")."""
+
+    def allocate_branches(self, ix: Unknowns) -> None:
+        self.kind = self.element.kind.lower()
+        self.branch = ix.add_branch(self.name) if self.kind == "v" else None
+
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        p, n = self.idx
+        self.ci = CompiledInputs(self.element.expr, smap, self.pos)
+        if self.kind == "v":
+            br = self.branch
+            st.add_branch_kcl(p, n, br)
+            st.add_g(br, p, 1.0)
+            st.add_g(br, n, -1.0)
+            rows = [(br, -1.0)]  # F_br = v(p,n) − f
+        else:
+            rows = [(p, 1.0), (n, -1.0)]  # F_p += f, F_n −= f
+        self.rows = rows
+        if self.ci.is_affine:
+            self.time_varying = True
+            self.g_slots = np.asarray(
+                [st.tv_g_slot(r, c) for r, _ in rows for c in self.ci.cols], dtype=np.int64
+            )
+            self.b_slots = np.asarray([st.tv_b_slot(r) for r, _ in rows], dtype=np.int64)
+            self.signs = np.asarray([s for _, s in rows])
+            if not self.ci.time_dependent:
+                self._frozen = None  # evaluated once, on the first update
+        else:
+            self.nonlinear = True
+            self.cur = NlBranchCurrent(st, rows, self.ci.cols)
+
+    def update(self, t: float, tv: TvValues) -> None:
+        c0, g = self.ci.affine(t)
+        tv.g[self.g_slots] = np.outer(self.signs, g).ravel()
+        tv.b[self.b_slots] = -self.signs * c0
+
+    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
+        f, df = self.ci.value_and_dx(t, x)
+        self.cur.write(nl, x, f, df)

@@ -1,0 +1,210 @@
+"""Diodes: the SPICE Shockley junction and the ideal (piecewise-linear) valve diode.
+
+Shockley (`.MODEL D D(IS N RS BV IBV CJO VJ M FC TT)`), with GMIN in parallel:
+    id = IS·(exp(vd/(N·Vt)) − 1) + GMIN·vd                    vd ≥ −3·N·Vt
+    id = −IS·(1 + (3·N·Vt/(e·vd))³) + GMIN·vd                 −BV ≤ vd < −3·N·Vt
+    id = −IS·exp(−(BV + vd)/(N·Vt)) + GMIN·vd                  vd < −BV (breakdown)
+    q  = TT·id + CJO·VJ/(1−M)·(1 − (1 − vd/VJ)^(1−M))          (linear beyond FC·VJ)
+  The junction voltage is limited each Newton iteration with SPICE's `pnjlim`. RS > 0 adds
+  an internal node. IS [A], N [-], RS [Ω], BV [V], CJO [F], VJ [V], M [-], TT [s].
+
+Ideal diode (`.MODEL D D(RON= ROFF= VFWD=)`, LTspice's names; selected when any of RON,
+ROFF, VFWD or IDEAL=1 is given). Two states with a branch current i (anode → cathode):
+    on:   vd − Vfwd = RON·(i − Vfwd/ROFF)      (RON = 0: the zero-loss limit, vd = Vfwd)
+    off:  i = vd/ROFF                          (ROFF = ∞: an open valve, i = 0)
+  Defaults RON = 0 Ω, ROFF = ∞, VFWD = 0 V. The state flips by event location: while off
+  the engine watches vd − Vfwd, while on the current; a sign change is located on the step
+  and the step ends exactly there. Within a state the device is linear, so a circuit of
+  linear parts and ideal valves needs one linear solve per step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from circsim.devices.base import (
+    VT_300K,
+    Device,
+    NlBranchCurrent,
+    NlCharge,
+    NlValues,
+    SignalMap,
+    TvValues,
+)
+from circsim.errors import ElaborationError
+from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
+
+IDEAL_KEYS = ("ron", "roff", "vfwd", "ideal")
+
+
+def is_ideal_model(params: dict[str, float]) -> bool:
+    return any(k in params for k in IDEAL_KEYS)
+
+
+def pnjlim(vnew: float, vold: float, vt: float, vcrit: float) -> tuple[float, bool]:
+    """SPICE's junction voltage limiting: step at most logarithmically above vcrit."""
+    if vnew > vcrit and abs(vnew - vold) > 2 * vt:
+        if vold > 0:
+            arg = 1 + (vnew - vold) / vt
+            vnew = vold + vt * math.log(arg) if arg > 0 else vcrit
+        else:
+            vnew = vt * math.log(vnew / vt)
+        return vnew, True
+    return vnew, False
+
+
+class ShockleyDiode(Device):
+    nonlinear = True
+
+    def __init__(self, element, temp: float = 27.0):
+        super().__init__(element)
+        p = dict(element.model.params) if element.model else {}
+        area = element.area or 1.0
+        self.is_ = p.get("is", 1e-14) * area
+        self.n = p.get("n", 1.0)
+        self.rs = p.get("rs", 0.0) / area
+        self.bv = p.get("bv", math.inf)
+        self.cjo = p.get("cjo", p.get("cj0", 0.0)) * area
+        self.vj = p.get("vj", 1.0)
+        self.m = p.get("m", 0.5)
+        self.fc = p.get("fc", 0.5)
+        self.tt = p.get("tt", 0.0)
+        if self.is_ <= 0 or self.n <= 0:
+            raise ElaborationError(f"diode {self.name}: IS and N must be positive", self.pos)
+        vt = 1.380649e-23 * (temp + 273.15) / 1.602176634e-19 if temp != 27.0 else VT_300K
+        self.vte = self.n * vt
+        self.vcrit = self.vte * math.log(self.vte / (math.sqrt(2) * self.is_))
+
+    def allocate(self, ix: Unknowns) -> None:
+        super().allocate(ix)
+        a, c = self.idx
+        self.anode_int = a
+        if self.rs > 0:
+            self.anode_int = ix.add_node(f"{self.name}#internal")
+            ix.internal.add(f"{self.name}#internal")
+
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        a, c = self.idx
+        ai = self.anode_int
+        if self.rs > 0:
+            st.add_conductance(a, ai, 1.0 / self.rs)
+        cols = [ai, c]
+        self.cols = np.asarray(cols)
+        self.cur = NlBranchCurrent(st, [(ai, 1.0), (c, -1.0)], cols)
+        self.charge = None
+        if self.cjo > 0 or self.tt > 0:
+            self.charge = NlCharge(st, self.name, [(ai, 1.0), (c, -1.0)], cols)
+        self.vd_old = 0.0
+
+    def init_newton(self, x: np.ndarray) -> None:
+        self.vd_old = self._vd(x)
+
+    def _vd(self, x: np.ndarray) -> float:
+        va = x[self.anode_int] if self.anode_int != GROUND_INDEX else 0.0
+        vc = x[self.idx[1]] if self.idx[1] != GROUND_INDEX else 0.0
+        return va - vc
+
+    def current(self, vd: float, gmin: float) -> tuple[float, float]:
+        vte, is_ = self.vte, self.is_
+        if vd >= -3 * vte:
+            e = math.exp(min(vd / vte, 700.0))
+            return is_ * (e - 1) + gmin * vd, is_ * e / vte + gmin
+        if vd >= -self.bv:
+            arg = 3 * vte / (vd * math.e)
+            arg = arg**3
+            return -is_ * (1 + arg) + gmin * vd, is_ * 3 * arg / vd + gmin
+        e = math.exp(min(-(self.bv + vd) / vte, 700.0))
+        return -is_ * e + gmin * vd, is_ * e / vte + gmin
+
+    def charge_of(self, vd: float, id_: float, gd: float) -> tuple[float, float]:
+        q, cap = self.tt * id_, self.tt * gd
+        if self.cjo > 0:
+            vj, m, fc = self.vj, self.m, self.fc
+            if vd < fc * vj:
+                arg = 1 - vd / vj
+                q += self.cjo * vj / (1 - m) * (1 - arg ** (1 - m))
+                cap += self.cjo * arg ** (-m)
+            else:
+                f1 = vj / (1 - m) * (1 - (1 - fc) ** (1 - m))
+                f2 = (1 - fc) ** (1 + m)
+                f3 = 1 - fc * (1 + m)
+                q += self.cjo * (
+                    f1 + (f3 * (vd - fc * vj) + m / (2 * vj) * (vd**2 - (fc * vj) ** 2)) / f2
+                )
+                cap += self.cjo / f2 * (f3 + m * vd / vj)
+        return q, cap
+
+    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
+        vd = self._vd(x)
+        vd_lim, limited = pnjlim(vd, self.vd_old, self.vte, self.vcrit)
+        if limited:
+            nl.limited = True
+        self.vd_old = vd_lim
+        id_, gd = self.current(vd_lim, nl.gmin)
+        # Linearised at the limited voltage: i(x) ≈ id + gd·(vd(x) − vd_lim).
+        di = np.array([gd, -gd])
+        i_at_x = id_ + gd * (vd - vd_lim)
+        self.cur.write(nl, x, i_at_x, di)
+        if self.charge is not None:
+            q, cap = self.charge_of(vd_lim, id_, gd)
+            self.charge.write(nl, q + cap * (vd - vd_lim), np.array([cap, -cap]))
+
+
+class IdealDiode(Device):
+    time_varying = True
+    has_events = True
+
+    def __init__(self, element):
+        super().__init__(element)
+        p = element.model.params if element.model else {}
+        self.ron = float(p.get("ron", 0.0))
+        roff = float(p.get("roff", math.inf))
+        self.goff = 0.0 if math.isinf(roff) or roff <= 0 else 1.0 / roff
+        self.vfwd = float(p.get("vfwd", 0.0))
+        if self.ron < 0:
+            raise ElaborationError(f"diode {self.name}: RON must not be negative", self.pos)
+        self.on = False
+        self.i_scale = 0.0
+
+    def allocate_branches(self, ix: Unknowns) -> None:
+        self.branch = ix.add_branch(self.name)
+
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        a, c = self.idx
+        br = self.branch
+        st.add_branch_kcl(a, c, br)
+        self.slots = [st.tv_g_slot(br, a), st.tv_g_slot(br, c), st.tv_g_slot(br, br)]
+        self.b_slot = st.tv_b_slot(br)
+
+    def update(self, t: float, tv: TvValues) -> None:
+        if self.on:
+            # vd − RON·i = Vfwd − RON·Goff·Vfwd
+            tv.g[self.slots] = (1.0, -1.0, -self.ron)
+            tv.b[self.b_slot] = self.vfwd * (1.0 - self.ron * self.goff)
+        else:
+            # Goff·vd − i = 0
+            tv.g[self.slots] = (self.goff, -self.goff, -1.0)
+            tv.b[self.b_slot] = 0.0
+
+    def vd(self, x: np.ndarray) -> float:
+        a, c = self.idx
+        return (x[a] if a >= 0 else 0.0) - (x[c] if c >= 0 else 0.0)
+
+    def switching(self, x: np.ndarray) -> float:
+        """Positive when the present state is wrong (the valve should flip)."""
+        if self.on:
+            return -(x[self.branch] - self.goff * self.vfwd)
+        return self.vd(x) - self.vfwd
+
+    def tolerance(self, x: np.ndarray, reltol: float, vntol: float, abstol: float) -> float:
+        if self.on:
+            self.i_scale = max(self.i_scale, abs(x[self.branch]))
+            return 1e-3 * reltol * self.i_scale + abstol
+        a, c = self.idx
+        scale = max(abs(x[a]) if a >= 0 else 0.0, abs(x[c]) if c >= 0 else 0.0)
+        return 1e-3 * reltol * scale + vntol
+
+    def flip(self) -> None:
+        self.on = not self.on

@@ -1,0 +1,163 @@
+"""The DC operating point: Newton, then gmin stepping, then source stepping.
+
+Capacitors are open and inductors short (no d/dt terms). `.IC` node voltages and `IC=` on
+capacitors and inductors are *held* during the bias point (PSPICE semantics): a 1e10 S
+Norton hold forces each value, as ngspice does for `.NODESET`. `.NODESET` values are held
+for a first solve only, then released. Ideal valves start off and are flipped one at a
+time until every valve's state agrees with its voltage or current. Nodes without a DC path
+to ground get a GMIN shunt here (the compile step warned about them). This module does
+not step time or write anything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from circsim import circuit as C
+from circsim.devices import passive
+from circsim.errors import SimulationError
+from circsim.solve.newton import Assembler, NewtonResult
+from circsim.solve.system import System
+
+G_HOLD = 1e10
+
+
+def _holds(system: System, include_ic: bool, nodeset: bool):
+    """Temporary entries (positions, values) and rhs holding .IC/.NODESET/IC= values."""
+    lay = system.layout
+    n = system.n
+    pos, vals = [], []
+    rhs = np.zeros(n)
+    node_vals = {}
+    if include_ic:
+        node_vals.update(system.circuit.ic)
+    if nodeset:
+        for k, v in system.circuit.nodeset.items():
+            node_vals.setdefault(k, v)
+    for node, v in node_vals.items():
+        i = system.ix.node_index.get(node.lower())
+        if i is None:
+            continue
+        pos.append(lay.position(i, i))
+        vals.append(G_HOLD)
+        rhs[i] += G_HOLD * v
+    if include_ic:
+        for d in system.devices:
+            el = d.element
+            if isinstance(el, C.Capacitor) and el.ic is not None:
+                a, b = d.idx
+                for r, c, g in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+                    p = lay.position(r, c)
+                    if p >= 0:
+                        pos.append(p)
+                        vals.append(g * G_HOLD)
+                if a >= 0:
+                    rhs[a] += G_HOLD * el.ic
+                if b >= 0:
+                    rhs[b] -= G_HOLD * el.ic
+            elif isinstance(d, passive.Inductor) and el.ic is not None:
+                br = d.branch
+                pos.append(lay.position(br, br))
+                vals.append(G_HOLD)
+                rhs[br] += G_HOLD * el.ic
+    return np.asarray(pos, dtype=np.int64), np.asarray(vals, dtype=float), rhs
+
+
+def operating_point(
+    system: System, asm: Assembler, t: float = 0.0, hold_ic: bool = True
+) -> tuple[np.ndarray, dict]:
+    """Solve the bias point at time t; returns x and a stats dict."""
+    opts = system.options
+    n = system.n
+    stats = {"op_iterations": 0, "op_method": "newton"}
+    for d in system.source_devices:
+        d.dc_mode = True
+    shunt = np.zeros(n)
+    shunt[system.dc_shunt_nodes] = opts.gmin
+    try:
+        x = np.zeros(n)
+        if system.circuit.nodeset:
+            x = _solve_with(system, asm, x, t, shunt, hold_ic, True, stats)
+        x = _solve_with(system, asm, x, t, shunt, hold_ic, False, stats)
+    finally:
+        for d in system.source_devices:
+            d.dc_mode = False
+        asm.extra_diag = asm.extra_pos = asm.extra_vals = asm.extra_rhs = None
+    return x, stats
+
+
+def _solve_with(system, asm, x, t, shunt, hold_ic, nodeset, stats) -> np.ndarray:
+    pos, vals, rhs = _holds(system, hold_ic, nodeset)
+    asm.extra_pos, asm.extra_vals = (pos, vals) if len(pos) else (None, None)
+    asm.extra_rhs = rhs if len(pos) else None
+    events = system.event_devices
+    max_rounds = 4 * len(events) + 4
+    for _ in range(max_rounds):
+        res = _robust_newton(system, asm, x, t, shunt, stats)
+        x = res.x
+        if not events:
+            return x
+        opts = system.options
+        worst, worst_s = None, 0.0
+        for d in events:
+            s = d.switching(x)
+            tol = d.tolerance(x, opts.reltol, opts.vntol, opts.abstol)
+            if s > tol and s / max(tol, 1e-300) > worst_s:
+                worst, worst_s = d, s / max(tol, 1e-300)
+        if worst is None:
+            return x
+        worst.flip()
+    names = ", ".join(d.name for d in events)
+    raise SimulationError(f"operating point: the valve states do not settle ({names})")
+
+
+def _robust_newton(system, asm, x0, t, shunt, stats) -> NewtonResult:
+    opts = system.options
+    asm.update_time(t, 1.0)
+    asm.extra_diag = shunt
+    res = asm.newton(x0, t, 0.0, None, opts.itl1)
+    stats["op_iterations"] += res.iterations
+    if res.converged:
+        return res
+    # gmin stepping: a large conductance to ground on every node, relaxed decade by decade
+    stats["op_method"] = "gmin stepping"
+    x = x0
+    is_node = system.is_node.astype(float)
+    ok = True
+    for g in 10.0 ** np.arange(-2, np.log10(opts.gmin) - 0.5, -1.0):
+        asm.extra_diag = shunt + g * is_node
+        r = asm.newton(x, t, 0.0, None, opts.itl1)
+        stats["op_iterations"] += r.iterations
+        if not r.converged:
+            ok = False
+            break
+        x = r.x
+    if ok:
+        asm.extra_diag = shunt
+        r = asm.newton(x, t, 0.0, None, opts.itl1)
+        stats["op_iterations"] += r.iterations
+        if r.converged:
+            return r
+    # source stepping: ramp every independent source from 0 to its value
+    stats["op_method"] = "source stepping"
+    asm.extra_diag = shunt
+    x = np.zeros(system.n)
+    scale, step = 0.0, 0.1
+    while scale < 1.0:
+        trial = min(1.0, scale + step)
+        asm.update_time(t, trial)
+        r = asm.newton(x, t, 0.0, None, opts.itl1)
+        stats["op_iterations"] += r.iterations
+        if r.converged:
+            x, scale = r.x, trial
+            step = min(step * 2, 0.25)
+        else:
+            step /= 4
+            if step < 1e-6:
+                where = system.ix.describe(r.worst) if r.worst >= 0 else "unknown"
+                raise SimulationError(
+                    "operating point: Newton failed, also with gmin and source stepping "
+                    f"(largest update at {where})"
+                )
+    asm.update_time(t, 1.0)
+    return NewtonResult(x, True, 0)

@@ -1,0 +1,231 @@
+"""Newton–Raphson on the discretised MNA equations, with assembly and linear solves.
+
+At one time point the integrator turns `P·dq/dt` into `P·(alpha·q + beta)`; this module
+assembles `J = dF/dx + alpha·P·dq/dx` from the stamp groups, forms the companion right-hand
+side and iterates `J·x_new = rhs` until SPICE's convergence test holds:
+`|Δx| ≤ reltol·max(|x_new|, |x_old|) + (vntol for voltages, abstol for currents)`, with no
+junction limiting in the last iteration. A step whose devices are all linear needs one
+solve. Factorisations are reused while the matrix values do not change (dense LAPACK for
+small systems, SuperLU for large ones). It knows nothing about step control or events.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from circsim.devices.base import NlValues, TvValues
+from circsim.errors import SimulationError
+from circsim.solve.system import System
+
+
+@dataclass
+class NewtonResult:
+    x: np.ndarray
+    converged: bool
+    iterations: int
+    worst: int = -1  # unknown with the largest last update
+
+
+class LinearSolver:
+    """Solves J·x = rhs, refactoring only when J's values change."""
+
+    def __init__(self, system: System):
+        self.layout = system.layout
+        self.system = system
+        self._data: np.ndarray | None = None
+        self._lu = None
+        self.factorizations = 0
+
+    def solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        lay = self.layout
+        same = self._data is not None and np.array_equal(data, self._data)
+        if lay.sparse:
+            if not same:
+                from scipy.sparse.linalg import splu
+
+                try:
+                    self._lu = splu(lay.to_matrix(data), permc_spec="COLAMD")
+                except RuntimeError:
+                    raise self._singular(data) from None
+                self._data = data.copy()
+                self.factorizations += 1
+            x = self._lu.solve(rhs)
+        else:
+            if not same:
+                self._lu = data.reshape(lay.n, lay.n).copy()
+                self._data = data.copy()
+                self.factorizations += 1
+                try:
+                    self._inv_ok = True
+                    x = np.linalg.solve(self._lu, rhs)
+                except np.linalg.LinAlgError:
+                    raise self._singular(data) from None
+            else:
+                x = np.linalg.solve(self._lu, rhs)
+        if not np.all(np.isfinite(x)):
+            raise self._singular(data)
+        return x
+
+    def _singular(self, data: np.ndarray) -> SimulationError:
+        """Name the unknowns that make the matrix singular (zero rows/columns, or the
+        smallest pivots of a rank-revealing QR)."""
+        n = self.layout.n
+        J = self.layout.to_matrix(data)
+        J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
+        names = []
+        zero_rows = np.where(~np.any(J != 0, axis=1))[0]
+        zero_cols = np.where(~np.any(J != 0, axis=0))[0]
+        for i in list(zero_rows) + list(zero_cols):
+            names.append(self.system.ix.describe(int(i)))
+        if not names and n <= 4000:
+            import scipy.linalg as sla
+
+            _, r, piv = sla.qr(J, pivoting=True, mode="economic")
+            d = np.abs(np.diag(r))
+            tol = max(d.max(), 1e-300) * 1e-13
+            names = [self.system.ix.describe(int(piv[k])) for k in np.where(d <= tol)[0]]
+        where = ", ".join(dict.fromkeys(names)) or "unknown location"
+        return SimulationError(
+            f"singular matrix: the circuit equations do not determine {where} (a floating "
+            "node, a loop of voltage sources or inductors, or a cut-set of current sources)"
+        )
+
+
+class Assembler:
+    """Holds the per-step and per-iteration slot arrays and assembles J and rhs."""
+
+    def __init__(self, system: System):
+        self.sys = system
+        lay = self.lay = system.layout
+        self.tv = TvValues(np.zeros(lay.n_tv_g), np.zeros(lay.n_tv_b), np.zeros(lay.n_tv_s))
+        self.nl = NlValues(
+            np.zeros(lay.n_nl_g),
+            np.zeros(lay.n_nl_rhs),
+            np.zeros(lay.n_nl_q),
+            np.zeros(lay.n_nl_s),
+            gmin=system.options.gmin,
+        )
+        self.solver = LinearSolver(system)
+        self.extra_diag: np.ndarray | None = None  # (n,) conductances to ground (gmin, shunts)
+        self.extra_pos: np.ndarray | None = None  # other temporary entries (IC holds)
+        self.extra_vals: np.ndarray | None = None
+        self.extra_rhs: np.ndarray | None = None
+        self.diag_pos = self._diag_positions()
+
+    def _diag_positions(self) -> np.ndarray:
+        lay = self.lay
+        n = lay.n
+        if not lay.sparse:
+            return np.arange(n) * n + np.arange(n)
+        pos = np.full(n, -1, dtype=np.int64)
+        for c in range(n):
+            lo, hi = lay.csc_indptr[c], lay.csc_indptr[c + 1]
+            rows = lay.csc_rows[lo:hi]
+            hit = np.where(rows == c)[0]
+            if len(hit):
+                pos[c] = lo + hit[0]
+        return pos
+
+    def update_time(self, t: float, source_scale: float = 1.0) -> None:
+        self.tv.source_scale = source_scale
+        for d in self.sys.tv_devices:
+            d.update(t, self.tv)
+
+    def base_matrix(self, alpha: float) -> np.ndarray:
+        lay = self.lay
+        J = lay.JG + alpha * lay.JS if alpha else lay.JG.copy()
+        tv = self.tv
+        if lay.n_tv_g:
+            lay.add_into(J, lay.tvg_pos, lay.tvg_keep, tv.g)
+        if lay.n_tv_s and alpha:
+            lay.add_into(J, lay.tvs_pos, lay.tvs_keep, alpha * lay.tvs_sign * tv.s[lay.tvs_slot])
+        if self.extra_diag is not None:
+            keep = self.diag_pos >= 0
+            J[self.diag_pos[keep]] += self.extra_diag[keep]
+        if self.extra_pos is not None:
+            np.add.at(J, self.extra_pos, self.extra_vals)
+        return J
+
+    def base_rhs(self, alpha: float, beta: np.ndarray | None) -> np.ndarray:
+        lay = self.lay
+        rhs = lay.b_const.copy()
+        if lay.n_tv_b:
+            rhs += lay.rows_vector(lay.tv_b_rows, lay.tv_b_keep, self.tv.b)
+        if beta is not None and lay.n_states:
+            rhs -= lay.rows_of_states(beta)
+        if self.extra_rhs is not None:
+            rhs += self.extra_rhs
+        return rhs
+
+    def states(self, x: np.ndarray, x_load: np.ndarray | None) -> np.ndarray:
+        """The charge/flux states at x (nonlinear parts linearised at the last load)."""
+        lay = self.lay
+        q = lay.states_of(x, self.tv.s)
+        if lay.n_nl_q:
+            nl = self.nl
+            qn = nl.q.copy()
+            if lay.n_nl_s and x_load is not None:
+                ok = lay.nls_ok
+                dx = x[lay.nls_c[ok]] - x_load[lay.nls_c[ok]]
+                np.add.at(qn, lay.nls_qslot[ok], nl.s[ok] * dx)
+            q += np.bincount(lay.nl_q_states, weights=qn, minlength=lay.n_states)
+        return q
+
+    def newton(
+        self,
+        x0: np.ndarray,
+        t: float,
+        alpha: float,
+        beta: np.ndarray | None,
+        max_iter: int,
+    ) -> NewtonResult:
+        sys_ = self.sys
+        lay = self.lay
+        opts = sys_.options
+        self.x_load = None
+        J0 = self.base_matrix(alpha)
+        rhs0 = self.base_rhs(alpha, beta)
+        if not sys_.nl_devices:
+            x = self.solver.solve(J0, rhs0)
+            return NewtonResult(x, True, 1)
+        x = x0.copy()
+        for d in sys_.nl_devices:
+            d.init_newton(x)
+        nl = self.nl
+        is_node = sys_.is_node
+        worst = -1
+        for it in range(1, max_iter + 1):
+            nl.limited = False
+            for d in sys_.nl_devices:
+                d.load(x, t, nl)
+            J = J0.copy()
+            lay.add_into(J, lay.nlg_pos, lay.nlg_keep, nl.g)
+            rhs = rhs0 + lay.rows_vector(lay.nl_rhs_rows, lay.nl_rhs_keep, nl.rhs)
+            if lay.n_nl_q and alpha:
+                lay.add_into(
+                    J, lay.nls_pos, lay.nls_keep, alpha * lay.nls_sign * nl.s[lay.nls_slot]
+                )
+                # companion of a nonlinear charge: alpha·P·(dq/dx·x − q)
+                comp = -nl.q.copy()
+                if lay.n_nl_s:
+                    ok = lay.nls_ok
+                    np.add.at(comp, lay.nls_qslot[ok], nl.s[ok] * x[lay.nls_c[ok]])
+                qv = np.bincount(lay.nl_q_states, weights=comp, minlength=lay.n_states)
+                rhs += alpha * lay.rows_of_states(qv)
+            x_new = self.solver.solve(J, rhs)
+            if not np.all(np.isfinite(x_new)):
+                return NewtonResult(x, False, it, worst)
+            dx = np.abs(x_new - x)
+            tol = opts.reltol * np.maximum(np.abs(x_new), np.abs(x)) + np.where(
+                is_node, opts.vntol, opts.abstol
+            )
+            self.x_load = x  # where the device values in `nl` were evaluated
+            x = x_new
+            bad = dx > tol
+            if not bad.any() and not nl.limited and it > 1:
+                return NewtonResult(x, True, it)
+            if bad.any():
+                worst = int(np.argmax(dx / tol))
+        return NewtonResult(x, False, max_iter, worst)

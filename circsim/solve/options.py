@@ -1,0 +1,78 @@
+"""Simulator options: SPICE's tolerances and method choices, from `.OPTIONS` and defaults.
+
+A frozen value built once per run from `Circuit.options` (lower-case keys); unknown keys are
+kept in `extra` so `-v` can print them. Defaults are ngspice's (cktntask.c). This module only
+holds values; nothing here reads files or runs analyses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from circsim.errors import ElaborationError
+
+_METHODS = {
+    "trap": "trap",
+    "trapezoidal": "trap",
+    "gear": "gear",
+    "bdf2": "gear",
+    "euler": "euler",
+    "be": "euler",
+    "backward_euler": "euler",
+}
+
+
+@dataclass(frozen=True)
+class Options:
+    reltol: float = 1e-3
+    abstol: float = 1e-12
+    vntol: float = 1e-6
+    chgtol: float = 1e-14
+    trtol: float = 7.0
+    itl1: int = 100
+    itl4: int = 10
+    gmin: float = 1e-12
+    method: str = "trap"
+    maxord: int = 2
+    capmode: str = "charge"  # or "ngspice": i = C(t)·dv/dt
+    max_flips: int = 20  # valve flips allowed at one time point before "chattering"
+    sparse_threshold: int = 120  # unknowns at which the sparse solver takes over
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_circuit(cls, options: dict[str, Any], pos=None) -> Options:
+        known = {f.name for f in fields(cls)} - {"extra"}
+        kw: dict[str, Any] = {}
+        extra: dict[str, Any] = {}
+        for key, value in options.items():
+            k = key.lower()
+            if k == "method":
+                m = _METHODS.get(str(value).lower())
+                if m is None:
+                    raise ElaborationError(
+                        f".OPTIONS METHOD={value}: expected TRAP, GEAR or EULER", pos
+                    )
+                kw["method"] = m
+            elif k == "capmode":
+                v = str(value).lower()
+                if v not in ("charge", "ngspice"):
+                    raise ElaborationError(
+                        f".OPTIONS CAPMODE={value}: expected CHARGE or NGSPICE", pos
+                    )
+                kw["capmode"] = v
+            elif k in known:
+                try:
+                    kw[k] = type(getattr(cls, k))(float(value))
+                except (TypeError, ValueError):
+                    raise ElaborationError(
+                        f".OPTIONS {key.upper()}={value}: expected a number", pos
+                    ) from None
+            else:
+                extra[k] = value
+        if kw.get("method") == "euler":
+            kw["maxord"] = 1
+        if kw.get("method") == "gear" and "maxord" not in kw:
+            kw["maxord"] = 2
+        kw["maxord"] = max(1, min(int(kw.get("maxord", 2)), 2))
+        return cls(**kw, extra=extra)

@@ -1,0 +1,284 @@
+"""Compile a flat `Circuit` into a `System`: devices, unknowns, stamps and output functionals.
+
+This is the pipeline's compile stage: it instantiates one device per element, numbers the
+unknowns (nodes, then branch currents), lets every device register its stamps, builds the
+assembly `Layout`, checks the topology (nodes without a DC path, loops of voltage sources
+or inductors, unknown names) and resolves the requested output signals to linear functionals
+of x. It never runs an analysis and never writes files.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from circsim import circuit as C
+from circsim.devices import controlled, diode, passive, sources
+from circsim.devices.base import Device, SignalMap
+from circsim.errors import Diagnostic, ElaborationError, NotSupportedError, UnresolvedNameError
+from circsim.solve.mna import GROUND_INDEX, Layout, Stamps, Unknowns
+from circsim.solve.options import Options
+
+
+@dataclass
+class OutputSpec:
+    """One written signal: value = coef · x[idx] (plus `state` for capacitor currents)."""
+
+    name: str
+    idx: np.ndarray
+    coef: np.ndarray
+    unit: str
+
+
+def _make_device(el: C.Element, options: Options, tstep: float, tstop: float, temp: float):
+    if isinstance(el, C.Resistor):
+        return passive.Resistor(el)
+    if isinstance(el, C.Capacitor):
+        return passive.Capacitor(el, capmode=options.capmode)
+    if isinstance(el, C.Inductor):
+        return passive.Inductor(el)
+    if isinstance(el, C.Coupling):
+        return passive.Coupling(el)
+    if isinstance(el, C.VoltageSource):
+        return sources.VoltageSource(el, tstep, tstop)
+    if isinstance(el, C.CurrentSource):
+        return sources.CurrentSource(el, tstep, tstop)
+    if isinstance(el, C.Diode):
+        if el.model is None:
+            raise UnresolvedNameError(f"diode {el.name} has no model", el.pos)
+        if diode.is_ideal_model(el.model.params):
+            return diode.IdealDiode(el)
+        return diode.ShockleyDiode(el, temp)
+    if isinstance(el, C.VCVS):
+        return controlled.VCVS(el)
+    if isinstance(el, C.VCCS):
+        return controlled.VCCS(el)
+    if isinstance(el, C.CCCS):
+        return controlled.CCCS(el)
+    if isinstance(el, C.CCVS):
+        return controlled.CCVS(el)
+    if isinstance(el, C.BehavioralSource):
+        return controlled.BehavioralSource(el)
+    if isinstance(el, C.Switch):
+        from circsim.devices import switch
+
+        return switch.make_switch(el)
+    raise NotSupportedError(f"not supported yet: element {el.name} ({type(el).__name__})", el.pos)
+
+
+class System:
+    """A compiled circuit, ready for the operating point and the transient."""
+
+    def __init__(self, circuit: C.Circuit, options: Options | None = None):
+        self.circuit = circuit
+        self.options = options or Options.from_circuit(circuit.options)
+        self.warnings: list[Diagnostic] = []
+        tran = circuit.tran
+        tstep = tran.tstep if tran else 0.0
+        tstop = tran.tstop if tran else 0.0
+        if tran and tstep <= 0:
+            tstep = tstop / 50 if tstop > 0 else 0.0
+        self.devices: list[Device] = [
+            _make_device(el, self.options, tstep, tstop, circuit.temp) for el in circuit.elements
+        ]
+        ix = self.ix = Unknowns()
+        for d in self.devices:
+            d.allocate(ix)
+        for d in self.devices:
+            d.allocate_branches(ix)
+        if ix.size == 0:
+            raise ElaborationError("the circuit has no nodes to solve for")
+        linear_currents = {}
+        for d in self.devices:
+            if isinstance(d, passive.Resistor):
+                lc = d.linear_current()
+                if lc is not None:
+                    linear_currents[d.name] = lc
+        self.smap = SignalMap(ix, linear_currents)
+        st = self.st = Stamps(ix)
+        inductors = {}
+        for d in self.devices:
+            d.setup(st, ix, self.smap)
+            if isinstance(d, passive.Inductor):
+                inductors[d.name] = d
+        for d in self.devices:
+            if isinstance(d, passive.Coupling):
+                d.setup_coupling(st, inductors)
+        self.n = ix.size
+        self.layout = Layout(st, sparse=self.n >= self.options.sparse_threshold)
+        self.tv_devices = [d for d in self.devices if d.time_varying]
+        self.nl_devices = [d for d in self.devices if d.nonlinear]
+        self.event_devices = [d for d in self.devices if d.has_events]
+        self.source_devices = [d for d in self.devices if isinstance(d, sources._Independent)]
+        self.is_node = np.zeros(self.n, dtype=bool)
+        self.is_node[: len(ix.nodes)] = True
+        self.dc_shunt_nodes = self._check_topology()
+
+    # ---- topology ---------------------------------------------------------------------
+    def _check_topology(self) -> list[int]:
+        """Name loops of voltage sources/inductors; return nodes with no DC path to ground
+        (they get a GMIN shunt during the operating point, with a warning)."""
+        ix = self.ix
+        n_nodes = len(ix.nodes)
+        parent = list(range(n_nodes + 1))  # n_nodes is ground
+
+        def find(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        def node_id(i):
+            return n_nodes if i == GROUND_INDEX else i
+
+        # loops of ideal voltage branches (V, E, H, B-v, L at DC)
+        vparent = list(range(n_nodes + 1))
+
+        def vfind(i):
+            while vparent[i] != i:
+                vparent[i] = vparent[vparent[i]]
+                i = vparent[i]
+            return i
+
+        connected = np.zeros(n_nodes + 1, dtype=int)
+        for d in self.devices:
+            el = d.element
+            idx = getattr(d, "idx", ())
+            for i in idx:
+                connected[node_id(i)] += 1
+            if isinstance(el, C.Coupling) or len(idx) < 2:
+                continue
+            a, b = node_id(idx[0]), node_id(idx[1])
+            is_vbranch = isinstance(el, (C.VoltageSource, C.Inductor, C.VCVS, C.CCVS)) or (
+                isinstance(el, C.BehavioralSource) and el.kind.lower() == "v"
+            )
+            if is_vbranch:
+                ra, rb = vfind(a), vfind(b)
+                if ra == rb:
+                    loop = [el.name]
+                    raise ElaborationError(
+                        f"loop of voltage sources/inductors closed by {el.name} between nodes "
+                        f"{self._node_name(idx[0])} and {self._node_name(idx[1])}: the currents "
+                        f"are undetermined (elements in the loop: {self._vloop_names(el, loop)})",
+                        el.pos,
+                    )
+                vparent[ra] = rb
+            conducts_dc = not isinstance(
+                el, (C.Capacitor, C.CurrentSource, C.VCCS, C.CCCS)
+            ) and not (isinstance(el, C.BehavioralSource) and el.kind.lower() == "i")
+            if isinstance(el, C.Diode) and isinstance(d, diode.IdealDiode) and d.goff == 0:
+                conducts_dc = True  # conducts when on; the OP decides its state
+            if conducts_dc:
+                parent[find(a)] = find(b)
+        dangling = [ix.nodes[i] for i in range(n_nodes) if connected[i] == 1]
+        if dangling:
+            self.warnings.append(
+                Diagnostic("node(s) connected to only one terminal: " + ", ".join(dangling[:20]))
+            )
+        ground = find(n_nodes)
+        no_dc = [i for i in range(n_nodes) if find(i) != ground]
+        if no_dc:
+            names = [ix.nodes[i] for i in no_dc if ix.nodes[i] not in ix.internal]
+            self.warnings.append(
+                Diagnostic(
+                    "no DC path to ground from node(s) "
+                    + ", ".join(names[:20])
+                    + (" …" if len(names) > 20 else "")
+                    + f": a {self.options.gmin:g} S shunt to ground is added for the "
+                    "operating point only"
+                )
+            )
+        return no_dc
+
+    def _vloop_names(self, closing, loop) -> str:
+        vs = [
+            d.name
+            for d in self.devices
+            if isinstance(d.element, (C.VoltageSource, C.Inductor, C.VCVS, C.CCVS))
+            or (isinstance(d.element, C.BehavioralSource) and d.element.kind.lower() == "v")
+        ]
+        nodes_of_closing = set(getattr(self.devices[0], "idx", ()))  # noqa: F841
+        return ", ".join(self._loop_members(closing, vs))
+
+    def _loop_members(self, closing, candidates) -> list[str]:
+        """Elements forming the loop closed by `closing` (a path search over V branches)."""
+        adj: dict[int, list[tuple[int, str]]] = {}
+        for d in self.devices:
+            if d.name in candidates and d.element is not closing:
+                a, b = d.idx[0], d.idx[1]
+                adj.setdefault(a, []).append((b, d.name))
+                adj.setdefault(b, []).append((a, d.name))
+        start, goal = closing_idx = (self._idx_of(closing)[0], self._idx_of(closing)[1])
+        del closing_idx
+        prev: dict[int, tuple[int, str] | None] = {start: None}
+        queue = [start]
+        while queue:
+            u = queue.pop(0)
+            if u == goal:
+                break
+            for v, name in adj.get(u, ()):
+                if v not in prev:
+                    prev[v] = (u, name)
+                    queue.append(v)
+        path = [closing.name]
+        u = goal
+        while prev.get(u):
+            u, name = prev[u]
+            path.append(name)
+        return path
+
+    def _idx_of(self, el) -> tuple[int, ...]:
+        for d in self.devices:
+            if d.element is el:
+                return d.idx
+        return ()
+
+    def _node_name(self, i: int) -> str:
+        return "0" if i == GROUND_INDEX else self.ix.nodes[i]
+
+    # ---- outputs ----------------------------------------------------------------------
+    def default_outputs(self) -> list[str]:
+        names = [f"V({n})" for n in self.ix.nodes if n not in self.ix.internal]
+        for d in self.devices:
+            if isinstance(d.element, (C.VoltageSource, C.Inductor)):
+                names.append(f"I({d.name})")
+        return names
+
+    _SIG = re.compile(r"^\s*([vViI])\s*\(\s*([^,()]+?)\s*(?:,\s*([^,()]+?)\s*)?\)\s*$")
+
+    def output_spec(self, name: str, pos=None) -> OutputSpec:
+        m = self._SIG.match(name)
+        if not m:
+            raise UnresolvedNameError(
+                f"output '{name}': expected V(node), V(node1,node2) or I(element)", pos
+            )
+        kind = m.group(1).lower()
+        a, b = m.group(2).lower(), m.group(3)
+
+        class _Sig:  # a stand-in for circsim.expr.Signal with the same fields
+            def __init__(self, kind, args):
+                self.kind, self.args = kind, args
+
+        args = (a,) if b is None else (a, b.lower())
+        if kind == "i" and b is not None:
+            raise UnresolvedNameError(f"output '{name}': I() takes one element name", pos)
+        idx, coef = self.smap.functional(_Sig(kind, args), pos)
+        label = f"V({','.join(args)})" if kind == "v" else f"I({a})"
+        return OutputSpec(
+            label,
+            np.asarray(idx, dtype=np.int64),
+            np.asarray(coef, dtype=float),
+            "V" if kind == "v" else "A",
+        )
+
+    def outputs(self, requested: list[str] | None = None) -> list[OutputSpec]:
+        names = requested if requested else self.default_outputs()
+        specs, seen = [], set()
+        for nm in names:
+            spec = self.output_spec(nm)
+            if spec.name.lower() not in seen:
+                seen.add(spec.name.lower())
+                specs.append(spec)
+        return specs

@@ -1,0 +1,411 @@
+"""The transient analysis: step control, integration, breakpoints and valve events.
+
+The loop reads like Gnucap's: propose a step, solve it (`circsim.solve.newton`), review it
+(valve events, local truncation error), then accept or reject. Methods: trapezoidal
+(default), Gear-2 (BDF2) and backward Euler; every method runs at order 1 (backward Euler)
+at t=0 and after every breakpoint and event. The truncation error of each charge/flux state
+is estimated from divided differences exactly as SPICE does (TRTOL, RELTOL, ABSTOL, CHGTOL),
+the step never exceeds TMAX and lands on every source corner. Ideal valves switch by event
+location: a sign change of a valve's switching function on a step is located by secant
+iteration on the step, the step ends there, the valve flips and integration restarts at
+order 1. Every accepted point goes to the sinks; why each step was taken is recorded as
+one byte per step. Nothing here does I/O: sinks do.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from circsim import circuit as C
+from circsim.errors import SimulationError
+from circsim.solve.dcop import operating_point
+from circsim.solve.newton import Assembler
+from circsim.solve.system import OutputSpec, System
+
+CAUSES = ("start", "lte", "tmax", "breakpoint", "event", "newton", "stop", "restart", "grow")
+CAUSE = {name: i for i, name in enumerate(CAUSES)}
+
+_TRAP_COEFF = (0.5, 1.0 / 12.0)
+_GEAR_COEFF = (0.5, 2.0 / 9.0)
+
+
+@dataclass
+class TranStats:
+    steps: int = 0
+    rejected_lte: int = 0
+    rejected_newton: int = 0
+    event_retries: int = 0
+    flips: int = 0
+    newton_iterations: int = 0
+    factorizations: int = 0
+    op: dict = field(default_factory=dict)
+    causes: bytearray = field(default_factory=bytearray)
+    wall_time: float = 0.0
+    failed_at: float | None = None
+
+    def cause_counts(self) -> dict[str, int]:
+        counts = np.bincount(
+            np.frombuffer(bytes(self.causes), dtype=np.uint8), minlength=len(CAUSES)
+        )
+        return {CAUSES[i]: int(c) for i, c in enumerate(counts) if c}
+
+    def as_dict(self) -> dict:
+        return {
+            "steps": self.steps,
+            "rejected_lte": self.rejected_lte,
+            "rejected_newton": self.rejected_newton,
+            "event_retries": self.event_retries,
+            "valve_flips": self.flips,
+            "newton_iterations": self.newton_iterations,
+            "factorizations": self.factorizations,
+            "step_causes": self.cause_counts(),
+            "wall_time_s": round(self.wall_time, 6),
+            **{f"op_{k}" if not k.startswith("op_") else k: v for k, v in self.op.items()},
+        }
+
+
+class OutputMap:
+    """Evaluates the output functionals (at most two terms each) for a whole x at once."""
+
+    def __init__(self, specs: Sequence[OutputSpec], n: int):
+        self.names = [s.name for s in specs]
+        self.units = [s.unit for s in specs]
+        k = len(specs)
+        self.i1 = np.zeros(k, dtype=np.int64)
+        self.c1 = np.zeros(k)
+        self.i2 = np.zeros(k, dtype=np.int64)
+        self.c2 = np.zeros(k)
+        for j, s in enumerate(specs):
+            if len(s.idx) > 2:
+                raise SimulationError(f"output {s.name} has more than two terms")
+            if len(s.idx) >= 1:
+                self.i1[j], self.c1[j] = s.idx[0], s.coef[0]
+            if len(s.idx) == 2:
+                self.i2[j], self.c2[j] = s.idx[1], s.coef[1]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.c1 * x[self.i1] + self.c2 * x[self.i2]
+
+
+def tmax_rule(tran: C.Tran) -> float:
+    """ngspice: TMAX defaults to min(TSTEP, (TSTOP−TSTART)/50)."""
+    span = tran.tstop - tran.tstart if tran.tstop > tran.tstart else tran.tstop
+    rule = span / 50 if span > 0 else tran.tstop / 50
+    if tran.tstep > 0:
+        rule = min(rule, tran.tstep)
+    if tran.tmax is not None and tran.tmax > 0:
+        return min(tran.tmax, rule) if tran.tstep <= 0 else tran.tmax
+    return rule
+
+
+def _divided_difference(ts: Sequence[float], qs: Sequence[np.ndarray]) -> np.ndarray:
+    """The (len−1)-th divided difference of the state vectors (newest first)."""
+    diff = [q for q in qs]
+    m = len(ts) - 1
+    for level in range(1, m + 1):
+        diff = [(diff[i] - diff[i + 1]) / (ts[i] - ts[i + level]) for i in range(m - level + 1)]
+    return diff[0]
+
+
+class Transient:
+    """One transient run of a compiled system."""
+
+    def __init__(
+        self,
+        system: System,
+        tran: C.Tran,
+        sinks: Sequence = (),
+        outputs: list[str] | None = None,
+        progress: Callable[[float, float, int], None] | None = None,
+        poll: Callable[[float], bool] | None = None,
+    ):
+        self.sys = system
+        self.tran = tran
+        self.sinks = list(sinks)
+        self.opts = system.options
+        self.asm = Assembler(system)
+        self.out = OutputMap(system.outputs(outputs), system.n)
+        self.progress = progress
+        self.poll = poll  # called after each accepted step; True = input changed (breakpoint)
+        self.stats = TranStats()
+        self.tmax = tmax_rule(tran)
+        self.hmin = 1e-11 * self.tmax  # ngspice: "timestep too small" below this
+        self.event_hmin = max(self.hmin, 1e-9 * self.tmax)
+
+    # ---- integration coefficients ----------------------------------------------------
+    def _coefficients(self, order: int, h: float) -> tuple[float, np.ndarray]:
+        qn = self.hist_q[0]
+        method = self.opts.method
+        if order == 1 or method == "euler":
+            return 1.0 / h, -qn / h
+        if method == "trap":
+            return 2.0 / h, -2.0 / h * qn - self.qdot
+        h1 = self.hist_t[0] - self.hist_t[1]
+        a0 = (2 * h + h1) / (h * (h + h1))
+        a1 = -(h + h1) / (h * h1)
+        a2 = h / (h1 * (h + h1))
+        return a0, a1 * qn + a2 * self.hist_q[1]
+
+    def _lte_step(self, order: int, h: float, t_new: float, q_new, qdot_new) -> float:
+        """SPICE's truncation-error step limit over all states (CKTterr)."""
+        opts = self.opts
+        ts = [t_new, *self.hist_t[: order + 1]]
+        qs = [q_new, *self.hist_q[: order + 1]]
+        dd = np.abs(_divided_difference(ts, qs))
+        volttol = opts.abstol + opts.reltol * np.maximum(np.abs(qdot_new), np.abs(self.qdot))
+        chargetol = (
+            opts.reltol
+            * np.maximum(np.maximum(np.abs(q_new), np.abs(self.hist_q[0])), opts.chgtol)
+            / h
+        )
+        tol = np.maximum(volttol, chargetol)
+        coeff = (_TRAP_COEFF if opts.method == "trap" else _GEAR_COEFF)[order - 1]
+        dels = opts.trtol * tol / np.maximum(opts.abstol, coeff * dd)
+        if order == 2:
+            dels = np.sqrt(dels)
+        return float(dels.min()) if len(dels) else math.inf
+
+    # ---- the run ----------------------------------------------------------------------
+    def initial_state(self) -> np.ndarray:
+        tran, sys_ = self.tran, self.sys
+        if tran.uic or tran.skipbp:
+            x = np.zeros(sys_.n)
+            for node, v in sys_.circuit.ic.items():
+                i = sys_.ix.node_index.get(node.lower())
+                if i is not None:
+                    x[i] = v
+            for d in sys_.devices:
+                el = d.element
+                if isinstance(el, C.Inductor) and el.ic is not None:
+                    x[d.branch] = el.ic
+            self.stats.op = {"op_method": "uic"}
+            return x
+        x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True)
+        self.stats.op = st
+        return x
+
+    def _uic_capacitor_states(self, q: np.ndarray) -> None:
+        """With UIC, a capacitor's IC= sets its charge whatever its node voltages are."""
+        for d in self.sys.devices:
+            el = d.element
+            if isinstance(el, C.Capacitor) and el.ic is not None and hasattr(d, "k"):
+                if isinstance(el.value, (int, float)):
+                    q[d.k] = el.value * el.ic
+                else:
+                    q[d.k] = d.ci.value(0.0, np.zeros(0)) * el.ic
+
+    def _next_breakpoint(self, t: float) -> float:
+        bp = self.tran.tstop
+        for d in self.sys.devices:
+            b = d.next_breakpoint(t)
+            if b < bp:
+                bp = b
+        return bp
+
+    def run(self) -> TranStats:
+        wall0 = _time.perf_counter()
+        status = "ok"
+        for s in self.sinks:
+            s.start(self.out.names, self.out.units)
+        try:
+            self._run()
+        except BaseException as exc:
+            status = str(exc) if str(exc) else type(exc).__name__
+            self.stats.failed_at = self.t
+            raise
+        finally:
+            self.stats.wall_time = _time.perf_counter() - wall0
+            self.stats.factorizations = self.asm.solver.factorizations
+            for s in self.sinks:
+                s.finish(status)
+        return self.stats
+
+    def _emit(self, t: float, x: np.ndarray) -> None:
+        if t < self.tran.tstart:
+            return
+        vals = self.out(x)
+        for s in self.sinks:
+            s.emit(t, vals)
+
+    def _run(self) -> None:
+        sys_, opts, asm, stats = self.sys, self.opts, self.asm, self.stats
+        tran = self.tran
+        tstop = tran.tstop
+        self.t = t = 0.0
+        x = self.initial_state()
+        asm.update_time(0.0)
+        q = asm.states(x, None)
+        if tran.uic or tran.skipbp:
+            self._uic_capacitor_states(q)
+        self.qdot = np.zeros_like(q)
+        self.hist_t = [0.0]
+        self.hist_q = [q]
+        self._emit(0.0, x)
+        stats.causes.append(CAUSE["start"])
+        tmax = self.tmax
+        h = min(tstop / 100, tmax) / 10 if tstop > 0 else 0.0
+        h = min(h, 0.1 * tmax)
+        order = 1
+        next_bp = self._next_breakpoint(0.0)
+        h_saved = h
+        flips_here = 0
+        cause = CAUSE["start"]
+        events = sys_.event_devices
+        max_iter = opts.itl4
+        while t < tstop * (1 - 1e-15) - 1e-300:
+            # land on breakpoints; never leave a sliver before one
+            hit_bp = False
+            if t + h >= next_bp - self.hmin:
+                h_saved = h
+                h = next_bp - t
+                hit_bp = True
+                cause = CAUSE["breakpoint"] if next_bp < tstop else CAUSE["stop"]
+            elif t + 2 * h > next_bp:
+                h = 0.5 * (next_bp - t)
+            if h < self.hmin:
+                raise SimulationError(
+                    f"timestep too small at t={t:.9g} s (h={h:.3g} s){self._culprit(x)}"
+                )
+            t_new = next_bp if hit_bp else t + h
+            h = t_new - t
+            asm.update_time(t_new)
+            alpha, beta = self._coefficients(order, h)
+            res = asm.newton(x, t_new, alpha, beta, max_iter)
+            stats.newton_iterations += res.iterations
+            if not res.converged:
+                stats.rejected_newton += 1
+                h /= 8
+                order = 1
+                cause = CAUSE["newton"]
+                if h < self.hmin:
+                    where = sys_.ix.describe(res.worst) if res.worst >= 0 else "unknown"
+                    raise SimulationError(
+                        f"Newton failed at t={t_new:.9g} s: no convergence even with "
+                        f"h={h * 8:.3g} s; largest update at {where}{self._device_near(res.worst)}"
+                    )
+                continue
+            x_new = res.x
+            # ---- valve events ----------------------------------------------------------
+            if events:
+                crossing = self._locate_event(x, x_new, h)
+                if crossing is not None:
+                    theta, devs = crossing
+                    if theta * h <= self.event_hmin:
+                        for d in devs:
+                            d.flip()
+                        stats.flips += len(devs)
+                        flips_here += len(devs)
+                        if flips_here > opts.max_flips * max(1, len(events)):
+                            raise SimulationError(
+                                f"valve chattering at t={t:.9g} s: "
+                                + ", ".join(d.name for d in devs)
+                                + " flipped state more than "
+                                f"{opts.max_flips} times at one time point"
+                            )
+                        order = 1
+                        self.hist_t, self.hist_q = self.hist_t[:1], self.hist_q[:1]
+                        self.qdot = np.zeros_like(self.qdot)
+                        h = max(min(h_saved, tmax) * 0.1, 10 * self.event_hmin)
+                        cause = CAUSE["restart"]
+                        continue
+                    stats.event_retries += 1
+                    if cause != CAUSE["event"]:
+                        h_saved = h
+                    h = max(theta * h, self.event_hmin * 0.5)
+                    cause = CAUSE["event"]
+                    continue
+            q_new = asm.states(x_new, asm.x_load)
+            qdot_new = alpha * q_new + beta
+            # ---- truncation error ------------------------------------------------------
+            h_lte = math.inf
+            h_order2 = 0.0
+            if len(self.hist_q) >= order + 1 and len(q_new):
+                h_lte = self._lte_step(order, h, t_new, q_new, qdot_new)
+                if h_lte < 0.9 * h and not hit_bp_tiny(h, self.hmin):
+                    stats.rejected_lte += 1
+                    h = max(h_lte, self.hmin)
+                    cause = CAUSE["lte"]
+                    continue
+                if order == 1 and opts.maxord >= 2 and len(self.hist_q) >= 3:
+                    h_order2 = self._lte_step(2, h, t_new, q_new, qdot_new)
+            # ---- accept ----------------------------------------------------------------
+            flips_here = 0
+            self.t = t = t_new
+            x = x_new
+            self.qdot = qdot_new
+            self.hist_t.insert(0, t)
+            self.hist_q.insert(0, q_new)
+            del self.hist_t[4:], self.hist_q[4:]
+            stats.steps += 1
+            stats.causes.append(cause)
+            self._emit(t, x)
+            if self.progress is not None:
+                self.progress(t, tstop, stats.steps)
+            external_change = self.poll(t) if self.poll is not None else False
+            # ---- next step -------------------------------------------------------------
+            if hit_bp or external_change:
+                order = 1
+                self.hist_t, self.hist_q = self.hist_t[:1], self.hist_q[:1]
+                next_bp = self._next_breakpoint(t)
+                gap = next_bp - t
+                h = 0.1 * min(h_saved, gap, tmax)
+                cause = CAUSE["breakpoint"]
+                continue
+            h_next = min(2 * h, tmax)
+            cause = CAUSE["grow"] if h_next == 2 * h else CAUSE["tmax"]
+            if h_lte < h_next:
+                h_next, cause = h_lte, CAUSE["lte"]
+            if h_order2 > 1.05 * h:  # SPICE raises the order when order 2 allows a longer step
+                order = 2
+                h_next = min(h_order2, 2 * h, tmax)
+            h = h_next
+
+    def _locate_event(self, x_old: np.ndarray, x_new: np.ndarray, h: float):
+        """The fraction θ of the step at which the first valve's state goes wrong, and the
+        valves that go wrong there; None when every valve stays consistent."""
+        opts = self.opts
+        best_theta, best = None, []
+        for d in self.sys.event_devices:
+            s_new = d.switching(x_new)
+            tol = d.tolerance(x_new, opts.reltol, opts.vntol, opts.abstol)
+            if s_new <= tol:
+                continue
+            s_old = d.switching(x_old)
+            tol_old = d.tolerance(x_old, opts.reltol, opts.vntol, opts.abstol)
+            if s_old >= -tol_old or s_old >= s_new:
+                theta = 0.0  # already at the crossing: flip here
+            else:
+                theta = min(1.0, -s_old / (s_new - s_old))
+            if best_theta is None or theta < best_theta - 1e-12:
+                best_theta, best = theta, [d]
+            elif abs(theta - best_theta) <= 1e-12:
+                best.append(d)
+        if best_theta is None:
+            return None
+        return best_theta, best
+
+    def _culprit(self, x: np.ndarray) -> str:
+        if self.sys.event_devices:
+            names = [d.name for d in self.sys.event_devices]
+            return f" near valve switching ({', '.join(names[:5])})"
+        return ""
+
+    def _device_near(self, idx: int) -> str:
+        if idx < 0:
+            return ""
+        names = []
+        for d in self.sys.nl_devices:
+            cols = set(int(i) for i in getattr(d, "idx", ())) | {getattr(d, "branch", -2)}
+            if idx in cols:
+                names.append(d.name)
+        return f" (device {', '.join(names[:3])})" if names else ""
+
+
+def hit_bp_tiny(h: float, hmin: float) -> bool:
+    """A step already at the minimum cannot be rejected for accuracy."""
+    return h <= 2 * hmin
