@@ -86,6 +86,8 @@ def sqrt_deriv(x: float) -> float:
 
 def table_value(x: float, xs: Sequence[float], ys: Sequence[float]) -> float:
     """Linear interpolation in (xs, ys), clamped to the end values outside."""
+    if x != x:
+        return x
     if x <= xs[0]:
         return ys[0]
     if x >= xs[-1]:
@@ -97,6 +99,8 @@ def table_value(x: float, xs: Sequence[float], ys: Sequence[float]) -> float:
 
 def table_slope(x: float, xs: Sequence[float], ys: Sequence[float]) -> float:
     """The slope of the active segment of table_value (0 outside; right segment at a knot)."""
+    if x != x:
+        return x
     if x < xs[0] or x >= xs[-1]:
         return 0.0
     k = bisect_right(xs, x) - 1
@@ -137,7 +141,7 @@ def power(x: float, y: float, what: str = "power") -> float:
     """x**y with the domain errors worded for users."""
     if x == 0.0 and y < 0.0:
         raise _domain(f"{what}: zero raised to a negative power ({y:g})")
-    if x < 0.0 and y != math.floor(y):
+    if x < 0.0 and not float(y).is_integer() and not math.isinf(y):
         raise _domain(f"{what}: negative number ({x:g}) raised to a non-integer power ({y:g})")
     try:
         return math.pow(x, y)

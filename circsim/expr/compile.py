@@ -240,7 +240,8 @@ class _Gen:
             return "_nan"
         if math.isinf(v):
             return "_inf" if v > 0 else "(-_inf)"
-        return repr(float(v))
+        # Parenthesised: "-2.0 ** 2" would be -(2.0 ** 2) in Python.
+        return f"({v!r})" if math.copysign(1.0, v) < 0 else repr(float(v))
 
     def value(self, e: Expr) -> str:
         if e in self.temps:
@@ -461,6 +462,9 @@ def _build(
             body.append(f"    return {outs[0]}")
         lines = head + ["    " + b for b in body]
     else:
+        # float(): numpy scalars would warn instead of raising, bypassing the IEEE fallback.
+        if any(isinstance(x, Name) and x.name == "time" for r in roots for x in walk(r)):
+            head.append("    t = float(t)")
         if n:
             head.append(f"    {''.join(f'u{k}, ' for k in range(n))}= map(float, u)")
         body = ["try:"]

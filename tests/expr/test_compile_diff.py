@@ -261,3 +261,20 @@ def test_speed_of_a_typical_elastance_expression() -> None:
     n = 20000
     per_call = timeit.timeit(lambda: c.value_and_grad(0.1, u), number=n) / n
     assert per_call < 5e-6  # a few microseconds (typically < 1 us)
+
+
+def test_negative_constants_keep_their_sign_in_generated_code() -> None:
+    # A Const(-2) must not print as "-2.0 ** 2" (which Python reads as -(2.0 ** 2)).
+    from circsim.expr import Binary
+
+    e = Binary("**", Const(-2.0), Binary("+", Signal("v", ("a",)), Const(0.0)))
+    c = compile_expr(e, [VA])
+    assert c.value(0.0, [2.0]) == 4.0
+    cn = compile_expr(e, [VA], backend="numpy")
+    assert float(cn.value(0.0, [2.0])) == 4.0
+
+
+def test_numpy_scalars_as_inputs_give_floats() -> None:
+    c = compile_expr(parse_expr("1/(V(a) - time)"), [VA])
+    v = c.value(np.float64(1.0), np.array([1.0]))
+    assert v == math.inf and type(v) is float
