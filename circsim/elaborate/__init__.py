@@ -1,0 +1,42 @@
+"""Elaboration: a `Deck` -> the flat `circsim.circuit.Circuit` the engine compiles.
+
+Entry points: `elaborate(deck, overrides)` and `load(source, overrides)`, where `source`
+is a netlist path, or netlist text when it contains a newline. Includes, parameters,
+functions, models and subcircuits are resolved here (see elaborator.py for the order);
+nothing is simulated. Every failure is a `circsim.errors.NetlistError` with a position,
+never a Python traceback.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+from circsim.circuit import Circuit
+from circsim.errors import NetlistError
+
+
+def elaborate(deck, overrides: Mapping[str, float] | None = None) -> Circuit:
+    from circsim.elaborate.elaborator import elaborate as _elaborate
+
+    return _elaborate(deck, overrides)
+
+
+def load(source: str | os.PathLike, overrides: Mapping[str, float] | None = None) -> Circuit:
+    """Parse and elaborate a netlist file (a path) or netlist text (contains a newline)."""
+    from circsim.netlist import parse, read_netlist
+
+    try:
+        if isinstance(source, str) and "\n" in source:
+            deck = parse(source, "<text>")
+        else:
+            path = os.fspath(source)
+            deck = parse(read_netlist(path), path)
+        return elaborate(deck, overrides)
+    except RecursionError:
+        raise NetlistError("the netlist nests too deeply (recursion limit reached)") from None
+    except MemoryError:
+        raise NetlistError("the netlist is too large to elaborate (out of memory)") from None
+
+
+__all__ = ["elaborate", "load"]

@@ -1,0 +1,293 @@
+"""Top-level directives -> analyses, options, initial conditions, outputs, steps, temperature.
+
+`.TRAN .OP .DC .OPTIONS .IC .NODESET .PROBE/.PRINT/.SAVE .STEP .TEMP .GLOBAL` fill the
+`Circuit`; PSPICE and ngspice directives circsim does not simulate are accepted with a
+warning naming them; an unknown directive is a warning too (as in ngspice). Signal names in
+outputs and `.IC` are checked later against the flattened circuit by the elaborator. This
+module must not build elements.
+"""
+
+from __future__ import annotations
+
+import math
+
+from circsim.circuit import Circuit, DCSweep, StepSpec, Tran
+from circsim.elaborate.expressions import Scope, describe, field_number
+from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
+from circsim.netlist.deck import Card, Field, Group, KeyValue, Quoted, Word
+
+NOT_SIMULATED = {
+    ".ac": "AC analysis",
+    ".autoconverge": "PSPICE .AUTOCONVERGE",
+    ".watch": "PSPICE .WATCH",
+    ".mc": "Monte Carlo analysis (.MC)",
+    ".wcase": "worst-case analysis (.WCASE)",
+    ".four": "Fourier analysis (.FOUR)",
+    ".text": "PSPICE .TEXT",
+    ".width": ".WIDTH",
+    ".sens": "sensitivity analysis (.SENS)",
+    ".noise": "noise analysis (.NOISE)",
+    ".tf": "transfer-function analysis (.TF)",
+    ".pz": "pole-zero analysis (.PZ)",
+    ".disto": "distortion analysis (.DISTO)",
+    ".meas": ".MEAS",
+    ".measure": ".MEASURE",
+    ".plot": ".PLOT",
+    ".distribution": "PSPICE .DISTRIBUTION",
+    ".loadbias": "PSPICE .LOADBIAS",
+    ".savebias": "PSPICE .SAVEBIAS",
+    ".extern": "PSPICE .EXTERNAL",
+    ".external": "PSPICE .EXTERNAL",
+    ".stimulus": "PSPICE .STIMULUS",
+    ".vector": "PSPICE .VECTOR",
+    ".csparam": ".CSPARAM",
+    ".sp": ".SP analysis",
+    ".alter": "ngspice .ALTER",
+    ".data": ".DATA",
+}
+
+_STRING_OPTIONS = {"method"}
+
+
+def tran(card: Card, scope: Scope) -> Tran:
+    nums: list[tuple[float, Field]] = []
+    uic = skipbp = False
+    for f in card.fields:
+        if isinstance(f, Word) and f.lower == "uic":
+            uic = True
+        elif isinstance(f, Word) and f.lower == "skipbp":
+            skipbp = True
+        elif isinstance(f, KeyValue):
+            raise NetlistSyntaxError(f"unexpected {describe(f)} in .TRAN", f.pos)
+        else:
+            nums.append((field_number(f, scope, ".TRAN time"), f))
+    if len(nums) < 2:
+        raise NetlistSyntaxError(
+            ".TRAN needs tstep tstop [tstart [tmax]] [UIC|SKIPBP]",
+            nums[0][1].pos if nums else card.end_pos,
+        )
+    if len(nums) > 4:
+        raise NetlistSyntaxError("unexpected field after tmax in .TRAN", nums[4][1].pos)
+    tstep, tstop = nums[0][0], nums[1][0]
+    tstart = nums[2][0] if len(nums) > 2 else 0.0
+    tmax = nums[3][0] if len(nums) > 3 else None
+    if tstep < 0 or not math.isfinite(tstep):
+        raise NetlistError(".TRAN: tstep must be 0 or positive", nums[0][1].pos)
+    if not tstop > 0 or not math.isfinite(tstop):
+        raise NetlistError(".TRAN: tstop must be positive", nums[1][1].pos)
+    if not 0 <= tstart < tstop:
+        raise NetlistError(".TRAN: tstart must be in [0, tstop)", nums[2][1].pos)
+    if tmax is not None and not tmax > 0:
+        raise NetlistError(".TRAN: tmax must be positive", nums[3][1].pos)
+    return Tran(tstep, tstop, tstart, tmax, uic, skipbp, pos=card.pos)
+
+
+def _sweep_values(
+    card: Card, fields: list[Field], i: int, scope: Scope, what: str
+) -> tuple[str, tuple[float, ...], int, bool]:
+    """`[LIN|DEC|OCT] [PARAM] name start stop incr` or `name LIST v…` from index i."""
+    mode = "lin"
+    is_param = False
+    if i < len(fields) and isinstance(fields[i], Word) and fields[i].lower in ("lin", "dec", "oct"):
+        mode = fields[i].lower
+        i += 1
+    if i < len(fields) and isinstance(fields[i], Word) and fields[i].lower == "param":
+        is_param = True
+        i += 1
+    if i >= len(fields) or not isinstance(fields[i], Word):
+        raise NetlistSyntaxError(
+            f"{what}: expected the name of what is swept",
+            fields[i].pos if i < len(fields) else card.end_pos,
+        )
+    name_f = fields[i]
+    name = name_f.lower
+    i += 1
+    if i < len(fields) and isinstance(fields[i], Word) and fields[i].lower == "list":
+        i += 1
+        vals = []
+        while i < len(fields) and _is_number_field(fields[i]):
+            vals.append(field_number(fields[i], scope, f"{what} value"))
+            i += 1
+        if not vals:
+            raise NetlistSyntaxError(f"{what}: LIST needs values", card.end_pos)
+        return name, tuple(vals), i, is_param
+    nums = []
+    while len(nums) < 3 and i < len(fields) and _is_number_field(fields[i]):
+        nums.append((field_number(fields[i], scope, f"{what} value"), fields[i]))
+        i += 1
+    if len(nums) < 3:
+        raise NetlistSyntaxError(
+            f"{what}: expected start stop increment (or LIST v1 v2 ...) after {name_f.text}",
+            fields[i].pos if i < len(fields) else card.end_pos,
+        )
+    (start, _), (stop, _), (inc, inc_f) = nums
+    return name, _expand(mode, start, stop, inc, inc_f, what), i, is_param
+
+
+def _is_number_field(f: Field) -> bool:
+    if isinstance(f, Word):
+        return f.value is not None or f.lower not in ("lin", "dec", "oct", "param", "list")
+    return not isinstance(f, KeyValue | Group)
+
+
+def _expand(mode: str, start: float, stop: float, inc: float, inc_f: Field, what: str):
+    limit = 1_000_000
+    if mode == "lin":
+        if inc == 0:
+            raise NetlistError(f"{what}: the increment is zero", inc_f.pos)
+        n = math.floor((stop - start) / inc + 1e-9)
+        if n < 0:
+            raise NetlistError(f"{what}: the increment has the wrong sign", inc_f.pos)
+        if n + 1 > limit:
+            raise NetlistError(f"{what}: more than {limit} points", inc_f.pos)
+        return tuple(start + k * inc for k in range(n + 1))
+    if start <= 0 or stop <= 0:
+        raise NetlistError(f"{what}: DEC/OCT sweeps need positive start and stop", inc_f.pos)
+    if inc < 1 or inc != int(inc):
+        raise NetlistError(
+            f"{what}: points per decade/octave must be a whole number >= 1", inc_f.pos
+        )
+    base = 10.0 if mode == "dec" else 2.0
+    n_per = int(inc)
+    span = math.log(stop / start, base)
+    n = math.floor(abs(span) * n_per + 1e-9)
+    if n + 1 > limit:
+        raise NetlistError(f"{what}: more than {limit} points", inc_f.pos)
+    sign = 1 if stop >= start else -1
+    return tuple(start * base ** (sign * k / n_per) for k in range(n + 1))
+
+
+def dc(card: Card, scope: Scope) -> DCSweep:
+    fields = list(card.fields)
+    sweeps = []
+    i = 0
+    while i < len(fields) and len(sweeps) < 2:
+        name, vals, i, _ = _sweep_values(card, fields, i, scope, ".DC")
+        sweeps.append((name, vals))
+    if not sweeps:
+        raise NetlistSyntaxError(".DC needs a source and start stop increment", card.end_pos)
+    if i < len(fields):
+        raise NetlistSyntaxError(f"unexpected {describe(fields[i])} in .DC", fields[i].pos)
+    return DCSweep(sweeps, pos=card.pos)
+
+
+def step(card: Card, scope: Scope) -> StepSpec:
+    fields = list(card.fields)
+    name, vals, i, is_param = _sweep_values(card, fields, 0, scope, ".STEP")
+    if i < len(fields):
+        raise NetlistSyntaxError(f"unexpected {describe(fields[i])} in .STEP", fields[i].pos)
+    return StepSpec(name, vals, is_param, pos=card.pos)
+
+
+def options(card: Card, scope: Scope, circuit: Circuit) -> None:
+    for f in card.fields:
+        if isinstance(f, KeyValue) and f.name:
+            key = f.name
+            v = f.value
+            if key in _STRING_OPTIONS or (isinstance(v, Word) and v.value is None):
+                if isinstance(v, Word | Quoted):
+                    circuit.options[key] = v.text.lower()
+                    continue
+            circuit.options[key] = field_number(v, scope, f"option {key.upper()}")
+        elif isinstance(f, Word):
+            circuit.options[f.lower] = True
+        else:
+            raise NetlistSyntaxError(f"unexpected {describe(f)} in .OPTIONS", f.pos)
+
+
+def initial(card: Card, scope: Scope, target: dict[str, float]) -> None:
+    """`.IC V(n)=x …` / `.NODESET …` into `target` (node -> value)."""
+    if not card.fields:
+        raise NetlistSyntaxError(f"{card.name.upper()} needs V(node)=value", card.end_pos)
+    fields = list(card.fields)
+    i = 0
+    while i < len(fields):
+        f = fields[i]
+        i += 1
+        if (
+            isinstance(f, KeyValue)
+            and isinstance(f.key, Group)
+            and f.key.lower == "v"
+            and len(f.key.items) == 1
+            and isinstance(f.key.items[0], Word)
+        ):
+            node = scope.node(f.key.items[0].text)
+            target[node] = field_number(f.value, scope, "initial value")
+        elif isinstance(f, Group) and f.lower == "v" and len(f.items) == 1 and i < len(fields):
+            # `.IC V(1) 2` (no '=')
+            node = scope.node(f.items[0].text) if isinstance(f.items[0], Word) else None
+            if node is None:
+                raise NetlistSyntaxError("expected V(node)=value", f.pos)
+            target[node] = field_number(fields[i], scope, "initial value")
+            i += 1
+        else:
+            raise NetlistSyntaxError(
+                f"{card.name.upper()}: expected V(node)=value, got {describe(f)}", f.pos
+            )
+
+
+def outputs(card: Card, scope: Scope) -> tuple[list[tuple[str, SourcePos]] | None, list[str]]:
+    """Signals a `.PROBE`/`.PRINT`/`.SAVE` asks for, or None for "all".
+
+    Returns (signals with positions, skipped field texts)."""
+    sigs: list[tuple[str, SourcePos]] = []
+    skipped: list[str] = []
+    fields = list(card.fields)
+    if card.name == ".print" or card.name == ".plot":
+        if (
+            fields
+            and isinstance(fields[0], Word)
+            and fields[0].lower
+            in (
+                "tran",
+                "dc",
+                "ac",
+                "op",
+                "noise",
+            )
+        ):
+            fields = fields[1:]
+    if not fields:
+        return None, skipped
+    for f in fields:
+        if isinstance(f, Word) and f.lower in ("all", "*"):
+            return None, skipped
+        if isinstance(f, Group) and f.lower is not None:
+            head = f.lower
+            items = [it for it in f.items]
+            if head == "alias" and len(items) == 1 and isinstance(items[0], Group):
+                inner = items[0]
+                head, items = inner.lower, list(inner.items)
+            if head in ("v", "vm", "vr", "vdb", "vp", "vi") or head == "i" or head.startswith("i"):
+                if len(items) == 1 and isinstance(items[0], Word) and items[0].text == "*":
+                    return None, skipped
+                if not all(isinstance(it, Word) for it in items) or not 1 <= len(items) <= 2:
+                    skipped.append(card.raw(f.start, f.end))
+                    continue
+                if head.startswith("v"):
+                    if head != "v":
+                        skipped.append(card.raw(f.start, f.end))
+                        continue
+                    names = [scope.node(it.text) for it in items]
+                    sigs.append((f"V({','.join(names)})", f.pos))
+                elif head == "i" and len(items) == 1:
+                    sigs.append((f"I({scope.element(items[0].text)})", f.pos))
+                else:
+                    skipped.append(card.raw(f.start, f.end))
+                continue
+            if head == "alias" and len(items) == 1 and isinstance(items[0], Word):
+                if items[0].text == "*":
+                    return None, skipped
+        if isinstance(f, Word) and not f.text.startswith("@"):
+            # ngspice `.save out` means V(out)
+            sigs.append((f"V({scope.node(f.text)})", f.pos))
+            continue
+        skipped.append(card.raw(f.start, f.end))
+    return sigs, skipped
+
+
+def temp(card: Card, scope: Scope) -> list[float]:
+    vals = [field_number(f, scope, "temperature") for f in card.fields]
+    if not vals:
+        raise NetlistSyntaxError(".TEMP needs a temperature", card.end_pos)
+    return vals

@@ -1,0 +1,450 @@
+"""The elaboration driver: Deck -> flat, validated `Circuit`.
+
+Order: splice `.include`/`.lib` files (include.py), sort cards into bodies (subckt.py),
+resolve the global `.PARAM`s with command-line overrides (params.py), then walk the top
+body, building each element card with the builder its letter names (elements.py,
+sources.py, controlled.py) and opening a scope for each `X` instance, and finally read the
+top-level directives (directives.py) and check what only the flat circuit can show:
+duplicate names, controlling sources and coupled inductors that exist, probed nodes.
+Independent errors are collected and raised together (`MultipleErrors`). This module wires
+the steps; it must not parse text or know element syntax itself.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+from circsim.circuit import Circuit, Element, Inductor, Model, Op, VoltageSource
+from circsim.elaborate import directives as dirs
+from circsim.elaborate.controlled import build_b, build_e_g, build_f_h
+from circsim.elaborate.elements import (
+    build_c,
+    build_d,
+    build_k,
+    build_l,
+    build_r,
+    build_s,
+    build_w,
+)
+from circsim.elaborate.expressions import Scope
+from circsim.elaborate.include import expand
+from circsim.elaborate.models import build_model
+from circsim.elaborate.params import check_overrides, func_def, param_defs, resolve_params
+from circsim.elaborate.signatures import MODEL_KINDS, UNSUPPORTED
+from circsim.elaborate.sources import build_source
+from circsim.elaborate.subckt import MAX_DEPTH, Body, collect, instance_scope, param_assignments
+from circsim.errors import (
+    CircsimError,
+    Diagnostic,
+    ElaborationError,
+    MultipleErrors,
+    NetlistError,
+    NetlistSyntaxError,
+    NotSupportedError,
+    SourcePos,
+    UnresolvedNameError,
+)
+from circsim.netlist.deck import Card, Deck, KeyValue, Word
+
+MAX_ERRORS = 50
+
+BUILDERS = {
+    "r": build_r,
+    "c": build_c,
+    "l": build_l,
+    "k": build_k,
+    "v": build_source,
+    "i": build_source,
+    "d": build_d,
+    "e": build_e_g,
+    "g": build_e_g,
+    "f": build_f_h,
+    "h": build_f_h,
+    "b": build_b,
+    "s": build_s,
+    "w": build_w,
+}
+
+
+class _TooMany(Exception):
+    pass
+
+
+class Elaborator:
+    def __init__(self, deck: Deck, overrides: Mapping[str, float] | None = None):
+        self.deck = deck
+        self.overrides = dict(overrides or {})
+        self.errors: list[CircsimError] = []
+        self.warnings: list[Diagnostic] = []
+        self.circuit = Circuit(title=deck.title or "", source=deck.path)
+        self._models: dict[tuple[int, str], Model] = {}
+        self._funcs: dict[int, dict] = {}
+        self._top: Body | None = None
+        self._first_pos: dict[str, SourcePos | None] = {}
+
+    # --- Context protocol for the builders ------------------------------------------------
+
+    def warn(self, message: str, pos: SourcePos | None) -> None:
+        self.warnings.append(Diagnostic(message, pos))
+
+    def base_dir(self, card: Card) -> str:
+        f = card.pos.file
+        return str(Path(f).parent) if not f.startswith("<") else os.getcwd()
+
+    def model(self, name: Word, letter: str, scope: Scope) -> Model:
+        body = scope.body
+        found = body.find_model(name.lower)
+        if found is None:
+            raise UnresolvedNameError(f"unknown model '{name.text}'", name.pos)
+        where, card = found
+        global_model = where is self._top
+        key = (id(card), "" if global_model else scope.prefix)
+        m = self._models.get(key)
+        if m is None:
+            mscope = self._global_scope if global_model else scope
+            mname = name.lower if global_model else scope.prefix + name.lower
+            m = build_model(card, mscope, mname, self.warn)
+            self._models[key] = m
+        kinds = MODEL_KINDS.get(letter, ())
+        if kinds and m.kind not in kinds:
+            raise ElaborationError(
+                f"model {name.text} is of type {m.kind.upper()}; a {letter.upper()} element "
+                f"needs {' or '.join(k.upper() for k in kinds)}",
+                name.pos,
+            )
+        return m
+
+    # --- the steps ----------------------------------------------------------------------
+
+    def run(self) -> Circuit:
+        exp = expand(self.deck, self.errors)
+        self.warnings.extend(exp.warnings)
+        self.circuit.annotations = [(a.key, a.rest) for a in exp.annotations]
+        top = collect(exp.cards, self.errors, self.warnings)
+        self._top = top
+        global_nodes = self._global_nodes(top)
+        defs = []
+        for card in top.params:
+            try:
+                defs.extend(param_defs(card, self.warnings))
+            except NetlistError as exc:
+                self.errors.append(exc)
+        overrides = check_overrides(self.overrides, defs)
+        funcs = self.funcs_of(top, {})
+        values = resolve_params(defs, {}, funcs, self.errors, overrides)
+        self.circuit.params = {d.name: values[d.name] for d in defs if d.name in values}
+        scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
+        self._global_scope = scope
+        try:
+            self.instantiate(top, scope, 0, [])
+            self.directives(top, scope)
+            self.check()
+        except _TooMany:
+            pass
+        self.circuit.warnings = self.warnings
+        if self.errors:
+            if len(self.errors) == 1:
+                raise self.errors[0]
+            raise MultipleErrors(self.errors)
+        return self.circuit
+
+    def _add_error(self, exc: CircsimError) -> None:
+        self.errors.append(exc)
+        if len(self.errors) >= MAX_ERRORS:
+            raise _TooMany
+
+    def _global_nodes(self, top: Body) -> frozenset[str]:
+        out = set()
+        for card in top.directives:
+            if card.name == ".global":
+                for f in card.fields:
+                    if isinstance(f, Word):
+                        out.add(f.lower)
+        return frozenset(out)
+
+    def funcs_of(self, body: Body, inherited: Mapping) -> dict:
+        key = id(body)
+        if key not in self._funcs:
+            funcs = dict(inherited)
+            for card in body.funcs:
+                try:
+                    fd = func_def(card, {})
+                    funcs[fd.name] = fd
+                except NetlistError as exc:
+                    self.errors.append(exc)
+            self._funcs[key] = funcs
+        return self._funcs[key]
+
+    def instantiate(self, body: Body, scope: Scope, depth: int, chain: list[str]) -> None:
+        for card in body.elements:
+            try:
+                self.element(card, body, scope, depth, chain)
+            except _TooMany:
+                raise
+            except NetlistError as exc:
+                self._add_error(exc)
+            except RecursionError:
+                self._add_error(NetlistError("card nests too deeply", card.pos))
+        if body.name is not None:
+            for card in body.directives:
+                if card.name in (".ic", ".nodeset"):
+                    try:
+                        target = self.circuit.ic if card.name == ".ic" else self.circuit.nodeset
+                        dirs.initial(card, scope, target)
+                    except NetlistError as exc:
+                        self._add_error(exc)
+                elif card.name != ".global":
+                    self.warn(
+                        f"{card.name.upper()} inside .SUBCKT {body.name} is ignored", card.pos
+                    )
+
+    def element(self, card: Card, body: Body, scope: Scope, depth: int, chain: list[str]):
+        letter = card.name[0]
+        if letter == "x":
+            self.instance(card, body, scope, depth, chain)
+            return
+        builder = BUILDERS.get(letter)
+        if builder is None:
+            if letter in UNSUPPORTED:
+                raise NotSupportedError(
+                    f"not supported yet: {UNSUPPORTED[letter]} ({card.name})", card.pos
+                )
+            raise NetlistSyntaxError(
+                f"unknown element '{card.name}': the first letter must be one of "
+                "R C L K V I D E F G H B S W X (or a directive starting with '.')",
+                card.pos,
+            )
+        el = builder(card, scope, self)
+        self.add(el)
+
+    def add(self, el: Element) -> None:
+        self.circuit.elements.append(el)
+
+    def instance(self, card: Card, body: Body, scope: Scope, depth: int, chain: list[str]):
+        fields = list(card.fields)
+        k = 0
+        while (
+            k < len(fields)
+            and isinstance(fields[k], Word)
+            and fields[k].lower
+            not in (
+                "params:",
+                "params",
+            )
+        ):
+            k += 1
+        words = fields[:k]
+        if not words:
+            raise NetlistSyntaxError(
+                f"{card.name}: expected nodes and a subcircuit name", card.end_pos
+            )
+        for f in fields[k:]:
+            if not (
+                isinstance(f, KeyValue) or (isinstance(f, Word) and f.lower.startswith("params"))
+            ):
+                raise NetlistSyntaxError(
+                    f"{card.name}: expected name=value parameters after the subcircuit name", f.pos
+                )
+        name_w = words[-1]
+        sub = body.find_subckt(name_w.lower)
+        if sub is None:
+            raise UnresolvedNameError(f"unknown subcircuit '{name_w.text}'", name_w.pos)
+        if depth + 1 > MAX_DEPTH or len(chain) > MAX_DEPTH:
+            raise ElaborationError(
+                f"subcircuits nest deeper than {MAX_DEPTH} levels "
+                f"(is {sub.name} instantiating itself? {' -> '.join(chain[-4:])} -> {sub.name})",
+                card.pos,
+            )
+        if sub.name in chain:
+            loop = " -> ".join([*chain[chain.index(sub.name) :], sub.name])
+            raise ElaborationError(f"recursive subcircuit: {loop}", card.pos)
+        assignments = param_assignments(card, fields[k:])
+        inner = instance_scope(
+            card, sub, scope, words[:-1], assignments, self.errors, self.funcs_of
+        )
+        inner.body = sub
+        self.instantiate(sub, inner, depth + 1, [*chain, sub.name])
+
+    def directives(self, top: Body, scope: Scope) -> None:
+        c = self.circuit
+        temps: list[tuple[float, Card]] = []
+        self._probes: list[tuple[str, SourcePos]] = []
+        probe_all = False
+        probe_seen = False
+        for card in top.directives:
+            nm = card.name
+            base = nm.split("/", 1)[0]
+            try:
+                if base == ".tran":
+                    c.analyses.append(dirs.tran(card, scope))
+                elif base == ".op":
+                    c.analyses.append(Op(pos=card.pos))
+                elif base == ".dc":
+                    c.analyses.append(dirs.dc(card, scope))
+                elif base in (".options", ".option", ".opt", ".opts"):
+                    dirs.options(card, scope, c)
+                elif base == ".ic":
+                    dirs.initial(card, scope, c.ic)
+                elif base == ".nodeset":
+                    dirs.initial(card, scope, c.nodeset)
+                elif base in (".probe", ".print", ".save", ".probe64", ".plot"):
+                    if base in (".plot",):
+                        self.warn(".PLOT is not simulated (its signals are saved)", card.pos)
+                    sigs, skipped = dirs.outputs(card, scope)
+                    probe_seen = True
+                    if sigs is None:
+                        probe_all = True
+                    else:
+                        self._probes.extend(sigs)
+                    for s in skipped:
+                        self.warn(
+                            f"{base.upper()}: '{s}' is not a signal circsim writes; ignored",
+                            card.pos,
+                        )
+                elif base == ".step":
+                    c.steps.append(dirs.step(card, scope))
+                elif base == ".temp":
+                    for v in dirs.temp(card, scope):
+                        temps.append((v, card))
+                elif base == ".global":
+                    pass
+                elif base == ".end":
+                    pass
+                elif base in dirs.NOT_SIMULATED and dirs.NOT_SIMULATED[base]:
+                    self.warn(f"{dirs.NOT_SIMULATED[base]} is not simulated; ignored", card.pos)
+                else:
+                    self.warn(f"unknown directive {nm.upper()} ignored", card.pos)
+            except _TooMany:
+                raise
+            except NetlistError as exc:
+                self._add_error(exc)
+        if temps:
+            c.temp = temps[0][0]
+            if len(temps) > 1:
+                self.warn(
+                    f"only the first temperature ({temps[0][0]:g}) is simulated", temps[1][1].pos
+                )
+        if probe_seen and not probe_all:
+            seen: dict[str, None] = {}
+            for s, _ in self._probes:
+                seen.setdefault(s, None)
+            c.outputs = list(seen)
+        for s in c.steps:
+            if s.is_param and s.name not in c.params:
+                self._add_error(UnresolvedNameError(f".STEP: unknown parameter '{s.name}'", s.pos))
+            elif not s.is_param and s.name not in c.params:
+                names = {e.name for e in c.elements}
+                if s.name in names:
+                    continue
+                if s.name in c.params:
+                    s.is_param = True
+                else:
+                    self._add_error(
+                        UnresolvedNameError(
+                            f".STEP: '{s.name}' is neither a parameter nor a source", s.pos
+                        )
+                    )
+            else:
+                s.is_param = True
+
+    def check(self) -> None:
+        c = self.circuit
+        by_name: dict[str, Element] = {}
+        for el in c.elements:
+            other = by_name.get(el.name)
+            if other is not None:
+                self._add_error(
+                    ElaborationError(
+                        f"duplicate element name {el.name} (first defined at {other.pos})",
+                        el.pos,
+                    )
+                )
+                continue
+            by_name[el.name] = el
+        for el in c.elements:
+            control = getattr(el, "control", None)
+            if control:
+                src = by_name.get(control)
+                if src is None:
+                    self._add_error(
+                        UnresolvedNameError(
+                            f"{el.name}: controlling source '{control}' does not exist", el.pos
+                        )
+                    )
+                elif not isinstance(src, VoltageSource):
+                    self._add_error(
+                        ElaborationError(
+                            f"{el.name}: controlling element '{control}' must be a V source",
+                            el.pos,
+                        )
+                    )
+            for ind in getattr(el, "inductors", ()):
+                if not isinstance(by_name.get(ind), Inductor):
+                    self._add_error(
+                        UnresolvedNameError(f"{el.name}: no inductor named '{ind}'", el.pos)
+                    )
+            expr = getattr(el, "expr", None)
+            for e in (expr, getattr(el, "value", None), getattr(el, "charge", None)):
+                if e is not None and not isinstance(e, float | int):
+                    self._check_signals(el, e, by_name)
+        nodes = set(c.nodes()) | {"0"}
+        for s, pos in getattr(self, "_probes", []):
+            inner = s[2:-1].split(",")
+            if s[0] == "V":
+                bad = [n for n in inner if n not in nodes]
+                if bad:
+                    self._add_error(
+                        UnresolvedNameError(f"{s}: no node named '{bad[0]}' in the circuit", pos)
+                    )
+            elif inner[0] not in by_name and not self._prefixless(inner[0], by_name):
+                self._add_error(
+                    UnresolvedNameError(f"{s}: no element named '{inner[0]}' in the circuit", pos)
+                )
+        for node in list(c.ic) + list(c.nodeset):
+            if node not in nodes:
+                self.warn(f".IC/.NODESET: node '{node}' is not in the circuit; ignored", None)
+        if not c.elements and not self.errors:
+            self.warn("the netlist has no elements", None)
+
+    def _prefixless(self, name: str, by_name: Mapping[str, Element]) -> bool:
+        return any(n.split("_", 1)[-1] == name for n in by_name if "_" in n)
+
+    def _check_signals(self, el: Element, expr, by_name: Mapping[str, Element]) -> None:
+        from circsim.expr import signals_of
+
+        nodes = self._node_set()
+        for s in signals_of(expr):
+            if s.kind == "v":
+                for n in s.args:
+                    if n not in nodes:
+                        self._add_error(
+                            UnresolvedNameError(
+                                f"{el.name}: V({n}) names a node that is not in the circuit",
+                                el.pos,
+                            )
+                        )
+            else:
+                for n in s.args:
+                    target = by_name.get(n)
+                    if target is None and not self._prefixless(n, by_name):
+                        self._add_error(
+                            UnresolvedNameError(
+                                f"{el.name}: I({n}) names an element that does not exist",
+                                el.pos,
+                            )
+                        )
+
+    def _node_set(self) -> set[str]:
+        if not hasattr(self, "_nodes_cache"):
+            self._nodes_cache = set(self.circuit.nodes()) | {"0"}
+        return self._nodes_cache
+
+
+def elaborate(deck: Deck, overrides: Mapping[str, float] | None = None) -> Circuit:
+    """A Deck -> a flat Circuit; raises NetlistError (or MultipleErrors)."""
+    try:
+        return Elaborator(deck, overrides).run()
+    except RecursionError:
+        raise NetlistError("the netlist nests too deeply (recursion limit reached)") from None

@@ -1,0 +1,230 @@
+"""Element cards -> circuit elements: R, C, L, K, D, S, W here; sources and controlled
+sources in `sources.py` and `controlled.py`.
+
+Each builder takes one card, the scope it is elaborated in (parameters, functions, the
+subcircuit prefix and port map) and a context that resolves models and collects warnings,
+and returns the `circsim.circuit` element with hierarchical lower-case names. What a card
+may contain comes from `signatures.SIGNATURES`. This module must not flatten subcircuits
+or touch files.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from circsim.circuit import Capacitor, Coupling, Diode, Element, Inductor, Model, Resistor, Switch
+from circsim.elaborate.cardfields import Split, split, take_nodes
+from circsim.elaborate.expressions import Scope, field_number, field_value
+from circsim.elaborate.signatures import SIGNATURES
+from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
+from circsim.netlist.deck import Card, Field, Word
+
+
+class Context(Protocol):
+    def model(self, name: Word, letter: str, scope: Scope) -> Model: ...
+
+    def warn(self, message: str, pos: SourcePos | None) -> None: ...
+
+    def base_dir(self, card: Card) -> str: ...
+
+
+def _check_keywords(card: Card, sp: Split, allowed: set[str], ctx: Context) -> None:
+    for key, kv in sp.keywords.items():
+        if key not in allowed:
+            if key == "m":
+                raise NetlistError(
+                    f"not supported yet: M= (parallel multiplier) on {card.name}", kv.pos
+                )
+            ctx.warn(f"{card.name}: parameter {key.upper()}= is not used; ignored", kv.pos)
+
+
+def _extra(card: Card, fields: list[Field], what: str) -> None:
+    if fields:
+        raise NetlistSyntaxError(f"{card.name}: unexpected {what}", fields[0].pos)
+
+
+def _tc(card: Card, sp: Split, scope: Scope) -> tuple[float, float]:
+    tc1 = tc2 = 0.0
+    if "tc" in sp.keywords:
+        tc1 = field_number(sp.keywords["tc"].value, scope, "TC1")
+        extra = sp.after.pop("tc", [])
+        if extra:
+            tc2 = field_number(extra[0], scope, "TC2")
+            _extra(card, extra[1:], "field after TC=tc1,tc2")
+    if "tc1" in sp.keywords:
+        tc1 = field_number(sp.keywords["tc1"].value, scope, "TC1")
+    if "tc2" in sp.keywords:
+        tc2 = field_number(sp.keywords["tc2"].value, scope, "TC2")
+    return tc1, tc2
+
+
+def _value(card: Card, sp: Split, key: str, what: str, ctx: Context, scope: Scope) -> Any:
+    """The main value: the first positional field or KEY=; a model name before it is
+    PSPICE's `R1 a b RMOD 1k` form (the model is not used)."""
+    pos = sp.positional
+    if key in sp.keywords:
+        if pos:
+            raise NetlistSyntaxError(
+                f"{card.name}: both a positional {what} and {key.upper()}= given", pos[0].pos
+            )
+        return field_value(sp.keywords[key].value, scope, what)
+    if not pos:
+        raise NetlistSyntaxError(f"{card.name}: expected a {what} value", card.end_pos)
+    if (
+        len(pos) >= 2
+        and isinstance(pos[0], Word)
+        and pos[0].value is None
+        and pos[0].lower not in scope.params
+    ):
+        ctx.warn(
+            f"{card.name}: model {pos[0].text} is not used (only the value counts)", pos[0].pos
+        )
+        pos = pos[1:]
+    _extra(card, pos[1:], "field after the value")
+    return field_value(pos[0], scope, what)
+
+
+def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
+    sp = split(card, 2, "n+ n-")
+    _check_keywords(card, sp, {"r", "tc", "tc1", "tc2"}, ctx)
+    value = _value(card, sp, "r", "resistance", ctx, scope)
+    tc1, tc2 = _tc(card, sp, scope)
+    _extra(card, sum(sp.after.values(), []), "field")
+    if isinstance(value, float) and value == 0.0:
+        raise NetlistError(f"{card.name}: resistance is zero", card.pos)
+    return Resistor(
+        scope.element(card.name),
+        tuple(scope.node(w.text) for w in sp.nodes),
+        value=value,
+        tc1=tc1,
+        tc2=tc2,
+        pos=card.pos,
+    )
+
+
+def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
+    sp = split(card, 2, "n+ n-")
+    _check_keywords(card, sp, {"c", "q", "ic", "tc", "tc1", "tc2"}, ctx)
+    nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    ic = _ic(sp, scope, "initial voltage")
+    _tc(card, sp, scope)
+    _extra(card, sum(sp.after.values(), []), "field")
+    if "q" in sp.keywords:
+        if sp.positional or "c" in sp.keywords:
+            raise NetlistSyntaxError(
+                f"{card.name}: give either Q= (charge form) or a capacitance", sp.keywords["q"].pos
+            )
+        from circsim.elaborate.expressions import to_expr
+
+        charge = to_expr(field_value(sp.keywords["q"].value, scope, "charge expression"))
+        return Capacitor(
+            scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
+        )
+    value = _value(card, sp, "c", "capacitance", ctx, scope)
+    return Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+
+
+def build_l(card: Card, scope: Scope, ctx: Context) -> Element:
+    sp = split(card, 2, "n+ n-")
+    _check_keywords(card, sp, {"l", "ic", "tc", "tc1", "tc2"}, ctx)
+    nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    ic = _ic(sp, scope, "initial current")
+    _tc(card, sp, scope)
+    _extra(card, sum(sp.after.values(), []), "field")
+    value = _value(card, sp, "l", "inductance", ctx, scope)
+    return Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+
+
+def _ic(sp: Split, scope: Scope, what: str) -> float | None:
+    if "ic" in sp.keywords:
+        return field_number(sp.keywords["ic"].value, scope, what)
+    return None
+
+
+def build_k(card: Card, scope: Scope, ctx: Context) -> Element:
+    fields = list(card.fields)
+    if len(fields) < 3:
+        raise NetlistSyntaxError(
+            f"{card.name}: expected two or more inductor names and a coupling coefficient",
+            card.end_pos,
+        )
+    names = []
+    for f in fields[:-1]:
+        if not isinstance(f, Word) or not f.lower.startswith("l"):
+            raise NetlistSyntaxError(f"{card.name}: expected an inductor name (L...)", f.pos)
+        names.append(scope.element(f.text))
+    k = field_number(fields[-1], scope, "coupling coefficient")
+    if not 0.0 < k <= 1.0:
+        raise NetlistError(
+            f"{card.name}: coupling coefficient {k:g} is not in (0, 1]", fields[-1].pos
+        )
+    return Coupling(scope.element(card.name), (), inductors=tuple(names), k=k, pos=card.pos)
+
+
+def build_d(card: Card, scope: Scope, ctx: Context) -> Element:
+    sig = SIGNATURES["d"]
+    sp = split(card, 2, "anode cathode", sig.flags)
+    _check_keywords(card, sp, {"area", "ic", "m"}, ctx)
+    if not sp.positional or not isinstance(sp.positional[0], Word):
+        raise NetlistSyntaxError(f"{card.name}: expected a model name", card.end_pos)
+    model = ctx.model(sp.positional[0], "d", scope)
+    area = 1.0
+    if len(sp.positional) > 1:
+        area = field_number(sp.positional[1], scope, "area")
+        _extra(card, sp.positional[2:], "field")
+    if "area" in sp.keywords:
+        area = field_number(sp.keywords["area"].value, scope, "area")
+    if "m" in sp.keywords and field_number(sp.keywords["m"].value, scope, "M") != 1.0:
+        raise NetlistError(f"not supported yet: M= on diode {card.name}", sp.keywords["m"].pos)
+    _extra(card, sum(sp.after.values(), []), "field")
+    return Diode(
+        scope.element(card.name),
+        tuple(scope.node(w.text) for w in sp.nodes),
+        model=model,
+        area=area,
+        off="off" in sp.flags,
+        ic=_ic(sp, scope, "initial voltage"),
+        pos=card.pos,
+    )
+
+
+def build_s(card: Card, scope: Scope, ctx: Context) -> Element:
+    sp = split(card, 4, "n+ n- nc+ nc-", ("on", "off"))
+    _check_keywords(card, sp, set(), ctx)
+    if not sp.positional or not isinstance(sp.positional[0], Word):
+        raise NetlistSyntaxError(f"{card.name}: expected a switch model name", card.end_pos)
+    _extra(card, sp.positional[1:], "field after the model")
+    model = ctx.model(sp.positional[0], "s", scope)
+    return Switch(
+        scope.element(card.name),
+        tuple(scope.node(w.text) for w in sp.nodes),
+        model=model,
+        initial_on=_on(sp),
+        pos=card.pos,
+    )
+
+
+def build_w(card: Card, scope: Scope, ctx: Context) -> Element:
+    nodes, rest = take_nodes(card, 3, "n+ n- vname")
+    sp = split(card, 3, "n+ n- vname", ("on", "off"))
+    _check_keywords(card, sp, set(), ctx)
+    if not sp.positional or not isinstance(sp.positional[0], Word):
+        raise NetlistSyntaxError(f"{card.name}: expected a switch model name", card.end_pos)
+    _extra(card, sp.positional[1:], "field after the model")
+    model = ctx.model(sp.positional[0], "w", scope)
+    return Switch(
+        scope.element(card.name),
+        tuple(scope.node(w.text) for w in nodes[:2]),
+        model=model,
+        control=scope.element(nodes[2].text),
+        initial_on=_on(sp),
+        pos=card.pos,
+    )
+
+
+def _on(sp: Split) -> bool | None:
+    if "on" in sp.flags:
+        return True
+    if "off" in sp.flags:
+        return False
+    return None

@@ -1,0 +1,158 @@
+"""Fields -> numbers or expression trees, within a scope of parameters and functions.
+
+Elaboration's one bridge to `circsim.expr`: a card field (`2.2k`, `{a*2}`, `'v(x)*2'`, a bare
+parameter name) becomes a float when it folds to a constant, or an `Expr` of `time`, `temp`
+and signals otherwise, with parameters and `.FUNC`s inlined and, inside a subcircuit, the
+signals renamed to hierarchical names. Plain numbers never touch the expression engine
+(fast, and start-up stays light). This module must not know which element a value belongs
+to; callers say what they expected so messages can name it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
+from circsim.netlist.deck import Brace, Field, Group, KeyValue, Quoted, Word
+from circsim.numbers import parse_number
+
+GROUND_NAMES = frozenset(("0", "gnd"))
+
+
+@dataclass
+class Scope:
+    """What names mean where a card is elaborated.
+
+    `params` are evaluated parameter values, `funcs` the visible `.FUNC`s (FuncDef),
+    `prefix` the hierarchical prefix (`x1.`), `ports` the subcircuit's port map (local node
+    -> outer node), `global_nodes` names that are never prefixed.
+    """
+
+    params: dict[str, float] = field(default_factory=dict)
+    funcs: dict[str, Any] = field(default_factory=dict)
+    prefix: str = ""
+    ports: dict[str, str] = field(default_factory=dict)
+    global_nodes: frozenset[str] = frozenset()
+    body: Any = None  # the subckt.Body being elaborated (for model and subckt lookup)
+
+    def node(self, name: str) -> str:
+        """The elaborated name of a node written `name` in this scope."""
+        low = name.lower()
+        if low in GROUND_NAMES:
+            return "0"
+        if low in self.ports:
+            return self.ports[low]
+        if low in self.global_nodes or not self.prefix:
+            return low
+        return self.prefix + low
+
+    def element(self, name: str) -> str:
+        """The elaborated name of an element (a control source, an inductor)."""
+        return self.prefix + name.lower()
+
+
+def expr_text(f: Field) -> tuple[str, SourcePos] | None:
+    """The expression text a field spells and where the text starts, or None."""
+    if isinstance(f, Brace):
+        return f.text, f.pos.at_col(f.pos.col + 1)
+    if isinstance(f, Quoted) and f.quote == "'":
+        return f.text, f.pos.at_col(f.pos.col + 1)
+    if isinstance(f, Word):
+        return f.text, f.pos
+    return None
+
+
+def parse_text(text: str, pos: SourcePos | None):
+    from circsim.expr import parse_expr
+
+    if not text.strip():
+        raise NetlistSyntaxError("empty expression", pos)
+    try:
+        return parse_expr(text, pos)
+    except RecursionError:
+        raise NetlistSyntaxError("expression nests too deeply", pos) from None
+
+
+def resolve(expr, scope: Scope, pos: SourcePos | None):
+    """Inline parameters and functions, fold, rename signals for the scope's prefix."""
+    from circsim.expr import Const, rename_signals, signals_of, substitute
+
+    try:
+        out = substitute(expr, scope.params, scope.funcs, pos=pos)
+    except RecursionError:
+        raise NetlistError("expression nests too deeply (recursive .FUNC?)", pos) from None
+    if isinstance(out, Const):
+        return out
+    sigs = signals_of(out)
+    if sigs and any(
+        scope.node(a) != a if sg.kind == "v" else scope.element(a) != a
+        for sg in sigs
+        for a in sg.args
+    ):
+        out = rename_signals(out, scope.node, scope.element)
+    return out
+
+
+def field_value(f: Field, scope: Scope, what: str):
+    """A field as a float (constant) or an Expr (depends on time or signals)."""
+    if isinstance(f, Word):
+        v = parse_number(f.text)
+        if v is not None:
+            return v
+    got = expr_text(f)
+    if got is None:
+        raise NetlistSyntaxError(f"expected {what} (a number or {{expression}})", f.pos)
+    text, pos = got
+    return fold(resolve(parse_text(text, pos), scope, pos))
+
+
+def text_value(text: str, pos: SourcePos, scope: Scope):
+    """An expression given as raw card text (unbraced ngspice forms)."""
+    t = text.strip()
+    if len(t) >= 2 and t[0] == "{" and t[-1] == "}":
+        t = t[1:-1]
+    elif len(t) >= 2 and t[0] == "'" and t[-1] == "'":
+        t = t[1:-1]
+    return fold(resolve(parse_text(t, pos), scope, pos))
+
+
+def fold(e):
+    from circsim.expr import Const
+
+    if isinstance(e, Const):
+        return float(e.value)
+    return e
+
+
+def field_number(f: Field, scope: Scope, what: str) -> float:
+    """A field that must be constant (after parameters)."""
+    v = field_value(f, scope, what)
+    if isinstance(v, float):
+        return v
+    raise NetlistError(
+        f"{what} must be a constant; this expression depends on time or signals", f.pos
+    )
+
+
+def to_expr(v):
+    """A float or Expr as an Expr."""
+    if isinstance(v, float | int):
+        from circsim.expr import Const
+
+        return Const(float(v))
+    return v
+
+
+def describe(f: Field) -> str:
+    if isinstance(f, Word):
+        return f"'{f.text}'"
+    if isinstance(f, Brace):
+        return "{" + f.text + "}"
+    if isinstance(f, Quoted):
+        return f.quote + f.text + f.quote
+    if isinstance(f, Group):
+        return f"'{f.head or ''}(...)'"
+    if isinstance(f, KeyValue):
+        return f"'{describe(f.key)}=...'".replace("''", "'")
+    return "field"

@@ -1,0 +1,132 @@
+"""The Deck: a netlist's cards as plain syntax, the parser's only product.
+
+A `Deck` is what `circsim.netlist.parse` returns: the title, the cards in file order and the
+`* circsim:` annotations, each with its `SourcePos`. A card is its name (lower-case, the first
+token: `r1`, `x_u1`, `.tran`) and a tuple of fields: words (numbers are words too; `value`
+reads them), `{...}` brace groups, quoted strings, `key=value` pairs and parenthesised
+groups such as `PULSE(...)`, `V(out)` or `(x, y)`. Every field keeps its offsets in the card's
+logical text (continuation lines joined by one blank) so elaboration can take a raw slice,
+for example an unbraced expression. This module holds data only: it must not know what an
+element means (that is `circsim.elaborate.signatures`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from circsim.errors import Diagnostic, SourcePos
+from circsim.numbers import parse_number
+
+
+@dataclass(frozen=True, slots=True)
+class Word:
+    """A bare token: a name, a node, a keyword or a number such as `2.2k`."""
+
+    text: str
+    pos: SourcePos
+    start: int
+    end: int
+
+    @property
+    def lower(self) -> str:
+        return self.text.lower()
+
+    @property
+    def value(self) -> float | None:
+        """The SPICE number this word spells, or None."""
+        return parse_number(self.text)
+
+
+@dataclass(frozen=True, slots=True)
+class Brace:
+    """A `{ ... }` expression; `text` is the inside, braces excluded (nesting kept)."""
+
+    text: str
+    pos: SourcePos
+    start: int
+    end: int
+
+
+@dataclass(frozen=True, slots=True)
+class Quoted:
+    """A quoted string; `quote` is `'` (ngspice expression) or `"` (file name)."""
+
+    text: str
+    quote: str
+    pos: SourcePos
+    start: int
+    end: int
+
+
+@dataclass(frozen=True, slots=True)
+class Group:
+    """`head(items...)` or `(items...)`; `head` is the word before `(` as written, or None."""
+
+    head: str | None
+    items: tuple[Field, ...]
+    pos: SourcePos
+    start: int
+    end: int
+
+    @property
+    def lower(self) -> str | None:
+        return self.head.lower() if self.head is not None else None
+
+
+@dataclass(frozen=True, slots=True)
+class KeyValue:
+    """`key = value`; the key is usually a Word (`IC=1`) but may be a Group (`V(1)=2`) or a
+    Brace (`TABLE {x} = ...`)."""
+
+    key: Field
+    value: Field
+    pos: SourcePos
+    start: int
+    end: int
+
+    @property
+    def name(self) -> str | None:
+        """The key in lower case when it is a plain word."""
+        return self.key.text.lower() if isinstance(self.key, Word) else None
+
+
+Field = Word | Brace | Quoted | Group | KeyValue
+
+
+@dataclass(frozen=True, slots=True)
+class Card:
+    """One logical card: name, fields, where it starts, and its joined logical text."""
+
+    name: str
+    fields: tuple[Field, ...]
+    pos: SourcePos
+    text: str
+    end_pos: SourcePos
+
+    @property
+    def is_directive(self) -> bool:
+        return self.name.startswith(".")
+
+    def raw(self, start: int, end: int | None = None) -> str:
+        """The card's text between two offsets (a field's `start`/`end`)."""
+        return self.text[start:end]
+
+
+@dataclass(frozen=True, slots=True)
+class Annotation:
+    """A `* circsim: key rest` comment line."""
+
+    key: str
+    rest: str
+    pos: SourcePos
+
+
+@dataclass(frozen=True, slots=True)
+class Deck:
+    """A parsed file: title (None for included files), cards, annotations, warnings."""
+
+    path: str
+    title: str | None
+    cards: tuple[Card, ...]
+    annotations: tuple[Annotation, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()

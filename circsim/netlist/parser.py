@@ -1,0 +1,390 @@
+"""Text -> Deck: card splitting by hand, card structure by the lark grammar `netlist.lark`.
+
+Splitting lines into logical cards (title, `*` comment lines, `;` / `$ ` / `//` inline
+comments, `+` continuations, `.END`, skipped `.control`/`.aliases` blocks, `* circsim:`
+annotations) is a simple line loop, done by hand because it is line-oriented and must keep
+every character's original line and column. Each card's joined text is then recognised by
+one LALR lark parser (built once, lazily, cached on disk) whose Transformer only builds
+`circsim.netlist.deck` fields. Cards without `= ( ) { } ' "` (most element cards) take a fast
+path, a regex split, which yields exactly what the grammar would. Input above
+`MAX_BYTES` is refused with a clean error rather than parsed slowly. This module must not
+interpret cards: no element letters, no values, no directives beyond the block markers.
+"""
+
+from __future__ import annotations
+
+import bisect
+import re
+from functools import lru_cache
+from pathlib import Path
+
+from circsim.errors import Diagnostic, NetlistError, NetlistSyntaxError, SourcePos
+from circsim.netlist.deck import Annotation, Brace, Card, Deck, Group, KeyValue, Quoted, Word
+
+# A netlist beyond this is refused (a clean error instead of minutes of parsing and GBs of
+# card objects). Real netlists, even generated ones, are far smaller.
+MAX_BYTES = 20_000_000
+MAX_CARD_CHARS = 1_000_000
+
+_SIMPLE_CARD = re.compile(r"[^=(){}'\"]*")
+_FAST_TOKEN = re.compile(r"[^\s,]+")
+_ANNOTATION = re.compile(r"\*\s*circsim:\s*(\S+)\s*(.*)$", re.IGNORECASE)
+# ngspice inline comments: `$` or `//` after a blank (or at the line start).
+_NG_COMMENT = re.compile(r"(?:^|(?<=\s))(?:\$(?=\s|$)|//)")
+
+_SKIP_BLOCKS = {".control": ".endc", ".aliases": ".endaliases"}
+
+
+class _Segment:
+    """One physical line's contribution to a card: where it starts in the card text."""
+
+    __slots__ = ("offset", "line", "col", "text", "part")
+
+    def __init__(self, offset: int, line: int, col: int, text: str, part: str):
+        self.offset = offset
+        self.line = line
+        self.col = col
+        self.text = text  # the whole physical line, for messages
+        self.part = part  # what this line adds to the card text
+
+
+class _PosMap:
+    """Card-text offset -> SourcePos in the original file."""
+
+    def __init__(self, path: str, segments: list[_Segment]):
+        self.path = path
+        self.segments = segments
+        self.offsets = [s.offset for s in segments]
+
+    def __call__(self, offset: int) -> SourcePos:
+        i = max(bisect.bisect_right(self.offsets, offset) - 1, 0)
+        s = self.segments[i]
+        return SourcePos(self.path, s.line, s.col + offset - s.offset, s.text)
+
+
+def _strip_comment(line: str) -> str:
+    """The line without its inline comment (`;` PSPICE, `$ ` and `//` ngspice)."""
+    cut = line.find(";")
+    if cut >= 0:
+        line = line[:cut]
+    if "$" in line or "//" in line:
+        m = _NG_COMMENT.search(line)
+        if m:
+            line = line[: m.start()]
+    return line
+
+
+def decode(data: bytes, path: str) -> str:
+    """Bytes of a netlist file -> text; binary data is a clean error."""
+    if len(data) > MAX_BYTES:
+        raise NetlistError(
+            f"{path}: netlist is too large ({len(data) / 1e6:.0f} MB; the limit is "
+            f"{MAX_BYTES / 1e6:.0f} MB)",
+            SourcePos(path, 1, 1),
+        )
+    nul = data.find(b"\0")
+    if nul >= 0:
+        line = data.count(b"\n", 0, nul) + 1
+        raise NetlistSyntaxError(
+            "this is not a text netlist (binary data: NUL byte)", SourcePos(path, line, 1)
+        )
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        # Old PSPICE files are Latin-1 (µ, °); any byte sequence decodes, garbage is then
+        # reported by the card checks.
+        return data.decode("latin-1")
+
+
+def read_netlist(path: str | Path) -> str:
+    """Read a netlist file as text, with the size and binary checks; missing file named."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_BYTES:
+            raise NetlistError(
+                f"{p}: netlist is too large ({size / 1e6:.0f} MB; the limit is "
+                f"{MAX_BYTES / 1e6:.0f} MB)",
+                SourcePos(str(p), 1, 1),
+            )
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise NetlistError(f"netlist file not found: {p}") from None
+    except IsADirectoryError:
+        raise NetlistError(f"not a netlist file (a directory): {p}") from None
+    except OSError as exc:
+        raise NetlistError(f"cannot read netlist file {p}: {exc.strerror or exc}") from None
+    return decode(data, str(p))
+
+
+def parse(text: str, path: str = "<text>", title: bool = True) -> Deck:
+    """Split `text` into cards and recognise each card's fields.
+
+    `title=False` is for included files, whose first line is an ordinary line.
+    """
+    if len(text) > MAX_BYTES:
+        raise NetlistError(
+            f"netlist is too large ({len(text) / 1e6:.0f} MB of text; the limit is "
+            f"{MAX_BYTES / 1e6:.0f} MB)",
+            SourcePos(path, 1, 1),
+        )
+    if "\0" in text:
+        line = text.count("\n", 0, text.index("\0")) + 1
+        raise NetlistSyntaxError(
+            "this is not a text netlist (binary data: NUL byte)", SourcePos(path, line, 1)
+        )
+    lines = text.splitlines()
+    if title and not any(line.strip() for line in lines[:1]) and not text.strip():
+        raise NetlistSyntaxError("empty netlist (expected a title line)", SourcePos(path, 1, 1))
+
+    warnings: list[Diagnostic] = []
+    annotations: list[Annotation] = []
+    raw_cards: list[list[_Segment]] = []
+    deck_title: str | None = None
+    first = 0
+    if title:
+        deck_title = lines[0].strip() if lines else ""
+        first = 1
+
+    current: list[_Segment] | None = None
+    length = 0  # of the current card's text
+    skip_until: str | None = None
+    skip_pos: SourcePos | None = None
+    n = first
+    while n < len(lines):
+        line = lines[n]
+        lineno = n + 1
+        n += 1
+        stripped = line.strip()
+        if skip_until is not None:
+            if stripped.lower().split(None, 1)[:1] == [skip_until]:
+                skip_until = None
+            continue
+        if not stripped:
+            continue
+        if stripped[0] == "*":
+            m = _ANNOTATION.match(stripped)
+            if m:
+                annotations.append(
+                    Annotation(
+                        m.group(1).lower(), m.group(2).rstrip(), SourcePos(path, lineno, 1, line)
+                    )
+                )
+            continue
+        body = _strip_comment(line)
+        if not body.strip():
+            continue
+        lead = len(body) - len(body.lstrip())
+        if body[lead] == "+":
+            if current is None:
+                raise NetlistSyntaxError(
+                    "continuation line '+' with no card before it",
+                    SourcePos(path, lineno, lead + 1, line),
+                )
+            seg_text = body[lead + 1 :]
+            current.append(_Segment(length + 1, lineno, lead + 2, line, seg_text))
+            length += 1 + len(seg_text)
+            if length > MAX_CARD_CHARS:
+                raise NetlistError(
+                    f"card is too long (over {MAX_CARD_CHARS} characters)",
+                    SourcePos(path, current[0].line, current[0].col, current[0].text),
+                )
+            continue
+        word = body.split(None, 1)[0].lower()
+        if word == ".end":
+            break
+        if word in _SKIP_BLOCKS:
+            skip_until = _SKIP_BLOCKS[word]
+            skip_pos = SourcePos(path, lineno, lead + 1, line)
+            warnings.append(
+                Diagnostic(f"{word} ... {skip_until} block is not simulated; skipped", skip_pos)
+            )
+            current = None
+            continue
+        current = [_Segment(0, lineno, lead + 1, line, body[lead:])]
+        length = len(body) - lead
+        if length > MAX_CARD_CHARS:
+            raise NetlistError(
+                f"card is too long (over {MAX_CARD_CHARS} characters)",
+                SourcePos(path, lineno, lead + 1, line),
+            )
+        raw_cards.append(current)
+    if skip_until is not None:
+        warnings.append(Diagnostic(f"no {skip_until} after this line", skip_pos))
+
+    cards = []
+    errors: list[NetlistError] = []
+    for segments in raw_cards:
+        try:
+            cards.append(_card(path, segments))
+        except NetlistSyntaxError as exc:
+            errors.append(exc)
+            if len(errors) >= 50:
+                break
+    if errors:
+        from circsim.errors import MultipleErrors
+
+        raise errors[0] if len(errors) == 1 else MultipleErrors(errors)
+    return Deck(path, deck_title, tuple(cards), tuple(annotations), tuple(warnings))
+
+
+def _card(path: str, segments: list[_Segment]) -> Card:
+    parts = [s.part for s in segments]
+    text = " ".join(parts)
+    posmap = _PosMap(path, segments)
+    if _SIMPLE_CARD.fullmatch(text):
+        fields = tuple(
+            Word(m.group(0), posmap(m.start()), m.start(), m.end())
+            for m in _FAST_TOKEN.finditer(text)
+        )
+    else:
+        fields = _parse_fields(text, posmap)
+    end_pos = posmap(len(text.rstrip()))
+    if not fields:
+        raise NetlistSyntaxError("empty card", posmap(0))
+    head = fields[0]
+    if not isinstance(head, Word):
+        raise NetlistSyntaxError(
+            "expected an element name or a directive at the start of the card", head.pos
+        )
+    return Card(head.lower, fields[1:], head.pos, text, end_pos)
+
+
+# --- lark ----------------------------------------------------------------------------------
+
+
+class _Builder:
+    """lark Transformer callbacks, run inline during the LALR parse, that build Deck fields.
+
+    The grammar keeps all tokens (`keep_all_tokens`) so that brackets give the offsets.
+    `posmap` and `text` are set per card before parsing; the parser is single-threaded."""
+
+    posmap: _PosMap
+    text: str
+
+    def make_transformer(self):
+        from lark import Transformer
+
+        b = self
+
+        class T(Transformer):
+            def start(self, children):
+                return tuple(children)
+
+            def word(self, children):
+                (tok,) = children
+                return Word(str(tok), b.posmap(tok.start_pos), tok.start_pos, tok.end_pos)
+
+            def quoted(self, children):
+                (tok,) = children
+                s = str(tok)
+                return Quoted(s[1:-1], s[0], b.posmap(tok.start_pos), tok.start_pos, tok.end_pos)
+
+            def keyvalue(self, children):
+                key, _eq, value = children
+                return KeyValue(key, value, key.pos, key.start, value.end)
+
+            def brace(self, children):
+                start, end = children[0].start_pos, children[-1].end_pos
+                return Brace(b.text[start + 1 : end - 1], b.posmap(start), start, end)
+
+            def headgroup(self, children):
+                head_tok, *items, close = children
+                head = str(head_tok)[:-1].rstrip()
+                start = head_tok.start_pos
+                return Group(head, tuple(items), b.posmap(start), start, close.end_pos)
+
+            def group(self, children):
+                open_, *items, close = children
+                start = open_.start_pos
+                return Group(None, tuple(items), b.posmap(start), start, close.end_pos)
+
+        return T()
+
+
+@lru_cache(maxsize=1)
+def _lark():
+    from lark import Lark
+
+    builder = _Builder()
+    grammar = (Path(__file__).with_name("netlist.lark")).read_text()
+    parser = Lark(
+        grammar,
+        parser="lalr",
+        lexer="contextual",
+        keep_all_tokens=True,
+        transformer=builder.make_transformer(),
+        cache=True,
+    )
+    return parser, builder
+
+
+def _parse_fields(text: str, posmap: _PosMap) -> tuple:
+    from lark.exceptions import UnexpectedInput
+
+    parser, builder = _lark()
+    builder.posmap = posmap
+    builder.text = text
+    try:
+        return parser.parse(text)
+    except UnexpectedInput as exc:
+        message, at = _explain(text, exc)
+        raise NetlistSyntaxError(message, posmap(at)) from None
+    except RecursionError:
+        raise NetlistSyntaxError("card nests too deeply", posmap(0)) from None
+
+
+def _bracket_problem(text: str) -> tuple[str, int] | None:
+    """The first unbalanced bracket or unterminated quote, scanning like the grammar."""
+    stack: list[tuple[str, int]] = []
+    i = 0
+    n = len(text)
+    while i < n:
+        ch = text[i]
+        if ch in "'\"" and not (stack and stack[-1][0] == "{"):
+            j = text.find(ch, i + 1)
+            if j < 0:
+                return f"unterminated quoted string (no closing {ch})", i
+            i = j + 1
+            continue
+        if ch in "({":
+            stack.append((ch, i))
+        elif ch in ")}":
+            want = "(" if ch == ")" else "{"
+            if not stack or stack[-1][0] != want:
+                kind = "parentheses" if ch == ")" else "braces"
+                return f"unbalanced {kind}: '{ch}' without an opening '{want}'", i
+            stack.pop()
+        i += 1
+    if stack:
+        ch, at = stack[-1]
+        if ch == "{":
+            return "unbalanced braces: '{' without a closing '}'", at
+        return "unbalanced parentheses: '(' without a closing ')'", at
+    return None
+
+
+def _explain(text: str, exc) -> tuple[str, int]:
+    from lark.exceptions import UnexpectedCharacters, UnexpectedToken
+
+    problem = _bracket_problem(text)
+    if problem is not None:
+        return problem
+    if isinstance(exc, UnexpectedCharacters):
+        at = exc.pos_in_stream
+        ch = text[at] if at < len(text) else ""
+        return f"unexpected character {ch!r}", at
+    if isinstance(exc, UnexpectedToken):
+        tok = exc.token
+        if tok.type == "$END":
+            stripped = text.rstrip()
+            if stripped.endswith("="):
+                return "expected a value after '='", len(stripped) - 1
+            return "unexpected end of card", len(stripped)
+        at = tok.start_pos or 0
+        if str(tok) == "=":
+            return "unexpected '=' (expected a name or value before it)", at
+        return f"unexpected {str(tok)!r}", at
+    return f"cannot read this card ({type(exc).__name__})", 0
