@@ -1,0 +1,204 @@
+"""Measured inputs (hardware in the loop): UDP packets that drive independent sources.
+
+`InputServer(nodemap, host, port)` listens on `--listen HOST:PORT` in a background thread
+for packets in the command layout (`circsim.rig.transports`: big-endian header, then one f64
+per declared `[[input]]`, in map order) and keeps, for each input's source, the latest good
+value. The engine polls it between steps: `value(source)` is the value to use (None = the
+netlist's own value), `version` changes whenever that answer may have changed, so the engine
+can treat it as a breakpoint. After `timeout_s` without a packet the input's fallback
+applies (hold the last value, return to the netlist value, or stop the run) and a warning is
+logged. Bad packets (layout, count, non-finite or implausible values, stale sequence) are
+dropped and counted, never used. This module does not touch the circuit or the solver.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+from circsim.errors import SimulationError
+from circsim.rig.nodemap import Input, NodeMap
+from circsim.rig.transports import PacketError, udp_socket, unpack_binary
+
+log = logging.getLogger("circsim.rig")
+
+
+class InputTimeoutError(SimulationError):
+    """A measured input with fallback = "stop" went silent for longer than its timeout_s."""
+
+
+@dataclass
+class _State:
+    spec: Input
+    value: float | None = None  # the last good measured value
+    last_packet: float | None = None  # monotonic time of the last good packet
+    timed_out: bool = False
+
+
+class InputServer:
+    """Background receiver of measured inputs; see the module docstring."""
+
+    def __init__(self, nodemap: NodeMap, host: str, port: int):
+        if not nodemap.inputs:
+            log.warning("rig: --listen given but the map declares no [[input]]")
+        self.nodemap = nodemap
+        self._states = [_State(inp) for inp in nodemap.inputs]
+        self._by_name = {}
+        for st in self._states:
+            self._by_name[st.spec.source.lower()] = st
+            self._by_name.setdefault(st.spec.name.lower(), st)
+        self._lock = threading.Lock()
+        self.version = 0
+        self.packets = 0  # accepted
+        self.bad_packets = 0
+        self.lost_packets = 0  # gaps in the sender's sequence
+        self.failed: str | None = None
+        self._last_seq: int | None = None
+        self._warned: set[str] = set()
+        self.sock, _ = udp_socket(host, port, bind=True)
+        self.address = self.sock.getsockname()[:2]
+        timeouts = [inp.timeout_s for inp in nodemap.inputs] or [0.1]
+        self.sock.settimeout(min(0.05, max(0.001, min(timeouts) / 5)))
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="circsim-inputs", daemon=True)
+        self._thread.start()
+
+    @property
+    def sources(self) -> list[str]:
+        return [st.spec.source for st in self._states]
+
+    def value(self, name: str) -> float | None:
+        """The value source `name` (or input name) should take now; None = netlist value."""
+        st = self._by_name.get(name.lower())
+        if st is None:
+            return None
+        with self._lock:
+            if st.timed_out:
+                if st.spec.fallback == "stop":
+                    raise InputTimeoutError(self._timeout_text(st))
+                if st.spec.fallback == "netlist":
+                    return None
+            return st.value
+
+    def check(self) -> None:
+        """Raise InputTimeoutError if an input with fallback = "stop" has timed out."""
+        if self.failed:
+            raise InputTimeoutError(self.failed)
+
+    def values(self) -> dict[str, float | None]:
+        """Every declared source's current answer (without raising)."""
+        with self._lock:
+            out = {}
+            for st in self._states:
+                use_netlist = st.timed_out and st.spec.fallback != "hold"
+                out[st.spec.source] = None if use_netlist else st.value
+            return out
+
+    def wait_version(self, version: int, timeout: float) -> bool:
+        """Block until `version` exceeds the given one (tests, start-up); False on timeout."""
+        end = time.monotonic() + timeout
+        while self.version <= version:
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.001)
+        return True
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join()
+        self.sock.close()
+
+    def __enter__(self) -> InputServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- receiver thread -------------------------------------------------------------------
+
+    def _timeout_text(self, st: _State) -> str:
+        return (
+            f"measured input {st.spec.name!r} (source {st.spec.source}) got no packet for "
+            f"more than timeout_s = {st.spec.timeout_s:g} s (fallback = {st.spec.fallback})"
+        )
+
+    def _bad(self, why: str) -> None:
+        self.bad_packets += 1
+        if why not in self._warned:  # once per kind of problem, not once per packet
+            self._warned.add(why)
+            log.warning("rig inputs: dropped a packet: %s", why)
+
+    def _run(self) -> None:
+        while not self._stop:
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                data = None
+            except OSError:
+                if self._stop:
+                    return
+                raise
+            now = time.monotonic()
+            if data is not None:
+                self._accept(data, now)
+            self._check_timeouts(now)
+
+    def _accept(self, data: bytes, now: float) -> None:
+        try:
+            seq, _t, vals = unpack_binary(data)
+        except PacketError as exc:
+            self._bad(str(exc))
+            return
+        n = len(self._states)
+        if len(vals) != n:
+            self._bad(f"packet has {len(vals)} values, the map declares {n} inputs")
+            return
+        if self._last_seq is not None:
+            ahead = (seq - self._last_seq) & 0xFFFFFFFF
+            if ahead == 0 or ahead >= 1 << 31:
+                self._bad("stale or repeated sequence number (out-of-order UDP)")
+                return
+            self.lost_packets += ahead - 1
+        good = []
+        for st, v in zip(self._states, vals, strict=True):
+            ok = math.isfinite(v)
+            if ok and st.spec.min is not None and v < st.spec.min:
+                ok = False
+            if ok and st.spec.max is not None and v > st.spec.max:
+                ok = False
+            if not ok:
+                self._bad(f"input {st.spec.name!r}: value {v!r} is non-finite or out of range")
+            good.append(ok)
+        if not any(good):
+            return
+        self._last_seq = seq
+        with self._lock:
+            for st, v, ok in zip(self._states, vals, good, strict=True):
+                if not ok:
+                    continue
+                st.value = float(v)
+                st.last_packet = now
+                if st.timed_out:
+                    st.timed_out = False
+                    log.warning("rig inputs: %r receives packets again", st.spec.name)
+            self.packets += 1
+            self.version += 1
+
+    def _check_timeouts(self, now: float) -> None:
+        changed = False
+        with self._lock:
+            for st in self._states:
+                if st.timed_out or st.last_packet is None:
+                    continue  # the clock starts at the first packet
+                if now - st.last_packet > st.spec.timeout_s:
+                    st.timed_out = True
+                    msg = self._timeout_text(st)
+                    log.warning("rig inputs: %s", msg)
+                    if st.spec.fallback == "stop":
+                        self.failed = msg
+                    changed = changed or st.spec.fallback != "hold"
+            if changed:
+                self.version += 1
