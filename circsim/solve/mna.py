@@ -27,6 +27,13 @@ import numpy as np
 GROUND_INDEX = -1
 
 
+def bincount(idx: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """Sum weights into n float bins (numpy returns ints for empty input)."""
+    if len(idx) == 0:
+        return np.zeros(n)
+    return np.bincount(idx, weights=weights, minlength=n)
+
+
 @dataclass
 class Unknowns:
     """Names of the unknowns: node voltages first, then branch currents."""
@@ -266,8 +273,8 @@ class Layout:
         self.nls_keep = self.nls_pos >= 0
 
         # constant parts of the Jacobian: J = JG + alpha·JS
-        self.JG = np.bincount(self.g_pos, weights=self.g_vals, minlength=self.size)
-        self.JS = np.bincount(self.s_pos, weights=self.s_exp_vals, minlength=self.size)
+        self.JG = bincount(self.g_pos, self.g_vals, self.size)
+        self.JS = bincount(self.s_pos, self.s_exp_vals, self.size)
         # q = S·x (constant part) and P·v, as index arrays (no scipy at start-up)
         sk = np.asarray(st.s.rows, np.int64)
         sc = np.asarray(st.s.cols, np.int64)
@@ -300,24 +307,22 @@ class Layout:
     # ---- assembly helpers ------------------------------------------------------------
     def states_of(self, x: np.ndarray, tv_s: np.ndarray) -> np.ndarray:
         """Linear part of the states, q = S·x + S_tv(t)·x."""
-        q = np.bincount(self.s_k, weights=self.s_v * x[self.s_c], minlength=self.n_states)
+        q = bincount(self.s_k, self.s_v * x[self.s_c], self.n_states)
         if len(self.tvs_k):
             ok = self.tvs_ok
-            q += np.bincount(
-                self.tvs_k[ok], weights=tv_s[ok] * x[self.tvs_c[ok]], minlength=self.n_states
-            )
+            q += bincount(self.tvs_k[ok], tv_s[ok] * x[self.tvs_c[ok]], self.n_states)
         return q
 
     def rows_of_states(self, v: np.ndarray) -> np.ndarray:
         """P·v: each state's value added to the rows its current enters."""
-        return np.bincount(self.p_rows, weights=self.p_signs * v[self.p_states], minlength=self.n)
+        return bincount(self.p_rows, self.p_signs * v[self.p_states], self.n)
 
     def add_into(self, J: np.ndarray, pos: np.ndarray, keep: np.ndarray, vals: np.ndarray):
         if len(pos):
-            J += np.bincount(pos[keep], weights=vals[keep], minlength=self.size)
+            J += bincount(pos[keep], vals[keep], self.size)
 
     def rows_vector(self, rows: np.ndarray, keep: np.ndarray, vals: np.ndarray) -> np.ndarray:
-        return np.bincount(rows[keep], weights=vals[keep], minlength=self.n)
+        return bincount(rows[keep], vals[keep], self.n)
 
     def position(self, r: int, c: int) -> int:
         """Pattern position of entry (r, c), or −1 when it is not in the pattern."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from circsim.devices.base import NlValues, TvValues
 from circsim.errors import SimulationError
+from circsim.solve.mna import bincount
 from circsim.solve.system import System
 
 
@@ -170,7 +171,7 @@ class Assembler:
                 ok = lay.nls_ok
                 dx = x[lay.nls_c[ok]] - x_load[lay.nls_c[ok]]
                 np.add.at(qn, lay.nls_qslot[ok], nl.s[ok] * dx)
-            q += np.bincount(lay.nl_q_states, weights=qn, minlength=lay.n_states)
+            q += bincount(lay.nl_q_states, qn, lay.n_states)
         return q
 
     def newton(
@@ -212,7 +213,7 @@ class Assembler:
                 if lay.n_nl_s:
                     ok = lay.nls_ok
                     np.add.at(comp, lay.nls_qslot[ok], nl.s[ok] * x[lay.nls_c[ok]])
-                qv = np.bincount(lay.nl_q_states, weights=comp, minlength=lay.n_states)
+                qv = bincount(lay.nl_q_states, comp, lay.n_states)
                 rhs += alpha * lay.rows_of_states(qv)
             x_new = self.solver.solve(J, rhs)
             if not np.all(np.isfinite(x_new)):

@@ -142,12 +142,9 @@ class System:
                 i = vparent[i]
             return i
 
-        connected = np.zeros(n_nodes + 1, dtype=int)
         for d in self.devices:
             el = d.element
             idx = getattr(d, "idx", ())
-            for i in idx:
-                connected[node_id(i)] += 1
             if isinstance(el, C.Coupling) or len(idx) < 2:
                 continue
             a, b = node_id(idx[0]), node_id(idx[1])
@@ -172,11 +169,6 @@ class System:
                 conducts_dc = True  # conducts when on; the OP decides its state
             if conducts_dc:
                 parent[find(a)] = find(b)
-        dangling = [ix.nodes[i] for i in range(n_nodes) if connected[i] == 1]
-        if dangling:
-            self.warnings.append(
-                Diagnostic("node(s) connected to only one terminal: " + ", ".join(dangling[:20]))
-            )
         ground = find(n_nodes)
         no_dc = [i for i in range(n_nodes) if find(i) != ground]
         if no_dc:

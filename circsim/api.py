@@ -1,0 +1,178 @@
+"""The Python API: `simulate`, `parse`, `check`, `read` — the pipeline in one call each.
+
+`simulate(path_or_text, **params)` parses, elaborates, compiles and runs a netlist's
+analyses (`.TRAN`, `.OP`, `.DC`, with `.STEP` variants as `Result.runs`) and returns a
+`Result`. Extra sinks (the CSV writer, the rig's command sinks) can be passed so that the
+command line and scripts share one code path. Errors are `circsim.errors` exceptions with
+file, line and column. This module wires stages together; it implements none of them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from circsim import circuit as C
+from circsim.errors import NetlistError, NotSupportedError
+from circsim.results.sinks import RecordingSink
+from circsim.results.waveforms import Result
+
+
+def parse(source: str | os.PathLike):
+    """Parse a netlist file (or text containing a newline) into a `Deck` (syntax only)."""
+    from circsim.netlist import parse as _parse
+    from circsim.netlist import read_netlist
+
+    if isinstance(source, str) and "\n" in source:
+        return _parse(source, "<text>")
+    path = os.fspath(source)
+    return _parse(read_netlist(path), path)
+
+
+def load(source: str | os.PathLike, overrides: Mapping[str, float] | None = None) -> C.Circuit:
+    """Parse and elaborate a netlist into a flat `Circuit`."""
+    from circsim.elaborate import load as _load
+
+    return _load(source, overrides)
+
+
+def check(source: str | os.PathLike, **params: float) -> C.Circuit:
+    """Parse and elaborate without simulating; raises `NetlistError` on problems."""
+    return load(source, params or None)
+
+
+def read(path: str | os.PathLike) -> Result:
+    """Read any waveform file circsim writes or reads (CSV, raw, PSPICE/LTspice exports)."""
+    from circsim.results.readers import read as _read
+
+    return _read(os.fspath(path))
+
+
+def compile_circuit(circuit: C.Circuit):
+    from circsim.solve.options import Options
+    from circsim.solve.system import System
+
+    return System(circuit, Options.from_circuit(circuit.options))
+
+
+def run_circuit(
+    circuit: C.Circuit,
+    sinks: Sequence = (),
+    outputs: list[str] | None = None,
+    progress: Callable[[float, float, int], None] | None = None,
+    poll: Callable[[float], bool] | None = None,
+    system=None,
+) -> Result:
+    """Run the analyses of one (unstepped) circuit; every accepted point also goes to
+    `sinks`. Returns the transient `Result` (or the operating point / DC sweep)."""
+    system = system or compile_circuit(circuit)
+    wanted = outputs if outputs is not None else circuit.outputs
+    tran = circuit.tran
+    if tran is not None:
+        from circsim.solve.transient import Transient
+
+        rec = RecordingSink()
+        tr = Transient(system, tran, [rec, *sinks], wanted, progress=progress, poll=poll)
+        try:
+            stats = tr.run()
+        finally:
+            partial = _result_of(rec, circuit, system)
+        partial.stats = stats.as_dict()
+        partial.stats["unknowns"] = system.n
+        return partial
+    dc = next((a for a in circuit.analyses if isinstance(a, C.DCSweep)), None)
+    if dc is not None:
+        from circsim.solve.dcsweep import dc_sweep
+
+        return dc_sweep(system, dc, wanted, sinks)
+    if any(isinstance(a, C.Op) for a in circuit.analyses):
+        from circsim.solve.dcop import operating_point
+        from circsim.solve.newton import Assembler
+        from circsim.solve.transient import OutputMap
+
+        t0 = time.perf_counter()
+        asm = Assembler(system)
+        x, st = operating_point(system, asm, 0.0, hold_ic=True)
+        out = OutputMap(system.outputs(wanted), system.n)
+        vals = out(x)
+        for s in sinks:
+            s.start(out.names, out.units)
+            s.emit(0.0, vals)
+            s.finish("ok")
+        r = Result(
+            time=np.zeros(1),
+            signals={n: np.array([v]) for n, v in zip(out.names, vals, strict=True)},
+            title=circuit.title,
+            analysis="op",
+            units=dict(zip(out.names, out.units, strict=True)),
+        )
+        r.stats = {**st, "wall_time_s": time.perf_counter() - t0}
+        return r
+    raise NetlistError("the netlist has no analysis to run: add .TRAN, .OP or .DC", None)
+
+
+def _result_of(rec: RecordingSink, circuit: C.Circuit, system) -> Result:
+    values = rec.values
+    signals = {n: values[:, j].copy() for j, n in enumerate(rec.names)}
+    return Result(
+        time=rec.time,
+        signals=signals,
+        title=circuit.title,
+        analysis="tran",
+        units=dict(zip(rec.names, rec.units, strict=False)),
+        params=dict(circuit.params),
+        meta={"status": rec.status},
+    )
+
+
+def step_variants(circuit: C.Circuit) -> list[dict[str, float]]:
+    """The parameter assignments of `.STEP` (nested steps make a grid, first varies slowest)."""
+    variants: list[dict[str, float]] = [{}]
+    for spec in circuit.steps:
+        if not spec.is_param:
+            raise NotSupportedError(
+                f"not supported yet: .STEP of a device value ({spec.name}); use .STEP PARAM",
+                spec.pos,
+            )
+        variants = [{**v, spec.name: x} for v in variants for x in spec.values]
+    return variants
+
+
+def simulate(
+    source: str | os.PathLike,
+    *,
+    sinks: Sequence = (),
+    outputs: list[str] | None = None,
+    progress: Callable[[float, float, int], None] | None = None,
+    **params: Any,
+) -> Result:
+    """Run a netlist (path or text) with `.PARAM` overrides; returns the waveforms.
+
+    >>> r = simulate("netlists/cardiovascular.cir", HR=80)   # doctest: +SKIP
+    >>> r["V(ao)"], r.time, r.stats["steps"]                  # doctest: +SKIP
+    """
+    overrides = {k.lower(): float(v) for k, v in params.items()}
+    circuit = load(source, overrides or None)
+    if not circuit.steps:
+        return run_circuit(circuit, sinks, outputs, progress)
+    runs = []
+    for variant in step_variants(circuit):
+        c = load(source, {**overrides, **variant})
+        r = run_circuit(c, sinks, outputs, progress)
+        r.params = {**r.params, **variant}
+        runs.append(r)
+    first = runs[0]
+    return Result(
+        time=first.time,
+        signals=first.signals,
+        title=circuit.title,
+        analysis=first.analysis,
+        units=first.units,
+        runs=runs,
+        stats={"runs": len(runs), "steps": sum(r.stats.get("steps", 0) for r in runs)},
+        meta={"stepped": [s.name for s in circuit.steps]},
+    )

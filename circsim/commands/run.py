@@ -1,0 +1,282 @@
+"""`circsim run FILE [-o OUT] [--format csv|raw|rawbin] [--param NAME=VALUE]… [--stats]`.
+
+Wiring only: loads the netlist, runs its analyses through `circsim.api`, streams every
+accepted point into the chosen writer (so a failed run keeps what was computed), optionally
+feeds the rig's command sinks (`--map/--commands`), plots (`--plot`) or compares
+(`--compare`), and prints a one-line summary on stderr. Errors propagate as `CircsimError`
+for `cli.py` to print; nothing here simulates or formats files itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from circsim.commands.check import parse_overrides
+from circsim.errors import CircsimError, SimulationError, UsageError
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="netlist file")
+    parser.add_argument("-o", "--output", help="waveform file (default: FILE's name + .csv)")
+    parser.add_argument(
+        "--format", choices=("csv", "raw", "rawbin"), help="output format (default from -o)"
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a .PARAM for this run (repeatable)",
+    )
+    parser.add_argument("--stats", action="store_true", help="print step statistics")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="print the effective options and the circuit summary",
+    )
+    parser.add_argument("-q", "--quiet", action="store_true", help="no summary or progress")
+    parser.add_argument(
+        "--progress", action="store_true", help="show progress even when stderr is not a terminal"
+    )
+    parser.add_argument("--map", help="rig output node map (TOML)")
+    parser.add_argument("--commands", help="rig command file (.csv or .tdms); needs --map")
+    parser.add_argument(
+        "--one-beat",
+        action="store_true",
+        help="write the command file as one periodic beat (needs --commands)",
+    )
+    parser.add_argument("--plot", nargs="+", metavar="SIGNAL", help="plot these signals")
+    parser.add_argument("--plot-out", help="file for --plot (PNG/SVG/PDF)")
+    parser.add_argument("--compare", metavar="REFERENCE", help="compare against an export")
+
+
+def _writer(path: Path, fmt: str, title: str):
+    if fmt == "csv":
+        from circsim.results.csv_io import CsvSink
+
+        return CsvSink(path)
+    from circsim.results.raw_io import RawSink
+
+    return RawSink(path, binary=(fmt == "rawbin"), title=title)
+
+
+def _format_of(args) -> tuple[Path, str]:
+    if args.output:
+        out = Path(args.output)
+        fmt = args.format or ("raw" if out.suffix.lower() == ".raw" else "csv")
+    else:
+        fmt = args.format or "csv"
+        out = Path(Path(args.file).stem + (".csv" if fmt == "csv" else ".raw"))
+    return out, fmt
+
+
+def run(args: argparse.Namespace) -> int:
+    from circsim import api
+
+    overrides = parse_overrides(args.param)
+    if args.commands and not args.map:
+        raise UsageError("--commands needs --map")
+    if args.one_beat and not args.commands:
+        raise UsageError("--one-beat needs --commands")
+    circuit = api.load(args.file, overrides or None)
+    for w in circuit.warnings:
+        sys.stderr.write(w.format() + "\n")
+    out_path, fmt = _format_of(args)
+    if args.verbose:
+        _print_verbose(circuit)
+    progress = None if args.quiet else _progress(args.progress)
+
+    if circuit.steps:
+        result = _run_stepped(args, api, circuit, overrides, progress)
+        from circsim.results.csv_io import write_csv
+        from circsim.results.raw_io import write_raw
+
+        if fmt == "csv":
+            write_csv(result, out_path)
+        else:
+            write_raw(result, out_path, binary=(fmt == "rawbin"))
+    else:
+        system = api.compile_circuit(circuit)
+        for w in system.warnings:
+            sys.stderr.write(w.format() + "\n")
+        sinks = [_writer(out_path, fmt, circuit.title)]
+        rig_sinks, outputs = _rig_sinks(args, circuit, system)
+        sinks += rig_sinks
+        try:
+            result = api.run_circuit(circuit, sinks, outputs, progress, system=system)
+        except SimulationError as exc:
+            t_fail = getattr(exc, "t_fail", None)
+            exc.message += f"\n  (the points computed before the failure are in {out_path})"
+            del t_fail
+            raise
+        finally:
+            if progress is not None:
+                progress.close()
+    if not args.quiet:
+        sys.stderr.write(_summary(result, out_path) + "\n")
+    if args.stats:
+        print(json.dumps(result.stats, indent=2, default=str))
+    if args.plot:
+        _plot(result, args)
+    if args.compare:
+        return _compare(result, args)
+    return 0
+
+
+def _run_stepped(args, api, circuit, overrides, progress):
+    from circsim.results.waveforms import Result
+
+    runs = []
+    for variant in api.step_variants(circuit):
+        c = api.load(args.file, {**overrides, **variant})
+        r = api.run_circuit(c, (), None, progress)
+        r.params = {**variant}
+        runs.append(r)
+    if progress is not None:
+        progress.close()
+    first = runs[0]
+    return Result(
+        time=first.time,
+        signals=first.signals,
+        title=circuit.title,
+        analysis=first.analysis,
+        units=first.units,
+        runs=runs,
+        stats={
+            "runs": len(runs),
+            "steps": sum(r.stats.get("steps", 0) for r in runs),
+            "wall_time_s": sum(r.stats.get("wall_time_s", 0) for r in runs),
+        },
+    )
+
+
+def _rig_sinks(args, circuit, system):
+    if not args.map:
+        return [], None
+    try:
+        from circsim.rig.cli_support import command_sinks
+    except ImportError:
+        raise CircsimError("not supported yet: --map (the rig module is missing)") from None
+    return command_sinks(args.map, args.commands, circuit, system, one_beat=args.one_beat)
+
+
+def _summary(result, out_path: Path) -> str:
+    st = result.stats
+    if result.runs:
+        return (
+            f"{result.analysis}: {len(result.runs)} runs, {st.get('steps', 0)} steps, "
+            f"{st.get('wall_time_s', 0):.3g} s; wrote {out_path}"
+        )
+    if result.analysis == "tran":
+        t_end = float(result.time[-1]) if len(result.time) else 0.0
+        rej = st.get("rejected_lte", 0) + st.get("rejected_newton", 0)
+        return (
+            f"tran: {t_end:.6g} s simulated in {st.get('steps', 0)} steps "
+            f"({rej} rejected, {st.get('valve_flips', 0)} valve flips), "
+            f"{st.get('wall_time_s', 0):.3g} s; wrote {out_path}"
+        )
+    return f"{result.analysis}: wrote {out_path}"
+
+
+def _print_verbose(circuit) -> None:
+    from collections import Counter
+
+    from circsim.solve.options import Options
+
+    opts = Options.from_circuit(circuit.options)
+    err = sys.stderr
+    err.write(f"title: {circuit.title}\n")
+    kinds = Counter(type(e).__name__ for e in circuit.elements)
+    err.write(
+        f"nodes: {len(circuit.nodes())}; elements: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items()))
+        + "\n"
+    )
+    err.write(
+        f"options: method={opts.method} maxord={opts.maxord} reltol={opts.reltol:g} "
+        f"abstol={opts.abstol:g} vntol={opts.vntol:g} chgtol={opts.chgtol:g} "
+        f"trtol={opts.trtol:g} itl1={opts.itl1} itl4={opts.itl4} gmin={opts.gmin:g} "
+        f"capmode={opts.capmode}\n"
+    )
+    tran = circuit.tran
+    if tran is not None:
+        from circsim.solve.transient import tmax_rule
+
+        err.write(
+            f"tran: tstep={tran.tstep:g} tstop={tran.tstop:g} tmax={tmax_rule(tran):g}"
+            f"{' UIC' if tran.uic else ''}\n"
+        )
+    if opts.extra:
+        err.write(
+            "other options (stored, not used): "
+            + ", ".join(f"{k}={v}" for k, v in opts.extra.items())
+            + "\n"
+        )
+
+
+class _Progress:
+    """Progress on stderr via tqdm when available (an optional dependency)."""
+
+    def __init__(self, force: bool):
+        self.force = force
+        self.bar = None
+        self.t0 = None
+
+    def __call__(self, t: float, tstop: float, steps: int) -> None:
+        import time
+
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now
+            return
+        if self.bar is None:
+            if now - self.t0 < 1.0 and not self.force:
+                return
+            try:
+                from tqdm import tqdm
+            except ImportError:
+                self.bar = False
+                return
+            self.bar = tqdm(
+                total=tstop,
+                unit="s",
+                unit_scale=True,
+                file=sys.stderr,
+                desc="tran",
+                dynamic_ncols=True,
+                mininterval=0.25,
+                bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} s "
+                "[{elapsed}<{remaining}, {postfix}]",
+            )
+        if self.bar:
+            self.bar.n = t
+            self.bar.set_postfix_str(f"{steps} steps", refresh=False)
+            self.bar.update(0)
+
+    def close(self) -> None:
+        if self.bar:
+            self.bar.close()
+
+
+def _progress(force: bool):
+    if force or sys.stderr.isatty():
+        return _Progress(force)
+    return None
+
+
+def _plot(result, args) -> None:
+    try:
+        from circsim.plot import plot_signals
+    except ImportError as exc:
+        raise CircsimError(f"plotting is not available: {exc}") from None
+    plot_signals(result, args.plot, args.plot_out)
+
+
+def _compare(result, args) -> int:
+    from circsim.commands.compare import compare_results
+
+    return compare_results(args.compare, result)
