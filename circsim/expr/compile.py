@@ -20,8 +20,6 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
-
 from circsim.errors import NotSupportedError, UnresolvedNameError
 from circsim.expr import builtins as bi
 from circsim.expr.analysis import depends_on_time, signals_of, walk
@@ -115,96 +113,6 @@ _PY_NS: dict[str, Any] = {
 }
 
 
-def _np_nint(x):
-    t = np.trunc(x)
-    return np.where(np.abs(x - t) >= 0.5, t + np.sign(x), t)
-
-
-def _np_limit(x, lo, hi):
-    return np.minimum(np.maximum(x, np.minimum(lo, hi)), np.maximum(lo, hi))
-
-
-def _np_table_slope(x, xs, ys):
-    slopes = np.diff(ys) / np.diff(xs)
-    k = np.searchsorted(xs, x, side="right") - 1
-    inside = (x >= xs[0]) & (x < xs[-1])
-    return np.where(inside, slopes[np.clip(k, 0, len(slopes) - 1)], 0.0)
-
-
-def _np_split(pts):
-    xs = np.stack(np.broadcast_arrays(*pts[0::2]))
-    ys = np.stack(np.broadcast_arrays(*pts[1::2]))
-    return xs, ys
-
-
-def _np_table_dyn(x, *pts):
-    xs, ys = _np_split(pts)
-    if xs.ndim > 1:
-        raise NotSupportedError("not supported yet: table() points that vary across a batch")
-    if np.any(np.diff(xs) <= 0):
-        return np.full(np.shape(x), np.nan)
-    return np.interp(x, xs, ys)
-
-
-def _np_table_slope_dyn(x, *pts):
-    xs, ys = _np_split(pts)
-    if xs.ndim > 1:
-        raise NotSupportedError("not supported yet: table() points that vary across a batch")
-    if np.any(np.diff(xs) <= 0):
-        return np.full(np.shape(x), np.nan)
-    return _np_table_slope(x, xs, ys)
-
-
-def _np_shape(*xs) -> tuple[int, ...]:
-    return np.broadcast_shapes(*(np.shape(x) for x in xs))
-
-
-def _np_full(x, shape):
-    return np.array(np.broadcast_to(x, shape), dtype=float)
-
-
-_NP_NS: dict[str, Any] = {
-    "_sqrt": np.sqrt,
-    "_exp": np.exp,
-    "_log": np.log,
-    "_log10": np.log10,
-    "_sin": np.sin,
-    "_cos": np.cos,
-    "_tan": np.tan,
-    "_asin": np.arcsin,
-    "_acos": np.arccos,
-    "_atan": np.arctan,
-    "_sinh": np.sinh,
-    "_cosh": np.cosh,
-    "_tanh": np.tanh,
-    "_atan2": np.arctan2,
-    "_pow": np.power,
-    "_abs": np.abs,
-    "_fmod": np.fmod,
-    "_floor": np.floor,
-    "_ceil": np.ceil,
-    "_trunc": np.trunc,
-    "_sgn": np.sign,
-    "_nint": _np_nint,
-    "_limit": _np_limit,
-    "_sqrt_deriv": lambda x: 0.5 / np.sqrt(np.maximum(x, bi.SQRT_DERIV_FLOOR)),
-    "_minimum": np.minimum,
-    "_maximum": np.maximum,
-    "_where": np.where,
-    "_land": np.logical_and,
-    "_lor": np.logical_or,
-    "_lnot": np.logical_not,
-    "_interp": np.interp,
-    "_table_slope": _np_table_slope,
-    "_table_dyn": _np_table_dyn,
-    "_table_slope_dyn": _np_table_slope_dyn,
-    "_asarray": np.asarray,
-    "_shape": _np_shape,
-    "_full": _np_full,
-    "_errstate": np.errstate,
-}
-
-
 class _Gen:
     """Generates the body of one function: a list of `_tN = ...` lines and result code."""
 
@@ -234,7 +142,7 @@ class _Gen:
     def const(self, v: float) -> str:
         if self.np:
             name = f"_k{len(self.ns)}"
-            self.ns[name] = np.float64(v)
+            self.ns[name] = self.ns["_float64"](v)
             return name
         if math.isnan(v):
             return "_nan"
@@ -380,8 +288,8 @@ class _Gen:
             xs, ys = bi.split_table([p.value for p in pts])  # type: ignore[union-attr]
             name = f"_tab{len(self.ns)}"
             if self.np:
-                self.ns[name + "x"] = np.array(xs)
-                self.ns[name + "y"] = np.array(ys)
+                self.ns[name + "x"] = self.ns["_array"](xs)
+                self.ns[name + "y"] = self.ns["_array"](ys)
                 fn = "_interp" if f == "table" else "_table_slope"
                 return f"{fn}({x}, {name}x, {name}y)"
             impl = bi.table_value if f == "table" else bi.table_slope
@@ -443,7 +351,12 @@ def _build(
     as_list: bool,
 ) -> tuple[Callable, str]:
     """Generate, compile and return one function `f(t, u)` computing `roots`."""
-    ns = dict(_NP_NS if backend == "numpy" else _PY_NS)
+    if backend == "numpy":
+        from circsim.expr.npbackend import NAMESPACE
+
+        ns = dict(NAMESPACE)
+    else:
+        ns = dict(_PY_NS)
     gen = _Gen(backend, inputs, ns, temp)
     gen.plan(roots)
     outs = [gen.value(r) for r in roots]

@@ -24,11 +24,12 @@ from circsim.expr.builtins import ARITY, arity_ok, arity_text
 from circsim.expr.nodes import Binary, Call, Const, Expr, Name, Signal, Ternary, Unary
 from circsim.numbers import match_number
 
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*")
 _BLANK = re.compile(r"\s*")
-# Longest first, so `**` is not read as two `*` and `<=` not as `<`.
-_OPS = ("**", "==", "!=", "<>", "<=", ">=", "&&", "||", "^", "*", "/", "+", "-", "<", ">")
-_OPS += ("&", "|", "!", "~", "?", ":", ",", "(", ")", "{", "}")
+# One token after optional blanks; operators longest first (`**` before `*`, `<=` before `<`).
+_TOKEN = re.compile(
+    r"\s*(?:(?P<num>\d|\.\d)|(?P<name>[A-Za-z_][A-Za-z0-9_.]*)"
+    r"|(?P<op>\*\*|==|!=|<>|<=|>=|&&|\|\||[-+*/^<>&|!~?:,(){}]))"
+)
 _NORMAL = {"^": "**", "<>": "!=", "&": "&&", "|": "||", "~": "!"}
 _BINARY_PREC = {
     "||": 1,
@@ -87,27 +88,26 @@ class _Parser:
 
     # -- lexer --------------------------------------------------------------------------
     def _lex(self) -> _Tok:
-        s, i = self.s, _BLANK.match(self.s, self.i, self.end).end()
-        if i >= self.end:
-            self.i = self.end
-            return _Tok("end", "", self.end)
-        c = s[i]
-        if c.isdigit() or (c == "." and i + 1 < self.end and s[i + 1].isdigit()):
-            r = match_number(s[: self.end], i)
-            if r is not None:
-                self.i = r[1]
-                return _Tok("num", s[i : r[1]], i, r[0])
-        m = _NAME.match(s, i, self.end)
-        if m:
-            self.i = m.end()
-            return _Tok("name", m.group(0), i)
-        for op in _OPS:
-            if s.startswith(op, i) and i + len(op) <= self.end:
-                self.i = i + len(op)
-                return _Tok("op", op, i)
-        if c == "=":
-            raise self.error("unexpected '=' (use '==' to compare)", i)
-        raise self.error(f"unexpected character {c!r}", i)
+        s, end = self.s, self.end
+        m = _TOKEN.match(s, self.i, end)
+        if m is None:
+            i = _BLANK.match(s, self.i, end).end()
+            if i >= end:
+                self.i = end
+                return _Tok("end", "", end)
+            if s[i] == "=":
+                raise self.error("unexpected '=' (use '==' to compare)", i)
+            raise self.error(f"unexpected character {s[i]!r}", i)
+        kind = m.lastgroup
+        i = m.start(kind)
+        if kind == "num":
+            r = match_number(s, i)  # letters after a number never reach a closing quote
+            if r is None:  # pragma: no cover - the regex only admits a digit or '.digit'
+                raise self.error("bad number", i)
+            self.i = r[1]
+            return _Tok("num", s[i : r[1]], i, r[0])
+        self.i = m.end()
+        return _Tok(kind, m.group(kind), i)
 
     def advance(self) -> _Tok:
         tok = self.tok
