@@ -1,0 +1,262 @@
+"""`circsim hemo INPUT [--json] [--beats N] [--per-beat] [--plot PV.png] [role flags]`.
+
+Hemodynamic metrics of a cardiovascular run. INPUT is a netlist (simulated first; its
+`* circsim: role <role> <signal>` comment directives name the signals) or a waveform file
+(circsim CSV, SPICE raw, PSPICE/LTspice/ngspice/Xyce exports, via
+`circsim.results.readers.read`; the role flags name the signals). Flags override
+directives. Prints a table, or with `--json` one object with exactly the keys of
+`circsim.hemo.KEYS` (a list of such objects, each with its `params`, for stepped runs).
+This module is I/O and wiring only: the metrics are computed in `circsim.hemo`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+from circsim.errors import NetlistError, NotSupportedError, UsageError
+
+NETLIST_EXT = {".cir", ".net", ".sp", ".spi", ".spice", ".ckt", ".inp"}
+WAVEFORM_EXT = {".csv", ".raw", ".csd", ".prn", ".dat", ".tsv", ".out"}
+_CARD = re.compile(r"^\s*\.(tran|end|include|inc|lib|param|subckt|model|op|dc|ac|func)\b", re.I)
+
+LABELS = {
+    "heart_rate_bpm": ("heart rate", "bpm", "{:.1f}"),
+    "cardiac_output_l_min": ("cardiac output", "L/min", "{:.3f}"),
+    "stroke_volume_ml": ("stroke volume", "mL", "{:.1f}"),
+    "ejection_fraction": ("ejection fraction", "%", "pct"),
+    "lv_edv_ml": ("LV end-diastolic volume", "mL", "{:.1f}"),
+    "lv_esv_ml": ("LV end-systolic volume", "mL", "{:.1f}"),
+    "lv_edp_mmhg": ("LV end-diastolic pressure", "mmHg", "{:.1f}"),
+    "lv_peak_pressure_mmhg": ("LV peak pressure", "mmHg", "{:.1f}"),
+    "aortic_systolic_mmhg": ("aortic systolic", "mmHg", "{:.1f}"),
+    "aortic_diastolic_mmhg": ("aortic diastolic", "mmHg", "{:.1f}"),
+    "aortic_mean_mmhg": ("aortic mean", "mmHg", "{:.1f}"),
+    "stroke_work_mmhg_ml": ("stroke work", "mmHg.mL", "{:.0f}"),
+    "pump_flow_l_min": ("pump flow", "L/min", "{:.3f}"),
+    "regurgitant_fraction": ("regurgitant fraction", "%", "pct"),
+    "beats_analyzed": ("beats analysed", "", "{:d}"),
+    "cycle_to_cycle_change": ("cycle-to-cycle EDV change", "%", "pct2"),
+}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", help="netlist (.cir ...) or waveform file (CSV, raw, exports)")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    parser.add_argument(
+        "--beats",
+        type=int,
+        default=None,
+        metavar="N",
+        help="analyse the last N complete beats (default: the second half)",
+    )
+    parser.add_argument(
+        "--per-beat",
+        action="store_true",
+        help="also list every analysed beat (a `per_beat` list with --json)",
+    )
+    parser.add_argument("--plot", metavar="PNG", help="draw the PV loop and pressure traces")
+    from circsim.hemo import ROLES
+
+    for role in ROLES:
+        parser.add_argument(
+            f"--{role.replace('_', '-')}",
+            dest=f"role_{role}",
+            metavar="SIGNAL",
+            help=f"signal carrying the {role.replace('_', ' ')}",
+        )
+
+
+def is_netlist(path: Path) -> bool:
+    """By extension, else by content: SPICE dot-cards make a netlist."""
+    ext = path.suffix.lower()
+    if ext in NETLIST_EXT:
+        return True
+    if ext in WAVEFORM_EXT:
+        return False
+    try:
+        head = path.read_bytes()[:200_000]
+    except OSError as exc:
+        raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
+    from circsim.results.readers.base import decode_text
+
+    lines = decode_text(head).splitlines()
+    return any(_CARD.match(line) for line in lines[1:])
+
+
+def roles_from_annotations(annotations, source: str) -> dict[str, str]:
+    """`* circsim: role <role> <signal>` directives -> {role: signal}."""
+    from circsim.hemo import ROLES
+
+    out: dict[str, str] = {}
+    for key, rest in annotations:
+        if key.lower() != "role":
+            continue
+        parts = rest.split(None, 1)
+        if len(parts) != 2:
+            raise NetlistError(
+                f"{source}: '* circsim: role {rest}': expected '* circsim: role <role> <signal>'"
+            )
+        role, sig = parts[0].lower(), parts[1].strip()
+        if role not in ROLES:
+            raise NetlistError(
+                f"{source}: '* circsim: role {rest}': unknown role {role!r}; "
+                f"known: {', '.join(ROLES)}"
+            )
+        out[role] = sig
+    return out
+
+
+def _simulate_netlist(path: Path):
+    """(Result, roles from directives) of a netlist, run by the engine."""
+    from circsim.elaborate import load
+
+    circuit = load(str(path))
+    roles = roles_from_annotations(circuit.annotations, str(path))
+    try:
+        from circsim.api import simulate
+    except ImportError:
+        raise NotSupportedError(
+            "not supported yet: running a netlist in hemo before the engine lands"
+        ) from None
+    return simulate(str(path)), roles
+
+
+def load_input(path_text: str):
+    path = Path(path_text)
+    if not path.exists():
+        raise UsageError(f"no such file: {path_text}")
+    if is_netlist(path):
+        return _simulate_netlist(path)
+    from circsim.results.readers import read
+
+    return read(path), {}
+
+
+def run(args: argparse.Namespace) -> int:
+    from circsim.hemo import ROLES, analyze
+
+    result, roles = load_input(args.input)
+    for role in ROLES:
+        sig = getattr(args, f"role_{role}", None)
+        if sig:
+            roles[role] = sig
+    if not roles:
+        raise UsageError(
+            f"{args.input}: no hemodynamic roles: give --lv-pressure, --aortic-flow, ... "
+            "(netlists declare them with '* circsim: role <role> <signal>')"
+        )
+    report = analyze(result, roles, beats=args.beats)
+    reports = report.runs or [report]
+    for i, rep in enumerate(reports):
+        tag = f"run {i + 1}: " if report.runs else ""
+        for w in rep.warnings:
+            sys.stderr.write(f"circsim hemo: warning: {tag}{w}\n")
+    if args.json:
+        if report.runs:
+            out = [{"params": r.params, **r.to_dict(args.per_beat)} for r in report.runs]
+        else:
+            out = report.to_dict(args.per_beat)
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+    else:
+        for i, rep in enumerate(reports):
+            if report.runs:
+                params = ", ".join(f"{k}={v:g}" for k, v in rep.params.items())
+                sys.stdout.write(f"run {i + 1}" + (f" ({params})" if params else "") + "\n")
+            sys.stdout.write(format_table(rep, args.input, args.per_beat))
+    if args.plot:
+        plot(result, report, roles, args.plot)
+    return 0
+
+
+def _fmt(key: str, value) -> str:
+    if value is None:
+        return "-"
+    spec = LABELS[key][2]
+    if spec == "pct":
+        return f"{100 * value:.1f}"
+    if spec == "pct2":
+        return f"{100 * value:+.4f}"
+    return spec.format(value)
+
+
+def format_table(report, source: str, per_beat: bool = False) -> str:
+    """The readable report: one line per metric, then optionally one row per beat."""
+    m = report.metrics
+    lines = [
+        f"hemodynamics of {source}"
+        + (f" (beats from {report.beat_source})" if report.beat_source else "")
+    ]
+    for key, (label, unit, _) in LABELS.items():
+        lines.append(f"  {label:<28s}{_fmt(key, m.get(key)):>12s}  {unit}")
+    if per_beat and report.beats:
+        cols = [
+            "heart_rate_bpm",
+            "stroke_volume_ml",
+            "lv_edv_ml",
+            "lv_esv_ml",
+            "aortic_systolic_mmhg",
+            "aortic_diastolic_mmhg",
+            "cardiac_output_l_min",
+        ]
+        lines.append("  beat  start_s " + " ".join(f"{c.split('_')[0][:4]:>8s}" for c in cols))
+        for i, b in enumerate(report.beats):
+            vals = " ".join(f"{_fmt(c, b.metrics.get(c)):>8s}" for c in cols)
+            lines.append(f"  {i + 1:4d} {b.start:8.3f} {vals}")
+    return "\n".join(lines) + "\n"
+
+
+def plot(result, report, roles: dict[str, str], path: str) -> None:
+    """PV loop(s) of the analysed beats and the pressure traces over them, to a PNG."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise UsageError("--plot needs matplotlib: pip install 'circsim[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from circsim.hemo import _signal
+
+    runs = list(zip(result.runs, report.runs, strict=False)) if report.runs else [(result, report)]
+    fig, (ax_pv, ax_p) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for res, rep in runs:
+        if not rep.beats:
+            continue
+        t = np.asarray(res.time)
+        sel = (t >= rep.beats[0].start) & (t <= rep.beats[-1].end)
+        if "lv_pressure" in roles and "lv_volume" in roles:
+            ax_pv.plot(
+                _signal(res, roles["lv_volume"])[sel], _signal(res, roles["lv_pressure"])[sel], lw=1
+            )
+        for role, style in (
+            ("lv_pressure", "-"),
+            ("aortic_pressure", "--"),
+            ("atrial_pressure", ":"),
+        ):
+            if role in roles:
+                ax_p.plot(
+                    t[sel],
+                    _signal(res, roles[role])[sel],
+                    style,
+                    lw=1,
+                    label=role.replace("_", " ") if res is runs[0][0] else None,
+                )
+    ax_pv.set_xlabel("LV volume (mL)")
+    ax_pv.set_ylabel("LV pressure (mmHg)")
+    ax_pv.set_title("PV loop" if "lv_volume" in roles else "PV loop (no lv_volume role)")
+    ax_p.set_xlabel("time (s)")
+    ax_p.set_ylabel("pressure (mmHg)")
+    ax_p.set_title("pressures")
+    if ax_p.lines:
+        ax_p.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
