@@ -121,6 +121,19 @@ def read_csv(path: str | Path) -> Result:
     return parse_csv_text(decode_text(data), path)
 
 
+def _fast_rows(lines: list[str], ncols: int) -> np.ndarray | None:
+    """numpy's parser for the common, well-formed case; None sends the caller to the
+    line-by-line reader that can name the bad line."""
+    body = [ln for ln in lines[1:] if ln.strip()]
+    if not body:
+        return None
+    try:
+        arr = np.loadtxt(body, delimiter=",", dtype=float, ndmin=2)
+    except (ValueError, IndexError):
+        return None
+    return arr if arr.shape[1] == ncols else None
+
+
 def parse_csv_text(text: str, path: str) -> Result:
     lines = text.splitlines()
     try:
@@ -137,6 +150,14 @@ def parse_csv_text(text: str, path: str) -> Result:
     it = low.index("time")
     if not long_format and it != 0:
         raise error_at(path, 1, lines[0], "a circsim CSV header starts with 'time' or 'run'")
+    if not long_format:
+        fast = _fast_rows(lines, len(header))
+        if fast is not None:
+            return Result(
+                time=fast[:, 0].copy(),
+                signals={h: fast[:, i].copy() for i, h in enumerate(header[1:], start=1)},
+                meta={"format": "circsim-csv", "path": path},
+            )
     rows: list[list[float]] = []
     for n, line in enumerate(lines[1:], start=2):
         if not line.strip():

@@ -195,3 +195,36 @@ def test_ngspice_reads_our_failed_sink_rawfile(tmp_path):
     header, data = _ngspice_dump(tmp_path, "part.raw", "v(out)")
     assert data.shape == (7, 2)
     np.testing.assert_allclose(data[:, 1], np.arange(7) * 2.0)
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_ngspice_reads_our_stepped_rawfile_as_plots(tmp_path, binary):
+    if shutil.which("ngspice") is None:
+        pytest.skip("ngspice not on PATH: cannot check that it reads our rawfiles")
+    r = _stepped()
+    write_raw(r, tmp_path / "s.raw", binary=binary)
+    deck = tmp_path / "load.cir"
+    body = "".join(f"setplot tran{k}\nwrdata {tmp_path}/run{k}.txt v(out)\n" for k in (1, 2, 3))
+    deck.write_text(
+        f"stepped\n.control\nload {tmp_path}/s.raw\nset wr_singlescale\n{body}.endc\n.end\n"
+    )
+    subprocess.run(["ngspice", "-b", str(deck)], capture_output=True, timeout=60)
+    for k, run in enumerate(r.runs, start=1):
+        data = np.loadtxt(tmp_path / f"run{k}.txt", ndmin=2)
+        np.testing.assert_allclose(data[:, 1], run["V(Out)"], rtol=1e-8, atol=1e-15)
+
+
+def test_csv_sink_flushes_on_time_too(tmp_path, monkeypatch):
+    import circsim.results.csv_io as csv_io
+
+    clock = [100.0]
+    monkeypatch.setattr(csv_io._time, "monotonic", lambda: clock[0])
+    p = tmp_path / "slow.csv"
+    sink = CsvSink(p)
+    sink.start(["V(a)"], ["V"])
+    sink.emit(0.0, np.array([1.0]))
+    assert len(p.read_text().splitlines()) == 1  # buffered: a fast run is not slowed down
+    clock[0] += 0.25  # a slow run: the row reaches the disk after ~0.2 s
+    sink.emit(1.0, np.array([2.0]))
+    assert len(p.read_text().splitlines()) == 3
+    sink.finish("ok")
