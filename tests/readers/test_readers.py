@@ -284,9 +284,12 @@ write {d}/ng_ascii.raw v(out) v(in) i(v1)
 set filetype=binary
 write {d}/ng_bin.raw v(out) v(in) i(v1)
 wrdata {d}/ng_pairs.txt v(out) i(v1)
-set wr_singlescale
 set wr_vecnames
+wrdata {d}/ng_named_pairs.txt v(out) i(v1)
+set wr_singlescale
 wrdata {d}/ng_named.txt v(out) i(v1)
+unset wr_vecnames
+wrdata {d}/ng_single.txt v(out) i(v1)
 .endc
 .end
 """
@@ -305,13 +308,28 @@ def ngspice_files(tmp_path_factory):
     return d
 
 
-@pytest.mark.parametrize("name", ["ng_ascii.raw", "ng_bin.raw", "ng_pairs.txt", "ng_named.txt"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "ng_ascii.raw",
+        "ng_bin.raw",
+        "ng_pairs.txt",
+        "ng_named_pairs.txt",
+        "ng_named.txt",
+        "ng_single.txt",
+    ],
+)
 def test_genuine_ngspice_files(ngspice_files, name):
     r = read(ngspice_files / name)
     assert r.time[-1] == pytest.approx(5e-3)
+    unnamed = name in ("ng_pairs.txt", "ng_single.txt")
+    if unnamed:
+        assert r.names == ["col1", "col2"]
+    else:
+        assert {"v(out)", "i(v1)"} <= set(r.names)
     # ngspice's own integration error for this step is far below 1e-3 of the range
-    v = r["v(out)"] if name != "ng_pairs.txt" else r["col1"]
-    i = r["i(v1)"] if name != "ng_pairs.txt" else r["col2"]
+    v = r["col1"] if unnamed else r["v(out)"]
+    i = r["col2"] if unnamed else r["i(v1)"]
     late = r.time > 2e-5  # after the 1 µs rise
     np.testing.assert_allclose(v[late], vout(r.time[late] - 1e-6 / 2), atol=2e-3)
     np.testing.assert_allclose(i[late], -iR(r.time[late] - 1e-6 / 2), atol=2e-6)
