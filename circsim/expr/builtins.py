@@ -40,9 +40,9 @@ STEP_LIKE = frozenset(("sgn", "stp", "u", "floor", "ceil", "int", "nint", "table
 # Functions that need simulator state and cannot be compiled into a pure function.
 STATEFUL = frozenset(("ddt", "sdt"))
 
-# Below this argument, d sqrt(x)/dx is held at its value here, so that Newton sees a large
-# finite slope instead of inf at x = 0 (the value sqrt itself stays exact).
-SQRT_DERIV_FLOOR = 1e-24
+# Below this argument, d sqrt(x)/dx (and d x**b/dx for 0 < b < 1) is held at its value here,
+# so Newton sees a large finite slope instead of inf at x = 0 (the values stay exact).
+DERIV_FLOOR = SQRT_DERIV_FLOOR = 1e-24
 
 
 def arity_text(name: str) -> str:

@@ -8,7 +8,9 @@ inf/nan from the derivative of a well-defined value:
 - abs' = sgn(x)·x' (0 at x = 0); min/max follow the active argument (ties: the first);
   limit/u2 pass x' inside the closed band and 0 outside; uramp passes x' for x > 0;
 - table' is the slope of the active segment (right-hand segment at a knot, 0 outside);
-- sqrt'(x) = sqrt_deriv(x), which holds 1/(2 sqrt x) finite below 1e-24 (5e11 there);
+- sqrt'(x) = sqrt_deriv(x), which holds 1/(2 sqrt x) finite below 1e-24 (5e11 there); the
+  same floor applies to b·x**(b-1) in the derivatives of x**b, pow, pwr and pwrs when the
+  exponent b < 1 is not an integer (valve laws such as pwrs(dp, 0.5) at dp = 0);
 - mod(x, y)' = x' - int(x/y)·y' (away from the jumps).
 The tree must already be substituted: a user-function call here is an error.
 """
@@ -18,7 +20,7 @@ from __future__ import annotations
 import math
 
 from circsim.errors import NotSupportedError, UnresolvedNameError
-from circsim.expr.builtins import ARITY, STEP_LIKE
+from circsim.expr.builtins import ARITY, DERIV_FLOOR, STEP_LIKE
 from circsim.expr.nodes import (
     COMPARISONS,
     LOGIC,
@@ -48,6 +50,19 @@ def _depends(e: Expr, var: Signal | str) -> bool:
     if isinstance(var, Signal):
         return any(isinstance(n, Signal) and n == var for n in walk(e))
     return any(isinstance(n, Name) and n.name == var for n in walk(e))
+
+
+def _guard(base: Expr, exponent: Expr, absolute: bool) -> Expr:
+    """The base to use in b·base**(b-1): held at DERIV_FLOOR near 0 when b < 1 is not an
+    integer (the slope of x**0.5 at 0 is 5e11, as for sqrt, instead of inf). For |x| (pwr,
+    pwrs) any exponent is guarded; for pow(x, y) a variable y is not (x may be negative)."""
+    if isinstance(exponent, Const):
+        v = exponent.value
+        if v >= 1.0 or float(v).is_integer():
+            return base
+    elif not absolute:
+        return base
+    return call("max", (base, Const(DERIV_FLOOR)))
 
 
 def diff(expr: Expr, var: Signal | str) -> Expr:
@@ -99,12 +114,14 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
             return pow_rule(a, b, da, db)
         raise TypeError(f"unknown operator {op!r}")
 
-    def pow_rule(a: Expr, b: Expr, da: Expr, db: Expr, base: Expr | None = None) -> Expr:
-        """d(base**b) where base = a (pow) or |a| (pwr); da is d(base)."""
+    def pow_rule(
+        a: Expr, b: Expr, da: Expr, db: Expr, base: Expr | None = None, absolute: bool = False
+    ) -> Expr:
+        """d(base**b) where base = a (pow) or |a| (pwr, absolute=True); da is d(base)."""
         base = a if base is None else base
         term_a = ZERO
         if da != ZERO:
-            term_a = mul(mul(b, power(base, sub(b, ONE))), da)
+            term_a = mul(mul(b, power(_guard(base, b, absolute), sub(b, ONE))), da)
         term_b = ZERO
         if db != ZERO:
             term_b = mul(mul(power(base, b), _c("log", base)), db)
@@ -149,13 +166,13 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
             if f == "pow":
                 return pow_rule(a, b, da, db)
             if f == "pwr":
-                return pow_rule(a, b, mul(_c("sgn", a), da), db, base=_c("abs", a))
+                return pow_rule(a, b, mul(_c("sgn", a), da), db, base=_c("abs", a), absolute=True)
             if f == "pwrs":
                 # sgn(a)|a|^b: d/da = b|a|^(b-1) (sgn² = 1), d/db = sgn(a)|a|^b ln|a|.
                 abs_a = _c("abs", a)
                 term_a = ZERO
                 if da != ZERO:
-                    term_a = mul(mul(b, power(abs_a, sub(b, ONE))), da)
+                    term_a = mul(mul(b, power(_guard(abs_a, b, True), sub(b, ONE))), da)
                 term_b = ZERO
                 if db != ZERO:
                     term_b = mul(mul(e, _c("log", abs_a)), db)

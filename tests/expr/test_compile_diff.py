@@ -278,3 +278,17 @@ def test_numpy_scalars_as_inputs_give_floats() -> None:
     c = compile_expr(parse_expr("1/(V(a) - time)"), [VA])
     v = c.value(np.float64(1.0), np.array([1.0]))
     assert v == math.inf and type(v) is float
+
+
+@pytest.mark.parametrize(
+    "text", ["pwrs(V(a), 0.5)", "pwr(V(a), 0.5)", "V(a) ** 0.5", "pow(V(a), 0.3)", "sqrt(V(a))"]
+)
+def test_fractional_power_slopes_are_finite_at_zero(text: str) -> None:
+    # Valve laws like Q = k*pwrs(dp, 0.5) are evaluated at dp = 0 at the operating point.
+    c = compile_expr(parse_expr(text), [VA])
+    v, (g,) = c.value_and_grad(0.0, [0.0])
+    assert v == 0.0 and math.isfinite(g) and g >= 0.0
+    # and away from zero the slope is the exact one
+    v, (g,) = c.value_and_grad(0.0, [0.25])
+    b = 0.3 if "0.3" in text else 0.5
+    assert g == pytest.approx(b * 0.25 ** (b - 1))
