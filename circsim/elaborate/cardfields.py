@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from circsim.errors import NetlistSyntaxError
-from circsim.netlist.deck import Card, Field, KeyValue, Word
+from circsim.netlist.deck import Card, Field, Group, KeyValue, Word
 
 
 @dataclass
@@ -28,6 +28,10 @@ def take_nodes(card: Card, n: int, names: str) -> tuple[list[Word], list[Field]]
     """The first `n` fields as node words, and the rest."""
     fields = list(card.fields)
     nodes: list[Word] = []
+    for i in range(min(n, len(fields))):
+        f = fields[i]
+        if isinstance(f, Group) and f.head is not None and f.spaced:
+            fields[i : i + 1] = f.split_head()  # `0 (a, b)`: a node, then a group
     for i in range(n):
         if i >= len(fields) or isinstance(fields[i], KeyValue):
             got = len(nodes)

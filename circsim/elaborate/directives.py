@@ -229,60 +229,43 @@ def initial(card: Card, scope: Scope, target: dict[str, float]) -> None:
 def outputs(card: Card, scope: Scope) -> tuple[list[tuple[str, SourcePos]] | None, list[str]]:
     """Signals a `.PROBE`/`.PRINT`/`.SAVE` asks for, or None for "all".
 
-    Returns (signals with positions, skipped field texts)."""
+    Returns (signals with positions, texts of fields that are not signals circsim writes:
+    PSPICE W()/D()/NOISE(), ngspice @dev[param], VM()/VP() ...)."""
     sigs: list[tuple[str, SourcePos]] = []
     skipped: list[str] = []
     fields = list(card.fields)
-    if card.name == ".print" or card.name == ".plot":
-        if (
-            fields
-            and isinstance(fields[0], Word)
-            and fields[0].lower
-            in (
-                "tran",
-                "dc",
-                "ac",
-                "op",
-                "noise",
-            )
-        ):
+    if card.name in (".print", ".plot") and fields and isinstance(fields[0], Word):
+        if fields[0].lower in ("tran", "dc", "ac", "op", "noise"):
             fields = fields[1:]
     if not fields:
         return None, skipped
+    everything = False
     for f in fields:
         if isinstance(f, Word) and f.lower in ("all", "*"):
-            return None, skipped
-        if isinstance(f, Group) and f.lower is not None:
-            head = f.lower
-            items = [it for it in f.items]
-            if head == "alias" and len(items) == 1 and isinstance(items[0], Group):
-                inner = items[0]
-                head, items = inner.lower, list(inner.items)
-            if head in ("v", "vm", "vr", "vdb", "vp", "vi") or head == "i" or head.startswith("i"):
-                if len(items) == 1 and isinstance(items[0], Word) and items[0].text == "*":
-                    return None, skipped
-                if not all(isinstance(it, Word) for it in items) or not 1 <= len(items) <= 2:
-                    skipped.append(card.raw(f.start, f.end))
-                    continue
-                if head.startswith("v"):
-                    if head != "v":
-                        skipped.append(card.raw(f.start, f.end))
-                        continue
+            everything = True
+            continue
+        if isinstance(f, Group) and f.lower in ("v", "i"):
+            items = list(f.items)
+            if len(items) == 1 and isinstance(items[0], Group) and items[0].lower == "alias":
+                items = list(items[0].items)  # PSPICE alias(x) is x
+            if len(items) == 1 and isinstance(items[0], Word) and items[0].text == "*":
+                everything = True
+                continue
+            if all(isinstance(it, Word) for it in items) and (
+                1 <= len(items) <= (2 if f.lower == "v" else 1)
+            ):
+                if f.lower == "v":
                     names = [scope.node(it.text) for it in items]
                     sigs.append((f"V({','.join(names)})", f.pos))
-                elif head == "i" and len(items) == 1:
-                    sigs.append((f"I({scope.element(items[0].text)})", f.pos))
                 else:
-                    skipped.append(card.raw(f.start, f.end))
+                    sigs.append((f"I({scope.element(items[0].text)})", f.pos))
                 continue
-            if head == "alias" and len(items) == 1 and isinstance(items[0], Word):
-                if items[0].text == "*":
-                    return None, skipped
-        if isinstance(f, Word) and not f.text.startswith("@"):
-            # ngspice `.save out` means V(out)
-            sigs.append((f"V({scope.node(f.text)})", f.pos))
+        if isinstance(f, Word) and f.value is None and not f.text.startswith("@"):
+            sigs.append((f"V({scope.node(f.text)})", f.pos))  # ngspice `.save out`
             continue
         skipped.append(card.raw(f.start, f.end))
+    if everything:
+        return None, skipped
     return sigs, skipped
 
 

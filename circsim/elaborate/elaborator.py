@@ -298,9 +298,10 @@ class Elaborator:
                         probe_all = True
                     else:
                         self._probes.extend(sigs)
-                    for s in skipped:
+                    if skipped:
+                        listed = ", ".join(f"'{s}'" for s in skipped)
                         self.warn(
-                            f"{base.upper()}: '{s}' is not a signal circsim writes; ignored",
+                            f"{base.upper()}: {listed}: not signals circsim writes; ignored",
                             card.pos,
                         )
                 elif base == ".step":

@@ -118,6 +118,17 @@ def _splice(
             if end is not None:  # a section definition, not selected here
                 i = end + 1
                 continue
+            if not _resolve_path(fname, path).is_file():
+                # PSPICE's `.LIB file` is a model search path (Capture always lists
+                # nom.lib); a missing one only matters if a model is then unknown.
+                out.warnings.append(
+                    Diagnostic(
+                        f"library file not found: {fname}; ignored (models from it will be "
+                        "unknown)",
+                        card.pos,
+                    )
+                )
+                continue
             _nested(card, fname, None, path, out, stack, errors)
         elif name == ".endl":
             errors.append(NetlistSyntaxError(".endl without a .lib section before it", card.pos))
@@ -180,7 +191,7 @@ def _nested(
 
 def _find_section(cards: tuple[Card, ...], section: str) -> list[Card] | None:
     for j, c in enumerate(cards):
-        if c.name == ".lib" and len(c.fields) == 1 and _file_arg(c, 0).lower() == section:
+        if c.name == ".lib" and len(c.fields) == 1 and (_file_arg(c, 0) or "").lower() == section:
             body = []
             for c2 in cards[j + 1 :]:
                 if c2.name == ".endl":

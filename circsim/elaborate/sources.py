@@ -70,22 +70,18 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
             if waveform is not None:
                 raise NetlistSyntaxError(f"{card.name}: a second transient function", f.pos)
             items = list(f.items)
-            # PSPICE: PWL (0,0) (1,1) puts the first pair in the head group; the rest follow.
-            while i < len(rest) and isinstance(rest[i], Group) and rest[i].head is None:
-                items.append(rest[i])
-                i += 1
+            if f.lower == "pwl":
+                # PSPICE: PWL (0,0) (1,1) REPEAT ... puts only the first pair in the head
+                # group; the rest of the PWL follows it.
+                j = _pwl_end(rest, i)
+                items = [Group(None, f.items, f.pos, f.start, f.end), *rest[i:j]]
+                i = j
             waveform = _waveform(card, f.lower, items, scope, ctx, f)
             wave_pos = f.pos
         elif isinstance(f, Word) and f.lower in WAVEFORMS:
             if waveform is not None:
                 raise NetlistSyntaxError(f"{card.name}: a second transient function", f.pos)
-            j = i
-            while (
-                j < len(rest)
-                and not (isinstance(rest[j], Word) and rest[j].lower in ("dc", "ac"))
-                and not (isinstance(rest[j], KeyValue) and rest[j].name in ("dc", "r", "td"))
-            ):
-                j += 1
+            j = _pwl_end(rest, i)
             waveform = _waveform(card, f.lower, rest[i:j], scope, ctx, f)
             wave_pos = f.pos
             i = j
@@ -118,6 +114,19 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
         dc_given=dc_given,
         pos=card.pos,
     )
+
+
+def _pwl_end(rest: list[Field], i: int) -> int:
+    """Where the fields of a transient function written without one group end."""
+    j = i
+    while j < len(rest):
+        f = rest[j]
+        if isinstance(f, Word) and f.lower in ("dc", "ac"):
+            break
+        if isinstance(f, KeyValue) and f.name in ("dc", "r", "td"):
+            break
+        j += 1
+    return j
 
 
 def _const(f: Field, scope: Scope, what: str) -> float:

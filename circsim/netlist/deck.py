@@ -68,9 +68,23 @@ class Group:
     start: int
     end: int
 
+    spaced: bool = False  # blanks between the head and "(" (`D (IS=1)`, `0 (a, b)`)
+
     @property
     def lower(self) -> str | None:
         return self.head.lower() if self.head is not None else None
+
+    def split_head(self) -> tuple[Word, Group]:
+        """`head (items)` as the word and a head-less group (for `E1 a 0 (b, c) 2`)."""
+        assert self.head is not None
+        word = Word(self.head, self.pos, self.start, self.start + len(self.head))
+        return word, Group(
+            None,
+            self.items,
+            self.items[0].pos if self.items else self.pos,
+            self.start + len(self.head),
+            self.end,
+        )
 
 
 @dataclass(frozen=True, slots=True)

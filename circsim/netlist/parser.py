@@ -292,9 +292,11 @@ class _Builder:
 
             def headgroup(self, children):
                 head_tok, *items, close = children
-                head = str(head_tok)[:-1].rstrip()
+                raw = str(head_tok)[:-1]
+                head = raw.rstrip()
                 start = head_tok.start_pos
-                return Group(head, tuple(items), b.posmap(start), start, close.end_pos)
+                spaced = len(head) != len(raw)
+                return Group(head, tuple(items), b.posmap(start), start, close.end_pos, spaced)
 
             def group(self, children):
                 open_, *items, close = children

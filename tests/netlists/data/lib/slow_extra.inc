@@ -1,0 +1,1 @@
+.param rslow={rbase*10}
