@@ -419,9 +419,14 @@ def _judge(
 def _hemo(
     reference: Result, candidate: Result, roles: dict[str, str], report: CompareReport
 ) -> dict[str, Any] | None:
-    """Per-beat metric differences via `circsim.hemo.analyze(result, roles)`, if present."""
+    """Per-beat metric differences via `circsim.hemo.analyze(result, roles)`, if present.
+
+    Role signals are looked up in each file by the matching rules above (a leading `-`,
+    hemo's negation, is kept); stepped results give one set of metrics per run."""
+    import importlib
+
     try:
-        from circsim import hemo  # another part of circsim; optional here
+        hemo = importlib.import_module("circsim.hemo")  # another part of circsim; optional
     except ImportError:
         report.notes.append("hemodynamic metrics skipped: circsim.hemo is not available")
         return None
@@ -444,16 +449,29 @@ def _hemo(
 
     def local_roles(res: Result) -> dict[str, str]:
         idx = {match_key(n): n for n in res.names}
-        return {role: idx.get(match_key(sig), sig) for role, sig in roles.items()}
+        out = {}
+        for role, sig in roles.items():
+            neg = sig.strip().startswith("-")
+            bare = sig.strip()[1:] if neg else sig.strip()
+            out[role] = ("-" if neg else "") + idx.get(match_key(bare), bare)
+        return out
 
+    rruns = reference.runs or [reference]
+    cruns = candidate.runs or [candidate]
+    diffs: dict[str, Any] = {}
     try:
-        mr = flat(analyze(reference, local_roles(reference)))
-        mc = flat(analyze(candidate, local_roles(candidate)))
+        for k, (r, c) in enumerate(zip(rruns, cruns, strict=True), start=1):
+            mr = flat(analyze(r, local_roles(r)))
+            mc = flat(analyze(c, local_roles(c)))
+            prefix = f"run {k}: " if len(rruns) > 1 else ""
+            for key in mr:
+                if key in mc:
+                    diffs[prefix + key] = {
+                        "reference": mr[key],
+                        "candidate": mc[key],
+                        "difference": mc[key] - mr[key],
+                    }
     except CircsimError as exc:
         report.notes.append(f"hemodynamic metrics skipped: {exc.message}")
         return None
-    return {
-        k: {"reference": mr[k], "candidate": mc[k], "difference": mc[k] - mr[k]}
-        for k in mr
-        if k in mc
-    }
+    return diffs

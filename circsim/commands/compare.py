@@ -31,6 +31,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="A=B",
         help="reference signal A is candidate signal B (repeatable)",
     )
+    parser.add_argument(
+        "--role",
+        action="append",
+        default=[],
+        metavar="ROLE=SIGNAL",
+        help="hemodynamic role of a reference signal, e.g. aortic_pressure=V(ao) (repeatable;"
+        " adds per-beat metric differences)",
+    )
     parser.add_argument("--grid", choices=["reference", "union"], default="reference")
     parser.add_argument("--plot", metavar="PNG", help="draw waveforms and differences")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -53,12 +61,14 @@ def _window(text: str | None) -> tuple[float | None, float | None] | None:
     return lo, hi
 
 
-def _name_map(items: list[str]) -> dict[str, str]:
+def _name_map(
+    items: list[str], option: str = "--map", form: str = "REFERENCE_NAME=CANDIDATE_NAME"
+) -> dict[str, str]:
     out = {}
     for it in items:
         a, sep, b = it.partition("=")
         if not sep or not a.strip() or not b.strip():
-            raise UsageError(f"--map wants REFERENCE_NAME=CANDIDATE_NAME, not {it!r}")
+            raise UsageError(f"{option} wants {form}, not {it!r}")
         out[a.strip()] = b.strip()
     return out
 
@@ -72,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{name} must be a non-negative number")
     window = _window(args.window)
     name_map = _name_map(args.map)
+    roles = _name_map(args.role, "--role", "ROLE=SIGNAL")
     results = []
     for path in (args.reference, args.candidate):
         try:
@@ -89,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         abstol=args.abstol,
         name_map=name_map,
         grid=args.grid,
+        roles=roles or None,
     )
     if args.plot:
         plot_report(ref, cand, report, args.plot)

@@ -192,3 +192,18 @@ def test_genuine_ngspice_raw_accepted_and_scaled_one_rejected(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "ng.raw"), str(ours)]) == 1
     out = capsys.readouterr().out
     assert "FAIL: v(out)" in out and "FAIL: i(v1)" not in out
+
+
+def test_role_option_adds_hemodynamic_section(tmp_path, capsys):
+    pytest.importorskip("circsim.hemo", reason="circsim.hemo not available")
+    t = np.linspace(0, 4.0, 4001)
+    ph = np.mod(t, 0.8) / 0.8
+    p = 80 + 40 * np.exp(-(((ph - 0.25) / 0.12) ** 2))
+    ref, cand = tmp_path / "ref.csv", tmp_path / "cand.csv"
+    write_csv(Result(time=t, signals={"V(ao)": p}), ref)
+    write_csv(Result(time=t, signals={"V(AO)": p + 0.01}), cand)
+    code = main(["compare", str(ref), str(cand), "--role", "aortic_pressure=V(ao)", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert rep["hemo"], rep["notes"]
+    assert main(["compare", str(ref), str(cand), "--role", "nonsense"]) == 2

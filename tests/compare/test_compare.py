@@ -218,7 +218,9 @@ def test_hemo_hook_used_when_available(monkeypatch):
         p = result[roles["aortic_pressure"]]
         return {"systolic": float(p.max()), "diastolic": float(p.min()), "label": "x"}
 
-    monkeypatch.setitem(sys.modules, "circsim.hemo", types.SimpleNamespace(analyze=analyze))
+    fake = types.ModuleType("circsim.hemo")
+    fake.analyze = analyze
+    monkeypatch.setitem(sys.modules, "circsim.hemo", fake)
     t = sim_times()
     ref = as_result(t, heart(t))
     cand_sig = heart(t)
@@ -246,3 +248,20 @@ def test_bad_tolerances_are_usage_errors():
         compare(r, r, reltol=-1)
     with pytest.raises(UsageError):
         compare(r, r, grid="sometimes")
+
+
+def test_real_hemo_module_reports_the_pressure_difference():
+    hemo = pytest.importorskip("circsim.hemo", reason="circsim.hemo not available")
+    if not hasattr(hemo, "analyze"):
+        pytest.skip("circsim.hemo has no analyze()")
+    t = sim_times(6)
+    ref = as_result(t, heart(t))
+    off = heart(t)
+    off["V(ao)"] = off["V(ao)"] * 1.03
+    roles = {"aortic_pressure": "v(ao)", "lv_pressure": "V(LV)", "aortic_flow": "i(vao)"}
+    rep = compare(ref, as_result(t, off), roles=roles)
+    assert rep.hemo, rep.notes
+    systolic = [v for k, v in rep.hemo.items() if "systolic" in k]
+    assert systolic and systolic[0]["difference"] == pytest.approx(0.03 * 120, abs=0.1)
+    unchanged = [v for k, v in rep.hemo.items() if "lv_peak" in k]
+    assert unchanged and unchanged[0]["difference"] == 0
