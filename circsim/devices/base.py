@@ -146,6 +146,7 @@ class CompiledInputs:
     def __init__(self, expr, smap: SignalMap, pos=None, extra_cols=()):
         from circsim.expr import compile_expr, signals_of
 
+        self.expr = expr
         self.signals = list(signals_of(expr))
         self.fn = compile_expr(expr, self.signals)
         cols: list[int] = [c for c in extra_cols if c != GROUND_INDEX]

@@ -112,6 +112,11 @@ class System:
         self.nl_devices = [d for d in self.devices if d.nonlinear]
         self.event_devices = [d for d in self.devices if d.has_events]
         self.source_devices = [d for d in self.devices if isinstance(d, sources._Independent)]
+        from circsim.devices.breakpoints import ExpressionBreakpoints
+
+        self.expr_breakpoints = ExpressionBreakpoints(
+            [d.ci.expr for d in self.devices if hasattr(d, "ci")]
+        )
         self.is_node = np.zeros(self.n, dtype=bool)
         self.is_node[: len(ix.nodes)] = True
         self.dc_shunt_nodes = self._check_topology()
@@ -171,7 +176,10 @@ class System:
                 parent[find(a)] = find(b)
         ground = find(n_nodes)
         no_dc = [i for i in range(n_nodes) if find(i) != ground]
-        if no_dc:
+        needs_op = any(
+            not isinstance(a, C.Tran) or not (a.uic or a.skipbp) for a in self.circuit.analyses
+        )
+        if no_dc and needs_op:
             names = [ix.nodes[i] for i in no_dc if ix.nodes[i] not in ix.internal]
             self.warnings.append(
                 Diagnostic(

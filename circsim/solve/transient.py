@@ -200,7 +200,7 @@ class Transient:
                     q[d.k] = d.ci.value(0.0, np.zeros(0)) * el.ic
 
     def _next_breakpoint(self, t: float) -> float:
-        bp = self.tran.tstop
+        bp = min(self.tran.tstop, self.sys.expr_breakpoints.next_breakpoint(t))
         for d in self.sys.devices:
             b = d.next_breakpoint(t)
             if b < bp:

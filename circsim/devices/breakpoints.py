@@ -1,0 +1,121 @@
+"""Breakpoints hidden in behavioural expressions: the corners of periodic activations.
+
+An elastance `E(t) = f(mod(time, T))`, a gate `if(mod(time,T) > T − tg, …)` or a
+`stp(time − td)` has corners the step control should land on, exactly as it lands on PULSE
+corners. This module finds every sub-expression that switches (comparisons, `stp`, `u`,
+`sgn`, `abs`, `min`/`max`, `limit`, `uramp`, `table` knots; `mod`/`fmod`/`floor`/`ceil`/
+`int`/`nint` wraps) whose argument depends on time alone, and gives the next time it
+switches after `t`. Arguments that are affine in time (the usual `time − td`,
+`time/T`) are solved exactly; other time-only arguments are not searched (LTE control still
+handles them, just with more steps). Nothing here stamps or evaluates circuit signals.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from circsim.expr import Binary, Call, Const, Ternary, Unary, compile_expr, diff
+from circsim.expr.analysis import depends_on_time, signals_of
+
+_ZERO_CROSSING = frozenset(("stp", "u", "sgn", "abs", "uramp", "u2"))
+_WRAP = frozenset(("floor", "ceil", "int", "nint"))
+_COMPARE = frozenset(("<", "<=", ">", ">=", "==", "!="))
+
+
+def _time_only(e) -> bool:
+    return depends_on_time(e) and not signals_of(e)
+
+
+def _affine_in_time(e) -> tuple[Callable[[float], float], float] | None:
+    """(g, slope) when g(t) = g0 + slope·t exactly; None otherwise."""
+    d = diff(e, "time")
+    if depends_on_time(d) or signals_of(d):
+        return None
+    slope = float(compile_expr(d, []).value(0.0, ()))
+    if slope == 0.0:
+        return None
+    g = compile_expr(e, [])
+    return (lambda t, g=g: float(g.value(t, ()))), slope
+
+
+class _Switch:
+    """g(t) switches where it crosses one of the levels `offset + k·period` (period 0: only
+    `offset`)."""
+
+    def __init__(self, g, slope: float, offset: float, period: float):
+        self.g, self.slope, self.offset, self.period = g, slope, offset, period
+
+    def next_after(self, t: float) -> float:
+        gt = self.g(t)
+        eps = 1e-12 * max(1.0, abs(gt))
+        if self.period > 0:
+            u = (gt - self.offset) / self.period
+            k = math.floor(u + eps) + 1 if self.slope > 0 else math.ceil(u - eps) - 1
+            level = self.offset + k * self.period
+        else:
+            level = self.offset
+        dt = (level - gt) / self.slope
+        return t + dt if dt > 1e-15 * max(1.0, abs(t)) else math.inf
+
+
+def find_switches(expr) -> list[_Switch]:
+    out: list[_Switch] = []
+
+    def add(arg, offset=0.0, period=0.0):
+        if not _time_only(arg):
+            return
+        aff = _affine_in_time(arg)
+        if aff is not None:
+            out.append(_Switch(aff[0], aff[1], offset, period))
+
+    def walk(e):
+        if isinstance(e, Call):
+            f = e.func
+            if f in _ZERO_CROSSING:
+                add(e.args[0])
+            elif f in _WRAP:
+                add(e.args[0], 0.5 if f == "nint" else 0.0, 1.0)
+            elif f in ("mod", "fmod") and isinstance(e.args[1], Const) and e.args[1].value:
+                add(e.args[0], 0.0, abs(e.args[1].value))
+            elif f in ("min", "max"):
+                for a in e.args[1:]:
+                    add(Binary("-", e.args[0], a))
+            elif f == "limit":
+                add(Binary("-", e.args[0], e.args[1]))
+                add(Binary("-", e.args[0], e.args[2]))
+            elif f in ("table", "table_slope"):
+                for xk in e.args[1::2]:
+                    add(Binary("-", e.args[0], xk))
+        elif isinstance(e, Binary) and e.op in _COMPARE:
+            add(Binary("-", e.left, e.right))
+        for child in _children(e):
+            walk(child)
+
+    walk(expr)
+    return out
+
+
+def _children(e):
+    if isinstance(e, Call):
+        return e.args
+    if isinstance(e, Unary):
+        return (e.arg,)
+    if isinstance(e, Binary):
+        return (e.left, e.right)
+    if isinstance(e, Ternary):
+        return (e.cond, e.a, e.b)
+    return ()
+
+
+class ExpressionBreakpoints:
+    """The next corner after t of any switching sub-expression of the given expressions."""
+
+    def __init__(self, exprs):
+        self.switches = [s for e in exprs if e is not None for s in find_switches(e)]
+
+    def __bool__(self) -> bool:
+        return bool(self.switches)
+
+    def next_breakpoint(self, t: float) -> float:
+        return min((s.next_after(t) for s in self.switches), default=math.inf)
