@@ -17,7 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from circsim.results.readers.base import ReadError, decode_text, error_at, to_float
+from circsim.results.readers.base import (
+    ReadError,
+    decode_text,
+    error_at,
+    open_for_writing,
+    to_float,
+)
 from circsim.results.waveforms import Result
 
 FLUSH_SECONDS = 0.2
@@ -46,7 +52,7 @@ def _signal_names(runs: list[Result]) -> list[str]:
 def write_csv(result: Result, path: str | Path) -> None:
     """Write `result` as circsim CSV; stepped results (`runs`) in long format."""
     path = Path(path)
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with open_for_writing(path) as f:
         if not result.runs:
             f.write(_header_line(["time", *result.names]))
             cols = [np.asarray(result.time, float)] + [
@@ -88,7 +94,7 @@ class CsvSink:
         self.rows = 0
 
     def start(self, names: list[str], units: list[str]) -> None:
-        self._f = open(self.path, "w", newline="", encoding="utf-8")
+        self._f = open_for_writing(self.path)
         self._f.write(_header_line(["time", *names]))
         self._f.flush()
         self._last_flush = _time.monotonic()

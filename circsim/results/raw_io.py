@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from circsim.results.readers.base import OutputError, open_for_writing
 from circsim.results.waveforms import Result
 
 _V = re.compile(r"^\s*v\s*\((.*)\)\s*$", re.I)
@@ -102,7 +103,7 @@ def _write_plot(f, r: Result, binary: bool) -> None:
 def write_raw(result: Result, path: str | Path, binary: bool = False) -> None:
     """Write `result` as a SPICE3 rawfile; stepped results as one plot per run."""
     runs = result.runs or [result]
-    with open(path, "wb") as f:
+    with open_for_writing(path, "wb") as f:
         for r in runs:
             if not r.title:
                 r = Result(time=r.time, signals=r.signals, title=result.title, units=r.units)
@@ -138,7 +139,7 @@ class RawSink:
         # Plain open() next to the target (not mkstemp) so the final file gets the usual
         # umask permissions and os.replace stays on one filesystem.
         self._tmp_path = f"{self.path}.{os.getpid()}.points"
-        self._tmp = open(self._tmp_path, "wb")
+        self._tmp = open_for_writing(self._tmp_path, "wb")
 
     def emit(self, t: float, values: np.ndarray) -> None:
         if self._tmp is None:
@@ -176,6 +177,10 @@ class RawSink:
                         out.write(_ascii_points(block, index).encode("ascii"))
                         index += block.shape[0]
             os.replace(out_path, self.path)
+        except OSError as exc:
+            if os.path.exists(out_path):
+                os.unlink(out_path)
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         except BaseException:
             if os.path.exists(out_path):
                 os.unlink(out_path)

@@ -197,9 +197,10 @@ def test_rawfile_with_several_plots_takes_the_first_transient():
 # --- LTspice .raw, built from the format description -------------------------------------
 
 
-def _ltspice_raw(path, t, traces, *, fastaccess=False, stepped=False, negative=()):
+def _ltspice_raw(path, t, traces, *, fastaccess=False, stepped=False, negative=(), double=False):
     names = list(traces)
     flags = "real forward" + (" stepped" if stepped else "") + (" FastAccess" if fastaccess else "")
+    flags += " double" if double else ""
     head = [
         "Title: * C:\\users\\me\\rc.asc",
         "Date: Mon Dec 14 10:20:30 2026",
@@ -221,14 +222,15 @@ def _ltspice_raw(path, t, traces, *, fastaccess=False, stepped=False, negative=(
     blob = ("\n".join(head) + "\n").encode("utf-16-le")
     tt = np.array(t, float)
     tt[list(negative)] *= -1  # LTspice's flag for compressed points
+    trace_type = "<f8" if double else "<f4"
     if fastaccess:
         blob += tt.astype("<f8").tobytes()
         for n in names:
-            blob += np.asarray(traces[n], "<f4").tobytes()
+            blob += np.asarray(traces[n], trace_type).tobytes()
     else:
         for k in range(len(t)):
             blob += struct.pack("<d", tt[k])
-            blob += np.array([traces[n][k] for n in names], "<f4").tobytes()
+            blob += np.array([traces[n][k] for n in names], trace_type).tobytes()
     Path(path).write_bytes(blob)
 
 
@@ -257,6 +259,28 @@ def test_ltspice_raw_stepped_splits_runs_and_reads_log(tmp_path):
     assert len(r.runs) == 2
     assert [x.params for x in r.runs] == [{"r": 1000.0}, {"r": 2000.0}]
     np.testing.assert_allclose(r.runs[1]["V(out)"], vout(t, 2e3), rtol=1e-7)
+
+
+def test_ltspice_raw_double_flag_means_float64_traces(tmp_path):
+    t = np.array([0, 1e-4, 1e-3, 5e-3])
+    p = tmp_path / "rc.raw"
+    _ltspice_raw(p, t, {"V(out)": vout(t)}, double=True)
+    np.testing.assert_array_equal(read(p)["V(out)"], vout(t))  # exact: no float32 rounding
+
+
+def test_xyce_stepped_prn_splits_where_time_restarts(tmp_path):
+    rows = ["Index   TIME   V(OUT)"]
+    for r in (1e3, 2e3):
+        rows += [
+            f"{k}  {t:.8e}  {v:.8e}"
+            for k, (t, v) in enumerate(zip([0, 1e-3, 2e-3], vout([0, 1e-3, 2e-3], r), strict=True))
+        ]
+    rows.append("End of Xyce(TM) Parameter Sweep")
+    p = tmp_path / "sweep.prn"
+    p.write_text("\n".join(rows) + "\n")
+    res = read(p)
+    assert len(res.runs) == 2
+    np.testing.assert_allclose(res.runs[1]["V(OUT)"], vout(res.runs[1].time, 2e3), rtol=1e-8)
 
 
 @pytest.mark.parametrize("cut", [0.5, 0.95])

@@ -228,3 +228,17 @@ def test_csv_sink_flushes_on_time_too(tmp_path, monkeypatch):
     sink.emit(1.0, np.array([2.0]))
     assert len(p.read_text().splitlines()) == 3
     sink.finish("ok")
+
+
+def test_unwritable_targets_give_output_errors(tmp_path):
+    from circsim.results.readers.base import OutputError
+
+    where = tmp_path / "no" / "such" / "dir"
+    with pytest.raises(OutputError, match="cannot write"):
+        write_csv(_result(), where / "a.csv")
+    with pytest.raises(OutputError, match="cannot write"):
+        write_raw(_result(), where / "a.raw")
+    with pytest.raises(OutputError):
+        CsvSink(where / "b.csv").start(["V(a)"], ["V"])
+    with pytest.raises(OutputError):
+        RawSink(where / "b.raw").start(["V(a)"], ["V"])

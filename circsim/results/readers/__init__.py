@@ -97,11 +97,15 @@ def read(path: str | Path, *, fmt: str | None = None) -> Result:
     try:
         try:
             result = _dispatch(kind, data, path)
-        except ReadError:
+        except ReadError as strict:
             if fmt is not None or kind != "circsim-csv":
                 raise
-            # A `time,` header that is not circsim's strict layout: read it as a table.
-            result = _dispatch("table", data, path)
+            # A `time,` header that is not circsim's strict layout: read it as a table,
+            # but report the strict reader's (more precise) error if that fails too.
+            try:
+                result = _dispatch("table", data, path)
+            except ReadError:
+                raise strict from None
     except ReadError:
         raise
     except (ValueError, IndexError, KeyError, TypeError, OverflowError, UnicodeError) as exc:

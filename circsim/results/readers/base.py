@@ -1,8 +1,9 @@
-"""Shared pieces of the waveform readers: the error class and small text helpers.
+"""Shared pieces of the waveform readers and writers: error classes and text helpers.
 
 Every reader (PSPICE, LTspice, ngspice, Xyce, circsim CSV) raises `ReadError` with the file
-and line of the problem, so the CLI prints a message and never a traceback. This module holds
-no format knowledge of its own; each format family lives in its own sibling module.
+and line of the problem, and the writers raise `OutputError` when a file cannot be written,
+so the CLI prints a message and never a traceback. This module holds no format knowledge of
+its own; each format family lives in its own sibling module.
 """
 
 from __future__ import annotations
@@ -18,6 +19,20 @@ class ReadError(CircsimError):
     """A waveform file that cannot be read: unknown format, malformed or truncated."""
 
     exit_code = 2
+
+
+class OutputError(CircsimError):
+    """A waveform file that cannot be written (missing folder, no permission, disk full)."""
+
+
+def open_for_writing(path, mode: str = "w"):
+    """`open()` for an output file, with an OutputError naming the file on failure."""
+    try:
+        if "b" in mode:
+            return open(path, mode)
+        return open(path, mode, newline="", encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 def error_at(path: str, lineno: int, text: str, message: str, col: int = 1) -> ReadError:
