@@ -24,22 +24,6 @@ import numpy as np
 from circsim.results.readers.base import ReadError, error_at, to_float
 from circsim.results.waveforms import Result
 
-_KEYS = (
-    "title",
-    "date",
-    "plotname",
-    "flags",
-    "no. variables",
-    "no. points",
-    "variables",
-    "values",
-    "binary",
-    "offset",
-    "command",
-    "backannotation",
-    "dimensions",
-)
-
 
 @dataclass
 class Plot:
@@ -186,10 +170,8 @@ def _parse_header(head: str, path: str, line0: int) -> Plot:
                     raise error_at(path, line0 + i - 1, vl, "expected 'index name type'")
                 p.names.append(toks[1])
                 p.kinds.append(toks[2].lower() if len(toks) > 2 else "")
-        elif k in _KEYS or k.startswith("no. "):
-            pass  # Dimensions, Backannotation ...: not needed for real transient data
-        else:
-            pass  # unknown keys are tolerated: simulators add their own
+        # Other keys (Dimensions, Backannotation, simulator-specific ones) are not needed
+        # for real transient data and are tolerated.
     if nvars is None or len(p.names) != nvars:
         raise error_at(path, line0, lines[0] if lines else "", "missing 'Variables:' list")
     return p
