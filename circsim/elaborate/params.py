@@ -198,6 +198,10 @@ def resolve_params(
                 failed.add(name)
                 continue
             values[name] = float(out.value)
+    # A parameter that failed (already reported) reads as NaN, so its uses do not add
+    # "unknown parameter" errors of their own.
+    for name in failed:
+        values.setdefault(name, float("nan"))
     return values
 
 

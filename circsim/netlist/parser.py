@@ -245,6 +245,9 @@ def _card(path: str, segments: list[_Segment]) -> Card:
     if not fields:
         raise NetlistSyntaxError("empty card", posmap(0))
     head = fields[0]
+    if isinstance(head, KeyValue) and isinstance(head.key, Word):
+        eq = text.index("=", head.key.end)
+        raise NetlistSyntaxError(f"unexpected '=' after {head.key.text}", posmap(eq))
     if not isinstance(head, Word):
         raise NetlistSyntaxError(
             "expected an element name or a directive at the start of the card", head.pos
