@@ -112,6 +112,25 @@ def run(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def compare_results(reference_path: str, result, *, as_json: bool = False) -> int:
+    """`circsim run MODEL --compare REFERENCE`: judge a fresh `result` against a file with
+    the default tolerances; prints the report and returns the exit status (0/1/2)."""
+    from circsim.compare import compare
+    from circsim.results.readers import ReadError, read
+
+    try:
+        ref = read(reference_path)
+    except ReadError as exc:
+        sys.stderr.write(exc.format() + "\n")
+        return 2
+    report = compare(ref, result)
+    if as_json:
+        sys.stdout.write(json.dumps(_jsonable(report.to_dict()), indent=2) + "\n")
+    else:
+        sys.stdout.write(f"reference: {reference_path}\n{report.format()}\n")
+    return 0 if report.passed else 1
+
+
 def _jsonable(x):
     """Strict JSON: NaN and infinities become null."""
     if isinstance(x, dict):

@@ -22,9 +22,9 @@ from circsim.results.waveforms import Result
 DATA = Path(__file__).parent.parent / "readers" / "data"
 
 
-def rc_result(r: float = 1e3, n: int = 400, tstop: float = 5e-3, rise: float = 0.0) -> Result:
-    """The closed-form RC step; with `rise`, the source is 0 at t=0 and steps at t=rise
-    (ngspice's PULSE edge), else it is on from t=0 (the fixtures' convention)."""
+def rc_result(r: float = 1e3, n: int = 400, tstop: float = 5e-3, rise: float = 1e-9) -> Result:
+    """The closed-form RC step as simulators print it: the bias point (all zero) at t=0,
+    the source at 1 V from t=rise (the end of the PULSE edge; rise=0: on from t=0)."""
     t = np.concatenate([[0.0], rise + np.geomspace(1e-7, tstop - rise, n)])
     if rise:
         t = np.insert(t, 1, rise)
@@ -182,11 +182,11 @@ def test_genuine_ngspice_raw_accepted_and_scaled_one_rejected(tmp_path, capsys):
     )
     subprocess.run(["ngspice", "-b", str(deck)], capture_output=True, timeout=60)
     ours = tmp_path / "ours.raw"
-    write_raw(rc_result(rise=1e-9), ours, binary=True)
+    write_raw(rc_result(), ours, binary=True)
     code = main(["compare", str(tmp_path / "ng.raw"), str(ours)])
     out = capsys.readouterr().out
     assert code == 0, out
-    off = rc_result(rise=1e-9)
+    off = rc_result()
     off.signals["V(out)"] = off.signals["V(out)"] * 1.03
     write_raw(off, ours)
     assert main(["compare", str(tmp_path / "ng.raw"), str(ours)]) == 1

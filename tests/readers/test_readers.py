@@ -18,12 +18,24 @@ from circsim.results.readers import ReadError, detect, read
 DATA = Path(__file__).parent / "data"
 
 
+TR = 1e-9  # the fixtures' source rise time (PULSE(0 1 0 1n ...))
+
+
+def vin(t):
+    return np.clip(np.asarray(t, float) / TR, 0.0, 1.0)
+
+
 def vout(t, r=1e3):
-    return 1.0 - np.exp(-np.asarray(t) / (r * 1e-6))
+    """The RC's answer to a 0→1 V ramp of TR (exact, both before and after the edge)."""
+    t = np.asarray(t, float)
+    tau = r * 1e-6
+    during = (t - tau * -np.expm1(-np.minimum(t, TR) / tau)) / TR
+    after = 1.0 - (tau / TR) * np.expm1(TR / tau) * np.exp(-t / tau)
+    return np.where(t <= TR, during, after)
 
 
 def iR(t, r=1e3):
-    return (1.0 - vout(t, r)) / r
+    return (vin(t) - vout(t, r)) / r
 
 
 # 4 significant digits (PSPICE) means up to 5e-4 relative; the abs term covers zeros.
@@ -62,7 +74,7 @@ def test_csdf_wrapped_pairs_and_names():
     r = read(DATA / "pspice_rc.csd")
     assert r.names == ["V(IN)", "V(OUT)", "I(R_R1)", "I(V_V1)"]
     assert r.title == "* rc step test"
-    assert r.time.size == 16 and r.time[-1] == pytest.approx(5e-3)
+    assert r.time.size == 17 and r.time[-1] == pytest.approx(5e-3)
     close4(r["v(out)"], vout(r.time))
     close4(r["I(R_R1)"], iR(r.time), 1e-3)
     close4(r["I(V_V1)"], -iR(r.time), 1e-3)
@@ -110,11 +122,11 @@ def test_pspice_out_tables_merged_across_page_breaks():
     r = read(DATA / "pspice_rc.out")
     # bias point (0.0000 values) and the echoed netlist's .PRINT line are not data
     assert r.names == ["V(OUT)", "V(IN)", "I(R_R1)"]
-    assert r.time.size == 16  # the page break inside the first table lost nothing
+    assert r.time.size == 17  # the page break inside the first table lost nothing
     assert np.all(np.diff(r.time) > 0)
     close4(r["V(OUT)"], vout(r.time))
     close4(r["i(r_r1)"], iR(r.time), 1e-3)
-    np.testing.assert_array_equal(r["V(IN)"], 1.0)
+    np.testing.assert_array_equal(r["V(IN)"], vin(r.time))
 
 
 def test_pspice_out_stepped_and_without_tables(tmp_path):
@@ -297,7 +309,7 @@ def test_truncated_rawfiles_say_so(tmp_path, cut):
 # --- genuine ngspice output ----------------------------------------------------------------
 
 RC_DECK = """rc step for the readers
-V1 in 0 PULSE(0 1 0 1u 1u 1 2)
+V1 in 0 PULSE(0 1 0 1n 1n 1 2)
 R1 in out 1k
 C1 out 0 1u
 .tran 10u 5m
@@ -351,12 +363,11 @@ def test_genuine_ngspice_files(ngspice_files, name):
         assert r.names == ["col1", "col2"]
     else:
         assert {"v(out)", "i(v1)"} <= set(r.names)
-    # ngspice's own integration error for this step is far below 1e-3 of the range
     v = r["col1"] if unnamed else r["v(out)"]
     i = r["col2"] if unnamed else r["i(v1)"]
-    late = r.time > 2e-5  # after the 1 µs rise
-    np.testing.assert_allclose(v[late], vout(r.time[late] - 1e-6 / 2), atol=2e-3)
-    np.testing.assert_allclose(i[late], -iR(r.time[late] - 1e-6 / 2), atol=2e-6)
+    # ngspice's own integration error for this step is well below 1e-3 of the range
+    np.testing.assert_allclose(v, vout(r.time), atol=1e-3)
+    np.testing.assert_allclose(i, -iR(r.time), atol=1e-6)
 
 
 def test_missing_empty_and_directory_inputs(tmp_path):

@@ -1,10 +1,11 @@
 """Writes the hand-made foreign-format fixtures in this folder (run once; output committed).
 
-Every file holds the same RC circuit (V1 a 0→1 V step at t=0, R1 = 1 kΩ from in to out,
+Every file holds the same RC circuit (V1 PULSE(0 1 0 1n 1n 1 2), R1 = 1 kΩ from in to out,
 C1 = 1 µF to ground; stepped files also R1 = 2 kΩ), in the layout each tool's documentation
 describes (see /work/shared/spice-reference.md), with the awkward cases each format allows,
-printed at each tool's precision. The tests check the values against the closed form
-v(out) = 1 − exp(−t/RC); nothing here uses circsim's writers.
+printed at each tool's precision. As real simulators do, t=0 is the bias point (all zero)
+and the end of the 1 ns edge is a time point. The tests check the values against the
+closed form; nothing here uses circsim's writers.
 Usage: python tests/readers/data/make_fixtures.py
 """
 
@@ -15,9 +16,11 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 C = 1e-6
+TR = 1e-9  # the source's rise time
 TIMES = sorted(
     {
         0.0,
+        TR,
         1e-6,
         3e-6,
         1e-5,
@@ -38,9 +41,15 @@ TIMES = sorted(
 
 
 def rc(t: float, r: float = 1e3) -> tuple[float, float, float]:
-    vout = 1.0 - math.exp(-t / (r * C))
-    ir = (1.0 - vout) / r
-    return 1.0, vout, ir  # V(IN), V(OUT), I(R1); I(V1) = -I(R1)
+    """V(IN), V(OUT), I(R1) of the RC driven by a 0→1 V ramp of TR; I(V1) = -I(R1)."""
+    tau = r * C
+    if t <= TR:
+        vin = t / TR
+        vout = (t - tau * -math.expm1(-t / tau)) / TR
+    else:
+        vin = 1.0
+        vout = 1.0 - (tau / TR) * math.expm1(TR / tau) * math.exp(-t / tau)
+    return vin, vout, (vin - vout) / r
 
 
 def e2(x: float, digits: int = 3) -> str:
