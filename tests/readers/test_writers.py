@@ -135,11 +135,12 @@ def test_raw_stepped_is_one_plot_per_run(tmp_path, binary):
 
 @pytest.mark.parametrize("binary", [False, True])
 @pytest.mark.parametrize("status", ["ok", "timestep too small at t=1e-3"])
-def test_raw_sink_assembles_atomically(tmp_path, binary, status):
+def test_raw_sink_assembles_atomically(tmp_path, binary, status, monkeypatch):
+    monkeypatch.setattr(RawSink, "CHUNK_POINTS", 1000)
     p = tmp_path / "live.raw"
     sink = RawSink(p, binary=binary, title="live")
     sink.start(["V(out)", "I(V1)"], ["V", "A"])
-    n = 45001  # more than one assembly chunk
+    n = 4501  # several assembly chunks and a partial one
     for k in range(n):
         sink.emit(k * 1e-6, np.array([np.sin(k * 1e-3), k * 1e-9]))
     assert not p.exists()  # nothing at the target until finish
