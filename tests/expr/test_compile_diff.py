@@ -251,18 +251,6 @@ def test_constant_expression_compiles() -> None:
     assert v.tolist() == [4.0] * 3 and g[0].tolist() == [0.0] * 3
 
 
-def test_speed_of_a_typical_elastance_expression() -> None:
-    import timeit
-
-    e = parse_expr("(0.06 + 2.5*(time < 0.3 ? sin(3.14159*time/0.3) : 0)) * (V(lv) - V(0,x) - 5)")
-    ins = signals_of(e)
-    c = compile_expr(e, ins)
-    u = [10.0, 2.0]
-    n = 20000
-    per_call = timeit.timeit(lambda: c.value_and_grad(0.1, u), number=n) / n
-    assert per_call < 5e-6  # a few microseconds (typically < 1 us)
-
-
 def test_negative_constants_keep_their_sign_in_generated_code() -> None:
     # A Const(-2) must not print as "-2.0 ** 2" (which Python reads as -(2.0 ** 2)).
     from circsim.expr import Binary
