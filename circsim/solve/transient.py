@@ -179,10 +179,18 @@ class Transient:
                 i = sys_.ix.node_index.get(node.lower())
                 if i is not None:
                     x[i] = v
+            given = {sys_.ix.node_index.get(k.lower()) for k in sys_.circuit.ic}
             for d in sys_.devices:
                 el = d.element
                 if isinstance(el, C.Inductor) and el.ic is not None:
                     x[d.branch] = el.ic
+                elif isinstance(el, C.Capacitor) and el.ic is not None:
+                    # so that t=0 shows the capacitor's initial voltage, not 0
+                    a, b = d.idx
+                    if b < 0 and a >= 0 and a not in given:
+                        x[a] = el.ic
+                    elif a < 0 and b >= 0 and b not in given:
+                        x[b] = -el.ic
             self.stats.op = {"op_method": "uic"}
             return x
         x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True)
