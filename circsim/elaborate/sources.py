@@ -74,7 +74,7 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
                 # PSPICE: PWL (0,0) (1,1) REPEAT ... puts only the first pair in the head
                 # group; the rest of the PWL follows it.
                 j = _pwl_end(rest, i)
-                items = [Group(None, f.items, f.pos, f.start, f.end), *rest[i:j]]
+                items = [Group(None, f.items, f.where, f.start, f.end), *rest[i:j]]
                 i = j
             waveform = _waveform(card, f.lower, items, scope, ctx, f)
             wave_pos = f.pos
@@ -145,7 +145,7 @@ def _flat(fields, out: list[Field]) -> list[Field]:
     for f in fields:
         if isinstance(f, Group):
             if f.head is not None:
-                out.append(Word(f.head, f.pos, f.start, f.start + len(f.head)))
+                out.append(Word(f.head, f.where, f.start, f.start + len(f.head)))
             _flat(f.items, out)
         else:
             out.append(f)

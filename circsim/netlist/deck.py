@@ -13,19 +13,32 @@ element means (that is `circsim.elaborate.signatures`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 from circsim.errors import Diagnostic, SourcePos
 from circsim.numbers import parse_number
 
 
-@dataclass(frozen=True, slots=True)
-class Word:
+def _pos(where, start: int) -> SourcePos:
+    return where if isinstance(where, SourcePos) else where(start)
+
+
+# Fields are NamedTuples (immutable and about three times cheaper to build than frozen
+# dataclasses: a generated netlist has millions of them). `where` is the card's offset map
+# (or a SourcePos); `pos` is computed from it only when a message or an element needs it.
+
+
+class Word(NamedTuple):
     """A bare token: a name, a node, a keyword or a number such as `2.2k`."""
 
     text: str
-    pos: SourcePos
+    where: Any
     start: int
     end: int
+
+    @property
+    def pos(self) -> SourcePos:
+        return _pos(self.where, self.start)
 
     @property
     def lower(self) -> str:
@@ -37,38 +50,46 @@ class Word:
         return parse_number(self.text)
 
 
-@dataclass(frozen=True, slots=True)
-class Brace:
+class Brace(NamedTuple):
     """A `{ ... }` expression; `text` is the inside, braces excluded (nesting kept)."""
 
     text: str
-    pos: SourcePos
+    where: Any
     start: int
     end: int
 
+    @property
+    def pos(self) -> SourcePos:
+        return _pos(self.where, self.start)
 
-@dataclass(frozen=True, slots=True)
-class Quoted:
+
+class Quoted(NamedTuple):
     """A quoted string; `quote` is `'` (ngspice expression) or `"` (file name)."""
 
     text: str
     quote: str
-    pos: SourcePos
+    where: Any
     start: int
     end: int
 
+    @property
+    def pos(self) -> SourcePos:
+        return _pos(self.where, self.start)
 
-@dataclass(frozen=True, slots=True)
-class Group:
+
+class Group(NamedTuple):
     """`head(items...)` or `(items...)`; `head` is the word before `(` as written, or None."""
 
     head: str | None
-    items: tuple[Field, ...]
-    pos: SourcePos
+    items: tuple
+    where: Any
     start: int
     end: int
-
     spaced: bool = False  # blanks between the head and "(" (`D (IS=1)`, `0 (a, b)`)
+
+    @property
+    def pos(self) -> SourcePos:
+        return _pos(self.where, self.start)
 
     @property
     def lower(self) -> str | None:
@@ -77,26 +98,22 @@ class Group:
     def split_head(self) -> tuple[Word, Group]:
         """`head (items)` as the word and a head-less group (for `E1 a 0 (b, c) 2`)."""
         assert self.head is not None
-        word = Word(self.head, self.pos, self.start, self.start + len(self.head))
-        return word, Group(
-            None,
-            self.items,
-            self.items[0].pos if self.items else self.pos,
-            self.start + len(self.head),
-            self.end,
-        )
+        word = Word(self.head, self.where, self.start, self.start + len(self.head))
+        return word, Group(None, self.items, self.where, self.start + len(self.head), self.end)
 
 
-@dataclass(frozen=True, slots=True)
-class KeyValue:
+class KeyValue(NamedTuple):
     """`key = value`; the key is usually a Word (`IC=1`) but may be a Group (`V(1)=2`) or a
     Brace (`TABLE {x} = ...`)."""
 
-    key: Field
-    value: Field
-    pos: SourcePos
+    key: Any
+    value: Any
     start: int
     end: int
+
+    @property
+    def pos(self) -> SourcePos:
+        return self.key.pos
 
     @property
     def name(self) -> str | None:

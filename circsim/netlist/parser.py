@@ -23,7 +23,7 @@ from circsim.netlist.deck import Annotation, Brace, Card, Deck, Group, KeyValue,
 
 # A netlist beyond this is refused (a clean error instead of minutes of parsing and GBs of
 # card objects). Real netlists, even generated ones, are far smaller.
-MAX_BYTES = 20_000_000
+MAX_BYTES = 10_000_000
 MAX_CARD_CHARS = 1_000_000
 
 _SIMPLE_CARD = re.compile(r"[^=(){}'\"]*")
@@ -56,7 +56,22 @@ class _PosMap:
         self.segments = segments
         self.offsets = [s.offset for s in segments]
 
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _PosMap) and (self.path, self._key()) == (
+            other.path,
+            other._key(),
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.path, self._key()))
+
+    def _key(self) -> tuple:
+        return tuple((s.offset, s.line, s.col) for s in self.segments)
+
     def __call__(self, offset: int) -> SourcePos:
+        if len(self.offsets) == 1:
+            s = self.segments[0]
+            return SourcePos(self.path, s.line, s.col + offset, s.text)
         i = max(bisect.bisect_right(self.offsets, offset) - 1, 0)
         s = self.segments[i]
         return SourcePos(self.path, s.line, s.col + offset - s.offset, s.text)
@@ -236,8 +251,7 @@ def _card(path: str, segments: list[_Segment]) -> Card:
     posmap = _PosMap(path, segments)
     if _SIMPLE_CARD.fullmatch(text):
         fields = tuple(
-            Word(m.group(0), posmap(m.start()), m.start(), m.end())
-            for m in _FAST_TOKEN.finditer(text)
+            Word(m.group(0), posmap, m.start(), m.end()) for m in _FAST_TOKEN.finditer(text)
         )
     else:
         fields = _parse_fields(text, posmap)
@@ -278,20 +292,20 @@ class _Builder:
 
             def word(self, children):
                 (tok,) = children
-                return Word(str(tok), b.posmap(tok.start_pos), tok.start_pos, tok.end_pos)
+                return Word(str(tok), b.posmap, tok.start_pos, tok.end_pos)
 
             def quoted(self, children):
                 (tok,) = children
                 s = str(tok)
-                return Quoted(s[1:-1], s[0], b.posmap(tok.start_pos), tok.start_pos, tok.end_pos)
+                return Quoted(s[1:-1], s[0], b.posmap, tok.start_pos, tok.end_pos)
 
             def keyvalue(self, children):
                 key, _eq, value = children
-                return KeyValue(key, value, key.pos, key.start, value.end)
+                return KeyValue(key, value, key.start, value.end)
 
             def brace(self, children):
                 start, end = children[0].start_pos, children[-1].end_pos
-                return Brace(b.text[start + 1 : end - 1], b.posmap(start), start, end)
+                return Brace(b.text[start + 1 : end - 1], b.posmap, start, end)
 
             def headgroup(self, children):
                 head_tok, *items, close = children
@@ -299,12 +313,12 @@ class _Builder:
                 head = raw.rstrip()
                 start = head_tok.start_pos
                 spaced = len(head) != len(raw)
-                return Group(head, tuple(items), b.posmap(start), start, close.end_pos, spaced)
+                return Group(head, tuple(items), b.posmap, start, close.end_pos, spaced)
 
             def group(self, children):
                 open_, *items, close = children
                 start = open_.start_pos
-                return Group(None, tuple(items), b.posmap(start), start, close.end_pos)
+                return Group(None, tuple(items), b.posmap, start, close.end_pos)
 
         return T()
 

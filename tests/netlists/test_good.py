@@ -267,7 +267,31 @@ def check_lib_sections(c):
     assert c.nodeset == {"b": 0.6}
 
 
+def check_ng_subckt(c):
+    assert c.element("xc.x1.rin").value == 75.0  # rs={r}, r=75 from the instance
+    assert c.element("xc.x2.rin").value == 150.0  # rs={2*r}
+    e1, e2 = c.element("xc.x1.e1"), c.element("xc.x2.e1")
+    assert (e1.gain, e2.gain) == (2.0, 3.0)
+    assert e1.nodes == ("xc.m", "0", "xc.x1.mid", "0")
+    assert c.element("xc.x2.rpull").nodes == ("xc.x2.mid", "vcc")  # .global vcc
+    assert c.element("xc.x2.rpull").value == 1000.0
+
+
+def check_ng_controlled(c):
+    s1 = c.element("s1")
+    assert s1.model.kind == "sw" and s1.model.params == {
+        "vt": 1.0,
+        "vh": 0.2,
+        "ron": 1.0,
+        "roff": 1e6,
+    }
+    assert c.element("w1").model.params["ih"] == pytest.approx(0.2e-3)
+    assert c.element("k12").inductors == ("l1", "l2")
+
+
 GOOD_FILES = [
+    ("ng_subckt.cir", check_ng_subckt),
+    ("ng_controlled.cir", check_ng_controlled),
     ("capture_rc.cir", check_capture_rc),
     ("rlc_ngspice.cir", check_rlc_ngspice),
     ("rectifier.cir", check_rectifier),
