@@ -11,13 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from api_helpers import heart_copy
 
 from circsim import api
 from circsim.cli import main
 from circsim.errors import NetlistError
 from circsim.results.readers import read
-
-ROOT = Path(__file__).resolve().parents[2]
 
 RC = """RC charging
 V1 in 0 PULSE(0 1 0 1u 1u 1 2)
@@ -31,14 +30,8 @@ C1 out 0 1u
 
 @pytest.fixture(scope="module")
 def heart_file(tmp_path_factory) -> Path:
-    """netlists/cardiovascular.cir cut to 1.6 s (two beats), next to a copy of its library."""
-    d = tmp_path_factory.mktemp("heart")
-    shutil.copytree(ROOT / "netlists" / "lib", d / "lib")
-    text = (ROOT / "netlists" / "cardiovascular.cir").read_text()
-    assert ".TRAN 1m 8 UIC" in text
-    path = d / "heart.cir"
-    path.write_text(text.replace(".TRAN 1m 8 UIC", ".TRAN 1m 1.6 UIC"))
-    return path
+    """netlists/cardiovascular.cir cut to 1.6 s (two beats)."""
+    return heart_copy(tmp_path_factory.mktemp("heart"), 1.6)
 
 
 @pytest.fixture(scope="module")
