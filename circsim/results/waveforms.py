@@ -66,9 +66,7 @@ class Result:
         c = canonical_signal(name)
         if c in idx:
             return idx[c]
-        raise KeyError(
-            f"no signal {name!r}; available: {', '.join(self.signals) or '(none)'}"
-        )
+        raise KeyError(f"no signal {name!r}; available: {', '.join(self.signals) or '(none)'}")
 
     def __contains__(self, name: str) -> bool:
         try:

@@ -256,11 +256,13 @@ class Transient:
         self._emit(0.0, x)
         stats.causes.append(CAUSE["start"])
         tmax = self.tmax
-        h = min(tstop / 100, tmax) / 10 if tstop > 0 else 0.0
-        h = min(h, 0.1 * tmax)
-        order = 1
+        # ngspice's start: min(TSTOP/100, TSTEP)/10, cut as after any breakpoint, then /10
+        step = tran.tstep if tran.tstep > 0 else tmax
+        h = min(tstop / 100, step) / 10 if tstop > 0 else 0.0
         next_bp = self._next_breakpoint(0.0)
         h_saved = h
+        h = min(h, 0.1 * (next_bp - 0.0)) / 10
+        order = 1
         flips_here = 0
         cause = CAUSE["start"]
         events = sys_.event_devices
