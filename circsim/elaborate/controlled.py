@@ -203,12 +203,15 @@ def _table(card: Card, rest: list[Field], scope: Scope):
         raise NetlistSyntaxError(f"{card.name}: expected {{expression}} after TABLE", x_field.pos)
     x = _as_expr(field_value(x_field, scope, "table input"))
     nums: list[tuple[float, Field]] = []
-    for f in fields:
-        items = f.items if isinstance(f, Group) and f.head is None else [f]
-        for it in items:
-            if isinstance(it, Group | KeyValue):
-                raise NetlistSyntaxError(f"{card.name}: expected (x, y) pairs in TABLE", it.pos)
-            nums.append((field_number(it, scope, "table value"), it))
+    stack = list(reversed(fields))
+    while stack:  # pairs may be grouped any way: (x,y) (x,y), ((x,y) (x,y)), x,y x,y
+        it = stack.pop()
+        if isinstance(it, Group) and it.head is None:
+            stack.extend(reversed(it.items))
+            continue
+        if isinstance(it, Group | KeyValue):
+            raise NetlistSyntaxError(f"{card.name}: expected (x, y) pairs in TABLE", it.pos)
+        nums.append((field_number(it, scope, "table value"), it))
     if len(nums) < 2 or len(nums) % 2:
         at = nums[-1][1].pos if nums else card.end_pos
         raise NetlistSyntaxError(f"{card.name}: TABLE needs (x, y) pairs", at)

@@ -13,7 +13,7 @@ import math
 
 from circsim.circuit import Circuit, DCSweep, StepSpec, Tran
 from circsim.elaborate.expressions import Scope, describe, field_number
-from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
+from circsim.errors import NetlistError, NetlistSyntaxError, NotSupportedError, SourcePos
 from circsim.netlist.deck import Card, Field, Group, KeyValue, Quoted, Word
 
 NOT_SIMULATED = {
@@ -173,6 +173,13 @@ def dc(card: Card, scope: Scope) -> DCSweep:
 
 def step(card: Card, scope: Scope) -> StepSpec:
     fields = list(card.fields)
+    if len(fields) >= 2 and isinstance(fields[1], Group) and isinstance(fields[0], Word):
+        if fields[0].lower not in ("lin", "dec", "oct", "param", "list"):
+            raise NotSupportedError(
+                f"not supported yet: .STEP of a model parameter ({fields[0].text} "
+                f"{card.raw(fields[1].start, fields[1].end)})",
+                fields[1].pos,
+            )
     name, vals, i, is_param = _sweep_values(card, fields, 0, scope, ".STEP")
     if i < len(fields):
         raise NetlistSyntaxError(f"unexpected {describe(fields[i])} in .STEP", fields[i].pos)

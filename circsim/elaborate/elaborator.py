@@ -82,7 +82,9 @@ class Elaborator:
         self._models: dict[tuple[int, str], Model] = {}
         self._funcs: dict[int, dict] = {}
         self._top: Body | None = None
-        self._first_pos: dict[str, SourcePos | None] = {}
+        # Elements whose card failed (already reported): references to them are not
+        # reported again.
+        self._failed: set[str] = set()
 
     # --- Context protocol for the builders ------------------------------------------------
 
@@ -184,8 +186,10 @@ class Elaborator:
             except _TooMany:
                 raise
             except NetlistError as exc:
+                self._failed.add(scope.element(card.name))
                 self._add_error(exc)
             except RecursionError:
+                self._failed.add(scope.element(card.name))
                 self._add_error(NetlistError("card nests too deeply", card.pos))
         if body.name is not None:
             for card in body.directives:
@@ -290,6 +294,10 @@ class Elaborator:
                 elif base == ".nodeset":
                     dirs.initial(card, scope, c.nodeset)
                 elif base in (".probe", ".print", ".save", ".probe64", ".plot"):
+                    if base == ".probe64":
+                        self.warn(
+                            ".PROBE64 is read as .PROBE (64-bit data is not simulated)", card.pos
+                        )
                     if base in (".plot",):
                         self.warn(".PLOT is not simulated (its signals are saved)", card.pos)
                     sigs, skipped = dirs.outputs(card, scope)
@@ -366,7 +374,7 @@ class Elaborator:
             by_name[el.name] = el
         for el in c.elements:
             control = getattr(el, "control", None)
-            if control:
+            if control and control not in self._failed:
                 src = by_name.get(control)
                 if src is None:
                     self._add_error(
@@ -382,7 +390,7 @@ class Elaborator:
                         )
                     )
             for ind in getattr(el, "inductors", ()):
-                if not isinstance(by_name.get(ind), Inductor):
+                if ind not in self._failed and not isinstance(by_name.get(ind), Inductor):
                     self._add_error(
                         UnresolvedNameError(f"{el.name}: no inductor named '{ind}'", el.pos)
                     )
@@ -429,6 +437,8 @@ class Elaborator:
             else:
                 for n in s.args:
                     target = by_name.get(n)
+                    if n in self._failed:
+                        continue
                     if target is None and not self._prefixless(n, by_name):
                         self._add_error(
                             UnresolvedNameError(

@@ -28,13 +28,11 @@ class Context(Protocol):
     def base_dir(self, card: Card) -> str: ...
 
 
-def _check_keywords(card: Card, sp: Split, allowed: set[str], ctx: Context) -> None:
+def _check_keywords(card: Card, sp: Split, ctx: Context) -> None:
+    """Keywords the signature table does not list are ignored with a warning."""
+    allowed = {p.name for p in SIGNATURES[card.name[0]].keywords}
     for key, kv in sp.keywords.items():
         if key not in allowed:
-            if key == "m":
-                raise NetlistError(
-                    f"not supported yet: M= (parallel multiplier) on {card.name}", kv.pos
-                )
             ctx.warn(f"{card.name}: parameter {key.upper()}= is not used; ignored", kv.pos)
 
 
@@ -86,12 +84,13 @@ def _value(card: Card, sp: Split, key: str, what: str, ctx: Context, scope: Scop
 
 def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 2, "n+ n-")
-    _check_keywords(card, sp, {"r", "tc", "tc1", "tc2"}, ctx)
+    _check_keywords(card, sp, ctx)
     value = _value(card, sp, "r", "resistance", ctx, scope)
-    tc1, tc2 = _tc(card, sp, scope)
-    _extra(card, sum(sp.after.values(), []), "field")
     if isinstance(value, float) and value == 0.0:
         raise NetlistError(f"{card.name}: resistance is zero", card.pos)
+    value = _scale(value, 1.0 / _multiplier(card, sp, scope))
+    tc1, tc2 = _tc(card, sp, scope)
+    _extra(card, sum(sp.after.values(), []), "field")
     return Resistor(
         scope.element(card.name),
         tuple(scope.node(w.text) for w in sp.nodes),
@@ -104,11 +103,12 @@ def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
 
 def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 2, "n+ n-")
-    _check_keywords(card, sp, {"c", "q", "ic", "tc", "tc1", "tc2"}, ctx)
+    _check_keywords(card, sp, ctx)
     nodes = tuple(scope.node(w.text) for w in sp.nodes)
     ic = _ic(sp, scope, "initial voltage")
-    _tc(card, sp, scope)
+    _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
+    m = _multiplier(card, sp, scope)
     if "q" in sp.keywords:
         if sp.positional or "c" in sp.keywords:
             raise NetlistSyntaxError(
@@ -117,22 +117,52 @@ def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
         from circsim.elaborate.expressions import to_expr
 
         charge = to_expr(field_value(sp.keywords["q"].value, scope, "charge expression"))
+        charge = _scale(charge, m)
         return Capacitor(
             scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
         )
-    value = _value(card, sp, "c", "capacitance", ctx, scope)
+    value = _scale(_value(card, sp, "c", "capacitance", ctx, scope), m)
     return Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
 
 
 def build_l(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 2, "n+ n-")
-    _check_keywords(card, sp, {"l", "ic", "tc", "tc1", "tc2"}, ctx)
+    _check_keywords(card, sp, ctx)
     nodes = tuple(scope.node(w.text) for w in sp.nodes)
     ic = _ic(sp, scope, "initial current")
-    _tc(card, sp, scope)
+    _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
     value = _value(card, sp, "l", "inductance", ctx, scope)
+    value = _scale(value, 1.0 / _multiplier(card, sp, scope))
     return Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+
+
+def _multiplier(card: Card, sp: Split, scope: Scope) -> float:
+    """ngspice/PSPICE `M=n`: n elements in parallel."""
+    if "m" not in sp.keywords:
+        return 1.0
+    m = field_number(sp.keywords["m"].value, scope, "M (multiplier)")
+    if not m > 0:
+        raise NetlistError(f"{card.name}: M= must be positive", sp.keywords["m"].value.pos)
+    return m
+
+
+def _scale(value: Any, factor: float) -> Any:
+    if factor == 1.0 or value is None:
+        return value
+    if isinstance(value, float):
+        return value * factor
+    from circsim.expr import Binary, Const
+
+    return Binary("*", value, Const(factor))
+
+
+def _unused_tc(card: Card, sp: Split, scope: Scope, ctx: Context) -> None:
+    tc1, tc2 = _tc(card, sp, scope)
+    if tc1 or tc2:
+        ctx.warn(
+            f"{card.name}: temperature coefficients are not simulated on this element", card.pos
+        )
 
 
 def _ic(sp: Split, scope: Scope, what: str) -> float | None:
@@ -164,7 +194,7 @@ def build_k(card: Card, scope: Scope, ctx: Context) -> Element:
 def build_d(card: Card, scope: Scope, ctx: Context) -> Element:
     sig = SIGNATURES["d"]
     sp = split(card, 2, "anode cathode", sig.flags)
-    _check_keywords(card, sp, {"area", "ic", "m"}, ctx)
+    _check_keywords(card, sp, ctx)
     if not sp.positional or not isinstance(sp.positional[0], Word):
         raise NetlistSyntaxError(f"{card.name}: expected a model name", card.end_pos)
     model = ctx.model(sp.positional[0], "d", scope)
@@ -174,8 +204,7 @@ def build_d(card: Card, scope: Scope, ctx: Context) -> Element:
         _extra(card, sp.positional[2:], "field")
     if "area" in sp.keywords:
         area = field_number(sp.keywords["area"].value, scope, "area")
-    if "m" in sp.keywords and field_number(sp.keywords["m"].value, scope, "M") != 1.0:
-        raise NetlistError(f"not supported yet: M= on diode {card.name}", sp.keywords["m"].pos)
+    area *= _multiplier(card, sp, scope)  # M parallel diodes = M times the area
     _extra(card, sum(sp.after.values(), []), "field")
     return Diode(
         scope.element(card.name),
@@ -190,7 +219,7 @@ def build_d(card: Card, scope: Scope, ctx: Context) -> Element:
 
 def build_s(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 4, "n+ n- nc+ nc-", ("on", "off"))
-    _check_keywords(card, sp, set(), ctx)
+    _check_keywords(card, sp, ctx)
     if not sp.positional or not isinstance(sp.positional[0], Word):
         raise NetlistSyntaxError(f"{card.name}: expected a switch model name", card.end_pos)
     _extra(card, sp.positional[1:], "field after the model")
@@ -207,7 +236,7 @@ def build_s(card: Card, scope: Scope, ctx: Context) -> Element:
 def build_w(card: Card, scope: Scope, ctx: Context) -> Element:
     nodes, rest = take_nodes(card, 3, "n+ n- vname")
     sp = split(card, 3, "n+ n- vname", ("on", "off"))
-    _check_keywords(card, sp, set(), ctx)
+    _check_keywords(card, sp, ctx)
     if not sp.positional or not isinstance(sp.positional[0], Word):
         raise NetlistSyntaxError(f"{card.name}: expected a switch model name", card.end_pos)
     _extra(card, sp.positional[1:], "field after the model")

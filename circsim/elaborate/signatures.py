@@ -50,6 +50,8 @@ _TC = (
     Param("tc", "1/°C", 0.0, "TC=tc1[,tc2] (PSPICE/Capture form)"),
 )
 
+_M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
+
 _WAVEFORMS = (
     "PULSE(v1 v2 td tr tf pw per)",
     "SIN(vo va freq td theta phase)",
@@ -70,7 +72,7 @@ SIGNATURES: dict[str, Signature] = {
             2,
             ("R n+ n- value [TC=tc1[,tc2]]", "R n+ n- R={expr}", "R n+ n- {expr of time/V()/I()}"),
             positional=(Param("value", "Ω", None, "resistance, or an expression (behavioural)"),),
-            keywords=(Param("r", "Ω", None, "resistance (keyword form)"), *_TC),
+            keywords=(Param("r", "Ω", None, "resistance (keyword form)"), _M, *_TC),
             doc="Linear resistor; an expression of time or signals makes it behavioural.",
         ),
         Signature(
@@ -84,6 +86,7 @@ SIGNATURES: dict[str, Signature] = {
                 Param("c", "F", None, "capacitance (keyword form)"),
                 Param("q", "C", None, "charge as an expression of V(n+,n-) and time"),
                 Param("ic", "V", None, "initial voltage"),
+                _M,
                 *_TC,
             ),
             doc="Capacitor, linear, behavioural (q = C(.)·v) or in charge form.",
@@ -98,6 +101,7 @@ SIGNATURES: dict[str, Signature] = {
             keywords=(
                 Param("l", "H", None, "inductance (keyword form)"),
                 Param("ic", "A", None, "initial current"),
+                _M,
                 *_TC,
             ),
             doc="Inductor; an expression makes it behavioural (flux = L·i).",
@@ -141,7 +145,7 @@ SIGNATURES: dict[str, Signature] = {
             keywords=(
                 Param("area", "", 1.0, "area factor"),
                 Param("ic", "V", None, "initial voltage"),
-                Param("m", "", 1.0, "multiplier (accepted, must be 1)"),
+                Param("m", "", 1.0, "parallel multiplier (multiplies the area)"),
             ),
             flags=("off",),
             doc="Diode with a .MODEL of type D.",

@@ -21,7 +21,7 @@ from circsim.errors import NetlistError, NetlistSyntaxError, UnresolvedNameError
 from circsim.netlist.deck import Brace, Card, Field, Group, KeyValue, Quoted, Word
 from circsim.numbers import parse_number
 
-WAVEFORMS = ("pulse", "sin", "exp", "sffm", "pwl")
+WAVEFORMS = ("pulse", "sin", "sine", "exp", "sffm", "pwl")
 MAX_ARGS = {"pulse": 7, "sin": 6, "exp": 6, "sffm": 5}
 MAX_PWL_FILE_BYTES = 50_000_000
 
@@ -153,6 +153,8 @@ def _flat(fields, out: list[Field]) -> list[Field]:
 
 
 def _waveform(card: Card, kind: str, fields, scope: Scope, ctx, at: Field) -> Waveform:
+    if kind == "sine":  # ngspice spelling
+        kind = "sin"
     if kind == "pwl":
         return _pwl(card, fields, scope, ctx, at)
     flat = _flat(fields, [])

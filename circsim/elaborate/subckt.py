@@ -198,6 +198,10 @@ def instance_scope(
     values = dict(caller.params)
     given: dict[str, float] = {}
     for name, f, pos in assignments:
+        if name == "m" and name not in known:
+            raise NotSupportedError(
+                f"not supported yet: M= (parallel copies) on subcircuit instance {card.name}", pos
+            )
         if name not in known:
             have = ", ".join(sorted(known)) or "none"
             raise UnresolvedNameError(

@@ -136,6 +136,14 @@ BAD = [
         "takes 2 arguments",
     ),
     ("expr-syntax", "t\nR1 a 0 {1+*2}\n", NetlistSyntaxError, 2, 11, ""),
+    (
+        "x-multiplier",
+        "t\n.subckt s a\nR1 a 0 1\n.ends\nX1 n s M=2\n",
+        NotSupportedError,
+        5,
+        8,
+        "M=",
+    ),
     ("step-unknown", "t\nR1 a 0 1\n.step param nope 1 2 1\n", UnresolvedNameError, 3, 1, "'nope'"),
 ]
 

@@ -375,6 +375,29 @@ QUIRKS = [
         "t\n.global vdd\n.subckt s a\nR1 a vdd 1\n.ends\nX1 n s\nV1 vdd 0 5\n",
         lambda c: c.element("x1.r1").nodes == ("n", "vdd"),
     ),
+    # ngspice SINE spelling, with and without parentheses; PULSE with unit letters
+    (
+        "t\nV1 a 0 SINE(0 5 50 0 0 90)\nV2 b 0 SINE 0 5 50\nV3 c 0 PULSE 0V 6V 3.68us 41ns\n",
+        lambda c: (
+            [e.waveform.kind for e in c.elements] == ["sin"] * 2 + ["pulse"]
+            and c.elements[1].waveform.args == (0, 5, 50)
+            and c.elements[2].waveform.args == pytest.approx((0, 6, 3.68e-6, 41e-9))
+        ),
+    ),
+    # M= multiplier: R/M, C*M, L/M, diode area*M
+    (
+        "t\nR1 a 0 1k m=4\nC1 a 0 1u M=2\nL1 a 0 1m m=2\nD1 a 0 dd m=3\n.model dd D\n",
+        lambda c: (
+            [c.elements[0].value, c.elements[1].value, c.elements[2].value]
+            == pytest.approx([250.0, 2e-6, 0.5e-3])
+            and c.elements[3].area == 3.0
+        ),
+    ),
+    # TABLE pairs grouped any way
+    (
+        "t\nV1 a 0 1\nE1 b 0 TABLE {V(a)} ((0 1)) ((1m,2) (2m,3))\n",
+        lambda c: [x.value for x in c.element("e1").expr.args[1:]] == [0, 1, 1e-3, 2, 2e-3, 3],
+    ),
     # Unsimulated directives are accepted with a warning naming them
     (
         "t\nR1 a 0 1\n.AC DEC 10 1 1k\n.FOUR 1k V(a)\n.WATCH DC V(a)\n.MC 10 TRAN V(a) YMAX\n"
