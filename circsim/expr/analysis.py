@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 
+from circsim.expr.depth import deep
 from circsim.expr.nodes import Expr, Name, Signal, children, with_children
 
 
@@ -41,6 +42,7 @@ def depends_on_time(expr: Expr) -> bool:
     return "time" in free_names(expr)
 
 
+@deep
 def rename_signals(
     expr: Expr, node_map: Callable[[str], str], branch_map: Callable[[str], str]
 ) -> Expr:

@@ -23,6 +23,7 @@ from typing import Any
 from circsim.errors import NotSupportedError, UnresolvedNameError
 from circsim.expr import builtins as bi
 from circsim.expr.analysis import depends_on_time, signals_of, walk
+from circsim.expr.depth import deep
 from circsim.expr.diff import diff
 from circsim.expr.nodes import (
     COMPARISONS,
@@ -113,6 +114,30 @@ _PY_NS: dict[str, Any] = {
 }
 
 
+_CUT = 16
+
+
+def _heights(roots: Sequence[Expr]) -> dict[Expr, int]:
+    """Height (leaves = 1) of every inner node, computed without recursion."""
+    by_id: dict[int, int] = {}
+    out: dict[Expr, int] = {}
+    stack: list[tuple[Expr, bool]] = [(r, False) for r in roots]
+    while stack:
+        e, done = stack.pop()
+        kids = children(e)
+        if done:
+            h = 1 + max(by_id[id(k)] for k in kids)
+            by_id[id(e)] = h
+            out[e] = h
+        elif id(e) not in by_id:
+            if not kids:
+                by_id[id(e)] = 1
+                continue
+            stack.append((e, True))
+            stack.extend((k, False) for k in kids if id(k) not in by_id)
+    return out
+
+
 class _Gen:
     """Generates the body of one function: a list of `_tN = ...` lines and result code."""
 
@@ -138,6 +163,11 @@ class _Gen:
             if n == 1:
                 stack.extend(children(e))
         self.shared = {e for e, n in count.items() if n > 1}
+        # Python's parser refuses code nested ~200 parentheses deep: cut tall trees into
+        # locals every _CUT levels.
+        for e, h in _heights(roots).items():
+            if h % _CUT == 0:
+                self.shared.add(e)
 
     def const(self, v: float) -> str:
         if self.np:
@@ -448,6 +478,7 @@ class CompiledExpr:
         return f"CompiledExpr({to_text(self.expr)!r}, inputs={[str(s) for s in self.inputs]})"
 
 
+@deep
 def compile_expr(
     expr: Expr,
     inputs: Sequence[Signal],

@@ -21,6 +21,7 @@ import math
 
 from circsim.errors import NotSupportedError, UnresolvedNameError
 from circsim.expr.builtins import ARITY, DERIV_FLOOR, STEP_LIKE
+from circsim.expr.depth import deep
 from circsim.expr.nodes import (
     COMPARISONS,
     LOGIC,
@@ -65,6 +66,7 @@ def _guard(base: Expr, exponent: Expr, absolute: bool) -> Expr:
     return call("max", (base, Const(DERIV_FLOOR)))
 
 
+@deep
 def diff(expr: Expr, var: Signal | str) -> Expr:
     """d expr / d var, where var is a Signal or the name `time`."""
     if isinstance(var, str):

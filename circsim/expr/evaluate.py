@@ -14,6 +14,7 @@ from collections.abc import Mapping
 
 from circsim.errors import ElaborationError, SourcePos, UnresolvedNameError
 from circsim.expr.builtins import STRICT, power
+from circsim.expr.depth import deep
 from circsim.expr.nodes import Binary, Call, Const, Expr, Name, Signal, Ternary, Unary
 
 _CMP = {
@@ -32,6 +33,7 @@ def _at(pos: SourcePos | None, off: int | None) -> SourcePos | None:
     return pos.at_col(pos.col + off)
 
 
+@deep
 def evaluate(expr: Expr, env: Mapping[str, float] = {}, pos: SourcePos | None = None) -> float:  # noqa: B006
     """The value of `expr` with names from `env` (and `pi`); signals are not allowed."""
 

@@ -2,9 +2,11 @@
 
 Every stage of the expression engine (parse, substitute, diff, print, compile) builds or reads
 these frozen dataclasses and nothing else; they hold no behaviour beyond their fields. Nodes
-compare and hash by structure only: the optional `off` (the character offset of the node in
-the text it was parsed from, for error messages) is excluded, so a tree built by hand equals
-the parsed one. This module must not import from the rest of circsim.expr.
+compare and hash by structure only; the hash is computed once, when a node is built from its
+children, so hashing a tall tree is O(1) and never recurses. The optional `off` (the
+character offset of the node in the text it was parsed from, for error messages) is
+excluded, so a tree built by hand equals the parsed one. This module must not import from
+the rest of circsim.expr.
 """
 
 from __future__ import annotations
@@ -20,6 +22,13 @@ class Const:
 
     value: float
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Const", self.value)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
 
 @dataclass(frozen=True)
@@ -28,6 +37,13 @@ class Name:
 
     name: str
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Name", self.name)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
 
 @dataclass(frozen=True)
@@ -37,6 +53,13 @@ class Call:
     func: str
     args: tuple[Expr, ...]
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Call", self.func, self.args)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
 
 @dataclass(frozen=True)
@@ -46,6 +69,13 @@ class Unary:
     op: str
     arg: Expr
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Unary", self.op, self.arg)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
 
 @dataclass(frozen=True)
@@ -57,6 +87,13 @@ class Binary:
     left: Expr
     right: Expr
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Binary", self.op, self.left, self.right)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
 
 @dataclass(frozen=True)
@@ -67,6 +104,13 @@ class Ternary:
     a: Expr
     b: Expr
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Ternary", self.cond, self.a, self.b)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
 
 @dataclass(frozen=True)
@@ -76,6 +120,13 @@ class Signal:
     kind: str
     args: tuple[str, ...]
     off: int | None = field(default=None, compare=False, repr=False)
+    _hash: int = field(default=0, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_hash", hash(("Signal", self.kind, self.args)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
     def __str__(self) -> str:
         return f"{self.kind}({','.join(self.args)})"

@@ -21,6 +21,7 @@ import re
 
 from circsim.errors import NetlistSyntaxError, SourcePos
 from circsim.expr.builtins import ARITY, arity_ok, arity_text
+from circsim.expr.depth import MAX_HEIGHT, height
 from circsim.expr.nodes import Binary, Call, Const, Expr, Name, Signal, Ternary, Unary
 from circsim.numbers import match_number
 
@@ -82,7 +83,8 @@ class _Parser:
         if self.pos is not None:
             err = NetlistSyntaxError(msg, self.pos.at_col(self.pos.col + off))
         else:
-            err = NetlistSyntaxError(f"{msg} (at offset {off} of {self.s!r})")
+            shown = self.s if len(self.s) <= 60 else self.s[:57] + "..."
+            err = NetlistSyntaxError(f"{msg} (at offset {off} of {shown!r})")
         err.offset = off  # type: ignore[attr-defined]
         return err
 
@@ -307,6 +309,13 @@ def parse_expr(text: str, pos: SourcePos | None = None) -> Expr:
     start, end = _strip_quotes(text)
     parser = _Parser(text, start, end, pos)
     try:
-        return parser.parse()
+        tree = parser.parse()
     except RecursionError:
         raise parser.error("expression nested too deeply", start) from None
+    if height([tree]) > MAX_HEIGHT:
+        raise parser.error(
+            f"expression nested too deeply (more than {MAX_HEIGHT} levels of operators or "
+            "function calls)",
+            start,
+        )
+    return tree

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+from circsim.expr.depth import deep
 from circsim.expr.nodes import Binary, Call, Const, Expr, Name, Signal, Ternary, Unary
 
 # Same levels as the parser: 0 ternary, 1 ||, 2 &&, 3 equality, 4 relational, 5 additive,
@@ -36,6 +37,7 @@ def _number(v: float) -> str:
     return repr(float(v))
 
 
+@deep
 def to_text(e: Expr) -> str:
     """Expression text for a tree (round-trips through parse_expr)."""
 

@@ -20,6 +20,7 @@ from circsim.errors import (
     UnresolvedNameError,
 )
 from circsim.expr.builtins import ARITY, split_table
+from circsim.expr.depth import deep
 from circsim.expr.nodes import Call, Const, Expr, FuncDef, Name, children
 from circsim.expr.simplify import rebuild
 
@@ -116,6 +117,7 @@ class _Subst:
             self.calls.pop()
 
 
+@deep
 def substitute(
     expr: Expr,
     params: Mapping[str, float | Expr],

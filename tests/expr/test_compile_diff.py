@@ -15,7 +15,6 @@ from circsim.expr import (
     diff,
     evaluate,
     parse_expr,
-    signals_of,
 )
 from circsim.expr.nodes import children, with_children
 
