@@ -118,17 +118,39 @@ class SignalPicker:
                         self._refs[key] = (parts[0], parts[1])
                 else:
                     self._refs[key] = (parts[0], -1) if parts else (-2, -1)
-        self._plans = []
-        for ch in nodemap.channels:
+        # Most channels are affine in the kept columns (plain signals, V(a,b), affine
+        # time-independent expressions, constants): those are one matrix product per batch,
+        # sig = kept @ W + b. The rest are evaluated by their compiled numpy expression.
+        nk, nc = len(self.columns), len(nodemap.channels)
+        self.W = np.zeros((nk, nc))
+        self.b = np.zeros(nc)
+        self._linear = np.zeros(nc, dtype=bool)
+        self._plans: list[tuple[int, Any, list[str]]] = []
+        for j, ch in enumerate(nodemap.channels):
             keys = [canonical_signal(r.name) for r in ch.refs]
             if ch.expr is None:
-                self._plans.append((None, keys))
-            else:
-                from circsim.expr import compile_expr, signals_of
+                self._add_ref(j, keys[0], 1.0)
+                self._linear[j] = True
+                continue
+            from circsim.expr import compile_expr, signals_of
 
-                # the numpy backend evaluates a whole batch of samples in one call
-                compiled = compile_expr(ch.expr, signals_of(ch.expr), backend="numpy")
-                self._plans.append((compiled, keys))
+            compiled = compile_expr(ch.expr, signals_of(ch.expr), backend="numpy")
+            if compiled.is_affine and not compiled.time_dependent:
+                off, grad = compiled.coeffs(0.0)
+                self.b[j] = float(off)
+                for key, g in zip(keys, grad, strict=True):
+                    self._add_ref(j, key, float(g))
+                self._linear[j] = True
+            else:
+                self._plans.append((j, compiled, keys))
+        self._all_linear = bool(self._linear.all())
+
+    def _add_ref(self, j: int, key: str, coef: float) -> None:
+        a, b = self._refs[key]
+        if a >= 0:
+            self.W[a, j] += coef
+        if b >= 0:
+            self.W[b, j] -= coef
 
     def _ref(self, key: str, kept: np.ndarray) -> np.ndarray:
         a, b = self._refs[key]
@@ -137,14 +159,19 @@ class SignalPicker:
 
     def signals(self, t: np.ndarray, kept: np.ndarray) -> np.ndarray:
         """Channel signal values (m x channels) from kept emitted columns (m x kept)."""
-        out = np.empty((kept.shape[0], len(self._plans)))
-        for j, (compiled, keys) in enumerate(self._plans):
-            if compiled is None:
-                out[:, j] = self._ref(keys[0], kept)
-                continue
-            u = [self._ref(k, kept) for k in keys]
+        finite = np.isfinite(kept).all()
+        if finite:
+            out = kept @ self.W + self.b
+        else:
+            # 0 * inf would leak a non-finite column into channels that do not read it
+            out = np.empty((kept.shape[0], self.W.shape[1]))
             with np.errstate(all="ignore"):
-                y = np.asarray(compiled.value(t, u), dtype=float)
+                for j in np.flatnonzero(self._linear):
+                    cols = np.flatnonzero(self.W[:, j])
+                    out[:, j] = kept[:, cols] @ self.W[cols, j] + self.b[j]
+        for j, compiled, keys in self._plans:
+            u = [self._ref(k, kept) for k in keys]
+            y = np.asarray(compiled.value(t, u), dtype=float)  # it ignores FP errors itself
             out[:, j] = np.broadcast_to(y, (kept.shape[0],))
         return out
 
@@ -158,24 +185,34 @@ class Conditioner:
         self.lo = np.array([c.min for c in channels])
         self.hi = np.array([c.max for c in channels])
         self.step = np.array([c.slew / rate_hz if c.slew else math.inf for c in channels])
+        self.slewed = any(c.slew for c in channels)
+        self.scale = np.array([1.0 if c.table else c.scale for c in channels])
+        self.offset = np.array([0.0 if c.table else c.offset for c in channels])
+        self.tables = [
+            (j, np.array([p[0] for p in c.table]), np.array([p[1] for p in c.table]))
+            for j, c in enumerate(channels)
+            if c.table is not None
+        ]
         self.last: np.ndarray | None = None  # y[k-1]
         self.alarms = 0  # samples with at least one non-finite channel
 
     def targets(self, sig: np.ndarray) -> np.ndarray:
-        """Scale/offset or table, then the clamp (vectorised over samples)."""
-        out = np.empty_like(sig)
-        with np.errstate(all="ignore"):
-            for j, c in enumerate(self.channels):
-                x = sig[:, j]
-                if c.table is not None:
-                    xs, ys = zip(*c.table, strict=True)
-                    y = np.interp(x, xs, ys)
-                else:
-                    y = c.scale * x + c.offset
-                # np.interp maps ±inf to a table end: a non-finite input must stay non-finite.
-                y = np.where(np.isfinite(x), y, math.nan)
-                out[:, j] = y
-        return np.clip(out, self.lo, self.hi)  # NaN stays NaN
+        """Scale/offset or table, then the clamp (vectorised over samples and channels)."""
+        if np.isfinite(sig).all():
+            y = sig * self.scale
+            y += self.offset
+            for j, xs, ys in self.tables:
+                y[:, j] = np.interp(sig[:, j], xs, ys)
+        else:
+            with np.errstate(all="ignore"):
+                y = sig * self.scale + self.offset
+                for j, xs, ys in self.tables:
+                    y[:, j] = np.interp(sig[:, j], xs, ys)
+                # np.interp maps ±inf to a table end: a non-finite input stays non-finite.
+                y[~np.isfinite(sig)] = math.nan
+        np.maximum(y, self.lo, out=y)  # NaN stays NaN
+        np.minimum(y, self.hi, out=y)
+        return y
 
     def initial(self) -> np.ndarray:
         """y[0] for channels whose first target is not finite: safe, else 0 clamped."""
@@ -186,22 +223,36 @@ class Conditioner:
     def process(self, sig: np.ndarray) -> np.ndarray:
         """Outputs (m x channels) for channel signal values (m x channels), in order."""
         tgt = self.targets(sig)
-        out = np.empty_like(tgt)
+        ok_rows = np.isfinite(tgt).all(axis=1)
+        self.alarms += int(ok_rows.size - np.count_nonzero(ok_rows))
         last = self.last
-        for m in range(tgt.shape[0]):
-            row = tgt[m]
+        if last is None:
+            row = tgt[0]
             bad = ~np.isfinite(row)
             if bad.any():
-                self.alarms += 1
-            if last is None:
-                y = np.where(bad, self.initial(), row)
+                row = np.where(bad, self.initial(), row)
+            tgt[0] = row  # y[0] is the clamped target (the slew has nothing to limit yet)
+            last = row.copy()
+            first = 1
+        else:
+            first = 0
+        if ok_rows.all() and not self.slewed:
+            self.last = tgt[-1].copy()
+            return tgt
+        step, nstep = self.step, -self.step
+        for m in range(first, tgt.shape[0]):
+            row = tgt[m]
+            if ok_rows[m]:
+                d = row - last
+                np.maximum(d, nstep, out=d)
+                np.minimum(d, step, out=d)
+                d += last
             else:
-                y = last + np.clip(row - last, -self.step, self.step)
-                y = np.where(bad, last, y)
-            out[m] = y
-            last = y
-        self.last = last
-        return out
+                d = np.where(np.isfinite(row), last + np.clip(row - last, nstep, step), last)
+            tgt[m] = d
+            last = d
+        self.last = last.copy()
+        return tgt
 
     def ramp_to_safe(self, ramp_s: float, start: np.ndarray | None = None) -> np.ndarray:
         """Rows that bring every channel with a `safe` value there (others hold), linearly

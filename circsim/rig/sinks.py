@@ -83,16 +83,26 @@ class CommandSink:
         u = np.asarray(values, dtype=float)[self._cols]  # fancy indexing copies
         k_hi = grid_index_upto(t, self.rate_hz)
         if k_hi >= self.k_next:
-            ks = np.arange(self.k_next, k_hi + 1)
-            tk = ks / self.rate_hz
-            if self._prev is None or t <= self._prev[0]:
-                rows = np.broadcast_to(u, (len(ks), len(u)))  # before the first point: hold it
+            k0 = self.k_next
+            if k_hi == k0:  # the usual case: one sample between two solver points
+                ks = None
+                tk = np.array([k0 / self.rate_hz])
             else:
-                t0, u0 = self._prev
-                frac = np.clip((tk - t0) / (t - t0), 0.0, 1.0)[:, None]
-                with np.errstate(invalid="ignore"):  # inf - inf: NaN, held downstream
-                    rows = u0 + frac * (u - u0)
-            self._produce(ks, tk, rows)
+                ks = np.arange(k0, k_hi + 1)
+                tk = ks / self.rate_hz
+            prev = self._prev
+            if prev is None or t <= prev[0]:
+                rows = np.broadcast_to(u, (len(tk), len(u)))  # before the first point: hold it
+            else:
+                t0, u0 = prev
+                frac = (tk - t0) / (t - t0)
+                np.clip(frac, 0.0, 1.0, out=frac)
+                if np.isfinite(u).all() and np.isfinite(u0).all():
+                    rows = u0 + frac[:, None] * (u - u0)
+                else:
+                    with np.errstate(invalid="ignore"):  # inf - inf: NaN, held downstream
+                        rows = u0 + frac[:, None] * (u - u0)
+            self._produce(k0, tk, rows)
         self._prev = (t, u)
         if self.cond.alarms >= self.nodemap.alarm_count:
             reason = (
@@ -103,7 +113,7 @@ class CommandSink:
             self._safe_stop(reason)
             raise RigStopped(f"rig output stopped: {reason}")
 
-    def _produce(self, ks: np.ndarray, tk: np.ndarray, rows: np.ndarray) -> None:
+    def _produce(self, k0: int, tk: np.ndarray, rows: np.ndarray) -> None:
         before = self.cond.alarms
         out = self.cond.process(self.picker.signals(tk, rows))
         if self.cond.alarms > before:
@@ -115,9 +125,9 @@ class CommandSink:
                 self.nodemap.alarm_count,
             )
         write = self.writer.write
-        for m in range(len(ks)):
-            write(int(ks[m]), float(tk[m]), out[m])
-        self.k_next = int(ks[-1]) + 1
+        for m in range(len(tk)):
+            write(k0 + m, float(tk[m]), out[m])
+        self.k_next = k0 + len(tk)
 
     def _safe_stop(self, reason: str) -> None:
         """Bring the output to the safe values: the writer does it if it can (a stream ramps

@@ -1,24 +1,25 @@
 """Live transport: UDP packets of command samples, paced to the wall clock.
 
 `UdpCommandStream` is a command writer (open/write/close, like the file writers) whose
-`write` only queues the sample: a sender thread sends one packet per sample at absolute
-deadlines `wall0 + i / rate_hz` (sleeping to each deadline, so errors never accumulate into
-drift), measures how late each packet left, and stops safely — dropping what is queued and
-ramping from the last *sent* values to the channels' `safe` values — when asked (signal,
-alarm, failed run) or when the simulation falls behind the clock. The queue holds at most
-`lead_s` of model time, so the simulation runs ahead of the wall clock by up to that much.
-Packet layouts (big-endian, for LabVIEW's Unflatten From String) are defined here and in
-docs/rig.md. This module knows nothing of the engine or of the map's arithmetic.
+`write` only queues the sample: a sender *process* (its own interpreter lock, real-time
+scheduling where the OS allows it) sends one packet per sample at absolute deadlines
+`wall0 + i / rate_hz` (sleeping to each deadline, so errors never accumulate into drift),
+measures how late each packet left, and stops safely — dropping what is queued and ramping
+from the last *sent* values to the channels' `safe` values — when asked (signal, alarm,
+failed run) or when the simulation falls behind the clock. The simulation may run at most
+`lead_s` of model time ahead. Packet layouts (big-endian, for LabVIEW's Unflatten From
+String) are defined here and in docs/rig.md. This module knows nothing of the engine or of
+the map's arithmetic.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
-import queue
+import os
 import socket
 import struct
-import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -142,7 +143,14 @@ class StreamReport:
 
 
 class UdpCommandStream:
-    """A command writer sending one UDP packet per sample (see the module docstring)."""
+    """A command writer sending one UDP packet per sample from a separate sender process.
+
+    The engine's thread only queues samples (`write`); a child process, with its own
+    interpreter lock and, where the OS allows, real-time scheduling, paces and sends them,
+    so a busy solver cannot delay a packet. Samples travel in small chunks through a pipe;
+    shared counters carry back-pressure (the simulation stays at most `lead_s` ahead) and
+    the stop state. See the module docstring for the safety rules.
+    """
 
     def __init__(
         self,
@@ -151,209 +159,375 @@ class UdpCommandStream:
         *,
         packet: str = "binary",
         realtime: bool = True,
-        record=None,
+        record: str | None = None,
         park: bool = True,
         prefill_s: float | None = None,
-        switch_interval: float | None = 2e-4,
     ):
         if packet not in ("binary", "csv"):
             raise UsageError(f"--packet must be binary or csv, not {packet!r}")
+        if record is not None and not isinstance(record, str | os.PathLike):
+            raise UsageError("record must be a file path (.csv or .tdms)")
         self.host, self.port = host, port
-        self.pack = pack_binary if packet == "binary" else pack_csv
+        self.packet = packet
         self.realtime = realtime
-        self.record = record  # a command writer that logs exactly what was sent
-        self.park = park  # ramp to safe values at the normal end too
+        self.record = None if record is None else os.fspath(record)
+        self.park = park
         self.prefill_s = prefill_s
-        self.switch_interval = switch_interval
         self.report = StreamReport(realtime=realtime)
-        self.stopped: str | None = None  # set by the sender when it stopped safely
-        self._stop_request: str | None = None
-        self._done = False
-        self._error: BaseException | None = None
-        self._thread: threading.Thread | None = None
+        self._proc = None
+        self._chunk: list[tuple[int, float, np.ndarray]] = []
+        self._written = 0
         self._blocked_s = 0.0
         self._t_open = 0.0
-        self._t_done = 0.0
+        self._t_flush = 0.0
         self._model_t = 0.0
+        self._stop_reason: str | None = None
+        self._told = False
 
-    # --- producer side (the engine's thread) ---------------------------------------------
+    # --- the engine's side -----------------------------------------------------------------
 
     def open(self, nodemap: NodeMap) -> None:
+        import multiprocessing as mp
+
         self.nodemap = nodemap
         n = len(nodemap.channels)
         if n > 65535:
             raise UsageError("a packet carries at most 65535 channels")
         if HEADER.size + 8 * n > MAX_UDP_PAYLOAD:
             log.warning("rig: %d channels make %d-byte packets (IP fragmentation)", n, 20 + 8 * n)
-        self.cond = Conditioner(nodemap.channels, nodemap.rate_hz)
-        self.sock, self.addr = udp_socket(self.host, self.port)
-        self._q: queue.Queue = queue.Queue(maxsize=max(1, round(nodemap.lead_s * nodemap.rate_hz)))
+        _, self.addr = udp_socket(self.host, self.port)  # resolve now: errors before the run
         if self.record is not None:
-            self.record.open(nodemap)
-        self._old_switch = sys.getswitchinterval()
-        if self.switch_interval and self.realtime:
-            # The engine thread holds the GIL while it computes; a short switch interval lets
-            # the sender wake on time (CPython's default of 5 ms would be the jitter floor).
-            sys.setswitchinterval(self.switch_interval)
-        self._t_open = time.perf_counter()
-        self._thread = threading.Thread(target=self._run, name="circsim-udp-sender", daemon=True)
-        self._thread.start()
+            from circsim.rig.writers import file_writer
+
+            file_writer(self.record)  # an unwritable extension fails here, not in the child
+        ctx = mp.get_context("spawn")  # no fork of a threaded parent
+        self._sent = ctx.RawValue("q", 0)  # model samples sent (back-pressure)
+        self._stop_flag = ctx.RawValue("b", 0)  # parent → child: stop safely now
+        self._stop_text = ctx.RawArray("c", 512)
+        self._stopped_flag = ctx.RawValue("b", 0)  # child → parent: it stopped safely
+        self._stopped_text = ctx.RawArray("c", 512)
+        self._data_r, self._data_w = ctx.Pipe(duplex=False)
+        self._res_r, self._res_w = ctx.Pipe(duplex=False)
+        cfg = {
+            "nodemap": nodemap,
+            "addr": self.addr,
+            "packet": self.packet,
+            "realtime": self.realtime,
+            "record": self.record,
+            "park": self.park,
+            "prefill_s": self.prefill_s,
+        }
+        self._proc = ctx.Process(
+            target=_sender_main,
+            args=(
+                cfg,
+                self._data_r,
+                self._res_w,
+                self._sent,
+                self._stop_flag,
+                self._stop_text,
+                self._stopped_flag,
+                self._stopped_text,
+            ),
+            name="circsim-udp-sender",
+            daemon=True,
+        )
+        self._proc.start()
+        self._t_open = self._t_flush = time.perf_counter()
+        self._lead = max(1, round(nodemap.lead_s * nodemap.rate_hz))
+        self._chunk_n = max(1, round(0.005 * nodemap.rate_hz))
+
+    @property
+    def stopped(self) -> str | None:
+        """Why the sender stopped safely (None while it runs normally)."""
+        if self._proc is not None and self._stopped_flag.value:
+            return self._stopped_text.value.decode("utf-8", "replace")
+        return self.report.stopped
 
     def write(self, k: int, t: float, values: np.ndarray) -> None:
         from circsim.rig.sinks import RigStopped
 
-        item = (k, t, np.array(values, dtype=float))
-        while True:
-            if self.stopped or self._stop_request:
-                raise RigStopped(f"rig stream stopped: {self.stopped or self._stop_request}")
-            try:
-                self._q.put_nowait(item)
-                break
-            except queue.Full:
-                t0 = time.perf_counter()
-                try:
-                    self._q.put(item, timeout=0.02)
-                    break
-                except queue.Full:
-                    pass
-                finally:
-                    self._blocked_s += time.perf_counter() - t0
+        why = self.stopped or self._stop_reason
+        if why:
+            if not self._told:
+                self._told = True
+                log.error("rig stream: STOPPED SAFELY: %s", why)
+            raise RigStopped(f"rig stream stopped: {why}")
+        self._chunk.append((k, t, np.array(values, dtype=float)))
+        self._written += 1
         self._model_t = t
+        now = time.perf_counter()
+        if len(self._chunk) >= self._chunk_n or now - self._t_flush > 0.002:
+            self._flush()
+        if self._written - self._sent.value > self._lead:
+            self._flush()  # the sender must see everything before we wait for it
+            t0 = time.perf_counter()
+            while self._written - self._sent.value > self._lead:
+                if self.stopped or self._stop_reason or not self._proc.is_alive():
+                    break
+                time.sleep(0.001)
+            self._blocked_s += time.perf_counter() - t0
+
+    def _flush(self) -> None:
+        if self._chunk:
+            ks = np.array([c[0] for c in self._chunk], dtype=np.int64)
+            ts = np.array([c[1] for c in self._chunk])
+            vs = np.vstack([c[2] for c in self._chunk])
+            self._chunk = []
+            try:
+                self._data_w.send(("data", ks, ts, vs))
+            except (BrokenPipeError, OSError):
+                pass  # the sender is gone; close() reports why
+        self._t_flush = time.perf_counter()
 
     def request_stop(self, reason: str) -> None:
-        """Stop safely as soon as possible (safe from a signal handler: one assignment)."""
-        if self._stop_request is None:
-            self._stop_request = reason
+        """Stop safely as soon as possible. Safe in a signal handler: it only writes shared
+        memory (no locks, no pipe), which the sender polls every few milliseconds."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+            if self._proc is not None:
+                self._stop_text.value = reason.encode("utf-8", "replace")[:500]
+                self._stop_flag.value = 1
 
     def safe_stop(self, reason: str) -> None:
         self.request_stop(reason)
 
     def close(self, status: str) -> None:
-        if self._thread is None:
+        if self._proc is None:
             return
         if status != "ok":
             self.request_stop(status)
         self._t_done = time.perf_counter()
-        self._done = True
-        # join in slices so the main thread still runs signal handlers (a second Ctrl-C)
-        while self._thread.is_alive():
-            self._thread.join(timeout=0.1)
-        self._thread = None
-        sys.setswitchinterval(self._old_switch)
-        self.sock.close()
-        if self.record is not None:
-            self.record.close("ok" if self.stopped is None else f"stopped: {self.stopped}")
-        if self._error is not None:
-            raise UsageError(f"UDP send to {self.host}:{self.port} failed: {self._error}")
-
-    # --- sender thread ---------------------------------------------------------------------
-
-    def _run(self) -> None:
+        self._flush()
         try:
-            self._loop()
-        except OSError as exc:
-            self._error = exc
-            self.stopped = f"send failed: {exc}"
-        except BaseException as exc:  # never leave the producer blocked on a dead thread
-            self._error = exc
-            self.stopped = f"sender failed: {exc!r}"
+            self._data_w.send(("end", status))
+        except (BrokenPipeError, OSError):
+            pass
+        result = None
+        # wait in slices so the main thread still runs signal handlers (a second Ctrl-C)
+        while result is None:
+            if self._res_r.poll(0.1):
+                try:
+                    result = self._res_r.recv()
+                except EOFError:
+                    result = {"error": "the sender process ended without a report"}
+            elif not self._proc.is_alive():
+                result = {"error": f"the sender process died (exit code {self._proc.exitcode})"}
+        self._proc.join(timeout=5)
+        self._proc = None
+        self._data_w.close()
+        if "report" in result:
+            self.report = result["report"]
+        if self.report.stopped and not self._told:
+            self._told = True
+            log.error("rig stream: STOPPED SAFELY: %s", self.report.stopped)
+        busy = (self._t_done - self._t_open) - self._blocked_s
+        if busy > 0 and self._model_t > 0:
+            self.report.sim_speed = self._model_t / busy
+        if result.get("error"):
+            raise UsageError(f"UDP stream to {self.host}:{self.port} failed: {result['error']}")
 
-    def _get(self, until: float | None):
-        """Next queued sample, or None at the end (producer done) or when `until` passes."""
+
+# --- the sender process ---------------------------------------------------------------------
+
+
+def _realtime_priority() -> None:
+    """Ask for real-time scheduling (Linux SCHED_FIFO; needs the privilege) or a better nice
+    value; silently keep the default where neither is allowed."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(-5)
+    except (AttributeError, OSError):
+        pass
+
+
+class _Inbox:
+    """The child's side of the data pipe: a reader thread fills a deque, so the pacing loop
+    never blocks on the pipe."""
+
+    def __init__(self, conn):
+        self.conn = conn
+        self.items: collections.deque = collections.deque()
+        self.done = False
+        self.status = "ok"
+        self.cv = threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
         while True:
-            if self._stop_request:
-                return "stop"
             try:
-                return self._q.get(timeout=0.005)
-            except queue.Empty:
-                if self._done and self._q.empty():
+                msg = self.conn.recv()
+            except (EOFError, OSError):
+                msg = ("end", "the simulation process went away")
+            with self.cv:
+                if msg[0] == "data":
+                    _, ks, ts, vs = msg
+                    self.items.extend(zip(ks.tolist(), ts.tolist(), vs, strict=True))
+                else:
+                    self.done, self.status = True, msg[1]
+                self.cv.notify()
+            if msg[0] == "end":
+                return
+
+    def get(self, until: float | None, stop_flag):
+        """The next sample, None at the end, "stop" on a stop request, "late" after `until`."""
+        with self.cv:
+            while True:
+                if stop_flag.value:
+                    return "stop"
+                if self.items:
+                    return self.items.popleft()
+                if self.done:
                     return None
                 if until is not None and time.perf_counter() > until:
                     return "late"
+                self.cv.wait(0.002)
 
-    def _loop(self) -> None:
-        nm = self.nodemap
+    def queued(self) -> int:
+        return len(self.items)
+
+
+def _sender_main(cfg, data_r, res_w, sent, stop_flag, stop_text, stopped_flag, stopped_text):
+    import signal
+
+    # The parent coordinates signals (it asks for the safe ramp); a terminal's Ctrl-C
+    # reaches the whole process group, so this process must not die of it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _realtime_priority()
+    result: dict = {}
+    record = None
+    sock = None
+    try:
+        nm: NodeMap = cfg["nodemap"]
+        sock = socket.socket(
+            socket.AF_INET6 if len(cfg["addr"]) == 4 else socket.AF_INET, socket.SOCK_DGRAM
+        )
+        if cfg["record"]:
+            from circsim.rig.writers import file_writer
+
+            record = file_writer(cfg["record"])
+            record.open(nm)
+        inbox = _Inbox(data_r)
+        loop = _Pacer(nm, sock, cfg, inbox, record, sent, stop_flag, stop_text)
+        rep = loop.run()
+        if rep.stopped:
+            stopped_text.value = rep.stopped.encode("utf-8", "replace")[:500]
+            stopped_flag.value = 1
+        result["report"] = rep
+        if inbox.status != "ok" and not rep.stopped:
+            rep.stopped = inbox.status
+    except BaseException as exc:  # report, never hang the parent
+        result["error"] = f"{type(exc).__name__}: {exc}"
+        stopped_text.value = f"sender failed: {exc}".encode("utf-8", "replace")[:500]
+        stopped_flag.value = 1
+    finally:
+        if record is not None:
+            try:
+                stopped = result.get("report") and result["report"].stopped
+                record.close("ok" if not stopped else f"stopped: {stopped}")
+            except BaseException as exc:
+                result.setdefault("error", f"command log: {exc}")
+        if sock is not None:
+            sock.close()
+        res_w.send(result)
+
+
+class _Pacer:
+    """The sender loop: absolute deadlines, lateness statistics, the safe ramp."""
+
+    def __init__(self, nm, sock, cfg, inbox, record, sent, stop_flag, stop_text):
+        self.nm, self.sock, self.inbox, self.record = nm, sock, inbox, record
+        self.addr = cfg["addr"]
+        self.pack = pack_binary if cfg["packet"] == "binary" else pack_csv
+        self.realtime, self.park, self.prefill_s = cfg["realtime"], cfg["park"], cfg["prefill_s"]
+        self.sent, self.stop_flag, self.stop_text = sent, stop_flag, stop_text
+
+    def _wait(self, deadline: float) -> None:
+        now = time.perf_counter()
+        if deadline > now:
+            time.sleep(deadline - now)
+
+    def run(self) -> StreamReport:
+        nm, inbox = self.nm, self.inbox
         rate = nm.rate_hz
-        rep = self.report
-        rep.target_hz = rate
+        rep = StreamReport(realtime=self.realtime, target_hz=rate)
         late: list[float] = []
         sent_at: list[float] = []
+        t_start = time.perf_counter()
         if self.realtime:
             want = round((nm.lead_s if self.prefill_s is None else self.prefill_s) * rate)
-            want = min(want, self._q.maxsize)
-            while not (self._stop_request or self._done) and self._q.qsize() < want:
+            # never more than most of the lead: the producer blocks at the full lead
+            want = max(1, min(want, round(0.9 * nm.lead_s * rate)))
+            while not (self.stop_flag.value or inbox.done) and inbox.queued() < want:
                 time.sleep(0.002)
         wall0: float | None = None
-        i = 0  # packets sent
+        t_first: float | None = None
+        i = 0
         last: np.ndarray | None = None
         k_last = -1
         reason: str | None = None
         while True:
             deadline = None if wall0 is None else wall0 + i / rate
-            item = self._get(deadline + nm.late_limit_s if deadline is not None else None)
+            item = inbox.get(
+                None if deadline is None else deadline + nm.late_limit_s, self.stop_flag
+            )
             if item is None:
                 break
-            if item == "stop":
-                reason = self._stop_request
-                break
-            if item == "late":
-                reason = (
-                    f"the simulation fell behind real time (no sample {nm.late_limit_s:g} s "
-                    f"after its deadline at model t = {(k_last + 1) / rate:.6g} s)"
-                )
+            if isinstance(item, str):
+                if item == "stop":
+                    reason = self.stop_text.value.decode("utf-8", "replace") or "stop requested"
+                else:
+                    reason = (
+                        f"the simulation fell behind real time (no sample {nm.late_limit_s:g} "
+                        f"s after its deadline at model t = {(k_last + 1) / rate:.6g} s)"
+                    )
                 break
             k, t, values = item
             if self.realtime:
-                if not self._done:
-                    rep.min_lead_s = min(rep.min_lead_s, self._q.qsize() / rate)
-                now = time.perf_counter()
+                if not inbox.done:
+                    rep.min_lead_s = min(rep.min_lead_s, inbox.queued() / rate)
                 if wall0 is None:
-                    wall0 = deadline = now
-                if deadline > now:
-                    time.sleep(deadline - now)
+                    wall0 = deadline = time.perf_counter()
+                self._wait(deadline)
             self.sock.sendto(self.pack(i, t, values), self.addr)
-            sent = time.perf_counter()
-            if self.realtime:
-                late.append(sent - deadline)
-                sent_at.append(sent)
+            now = time.perf_counter()
+            if t_first is None:
+                t_first = now
             if self.record is not None:
                 self.record.write(k, t, values)
             i += 1
+            self.sent.value = i
             last, k_last = values, k
-            if self.realtime and sent - deadline > nm.late_limit_s:
-                reason = (
-                    f"packet {i - 1} left {1e3 * (sent - deadline):.1f} ms after its deadline "
-                    f"(late_limit_s = {nm.late_limit_s:g})"
-                )
-                break
-        rep.model_packets = i
-        if reason is not None:
-            self.stopped = reason
-            log.error("rig stream: STOPPING SAFELY: %s", reason)
-            # what was queued is never sent: the ramp starts from what the rig last received
-            while True:
-                try:
-                    self._q.get_nowait()
-                except queue.Empty:
+            if self.realtime:
+                late.append(now - deadline)
+                sent_at.append(now)
+                if now - deadline > nm.late_limit_s:
+                    reason = (
+                        f"packet {i - 1} left {1e3 * (now - deadline):.1f} ms after its "
+                        f"deadline (late_limit_s = {nm.late_limit_s:g})"
+                    )
                     break
+        rep.model_packets = i
         if last is not None and (reason is not None or self.park):
-            rows = self.cond.ramp_to_safe(nm.safe_ramp_s, start=last)
+            # queued samples are never sent: the ramp starts from what the rig last received
+            rows = Conditioner(nm.channels, rate).ramp_to_safe(nm.safe_ramp_s, start=last)
+            if wall0 is None:
+                wall0 = time.perf_counter()
             for m in range(rows.shape[0]):
                 k = k_last + 1 + m
                 if self.realtime:
-                    if wall0 is None:
-                        wall0 = time.perf_counter()
-                    deadline = wall0 + i / rate
-                    now = time.perf_counter()
-                    if deadline > now:
-                        time.sleep(deadline - now)
+                    self._wait(wall0 + i / rate)
                 self.sock.sendto(self.pack(i, k / rate, rows[m]), self.addr)
                 if self.record is not None:
                     self.record.write(k, k / rate, rows[m])
                 i += 1
         rep.packets = i
-        end = time.perf_counter()
-        rep.wall_s = end - (wall0 if wall0 is not None else self._t_open)
+        rep.wall_s = time.perf_counter() - (t_first if t_first is not None else t_start)
         if late:
             arr = np.array(late)
             rep.late_mean_s = float(arr.mean())
@@ -363,7 +537,5 @@ class UdpCommandStream:
             rep.drift_s = float(np.median(arr[-tenth:]) - np.median(arr[:tenth]))
         if len(sent_at) > 1:
             rep.rate_hz = (len(sent_at) - 1) / (sent_at[-1] - sent_at[0])
-        busy = (self._t_done - self._t_open) - self._blocked_s
-        if busy > 0 and self._model_t > 0 and self._t_done:
-            rep.sim_speed = self._model_t / busy
-        rep.stopped = self.stopped
+        rep.stopped = reason
+        return rep

@@ -199,18 +199,27 @@ def detect_period(values: np.ndarray, rate_hz: float, min_period_s: float = 0.1)
 class OneBeatWriter:
     """Keeps the run and writes the last complete beat, re-timed to start at 0.
 
-    The period is, in order: `period_s` given here (e.g. the netlist's beat period), the map's
-    `beat_period_s`, or detected from the commands (`detect_period`). Beats are counted from
-    t = 0 (an elastance model starts its first beat at 0), so the table holds the samples of
-    [m·T, (m+1)·T) for the last m whose beat ends by the end of the run, N = round(T·rate_hz)
-    rows. Warnings say when T·rate_hz is not whole, when the last two beats differ by more than
-    1 % of a channel's range (no periodic steady state yet), and when the replay's wrap from
-    the last row to the first would exceed a channel's slew limit.
+    The period is, in order: `period_s` (the command line's --beat-period), the map's
+    `beat_period_s`, `fallback_period_s` (the netlist's beat period, see
+    `circsim.rig.cli_support.netlist_beat_period`), or detected from the commands
+    (`detect_period`). Beats are counted from t = 0 (an elastance model starts its first
+    beat at 0), so the table holds the samples of [m*T, (m+1)*T) for the last m whose beat
+    ends by the end of the run: N = round(T * rate_hz) rows. Warnings say when T * rate_hz
+    is not whole, when the last two beats differ by more than 1 % of a channel's range (no
+    periodic steady state yet), and when the replay's wrap from the last row to the first
+    would exceed a channel's slew limit.
     """
 
-    def __init__(self, path: str, period_s: float | None = None, steady_tol: float = 0.01):
+    def __init__(
+        self,
+        path: str,
+        period_s: float | None = None,
+        steady_tol: float = 0.01,
+        fallback_period_s: float | None = None,
+    ):
         self.path = str(path)
         self.period_s = period_s
+        self.fallback_period_s = fallback_period_s
         self.steady_tol = steady_tol
         self._rows: list[np.ndarray] = []
         self.period_used: float | None = None
@@ -238,6 +247,8 @@ class OneBeatWriter:
             period, source = self.period_s, "given"
         elif nm.beat_period_s is not None:
             period, source = nm.beat_period_s, "map beat_period_s"
+        elif self.fallback_period_s is not None:
+            period, source = self.fallback_period_s, "netlist"
         else:
             # a detected period is only known to a sample or so: snap it to whole samples
             period, source = round(detect_period(vals, rate) * rate) / rate, "detected"

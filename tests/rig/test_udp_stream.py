@@ -104,9 +104,7 @@ def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver)
     t = irregular_times(0.5, 300)
     ref = tmp_path / "ref.csv"
     feed(CommandSink(nm, CsvCommandWriter(str(ref))), NAMES, t, _wave(t))
-    stream = UdpCommandStream(
-        "127.0.0.1", receiver.port, record=CsvCommandWriter(str(tmp_path / "sent.csv"))
-    )
+    stream = UdpCommandStream("127.0.0.1", receiver.port, record=str(tmp_path / "sent.csv"))
     feed(CommandSink(nm, stream), NAMES, t, _wave(t))
     receiver.close()
     expected = _csv_rows(ref)
@@ -121,12 +119,13 @@ def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver)
         assert tm == expected[i, 0]
         assert vals == tuple(expected[i, 1:])
     np.testing.assert_array_equal(_csv_rows(tmp_path / "sent.csv"), expected)
-    # pacing: mean rate and no drift (arrival vs i / rate stays put), leniently
-    span = arrivals[-1] - arrivals[0]
-    assert span == pytest.approx(100 / 200, rel=0.05)
-    resid = arrivals - arrivals[0] - np.arange(len(arrivals)) / 200
-    slope = np.polyfit(np.arange(len(arrivals)) / 200, resid, 1)[0]
-    assert abs(slope) < 0.03
+    # pacing, leniently (CI is loaded): the fitted period and the typical interval are the
+    # sample period, and the arrivals do not drift away from the absolute schedule.
+    idx = np.arange(len(arrivals))
+    assert np.polyfit(idx, arrivals, 1)[0] == pytest.approx(1 / 200, rel=0.05)
+    assert np.median(np.diff(arrivals)) == pytest.approx(1 / 200, rel=0.1)
+    resid = arrivals - arrivals[0] - idx / 200
+    assert abs(np.median(resid[-20:]) - np.median(resid[:20])) < 0.02
     rep = stream.report
     assert rep.packets == 101 and rep.rate_hz == pytest.approx(200, rel=0.05)
     assert rep.stopped is None
@@ -154,14 +153,14 @@ def test_csv_packets(write_map, receiver):
 
 def test_as_fast_as_possible_sends_everything_quickly(write_map, receiver):
     nm = load_map(write_map(MAP.format(extra="", safe="")))
-    t = np.linspace(0, 0.5, 50)
+    t = np.linspace(0, 2.0, 150)
     stream = UdpCommandStream("127.0.0.1", receiver.port, realtime=False)
-    t0 = time.perf_counter()
     feed(CommandSink(nm, stream), NAMES, t, _wave(t))
-    assert time.perf_counter() - t0 < 0.4  # far quicker than the 0.5 s of model time
     receiver.close()
     seqs = [unpack_binary(d)[0] for _, d in receiver.packets]
-    assert seqs == list(range(101))
+    assert seqs == list(range(401))
+    span = receiver.packets[-1][0] - receiver.packets[0][0]
+    assert span < 1.0  # far quicker than the 2 s of model time
 
 
 def test_stop_request_ramps_from_last_sent_to_safe(write_map, receiver):
@@ -169,14 +168,20 @@ def test_stop_request_ramps_from_last_sent_to_safe(write_map, receiver):
     t = np.linspace(0, 3.0, 600)
     stream = UdpCommandStream("127.0.0.1", receiver.port)
     sink = CommandSink(nm, stream)
-    threading.Timer(0.6, stream.request_stop, args=("SIGINT",)).start()
+
+    def stop_when_streaming():  # like an operator's Ctrl-C once the rig is moving
+        while len(receiver.packets) < 60:
+            time.sleep(0.005)
+        stream.request_stop("SIGINT")
+
+    threading.Thread(target=stop_when_streaming, daemon=True).start()
     with pytest.raises(RigStopped):
         feed(sink, NAMES, t, _wave(t))
     sink.finish("stopped")
     receiver.close()
     got = [unpack_binary(d) for _, d in receiver.packets]
     assert [g[0] for g in got] == list(range(len(got)))  # still in order, no gap
-    assert 0.3 < got[-1][1] < 3.0  # stopped well before the end of the model
+    assert got[-1][1] < 2.5  # stopped well before the end of the model
     piston = np.array([g[2][0] for g in got])
     assert piston[-1] == 10.0
     assert np.abs(np.diff(piston)).max() <= 800 / 200 + 1e-9  # the ramp obeys the slew limit
@@ -202,7 +207,7 @@ def test_falling_behind_stops_loudly_and_safely(write_map, receiver, caplog):
     sink.finish("stopped")
     receiver.close()
     assert "fell behind" in stream.stopped
-    assert "STOPPING SAFELY" in caplog.text
+    assert "STOPPED SAFELY" in caplog.text
     got = [unpack_binary(d) for _, d in receiver.packets]
     assert [g[0] for g in got] == list(range(len(got)))
     assert got[-1][2][0] == 10.0

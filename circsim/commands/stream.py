@@ -1,0 +1,156 @@
+"""`circsim stream MODEL --map MAP --udp HOST:PORT [...]`: drive the rig live over UDP.
+
+Wiring only: loads and compiles the netlist, validates the map against it, starts the
+measured-input server (`--listen`), and runs the transient with one sink, a CommandSink
+whose writer is the paced UDP stream (optionally logging every sent sample to
+`--commands`). SIGINT/SIGTERM ask for a safe stop (every channel ramps to its `safe` value;
+a second signal aborts at once). The pacing report goes to stderr at the end. The
+arithmetic, pacing and safety live in `circsim.rig`; nothing here simulates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import signal
+import sys
+
+from circsim.errors import UsageError
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", help="netlist file with a .TRAN")
+    parser.add_argument("--map", required=True, help="rig output node map (TOML)")
+    parser.add_argument("--udp", required=True, metavar="HOST:PORT", help="where to send")
+    parser.add_argument(
+        "--packet", choices=("binary", "csv"), default="binary", help="packet layout"
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="model seconds to stream (default: .TRAN)"
+    )
+    pace = parser.add_mutually_exclusive_group()
+    pace.add_argument(
+        "--realtime",
+        dest="realtime",
+        action="store_true",
+        default=True,
+        help="pace packets to the wall clock (default)",
+    )
+    pace.add_argument(
+        "--as-fast-as-possible",
+        dest="realtime",
+        action="store_false",
+        help="send without pacing (tests, recording)",
+    )
+    parser.add_argument(
+        "--listen", metavar="HOST:PORT", help="receive measured inputs ([[input]]) here"
+    )
+    parser.add_argument("--commands", metavar="OUT", help="also log every sent sample (.csv/.tdms)")
+    parser.add_argument(
+        "--no-park",
+        action="store_true",
+        help="at the normal end, do not ramp to the safe values",
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a .PARAM (repeatable)",
+    )
+
+
+def _logging() -> None:
+    log = logging.getLogger("circsim.rig")
+    if not log.handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("circsim: %(message)s"))
+        log.addHandler(h)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+
+
+def run(args: argparse.Namespace) -> int:
+    from circsim import api
+    from circsim.commands.check import parse_overrides
+    from circsim.rig.cli_support import attach_inputs, prepare_map
+    from circsim.rig.sinks import CommandSink, RigStopped
+    from circsim.rig.transports import UdpCommandStream, parse_hostport
+    from circsim.solve.transient import Transient
+
+    _logging()
+    host, port = parse_hostport(args.udp, "--udp")
+    listen = parse_hostport(args.listen, "--listen") if args.listen else None
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be > 0 seconds, not {args.duration:g}")
+    circuit = api.load(args.model, parse_overrides(args.param) or None)
+    for w in circuit.warnings:
+        sys.stderr.write(w.format() + "\n")
+    tran = circuit.tran
+    if tran is None:
+        raise UsageError(f"{args.model} has no .TRAN: nothing to stream")
+    if args.duration is not None:
+        tran = dataclasses.replace(tran, tstop=args.duration)
+    system = api.compile_circuit(circuit)
+    nm = prepare_map(args.map, system)
+    if nm.inputs and listen is None:
+        sys.stderr.write(
+            "circsim: warning: the map declares [[input]] but no --listen was given: "
+            "those sources keep their netlist values\n"
+        )
+
+    server = None
+    poll = None
+    if listen is not None:
+        from circsim.rig.inputs import InputServer
+
+        server = InputServer(nm, *listen)
+        poll = attach_inputs(system, server)
+    stream = UdpCommandStream(
+        host,
+        port,
+        packet=args.packet,
+        realtime=args.realtime,
+        record=args.commands,
+        park=not args.no_park,
+    )
+    sink = CommandSink(nm, stream)
+
+    def on_signal(signum, frame):
+        name = signal.Signals(signum).name
+        sys.stderr.write(f"circsim: {name}: ramping to safe values (again to abort)\n")
+        stream.request_stop(name)
+        sink.request_stop(name)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    sys.stderr.write(
+        f"circsim: streaming {len(nm.channels)} channels at {nm.rate_hz:g} Hz to "
+        f"{host}:{port} ({args.packet}, {'real time' if args.realtime else 'unpaced'}), "
+        f"{tran.tstop:g} s of model time\n"
+    )
+    stopped = None
+    try:
+        Transient(system, tran, [sink], nm.required_signals(), poll=poll).run()
+    except RigStopped as exc:
+        stopped = exc
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if server is not None:
+            server.close()
+        sys.stderr.write(stream.report.format() + "\n")
+        if server is not None:
+            sys.stderr.write(
+                f"circsim: inputs: {server.packets} packets used, {server.bad_packets} "
+                f"dropped, {server.lost_packets} lost\n"
+            )
+    reason = stream.stopped or (str(stopped) if stopped else None)
+    if reason in ("SIGINT", "SIGTERM"):
+        return 130 if reason == "SIGINT" else 143
+    if reason:
+        sys.stderr.write(f"circsim: error: the stream stopped: {reason}\n")
+        return 1
+    return 0
