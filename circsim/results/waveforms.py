@@ -16,23 +16,38 @@ from typing import Any
 import numpy as np
 
 _BRANCH = re.compile(r"^(.*)#branch$")
+_ALIAS = re.compile(r"alias\(([^()]*)\)")
+# OrCAD Capture prefixes the reference with its letter: R_R1 is R1, V_VIN is VIN.
+_CAPTURE = re.compile(r"^([a-z])_(\1[\w.$:]*)$")
 _FUNC = re.compile(r"^\s*([a-z]+)\s*\((.*)\)\s*$")
+
+
+def _uncapture(name: str) -> str:
+    return _CAPTURE.sub(r"\2", name)
 
 
 def canonical_signal(name: str) -> str:
     """A case-folded, blank-free spelling for matching: `V( N1 )` -> `v(n1)`,
-    `vs1#branch` -> `i(vs1)`, `V(a, b)` -> `v(a,b)`, `alias(x)` stripped, bare node -> v(node)."""
+    `vs1#branch` -> `i(vs1)`, `V(a, b)` -> `v(a,b)`, `alias()` stripped anywhere, Capture
+    prefixes inside I() dropped (`I(R_R1)` -> `i(r1)`), bare node -> v(node)."""
     s = name.strip().strip('"').strip("'").lower().replace(" ", "")
     m = re.fullmatch(r"alias\((.*)\)", s)
     if m:
         s = m.group(1)
+    while True:  # alias() may wrap the whole name or a node inside it
+        t = _ALIAS.sub(r"\1", s)
+        if t == s:
+            break
+        s = t
     m = _BRANCH.match(s)
     if m:
-        return f"i({m.group(1)})"
+        return f"i({_uncapture(m.group(1))})"
     if s in ("time", "frequency", "v-sweep", "i-sweep"):
         return s
     m = _FUNC.match(s)
     if m:
+        if m.group(1) == "i":
+            return f"i({_uncapture(m.group(2))})"
         return f"{m.group(1)}({m.group(2)})"
     return f"v({s})"
 
