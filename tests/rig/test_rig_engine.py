@@ -248,3 +248,55 @@ def test_stream_with_measured_inputs_echoes_them(tmp_path):
     assert len(got) == 251
     _, sent = _csv(tmp_path / "sent.csv")
     np.testing.assert_array_equal(sent[:, 1], echoed)
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_stream_signal_ramps_to_safe_and_exits(tmp_path, sig):
+    import signal as _signal
+
+    (tmp_path / "echo.cir").write_text(ECHO.format(dur=30))
+    text = ECHO_MAP.replace("max = 100\n", "max = 100\nslew = 50\nsafe = -2\n")
+    (tmp_path / "echo.toml").write_text(text)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(0.05)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "circsim.cli",
+            "stream",
+            str(tmp_path / "echo.cir"),
+            "--map",
+            str(tmp_path / "echo.toml"),
+            "--udp",
+            f"127.0.0.1:{rx.getsockname()[1]}",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    got = []
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline:
+            try:
+                got.append(unpack_binary(rx.recv(65536)))
+            except TimeoutError:
+                if proc.poll() is not None:
+                    break
+                continue
+            if len(got) == 30:
+                proc.send_signal(getattr(_signal, sig))
+    finally:
+        err = proc.communicate(timeout=30)[1]
+        rx.close()
+    assert proc.returncode == (130 if sig == "SIGINT" else 143), err
+    assert "STOPPED SAFELY" in err and sig in err
+    assert [g[0] for g in got] == list(range(len(got)))
+    y = np.array([g[2][0] for g in got])
+    assert y[29] == pytest.approx(1.0)  # 2 * V(echo) = 2 * Vmeas / 2 = 1
+    assert y[-1] == -2.0  # ramped to safe ...
+    assert np.abs(np.diff(y)).max() <= 50 / 100 + 1e-9  # ... within the slew limit
+    assert got[-1][1] < 5.0  # long before the 30 s of model time
