@@ -66,11 +66,26 @@ def sgn(x: float) -> float:
 
 
 def nint(x: float) -> float:
-    """Round half away from zero (C `round`); x - trunc(x) is exact, so no 0.49999.. trap."""
+    """Round half away from zero (C `round`); x - trunc(x) is exact, so no 0.49999.. trap.
+    The sign of a zero result follows x, as in C and numpy (nint(-0.4) is -0.0)."""
     t = float(math.trunc(x))
     if abs(x - t) >= 0.5:
         t += math.copysign(1.0, x)
-    return t
+    return math.copysign(t, x)
+
+
+# math.floor/ceil/trunc return ints, losing the sign of a zero result (ceil(-0.5) is -0.0
+# in C and numpy); copysign restores it, since a nonzero result always has the sign of x.
+def ffloor(x: float) -> float:
+    return math.copysign(float(math.floor(x)), x)
+
+
+def fceil(x: float) -> float:
+    return math.copysign(float(math.ceil(x)), x)
+
+
+def ftrunc(x: float) -> float:
+    return math.copysign(float(math.trunc(x)), x)
 
 
 def limit(x: float, lo: float, hi: float) -> float:
@@ -191,11 +206,9 @@ def _trig(f: Callable[[float], float], name: str) -> Callable[[float], float]:
     return g
 
 
-def _rounder(f: Callable[[float], int], name: str) -> Callable[[float], float]:
+def _rounder(f: Callable[[float], float]) -> Callable[[float], float]:
     def g(x: float) -> float:
-        if not math.isfinite(x):
-            return x
-        return float(f(x))
+        return f(x) if math.isfinite(x) else x
 
     return g
 
@@ -249,9 +262,9 @@ STRICT: dict[str, Callable[..., float]] = {
     "u": lambda x: 1.0 if x > 0.0 else 0.0,
     "u2": lambda x: limit(x, 0.0, 1.0),
     "uramp": lambda x: x if x > 0.0 else 0.0,
-    "floor": _rounder(math.floor, "floor"),
-    "ceil": _rounder(math.ceil, "ceil"),
-    "int": _rounder(math.trunc, "int"),
+    "floor": _rounder(ffloor),
+    "ceil": _rounder(fceil),
+    "int": _rounder(ftrunc),
     "nint": lambda x: nint(x) if math.isfinite(x) else x,
     "mod": _fmod,
     "fmod": _fmod,

@@ -100,9 +100,9 @@ _PY_NS: dict[str, Any] = {
     "_pow": math.pow,
     "_pwrs": _py_pwrs,
     "_fmod": math.fmod,
-    "_floor": math.floor,
-    "_ceil": math.ceil,
-    "_trunc": math.trunc,
+    "_floor": bi.ffloor,
+    "_ceil": bi.fceil,
+    "_trunc": bi.ftrunc,
     "_sgn": bi.sgn,
     "_nint": bi.nint,
     "_limit": bi.limit,
@@ -306,7 +306,7 @@ class _Gen:
             return f"_maximum({v[0]}, 0.0)" if np_ else f"max({v[0]}, 0.0)"
         if f in ("floor", "ceil", "int"):
             fn = {"floor": "_floor", "ceil": "_ceil", "int": "_trunc"}[f]
-            return f"{fn}({v[0]})" if np_ else f"float({fn}({v[0]}))"
+            return f"{fn}({v[0]})"
         if f in ("mod", "fmod"):
             return f"_fmod({v[0]}, {v[1]})"
         raise NotSupportedError(f"not supported yet: {f}() in compiled expressions")

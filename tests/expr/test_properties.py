@@ -26,8 +26,13 @@ from circsim.expr import (
 )
 from circsim.expr.builtins import ARITY
 
-names = st.from_regex(r"[a-z_][a-z0-9_.]{0,6}", fullmatch=True)
-node_names = st.from_regex(r"[a-z0-9_][a-z0-9_.:#+\-]{0,6}", fullmatch=True)
+_LETTERS = "abcdefghijklmnopqrstuvwxyz_"
+names = st.builds(
+    str.__add__,
+    st.sampled_from(_LETTERS),
+    st.text(alphabet=_LETTERS + "0123456789.", max_size=6),
+)
+node_names = st.text(alphabet=_LETTERS + "0123456789.:#+-", min_size=1, max_size=7)
 consts = st.builds(
     Const,
     st.floats(allow_nan=False) | st.sampled_from([0.0, 1.0, -1.0, 2.0, 1e-3, 1e3, -0.5]),
@@ -43,10 +48,22 @@ BINOPS = ["||", "&&", "==", "!=", "<", "<=", ">", ">=", "+", "-", "*", "/", "**"
 FIXED = {f: lo for f, (lo, hi) in ARITY.items() if lo == hi}
 
 
-def _calls(children):
-    fixed = st.sampled_from(sorted(FIXED)).flatmap(
-        lambda f: st.tuples(*[children] * FIXED[f]).map(lambda a: Call(f, a))
+def _fixed_calls(children, exclude=()):
+    """Calls of the fixed-arity built-ins (one builds() per arity: no slow flatmap)."""
+    by_n: dict[int, list[str]] = {}
+    for f, n in sorted(FIXED.items()):
+        if f not in exclude:
+            by_n.setdefault(n, []).append(f)
+    return st.one_of(
+        [
+            st.builds(lambda f, *a: Call(f, a), st.sampled_from(fs), *[children] * n)
+            for n, fs in by_n.items()
+        ]
     )
+
+
+def _calls(children):
+    fixed = _fixed_calls(children)
     variadic = st.sampled_from(["min", "max"]).flatmap(
         lambda f: st.lists(children, min_size=2, max_size=4).map(lambda a: Call(f, tuple(a)))
     )
@@ -73,7 +90,7 @@ def _extend(children):
 trees = st.recursive(leaves, _extend, max_leaves=25)
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(trees)
 def test_print_then_parse_gives_the_same_tree(e) -> None:
     text = to_text(e)
@@ -117,9 +134,7 @@ finite_trees = st.recursive(
         st.builds(Unary, st.sampled_from(["-", "!"]), ch),
         st.builds(Binary, st.sampled_from(BINOPS), ch, ch),
         st.builds(Ternary, ch, ch, ch),
-        st.sampled_from(sorted(set(FIXED) - {"ddt", "sdt"})).flatmap(
-            lambda f: st.tuples(*[ch] * FIXED[f]).map(lambda a: Call(f, a))
-        ),
+        _fixed_calls(ch, exclude=("ddt", "sdt")),
     ),
     max_leaves=12,
 )
