@@ -49,6 +49,8 @@ from circsim.errors import (
 from circsim.netlist.deck import Card, Deck, KeyValue, Word
 
 MAX_ERRORS = 50
+MAX_ELEMENTS = 500_000
+MAX_FUNC_NODES = 200_000
 
 BUILDERS = {
     "r": build_r,
@@ -70,6 +72,83 @@ BUILDERS = {
 
 class _TooMany(Exception):
     pass
+
+
+class _Fatal(Exception):
+    """Stops elaboration at once (the circuit is too big to go on)."""
+
+    def __init__(self, error: CircsimError):
+        super().__init__(error.message)
+        self.error = error
+
+
+def oversized_funcs(funcs: Mapping) -> list[tuple[str, bool]]:
+    """`.FUNC`s whose body, with every call inlined, exceeds MAX_FUNC_NODES (a chain of
+    functions each calling the next twice grows exponentially), as (name, is_root) where
+    is_root is False when it is only too big because a callee is."""
+    from circsim.expr.analysis import walk
+    from circsim.expr.nodes import Call
+
+    memo: dict[str, int] = {}
+    out: list[tuple[str, bool]] = []
+    for root in funcs:
+        order: list[str] = []
+        stack = [root]
+        while stack:  # callees first, without recursion
+            n = stack.pop()
+            if n in memo or n in order:
+                continue
+            order.append(n)
+            for node in walk(funcs[n].body):
+                if isinstance(node, Call) and node.func in funcs and node.func not in memo:
+                    stack.append(node.func)
+        for n in reversed(order):
+            if n in memo:
+                continue
+            size = 0
+            callee_big = False
+            for node in walk(funcs[n].body):
+                size += 1
+                if isinstance(node, Call) and node.func in funcs:
+                    callee = memo.get(node.func, 0)  # 0 in a cycle; substitute reports it
+                    callee_big |= callee > MAX_FUNC_NODES
+                    size += callee
+            memo[n] = size
+            if size > MAX_FUNC_NODES:
+                out.append((n, not callee_big))
+    return out
+
+
+def _x_size(body: Body, card: Card, memo: dict[int, int]) -> int:
+    names = [f.lower for f in card.fields if isinstance(f, Word)]
+    names = [n for n in names if n not in ("params:", "params")]
+    sub = body.find_subckt(names[-1]) if names else None
+    return flattened_size(sub, memo, set()) if sub is not None else 0
+
+
+def flattened_size(body: Body, memo: dict[int, int], visiting: set[int]) -> int:
+    """How many elements `body` becomes when flattened (cycles count 0: reported later)."""
+    key = id(body)
+    if key in memo:
+        return memo[key]
+    if key in visiting:
+        return 0
+    visiting.add(key)
+    n = 0
+    for card in body.elements:
+        if card.name[0] != "x":
+            n += 1
+            continue
+        words = [f for f in card.fields if isinstance(f, Word)]
+        names = [w.lower for w in words if w.lower not in ("params:", "params")]
+        sub = body.find_subckt(names[-1]) if names else None
+        if sub is not None:
+            n += flattened_size(sub, memo, visiting)
+        if n > MAX_ELEMENTS:
+            break
+    visiting.discard(key)
+    memo[key] = n
+    return n
 
 
 class Elaborator:
@@ -139,12 +218,30 @@ class Elaborator:
         self.circuit.params = {d.name: values[d.name] for d in defs if d.name in values}
         scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
         self._global_scope = scope
+        memo: dict[int, int] = {}
+        size = flattened_size(top, memo, set())
+        if size > MAX_ELEMENTS:
+            big = max(
+                (c for c in top.elements if c.name[0] == "x"),
+                key=lambda c: _x_size(top, c, memo),
+            )
+            self.errors.append(
+                ElaborationError(
+                    f"the flattened circuit would have more than {MAX_ELEMENTS} elements "
+                    f"({big.name} alone expands to {_x_size(top, big, memo)}; subcircuits "
+                    "instantiating each other many times?)",
+                    big.pos,
+                )
+            )
+            raise MultipleErrors(self.errors) if len(self.errors) > 1 else self.errors[0]
         try:
             self.instantiate(top, scope, 0, [])
             self.directives(top, scope)
             self.check()
         except _TooMany:
             pass
+        except _Fatal as fatal:
+            self.errors.append(fatal.error)
         self.circuit.warnings = self.warnings
         if self.errors:
             if len(self.errors) == 1:
@@ -176,6 +273,21 @@ class Elaborator:
                     funcs[fd.name] = fd
                 except NetlistError as exc:
                     self.errors.append(exc)
+            local = {n: f for n, f in funcs.items() if n not in inherited}
+            for name, is_root in oversized_funcs(local):
+                if is_root:
+                    self.errors.append(
+                        ElaborationError(
+                            f".FUNC {name} expands to more than {MAX_FUNC_NODES} terms when "
+                            "its calls are inlined",
+                            funcs[name].pos,
+                        )
+                    )
+                from circsim.expr import Const, FuncDef
+
+                # Already reported: a NaN body keeps its callers from failing again.
+                old = funcs[name]
+                funcs[name] = FuncDef(old.name, old.params, Const(float("nan")), pos=old.pos)
             self._funcs[key] = funcs
         return self._funcs[key]
 
@@ -183,7 +295,7 @@ class Elaborator:
         for card in body.elements:
             try:
                 self.element(card, body, scope, depth, chain)
-            except _TooMany:
+            except (_TooMany, _Fatal):
                 raise
             except NetlistError as exc:
                 self._failed.add(scope.element(card.name))
@@ -224,6 +336,14 @@ class Elaborator:
         self.add(el)
 
     def add(self, el: Element) -> None:
+        if len(self.circuit.elements) >= MAX_ELEMENTS:
+            raise _Fatal(
+                ElaborationError(
+                    f"the flattened circuit has more than {MAX_ELEMENTS} elements "
+                    "(subcircuits instantiating each other many times?)",
+                    el.pos,
+                )
+            )
         self.circuit.elements.append(el)
 
     def instance(self, card: Card, body: Body, scope: Scope, depth: int, chain: list[str]):

@@ -205,6 +205,25 @@ def test_deep_subckt_nesting_is_a_clean_error():
         load("\n".join(lines) + "\n")
 
 
+def test_subcircuit_bomb_is_refused_before_flattening():
+    lines = ["t"]
+    for k in range(8):  # 10**8 resistors if flattened
+        lines += [f".subckt s{k} a"] + [f"X{j} a s{k + 1}" for j in range(10)] + [".ends"]
+    lines += [".subckt s8 a", "R1 a 0 1", ".ends", "R0 n 0 1", "X0 n s0"]
+    with pytest.raises(ElaborationError, match="more than .* elements") as info:
+        load("\n".join(lines) + "\n")
+    assert info.value.line == len(lines) and "x0" in info.value.message
+
+
+def test_exponential_func_inlining_is_refused():
+    lines = ["t", ".func f0(x) {x+1}"]
+    lines += [f".func f{k}(x) {{f{k - 1}(x)+f{k - 1}(x)}}" for k in range(1, 40)]
+    lines.append("R1 a 0 {f39(1)}")
+    with pytest.raises(ElaborationError, match="f15 expands") as info:
+        load("\n".join(lines) + "\n")
+    assert info.value.line == 17  # only the first function that is too big is reported
+
+
 def test_long_parameter_chain_resolves_without_recursion():
     n = 5000
     lines = ["t", ".param p0=1"] + [f".param p{k}={{p{k - 1}+1}}" for k in range(1, n)]
