@@ -354,6 +354,7 @@ class _Inbox:
         self.items: collections.deque = collections.deque()
         self.done = False
         self.status = "ok"
+        self.lost = False
         self.cv = threading.Condition()
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -362,7 +363,11 @@ class _Inbox:
             try:
                 msg = self.conn.recv()
             except (EOFError, OSError):
-                msg = ("end", "the simulation process went away")
+                # the parent died without saying "end": stop safely, do not drain the queue
+                with self.cv:
+                    self.lost = True
+                    self.cv.notify()
+                return
             with self.cv:
                 if msg[0] == "data":
                     _, ks, ts, vs = msg
@@ -377,7 +382,7 @@ class _Inbox:
         """The next sample, None at the end, "stop" on a stop request, "late" after `until`."""
         with self.cv:
             while True:
-                if stop_flag.value:
+                if stop_flag.value or self.lost:
                     return "stop"
                 if self.items:
                     return self.items.popleft()
@@ -463,7 +468,7 @@ class _Pacer:
             want = round((nm.lead_s if self.prefill_s is None else self.prefill_s) * rate)
             # never more than most of the lead: the producer blocks at the full lead
             want = max(1, min(want, round(0.9 * nm.lead_s * rate)))
-            while not (self.stop_flag.value or inbox.done) and inbox.queued() < want:
+            while not (self.stop_flag.value or inbox.done or inbox.lost) and inbox.queued() < want:
                 time.sleep(0.002)
         wall0: float | None = None
         t_first: float | None = None
@@ -479,7 +484,9 @@ class _Pacer:
             if item is None:
                 break
             if isinstance(item, str):
-                if item == "stop":
+                if item == "stop" and inbox.lost:
+                    reason = "the simulation process went away"
+                elif item == "stop":
                     reason = self.stop_text.value.decode("utf-8", "replace") or "stop requested"
                 else:
                     reason = (
