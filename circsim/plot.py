@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from circsim.errors import CircsimError, UsageError
-from circsim.units import axis_label, result_unit_map
+from circsim.results.waveforms import canonical_signal
+from circsim.units import axis_label, result_unit_map, role_labels
 
 INSTALL_HINT = "pip install 'circsim[plot]'"
 FILE_TYPES = ("png", "svg", "pdf", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
@@ -101,15 +102,15 @@ def _run_label(run) -> str:
     return ", ".join(f"{k}={v:g}" for k, v in (run.params or {}).items())
 
 
-def _curves(result, name: str) -> list[tuple[np.ndarray, np.ndarray, str]]:
+def _curves(result, name: str, label: str) -> list[tuple[np.ndarray, np.ndarray, str]]:
     """(time, values, legend label) per run: one for a plain result, one per .STEP run."""
     if result.runs:
         out = []
         for run in result.runs:
-            label = _run_label(run)
-            out.append((run.time, _lookup(run, name), f"{name}  {label}" if label else name))
+            params = _run_label(run)
+            out.append((run.time, _lookup(run, name), f"{label}  {params}" if params else label))
         return out
-    return [(np.asarray(result.time, float), _lookup(result, name), name)]
+    return [(np.asarray(result.time, float), _lookup(result, name), label)]
 
 
 def _short(title: str) -> str:
@@ -133,11 +134,13 @@ def draw(
     t_all = np.asarray((result.runs[0] if result.runs else result).time, float)
     lo, hi = _window_range(t_all, tmin, tmax)
     xlabel = "time (s)" if result.analysis == "tran" else "sweep value"
+    roles = role_labels((getattr(result, "meta", None) or {}).get("annotations"))
 
     axes = fig.subplots(len(groups), 1, sharex=True, squeeze=False)[:, 0]
     for i, (ax, (unit, names)) in enumerate(zip(axes, groups.items(), strict=True)):
         for name in names:
-            for t, y, label in _curves(result, name):
+            role = roles.get(canonical_signal(name))
+            for t, y, label in _curves(result, name, f"{name}  {role}" if role else name):
                 s = _window_slice(t, lo, hi)
                 ax.plot(t[s], y[s], label=label, linewidth=1.2)
         ax.set_ylabel(labels[i] if i < len(labels) and labels[i] else axis_label(unit))

@@ -34,6 +34,8 @@ QUANTITY = {
     "": "",
 }
 
+_ABBREV = {"lv": "LV", "rv": "RV", "la": "LA", "ra": "RA"}
+
 _DIMENSIONLESS = {"-", "1", "none", "dimensionless"}
 
 
@@ -95,6 +97,18 @@ def unit_map(
             u = " ".join(words[1:])
             um.overrides[canonical_signal(words[0])] = "" if u.lower() in _DIMENSIONLESS else u
     return um
+
+
+def role_labels(annotations: Iterable[tuple[str, str]] | None) -> dict[str, str]:
+    """Canonical signal name -> its hemodynamic role in words (`aortic pressure`), from
+    `* circsim: role <role> <signal>` lines; a negated signal (`-I(V_X)`) is left out."""
+    out: dict[str, str] = {}
+    for key, rest in annotations or ():
+        words = rest.split()
+        if key.lower() == "role" and len(words) >= 2 and not words[1].startswith("-"):
+            text = " ".join(_ABBREV.get(w, w) for w in words[0].lower().split("_"))
+            out.setdefault(canonical_signal(words[1]), text)
+    return out
 
 
 def result_unit_map(result, system: str | None = None) -> UnitMap:

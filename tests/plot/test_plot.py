@@ -127,6 +127,8 @@ def test_roles_imply_cardio_units():
     r.meta["annotations"] = [("role", "aortic_pressure V(ao)"), ("role", "lv_volume V(vol)")]
     axes = draw(_figure(), r, ["V(ao)", "V(vol)"])
     assert [ax.get_ylabel() for ax in axes] == ["pressure (mmHg)", "volume (mL)"]
+    # the role names the trace in the legend
+    assert axes[0].get_legend().get_texts()[0].get_text() == "V(ao)  aortic pressure"
 
 
 def test_ylabel_override_per_subplot():
