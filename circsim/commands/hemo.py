@@ -193,16 +193,17 @@ def format_table(report, source: str, per_beat: bool = False) -> str:
     for key, (label, unit, _) in LABELS.items():
         lines.append(f"  {label:<28s}{_fmt(key, m.get(key)):>12s}  {unit}")
     if per_beat and report.beats:
-        cols = [
-            "heart_rate_bpm",
-            "stroke_volume_ml",
-            "lv_edv_ml",
-            "lv_esv_ml",
-            "aortic_systolic_mmhg",
-            "aortic_diastolic_mmhg",
-            "cardiac_output_l_min",
-        ]
-        lines.append("  beat  start_s " + " ".join(f"{c.split('_')[0][:4]:>8s}" for c in cols))
+        cols = {
+            "heart_rate_bpm": "HR",
+            "stroke_volume_ml": "SV",
+            "lv_edv_ml": "EDV",
+            "lv_esv_ml": "ESV",
+            "lv_edp_mmhg": "EDP",
+            "aortic_systolic_mmhg": "AoSys",
+            "aortic_diastolic_mmhg": "AoDia",
+            "cardiac_output_l_min": "CO",
+        }
+        lines.append("  beat  start_s " + " ".join(f"{h:>8s}" for h in cols.values()))
         for i, b in enumerate(report.beats):
             vals = " ".join(f"{_fmt(c, b.metrics.get(c)):>8s}" for c in cols)
             lines.append(f"  {i + 1:4d} {b.start:8.3f} {vals}")
