@@ -155,21 +155,33 @@ def run(args: argparse.Namespace) -> int:
         tag = f"run {i + 1}: " if report.runs else ""
         for w in rep.warnings:
             sys.stderr.write(f"circsim hemo: warning: {tag}{w}\n")
+    shown = _stepped_params(report.runs)
     if args.json:
         if report.runs:
-            out = [{"params": r.params, **r.to_dict(args.per_beat)} for r in report.runs]
+            out = [
+                {"params": p, **r.to_dict(args.per_beat)}
+                for p, r in zip(shown, report.runs, strict=True)
+            ]
         else:
             out = report.to_dict(args.per_beat)
         sys.stdout.write(json.dumps(out, indent=2) + "\n")
     else:
         for i, rep in enumerate(reports):
             if report.runs:
-                params = ", ".join(f"{k}={v:g}" for k, v in rep.params.items())
+                params = ", ".join(f"{k}={v:g}" for k, v in shown[i].items())
                 sys.stdout.write(f"run {i + 1}" + (f" ({params})" if params else "") + "\n")
             sys.stdout.write(format_table(rep, args.input, args.per_beat))
     if args.plot:
         plot(result, report, roles, args.plot)
     return 0
+
+
+def _stepped_params(runs) -> list[dict[str, float]]:
+    """Per run, the parameters that differ between runs (all of them if none differ)."""
+    if not runs:
+        return []
+    keys = [k for k in runs[0].params if len({r.params.get(k) for r in runs}) > 1]
+    return [{k: r.params[k] for k in keys} if keys else dict(r.params) for r in runs]
 
 
 def _fmt(key: str, value) -> str:

@@ -165,3 +165,22 @@ def test_shipped_netlists_declare_valid_roles():
         roles = roles_from_annotations(load(str(path)).annotations, str(path))
         assert {"lv_pressure", "lv_volume", "aortic_pressure", "aortic_flow"} <= set(roles), path
         assert np.all([s.strip() for s in roles.values()])
+
+
+def test_netlist_input_runs_it_and_stepped_runs_give_one_report_each(tmp_path, capsys):
+    root = Path(__file__).resolve().parents[2] / "netlists"
+    text = (root / "heart_failure.cir").read_text()
+    text = text.replace('.INCLUDE "lib/cardio.lib"', f'.INCLUDE "{root / "lib" / "cardio.lib"}"')
+    text = text.replace(".PARAM TSTOP=8", ".PARAM TSTOP=3.2\n.STEP PARAM RS LIST 0.8 1.2")
+    path = tmp_path / "hf_step.cir"
+    path.write_text(text)
+    code, out, err = run_cli(capsys, str(path), "--json", "--beats", "1")
+    assert code == 0, err
+    runs = json.loads(out)
+    assert [r["params"]["rs"] for r in runs] == [0.8, 1.2]
+    assert all(set(KEYS) <= set(r) for r in runs)
+    # more afterload: higher pressure, smaller stroke volume
+    assert runs[1]["aortic_mean_mmhg"] > runs[0]["aortic_mean_mmhg"]
+    assert runs[1]["stroke_volume_ml"] < runs[0]["stroke_volume_ml"]
+    code, out, _ = run_cli(capsys, str(path), "--beats", "1")
+    assert code == 0 and "run 1 (rs=0.8)" in out and "run 2 (rs=1.2)" in out
