@@ -241,10 +241,10 @@ class _Gen:
             op = e.op
             if op in COMPARISONS or op in ("&&", "||"):
                 return self.select(self.raw_cond(e), self.const(1.0), self.const(0.0))
-            a, b = self.value(e.left), self.value(e.right)
+            a = self.value(e.left)
             if op == "**":
                 return self.power(a, e.right)
-            return f"({a} {op} {b})"
+            return f"({a} {op} {self.value(e.right)})"
         if isinstance(e, Call):
             return self.call(e)
         raise TypeError(f"not an expression node: {e!r}")
@@ -253,7 +253,7 @@ class _Gen:
         if (
             not self.np
             and isinstance(exponent, Const)
-            and exponent.value == int(exponent.value)
+            and float(exponent.value).is_integer()
             and abs(exponent.value) <= 64
         ):
             # float ** int never gives a complex number, unlike float ** float.
@@ -364,6 +364,10 @@ def _check_names(expr: Expr) -> None:
                 raise NotSupportedError("not supported yet: 'hertz' (frequency-domain analysis)")
             raise UnresolvedNameError(
                 f"unknown parameter '{n.name}' in a compiled expression (substitute first)"
+            )
+        if isinstance(n, Call) and n.func in bi.ARITY and not bi.arity_ok(n.func, len(n.args)):
+            raise ValueError(
+                f"{n.func}() takes {bi.arity_text(n.func)}, got {len(n.args)} (malformed tree)"
             )
         if isinstance(n, Call) and n.func in bi.STATEFUL:
             raise NotSupportedError(

@@ -138,7 +138,10 @@ class _Parser:
         if self.tok.kind != "end":
             if self.at(")", "}"):
                 raise self.error(f"unbalanced '{self.tok.text}'", self.tok.off)
-            raise self.error(f"expected an operator, got {_describe(self.tok)}", self.tok.off)
+            raise self.error(
+                f"expected an operator or the end of the expression, got {_describe(self.tok)}",
+                self.tok.off,
+            )
         return e
 
     def ternary(self) -> Expr:

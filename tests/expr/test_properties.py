@@ -157,3 +157,33 @@ def test_compiled_never_raises_and_backends_agree(e, x: float, t: float) -> None
     # The derivative tree prints and parses back too.
     d = diff(e, va)
     assert parse_expr(to_text(d)) == d
+
+
+closed_trees = st.recursive(
+    consts | signals | st.just(Name("time")),
+    lambda ch: st.one_of(
+        st.builds(Unary, st.sampled_from(["-", "!"]), ch),
+        st.builds(Binary, st.sampled_from(BINOPS), ch, ch),
+        st.builds(Ternary, ch, ch, ch),
+        _fixed_calls(ch, exclude=("ddt", "sdt")),
+        st.lists(ch, min_size=2, max_size=4).map(
+            lambda a: Call("table", (a[0], *[p for p in a[1:] for _ in "xy"]))
+        ),
+    ),
+    max_leaves=12,
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(closed_trees, st.floats(allow_nan=False) | st.sampled_from([0.0, 1.0, -1.0]))
+def test_any_tree_compiles_cleanly_or_refuses(e, x: float) -> None:
+    # Unknown names and functions are refused with circsim errors; anything that compiles
+    # returns floats for every input (inf/nan at worst), never raises.
+    try:
+        c = compile_expr(e, signals_of(e))
+    except CircsimError:
+        return
+    u = [x] * len(c.inputs)
+    v, g = c.value_and_grad(x, u)
+    assert isinstance(v, float) and all(isinstance(d, float) for d in g)
+    assert isinstance(c.value(x, u), float)
