@@ -107,10 +107,12 @@ C1 a 0 C={1+0.5*sin(2*3.141592653589793*time)}
 
 def test_time_varying_capacitor_is_charge_based():
     i = api.simulate(TV_CAP)["I(V1)"]
-    # i = d(C v)/dt = 0.5·2π·cos(2πt) for v = 1: amplitude π
+    # i = d(C v)/dt = 0.5·2π·cos(2πt) for v = 1: amplitude π, drawn from V1's + terminal
     assert np.max(np.abs(i)) == pytest.approx(np.pi, rel=1e-3)
+    assert i[0] == 0.0 and i[1] == pytest.approx(-np.pi, rel=1e-3)
     ngs = api.simulate(TV_CAP.replace(".END", ".OPTIONS CAPMODE=NGSPICE\n.END"))["I(V1)"]
-    # after t = 0 (the t = 0 point is the bias point's, not the ngspice formula's)
+    # t = 0 left out: in this mode circsim reports +π there where ngspice's bias point
+    # gives 0 (an engine issue, reported); the charge mode's t = 0 point is 0 like ngspice's.
     assert np.max(np.abs(ngs[1:])) < 1e-3
 
 
