@@ -199,17 +199,21 @@ class Conditioner:
     def targets(self, sig: np.ndarray) -> np.ndarray:
         """Scale/offset or table, then the clamp (vectorised over samples and channels)."""
         if np.isfinite(sig).all():
-            y = sig * self.scale
-            y += self.offset
+            with np.errstate(over="ignore"):
+                y = sig * self.scale
+                y += self.offset
             for j, xs, ys in self.tables:
                 y[:, j] = np.interp(sig[:, j], xs, ys)
+            if not np.isfinite(y).all():  # overflow of a huge finite signal: an alarm too
+                y[~np.isfinite(y)] = math.nan
         else:
             with np.errstate(all="ignore"):
                 y = sig * self.scale + self.offset
                 for j, xs, ys in self.tables:
                     y[:, j] = np.interp(sig[:, j], xs, ys)
-                # np.interp maps ±inf to a table end: a non-finite input stays non-finite.
-                y[~np.isfinite(sig)] = math.nan
+                # np.interp maps ±inf to a table end: a non-finite input stays non-finite,
+                # and so does an overflow, so that the clamp cannot turn inf into max.
+                y[~(np.isfinite(sig) & np.isfinite(y))] = math.nan
         np.maximum(y, self.lo, out=y)  # NaN stays NaN
         np.minimum(y, self.hi, out=y)
         return y
