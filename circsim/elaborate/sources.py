@@ -218,8 +218,11 @@ def _pwl_options(wf: Waveform, opts: dict[str, KeyValue], scope: Scope) -> Wavef
     if "r" in opts:
         r = field_number(opts["r"].value, scope, "r= (repeat time)")
         times = [t for t, _ in wf.points]
-        if not any(abs(t - r) <= 1e-12 * max(1.0, abs(r)) for t in times):
-            raise NetlistError(f"r={r:g} must be one of the PWL time points", opts["r"].value.pos)
+        if not min(times[0], 0.0) <= r < times[-1] or not r >= 0:
+            raise NetlistError(
+                f"r={r:g} must lie between 0 and the last PWL time {times[-1]:g}",
+                opts["r"].value.pos,
+            )
         repeat, repeat_from = -1, r
     if "td" in opts:
         delay = field_number(opts["td"].value, scope, "td= (delay)")

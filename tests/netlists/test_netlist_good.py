@@ -441,3 +441,68 @@ def test_every_element_kind_is_covered():
         BehavioralSource,
         Switch,
     } <= kinds
+
+
+def _renamed_back(c, back: dict[str, str]):
+    """The reloaded circuit with printer names (`r.x1.r2`) mapped back to `x1.r2`."""
+    import dataclasses
+
+    from circsim.expr import rename_signals
+
+    def name(n):
+        return back.get(n, n)
+
+    def val(v):
+        if v is None or isinstance(v, float):
+            return v
+        return rename_signals(v, lambda n: n, name)
+
+    els = []
+    for el in c.elements:
+        changes = {"name": name(el.name), "pos": None}
+        for f in ("value", "charge", "expr"):
+            if hasattr(el, f):
+                changes[f] = val(getattr(el, f))
+        if getattr(el, "control", None):
+            changes["control"] = name(el.control)
+        if hasattr(el, "inductors"):
+            changes["inductors"] = tuple(name(n) for n in el.inductors)
+        if getattr(el, "model", None) is not None:
+            changes["model"] = dataclasses.replace(el.model, pos=None)
+        els.append(dataclasses.replace(el, **changes))
+    outs = (
+        None
+        if c.outputs is None
+        else [f"I({name(o[2:-1])})" if o.startswith("I(") else o for o in c.outputs]
+    )
+    return els, outs
+
+
+@pytest.mark.parametrize("name", [n for n, _ in GOOD_FILES])
+def test_good_files_print_and_read_back(name):
+    import dataclasses
+
+    from circsim.netlist.printer import circuit_to_netlist, printed_name
+
+    c = load(DATA / name)
+    text = circuit_to_netlist(c)
+    back_c = load(text)
+    back = {printed_name(el): el.name for el in c.elements}
+    els, outs = _renamed_back(back_c, back)
+    want = []
+    for el in c.elements:
+        changes = {"pos": None}
+        if getattr(el, "model", None) is not None:
+            changes["model"] = dataclasses.replace(el.model, pos=None)
+        want.append(dataclasses.replace(el, **changes))
+    assert els == want
+    assert outs == c.outputs
+    assert back_c.params == c.params and back_c.options == c.options
+    assert back_c.ic == c.ic and back_c.nodeset == c.nodeset and back_c.temp == c.temp
+    assert [dataclasses.replace(a, pos=None) for a in back_c.analyses] == [
+        dataclasses.replace(a, pos=None) for a in c.analyses
+    ]
+    assert back_c.annotations == c.annotations and back_c.title == c.title
+    assert [dataclasses.replace(s, pos=None) for s in back_c.steps] == [
+        dataclasses.replace(s, pos=None) for s in c.steps
+    ]
