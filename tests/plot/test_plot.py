@@ -281,3 +281,20 @@ def test_run_plot_after_a_run(tmp_path, monkeypatch):
     assert main(argv) == 0
     assert out.read_bytes()[:8] == PNG_MAGIC
     assert (tmp_path / "rc.csv").exists()
+
+
+def test_window_path_with_a_display(rc, monkeypatch):
+    import warnings
+
+    monkeypatch.setenv("MPLBACKEND", "Agg")  # a "display" whose show() returns at once
+    monkeypatch.setattr("circsim.plot.has_display", lambda: True)
+    import matplotlib.pyplot as plt
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Agg says it cannot show a window
+        fig = plot_signals(rc, ["V(out)"])
+    try:
+        assert fig.axes[0].get_ylabel() == "voltage (V)"
+        assert len(fig.axes[0].get_lines()) == 1
+    finally:
+        plt.close(fig)
