@@ -200,6 +200,13 @@ class UdpCommandStream:
             from circsim.rig.writers import file_writer
 
             file_writer(self.record)  # an unwritable extension fails here, not in the child
+            try:
+                with open(self.record, "a"):
+                    pass
+            except OSError as exc:
+                raise UsageError(
+                    f"cannot write command file {self.record}: {exc.strerror}"
+                ) from None
         ctx = mp.get_context("spawn")  # no fork of a threaded parent
         self._sent = ctx.RawValue("q", 0)  # model samples sent (back-pressure)
         self._stop_flag = ctx.RawValue("b", 0)  # parent → child: stop safely now
@@ -427,7 +434,7 @@ def _sender_main(cfg, data_r, res_w, sent, stop_flag, stop_text, stopped_flag, s
         if inbox.status != "ok" and not rep.stopped:
             rep.stopped = inbox.status
     except BaseException as exc:  # report, never hang the parent
-        result["error"] = f"{type(exc).__name__}: {exc}"
+        result["error"] = getattr(exc, "message", None) or f"{type(exc).__name__}: {exc}"
         stopped_text.value = f"sender failed: {exc}".encode("utf-8", "replace")[:500]
         stopped_flag.value = 1
     finally:
