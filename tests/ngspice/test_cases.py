@@ -1,0 +1,39 @@
+"""Every case folder under tests/ngspice/cases: circsim (default tolerances) against ngspice
+(tight tolerances) on the same deck, per-signal nrms and max error over the signal's range.
+
+The case's header holds its tolerances and the translations ngspice needs (see harness).
+`rc_pulse` goes through the `circsim run` CLI and its CSV writer; the others through
+`circsim.api.simulate`.
+"""
+
+from __future__ import annotations
+
+import harness as h
+import pytest
+
+CLI_CASES = {"rc_pulse"}
+
+
+@pytest.mark.parametrize("name", h.case_names())
+def test_case_matches_ngspice(name: str, tmp_path) -> None:
+    h.require_ngspice()
+    case = h.load_case(name)
+    deck = h.ngspice_deck(
+        case.text, case.signals, tmp_path / "ref.txt", case.translations, case.tmax
+    )
+    ref = h.run_ngspice(deck, tmp_path)
+    via = "cli" if name in CLI_CASES else "api"
+    cand = h.run_circsim(case.path, via=via, workdir=tmp_path)
+    h.assert_scores(h.score(ref, cand, case.tolerances), f"{name} vs ngspice")
+
+
+def test_translations() -> None:
+    """The rewrites the harness applies for ngspice do what their docstrings say."""
+    assert (
+        h._limit("1+LIMIT(limit(a,b,c), min(1,2), 3)") == "1+min(max(min(max(a,b),c), min(1,2)), 3)"
+    )
+    assert h._pwr("pwr(pwr(x,2),3)") == "pwr(abs(pwr(abs(x),2)),3)"
+    line = "ETAB t 0 TABLE {V(d)} = (-1, -0.4) (0.9, 0.7)"
+    assert h._table(line) == "BETAB t 0 V=pwl(min(max(V(d),-1),0.9), -1,-0.4, 0.9,0.7)"
+    assert h._tran0(".TRAN 0 10m") == ".TRAN 1e-05 10m"
+    assert h._tc("R1 a b 1k TC=0,0") == "R1 a b 1k"
