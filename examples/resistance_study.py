@@ -16,7 +16,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
+from scipy.integrate import trapezoid
 
 from circsim.api import simulate
 from circsim.plot import plot_signals
@@ -29,7 +29,7 @@ def pressures(result, last_s: float = 1.6) -> tuple[float, float, float]:
     """Systolic, diastolic and mean aortic pressure (mmHg) over the last `last_s` seconds."""
     t, ao = result.time, result["V(ao)"]
     keep = t >= t[-1] - last_s
-    mean = np.trapezoid(ao[keep], t[keep]) / (t[keep][-1] - t[keep][0])
+    mean = trapezoid(ao[keep], t[keep]) / (t[keep][-1] - t[keep][0])
     return float(ao[keep].max()), float(ao[keep].min()), float(mean)
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 
 from circsim import api
 
@@ -78,7 +79,7 @@ def test_cookbook_examples_run(tmp_path):
     assert vol[0] == pytest.approx(120 + 1.4 * 80 + 4.4 * 8, rel=1e-6)
     # at 10000 rpm the pump carries forward flow on average
     t = pump.time
-    assert np.trapezoid(pump["I(V_PQ)"], t) / (t[-1] - t[0]) > 20
+    assert trapezoid(pump["I(V_PQ)"], t) / (t[-1] - t[0]) > 20
 
 
 def test_relative_links_resolve():
