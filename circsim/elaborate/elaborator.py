@@ -439,6 +439,8 @@ class Elaborator:
                         temps.append((v, card))
                 elif base == ".global":
                     pass
+                elif base == ".title":  # ngspice: replaces the first line as the title
+                    c.title = card.raw(card.fields[0].start).strip() if card.fields else ""
                 elif base == ".end":
                     pass
                 elif base in dirs.NOT_SIMULATED and dirs.NOT_SIMULATED[base]:

@@ -218,7 +218,7 @@ def _pwl_options(wf: Waveform, opts: dict[str, KeyValue], scope: Scope) -> Wavef
     if "r" in opts:
         r = field_number(opts["r"].value, scope, "r= (repeat time)")
         times = [t for t, _ in wf.points]
-        if not min(times[0], 0.0) <= r < times[-1] or not r >= 0:
+        if not 0.0 <= r <= max(times[-1], 0.0):
             raise NetlistError(
                 f"r={r:g} must lie between 0 and the last PWL time {times[-1]:g}",
                 opts["r"].value.pos,

@@ -41,3 +41,12 @@ def test_duplicate_names_are_errors_naming_both_lines():
 def test_missing_node():
     with pytest.raises(NetlistSyntaxError, match="expected 2 nodes"):
         load("t\nR1 a\n")
+
+
+def test_element_reference_is_generated_from_the_signature_table():
+    from circsim.elaborate.signatures import SIGNATURES, reference_markdown
+
+    doc = reference_markdown()
+    for letter, sig in SIGNATURES.items():
+        assert f"## {letter.upper()}: {sig.title}" in doc
+    assert "| ic | V | None | initial voltage |" in doc

@@ -375,6 +375,8 @@ QUIRKS = [
         "t\n.global vdd\n.subckt s a\nR1 a vdd 1\n.ends\nX1 n s\nV1 vdd 0 5\n",
         lambda c: c.element("x1.r1").nodes == ("n", "vdd"),
     ),
+    # ngspice .title replaces the title line
+    ("first line\nR1 a 0 1\n.title The real title\n", lambda c: c.title == "The real title"),
     # ngspice SINE spelling, with and without parentheses; PULSE with unit letters
     (
         "t\nV1 a 0 SINE(0 5 50 0 0 90)\nV2 b 0 SINE 0 5 50\nV3 c 0 PULSE 0V 6V 3.68us 41ns\n",
