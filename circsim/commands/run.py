@@ -49,6 +49,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="write the command file as one periodic beat (needs --commands)",
     )
+    parser.add_argument(
+        "--beat-period",
+        type=float,
+        metavar="S",
+        help="beat period for --one-beat (default: from the map or netlist)",
+    )
     parser.add_argument("--plot", nargs="+", metavar="SIGNAL", help="plot these signals")
     parser.add_argument("--plot-out", help="file for --plot (PNG/SVG/PDF)")
     parser.add_argument("--compare", metavar="REFERENCE", help="compare against an export")
@@ -90,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
         _print_verbose(circuit)
     progress = None if args.quiet else _progress(args.progress)
 
+    if circuit.steps and args.map:
+        raise UsageError("not supported yet: --map with a stepped (.STEP) netlist")
     if circuit.steps:
         result = _run_stepped(args, api, circuit, overrides, progress)
         from circsim.results.csv_io import write_csv
@@ -109,9 +117,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             result = api.run_circuit(circuit, sinks, outputs, progress, system=system)
         except SimulationError as exc:
-            t_fail = getattr(exc, "t_fail", None)
             exc.message += f"\n  (the points computed before the failure are in {out_path})"
-            del t_fail
             raise
         finally:
             if progress is not None:
@@ -161,7 +167,14 @@ def _rig_sinks(args, circuit, system):
         from circsim.rig.cli_support import command_sinks
     except ImportError:
         raise CircsimError("not supported yet: --map (the rig module is missing)") from None
-    return command_sinks(args.map, args.commands, circuit, system, one_beat=args.one_beat)
+    return command_sinks(
+        args.map,
+        args.commands,
+        circuit,
+        system,
+        one_beat=args.one_beat,
+        beat_period_s=args.beat_period,
+    )
 
 
 def _summary(result, out_path: Path) -> str:
