@@ -15,12 +15,21 @@ from pathlib import Path
 from circsim.errors import UsageError
 
 
+def _time(text: str) -> float:
+    from circsim.numbers import parse_number
+
+    value = parse_number(text)
+    if value is None:
+        raise argparse.ArgumentTypeError(f"not a time: {text!r} (e.g. 0.5, 500m, 2)")
+    return value
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("result", help="waveform file (circsim CSV/raw, ngspice, PSPICE, LTspice)")
     parser.add_argument("signals", nargs="+", metavar="SIGNAL", help="signals, e.g. V(ao) I(V_AO)")
     parser.add_argument("-o", "--output", help="image file: .png, .svg or .pdf (default: a window)")
-    parser.add_argument("--tmin", type=float, help="start of the time window (s)")
-    parser.add_argument("--tmax", type=float, help="end of the time window (s)")
+    parser.add_argument("--tmin", type=_time, help="start of the time window (s; 500m works)")
+    parser.add_argument("--tmax", type=_time, help="end of the time window (s)")
     parser.add_argument(
         "--ylabel",
         action="append",

@@ -267,6 +267,14 @@ def test_cli_plot_errors_are_messages(rc_csv, tmp_path, capsys, extra, message):
     assert message in err and "Traceback" not in err
 
 
+def test_cli_plot_time_with_suffix(rc_csv, tmp_path, capsys):
+    out = tmp_path / "w.png"
+    assert main(["plot", str(rc_csv), "V(out)", "-o", str(out), "--tmin", "1m"]) == 0
+    with pytest.raises(SystemExit) as info:
+        main(["plot", str(rc_csv), "V(out)", "-o", str(out), "--tmax", "soon"])
+    assert info.value.code == 2 and "not a time" in capsys.readouterr().err
+
+
 def test_cli_plot_missing_file(tmp_path, capsys):
     assert main(["plot", str(tmp_path / "none.csv"), "V(a)", "-o", str(tmp_path / "a.png")]) == 2
     assert "no such file" in capsys.readouterr().err
