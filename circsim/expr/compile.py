@@ -114,28 +114,9 @@ _PY_NS: dict[str, Any] = {
 }
 
 
+# Python's parser refuses code nested ~200 parentheses deep: a subtree whose generated code
+# spans this many tree levels is put into a local first.
 _CUT = 16
-
-
-def _heights(roots: Sequence[Expr]) -> dict[Expr, int]:
-    """Height (leaves = 1) of every inner node, computed without recursion."""
-    by_id: dict[int, int] = {}
-    out: dict[Expr, int] = {}
-    stack: list[tuple[Expr, bool]] = [(r, False) for r in roots]
-    while stack:
-        e, done = stack.pop()
-        kids = children(e)
-        if done:
-            h = 1 + max(by_id[id(k)] for k in kids)
-            by_id[id(e)] = h
-            out[e] = h
-        elif id(e) not in by_id:
-            if not kids:
-                by_id[id(e)] = 1
-                continue
-            stack.append((e, True))
-            stack.extend((k, False) for k in kids if id(k) not in by_id)
-    return out
 
 
 class _Gen:
@@ -149,6 +130,7 @@ class _Gen:
         self.lines: list[str] = []
         self.temps: dict[Expr, str] = {}
         self.shared: set[Expr] = set()
+        self.span: dict[int, int] = {}  # id(node) -> tree levels its code spans (0: a name)
 
     def plan(self, roots: Sequence[Expr]) -> None:
         """Mark the non-trivial subtrees used more than once (common subexpressions)."""
@@ -163,11 +145,6 @@ class _Gen:
             if n == 1:
                 stack.extend(children(e))
         self.shared = {e for e, n in count.items() if n > 1}
-        # Python's parser refuses code nested ~200 parentheses deep: cut tall trees into
-        # locals every _CUT levels.
-        for e, h in _heights(roots).items():
-            if h % _CUT == 0:
-                self.shared.add(e)
 
     def const(self, v: float) -> str:
         if self.np:
@@ -185,11 +162,15 @@ class _Gen:
         if e in self.temps:
             return self.temps[e]
         code = self._value(e)
-        if e in self.shared:
+        kids = children(e)
+        h = 1 + max(self.span.get(id(k), 0) for k in kids) if kids else 0
+        if kids and (e in self.shared or h >= _CUT):
             name = f"_t{len(self.temps)}"
             self.lines.append(f"{name} = {code}")
             self.temps[e] = name
+            self.span[id(e)] = 0
             return name
+        self.span[id(e)] = h
         return code
 
     def cond(self, e: Expr) -> str:
@@ -331,9 +312,10 @@ class _Gen:
 
 def _is_affine(e: Expr) -> bool:
     """True when e = c0(t) + sum c_k(t) u_k exactly (signals only in affine positions)."""
+    with_signal = _signal_nodes(e)
 
     def free(x: Expr) -> bool:
-        return not any(isinstance(n, Signal) for n in walk(x))
+        return id(x) not in with_signal
 
     def go(x: Expr) -> bool:
         if isinstance(x, Signal) or free(x):
@@ -357,6 +339,23 @@ def _is_affine(e: Expr) -> bool:
     return go(e)
 
 
+def _signal_nodes(e: Expr) -> set[int]:
+    """ids of the nodes of e that contain a Signal (one post-order pass)."""
+    out: set[int] = set()
+    seen: set[int] = set()
+    stack: list[tuple[Expr, bool]] = [(e, False)]
+    while stack:
+        x, done = stack.pop()
+        if done:
+            if isinstance(x, Signal) or any(id(k) in out for k in children(x)):
+                out.add(id(x))
+        elif id(x) not in seen:
+            seen.add(id(x))
+            stack.append((x, True))
+            stack.extend((k, False) for k in children(x))
+    return out
+
+
 def _check_names(expr: Expr) -> None:
     for n in walk(expr):
         if isinstance(n, Name) and n.name not in ("time", "temp", "pi"):
@@ -376,58 +375,62 @@ def _check_names(expr: Expr) -> None:
             )
 
 
+def _function(
+    gen: _Gen, name: str, n: int, roots: Sequence[Expr], as_list: bool, uses_time: bool
+) -> list[str]:
+    """Source lines of `def name(t, u)` returning roots[0] or (roots[0], [roots[1:]])."""
+    gen.plan(roots)
+    outs = [gen.value(r) for r in roots]
+    head = [f"def {name}(t, u):"]
+    if gen.np:
+        head.append("    t = _asarray(t, dtype=float)")
+        head += [f"    u{k} = _asarray(u[{k}], dtype=float)" for k in range(n)]
+        head.append(f"    _s = _shape(t{''.join(f', u{k}' for k in range(n))})")
+        body = ["with _errstate(all='ignore'):"]
+        outs = [f"_full({o}, _s)" for o in outs]
+    else:
+        # float(): numpy scalars would warn instead of raising, bypassing the IEEE fallback.
+        if uses_time:
+            head.append("    t = float(t)")
+        if n:
+            head.append(f"    {''.join(f'u{k}, ' for k in range(n))}= map(float, u)")
+        body = ["try:"]
+    body += ["    " + line for line in gen.lines]
+    if as_list:
+        body.append(f"    return ({outs[0]}, [{', '.join(outs[1:])}])")
+    else:
+        body.append(f"    return {outs[0]}")
+    if not gen.np:
+        body.append("except (ArithmeticError, ValueError):")
+        body.append(f"    return {name}_fallback(t, u)")
+    return head + ["    " + b for b in body]
+
+
 def _build(
     backend: str,
     inputs: Sequence[Signal],
-    roots: Sequence[Expr],
+    expr: Expr,
+    grads: Sequence[Expr],
     temp: float,
-    fallback: Callable | None,
-    as_list: bool,
-) -> tuple[Callable, str]:
-    """Generate, compile and return one function `f(t, u)` computing `roots`."""
+    fallbacks: tuple[Callable, Callable] | None = None,
+) -> tuple[Callable, Callable, str]:
+    """Generate and compile `_value(t, u)` and `_vg(t, u)` in one source; return both."""
     if backend == "numpy":
         from circsim.expr.npbackend import NAMESPACE
 
         ns = dict(NAMESPACE)
     else:
         ns = dict(_PY_NS)
-    gen = _Gen(backend, inputs, ns, temp)
-    gen.plan(roots)
-    outs = [gen.value(r) for r in roots]
+        assert fallbacks is not None
+        ns["_value_fallback"], ns["_vg_fallback"] = fallbacks
+    uses_time = depends_on_time(expr)  # d/du never brings in time
     n = len(inputs)
-    head = ["def _f(t, u):"]
-    if backend == "numpy":
-        head.append("    t = _asarray(t, dtype=float)")
-        head += [f"    u{k} = _asarray(u[{k}], dtype=float)" for k in range(n)]
-        head.append(f"    _s = _shape(t{''.join(f', u{k}' for k in range(n))})")
-        body = ["with _errstate(all='ignore'):"]
-        body += ["    " + line for line in gen.lines]
-        outs = [f"_full({o}, _s)" for o in outs]
-        if as_list:
-            body.append(f"    return ({outs[0]}, [{', '.join(outs[1:])}])")
-        else:
-            body.append(f"    return {outs[0]}")
-        lines = head + ["    " + b for b in body]
-    else:
-        # float(): numpy scalars would warn instead of raising, bypassing the IEEE fallback.
-        if any(isinstance(x, Name) and x.name == "time" for r in roots for x in walk(r)):
-            head.append("    t = float(t)")
-        if n:
-            head.append(f"    {''.join(f'u{k}, ' for k in range(n))}= map(float, u)")
-        body = ["try:"]
-        body += ["    " + line for line in gen.lines]
-        if as_list:
-            body.append(f"    return ({outs[0]}, [{', '.join(outs[1:])}])")
-        else:
-            body.append(f"    return {outs[0]}")
-        body.append("except (ArithmeticError, ValueError):")
-        body.append("    return _fallback(t, u)")
-        ns["_fallback"] = fallback
-        lines = head + ["    " + b for b in body]
+    lines = _function(_Gen(backend, inputs, ns, temp), "_value", n, [expr], False, uses_time)
+    lines += _function(_Gen(backend, inputs, ns, temp), "_vg", n, [expr, *grads], True, uses_time)
     source = "\n".join(lines) + "\n"
     code = compile(source, f"<circsim expr {backend}>", "exec")
     exec(code, ns)  # noqa: S102 - the source is generated above from a checked tree
-    return ns["_f"], source
+    return ns["_value"], ns["_vg"], source
 
 
 class CompiledExpr:
@@ -441,33 +444,28 @@ class CompiledExpr:
         self.grads: tuple[Expr, ...] = tuple(diff(expr, s) for s in self.inputs)
         self.is_affine: bool = _is_affine(expr)
         self.time_dependent: bool = depends_on_time(expr)
-        self._np_value: Callable | None = None
-        self._np_vg: Callable | None = None
+        self._np: tuple[Callable, Callable] | None = None
         if backend == "numpy":
-            self.value, self.value_source = self._numpy(False)
-            self.value_and_grad, self.grad_source = self._numpy(True)
-        else:
-            self.value, self.value_source = _build(
-                "python", self.inputs, [expr], temp, self._slow_value, False
+            self.value, self.value_and_grad, self.source = _build(
+                "numpy", self.inputs, expr, self.grads, temp
             )
-            self.value_and_grad, self.grad_source = _build(
-                "python", self.inputs, [expr, *self.grads], temp, self._slow_vg, True
+        else:
+            self.value, self.value_and_grad, self.source = _build(
+                "python", self.inputs, expr, self.grads, temp, (self._slow_value, self._slow_vg)
             )
 
-    def _numpy(self, with_grad: bool) -> tuple[Callable, str]:
-        roots = [self.expr, *self.grads] if with_grad else [self.expr]
-        return _build("numpy", self.inputs, roots, self.temp, None, with_grad)
+    def _numpy(self) -> tuple[Callable, Callable]:
+        if self._np is None:
+            value, vg, _ = _build("numpy", self.inputs, self.expr, self.grads, self.temp)
+            self._np = (value, vg)
+        return self._np
 
     # The python backend's exception path: the same values with IEEE semantics.
     def _slow_value(self, t: float, u: Sequence[float]) -> float:
-        if self._np_value is None:
-            self._np_value = self._numpy(False)[0]
-        return float(self._np_value(float(t), [float(x) for x in u]))
+        return float(self._numpy()[0](float(t), [float(x) for x in u]))
 
     def _slow_vg(self, t: float, u: Sequence[float]) -> tuple[float, list[float]]:
-        if self._np_vg is None:
-            self._np_vg = self._numpy(True)[0]
-        v, g = self._np_vg(float(t), [float(x) for x in u])
+        v, g = self._numpy()[1](float(t), [float(x) for x in u])
         return float(v), [float(x) for x in g]
 
     def coeffs(self, t: float) -> tuple[Any, list[Any]]:
