@@ -82,6 +82,20 @@ class _Fatal(Exception):
         self.error = error
 
 
+def _func_stub(card: Card):
+    """A NaN-valued stand-in for a `.FUNC` whose body failed, if its header is readable."""
+    from circsim.expr import Const, FuncDef
+    from circsim.netlist.deck import Group
+
+    f = card.fields[0] if card.fields else None
+    if isinstance(f, KeyValue):
+        f = f.key
+    if not isinstance(f, Group) or not f.head:
+        return None
+    args = tuple(a.text.lower() for a in f.items if isinstance(a, Word))
+    return FuncDef(f.head.lower(), args, Const(float("nan")))
+
+
 def oversized_funcs(funcs: Mapping) -> list[tuple[str, bool]]:
     """`.FUNC`s whose body, with every call inlined, exceeds MAX_FUNC_NODES (a chain of
     functions each calling the next twice grows exponentially), as (name, is_root) where
@@ -273,6 +287,9 @@ class Elaborator:
                     funcs[fd.name] = fd
                 except NetlistError as exc:
                     self.errors.append(exc)
+                    stub = _func_stub(card)
+                    if stub is not None:  # reported once: calls to it are not errors too
+                        funcs[stub.name] = stub
             local = {n: f for n, f in funcs.items() if n not in inherited}
             for name, is_root in oversized_funcs(local):
                 if is_root:

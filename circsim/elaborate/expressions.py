@@ -109,12 +109,9 @@ def field_value(f: Field, scope: Scope, what: str):
 
 def text_value(text: str, pos: SourcePos, scope: Scope):
     """An expression given as raw card text (unbraced ngspice forms)."""
-    t = text.strip()
-    if len(t) >= 2 and t[0] == "{" and t[-1] == "}":
-        t = t[1:-1]
-    elif len(t) >= 2 and t[0] == "'" and t[-1] == "'":
-        t = t[1:-1]
-    return fold(resolve(parse_text(t, pos), scope, pos))
+    # parse_expr takes the text as written ({...}, '...', blanks) and counts columns from
+    # `pos`, the position of text[0].
+    return fold(resolve(parse_text(text, pos), scope, pos))
 
 
 def fold(e):

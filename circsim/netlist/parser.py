@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import bisect
 import re
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 from circsim.errors import Diagnostic, NetlistError, NetlistSyntaxError, SourcePos
 from circsim.netlist.deck import Annotation, Brace, Card, Deck, Group, KeyValue, Quoted, Word
@@ -48,6 +50,21 @@ class _Segment:
         self.part = part  # what this line adds to the card text
 
 
+@dataclass(frozen=True)
+class CardPos(SourcePos):
+    """A SourcePos inside a card that knows the card's layout: `at_col` (used by the
+    expression engine to point at a character `n` columns further) follows the text onto
+    `+` continuation lines instead of running off the end of the first one."""
+
+    where: Any = field(default=None, compare=False, repr=False)
+    base: int = field(default=0, compare=False, repr=False)
+
+    def at_col(self, col: int) -> SourcePos:
+        if self.where is None:
+            return super().at_col(col)
+        return self.where(self.base + (col - self.col))
+
+
 class _PosMap:
     """Card-text offset -> SourcePos in the original file."""
 
@@ -71,10 +88,10 @@ class _PosMap:
     def __call__(self, offset: int) -> SourcePos:
         if len(self.offsets) == 1:
             s = self.segments[0]
-            return SourcePos(self.path, s.line, s.col + offset, s.text)
+            return CardPos(self.path, s.line, s.col + offset, s.text, self, offset)
         i = max(bisect.bisect_right(self.offsets, offset) - 1, 0)
         s = self.segments[i]
-        return SourcePos(self.path, s.line, s.col + offset - s.offset, s.text)
+        return CardPos(self.path, s.line, s.col + offset - s.offset, s.text, self, offset)
 
 
 def _strip_comment(line: str) -> str:

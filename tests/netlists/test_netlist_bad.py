@@ -144,6 +144,23 @@ BAD = [
         8,
         "M=",
     ),
+    ("b-braced-column", "t\nB1 a 0 V={1+*2}\n", NetlistSyntaxError, 2, 13, "operand"),
+    (
+        "continued-expression",
+        "t\nE1 a 0 VALUE={V(a) +\n+   foo*2}\n",
+        UnresolvedNameError,
+        3,
+        5,
+        "'foo'",
+    ),
+    (
+        "continued-func",
+        "t\n.func f(x) {x +\n+ *2}\nR1 a 0 {f(1)}\n",
+        NetlistSyntaxError,
+        3,
+        3,
+        "operand",
+    ),
     ("step-unknown", "t\nR1 a 0 1\n.step param nope 1 2 1\n", UnresolvedNameError, 3, 1, "'nope'"),
 ]
 
