@@ -237,17 +237,32 @@ def test_mitral_back_flow_is_the_declared_leak_and_nothing_more():
     back = np.minimum(res["I(v_mi)"], 0.0)
     leak = np.minimum(res["V(la)"] - res["V(lv)"], 0.0) / 0.5  # RMR
     assert np.max(np.abs(back - leak)) < 1e-3 * np.max(np.abs(leak))
-    assert res["I(v_ao)"].min() >= -1e-5 * res["I(v_ao)"].max()
-    for name in ("hypertension", "aortic_stenosis", "diastolic_dysfunction"):
+
+
+CLOSED_LOOPS = (
+    "heart_failure",
+    "hypertension",
+    "aortic_stenosis",
+    "mitral_regurgitation",
+    "diastolic_dysfunction",
+    "lvad",
+)
+
+
+def test_every_closed_loop_conserves_volume_is_periodic_and_has_no_stray_back_flow():
+    for name in CLOSED_LOOPS:
         r, _ = run(name)
-        for flow in ("I(v_mi)", "I(v_ao)"):  # event location leaves < 1e-5 of the peak
-            assert r[flow].min() >= -1e-5 * r[flow].max(), (name, flow)
+        flows = ["I(v_ao)"] if name == "mitral_regurgitation" else ["I(v_mi)", "I(v_ao)"]
+        for flow in flows:  # event location leaves < 1e-5 of the peak
+            assert r[flow].min() >= -1e-5 * max(r[flow].max(), 1.0), (name, flow)
         if name == "hypertension":  # same initial pressures on stiffer arteries
             vol, expect = blood_volume(r, ca=0.048, cs=0.8), 140 + 44 + 0.8 * 75 + 0.048 * 80
         else:
             vol, expect = blood_volume(r), SIMAAN_VOLUME
         assert vol[0] == pytest.approx(expect, abs=0.01), name
+        # 10 beats; the bound is 0.01 mL over 100
         assert np.ptp(vol) < 1e-3, name
+        assert abs(hemo(name)["cycle_to_cycle_change"]) < 1e-3, name
 
 
 def test_pathology_numbers_match_their_headers():

@@ -99,7 +99,7 @@ X_W in 0 WK3 PARAMS: RC={rc} C={c} R={r} P0=0
 
 
 def test_wk4_goldwyn_watt_matches_its_linear_ode(tmp_path):
-    from scipy.integrate import solve_ivp
+    from scipy.linalg import expm
 
     q, c1, lval, c2, r = 80.0, 0.08, 0.0005, 1.33, 1.0
     path = netlist(
@@ -109,16 +109,16 @@ X_W in mid 0 WK4_GW PARAMS: C1={c1} L={lval} C2={c2} R={r} P1=0 P2=0 Q0=0
 .TRAN 0.2m 0.5 UIC""",
     )
     res = api.simulate(path)
-
-    def f(_t, x):
-        p1, il, p2 = x
-        return [(q - il) / c1, (p1 - p2) / lval, (il - p2 / r) / c2]
-
+    # x = (P1, iL, P2), x' = A.x + b with the constant inflow q: exact via the augmented
+    # matrix exponential, x(t) = expm([[A, b], [0, 0]].t)[:3, 3] from x(0) = 0
+    aug = np.zeros((4, 4))
+    aug[:3, :3] = [[0, -1 / c1, 0], [1 / lval, 0, -1 / lval], [0, 1 / c2, -1 / (r * c2)]]
+    aug[0, 3] = q / c1
     t = res.time[1:]
-    ref = solve_ivp(f, (0, 0.5), [0, 0, 0], t_eval=t, rtol=1e-10, atol=1e-10, method="Radau")
+    ref = np.array([expm(aug * ti)[:3, 3] for ti in t]).T
     for sig, row in (("V(in)", 0), ("V(mid)", 2)):
-        err = res[sig][1:] - ref.y[row]
-        assert np.sqrt(np.mean(err**2)) / np.ptp(ref.y[row]) < 2e-3, sig
+        err = res[sig][1:] - ref[row]
+        assert np.sqrt(np.mean(err**2)) / np.ptp(ref[row]) < 2e-3, sig
     # the lossless L rings between C1 and C2 (the reason SIMAAN_ART adds Rc)
     assert np.ptp(res["V(in)"][1:][t > 0.3]) > 1.0
 
