@@ -179,8 +179,6 @@ def _value_expr(card: Card, rest: list[Field], scope: Scope):
             raise NetlistSyntaxError(f"{card.name}: expected an expression after VALUE", f0.pos)
         start = rest[1]
     text, pos = _expr_start(card, start)
-    if isinstance(start, Brace):
-        pos = pos.at_col(pos.col)
     return _as_expr(text_value(text, pos, scope))
 
 

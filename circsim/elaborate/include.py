@@ -62,10 +62,22 @@ def _file_arg(card: Card, index: int = 0) -> str | None:
 
 def _resolve_path(name: str, including: str) -> Path:
     p = Path(os.path.expanduser(name))
-    if p.is_absolute():
+    if not p.is_absolute():
+        base = Path(including).parent if not including.startswith("<") else Path.cwd()
+        p = base / p
+    if p.exists():
         return p
-    base = Path(including).parent if not including.startswith("<") else Path.cwd()
-    return base / p
+    # Netlists written on Windows: backslashes, and file names in another case.
+    alt = Path(str(p).replace("\\", "/")) if "\\" in name else p
+    if alt.exists():
+        return alt
+    try:
+        for entry in alt.parent.iterdir():
+            if entry.name.lower() == alt.name.lower():
+                return entry
+    except OSError:
+        pass
+    return p
 
 
 def _load(card: Card, name: str, including: str, errors: list[CircsimError]) -> Deck | None:

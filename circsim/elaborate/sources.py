@@ -40,7 +40,6 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
     dc_given = False
     ac: tuple[float, float] | None = None
     waveform: Waveform | None = None
-    wave_pos = None
     i = 0
     pending_pwl: dict[str, KeyValue] = {}
     while i < len(rest):
@@ -77,13 +76,11 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
                 items = [Group(None, f.items, f.where, f.start, f.end), *rest[i:j]]
                 i = j
             waveform = _waveform(card, f.lower, items, scope, ctx, f)
-            wave_pos = f.pos
         elif isinstance(f, Word) and f.lower in WAVEFORMS:
             if waveform is not None:
                 raise NetlistSyntaxError(f"{card.name}: a second transient function", f.pos)
             j = _pwl_end(rest, i)
             waveform = _waveform(card, f.lower, rest[i:j], scope, ctx, f)
-            wave_pos = f.pos
             i = j
         elif isinstance(f, KeyValue) and f.name in ("r", "td"):
             pending_pwl[f.name] = f
@@ -103,7 +100,6 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
             kv = next(iter(pending_pwl.values()))
             raise NetlistSyntaxError(f"{card.name}: {kv.name}= only applies to PWL", kv.pos)
         waveform = _pwl_options(waveform, pending_pwl, scope)
-    del wave_pos
     cls = VoltageSource if card.name[0] == "v" else CurrentSource
     return cls(
         scope.element(card.name),

@@ -508,3 +508,11 @@ def test_good_files_print_and_read_back(name):
     assert [dataclasses.replace(s, pos=None) for s in back_c.steps] == [
         dataclasses.replace(s, pos=None) for s in c.steps
     ]
+
+
+def test_windows_include_paths(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "Part.NET").write_text("* part\nR1 a 0 1\n")
+    (tmp_path / "top.cir").write_text('top\n.INC "sub\\PART.net"\n')
+    c = load(tmp_path / "top.cir")
+    assert c.element("r1").pos.file == str(tmp_path / "sub" / "Part.NET")
