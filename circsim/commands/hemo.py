@@ -1,4 +1,4 @@
-"""`circsim hemo INPUT [--json] [--beats N] [--per-beat] [--plot PV.png] [role flags]`.
+"""`circsim hemo INPUT [--json] [--beats N] [--per-beat] [--plot PV.png] [--param N=V] [roles]`.
 
 Hemodynamic metrics of a cardiovascular run. INPUT is a netlist (simulated first; its
 `* circsim: role <role> <signal>` comment directives name the signals) or a waveform file
@@ -59,6 +59,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="also list every analysed beat (a `per_beat` list with --json)",
     )
     parser.add_argument("--plot", metavar="PNG", help="draw the PV loop and pressure traces")
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a .PARAM of a netlist INPUT (repeatable), e.g. RPM=12000",
+    )
     from circsim.hemo import ROLES
 
     for role in ROLES:
@@ -110,11 +117,11 @@ def roles_from_annotations(annotations, source: str) -> dict[str, str]:
     return out
 
 
-def _simulate_netlist(path: Path):
+def _simulate_netlist(path: Path, overrides: dict[str, float]):
     """(Result, roles from directives) of a netlist, run by the engine."""
     from circsim.elaborate import load
 
-    circuit = load(str(path))
+    circuit = load(str(path), overrides or None)
     roles = roles_from_annotations(circuit.annotations, str(path))
     try:
         from circsim.api import simulate
@@ -122,15 +129,20 @@ def _simulate_netlist(path: Path):
         raise NotSupportedError(
             "not supported yet: running a netlist in hemo before the engine lands"
         ) from None
-    return simulate(str(path)), roles
+    return simulate(str(path), **overrides), roles
 
 
-def load_input(path_text: str):
+def load_input(path_text: str, params: list[str] | None = None):
+    from circsim.commands.check import parse_overrides
+
     path = Path(path_text)
     if not path.exists():
         raise UsageError(f"no such file: {path_text}")
+    overrides = parse_overrides(params or [])
     if is_netlist(path):
-        return _simulate_netlist(path)
+        return _simulate_netlist(path, overrides)
+    if overrides:
+        raise UsageError("--param applies to a netlist INPUT, not to a waveform file")
     from circsim.results.readers import read
 
     return read(path), {}
@@ -139,7 +151,7 @@ def load_input(path_text: str):
 def run(args: argparse.Namespace) -> int:
     from circsim.hemo import ROLES, analyze
 
-    result, roles = load_input(args.input)
+    result, roles = load_input(args.input, args.param)
     for role in ROLES:
         sig = getattr(args, f"role_{role}", None)
         if sig:

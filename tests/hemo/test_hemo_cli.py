@@ -184,3 +184,20 @@ def test_netlist_input_runs_it_and_stepped_runs_give_one_report_each(tmp_path, c
     assert runs[1]["stroke_volume_ml"] < runs[0]["stroke_volume_ml"]
     code, out, _ = run_cli(capsys, str(path), "--beats", "1")
     assert code == 0 and "run 1 (rs=0.8)" in out and "run 2 (rs=1.2)" in out
+
+
+def test_param_overrides_reach_the_netlist_and_are_refused_for_waveforms(tmp_path, capsys):
+    root = Path(__file__).resolve().parents[2] / "netlists"
+    code, out, err = run_cli(
+        capsys, str(root / "heart_failure.cir"), "--json", "--param", "TSTOP=2.5"
+    )
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["beats_analyzed"] == 1  # 3 beats simulated: 2 complete, the first half dropped
+    assert d["cardiac_output_l_min"] == pytest.approx(2.56, rel=0.02)
+    code, _, err = run_cli(capsys, str(root / "heart_failure.cir"), "--param", "NOPE=1")
+    assert code == 1 and "nope" in err.lower()
+    path = tmp_path / "run.csv"
+    write_csv(make_beats([130.0] * 5, [70.0] * 4), path)
+    code, _, err = run_cli(capsys, str(path), "--param", "RS=1", *FLAGS)
+    assert code == 2 and "netlist INPUT" in err
