@@ -9,12 +9,13 @@ per-signal tolerances:
     * ngspice-tmax: 2u                        TMAX of the tight reference run
 
 The harness hands ngspice a translated copy of the deck with tight tolerances
-(`TIGHT_OPTIONS`), a small TMAX and a `.control` block that writes the judged signals with
-`wrdata`, reads the result back with `circsim.results.readers.read`, runs circsim at its
-default tolerances through `circsim.api.simulate` (or the `circsim run` CLI), and judges each
-signal with `circsim.compare.compare` on the reference's grid: RMS error and largest error,
-both divided by the reference signal's range. It never writes references to disk outside a
-pytest tmp_path: the oracle is recomputed in every run.
+(`TIGHT_OPTIONS`), a small TMAX and a `.control` block that writes the judged signals to a
+binary rawfile (float64; much faster to write and read than `wrdata` text), reads it back
+with `circsim.results.readers.read`, runs circsim at its default tolerances through
+`circsim.api.simulate` (or the `circsim run` CLI), and judges each signal with
+`circsim.compare.compare` on the reference's grid: RMS error and largest error, both
+divided by the reference signal's range. It writes nothing outside a pytest tmp_path: the
+oracle is recomputed in every run.
 """
 
 from __future__ import annotations
@@ -207,7 +208,11 @@ def _ng_signal(name: str) -> str:
     return name.lower()
 
 
-def ngspice_deck(text: str, signals: list[str], out: Path, translations=(), tmax=None) -> str:
+OUT_TOKEN = "@@OUT@@"  # where run_ngspice puts the rawfile's path
+
+
+def ngspice_deck(text: str, signals: list[str], translations=(), tmax=None) -> str:
+    """The deck handed to ngspice: translated, tight options, TMAX, a .control block."""
     for t in translations:
         text = TRANSLATIONS[t](text)
     lines = text.splitlines()
@@ -229,11 +234,9 @@ def ngspice_deck(text: str, signals: list[str], out: Path, translations=(), tmax
     body += [
         TIGHT_OPTIONS,
         ".control",
-        "set wr_singlescale",
-        "set wr_vecnames",
-        "option numdgt=15",
+        "set filetype=binary",
         "run",
-        f"wrdata {out} {vecs}",
+        f"write {OUT_TOKEN} {vecs}",
         ".endc",
         ".end",
     ]
@@ -242,8 +245,8 @@ def ngspice_deck(text: str, signals: list[str], out: Path, translations=(), tmax
 
 def run_ngspice(deck: str, workdir: Path, name: str = "ref") -> Result:
     exe = require_ngspice()
-    out = workdir / f"{name}.txt"
-    deck_text = deck.replace("{OUT}", str(out))
+    out = workdir / f"{name}.raw"
+    deck_text = deck.replace(OUT_TOKEN, str(out))
     cir = workdir / f"{name}_ngspice.cir"
     cir.write_text(deck_text)
     proc = subprocess.run(

@@ -18,9 +18,7 @@ CLI_CASES = {"rc_pulse"}
 def test_case_matches_ngspice(name: str, tmp_path) -> None:
     h.require_ngspice()
     case = h.load_case(name)
-    deck = h.ngspice_deck(
-        case.text, case.signals, tmp_path / "ref.txt", case.translations, case.tmax
-    )
+    deck = h.ngspice_deck(case.text, case.signals, case.translations, case.tmax)
     ref = h.run_ngspice(deck, tmp_path)
     via = "cli" if name in CLI_CASES else "api"
     cand = h.run_circsim(case.path, via=via, workdir=tmp_path)
@@ -37,3 +35,16 @@ def test_translations() -> None:
     assert h._table(line) == "BETAB t 0 V=pwl(min(max(V(d),-1),0.9), -1,-0.4, 0.9,0.7)"
     assert h._tran0(".TRAN 0 10m") == ".TRAN 1e-05 10m"
     assert h._tc("R1 a b 1k TC=0,0") == "R1 a b 1k"
+
+
+def test_capmode_oracle_discriminates(tmp_path) -> None:
+    """The capmode_ngspice case passes only because of CAPMODE=NGSPICE: the same deck in
+    circsim's default charge form misses ngspice's i = C(t)*dv/dt by far more than the bar."""
+    h.require_ngspice()
+    case = h.load_case("capmode_ngspice")
+    ref = h.run_ngspice(h.ngspice_deck(case.text, case.signals, (), case.tmax), tmp_path)
+    charge_form = case.text.replace(".OPTIONS CAPMODE=NGSPICE", "* (default capmode)")
+    assert charge_form != case.text
+    scores = h.score(ref, h.run_circsim(charge_form), case.tolerances)
+    print("\n".join(str(s) for s in scores))
+    assert not all(s.ok for s in scores), "charge form and ngspice agree: the case tests nothing"
