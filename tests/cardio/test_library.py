@@ -149,3 +149,17 @@ R_T out 0 {z0}
     assert delay == pytest.approx(n * np.sqrt(lseg * cseg), rel=0.05)  # 0.4 s: c = 5 m/s
     # matched line: before the echo returns the inlet sees Z0 plus the line's own loss
     assert res["V(in)"].max() == pytest.approx(100 * (z0 + n * 3.7e-4), rel=0.05)
+
+
+def test_controlled_resistance_follows_ohms_law(tmp_path):
+    path = netlist(
+        tmp_path,
+        """V_A a 0 100
+V_S s 0 PWL(0 0 1 1)
+V_M a m 0
+X_R m 0 s RES_CTL PARAMS: RMIN=0.5 RMAX=2.5
+.TRAN 10m 1""",
+    )
+    res = api.simulate(path)
+    s = res["V(s)"]
+    np.testing.assert_allclose(res["I(v_m)"], 100 / (0.5 + 2.0 * s), rtol=1e-9)
