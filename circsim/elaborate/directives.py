@@ -132,6 +132,8 @@ def _is_number_field(f: Field) -> bool:
 
 def _expand(mode: str, start: float, stop: float, inc: float, inc_f: Field, what: str):
     limit = 1_000_000
+    if not all(math.isfinite(v) for v in (start, stop, inc)):
+        raise NetlistError(f"{what}: start, stop and increment must be finite numbers", inc_f.pos)
     if mode == "lin":
         if inc == 0:
             raise NetlistError(f"{what}: the increment is zero", inc_f.pos)

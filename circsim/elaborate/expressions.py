@@ -10,6 +10,7 @@ to; callers say what they expected so messages can name it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -99,12 +100,20 @@ def field_value(f: Field, scope: Scope, what: str):
     if isinstance(f, Word):
         v = parse_number(f.text)
         if v is not None:
-            return v
+            return _finite(v, f, what)
     got = expr_text(f)
     if got is None:
         raise NetlistSyntaxError(f"expected {what} (a number or {{expression}})", f.pos)
     text, pos = got
-    return fold(resolve(parse_text(text, pos), scope, pos))
+    out = fold(resolve(parse_text(text, pos), scope, pos))
+    return _finite(out, f, what) if isinstance(out, float) else out
+
+
+def _finite(v: float, f: Field, what: str) -> float:
+    # NaN passes: it stands for a parameter whose error is already reported.
+    if math.isinf(v):
+        raise NetlistError(f"{what} is infinite (overflow)", f.pos)
+    return v
 
 
 def text_value(text: str, pos: SourcePos, scope: Scope):

@@ -161,6 +161,15 @@ BAD = [
         3,
         "operand",
     ),
+    ("infinite-value", "t\nR1 a 0 1e999\n", NetlistError, 2, 8, "infinite"),
+    (
+        "infinite-step",
+        "t\n.param p=1\nR1 a 0 {p}\n.step param p 1 1e999 1\n",
+        NetlistError,
+        4,
+        None,
+        "finite",
+    ),
     ("step-unknown", "t\nR1 a 0 1\n.step param nope 1 2 1\n", UnresolvedNameError, 3, 1, "'nope'"),
 ]
 
