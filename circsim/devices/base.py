@@ -165,31 +165,51 @@ class CompiledInputs:
                 self.M[k, where[i]] += c
         self.col_array = np.asarray(cols, dtype=np.int64)
         self.col_pos = where
+        self.ncols = len(cols)
+        # Scalar Python on purpose: for the one to four terms an expression reads, list
+        # arithmetic is several times cheaper than small numpy calls in the Newton loop.
+        self.terms = [list(zip(idx, coef, strict=True)) for idx, coef in funcs]
+        self.grad_map = [
+            (k, where[i], c)
+            for k, (idx, coef) in enumerate(funcs)
+            for i, c in zip(idx, coef, strict=True)
+        ]
         self.is_affine = bool(self.fn.is_affine)
         self.time_dependent = bool(self.fn.time_dependent)
         self.constant = not self.signals and not self.time_dependent
 
-    def inputs(self, x: np.ndarray) -> np.ndarray:
-        if not self.signals:
-            return np.zeros(0)
-        return self.M @ x[self.col_array]
+    def inputs(self, x) -> list[float]:
+        """The signal values at x (a list or an array of the unknowns)."""
+        out = []
+        for terms in self.terms:
+            v = 0.0
+            for i, c in terms:
+                v += c * x[i]
+            out.append(v)
+        return out
 
-    def value(self, t: float, x: np.ndarray) -> float:
-        return float(self.fn.value(t, self.inputs(x)))
+    def value(self, t: float, x) -> float:
+        return float(self.fn.value(t, self.inputs(x) if self.signals else ()))
 
-    def value_and_dx(self, t: float, x: np.ndarray) -> tuple[float, np.ndarray]:
-        """The value and its gradient over `self.cols`."""
+    def _to_cols(self, g) -> list[float]:
+        dx = [0.0] * self.ncols
+        for k, j, c in self.grad_map:
+            dx[j] += g[k] * c
+        return dx
+
+    def value_and_dx(self, t: float, x) -> tuple[float, list[float]]:
+        """The value and its gradient over `self.cols` (a list)."""
         if not self.signals:
-            return float(self.fn.value(t, ())), np.zeros(len(self.cols))
+            return float(self.fn.value(t, ())), [0.0] * self.ncols
         v, g = self.fn.value_and_grad(t, self.inputs(x))
-        return float(v), np.asarray(g, dtype=float) @ self.M
+        return float(v), self._to_cols(g)
 
-    def affine(self, t: float) -> tuple[float, np.ndarray]:
+    def affine(self, t: float) -> tuple[float, list[float]]:
         """(value at x = 0, gradient over cols) for an affine expression at time t."""
         c0, g = self.fn.coeffs(t)
         if not self.signals:
-            return float(c0), np.zeros(len(self.cols))
-        return float(c0), np.asarray(g, dtype=float) @ self.M
+            return float(c0), [0.0] * self.ncols
+        return float(c0), self._to_cols(g)
 
 
 def finite_or_raise(v: float, what: str, name: str, t: float) -> float:
@@ -204,20 +224,28 @@ class NlBranchCurrent:
 
     def __init__(self, st: Stamps, rows: list[tuple[int, float]], cols: list[int]):
         self.rows = rows
-        self.cols = np.asarray(cols, dtype=np.int64)
-        self.g_slots = np.asarray(
-            [st.nl_g_slot(r, c) for r, _ in rows for c in cols], dtype=np.int64
-        )
-        self.signs = np.asarray([s for _, s in rows], dtype=float)
-        self.rhs_slots = np.asarray([st.nl_rhs_slot(r) for r, _ in rows], dtype=np.int64)
+        self.cols = list(cols)
+        slots = [st.nl_g_slot(r, c) for r, _ in rows for c in cols]
+        self.signs = [s for _, s in rows]
+        rhs_slots = [st.nl_rhs_slot(r) for r, _ in rows]
+        # slots are handed out consecutively, so each group is one slice
+        self.g0, self.g1 = (slots[0], slots[-1] + 1) if slots else (0, 0)
+        self.r0, self.r1 = rhs_slots[0], rhs_slots[-1] + 1
         self.ncols = len(cols)
+        self.simple = self.signs == [1.0, -1.0]
 
-    def write(self, nl: NlValues, x: np.ndarray, i: float, di: np.ndarray) -> None:
+    def write(self, nl: NlValues, x, i: float, di) -> None:
         """F[row] += sign·i; companion rhs = J·x − F."""
-        xc = x[self.cols] if self.ncols else np.zeros(0)
-        lin = float(di @ xc) if self.ncols else 0.0
-        nl.g[self.g_slots] = np.outer(self.signs, di).ravel()
-        nl.rhs[self.rhs_slots] = self.signs * (lin - i)
+        lin = 0.0
+        for d, c in zip(di, self.cols, strict=True):
+            lin += d * x[c]
+        if self.simple:
+            nl.g[self.g0 : self.g1] = [*di, *(-d for d in di)]
+            r = lin - i
+            nl.rhs[self.r0 : self.r1] = (r, -r)
+        else:
+            nl.g[self.g0 : self.g1] = [s * d for s in self.signs for d in di]
+            nl.rhs[self.r0 : self.r1] = [s * (lin - i) for s in self.signs]
 
 
 class NlCharge:
@@ -226,9 +254,10 @@ class NlCharge:
     def __init__(self, st: Stamps, owner: str, rows: list[tuple[int, float]], cols: list[int]):
         self.k = st.add_state(owner, rows)
         self.q_slot = st.nl_q_slot(self.k)
-        self.cols = np.asarray(cols, dtype=np.int64)
-        self.s_slots = np.asarray([st.nl_s_slot(self.k, c) for c in cols], dtype=np.int64)
+        self.cols = list(cols)
+        slots = [st.nl_s_slot(self.k, c) for c in cols]
+        self.s0, self.s1 = (slots[0], slots[-1] + 1) if slots else (0, 0)
 
-    def write(self, nl: NlValues, q: float, dq: np.ndarray) -> None:
+    def write(self, nl: NlValues, q: float, dq) -> None:
         nl.q[self.q_slot] = q
-        nl.s[self.s_slots] = dq
+        nl.s[self.s0 : self.s1] = dq

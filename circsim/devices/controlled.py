@@ -107,21 +107,21 @@ class BehavioralSource(Device):
         self.rows = rows
         if self.ci.is_affine:
             self.time_varying = True
-            self.g_slots = np.asarray(
-                [st.tv_g_slot(r, c) for r, _ in rows for c in self.ci.cols], dtype=np.int64
-            )
-            self.b_slots = np.asarray([st.tv_b_slot(r) for r, _ in rows], dtype=np.int64)
-            self.signs = np.asarray([s for _, s in rows])
-            if not self.ci.time_dependent:
-                self._frozen = None  # evaluated once, on the first update
+            g_slots = [st.tv_g_slot(r, c) for r, _ in rows for c in self.ci.cols]
+            b_slots = [st.tv_b_slot(r) for r, _ in rows]
+            # consecutive slots: one slice assignment each per step
+            self.g0, self.g1 = (g_slots[0], g_slots[-1] + 1) if g_slots else (0, 0)
+            self.b0, self.b1 = b_slots[0], b_slots[-1] + 1
+            self.signs = [s for _, s in rows]
         else:
             self.nonlinear = True
             self.cur = NlBranchCurrent(st, rows, self.ci.cols)
 
     def update(self, t: float, tv: TvValues) -> None:
         c0, g = self.ci.affine(t)
-        tv.g[self.g_slots] = np.outer(self.signs, g).ravel()
-        tv.b[self.b_slots] = -self.signs * c0
+        if self.g1 > self.g0:
+            tv.g[self.g0 : self.g1] = [s * d for s in self.signs for d in g]
+        tv.b[self.b0 : self.b1] = [-s * c0 for s in self.signs]
 
     def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
         f, df = self.ci.value_and_dx(t, x)

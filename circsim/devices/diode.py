@@ -91,7 +91,6 @@ class ShockleyDiode(Device):
         if self.rs > 0:
             st.add_conductance(a, ai, 1.0 / self.rs)
         cols = [ai, c]
-        self.cols = np.asarray(cols)
         self.cur = NlBranchCurrent(st, [(ai, 1.0), (c, -1.0)], cols)
         self.charge = None
         if self.cjo > 0 or self.tt > 0:
@@ -144,12 +143,12 @@ class ShockleyDiode(Device):
         self.vd_old = vd_lim
         id_, gd = self.current(vd_lim, nl.gmin)
         # Linearised at the limited voltage: i(x) ≈ id + gd·(vd(x) − vd_lim).
-        di = np.array([gd, -gd])
+        di = (gd, -gd)
         i_at_x = id_ + gd * (vd - vd_lim)
         self.cur.write(nl, x, i_at_x, di)
         if self.charge is not None:
             q, cap = self.charge_of(vd_lim, id_, gd)
-            self.charge.write(nl, q + cap * (vd - vd_lim), np.array([cap, -cap]))
+            self.charge.write(nl, q + cap * (vd - vd_lim), (cap, -cap))
 
 
 class IdealDiode(Device):

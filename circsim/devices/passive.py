@@ -81,7 +81,7 @@ class Resistor(Device):
             self.ib = self.ci.col_pos.get(b)
 
     def update(self, t: float, tv: TvValues) -> None:
-        r = self.ci.value(t, np.zeros(0))
+        r = self.ci.value(t, ())
         g = 1.0 / r
         tv.g[self.slots] = (g, -g, -g, g)
 
@@ -91,7 +91,8 @@ class Resistor(Device):
         vb = x[self.idx[1]] if self.idx[1] >= 0 else 0.0
         v = va - vb
         i = v / r
-        di = -v / (r * r) * dr
+        k = -v / (r * r)
+        di = [k * d for d in dr]
         if self.ia is not None:
             di[self.ia] += 1.0 / r
         if self.ib is not None:
@@ -147,7 +148,7 @@ class Capacitor(Device):
         self.ib = self.ci.col_pos.get(b)
 
     def update(self, t: float, tv: TvValues) -> None:
-        c = self.ci.value(t, np.zeros(0))
+        c = self.ci.value(t, ())
         tv.s[self.slots] = (c, -c)
         if self.capmode == "ngspice":
             g = -float(self.dcdt.value(t, ()))
@@ -162,7 +163,7 @@ class Capacitor(Device):
         va = x[self.idx[0]] if self.idx[0] >= 0 else 0.0
         vb = x[self.idx[1]] if self.idx[1] >= 0 else 0.0
         v = va - vb
-        dq = v * dc
+        dq = [v * d for d in dc]
         if self.ia is not None:
             dq[self.ia] += c
         if self.ib is not None:
@@ -199,12 +200,12 @@ class Inductor(Device):
             self.ibr = self.ci.col_pos[br]
 
     def update(self, t: float, tv: TvValues) -> None:
-        tv.s[self.slot] = self.ci.value(t, np.zeros(0))
+        tv.s[self.slot] = self.ci.value(t, ())
 
     def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
         l_val, dl = self.ci.value_and_dx(t, x)
         i = x[self.branch]
-        dq = i * dl
+        dq = [i * d for d in dl]
         dq[self.ibr] += l_val
         self.q.write(nl, l_val * i, dq)
 

@@ -54,8 +54,11 @@ class _SwitchBase(Device):
                     coef.append(c)
             self.ctrl_cols, self.ctrl_coef = cols, np.asarray(coef)
 
-    def control(self, x: np.ndarray) -> float:
-        return float(self.ctrl_coef @ x[self.ctrl_cols]) if self.ctrl_cols else 0.0
+    def control(self, x) -> float:
+        v = 0.0
+        for i, c in zip(self.ctrl_cols, self.ctrl_coef, strict=True):
+            v += c * x[i]
+        return float(v)
 
 
 class HystereticSwitch(_SwitchBase):
@@ -136,7 +139,7 @@ class SmoothSwitch(_SwitchBase):
         v = (x[a] if a >= 0 else 0.0) - (x[b] if b >= 0 else 0.0)
         r, dr = self.resistance(self.control(x))
         i = v / r
-        di = np.zeros(len(self.cols))
+        di = [0.0] * len(self.cols)
         k = 0
         for node, sign in ((a, 1.0), (b, -1.0)):
             if node != GROUND_INDEX:

@@ -179,6 +179,30 @@ class Stamps:
         return self.nl_s.add(k, col)
 
 
+class Scatter:
+    """Adds a group's slot values into a fixed set of positions of a flat array. Ground
+    slots (position −1) are dropped; unique positions use one fancy-index add, repeated
+    ones a bincount."""
+
+    def __init__(self, pos: np.ndarray, size: int):
+        pos = np.asarray(pos, dtype=np.int64)
+        keep = pos >= 0
+        self.mask = None if keep.all() else keep
+        self.pos = pos[keep]
+        self.size = size
+        self.empty = len(self.pos) == 0
+        self.unique = len(np.unique(self.pos)) == len(self.pos)
+
+    def add(self, target: np.ndarray, vals: np.ndarray) -> None:
+        if self.empty:
+            return
+        v = vals if self.mask is None else vals[self.mask]
+        if self.unique:
+            target[self.pos] += v
+        else:
+            target += np.bincount(self.pos, weights=v, minlength=self.size)
+
+
 class Layout:
     """Index arrays built from `Stamps`: where each slot's value lands in the Jacobian.
 
@@ -267,10 +291,10 @@ class Layout:
         self.tvs_pos = pos_of(tvs_r, tvs_c)
         self.nlg_pos = pos_of(nlg_r, nlg_c)
         self.nls_pos = pos_of(nls_r, nls_c)
-        self.tvg_keep = self.tvg_pos >= 0
-        self.tvs_keep = self.tvs_pos >= 0
-        self.nlg_keep = self.nlg_pos >= 0
-        self.nls_keep = self.nls_pos >= 0
+        self.tvg = Scatter(self.tvg_pos, self.size)
+        self.tvs = Scatter(self.tvs_pos, self.size)
+        self.nlg = Scatter(self.nlg_pos, self.size)
+        self.nls = Scatter(self.nls_pos, self.size)
 
         # constant parts of the Jacobian: J = JG + alpha·JS
         self.JG = bincount(self.g_pos, self.g_vals, self.size)
@@ -291,10 +315,8 @@ class Layout:
         # for each nl_s entry (state k, col): the nl_q slot holding state k
         self.nls_qslot = np.asarray([slot_of_state[int(k)] for k in self.nls_k], dtype=np.int64)
         self.b_const = st.b.copy()
-        self.tv_b_rows = np.asarray(st.tv_b_rows, np.int64)
-        self.tv_b_keep = self.tv_b_rows >= 0
-        self.nl_rhs_rows = np.asarray(st.nl_rhs_rows, np.int64)
-        self.nl_rhs_keep = self.nl_rhs_rows >= 0
+        self.tv_b = Scatter(st.tv_b_rows, n)
+        self.nl_rhs = Scatter(st.nl_rhs_rows, n)
         self.nl_q_states = np.asarray(st.nl_q_states, np.int64)
         self.n_tv_g = len(st.tv_g)
         self.n_tv_b = len(st.tv_b_rows)
@@ -316,13 +338,6 @@ class Layout:
     def rows_of_states(self, v: np.ndarray) -> np.ndarray:
         """P·v: each state's value added to the rows its current enters."""
         return bincount(self.p_rows, self.p_signs * v[self.p_states], self.n)
-
-    def add_into(self, J: np.ndarray, pos: np.ndarray, keep: np.ndarray, vals: np.ndarray):
-        if len(pos):
-            J += bincount(pos[keep], vals[keep], self.size)
-
-    def rows_vector(self, rows: np.ndarray, keep: np.ndarray, vals: np.ndarray) -> np.ndarray:
-        return bincount(rows[keep], vals[keep], self.n)
 
     def position(self, r: int, c: int) -> int:
         """Pattern position of entry (r, c), or −1 when it is not in the pattern."""

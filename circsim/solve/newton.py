@@ -11,6 +11,7 @@ small systems, SuperLU for large ones). It knows nothing about step control or e
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,9 +40,10 @@ class LinearSolver:
         self._lu = None
         self.factorizations = 0
 
-    def solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    def solve(self, data: np.ndarray, rhs: np.ndarray, changed: bool = False) -> np.ndarray:
+        """`changed=True` skips the reuse test when the caller knows J was rebuilt."""
         lay = self.layout
-        same = self._data is not None and np.array_equal(data, self._data)
+        same = not changed and self._data is not None and np.array_equal(data, self._data)
         if lay.sparse:
             if not same:
                 from scipy.sparse.linalg import splu
@@ -55,17 +57,15 @@ class LinearSolver:
             x = self._lu.solve(rhs)
         else:
             if not same:
-                self._lu = data.reshape(lay.n, lay.n).copy()
-                self._data = data.copy()
+                self._lu = data.reshape(lay.n, lay.n)
+                if not changed:
+                    self._data = data.copy()
                 self.factorizations += 1
-                try:
-                    self._inv_ok = True
-                    x = np.linalg.solve(self._lu, rhs)
-                except np.linalg.LinAlgError:
-                    raise self._singular(data) from None
-            else:
+            try:
                 x = np.linalg.solve(self._lu, rhs)
-        if not np.all(np.isfinite(x)):
+            except np.linalg.LinAlgError:
+                raise self._singular(data) from None
+        if not math.isfinite(float(x.sum())):
             raise self._singular(data)
         return x
 
@@ -114,6 +114,7 @@ class Assembler:
         self.extra_vals: np.ndarray | None = None
         self.extra_rhs: np.ndarray | None = None
         self.diag_pos = self._diag_positions()
+        self.atol = np.where(system.is_node, system.options.vntol, system.options.abstol)
 
     def _diag_positions(self) -> np.ndarray:
         lay = self.lay
@@ -138,10 +139,9 @@ class Assembler:
         lay = self.lay
         J = lay.JG + alpha * lay.JS if alpha else lay.JG.copy()
         tv = self.tv
-        if lay.n_tv_g:
-            lay.add_into(J, lay.tvg_pos, lay.tvg_keep, tv.g)
+        lay.tvg.add(J, tv.g)
         if lay.n_tv_s and alpha:
-            lay.add_into(J, lay.tvs_pos, lay.tvs_keep, alpha * lay.tvs_sign * tv.s[lay.tvs_slot])
+            lay.tvs.add(J, alpha * lay.tvs_sign * tv.s[lay.tvs_slot])
         if self.extra_diag is not None:
             keep = self.diag_pos >= 0
             J[self.diag_pos[keep]] += self.extra_diag[keep]
@@ -152,8 +152,7 @@ class Assembler:
     def base_rhs(self, alpha: float, beta: np.ndarray | None) -> np.ndarray:
         lay = self.lay
         rhs = lay.b_const.copy()
-        if lay.n_tv_b:
-            rhs += lay.rows_vector(lay.tv_b_rows, lay.tv_b_keep, self.tv.b)
+        lay.tv_b.add(rhs, self.tv.b)
         if beta is not None and lay.n_states:
             rhs -= lay.rows_of_states(beta)
         if self.extra_rhs is not None:
@@ -192,41 +191,42 @@ class Assembler:
             x = self.solver.solve(J0, rhs0)
             return NewtonResult(x, True, 1)
         x = x0.copy()
-        for d in sys_.nl_devices:
+        nl_devices = sys_.nl_devices
+        for d in nl_devices:
             d.init_newton(x)
         nl = self.nl
-        is_node = sys_.is_node
+        atol = self.atol
+        reltol = opts.reltol
+        has_q = bool(lay.n_nl_q and alpha)
         worst = -1
         for it in range(1, max_iter + 1):
             nl.limited = False
-            for d in sys_.nl_devices:
-                d.load(x, t, nl)
+            xl = x.tolist()  # devices read scalars: a list is far cheaper than an array
+            for d in nl_devices:
+                d.load(xl, t, nl)
             J = J0.copy()
-            lay.add_into(J, lay.nlg_pos, lay.nlg_keep, nl.g)
-            rhs = rhs0 + lay.rows_vector(lay.nl_rhs_rows, lay.nl_rhs_keep, nl.rhs)
-            if lay.n_nl_q and alpha:
-                lay.add_into(
-                    J, lay.nls_pos, lay.nls_keep, alpha * lay.nls_sign * nl.s[lay.nls_slot]
-                )
+            lay.nlg.add(J, nl.g)
+            rhs = rhs0.copy()
+            lay.nl_rhs.add(rhs, nl.rhs)
+            if has_q:
+                lay.nls.add(J, alpha * lay.nls_sign * nl.s[lay.nls_slot])
                 # companion of a nonlinear charge: alpha·P·(dq/dx·x − q)
-                comp = -nl.q.copy()
+                comp = -nl.q
                 if lay.n_nl_s:
                     ok = lay.nls_ok
-                    np.add.at(comp, lay.nls_qslot[ok], nl.s[ok] * x[lay.nls_c[ok]])
+                    comp = comp + bincount(
+                        lay.nls_qslot[ok], nl.s[ok] * x[lay.nls_c[ok]], lay.n_nl_q
+                    )
                 qv = bincount(lay.nl_q_states, comp, lay.n_states)
                 rhs += alpha * lay.rows_of_states(qv)
-            x_new = self.solver.solve(J, rhs)
-            if not np.all(np.isfinite(x_new)):
-                return NewtonResult(x, False, it, worst)
+            x_new = self.solver.solve(J, rhs, changed=True)
             dx = np.abs(x_new - x)
-            tol = opts.reltol * np.maximum(np.abs(x_new), np.abs(x)) + np.where(
-                is_node, opts.vntol, opts.abstol
-            )
+            excess = dx - reltol * np.maximum(np.abs(x_new), np.abs(x)) - atol
             self.x_load = x  # where the device values in `nl` were evaluated
             x = x_new
-            bad = dx > tol
-            if not bad.any() and not nl.limited and it > 1:
-                return NewtonResult(x, True, it)
-            if bad.any():
-                worst = int(np.argmax(dx / tol))
+            if excess.max() <= 0.0:
+                if not nl.limited and it > 1:
+                    return NewtonResult(x, True, it)
+            else:
+                worst = int(np.argmax(excess))
         return NewtonResult(x, False, max_iter, worst)
