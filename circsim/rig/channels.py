@@ -253,6 +253,9 @@ class Conditioner:
                 d += last
             else:
                 d = np.where(np.isfinite(row), last + np.clip(row - last, nstep, step), last)
+            # last + (target - last) can land an ulp outside [min, max]: clamp again
+            np.maximum(d, self.lo, out=d)
+            np.minimum(d, self.hi, out=d)
             tgt[m] = d
             last = d
         self.last = last.copy()
