@@ -204,8 +204,16 @@ def options(card: Card, scope: Scope, circuit: Circuit) -> None:
             raise NetlistSyntaxError(f"unexpected {describe(f)} in .OPTIONS", f.pos)
 
 
-def initial(card: Card, scope: Scope, target: dict[str, float]) -> None:
-    """`.IC V(n)=x …` / `.NODESET …` into `target` (node -> value)."""
+def initial(
+    card: Card,
+    scope: Scope,
+    target: dict[str, float],
+    positions: dict[str, SourcePos] | None = None,
+) -> None:
+    """`.IC V(n)=x …` / `.NODESET …` into `target` (node -> value); `positions` gets where
+    each node was given."""
+    if positions is None:
+        positions = {}
     if not card.fields:
         raise NetlistSyntaxError(f"{card.name.upper()} needs V(node)=value", card.end_pos)
     fields = list(card.fields)
@@ -222,12 +230,14 @@ def initial(card: Card, scope: Scope, target: dict[str, float]) -> None:
         ):
             node = scope.node(f.key.items[0].text)
             target[node] = field_number(f.value, scope, "initial value")
+            positions[node] = f.pos
         elif isinstance(f, Group) and f.lower == "v" and len(f.items) == 1 and i < len(fields):
             # `.IC V(1) 2` (no '=')
             node = scope.node(f.items[0].text) if isinstance(f.items[0], Word) else None
             if node is None:
                 raise NetlistSyntaxError("expected V(node)=value", f.pos)
             target[node] = field_number(fields[i], scope, "initial value")
+            positions[node] = f.pos
             i += 1
         else:
             raise NetlistSyntaxError(

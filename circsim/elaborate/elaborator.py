@@ -31,7 +31,13 @@ from circsim.elaborate.elements import (
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
 from circsim.elaborate.models import build_model
-from circsim.elaborate.params import check_overrides, func_def, param_defs, resolve_params
+from circsim.elaborate.params import (
+    check_overrides,
+    func_def,
+    param_defs,
+    param_funcs,
+    resolve_params,
+)
 from circsim.elaborate.signatures import MODEL_KINDS, UNSUPPORTED
 from circsim.elaborate.sources import build_source
 from circsim.elaborate.subckt import MAX_DEPTH, Body, collect, instance_scope, param_assignments
@@ -178,6 +184,7 @@ class Elaborator:
         # Elements whose card failed (already reported): references to them are not
         # reported again.
         self._failed: set[str] = set()
+        self._ic_pos: dict[str, SourcePos] = {}
 
     # --- Context protocol for the builders ------------------------------------------------
 
@@ -290,6 +297,12 @@ class Elaborator:
                     stub = _func_stub(card)
                     if stub is not None:  # reported once: calls to it are not errors too
                         funcs[stub.name] = stub
+            for card in body.params:
+                try:
+                    for fd in param_funcs(card):
+                        funcs[fd.name] = fd
+                except NetlistError as exc:
+                    self.errors.append(exc)
             local = {n: f for n, f in funcs.items() if n not in inherited}
             for name, is_root in oversized_funcs(local):
                 if is_root:
@@ -325,7 +338,7 @@ class Elaborator:
                 if card.name in (".ic", ".nodeset"):
                     try:
                         target = self.circuit.ic if card.name == ".ic" else self.circuit.nodeset
-                        dirs.initial(card, scope, target)
+                        dirs.initial(card, scope, target, self._ic_pos)
                     except NetlistError as exc:
                         self._add_error(exc)
                 elif card.name != ".global":
@@ -427,9 +440,9 @@ class Elaborator:
                 elif base in (".options", ".option", ".opt", ".opts"):
                     dirs.options(card, scope, c)
                 elif base == ".ic":
-                    dirs.initial(card, scope, c.ic)
+                    dirs.initial(card, scope, c.ic, self._ic_pos)
                 elif base == ".nodeset":
-                    dirs.initial(card, scope, c.nodeset)
+                    dirs.initial(card, scope, c.nodeset, self._ic_pos)
                 elif base in (".probe", ".print", ".save", ".probe64", ".plot"):
                     if base == ".probe64":
                         self.warn(
@@ -550,9 +563,12 @@ class Elaborator:
                 self._add_error(
                     UnresolvedNameError(f"{s}: no element named '{inner[0]}' in the circuit", pos)
                 )
-        for node in list(c.ic) + list(c.nodeset):
-            if node not in nodes:
-                self.warn(f".IC/.NODESET: node '{node}' is not in the circuit; ignored", None)
+        for table, what in ((c.ic, ".IC"), (c.nodeset, ".NODESET")):
+            for node in [n for n in table if n not in nodes]:
+                self.warn(
+                    f"{what}: node '{node}' is not in the circuit; ignored", self._ic_pos.get(node)
+                )
+                del table[node]
         if not c.elements and not self.errors:
             self.warn("the netlist has no elements", None)
 

@@ -46,13 +46,14 @@ def param_defs(card: Card, warnings: list[Diagnostic]) -> list[ParamDef]:
     i = 0
     while i < len(fields):
         f = fields[i]
+        if _is_param_func(f):  # ngspice `.param f(x) = {...}`: a function (param_funcs)
+            i = _value_end(fields, i)
+            continue
         if not isinstance(f, KeyValue) or not isinstance(f.key, Word):
             raise NetlistSyntaxError(
                 "expected name=value in .PARAM", f.pos if not isinstance(f, KeyValue) else f.key.pos
             )
-        j = i + 1
-        while j < len(fields) and not isinstance(fields[j], KeyValue):
-            j += 1
+        j = _value_end(fields, i)
         end = fields[j - 1].end if j > i + 1 else f.value.end
         text = card.raw(f.value.start, end)
         name = f.key.text.lower()
@@ -61,6 +62,42 @@ def param_defs(card: Card, warnings: list[Diagnostic]) -> list[ParamDef]:
         defs.append(ParamDef(name, text, f.key.pos, f.value.pos))
         i = j
     return defs
+
+
+def _is_param_func(f) -> bool:
+    return isinstance(f, KeyValue) and isinstance(f.key, Group) and bool(f.key.head)
+
+
+def _value_end(fields, i: int) -> int:
+    """Index after the fields of the value that starts at fields[i] (a KeyValue)."""
+    j = i + 1
+    while j < len(fields) and not isinstance(fields[j], KeyValue):
+        j += 1
+    return j
+
+
+def param_funcs(card: Card) -> list:
+    """ngspice's `.param f(x, y) = {expr}` entries of a `.PARAM` card, as FuncDefs."""
+    from circsim.elaborate.expressions import parse_text
+    from circsim.expr import FuncDef
+
+    out = []
+    fields = card.fields
+    i = 0
+    while i < len(fields):
+        f = fields[i]
+        j = _value_end(fields, i)
+        if _is_param_func(f):
+            args = []
+            for a in f.key.items:
+                if not isinstance(a, Word):
+                    raise NetlistSyntaxError("expected an argument name", a.pos)
+                args.append(a.text.lower())
+            end = fields[j - 1].end if j > i + 1 else f.value.end
+            body = parse_text(card.raw(f.value.start, end), f.value.pos)
+            out.append(FuncDef(f.key.head.lower(), tuple(args), body, pos=f.value.pos))
+        i = j
+    return out
 
 
 def func_def(card: Card, scope_params: Mapping[str, float]):

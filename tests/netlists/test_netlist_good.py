@@ -375,6 +375,16 @@ QUIRKS = [
         "t\n.global vdd\n.subckt s a\nR1 a vdd 1\n.ends\nX1 n s\nV1 vdd 0 5\n",
         lambda c: c.element("x1.r1").nodes == ("n", "vdd"),
     ),
+    # .IC of a node that does not exist: a warning with its position, and dropped
+    (
+        "t\nR1 a 0 1\n.ic V(zz)=1 V(a)=2\n",
+        lambda c: c.ic == {"a": 2.0} and (c.warnings[0].pos.line, c.warnings[0].pos.col) == (3, 5),
+    ),
+    # ngspice .param functions
+    (
+        "t\n.param k=3 sq(x)={x*x*k} w=2\nR1 a 0 {sq(w)}\n",
+        lambda c: c.elements[0].value == 12.0 and c.params == {"k": 3.0, "w": 2.0},
+    ),
     # ngspice .title replaces the title line
     ("first line\nR1 a 0 1\n.title The real title\n", lambda c: c.title == "The real title"),
     # ngspice SINE spelling, with and without parentheses; PULSE with unit letters
