@@ -1,0 +1,79 @@
+"""The discretised MNA residual G(x) and its assembled Jacobian J(x) at any x, for tests.
+
+`G(x) = F(x, t) + alpha*P*q(x) + P*beta` is what Newton drives to zero at one time point.
+The engine assembles J = dF/dx + alpha*P*dq/dx and the companion right-hand side from the
+devices' `load()` outputs, and solves J·x_new = rhs; since rhs = J·x − G(x), the residual
+is J(x)·x − rhs(x). Both are captured by running one Newton iteration from x with the
+linear solver replaced by a recorder, so the test depends only on `Assembler.newton`'s
+signature and on `solver.solve(data, rhs)`, not on the slot layout (a public hook for
+"G and J at x" is requested in /work/notes/engine-bugs.md). Newton starts its junction
+limiting from x itself (`init_newton(x)`), so the first load is unlimited and J must be
+the exact derivative of G.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from circsim.api import compile_circuit, load
+from circsim.solve.newton import Assembler
+
+
+def system_of(deck: str):
+    return compile_circuit(load(deck if deck.endswith("\n") else deck + "\n"))
+
+
+class _Recorder:
+    """Stands in for the LinearSolver: keeps the assembled matrix and rhs."""
+
+    factorizations = 0
+
+    def __init__(self, x: np.ndarray):
+        self.x = x
+
+    def solve(self, data, rhs, *args, **kwargs):
+        self.data = np.array(data, copy=True)
+        self.rhs = np.array(rhs, copy=True)
+        return self.x.copy()
+
+
+def residual_and_jacobian(system, asm: Assembler, x: np.ndarray, t: float, alpha: float):
+    hook = getattr(asm, "residual_and_jacobian", None)
+    if hook is not None:  # the public hook, once the engine has one
+        G, J = hook(x, t, alpha, None)
+        J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
+        return np.asarray(G), J
+    rec = _Recorder(x)
+    saved, asm.solver = asm.solver, rec
+    try:
+        asm.update_time(t)
+        asm.newton(x.copy(), t, alpha, None, 1)
+    finally:
+        asm.solver = saved
+    M = asm.lay.to_matrix(rec.data)
+    M = M.toarray() if hasattr(M, "toarray") else np.array(M)
+    return M @ x - rec.rhs, M
+
+
+def fd_jacobian(system, asm, x, t, alpha, rel=1e-6):
+    """Central differences of G, and per row the largest |G| seen (for a noise floor)."""
+    n = len(x)
+    out = np.zeros((n, n))
+    gmax = np.zeros(n)
+    for j in range(n):
+        h = rel * max(1.0, abs(x[j]))
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        gp, _ = residual_and_jacobian(system, asm, xp, t, alpha)
+        gm, _ = residual_and_jacobian(system, asm, xm, t, alpha)
+        out[:, j] = (gp - gm) / (2 * h)
+        gmax = np.maximum(gmax, np.maximum(np.abs(gp), np.abs(gm)))
+    return out, gmax
+
+
+def index(system, name: str) -> int:
+    """Unknown index of `V(node)` or `I(element)`."""
+    ix = system.ix
+    kind, arg = name[0].lower(), name[2:-1].lower()
+    return ix.node_index[arg] if kind == "v" else ix.branch_index[arg]

@@ -1,0 +1,113 @@
+"""Every nonlinear device's assembled Jacobian against a central finite difference of the
+discretised residual, at several operating points (all regions of the Shockley diode,
+both with and without the charge term alpha*dq/dx).
+
+Devices: Shockley diode (IS, N, RS internal node, GMIN, reverse and breakdown regions,
+CJO/VJ/M junction charge below and above FC*VJ, TT diffusion charge); behavioural R, C
+and L whose values depend on their own and on other signals; the charge form Q={expr};
+B V= and I= sources, E/G VALUE sources with nonlinear expressions of voltages, currents
+and time, and E TABLE.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from residual import fd_jacobian, index, residual_and_jacobian, system_of
+
+from circsim.solve.newton import Assembler
+
+DIODE = """Shockley diode with RS, junction and diffusion charge, breakdown
+V1 a 0 DC 0
+D1 a b DMOD
+R1 b 0 1k
+.MODEL DMOD D(IS=1e-14 N=1.3 RS=2 BV=5 CJO=10p VJ=0.7 M=0.4 FC=0.5 TT=1n)
+.TRAN 1u 1m
+.END"""
+
+BEHAVIOURAL = """behavioural R, C, L and the charge form
+V1 in 0 DC 1
+R0 in a 100
+R1 a b R={1k + 200*V(a,b)*V(a,b) + 100*V(c)}
+C1 b 0 C={1u*(1 + 0.5*tanh(V(b))) + 0.1u*V(c)*V(c)}
+C2 c 0 Q={1u*V(c) + 0.3u*V(c)**3 + 0.1u*V(c)*V(b)}
+R2 b c 500
+L1 c d L={1m*(1 + V(b)*V(b)) + 1m*TIME}
+R3 d 0 10
+.TRAN 1u 1m
+.END"""
+
+SOURCES = """nonlinear B, E and G sources
+V1 in 0 DC 1
+R0 in a 100
+R1 a 0 1k
+B1 b 0 V={V(a)*V(a) + exp(V(a)/2) + sin(TIME)*V(a)}
+R2 b c 1k
+B2 c 0 I={1m*V(b)*tanh(V(c)) + 1m*I(V1)*V(c)}
+E1 e 0 VALUE={PWR(V(c), 1.5) + LIMIT(V(b), -1, 2)*V(a)}
+R3 e c 1k
+G1 c 0 VALUE={1m*V(e)*V(e)/(1 + V(a)*V(a))}
+ETAB t 0 TABLE {V(c)*V(a)} = (-1, -2) (0, 0.5) (1, 1) (5, 4)
+R4 t c 1k
+.TRAN 1u 1m
+.END"""
+
+
+def check(deck: str, x_of, t: float, alpha: float) -> None:
+    sys_ = system_of(deck)
+    assert sys_.nl_devices, "the deck has no nonlinear device to test"
+    asm = Assembler(sys_)
+    x = x_of(sys_)
+    G, J = residual_and_jacobian(sys_, asm, x, t, alpha)
+    J_fd, gmax = fd_jacobian(sys_, asm, x, t, alpha)
+    # entry by entry: relative error, with an absolute floor at the finite difference's
+    # rounding noise in that row (eps*|G|/h with h = 1e-6, times a margin of 1e3)
+    noise = 1e-7 * np.maximum(gmax, np.abs(G))[:, None] + 1e-30
+    err = np.abs(J - J_fd) / (1e-5 * np.maximum(np.abs(J), np.abs(J_fd)) + noise)
+    r, c = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() <= 1.0, (
+        f"dG[{sys_.ix.describe(int(r))}]/d{sys_.ix.describe(int(c))}: analytic {J[r, c]:.9g}, "
+        f"finite difference {J_fd[r, c]:.9g}"
+    )
+
+
+@pytest.mark.parametrize("alpha", [0.0, 2e6])
+@pytest.mark.parametrize(
+    "vd", [-6.0, -4.0, -1.0, -0.01, 0.2, 0.45, 0.62, 0.75, 0.8], ids=lambda v: f"vd={v:g}"
+)
+def test_shockley_diode(vd: float, alpha: float) -> None:
+    """Regions: breakdown (vd < -BV), reverse (vd < -3 N Vt), forward below and above
+    FC*VJ (the junction charge's two branches)."""
+
+    def x_of(s):
+        x = np.zeros(s.n)
+        x[index(s, "V(a)")] = vd + 0.05
+        x[index(s, "V(b)")] = 0.0  # R1 draws nothing: row b sees the diode's current alone
+        x[s.ix.node_index["d1#internal"]] = vd
+        x[index(s, "I(V1)")] = -1e-3
+        return x
+
+    check(DIODE, x_of, 1e-4, alpha)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1e4])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_behavioural_passives(seed: int, alpha: float) -> None:
+    rng = np.random.default_rng(seed)
+    check(BEHAVIOURAL, lambda s: rng.uniform(-1.5, 1.5, s.n), 0.37, alpha)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_nonlinear_sources(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+
+    # V(c) > 0 keeps PWR away from its cusp at 0; V(b) inside LIMIT's linear range and
+    # the TABLE argument away from its corners, where the derivative jumps.
+    def x_of(s):
+        x = rng.uniform(-1, 1, s.n)
+        x[index(s, "V(c)")] = rng.uniform(0.3, 0.9)
+        x[index(s, "V(b)")] = rng.uniform(-0.8, 1.8)
+        x[index(s, "V(a)")] = rng.uniform(0.1, 0.9)
+        return x
+
+    check(SOURCES, x_of, 0.21, 0.0)
