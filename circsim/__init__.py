@@ -10,4 +10,15 @@ from circsim.errors import CircsimError, NetlistError, SimulationError
 
 __version__ = "0.1.0"
 
-__all__ = ["CircsimError", "NetlistError", "SimulationError", "__version__"]
+_API = ("simulate", "parse", "load", "check", "read", "run_circuit", "compile_circuit")
+
+__all__ = ["CircsimError", "NetlistError", "SimulationError", "__version__", *_API]
+
+
+def __getattr__(name: str):
+    # `circsim.simulate` etc. without importing the engine at `import circsim`
+    if name in _API:
+        from circsim import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'circsim' has no attribute {name!r}")

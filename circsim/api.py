@@ -88,7 +88,9 @@ def run_circuit(
     if dc is not None:
         from circsim.solve.dcsweep import dc_sweep
 
-        return dc_sweep(system, dc, wanted, sinks)
+        r = dc_sweep(system, dc, wanted, sinks)
+        r.meta["annotations"] = list(circuit.annotations)
+        return r
     if any(isinstance(a, C.Op) for a in circuit.analyses):
         from circsim.solve.dcop import operating_point
         from circsim.solve.newton import Assembler
@@ -109,6 +111,7 @@ def run_circuit(
             title=circuit.title,
             analysis="op",
             units=dict(zip(out.names, out.units, strict=True)),
+            meta={"annotations": list(circuit.annotations)},
         )
         r.stats = {**st, "wall_time_s": time.perf_counter() - t0}
         return r
@@ -125,7 +128,7 @@ def _result_of(rec: RecordingSink, circuit: C.Circuit, system) -> Result:
         analysis="tran",
         units=dict(zip(rec.names, rec.units, strict=False)),
         params=dict(circuit.params),
-        meta={"status": rec.status},
+        meta={"status": rec.status, "annotations": list(circuit.annotations)},
     )
 
 
@@ -174,5 +177,5 @@ def simulate(
         units=first.units,
         runs=runs,
         stats={"runs": len(runs), "steps": sum(r.stats.get("steps", 0) for r in runs)},
-        meta={"stepped": [s.name for s in circuit.steps]},
+        meta={"stepped": [s.name for s in circuit.steps], "annotations": list(circuit.annotations)},
     )

@@ -267,7 +267,8 @@ class _Progress:
             )
         if self.bar:
             self.bar.n = t
-            self.bar.set_postfix_str(f"{steps} steps", refresh=False)
+            rate = steps / max(now - self.t0, 1e-9)
+            self.bar.set_postfix_str(f"{steps} steps, {rate:.0f} steps/s", refresh=False)
             self.bar.update(0)
 
     def close(self) -> None:
@@ -286,7 +287,18 @@ def _plot(result, args) -> None:
         from circsim.plot import plot_signals
     except ImportError as exc:
         raise CircsimError(f"plotting is not available: {exc}") from None
-    plot_signals(result, args.plot, args.plot_out)
+    out = args.plot_out
+    if out is None and not _has_display():
+        out = Path(args.file).stem + ".png"  # headless: a file rather than an error
+    plot_signals(result, args.plot, out)
+    if out is not None and not args.quiet:
+        sys.stderr.write(f"plot: wrote {out}\n")
+
+
+def _has_display() -> bool:
+    import os
+
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def _compare(result, args) -> int:

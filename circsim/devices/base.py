@@ -32,6 +32,7 @@ class TvValues:
     b: np.ndarray
     s: np.ndarray
     source_scale: float = 1.0
+    dc: bool = False  # operating point: no d/dt terms of any kind
 
 
 @dataclass

@@ -151,7 +151,7 @@ class Capacitor(Device):
         c = self.ci.value(t, ())
         tv.s[self.slots] = (c, -c)
         if self.capmode == "ngspice":
-            g = -float(self.dcdt.value(t, ()))
+            g = 0.0 if tv.dc else -float(self.dcdt.value(t, ()))
             tv.g[self.g_slots] = (g, -g, -g, g)
 
     def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:

@@ -22,8 +22,10 @@ from circsim.solve.system import System
 G_HOLD = 1e10
 
 
-def _holds(system: System, include_ic: bool, nodeset: bool):
-    """Temporary entries (positions, values) and rhs holding .IC/.NODESET/IC= values."""
+def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
+    """Temporary entries (positions, values) and rhs holding .IC/.NODESET/IC= values.
+    With `uic`, every capacitor is held at its IC (0 without one) and every inductor at
+    its IC current: the consistent t=0 point of a UIC transient."""
     lay = system.layout
     n = system.n
     pos, vals = [], []
@@ -44,50 +46,55 @@ def _holds(system: System, include_ic: bool, nodeset: bool):
     if include_ic:
         for d in system.devices:
             el = d.element
-            if isinstance(el, C.Capacitor) and el.ic is not None:
+            if isinstance(el, C.Capacitor) and (el.ic is not None or uic):
                 a, b = d.idx
+                ic = el.ic or 0.0
                 for r, c, g in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
                     p = lay.position(r, c)
                     if p >= 0:
                         pos.append(p)
                         vals.append(g * G_HOLD)
                 if a >= 0:
-                    rhs[a] += G_HOLD * el.ic
+                    rhs[a] += G_HOLD * ic
                 if b >= 0:
-                    rhs[b] -= G_HOLD * el.ic
-            elif isinstance(d, passive.Inductor) and el.ic is not None:
+                    rhs[b] -= G_HOLD * ic
+            elif isinstance(d, passive.Inductor) and (el.ic is not None or uic):
                 br = d.branch
                 pos.append(lay.position(br, br))
                 vals.append(G_HOLD)
-                rhs[br] += G_HOLD * el.ic
+                rhs[br] += G_HOLD * (el.ic or 0.0)
     return np.asarray(pos, dtype=np.int64), np.asarray(vals, dtype=float), rhs
 
 
 def operating_point(
-    system: System, asm: Assembler, t: float = 0.0, hold_ic: bool = True
+    system: System, asm: Assembler, t: float = 0.0, hold_ic: bool = True, uic: bool = False
 ) -> tuple[np.ndarray, dict]:
-    """Solve the bias point at time t; returns x and a stats dict."""
+    """Solve the bias point at time t; returns x and a stats dict. With `uic` the
+    capacitor voltages and inductor currents are held at their initial values instead
+    (the consistent start of a UIC transient: algebraic nodes and valve states agree)."""
     opts = system.options
     n = system.n
     stats = {"op_iterations": 0, "op_method": "newton"}
     for d in system.source_devices:
         d.dc_mode = True
+    asm.tv.dc = True
     shunt = np.zeros(n)
     shunt[system.dc_shunt_nodes] = opts.gmin
     try:
         x = np.zeros(n)
-        if system.circuit.nodeset:
+        if system.circuit.nodeset and not uic:
             x = _solve_with(system, asm, x, t, shunt, hold_ic, True, stats)
-        x = _solve_with(system, asm, x, t, shunt, hold_ic, False, stats)
+        x = _solve_with(system, asm, x, t, shunt, hold_ic, False, stats, uic)
     finally:
+        asm.tv.dc = False
         for d in system.source_devices:
             d.dc_mode = False
         asm.extra_diag = asm.extra_pos = asm.extra_vals = asm.extra_rhs = None
     return x, stats
 
 
-def _solve_with(system, asm, x, t, shunt, hold_ic, nodeset, stats) -> np.ndarray:
-    pos, vals, rhs = _holds(system, hold_ic, nodeset)
+def _solve_with(system, asm, x, t, shunt, hold_ic, nodeset, stats, uic=False) -> np.ndarray:
+    pos, vals, rhs = _holds(system, hold_ic, nodeset, uic)
     asm.extra_pos, asm.extra_vals = (pos, vals) if len(pos) else (None, None)
     asm.extra_rhs = rhs if len(pos) else None
     events = system.event_devices

@@ -179,19 +179,32 @@ class Transient:
                 i = sys_.ix.node_index.get(node.lower())
                 if i is not None:
                     x[i] = v
-            given = {sys_.ix.node_index.get(k.lower()) for k in sys_.circuit.ic}
             for d in sys_.devices:
                 el = d.element
                 if isinstance(el, C.Inductor) and el.ic is not None:
                     x[d.branch] = el.ic
-                elif isinstance(el, C.Capacitor) and el.ic is not None:
-                    # so that t=0 shows the capacitor's initial voltage, not 0
+            # The consistent start: capacitors and inductors held at their initial values,
+            # the rest (algebraic nodes, source currents, valve states) solved for.
+            try:
+                x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True, uic=True)
+                self.stats.op = {**st, "op_method": "uic"}
+            except SimulationError:
+                self.stats.op = {"op_method": "uic (no consistent start)"}
+            # the holds are Norton approximations (1e10 S): put the exact values back
+            for node, v in sys_.circuit.ic.items():
+                i = sys_.ix.node_index.get(node.lower())
+                if i is not None:
+                    x[i] = v
+            for d in sys_.devices:
+                el = d.element
+                if isinstance(el, C.Capacitor) and el.ic is not None:
                     a, b = d.idx
-                    if b < 0 and a >= 0 and a not in given:
+                    if b < 0 <= a:
                         x[a] = el.ic
-                    elif a < 0 and b >= 0 and b not in given:
+                    elif a < 0 <= b:
                         x[b] = -el.ic
-            self.stats.op = {"op_method": "uic"}
+                elif isinstance(el, C.Inductor) and el.ic is not None:
+                    x[d.branch] = el.ic
             return x
         x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True)
         self.stats.op = st
@@ -209,6 +222,9 @@ class Transient:
 
     def _next_breakpoint(self, t: float) -> float:
         bp = min(self.tran.tstop, self.sys.expr_breakpoints.next_breakpoint(t))
+        if t < self.tran.tstart < bp:
+            bp = self.tran.tstart  # so that the output starts exactly at TSTART
+
         for d in self.sys.devices:
             b = d.next_breakpoint(t)
             if b < bp:
