@@ -173,6 +173,42 @@ class Assembler:
             q += bincount(lay.nl_q_states, qn, lay.n_states)
         return q
 
+    def _with_nonlinear(self, x, t, alpha, J0, rhs0, has_q):
+        """J and rhs with every nonlinear device loaded (linearised) at x."""
+        lay, nl = self.lay, self.nl
+        nl.limited = False
+        xl = x.tolist()  # devices read scalars: a list is far cheaper than an array
+        for d in self.sys.nl_devices:
+            d.load(xl, t, nl)
+        J = J0.copy()
+        lay.nlg.add(J, nl.g)
+        rhs = rhs0.copy()
+        lay.nl_rhs.add(rhs, nl.rhs)
+        if has_q:
+            lay.nls.add(J, alpha * lay.nls_sign * nl.s[lay.nls_slot])
+            # companion of a nonlinear charge: alpha·P·(dq/dx·x − q)
+            comp = -nl.q
+            if lay.n_nl_s:
+                ok = lay.nls_ok
+                comp = comp + bincount(lay.nls_qslot[ok], nl.s[ok] * x[lay.nls_c[ok]], lay.n_nl_q)
+            qv = bincount(lay.nl_q_states, comp, lay.n_states)
+            rhs += alpha * lay.rows_of_states(qv)
+        return J, rhs
+
+    def residual_and_jacobian(
+        self, x: np.ndarray, t: float, alpha: float, beta: np.ndarray | None
+    ) -> tuple[np.ndarray, object]:
+        """The discretised residual G(x) = J·x − rhs and its Jacobian J at exactly x (no
+        junction limiting), after `update_time(t)`. For tests and diagnostics."""
+        x = np.asarray(x, dtype=float)
+        for d in self.sys.nl_devices:
+            d.init_newton(x)  # limiting starts from x itself: loads happen at x
+        J0 = self.base_matrix(alpha)
+        rhs0 = self.base_rhs(alpha, beta)
+        J, rhs = self._with_nonlinear(x, t, alpha, J0, rhs0, bool(self.lay.n_nl_q and alpha))
+        M = self.lay.to_matrix(J)
+        return M @ x - rhs, M
+
     def newton(
         self,
         x0: np.ndarray,
@@ -191,8 +227,7 @@ class Assembler:
             x = self.solver.solve(J0, rhs0)
             return NewtonResult(x, True, 1)
         x = x0.copy()
-        nl_devices = sys_.nl_devices
-        for d in nl_devices:
+        for d in sys_.nl_devices:
             d.init_newton(x)
         nl = self.nl
         atol = self.atol
@@ -200,25 +235,7 @@ class Assembler:
         has_q = bool(lay.n_nl_q and alpha)
         worst = -1
         for it in range(1, max_iter + 1):
-            nl.limited = False
-            xl = x.tolist()  # devices read scalars: a list is far cheaper than an array
-            for d in nl_devices:
-                d.load(xl, t, nl)
-            J = J0.copy()
-            lay.nlg.add(J, nl.g)
-            rhs = rhs0.copy()
-            lay.nl_rhs.add(rhs, nl.rhs)
-            if has_q:
-                lay.nls.add(J, alpha * lay.nls_sign * nl.s[lay.nls_slot])
-                # companion of a nonlinear charge: alpha·P·(dq/dx·x − q)
-                comp = -nl.q
-                if lay.n_nl_s:
-                    ok = lay.nls_ok
-                    comp = comp + bincount(
-                        lay.nls_qslot[ok], nl.s[ok] * x[lay.nls_c[ok]], lay.n_nl_q
-                    )
-                qv = bincount(lay.nl_q_states, comp, lay.n_states)
-                rhs += alpha * lay.rows_of_states(qv)
+            J, rhs = self._with_nonlinear(x, t, alpha, J0, rhs0, has_q)
             x_new = self.solver.solve(J, rhs, changed=True)
             dx = np.abs(x_new - x)
             excess = dx - reltol * np.maximum(np.abs(x_new), np.abs(x)) - atol
