@@ -1,0 +1,97 @@
+"""Bad circuits get named diagnostics through `circsim run`: exit status, message, no
+traceback. Loops of voltage sources and inductors name the elements; nodes without a DC
+path get the documented GMIN shunt with a warning naming them (and a truly floating pair
+then fails naming the node); Newton failures name the time, the unknown and the device.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+
+def circsim_run(tmp_path, deck: str) -> subprocess.CompletedProcess:
+    src = tmp_path / "bad.cir"
+    src.write_text(deck)
+    proc = subprocess.run(
+        [sys.executable, "-m", "circsim.cli", "run", str(src), "-o", str(tmp_path / "o.csv")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr
+    return proc
+
+
+@pytest.mark.parametrize(
+    ("deck", "names", "line"),
+    [
+        (
+            "two sources in parallel\nV1 a 0 1\nV2 a 0 2\nR1 a 0 1k\n.TRAN 1u 1m\n.END\n",
+            ["v1", "v2"],
+            ":3:",
+        ),
+        (
+            "V, V and E around a loop\nV1 a 0 1\nV2 a b 2\nE1 b 0 a 0 1\nR1 a 0 1k\n"
+            ".TRAN 1u 1m\n.END\n",
+            ["v1", "v2", "e1"],
+            ":4:",
+        ),
+        (
+            "an inductor across a source (a loop at DC)\nV1 a 0 1\nL1 a 0 1m\n.TRAN 1u 1m\n.END\n",
+            ["v1", "l1"],
+            ":3:",
+        ),
+    ],
+    ids=["V-V", "V-V-E", "V-L"],
+)
+def test_voltage_source_loop_names_the_elements(tmp_path, deck, names, line) -> None:
+    proc = circsim_run(tmp_path, deck)
+    assert proc.returncode == 1, proc.stderr
+    msg = proc.stderr.lower()
+    assert "loop" in msg and all(n in msg for n in names), proc.stderr
+    assert line in proc.stderr  # file:line:column of the card that closes the loop
+
+
+def test_no_dc_path_warns_naming_the_nodes(tmp_path) -> None:
+    """x and y hang off the circuit through a capacitor only: the operating point gets a
+    GMIN shunt (documented) and the run goes on, with a warning naming both nodes."""
+    proc = circsim_run(
+        tmp_path,
+        "capacitively coupled island\nV1 a 0 1\nR1 a 0 1k\nR2 x y 1k\nC1 y a 1u\n"
+        ".TRAN 1u 1m\n.END\n",
+    )
+    assert proc.returncode == 0, proc.stderr
+    warn = [ln for ln in proc.stderr.splitlines() if "warning" in ln.lower()]
+    assert warn and "x" in warn[0] and "y" in warn[0] and "dc path" in warn[0].lower()
+
+
+def test_floating_pair_fails_naming_the_node(tmp_path) -> None:
+    proc = circsim_run(
+        tmp_path, "floating resistor\nV1 a 0 1\nR1 a 0 1k\nR2 x y 1k\n.TRAN 1u 1m\n.END\n"
+    )
+    assert proc.returncode == 1, proc.stderr
+    err = proc.stderr.lower()
+    assert "error" in err and ("v(x)" in err or "v(y)" in err), proc.stderr
+
+
+def test_operating_point_without_solution(tmp_path) -> None:
+    # V(a)/1k + 1 + V(a)^2 = 0 has no real root
+    proc = circsim_run(tmp_path, "no solution\nR1 a 0 1k\nB1 a 0 I={1 + V(a)*V(a)}\n.OP\n.END\n")
+    assert proc.returncode == 1, proc.stderr
+    err = proc.stderr.lower()
+    assert "operating point" in err and "v(a)" in err, proc.stderr
+
+
+def test_newton_failure_in_transient_names_time_node_device(tmp_path) -> None:
+    # the B source loses its solution once V(in) rises at 0.5 ms
+    proc = circsim_run(
+        tmp_path,
+        "no solution after 0.5 ms\nV1 in 0 PULSE(0 1 0.5m 1u 1u 1 2)\nR1 a 0 1k\n"
+        "B1 a 0 I={V(in)*(1 + V(a)*V(a))}\n.TRAN 1u 1m\n.END\n",
+    )
+    assert proc.returncode == 1, proc.stderr
+    err = proc.stderr.lower()
+    assert "newton" in err and "t=0.0005" in err and "v(a)" in err and "b1" in err, proc.stderr
