@@ -1,0 +1,45 @@
+"""Work bounds on the ngspice cross-check decks (circsim alone, no ngspice needed): accepted
+steps, rejected steps and Newton iterations stay below ~1.5x of what the engine needed
+when the bounds were set, so a step-control or convergence regression fails here even
+while the waveforms still match. Most of these decks are TMAX-bound (TMAX = TSTEP), so the
+step counts are close to TSTOP/TSTEP; the rejections show the LTE control is not thrashing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from circsim.api import simulate
+
+CASES = Path(__file__).parents[1] / "ngspice" / "cases"
+
+# case: (steps, rejected LTE + Newton, Newton iterations) measured, bounds are 1.5x (min +3)
+MEASURED = {
+    "abm": (2006, 0, 4186),
+    "capmode_ngspice": (1526, 1, 1527),
+    "charge_cap": (3006, 0, 6045),
+    "diode_rectifier": (610, 0, 1725),
+    "lv_closed_loop": (2406, 0, 4906),
+    "rc_pulse": (1241, 1, 1242),
+    "rlc_sin": (1510, 1, 1511),
+    "rotary_pump": (2406, 0, 4881),
+    "subckt_params": (1027, 3, 1030),
+}
+
+
+def test_every_case_has_a_bound() -> None:
+    cases = sorted(p.name for p in CASES.iterdir() if (p / "case.cir").is_file())
+    assert cases == sorted(MEASURED)
+
+
+@pytest.mark.parametrize("name", sorted(MEASURED))
+def test_work_bounds(name: str) -> None:
+    steps, rejected, iters = MEASURED[name]
+    s = simulate(CASES / name / "case.cir").stats
+    got_rej = s["rejected_lte"] + s["rejected_newton"]
+    print(f"{name}: steps {s['steps']}, rejected {got_rej}, newton {s['newton_iterations']}")
+    assert s["steps"] < 1.5 * steps, s["step_causes"]
+    assert got_rej < 1.5 * rejected + 3, s
+    assert s["newton_iterations"] < 1.5 * iters, s
