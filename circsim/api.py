@@ -66,9 +66,12 @@ def run_circuit(
     progress: Callable[[float, float, int], None] | None = None,
     poll: Callable[[float], bool] | None = None,
     system=None,
+    record: bool = True,
 ) -> Result:
     """Run the analyses of one (unstepped) circuit; every accepted point also goes to
-    `sinks`. Returns the transient `Result` (or the operating point / DC sweep)."""
+    `sinks`. Returns the transient `Result` (or the operating point / DC sweep). With
+    `record=False` the waveforms are not kept in memory (the sinks have them): long runs
+    written to disk then use bounded memory."""
     system = system or compile_circuit(circuit)
     wanted = outputs if outputs is not None else circuit.outputs
     tran = circuit.tran
@@ -76,7 +79,8 @@ def run_circuit(
         from circsim.solve.transient import Transient
 
         rec = RecordingSink()
-        tr = Transient(system, tran, [rec, *sinks], wanted, progress=progress, poll=poll)
+        keep = [rec] if record else []
+        tr = Transient(system, tran, [*keep, *sinks], wanted, progress=progress, poll=poll)
         try:
             stats = tr.run()
         finally:
@@ -119,10 +123,10 @@ def run_circuit(
 
 
 def _result_of(rec: RecordingSink, circuit: C.Circuit, system) -> Result:
-    values = rec.values
-    signals = {n: values[:, j].copy() for j, n in enumerate(rec.names)}
+    data = rec.data()
+    signals = {n: data[:, j + 1].copy() for j, n in enumerate(rec.names)}
     return Result(
-        time=rec.time,
+        time=data[:, 0].copy(),
         signals=signals,
         title=circuit.title,
         analysis="tran",

@@ -16,7 +16,7 @@ and the engine's `I(...)` lookup also accepts the name without the prefix.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 from circsim.errors import Diagnostic, SourcePos
 
@@ -24,7 +24,7 @@ GROUND = "0"
 
 # A value is a number, or an expression tree (circsim.expr.Expr) when it depends on `time`
 # or on signals. Elaboration folds everything that is constant into a float.
-Value = Union[float, Any]
+Value = float | Any
 
 
 @dataclass
@@ -234,7 +234,7 @@ class StepSpec:
     pos: SourcePos | None = None
 
 
-Analysis = Union[Op, Tran, DCSweep]
+Analysis = Op | Tran | DCSweep
 
 
 @dataclass

@@ -115,7 +115,14 @@ def run(args: argparse.Namespace) -> int:
         rig_sinks, outputs = _rig_sinks(args, circuit, system)
         sinks += rig_sinks
         try:
-            result = api.run_circuit(circuit, sinks, outputs, progress, system=system)
+            result = api.run_circuit(
+                circuit,
+                sinks,
+                outputs,
+                progress,
+                system=system,
+                record=bool(args.plot or args.compare),
+            )
         except SimulationError as exc:
             exc.message += f"\n  (the points computed before the failure are in {out_path})"
             raise
@@ -185,7 +192,7 @@ def _summary(result, out_path: Path) -> str:
             f"{st.get('wall_time_s', 0):.3g} s; wrote {out_path}"
         )
     if result.analysis == "tran":
-        t_end = float(result.time[-1]) if len(result.time) else 0.0
+        t_end = float(st.get("t_end", result.time[-1] if len(result.time) else 0.0))
         rej = st.get("rejected_lte", 0) + st.get("rejected_newton", 0)
         return (
             f"tran: {t_end:.6g} s simulated in {st.get('steps', 0)} steps "

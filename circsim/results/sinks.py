@@ -24,32 +24,46 @@ class Sink(Protocol):
 
 
 class RecordingSink:
-    """Keeps every emitted point in memory (growing arrays in chunks)."""
+    """Keeps every emitted point in memory, in preallocated blocks (no per-point objects)."""
+
+    BLOCK = 4096
 
     def __init__(self) -> None:
         self.names: list[str] = []
         self.units: list[str] = []
         self.status: str | None = None
-        self._t: list[float] = []
-        self._rows: list[np.ndarray] = []
+        self._blocks: list[np.ndarray] = []
+        self._fill = 0
 
     def start(self, names: list[str], units: list[str]) -> None:
         self.names = list(names)
         self.units = list(units)
+        self._blocks = []
+        self._fill = self.BLOCK
 
     def emit(self, t: float, values: np.ndarray) -> None:
-        self._t.append(float(t))
-        self._rows.append(np.array(values, dtype=float))
+        if self._fill == self.BLOCK:
+            self._blocks.append(np.empty((self.BLOCK, 1 + len(self.names))))
+            self._fill = 0
+        row = self._blocks[-1][self._fill]
+        row[0] = t
+        row[1:] = values
+        self._fill += 1
 
     def finish(self, status: str) -> None:
         self.status = status
 
+    def data(self) -> np.ndarray:
+        """All points as rows [t, values…]."""
+        if not self._blocks:
+            return np.zeros((0, 1 + len(self.names)))
+        last = self._blocks[-1][: self._fill]
+        return np.vstack([*self._blocks[:-1], last]) if len(self._blocks) > 1 else last.copy()
+
     @property
     def time(self) -> np.ndarray:
-        return np.asarray(self._t)
+        return self.data()[:, 0]
 
     @property
     def values(self) -> np.ndarray:
-        if not self._rows:
-            return np.zeros((0, len(self.names)))
-        return np.vstack(self._rows)
+        return self.data()[:, 1:]

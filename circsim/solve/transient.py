@@ -47,6 +47,7 @@ class TranStats:
     causes: bytearray = field(default_factory=bytearray)
     wall_time: float = 0.0
     failed_at: float | None = None
+    t_end: float = 0.0
 
     def cause_counts(self) -> dict[str, int]:
         counts = np.bincount(
@@ -56,6 +57,7 @@ class TranStats:
 
     def as_dict(self) -> dict:
         return {
+            "t_end": self.t_end,
             "steps": self.steps,
             "rejected_lte": self.rejected_lte,
             "rejected_newton": self.rejected_newton,
@@ -243,6 +245,7 @@ class Transient:
             self.stats.failed_at = self.t
             raise
         finally:
+            self.stats.t_end = getattr(self, "t", 0.0)
             self.stats.wall_time = _time.perf_counter() - wall0
             self.stats.factorizations = self.asm.solver.factorizations
             for s in self.sinks:
