@@ -108,6 +108,8 @@ def table_value(x: float, xs: Sequence[float], ys: Sequence[float]) -> float:
     if x >= xs[-1]:
         return ys[-1]
     k = bisect_right(xs, x) - 1
+    if not 0 <= k < len(xs) - 1:  # only with nan points (from a non-constant table)
+        return math.nan
     x0, x1 = xs[k], xs[k + 1]
     return ys[k] + (ys[k + 1] - ys[k]) * (x - x0) / (x1 - x0)
 
@@ -119,6 +121,8 @@ def table_slope(x: float, xs: Sequence[float], ys: Sequence[float]) -> float:
     if x < xs[0] or x >= xs[-1]:
         return 0.0
     k = bisect_right(xs, x) - 1
+    if not 0 <= k < len(xs) - 1:
+        return math.nan
     return (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k])
 
 

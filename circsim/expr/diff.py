@@ -182,7 +182,9 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
             if f == "atan2":  # atan2(y, x)
                 num = sub(mul(b, da), mul(a, db))
                 return div(num, add(mul(a, a), mul(b, b))) if num != ZERO else ZERO
-            # mod / fmod
+            # mod / fmod; a constant modulus (the usual mod(time, T)) contributes nothing
+            if db == ZERO:
+                return da
             return sub(da, mul(_c("int", div(a, b)), db))
         (x,) = args
         dx = d(x)

@@ -26,6 +26,8 @@ def _np_limit(x, lo, hi):
 
 
 def _np_table_slope(x, xs, ys):
+    if len(xs) < 2:
+        return np.zeros(np.shape(x))
     slopes = np.diff(ys) / np.diff(xs)
     k = np.searchsorted(xs, x, side="right") - 1
     inside = (x >= xs[0]) & (x < xs[-1])
@@ -42,7 +44,7 @@ def _np_table_dyn(x, *pts):
     xs, ys = _np_split(pts)
     if xs.ndim > 1:
         raise NotSupportedError("not supported yet: table() points that vary across a batch")
-    if np.any(np.diff(xs) <= 0):
+    if np.any(np.diff(xs) <= 0) or np.any(np.isnan(xs)):
         return np.full(np.shape(x), np.nan)
     return np.interp(x, xs, ys)
 
@@ -51,7 +53,7 @@ def _np_table_slope_dyn(x, *pts):
     xs, ys = _np_split(pts)
     if xs.ndim > 1:
         raise NotSupportedError("not supported yet: table() points that vary across a batch")
-    if np.any(np.diff(xs) <= 0):
+    if np.any(np.diff(xs) <= 0) or np.any(np.isnan(xs)):
         return np.full(np.shape(x), np.nan)
     return _np_table_slope(x, xs, ys)
 

@@ -53,10 +53,11 @@ def sub(a: Expr, b: Expr, off: int | None = None) -> Expr:
 
 
 def mul(a: Expr, b: Expr, off: int | None = None) -> Expr:
-    if isinstance(a, Const) and isinstance(b, Const):
-        return Const(a.value * b.value, off=off)
+    # 0*x -> 0 first, even for x = inf: a zero partial derivative times anything stays 0.
     if _is(a, 0.0) or _is(b, 0.0):
         return Const(0.0, off=off)
+    if isinstance(a, Const) and isinstance(b, Const):
+        return Const(a.value * b.value, off=off)
     if _is(a, 1.0):
         return b
     if _is(b, 1.0):

@@ -279,3 +279,31 @@ def test_fractional_power_slopes_are_finite_at_zero(text: str) -> None:
     v, (g,) = c.value_and_grad(0.0, [0.25])
     b = 0.3 if "0.3" in text else 0.5
     assert g == pytest.approx(b * 0.25 ** (b - 1))
+
+
+def test_table_with_points_that_collapse_gives_nan() -> None:
+    # A table whose points come from another table that went nan must not crash.
+    from circsim.expr import Call, Name, Unary
+
+    t = Name("time")
+    inner = Call("table", (Const(0.0), Const(0.0), Const(0.0), t, t))
+    e = Unary("-", Call("table", (VA, inner, inner)))
+    for backend in ("python", "numpy"):
+        c = compile_expr(e, [VA], backend=backend)
+        v, g = c.value_and_grad(0.0, [0.0])
+        assert math.isnan(v) and math.isnan(g[0])
+        assert math.isnan(compile_expr(inner, [], backend=backend).value(0.0, []))
+
+
+def test_single_point_table() -> None:
+    e = parse_expr("table(V(a), 1, 5)")
+    for backend in ("python", "numpy"):
+        c = compile_expr(e, [VA], backend=backend)
+        for x in (0.0, 1.0, 2.0):
+            v, (g,) = c.value_and_grad(0.0, [x])
+            assert v == 5.0 and g == 0.0
+
+
+def test_table_points_depending_on_the_input_are_refused() -> None:
+    with pytest.raises(NotSupportedError, match="table"):
+        compile_expr(parse_expr("table(1, 0, 0, V(a), 1)"), [VA])
