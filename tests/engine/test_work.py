@@ -22,6 +22,7 @@ MEASURED = {
     "charge_cap": (3006, 0, 6045),
     "diode_rectifier": (610, 0, 1725),
     "lv_closed_loop": (2406, 0, 4906),
+    "lv_ideal_valves": (2479, 2, 2520),
     "rc_pulse": (1241, 1, 1242),
     "rlc_sin": (1510, 1, 1511),
     "rotary_pump": (2406, 0, 4881),
@@ -43,3 +44,5 @@ def test_work_bounds(name: str) -> None:
     assert s["steps"] < 1.5 * steps, s["step_causes"]
     assert got_rej < 1.5 * rejected + 3, s
     assert s["newton_iterations"] < 1.5 * iters, s
+    if name == "lv_ideal_valves":  # each valve opens and closes once a beat, no chatter
+        assert s["valve_flips"] == 12 and s["event_retries"] < 40, s

@@ -136,7 +136,35 @@ def _tc(text: str) -> str:
     return re.sub(r"(?i)\s+TC\s*=\s*[-+0-9.eE]+(\s*,\s*[-+0-9.eE]+)?", "", text)
 
 
-TRANSLATIONS = {"limit": _limit, "pwr": _pwr, "table": _table, "tran0": _tran0, "tc": _tc}
+_DMODEL = re.compile(r"^\.model\s+(?P<name>\S+)\s+d\s*\((?P<params>.*)\)\s*$", re.IGNORECASE)
+
+
+def _ideal_diode(text: str) -> str:
+    """Diodes of an ideal (RON/ROFF/VFWD) model -> XSPICE `A` elements of a `sidiode`
+    model with the same parameters: ngspice's piecewise-linear diode (LTspice's names),
+    the closest ngspice has to circsim's event-located ideal diode."""
+    lines = text.splitlines()
+    ideal = set()
+    for k, line in enumerate(lines):
+        m = _DMODEL.match(line.strip())
+        if m and re.search(r"\b(ron|roff|vfwd)\s*=", m["params"], re.IGNORECASE):
+            ideal.add(m["name"].lower())
+            lines[k] = f".model {m['name']} sidiode({m['params']})"
+    for k, line in enumerate(lines):
+        parts = line.split()
+        if len(parts) >= 4 and parts[0][0] in "dD" and parts[3].lower() in ideal:
+            lines[k] = " ".join(["A" + parts[0], *parts[1:]])
+    return "\n".join(lines)
+
+
+TRANSLATIONS = {
+    "limit": _limit,
+    "pwr": _pwr,
+    "table": _table,
+    "tran0": _tran0,
+    "tc": _tc,
+    "ideal-diode": _ideal_diode,
+}
 
 
 def _num(s: str) -> float:

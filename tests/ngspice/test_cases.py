@@ -48,3 +48,10 @@ def test_capmode_oracle_discriminates(tmp_path) -> None:
     scores = h.score(ref, h.run_circsim(charge_form), case.tolerances)
     print("\n".join(str(s) for s in scores))
     assert not all(s.ok for s in scores), "charge form and ngspice agree: the case tests nothing"
+
+
+def test_ideal_diode_translation() -> None:
+    deck = "x\nD1 a b DV\nD2 b c DS\n.MODEL DV D(Ron=1m Roff=1e9 Vfwd=0)\n.MODEL DS D(IS=1n)\n"
+    out = h._ideal_diode(deck).splitlines()
+    assert out[1] == "AD1 a b DV" and out[2] == "D2 b c DS"
+    assert out[3] == ".model DV sidiode(Ron=1m Roff=1e9 Vfwd=0)" and out[4] == ".MODEL DS D(IS=1n)"
