@@ -56,16 +56,21 @@ def evaluate(expr: Expr, env: Mapping[str, float] = {}, pos: SourcePos | None = 
             try:
                 if op in _CMP:
                     return 1.0 if _CMP[op](a, b) else 0.0
-                if op == "+":
-                    return a + b
-                if op == "-":
-                    return a - b
-                if op == "*":
-                    return a * b
-                if op == "/":
-                    if b == 0.0:
+                if op in "+-*/":
+                    if op == "/" and b == 0.0:
                         raise ElaborationError("division by zero")
-                    return a / b
+                    r = (
+                        a + b
+                        if op == "+"
+                        else a - b
+                        if op == "-"
+                        else a * b
+                        if op == "*"
+                        else a / b
+                    )
+                    if not math.isfinite(r) and math.isfinite(a) and math.isfinite(b):
+                        raise ElaborationError(f"overflow in {a:g} {op} {b:g}")
+                    return r
                 if op == "**":
                     return power(a, b)
             except ElaborationError as err:
