@@ -24,9 +24,12 @@ MEASURED = {
     "lv_closed_loop": (2406, 0, 4906),
     "lv_ideal_valves": (2479, 2, 2520),
     "rc_pulse": (1241, 1, 1242),
+    "rlc_gear": (1510, 1, 1511),
     "rlc_sin": (1510, 1, 1511),
     "rotary_pump": (2406, 0, 4881),
+    "sources": (1164, 2, 1166),
     "subckt_params": (1027, 3, 1030),
+    "transformer": (1014, 1, 1015),
 }
 
 
