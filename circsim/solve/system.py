@@ -147,6 +147,7 @@ class System:
                 i = vparent[i]
             return i
 
+        vbranches: list[Device] = []
         for d in self.devices:
             el = d.element
             idx = getattr(d, "idx", ())
@@ -159,14 +160,15 @@ class System:
             if is_vbranch:
                 ra, rb = vfind(a), vfind(b)
                 if ra == rb:
-                    loop = [el.name]
+                    loop = ", ".join(self._loop_members(d, vbranches))
                     raise ElaborationError(
                         f"loop of voltage sources/inductors closed by {el.name} between nodes "
                         f"{self._node_name(idx[0])} and {self._node_name(idx[1])}: the currents "
-                        f"are undetermined (elements in the loop: {self._vloop_names(el, loop)})",
+                        f"are undetermined (elements in the loop: {loop})",
                         el.pos,
                     )
                 vparent[ra] = rb
+                vbranches.append(d)
             conducts_dc = not isinstance(
                 el, (C.Capacitor, C.CurrentSource, C.VCCS, C.CCCS)
             ) and not (isinstance(el, C.BehavioralSource) and el.kind.lower() == "i")
@@ -192,26 +194,16 @@ class System:
             )
         return no_dc
 
-    def _vloop_names(self, closing, loop) -> str:
-        vs = [
-            d.name
-            for d in self.devices
-            if isinstance(d.element, (C.VoltageSource, C.Inductor, C.VCVS, C.CCVS))
-            or (isinstance(d.element, C.BehavioralSource) and d.element.kind.lower() == "v")
-        ]
-        nodes_of_closing = set(getattr(self.devices[0], "idx", ()))  # noqa: F841
-        return ", ".join(self._loop_members(closing, vs))
-
-    def _loop_members(self, closing, candidates) -> list[str]:
-        """Elements forming the loop closed by `closing` (a path search over V branches)."""
+    @staticmethod
+    def _loop_members(closing: Device, earlier: list[Device]) -> list[str]:
+        """The voltage branches forming the loop that `closing` closes: a breadth-first
+        path between its terminals over the branches seen before it."""
         adj: dict[int, list[tuple[int, str]]] = {}
-        for d in self.devices:
-            if d.name in candidates and d.element is not closing:
-                a, b = d.idx[0], d.idx[1]
-                adj.setdefault(a, []).append((b, d.name))
-                adj.setdefault(b, []).append((a, d.name))
-        start, goal = closing_idx = (self._idx_of(closing)[0], self._idx_of(closing)[1])
-        del closing_idx
+        for d in earlier:
+            a, b = d.idx[0], d.idx[1]
+            adj.setdefault(a, []).append((b, d.name))
+            adj.setdefault(b, []).append((a, d.name))
+        start, goal = closing.idx[0], closing.idx[1]
         prev: dict[int, tuple[int, str] | None] = {start: None}
         queue = [start]
         while queue:
@@ -228,12 +220,6 @@ class System:
             u, name = prev[u]
             path.append(name)
         return path
-
-    def _idx_of(self, el) -> tuple[int, ...]:
-        for d in self.devices:
-            if d.element is el:
-                return d.idx
-        return ()
 
     def _node_name(self, i: int) -> str:
         return "0" if i == GROUND_INDEX else self.ix.nodes[i]
