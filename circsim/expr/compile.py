@@ -177,7 +177,16 @@ class _Gen:
         """Code for `e != 0` as a boolean (a bool array for numpy)."""
         if e in self.temps or e in self.shared:
             return f"({self.value(e)} != 0.0)"
-        return self.raw_cond(e)
+        code = self.raw_cond(e)
+        kids = children(e)
+        h = 1 + max(self.span.get(id(k), 0) for k in kids) if kids else 0
+        if h >= _CUT:  # a long && / || chain: keep the boolean in a local
+            name = f"_b{len(self.lines)}"
+            self.lines.append(f"{name} = {code}")
+            self.span[id(e)] = 0
+            return name
+        self.span[id(e)] = h
+        return code
 
     def raw_cond(self, e: Expr) -> str:
         if isinstance(e, Binary) and e.op in COMPARISONS:

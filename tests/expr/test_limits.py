@@ -57,3 +57,22 @@ def test_long_message_text_is_shortened() -> None:
     with pytest.raises(NetlistSyntaxError) as info:
         parse_expr("1 + " * 100 + ")")
     assert len(info.value.message) < 200
+
+
+@pytest.mark.parametrize("backend", ["python", "numpy"])
+def test_long_logic_chains_compile(backend: str) -> None:
+    conj = " && ".join(f"V(a) > {k}" for k in range(300))
+    c = compile_expr(parse_expr(f"({conj}) ? V(a) : -V(a)"), [VA], backend=backend)
+    assert float(c.value(0.0, [500.0])) == 500.0
+    assert float(c.value(0.0, [100.0])) == -100.0
+    disj = " || ".join(f"V(a) < {-k}" for k in range(300))
+    c = compile_expr(parse_expr(disj), [VA], backend=backend)
+    assert float(c.value(0.0, [0.5])) == 0.0 and float(c.value(0.0, [-0.5])) == 1.0
+
+
+def test_long_ternary_chain() -> None:
+    # A piecewise definition written as a chain of ?: (150 pieces).
+    text = " : ".join(f"V(a) < {k} ? {k}" for k in range(150)) + " : 999"
+    c = compile_expr(parse_expr(text), [VA])
+    assert c.value(0.0, [10.5]) == 11.0
+    assert c.value(0.0, [1000.0]) == 999.0
