@@ -239,7 +239,7 @@ def _print_verbose(circuit) -> None:
 
 
 class _Progress:
-    """Progress on stderr via tqdm when available (an optional dependency)."""
+    """Progress on stderr via tqdm (a base dependency; silently absent if uninstalled)."""
 
     def __init__(self, force: bool):
         self.force = force
