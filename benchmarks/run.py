@@ -493,7 +493,18 @@ def stream_case(duration: float, tmp: Path) -> dict:
     th.join()
     sock.close()
     m = re.search(r"simulation speed ([\d.]+)x", s.stderr)
+    # the same model through `circsim run`: what the engine alone manages (no rig sink)
+    ref = measure(
+        CIRCSIM
+        + ["run", str(NETLISTS / "cardiovascular.cir"), "--param", f"TSTOP={duration:g}"]
+        + ["-o", "cv.raw", "--format", "rawbin", "-q", "--stats"],
+        tmp,
+    )
+    st = circsim_stats(ref)
     return {
+        "run_wall": ref.wall,
+        "run_engine_s": st.get("wall_time_s"),
+        "run_steps": st.get("steps"),
         "duration_s": duration,
         "wall": s.wall,
         "speed_whole_process": duration / s.wall,
@@ -505,20 +516,47 @@ def stream_case(duration: float, tmp: Path) -> dict:
     }
 
 
-def memory_case(tstop: float, tmp: Path) -> dict:
-    """A long run of the small RC (10 ms steps) writing binary raw to disk: peak RSS."""
-    deck = write_if_changed(
-        tmp / f"rc_{tstop:g}s.cir", rc_deck("10m", f"{tstop:g}", f"RC for {tstop:g} s")
-    )
-    s = measure(CIRCSIM + ["run", str(deck), "-o", "mem.raw", "--format", "rawbin", "-q"], tmp)
+def memory_case(kind: str, tstop: float, tmp: Path) -> dict:
+    """A long run writing binary raw to disk, peak RSS: `rc` is the small RC with 10 ms
+    steps, `lv` the closed-loop ventricle (1 ms steps)."""
+    if kind == "rc":
+        deck = write_if_changed(
+            tmp / f"rc_{tstop:g}s.cir", rc_deck("10m", f"{tstop:g}", f"RC for {tstop:g} s")
+        )
+        argv = ["run", str(deck)]
+    else:
+        argv = ["run", str(CASES / "lv_closed_loop.cir"), "--param", f"TSTOP={tstop:g}"]
+    argv += ["-o", "mem.raw", "--format", "rawbin", "-q", "--stats"]
+    s = measure(CIRCSIM + argv, tmp)
     size = (tmp / "mem.raw").stat().st_size if (tmp / "mem.raw").exists() else 0
     return {
+        "kind": kind,
         "simulated_s": tstop,
         "wall": s.wall,
         "maxrss_mb": s.maxrss_mb,
         "file_mb": size / 2**20,
+        "steps": circsim_stats(s).get("steps"),
         "rc": s.rc,
     }
+
+
+def memory_cases(quick: bool, rc_s: float | None, tmp: Path) -> list[dict]:
+    """The RC for one simulated hour, and the ventricle at two lengths: its RSS slope gives
+    the extrapolation to one hour (3.6 M steps would take too long to run here)."""
+    rc_t = rc_s or (60.0 if quick else 3600.0)
+    lv_t = (8.0, 20.0) if quick else (60.0, 300.0)
+    rows = [memory_case("rc", rc_t, tmp)] + [memory_case("lv", t, tmp) for t in lv_t]
+    a, b = rows[1], rows[2]
+    slope = (b["maxrss_mb"] - a["maxrss_mb"]) / (b["simulated_s"] - a["simulated_s"])
+    rows.append(
+        {
+            "kind": "lv-extrapolated",
+            "simulated_s": 3600.0,
+            "maxrss_mb": b["maxrss_mb"] + slope * (3600.0 - b["simulated_s"]),
+            "slope_mb_per_s": slope,
+        }
+    )
+    return rows
 
 
 def profile_case(tmp: Path, tstop: float, top: int = 30) -> str:
@@ -566,7 +604,17 @@ def machine() -> dict:
         v = subprocess.run(["ngspice", "-v"], capture_output=True, text=True).stdout
         m = re.search(r"ngspice-(\S+)", v)
         ngv = m.group(1) if m else v.strip()[:40]
+    git = subprocess.run(
+        ["git", "-C", str(ROOT), "log", "-1", "--format=%h %s"], capture_output=True, text=True
+    ).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "-C", str(ROOT), "status", "--porcelain", "--", "circsim"],
+        capture_output=True,
+        text=True,
+    ).stdout.split("\n")
     return {
+        "git": git,
+        "circsim_uncommitted": [ln[3:] for ln in dirty if ln.strip()],
         "nproc": os.cpu_count(),
         "cpu": cpu,
         "memory": mem,
@@ -595,6 +643,15 @@ def markdown(report: dict) -> str:
         f"numpy {m['numpy']}, scipy {m['scipy']}, ngspice {m['ngspice']}; "
         f"load average at start {m['load_avg'][0]:.2f}, at end {report['load_end'][0]:.2f}; "
         f"{m['date']}{'; QUICK mode' if report['quick'] else ''}.\n"
+    )
+    out.append(
+        f"circsim at `{m['git']}`"
+        + (
+            f", with uncommitted changes in {', '.join(m['circsim_uncommitted'])}"
+            if m["circsim_uncommitted"]
+            else ""
+        )
+        + ".\n"
     )
     out.append(
         "| case | n | circsim wall s | ngspice wall s | ratio | circsim engine s | "
@@ -639,15 +696,32 @@ def markdown(report: dict) -> str:
             f"Stream: {s['duration_s']:g} s of model time in {s['wall']:.2f} s wall "
             f"(whole process): {s['speed_whole_process']:.2f}x real time; the stream's own "
             f"report {fmt(s['speed_reported'])}x; {s['packets_received']} packets received; "
-            f"peak RSS {s['maxrss_mb']:.0f} MB.\n"
+            f"peak RSS {s['maxrss_mb']:.0f} MB. The same model through `circsim run` "
+            f"(no rig sink): {s['run_wall']:.2f} s wall, engine {fmt(s['run_engine_s'])} s for "
+            f"{s['run_steps']} steps ({s['duration_s'] / (s['run_engine_s'] or 1):.2f}x real "
+            "time in the engine alone).\n"
         )
-    for mcase in report.get("memory", []):
-        out.append(
-            f"Memory: RC, {mcase['simulated_s']:g} s simulated (10 ms steps) to a "
-            f"{mcase['file_mb']:.1f} MB binary raw file: peak RSS {mcase['maxrss_mb']:.0f} MB, "
-            f"{mcase['wall']:.1f} s wall.\n"
-        )
+    if report.get("memory"):
+        out.append("Memory (circsim run writing binary raw to disk):\n")
+        for mcase in report["memory"]:
+            out.append(f"- {memory_line(mcase)}")
+        out.append("")
     return "\n".join(out)
+
+
+def memory_line(m: dict) -> str:
+    if m["kind"] == "lv-extrapolated":
+        return (
+            f"closed-loop LV, one simulated hour EXTRAPOLATED from the two runs above "
+            f"({m['slope_mb_per_s']:.3f} MB per simulated s): peak RSS ~{m['maxrss_mb']:.0f} MB"
+        )
+    what = "RC (10 ms steps)" if m["kind"] == "rc" else "closed-loop LV (1 ms steps)"
+    status = "" if m["rc"] == 0 else f" (exit {m['rc']})"
+    return (
+        f"{what}, {m['simulated_s']:g} s simulated, {m['steps']} steps, "
+        f"{m['file_mb']:.1f} MB file: peak RSS {m['maxrss_mb']:.0f} MB, {m['wall']:.1f} s wall"
+        f"{status}"
+    )
 
 
 def print_row(r: dict) -> None:
@@ -709,15 +783,9 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
             elif name == "memory":
-                secs = [args.memory_s or (60.0 if args.quick else 3600.0)]
-                report["memory"] = [memory_case(t, tmp) for t in secs]
+                report["memory"] = memory_cases(args.quick, args.memory_s, tmp)
                 for mc in report["memory"]:
-                    print(
-                        f"   memory: RC {mc['simulated_s']:g} s: "
-                        f"peak RSS {mc['maxrss_mb']:.0f} MB, "
-                        f"{mc['wall']:.1f} s, file {mc['file_mb']:.1f} MB (exit {mc['rc']})",
-                        flush=True,
-                    )
+                    print(f"   memory: {memory_line(mc)}", flush=True)
         if args.profile:
             report["profile"] = profile_case(tmp, 2.0 if args.quick else 8.0)
             print(report["profile"])
