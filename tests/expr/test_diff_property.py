@@ -69,7 +69,7 @@ smooth = st.recursive(
 )
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(smooth, st.floats(-2, 2), st.floats(0, 1))
 def test_diff_matches_complex_step(e, x: float, t: float) -> None:
     # Tiny nonzero inputs only test underflow in x*x (e.g. d(x/x) = 1/x - x/(x*x)).

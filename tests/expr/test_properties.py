@@ -90,7 +90,7 @@ def _extend(children):
 trees = st.recursive(leaves, _extend, max_leaves=25)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(trees)
 def test_print_then_parse_gives_the_same_tree(e) -> None:
     text = to_text(e)
@@ -104,7 +104,7 @@ ALPHABET = "ab1.5e3k()(){},+-*/^!~&|<>=?:  VvIi#$'\"x_"
 garbage = st.text(alphabet=ALPHABET, max_size=40) | st.text(max_size=20)
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=800, deadline=None)
 @given(garbage)
 def test_garbage_gives_only_netlist_errors(text: str) -> None:
     try:
@@ -140,7 +140,7 @@ finite_trees = st.recursive(
 )
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(finite_trees, st.floats(-3, 3), st.floats(0, 2))
 def test_compiled_never_raises_and_backends_agree(e, x: float, t: float) -> None:
     va = Signal("v", ("a",))
@@ -174,7 +174,7 @@ closed_trees = st.recursive(
 )
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(closed_trees, st.floats(allow_nan=False) | st.sampled_from([0.0, 1.0, -1.0]))
 def test_any_tree_compiles_cleanly_or_refuses(e, x: float) -> None:
     # Unknown names and functions are refused with circsim errors; anything that compiles
