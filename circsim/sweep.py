@@ -199,8 +199,9 @@ def prepare(
 ) -> Job:
     """Check the netlist once, here, before any run: swept names must be `.PARAM`s, `.STEP`
     is refused, and the hemodynamic roles (`* circsim: role` directives, `--hemo`) or the
-    summary signals (`signals`, default: the netlist's top-level outputs) are fixed now so
-    every row has the same columns.
+    summary signals (`signals`; default: the netlist's `.PROBE`/`.SAVE` outputs, else its
+    top-level node voltages and source/inductor currents) are fixed now so every row has the
+    same columns.
 
     The netlist is elaborated with the first run's values (so a bad name fails here, not in
     every run); if those values make it invalid, with the defaults — the first run will then
@@ -248,7 +249,9 @@ def prepare(
         names = tuple(system.output_spec(s).name for s in signals)
     else:
         specs = system.outputs(circuit.outputs)
-        names = tuple(s.name for s in specs if "." not in s.name) or tuple(s.name for s in specs)
+        names = tuple(s.name for s in specs)
+        if not circuit.outputs:  # everything: keep the table small, leave subcircuit insides out
+            names = tuple(n for n in names if "." not in n) or names
     return Job(path, fixed, False, {}, names, None)
 
 

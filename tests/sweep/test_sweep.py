@@ -221,3 +221,16 @@ def test_dask_refused_without_distributed(tmp_path, capsys, monkeypatch):
         capsys, net, "--grid", "R=1k:2k:2", "-o", tmp_path / "t.csv", "--dask", "tcp://x:1"
     )
     assert rc == 2 and "pip install 'circsim[dask]'" in err
+
+
+def test_probed_signals_are_the_default_summary(tmp_path, capsys):
+    net = tmp_path / "probe.cir"
+    net.write_text(rc_netlist(tmp_path).read_text().replace(".END", ".PROBE V(out)\n.END"))
+    out = tmp_path / "t.csv"
+    rc, err = _run(capsys, net, "--grid", "R=1k:2k:2", "-o", out)
+    assert rc == 0, err
+    assert [k for k in read_table(out)[0] if ":" in k] == [
+        "V(out):final",
+        "V(out):min",
+        "V(out):max",
+    ]
