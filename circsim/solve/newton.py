@@ -40,8 +40,11 @@ class LinearSolver:
         self._lu = None
         self.factorizations = 0
 
-    def solve(self, data: np.ndarray, rhs: np.ndarray, changed: bool = False) -> np.ndarray:
-        """`changed=True` skips the reuse test when the caller knows J was rebuilt."""
+    def solve(
+        self, data: np.ndarray, rhs: np.ndarray, changed: bool = False, check: bool = True
+    ) -> np.ndarray:
+        """`changed=True` skips the reuse test when the caller knows J was rebuilt;
+        `check=False` leaves a non-finite solution to the caller (Newton cuts the step)."""
         lay = self.layout
         same = not changed and self._data is not None and np.array_equal(data, self._data)
         if lay.sparse:
@@ -65,7 +68,7 @@ class LinearSolver:
                 x = np.linalg.solve(self._lu, rhs)
             except np.linalg.LinAlgError:
                 raise self._singular(data) from None
-        if not math.isfinite(float(x.sum())):
+        if check and not math.isfinite(float(x.sum())):
             raise self._singular(data)
         return x
 
@@ -216,7 +219,14 @@ class Assembler:
         alpha: float,
         beta: np.ndarray | None,
         max_iter: int,
+        min_iter: int = 2,
+        x_ref: np.ndarray | None = None,
     ) -> NewtonResult:
+        """Iterate from x0. `min_iter=1` accepts the first iterate when it already moved
+        less than the tolerance (x0 is then a predictor close to the solution, and the
+        Newton error after the step is of the order of that move squared). Junction
+        limiting starts from `x_ref` (the last accepted point) when given, never from a
+        predicted guess."""
         sys_ = self.sys
         lay = self.lay
         opts = sys_.options
@@ -228,7 +238,7 @@ class Assembler:
             return NewtonResult(x, True, 1)
         x = x0.copy()
         for d in sys_.nl_devices:
-            d.init_newton(x)
+            d.init_newton(x if x_ref is None else x_ref)
         nl = self.nl
         atol = self.atol
         reltol = opts.reltol
@@ -236,13 +246,15 @@ class Assembler:
         worst = -1
         for it in range(1, max_iter + 1):
             J, rhs = self._with_nonlinear(x, t, alpha, J0, rhs0, has_q)
-            x_new = self.solver.solve(J, rhs, changed=True)
+            x_new = self.solver.solve(J, rhs, changed=True, check=False)
+            if not math.isfinite(float(x_new.sum())):
+                return NewtonResult(x, False, it, worst)  # overflow: cut the step
             dx = np.abs(x_new - x)
             excess = dx - reltol * np.maximum(np.abs(x_new), np.abs(x)) - atol
             self.x_load = x  # where the device values in `nl` were evaluated
             x = x_new
             if excess.max() <= 0.0:
-                if not nl.limited and it > 1:
+                if not nl.limited and it >= min_iter:
                     return NewtonResult(x, True, it)
             else:
                 worst = int(np.argmax(excess))

@@ -272,6 +272,7 @@ class Transient:
         self.qdot = np.zeros_like(q)
         self.hist_t = [0.0]
         self.hist_q = [q]
+        self.x_prev = None
         self._emit(0.0, x)
         stats.causes.append(CAUSE["start"])
         tmax = self.tmax
@@ -304,7 +305,14 @@ class Transient:
             h = t_new - t
             asm.update_time(t_new)
             alpha, beta = self._coefficients(order, h)
-            res = asm.newton(x, t_new, alpha, beta, max_iter)
+            if order == 2 and len(self.hist_t) >= 2 and self.x_prev is not None:
+                # linear predictor from the last two accepted points (only away from
+                # discontinuities, where it is a good guess)
+                ratio = h / (self.hist_t[0] - self.hist_t[1])
+                x_guess = x + (x - self.x_prev) * ratio
+                res = asm.newton(x_guess, t_new, alpha, beta, max_iter, min_iter=1, x_ref=x)
+            else:
+                res = asm.newton(x, t_new, alpha, beta, max_iter)
             stats.newton_iterations += res.iterations
             if not res.converged:
                 stats.rejected_newton += 1
@@ -365,6 +373,7 @@ class Transient:
             # ---- accept ----------------------------------------------------------------
             flips_here = 0
             self.t = t = t_new
+            self.x_prev = x
             x = x_new
             self.qdot = qdot_new
             self.hist_t.insert(0, t)
