@@ -75,6 +75,8 @@ def sample_points(
 
     if n < 1:
         raise UsageError(f"--n must be at least 1, got {n}")
+    if seed < 0:
+        raise UsageError(f"--seed must be 0 or more, got {seed}")
     if method not in METHODS:
         raise UsageError(f"unknown sampling method {method!r}; known: {', '.join(METHODS)}")
     names = list(bounds)

@@ -91,6 +91,7 @@ def test_points_from_cli_arguments_with_default_seed():
         (dict(sample=["R=1"], n=4), "NAME=LO:HI"),
         (dict(sample=["R=2:1"], n=4), "LO must be below HI"),
         (dict(sample=["R=1:2"], n=0), "at least 1"),
+        (dict(sample=["R=1:2"], n=4, seed=-1), "--seed must be 0 or more"),
     ],
 )
 def test_bad_point_specs_are_usage_errors(kw, message):
