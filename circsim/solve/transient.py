@@ -284,6 +284,7 @@ class Transient:
         h = min(h, 0.1 * (next_bp - 0.0)) / 10
         order = 1
         flips_here = 0
+        event_tries = 0
         cause = CAUSE["start"]
         events = sys_.event_devices
         max_iter = opts.itl4
@@ -353,6 +354,17 @@ class Transient:
                     stats.event_retries += 1
                     if cause != CAUSE["event"]:
                         h_saved = h
+                        event_tries = 0
+                    event_tries += 1
+                    if event_tries > 2 and theta > 0.5:
+                        # the secant barely moves (a jump rather than a crossing, or a
+                        # strongly curved switching function): bisect instead
+                        theta = 0.5
+                    if event_tries > 200:
+                        raise SimulationError(
+                            f"cannot locate the switching of {', '.join(d.name for d in devs)} "
+                            f"near t={t:.9g} s (200 tries)"
+                        )
                     h = max(theta * h, self.event_hmin * 0.5)
                     cause = CAUSE["event"]
                     continue
