@@ -483,6 +483,10 @@ class CompiledExpr:
             raise ValueError("coeffs() needs an affine expression (is_affine is False)")
         return self.value_and_grad(t, [0.0] * len(self.inputs))
 
+    def __reduce__(self):
+        # Generated functions do not pickle; a worker process recompiles from the tree.
+        return (CompiledExpr, (self.expr, self.inputs, self.backend, self.temp))
+
     def __repr__(self) -> str:
         from circsim.expr.printer import to_text
 

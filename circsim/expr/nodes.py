@@ -27,6 +27,9 @@ class Const:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Const", self.value)))
 
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Const, (self.value, self.off))
+
     def __hash__(self) -> int:
         return self._hash
 
@@ -41,6 +44,9 @@ class Name:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Name", self.name)))
+
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Name, (self.name, self.off))
 
     def __hash__(self) -> int:
         return self._hash
@@ -58,6 +64,9 @@ class Call:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Call", self.func, self.args)))
 
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Call, (self.func, self.args, self.off))
+
     def __hash__(self) -> int:
         return self._hash
 
@@ -73,6 +82,9 @@ class Unary:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Unary", self.op, self.arg)))
+
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Unary, (self.op, self.arg, self.off))
 
     def __hash__(self) -> int:
         return self._hash
@@ -92,6 +104,9 @@ class Binary:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Binary", self.op, self.left, self.right)))
 
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Binary, (self.op, self.left, self.right, self.off))
+
     def __hash__(self) -> int:
         return self._hash
 
@@ -109,6 +124,9 @@ class Ternary:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Ternary", self.cond, self.a, self.b)))
 
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Ternary, (self.cond, self.a, self.b, self.off))
+
     def __hash__(self) -> int:
         return self._hash
 
@@ -124,6 +142,9 @@ class Signal:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_hash", hash(("Signal", self.kind, self.args)))
+
+    def __reduce__(self):  # rebuild on unpickling: str hashes differ between processes
+        return (Signal, (self.kind, self.args, self.off))
 
     def __hash__(self) -> int:
         return self._hash

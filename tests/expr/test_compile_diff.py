@@ -307,3 +307,32 @@ def test_single_point_table() -> None:
 def test_table_points_depending_on_the_input_are_refused() -> None:
     with pytest.raises(NotSupportedError, match="table"):
         compile_expr(parse_expr("table(1, 0, 0, V(a), 1)"), [VA])
+
+
+def test_trees_and_compiled_expressions_pickle_across_processes(tmp_path) -> None:
+    # Sweeps may run in worker processes: a tree unpickled where str hashes differ must still
+    # hash like a fresh tree, and a CompiledExpr is rebuilt from its tree.
+    import os
+    import pickle
+    import subprocess
+    import sys
+
+    e = parse_expr("V(a) * sin(time) + limit(I(vs), 0, 1)")
+    c = compile_expr(e, [VA, IV], backend="python")
+    (tmp_path / "x.pkl").write_bytes(pickle.dumps((e, c)))
+    script = (
+        "import pickle, sys\n"
+        "from circsim.expr import parse_expr, Signal\n"
+        f"e, c = pickle.loads(open({str(tmp_path / 'x.pkl')!r}, 'rb').read())\n"
+        "fresh = parse_expr('V(a) * sin(time) + limit(I(vs), 0, 1)')\n"
+        "assert {fresh: 1}[e] == 1 and hash(fresh) == hash(e)\n"
+        "v, g = c.value_and_grad(0.5, [2.0, 0.5])\n"
+        "print(v, g[0], g[1])\n"
+    )
+    env = dict(os.environ, PYTHONHASHSEED="12345")
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    v, g0, g1 = map(float, out.stdout.split())
+    assert (v, [g0, g1]) == c.value_and_grad(0.5, [2.0, 0.5])
