@@ -21,8 +21,21 @@ from circsim.errors import (
 )
 from circsim.expr.builtins import ARITY, split_table
 from circsim.expr.depth import deep
-from circsim.expr.nodes import Call, Const, Expr, FuncDef, Name, children
+from circsim.expr.nodes import (
+    Binary,
+    Call,
+    Const,
+    Expr,
+    FuncDef,
+    Name,
+    Signal,
+    Ternary,
+    Unary,
+    children,
+)
 from circsim.expr.simplify import rebuild
+
+_NODES = (Const, Name, Call, Unary, Binary, Ternary, Signal)
 
 
 def _at(pos: SourcePos | None, off: int | None) -> SourcePos | None:
@@ -45,7 +58,7 @@ class _Subst:
         if name in self.resolved:
             return self.resolved[name]
         value = self.params[name]
-        if isinstance(value, int | float):
+        if not isinstance(value, _NODES):  # a number of any kind (float, int, numpy scalar)
             out: Expr = Const(float(value))
         else:
             if name in self.resolving:

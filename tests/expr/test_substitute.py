@@ -166,3 +166,10 @@ def test_signals_of_is_unique_in_order() -> None:
         Signal("i", ("v1",)),
         Signal("v", ("a", "b")),
     ]
+
+
+def test_numpy_and_int_parameter_values() -> None:
+    import numpy as np
+
+    out = substitute(parse_expr("a + b + c"), {"a": np.int64(2), "b": np.float32(0.5), "c": 1})
+    assert out == Const(3.5)
