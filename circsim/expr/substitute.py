@@ -10,6 +10,7 @@ compiled here.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Iterable, Mapping
 
@@ -36,6 +37,14 @@ from circsim.expr.nodes import (
 from circsim.expr.simplify import rebuild
 
 _NODES = (Const, Name, Call, Unary, Binary, Ternary, Signal)
+
+
+_INTERNAL = frozenset(("table_slope", "sqrt_deriv"))
+
+
+def _suggest(name: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.75)
+    return f" (did you mean '{close[0]}'?)" if close else ""
 
 
 def _at(pos: SourcePos | None, off: int | None) -> SourcePos | None:
@@ -94,7 +103,10 @@ class _Subst:
         if isinstance(e, Call) and e.func in self.funcs:
             return self.inline(e, local, pos)
         if isinstance(e, Call) and e.func not in ARITY:
-            raise UnresolvedNameError(f"unknown function '{e.func}'", _at(pos, e.off))
+            known = [f for f in ARITY if f not in _INTERNAL] + list(self.funcs)
+            raise UnresolvedNameError(
+                f"unknown function '{e.func}'{_suggest(e.func, known)}", _at(pos, e.off)
+            )
         kids = children(e)
         if not kids:
             return e
@@ -150,7 +162,8 @@ def substitute(
         names = list(s.unknown)
         quoted = ", ".join(f"'{n}'" for n in names)
         word = "parameter" if len(names) == 1 else "parameters"
-        err = UnresolvedNameError(f"unknown {word} {quoted}", s.unknown[names[0]])
+        hint = _suggest(names[0], list(params)) if len(names) == 1 else ""
+        err = UnresolvedNameError(f"unknown {word} {quoted}{hint}", s.unknown[names[0]])
         err.names = names  # type: ignore[attr-defined]
         raise err
     return out

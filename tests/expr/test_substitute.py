@@ -173,3 +173,15 @@ def test_numpy_and_int_parameter_values() -> None:
 
     out = substitute(parse_expr("a + b + c"), {"a": np.int64(2), "b": np.float32(0.5), "c": 1})
     assert out == Const(3.5)
+
+
+def test_suggestions_for_misspelt_names() -> None:
+    with pytest.raises(
+        UnresolvedNameError, match=r"unknown function 'sqr' \(did you mean 'sqrt'\?\)"
+    ):
+        substitute(parse_expr("sqr(2)"), {})
+    with pytest.raises(UnresolvedNameError, match=r"'emaxx' \(did you mean 'emax'\?\)"):
+        substitute(parse_expr("emaxx * 2"), {"emax": 1.0, "emin": 0.1})
+    with pytest.raises(UnresolvedNameError) as info:
+        substitute(parse_expr("zzz * 2"), {"emax": 1.0})
+    assert "did you mean" not in info.value.message
