@@ -24,8 +24,9 @@ G_HOLD = 1e10
 
 def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
     """Temporary entries (positions, values) and rhs holding .IC/.NODESET/IC= values.
-    With `uic`, every capacitor is held at its IC (0 without one) and every inductor at
-    its IC current: the consistent t=0 point of a UIC transient."""
+    With `uic`, every capacitor is held at its IC= (else at the difference of its nodes'
+    .IC values, 0 for nodes without one) and every inductor at its IC current: the
+    consistent t=0 point of a UIC transient."""
     lay = system.layout
     n = system.n
     pos, vals = [], []
@@ -43,12 +44,16 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
         pos.append(lay.position(i, i))
         vals.append(G_HOLD)
         rhs[i] += G_HOLD * v
+    ic_node = {k.lower(): v for k, v in system.circuit.ic.items()}
     if include_ic:
         for d in system.devices:
             el = d.element
             if isinstance(el, C.Capacitor) and (el.ic is not None or uic):
                 a, b = d.idx
-                ic = el.ic or 0.0
+                if el.ic is not None:
+                    ic = el.ic
+                else:  # UIC without IC=: the .IC node values, 0 where none is given
+                    ic = ic_node.get(el.nodes[0], 0.0) - ic_node.get(el.nodes[1], 0.0)
                 for r, c, g in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
                     p = lay.position(r, c)
                     if p >= 0:
