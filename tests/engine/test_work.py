@@ -21,6 +21,7 @@ MEASURED = {
     "capmode_ngspice": (1526, 1, 1527),
     "charge_cap": (3006, 0, 6045),
     "diode_rectifier": (610, 0, 1725),
+    "elastance_cap": (1606, 0, 1606),
     "lv_closed_loop": (2406, 0, 4906),
     "lv_ideal_valves": (2479, 2, 2520),
     "rc_pulse": (1241, 1, 1242),
@@ -47,5 +48,7 @@ def test_work_bounds(name: str) -> None:
     assert s["steps"] < 1.5 * steps, s["step_causes"]
     assert got_rej < 1.5 * rejected + 3, s
     assert s["newton_iterations"] < 1.5 * iters, s
-    if name == "lv_ideal_valves":  # each valve opens and closes once a beat, no chatter
-        assert s["valve_flips"] == 12 and s["event_retries"] < 40, s
+    if name == "lv_ideal_valves":
+        # each valve opens and closes once a beat, plus the mitral valve's opening in the
+        # first millisecond (the atrium fills from Rs while systole begins; ngspice too)
+        assert s["valve_flips"] == 13 and s["event_retries"] < 45, s

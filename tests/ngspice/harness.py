@@ -157,7 +157,27 @@ def _ideal_diode(text: str) -> str:
     return "\n".join(lines)
 
 
+_CEXPR = re.compile(
+    r"^(?P<name>C\S*)\s+(?P<p>\S+)\s+(?P<n>\S+)\s+C\s*=\s*\{(?P<expr>.*)\}\s*$",
+    re.IGNORECASE,
+)
+
+
+def _tvcap(text: str) -> str:
+    """`C n+ n- C={expr}` -> `C n+ n- Q={(expr)*V(n+,n-)}`: circsim's time-varying C is
+    charge based; ngspice's C= form is i = C*dv/dt, its Q= form is charge based."""
+    out = []
+    for line in text.splitlines():
+        m = _CEXPR.match(line.strip())
+        if m:
+            v = f"V({m['p']})" if m["n"] == "0" else f"V({m['p']},{m['n']})"
+            line = f"{m['name']} {m['p']} {m['n']} Q={{({m['expr']})*{v}}}"
+        out.append(line)
+    return "\n".join(out)
+
+
 TRANSLATIONS = {
+    "tvcap": _tvcap,
     "limit": _limit,
     "pwr": _pwr,
     "table": _table,
@@ -284,8 +304,11 @@ def run_ngspice(deck: str, workdir: Path, name: str = "ref") -> Result:
         raise AssertionError(
             f"ngspice wrote no output for {cir}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
         )
-    errors = [ln for ln in (proc.stdout + proc.stderr).splitlines() if "error" in ln.lower()]
-    assert not errors, f"ngspice reported errors on {cir}:\n" + "\n".join(errors[:20])
+    log = (proc.stdout + proc.stderr).splitlines()
+    bad = [
+        ln for ln in log if any(w in ln.lower() for w in ("error", "timestep too small", "aborted"))
+    ]
+    assert not bad, f"the ngspice oracle failed on {cir}:\n" + "\n".join(bad[:20])
     return read(out)
 
 

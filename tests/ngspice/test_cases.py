@@ -55,3 +55,6 @@ def test_ideal_diode_translation() -> None:
     out = h._ideal_diode(deck).splitlines()
     assert out[1] == "AD1 a b DV" and out[2] == "D2 b c DS"
     assert out[3] == ".model DV sidiode(Ron=1m Roff=1e9 Vfwd=0)" and out[4] == ".MODEL DS D(IS=1n)"
+    line = "CLV lv 0 C={1/(1 + time)}"
+    assert h._tvcap(line) == "CLV lv 0 Q={(1/(1 + time))*V(lv)}"
+    assert h._tvcap("C2 a b C={2*time}") == "C2 a b Q={(2*time)*V(a,b)}"
