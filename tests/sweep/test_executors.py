@@ -69,7 +69,7 @@ def test_dask_cluster_gives_the_same_table(serial, tmp_path):
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address=":0",
     ) as cluster:
         assert main([*ARGS, "-o", str(out), "--dask", cluster.scheduler_address]) == 0
     assert without_wall_time(read_table(out)) == without_wall_time(serial)
