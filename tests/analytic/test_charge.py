@@ -28,8 +28,8 @@ C1 a 0 C={1 + 0.5*sin(2*pi*time)}
 
 
 def test_time_varying_capacitor_ngspice_mode_draws_nothing() -> None:
-    """CAPMODE=NGSPICE is i = C(t)*dv/dt: zero with a constant voltage (documented). The
-    bias point at t=0 is not checked yet: engine-bugs.md #1."""
+    """CAPMODE=NGSPICE is i = C(t)*dv/dt: zero with a constant voltage (documented), and
+    zero at the bias point too (engine-bugs.md #1: it drew -dC/dt there)."""
     r = run(
         """the same, ngspice's capacitor
 .OPTIONS CAPMODE=NGSPICE
@@ -38,8 +38,8 @@ C1 a 0 C={1 + 0.5*sin(2*pi*time)}
 .TRAN 1m 2
 .END"""
     )
-    t = np.asarray(r.time)
-    assert np.max(np.abs(r["I(V1)"][t > 0])) < 1e-4
+    assert abs(r["I(V1)"][0]) < 1e-12
+    assert np.max(np.abs(r["I(V1)"])) < 1e-4
 
 
 LOOP = """closed loop: C(t) ventricle, ideal valves, three compliances
