@@ -166,6 +166,19 @@ def simulate(
     circuit = load(source, overrides or None)
     if not circuit.steps:
         return run_circuit(circuit, sinks, outputs, progress)
+    return run_stepped(source, circuit, overrides, sinks, outputs, progress)
+
+
+def run_stepped(
+    source: str | os.PathLike,
+    circuit: C.Circuit,
+    overrides: Mapping[str, float],
+    sinks: Sequence = (),
+    outputs: list[str] | None = None,
+    progress: Callable[[float, float, int], None] | None = None,
+) -> Result:
+    """Every `.STEP` variant of `circuit` (elaborated anew with its parameter values) as
+    one Result whose `runs` are the variants."""
     runs = []
     for variant in step_variants(circuit):
         c = load(source, {**overrides, **variant})
@@ -180,6 +193,10 @@ def simulate(
         analysis=first.analysis,
         units=first.units,
         runs=runs,
-        stats={"runs": len(runs), "steps": sum(r.stats.get("steps", 0) for r in runs)},
+        stats={
+            "runs": len(runs),
+            "steps": sum(r.stats.get("steps", 0) for r in runs),
+            "wall_time_s": sum(r.stats.get("wall_time_s", 0) for r in runs),
+        },
         meta={"stepped": [s.name for s in circuit.steps], "annotations": list(circuit.annotations)},
     )

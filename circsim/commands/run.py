@@ -99,7 +99,11 @@ def run(args: argparse.Namespace) -> int:
     if circuit.steps and args.map:
         raise UsageError("not supported yet: --map with a stepped (.STEP) netlist")
     if circuit.steps:
-        result = _run_stepped(args, api, circuit, overrides, progress)
+        try:
+            result = api.run_stepped(args.file, circuit, overrides, progress=progress)
+        finally:
+            if progress is not None:
+                progress.close()
         from circsim.results.csv_io import write_csv
         from circsim.results.raw_io import write_raw
 
@@ -138,33 +142,6 @@ def run(args: argparse.Namespace) -> int:
     if args.compare:
         return _compare(result, args)
     return 0
-
-
-def _run_stepped(args, api, circuit, overrides, progress):
-    from circsim.results.waveforms import Result
-
-    runs = []
-    for variant in api.step_variants(circuit):
-        c = api.load(args.file, {**overrides, **variant})
-        r = api.run_circuit(c, (), None, progress)
-        r.params = {**variant}
-        runs.append(r)
-    if progress is not None:
-        progress.close()
-    first = runs[0]
-    return Result(
-        time=first.time,
-        signals=first.signals,
-        title=circuit.title,
-        analysis=first.analysis,
-        units=first.units,
-        runs=runs,
-        stats={
-            "runs": len(runs),
-            "steps": sum(r.stats.get("steps", 0) for r in runs),
-            "wall_time_s": sum(r.stats.get("wall_time_s", 0) for r in runs),
-        },
-    )
 
 
 def _rig_sinks(args, circuit, system):

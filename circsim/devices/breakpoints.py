@@ -15,8 +15,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from circsim.expr import Binary, Call, Const, Ternary, Unary, compile_expr, diff
+from circsim.expr import Binary, Call, Const, compile_expr, diff
 from circsim.expr.analysis import depends_on_time, signals_of
+from circsim.expr.nodes import children
 
 _ZERO_CROSSING = frozenset(("stp", "u", "sgn", "abs", "uramp", "u2"))
 _WRAP = frozenset(("floor", "ceil", "int", "nint"))
@@ -89,23 +90,11 @@ def find_switches(expr) -> list[_Switch]:
                     add(Binary("-", e.args[0], xk))
         elif isinstance(e, Binary) and e.op in _COMPARE:
             add(Binary("-", e.left, e.right))
-        for child in _children(e):
+        for child in children(e):
             walk(child)
 
     walk(expr)
     return out
-
-
-def _children(e):
-    if isinstance(e, Call):
-        return e.args
-    if isinstance(e, Unary):
-        return (e.arg,)
-    if isinstance(e, Binary):
-        return (e.left, e.right)
-    if isinstance(e, Ternary):
-        return (e.cond, e.a, e.b)
-    return ()
 
 
 class ExpressionBreakpoints:

@@ -78,6 +78,13 @@ class LinearSolver:
         n = self.layout.n
         J = self.layout.to_matrix(data)
         J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
+        if not np.all(np.isfinite(J)):
+            bad = sorted({self.system.ix.describe(int(i)) for i in np.where(~np.isfinite(J))[0]})
+            return SimulationError(
+                "the circuit matrix has non-finite entries in the rows of "
+                + ", ".join(bad[:10])
+                + " (a device value overflowed: check element values and expressions)"
+            )
         names = []
         zero_rows = np.where(~np.any(J != 0, axis=1))[0]
         zero_cols = np.where(~np.any(J != 0, axis=0))[0]
@@ -247,8 +254,8 @@ class Assembler:
         for it in range(1, max_iter + 1):
             J, rhs = self._with_nonlinear(x, t, alpha, J0, rhs0, has_q)
             x_new = self.solver.solve(J, rhs, changed=True, check=False)
-            if not math.isfinite(float(x_new.sum())):
-                return NewtonResult(x, False, it, worst)  # overflow: cut the step
+            if not math.isfinite(float(x_new.sum())):  # overflow: cut the step
+                return NewtonResult(x, False, it, int(np.argmin(np.isfinite(x_new))))
             dx = np.abs(x_new - x)
             excess = dx - reltol * np.maximum(np.abs(x_new), np.abs(x)) - atol
             self.x_load = x  # where the device values in `nl` were evaluated

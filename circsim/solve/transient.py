@@ -176,41 +176,38 @@ class Transient:
     def initial_state(self) -> np.ndarray:
         tran, sys_ = self.tran, self.sys
         if tran.uic or tran.skipbp:
-            x = np.zeros(sys_.n)
-            for node, v in sys_.circuit.ic.items():
-                i = sys_.ix.node_index.get(node.lower())
-                if i is not None:
-                    x[i] = v
-            for d in sys_.devices:
-                el = d.element
-                if isinstance(el, C.Inductor) and el.ic is not None:
-                    x[d.branch] = el.ic
             # The consistent start: capacitors and inductors held at their initial values,
             # the rest (algebraic nodes, source currents, valve states) solved for.
             try:
                 x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True, uic=True)
                 self.stats.op = {**st, "op_method": "uic"}
             except SimulationError:
+                x = np.zeros(sys_.n)
                 self.stats.op = {"op_method": "uic (no consistent start)"}
-            # the holds are Norton approximations (1e10 S): put the exact values back
-            for node, v in sys_.circuit.ic.items():
-                i = sys_.ix.node_index.get(node.lower())
-                if i is not None:
-                    x[i] = v
-            for d in sys_.devices:
-                el = d.element
-                if isinstance(el, C.Capacitor) and el.ic is not None:
-                    a, b = d.idx
-                    if b < 0 <= a:
-                        x[a] = el.ic
-                    elif a < 0 <= b:
-                        x[b] = -el.ic
-                elif isinstance(el, C.Inductor) and el.ic is not None:
-                    x[d.branch] = el.ic
+            self._set_exact_initial_values(x)
             return x
         x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True)
         self.stats.op = st
         return x
+
+    def _set_exact_initial_values(self, x: np.ndarray) -> None:
+        """.IC node values, grounded capacitors' IC= and inductors' IC= exactly in x (the
+        bias-point holds are 1e10 S Norton approximations of them)."""
+        sys_ = self.sys
+        for node, v in sys_.circuit.ic.items():
+            i = sys_.ix.node_index.get(node.lower())
+            if i is not None:
+                x[i] = v
+        for d in sys_.devices:
+            el = d.element
+            if isinstance(el, C.Capacitor) and el.ic is not None:
+                a, b = d.idx
+                if b < 0 <= a:
+                    x[a] = el.ic
+                elif a < 0 <= b:
+                    x[b] = -el.ic
+            elif isinstance(el, C.Inductor) and el.ic is not None:
+                x[d.branch] = el.ic
 
     def _uic_capacitor_states(self, q: np.ndarray) -> None:
         """With UIC, a capacitor's IC= sets its charge whatever its node voltages are."""
