@@ -22,6 +22,7 @@ MEASURED = {
     "charge_cap": (3006, 0, 6045),
     "diode_rectifier": (610, 0, 1725),
     "elastance_cap": (1606, 0, 1606),
+    "ic_hold": (406, 0, 406),
     "lv_closed_loop": (2406, 0, 4906),
     "lv_ideal_valves": (2479, 2, 2520),
     "rc_pulse": (1241, 1, 1242),
