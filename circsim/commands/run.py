@@ -133,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if progress is not None:
                 progress.close()
+    if result.analysis == "op" and not args.quiet:
+        _print_op(result)
     if not args.quiet:
         sys.stderr.write(_summary(result, out_path) + "\n")
     if args.stats:
@@ -159,6 +161,14 @@ def _rig_sinks(args, circuit, system):
         one_beat=args.one_beat,
         beat_period_s=args.beat_period,
     )
+
+
+def _print_op(result) -> None:
+    """The bias point as SPICE prints it: one signal per line."""
+    width = max((len(n) for n in result.names), default=0)
+    print("operating point")
+    for name in result.names:
+        print(f"  {name:<{width}}  {float(result.signals[name][0]): .6g}")
 
 
 def _summary(result, out_path: Path) -> str:
