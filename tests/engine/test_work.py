@@ -25,6 +25,7 @@ MEASURED = {
     "ic_hold": (406, 0, 406),
     "lv_closed_loop": (2406, 0, 4906),
     "lv_ideal_valves": (2479, 2, 2520),
+    "pulse_defaults": (569, 4, 573),
     "rc_pulse": (1241, 1, 1242),
     "rlc_gear": (1510, 1, 1511),
     "rlc_sin": (1510, 1, 1511),

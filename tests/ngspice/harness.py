@@ -248,6 +248,13 @@ def load_case(name: str) -> Case:
     return parse_header(name, path, path.read_text())
 
 
+def tran_start(text: str) -> float:
+    """TSTART of the deck's .TRAN card (0 when absent)."""
+    m = re.search(r"(?im)^\.tran\s+(.*)$", text)
+    nums = [p for p in m.group(1).split() if p.lower() not in ("uic", "skipbp")] if m else []
+    return _num(nums[2]) if len(nums) > 2 else 0.0
+
+
 # ---- running both simulators -------------------------------------------------------------
 
 

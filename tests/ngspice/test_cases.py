@@ -23,6 +23,9 @@ def test_case_matches_ngspice(name: str, tmp_path) -> None:
     via = "cli" if name in CLI_CASES else "api"
     cand = h.run_circsim(case.path, via=via, workdir=tmp_path)
     h.assert_scores(h.score(ref, cand, case.tolerances), f"{name} vs ngspice")
+    t0 = h.tran_start(case.text)
+    assert cand.time[0] >= t0 * (1 - 1e-12), f"output before TSTART={t0}: t={cand.time[0]}"
+    assert abs(cand.time[-1] - ref.time[-1]) <= 1e-9 * ref.time[-1], "different end times"
 
 
 def test_translations() -> None:
