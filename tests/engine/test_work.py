@@ -20,6 +20,7 @@ MEASURED = {
     "abm": (2006, 0, 4186),
     "capmode_ngspice": (1526, 1, 1527),
     "charge_cap": (3006, 0, 6045),
+    "controlled": (806, 0, 1447),
     "diode_rectifier": (610, 0, 1725),
     "elastance_cap": (1606, 0, 1606),
     "ic_hold": (406, 0, 406),
