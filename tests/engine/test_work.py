@@ -24,6 +24,7 @@ MEASURED = {
     "diode_rectifier": (610, 0, 1725),
     "elastance_cap": (1606, 0, 1606),
     "ic_hold": (406, 0, 406),
+    "ideal_bridge": (709, 3, 803),
     "lv_closed_loop": (2406, 0, 4906),
     "lv_ideal_valves": (2479, 2, 2520),
     "pulse_defaults": (569, 4, 573),
@@ -51,6 +52,8 @@ def test_work_bounds(name: str) -> None:
     assert s["steps"] < 1.5 * steps, s["step_causes"]
     assert got_rej < 1.5 * rejected + 3, s
     assert s["newton_iterations"] < 1.5 * iters, s
+    if name == "ideal_bridge":  # a pair turns on and a pair off in each half cycle
+        assert s["valve_flips"] == 24 and s["event_retries"] < 100, s
     if name == "lv_ideal_valves":
         # each valve opens and closes once a beat, plus the mitral valve's opening in the
         # first millisecond (the atrium fills from Rs while systole begins; ngspice too)
