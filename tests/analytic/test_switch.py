@@ -66,3 +66,28 @@ def test_current_controlled_switch_times() -> None:
         changes - expected
     )
     assert_work(r, 2000, 12)
+
+
+def test_pspice_vswitch_resistance_law() -> None:
+    """PSPICE's VSWITCH: R = RON above VON, ROFF below VOFF, and in between (PSPICE
+    reference manual) R = exp(Lm + 3*Lr*(x - xm)/(2*xd) - 2*Lr*(x - xm)^3/xd^3) with
+    Lm = ln(sqrt(RON*ROFF)), Lr = ln(RON/ROFF), xm = (VON+VOFF)/2, xd = VON - VOFF."""
+    r = run(
+        """VSWITCH swept by a control ramp
+Vc c 0 PWL(0 -0.5 1 1.5)
+Vs s 0 1
+S1 s 0 c 0 SMOD
+.MODEL SMOD VSWITCH(RON=2 ROFF=1e5 VON=1 VOFF=0.2)
+.TRAN 1m 1
+.END"""
+    )
+    x = np.asarray(r["V(c)"])
+    res = 1.0 / -np.asarray(r["I(Vs)"])
+    ron, roff, von, voff = 2.0, 1e5, 1.0, 0.2
+    lm, lr = np.log(np.sqrt(ron * roff)), np.log(ron / roff)
+    xm, xd = (von + voff) / 2, von - voff
+    mid = np.exp(lm + 3 * lr * (x - xm) / (2 * xd) - 2 * lr * (x - xm) ** 3 / xd**3)
+    expected = np.where(x >= von, ron, np.where(x <= voff, roff, mid))
+    rel = np.abs(res / expected - 1)
+    k = int(np.argmax(rel))
+    assert rel.max() < 1e-6, f"R({x[k]:.4f}) = {res[k]:.6g}, PSPICE's law {expected[k]:.6g}"
