@@ -110,3 +110,22 @@ def test_closed_loop_conserves_volume_with_integrator() -> None:
     print(f"total volume {total[0]:.6g} mL, largest drift {drift:.3g} mL")
     assert drift <= 1e-4
     assert_work(r, 4000, 10)
+
+
+def test_cardiovascular_model_conserves_volume() -> None:
+    """The project's closed-loop heart model (netlists/cardiovascular.cir: elastance LV
+    with a volume integrator V(vol), ideal valves, reservoir C_V = 4.4 on la, the Simaan
+    arterial load C_A = 0.08 on ao and C_S = 1.33 on art) keeps its stressed blood volume
+    V(vol) + 4.4 V(la) + 0.08 V(ao) + 1.33 V(art) = 266.3 mL over two and a half beats."""
+    from pathlib import Path
+
+    from circsim.api import simulate
+
+    path = Path(__file__).parents[2] / "netlists" / "cardiovascular.cir"
+    r = simulate(path, TSTOP=2)
+    total = r["V(vol)"] + 4.4 * r["V(la)"] + 0.08 * r["V(ao)"] + 1.33 * r["V(art)"]
+    assert r.time[-1] == 2 and r.stats["valve_flips"] >= 8
+    assert abs(total[0] - 266.3) < 0.5, total[0]
+    drift = float(np.max(np.abs(total - total[0])))
+    print(f"stressed volume {total[0]:.4f} mL, largest drift {drift:.3g} mL")
+    assert drift <= 1e-4
