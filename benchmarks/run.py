@@ -434,6 +434,7 @@ def startup_extra(repeat: int, tmp: Path) -> dict:
     probes = {
         "python -c 'import numpy'": [PY, "-c", "import numpy"],
         "python -c pass": [PY, "-c", "pass"],
+        "python -m circsim.cli run": CIRCSIM + ["run", str(rc), "-o", "cs1.raw", "-q"],
     }
     if script:
         probes["circsim (console script) run"] = [script, "run", str(rc), "-o", "cs2.raw", "-q"]
@@ -540,14 +541,19 @@ def memory_case(kind: str, tstop: float, tmp: Path) -> dict:
     }
 
 
+NOISE_MB = 4.0
+
+
 def memory_cases(quick: bool, rc_s: float | None, tmp: Path) -> list[dict]:
     """The RC for one simulated hour, and the ventricle at two lengths: its RSS slope gives
     the extrapolation to one hour (3.6 M steps would take too long to run here)."""
     rc_t = rc_s or (60.0 if quick else 3600.0)
-    lv_t = (8.0, 20.0) if quick else (60.0, 300.0)
+    lv_t = (10.0, 40.0) if quick else (60.0, 300.0)
     rows = [memory_case("rc", rc_t, tmp)] + [memory_case("lv", t, tmp) for t in lv_t]
     a, b = rows[1], rows[2]
-    slope = (b["maxrss_mb"] - a["maxrss_mb"]) / (b["simulated_s"] - a["simulated_s"])
+    grow = b["maxrss_mb"] - a["maxrss_mb"]
+    # a few MB either way is the allocator and page granularity, not growth with the run
+    slope = 0.0 if abs(grow) < NOISE_MB else grow / (b["simulated_s"] - a["simulated_s"])
     rows.append(
         {
             "kind": "lv-extrapolated",
@@ -686,9 +692,9 @@ def markdown(report: dict) -> str:
         if r.get("accuracy_error"):
             out.append(f"Accuracy, {r['what']}: not compared ({r['accuracy_error']})\n")
     if "startup" in report:
-        out.append("Start-up probes (medians, s):\n")
+        out.append("Start-up probes (interleaved, medians, s):\n")
         for k, v in report["startup"].items():
-            out.append(f"- `{k}`: {v:.3f}")
+            out.append(f"- `{k}`: {v:.3f}" if not k.startswith("ratio") else f"- {k}: {v:.2f}")
         out.append("")
     if "stream" in report:
         s = report["stream"]
@@ -711,9 +717,14 @@ def markdown(report: dict) -> str:
 
 def memory_line(m: dict) -> str:
     if m["kind"] == "lv-extrapolated":
+        how = (
+            f"flat within {NOISE_MB:g} MB"
+            if m["slope_mb_per_s"] == 0
+            else f"{m['slope_mb_per_s']:.3f} MB per simulated s"
+        )
         return (
             f"closed-loop LV, one simulated hour EXTRAPOLATED from the two runs above "
-            f"({m['slope_mb_per_s']:.3f} MB per simulated s): peak RSS ~{m['maxrss_mb']:.0f} MB"
+            f"({how}): peak RSS ~{m['maxrss_mb']:.0f} MB"
         )
     what = "RC (10 ms steps)" if m["kind"] == "rc" else "closed-loop LV (1 ms steps)"
     status = "" if m["rc"] == 0 else f" (exit {m['rc']})"
@@ -767,12 +778,14 @@ def main(argv: list[str] | None = None) -> int:
                 report["cases"].append(row)
                 print_row(row)
             if name == "startup":
-                report["startup"] = startup_extra(max(repeat, 3), tmp)
+                # cheap: interleave many runs, the load of a shared machine drifts
+                report["startup"] = startup_extra(max(2 * repeat, 5), tmp)
                 for k, v in report["startup"].items():
                     print(f"{'':>11}{k}: {v:.3f} s")
-                cs_wall = report["cases"][-1]["circsim"]["wall"]
-                imp = report["startup"]["python -c 'import numpy'"]
-                print(f"{'':>11}circsim run / import numpy = {cs_wall / imp:.2f}")
+                su = report["startup"]
+                ratio = su["python -m circsim.cli run"] / su["python -c 'import numpy'"]
+                su["ratio circsim run / import numpy"] = ratio
+                print(f"{'':>11}circsim run / import numpy = {ratio:.2f} (interleaved probes)")
             elif name == "stream":
                 report["stream"] = stream_case(2.0 if args.quick else 8.0, tmp)
                 s = report["stream"]
