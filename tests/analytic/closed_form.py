@@ -3,7 +3,7 @@
 The exact waveform is evaluated at circsim's own accepted time points and both go through
 `circsim.compare.compare` (the one comparator of the test suite), so the errors reported
 are the integration errors at the points circsim computed: RMS error and largest error,
-each divided by the exact signal's range. The work bound helper makes a step-control
+each divided by the exact signal's range (its magnitude when it is constant). The work bound helper makes a step-control
 regression fail even while the answer stays right.
 """
 
@@ -33,12 +33,14 @@ def errors(
     the points with t > t_from (t_from=0 skips the bias point at t=0)."""
     t = np.asarray(result.time)
     keep = t > t_from
-    ref = Result(time=t[keep], signals={signal: exact(t[keep])})
+    want = np.asarray(exact(t[keep]), dtype=float)
+    ref = Result(time=t[keep], signals={signal: want})
     cand = Result(time=t[keep], signals={signal: np.asarray(result[signal])[keep]})
     rep = compare(ref, cand, signals=[signal])
     s = rep.signals[0]
-    rng = s.ref_range if s.ref_range > 0 else 1.0
-    return s.nrms, s.max_abs / rng, s.t_max
+    # the range; for a constant exact signal its magnitude (as circsim.compare does)
+    scale = float(np.ptp(want)) or float(np.max(np.abs(want))) or 1.0
+    return s.rms / scale, s.max_abs / scale, s.t_max
 
 
 def assert_close(result, signal, exact, nrms_tol, max_tol, t_from=0.0) -> None:
