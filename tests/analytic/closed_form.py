@@ -3,8 +3,8 @@
 The exact waveform is evaluated at circsim's own accepted time points and both go through
 `circsim.compare.compare` (the one comparator of the test suite), so the errors reported
 are the integration errors at the points circsim computed: RMS error and largest error,
-each divided by the exact signal's range (its magnitude when it is constant). The work bound helper makes a step-control
-regression fail even while the answer stays right.
+each divided by the exact signal's range (its magnitude when it is constant). The work
+bound helper makes a step-control regression fail even while the answer stays right.
 """
 
 from __future__ import annotations
