@@ -56,12 +56,17 @@ def residual_and_jacobian(system, asm: Assembler, x: np.ndarray, t: float, alpha
 
 
 def fd_jacobian(system, asm, x, t, alpha, rel=1e-6):
-    """Central differences of G, and per row the largest |G| seen (for a noise floor)."""
+    """Central differences of G, the step of each column, and per row the largest |G|
+    seen (for a rounding-noise floor). Steps are relative to the unknown, with a floor of
+    1 V for node voltages and 1 mA for branch currents (their natural scales)."""
     n = len(x)
     out = np.zeros((n, n))
     gmax = np.zeros(n)
+    steps = np.zeros(n)
     for j in range(n):
-        h = rel * max(1.0, abs(x[j]))
+        floor = 1.0 if system.is_node[j] else 1e-3
+        h = rel * max(floor, abs(x[j]))
+        steps[j] = h
         xp, xm = x.copy(), x.copy()
         xp[j] += h
         xm[j] -= h
@@ -69,7 +74,7 @@ def fd_jacobian(system, asm, x, t, alpha, rel=1e-6):
         gm, _ = residual_and_jacobian(system, asm, xm, t, alpha)
         out[:, j] = (gp - gm) / (2 * h)
         gmax = np.maximum(gmax, np.maximum(np.abs(gp), np.abs(gm)))
-    return out, gmax
+    return out, gmax, steps
 
 
 def index(system, name: str) -> int:

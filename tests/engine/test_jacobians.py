@@ -53,16 +53,29 @@ R4 t c 1k
 .END"""
 
 
+SWITCH = """PSPICE smooth switches (VSWITCH, ISWITCH) in their transition regions
+V1 in 0 DC 1
+R0 in a 100
+S1 a b c 0 SMOD
+Rb b 0 1k
+Vc c 0 DC 0.5
+W1 a 0 Vc WMOD
+.MODEL SMOD VSWITCH(RON=2 ROFF=1e5 VON=1 VOFF=0.2)
+.MODEL WMOD ISWITCH(RON=5 ROFF=1e4 ION=2m IOFF=0.5m)
+.TRAN 1u 1m
+.END"""
+
+
 def check(deck: str, x_of, t: float, alpha: float) -> None:
     sys_ = system_of(deck)
     assert sys_.nl_devices, "the deck has no nonlinear device to test"
     asm = Assembler(sys_)
     x = x_of(sys_)
     G, J = residual_and_jacobian(sys_, asm, x, t, alpha)
-    J_fd, gmax = fd_jacobian(sys_, asm, x, t, alpha)
+    J_fd, gmax, steps = fd_jacobian(sys_, asm, x, t, alpha)
     # entry by entry: relative error, with an absolute floor at the finite difference's
-    # rounding noise in that row (eps*|G|/h with h = 1e-6, times a margin of 1e3)
-    noise = 1e-7 * np.maximum(gmax, np.abs(G))[:, None] + 1e-30
+    # rounding noise (eps*|G_row|/h_col, times a margin of 1e3)
+    noise = 1e3 * 2.2e-16 * np.maximum(gmax, np.abs(G))[:, None] / steps[None, :] + 1e-30
     err = np.abs(J - J_fd) / (1e-5 * np.maximum(np.abs(J), np.abs(J_fd)) + noise)
     r, c = np.unravel_index(np.argmax(err), err.shape)
     assert err.max() <= 1.0, (
@@ -76,7 +89,7 @@ def check(deck: str, x_of, t: float, alpha: float) -> None:
     "vd", [-6.0, -4.0, -1.0, -0.01, 0.2, 0.45, 0.62, 0.75, 0.8], ids=lambda v: f"vd={v:g}"
 )
 def test_shockley_diode(vd: float, alpha: float) -> None:
-    """Regions: breakdown (vd < -BV), reverse (vd < -3 N Vt), forward below and above
+    """Regions: breakdown (vd < -BV'), reverse (vd < -3 N Vt), forward below and above
     FC*VJ (the junction charge's two branches)."""
 
     def x_of(s):
@@ -111,3 +124,21 @@ def test_nonlinear_sources(seed: int) -> None:
         return x
 
     check(SOURCES, x_of, 0.21, 0.0)
+
+
+@pytest.mark.parametrize(("vc", "ic"), [(0.3, 0.7e-3), (0.6, 1.2e-3), (0.95, 1.9e-3)])
+def test_smooth_switches(vc: float, ic: float) -> None:
+    """The control voltage/current inside (VOFF, VON) / (IOFF, ION), where R(x) is the
+    cubic-exponential law and depends on the control."""
+
+    def x_of(s):
+        x = np.zeros(s.n)
+        x[index(s, "V(in)")] = 1.0
+        x[index(s, "V(a)")] = 0.8
+        x[index(s, "V(b)")] = 0.3
+        x[index(s, "V(c)")] = vc
+        x[index(s, "I(Vc)")] = ic
+        x[index(s, "I(V1)")] = -2e-3
+        return x
+
+    check(SWITCH, x_of, 0.0, 0.0)
