@@ -234,12 +234,14 @@ class NlBranchCurrent:
         self.r0, self.r1 = rhs_slots[0], rhs_slots[-1] + 1
         self.ncols = len(cols)
         self.simple = self.signs == [1.0, -1.0]
+        # ground columns (index −1) carry no unknown: they must not read x[-1]
+        self.lin_cols = [(j, c) for j, c in enumerate(self.cols) if c != GROUND_INDEX]
 
     def write(self, nl: NlValues, x, i: float, di) -> None:
         """F[row] += sign·i; companion rhs = J·x − F."""
         lin = 0.0
-        for d, c in zip(di, self.cols, strict=True):
-            lin += d * x[c]
+        for j, c in self.lin_cols:
+            lin += di[j] * x[c]
         if self.simple:
             nl.g[self.g0 : self.g1] = [*di, *(-d for d in di)]
             r = lin - i

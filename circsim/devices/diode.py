@@ -3,10 +3,11 @@
 Shockley (`.MODEL D D(IS N RS BV IBV CJO VJ M FC TT)`), with GMIN in parallel:
     id = IS·(exp(vd/(N·Vt)) − 1) + GMIN·vd                    vd ≥ −3·N·Vt
     id = −IS·(1 + (3·N·Vt/(e·vd))³) + GMIN·vd                 −BV ≤ vd < −3·N·Vt
-    id = −IS·exp(−(BV + vd)/(N·Vt)) + GMIN·vd                  vd < −BV (breakdown)
+    id = −IS·exp(−(BV' + vd)/(N·Vt)) + GMIN·vd                 vd < −BV' (breakdown)
+  BV' is SPICE's adjusted breakdown voltage, for which the current at −BV is IBV (1 mA).
     q  = TT·id + CJO·VJ/(1−M)·(1 − (1 − vd/VJ)^(1−M))          (linear beyond FC·VJ)
   The junction voltage is limited each Newton iteration with SPICE's `pnjlim`. RS > 0 adds
-  an internal node. IS [A], N [-], RS [Ω], BV [V], CJO [F], VJ [V], M [-], TT [s].
+  an internal node. IS [A], N [-], RS [Ω], BV [V], IBV [A], CJO [F], VJ [V], M [-], TT [s].
 
 Ideal diode (`.MODEL D D(RON= ROFF= VFWD=)`, LTspice's names; selected when any of RON,
 ROFF, VFWD or IDEAL=1 is given). Two states with a branch current i (anode → cathode):
@@ -76,6 +77,24 @@ class ShockleyDiode(Device):
         vt = 1.380649e-23 * (temp + 273.15) / 1.602176634e-19 if temp != 27.0 else VT_300K
         self.vte = self.n * vt
         self.vcrit = self.vte * math.log(self.vte / (math.sqrt(2) * self.is_))
+        self.ibv = p.get("ibv", 1e-3) * area
+        self.xbv = self._breakdown_voltage()
+
+    def _breakdown_voltage(self) -> float:
+        """SPICE's adjusted breakdown voltage: the reverse current at vd = −BV is IBV."""
+        bv, vt, is_ = self.bv, self.vte, self.is_
+        if math.isinf(bv):
+            return bv
+        cbv = self.ibv
+        if cbv < is_ * bv / vt:
+            return bv
+        xbv = bv - vt * math.log(1 + cbv / is_)
+        for _ in range(25):
+            xbv = bv - vt * math.log(cbv / is_ + 1 - xbv / vt)
+            xcbv = is_ * (math.exp((bv - xbv) / vt) - 1 + xbv / vt)
+            if abs(xcbv - cbv) <= 1e-3 * cbv:
+                break
+        return xbv
 
     def allocate(self, ix: Unknowns) -> None:
         super().allocate(ix)
@@ -110,11 +129,11 @@ class ShockleyDiode(Device):
         if vd >= -3 * vte:
             e = math.exp(min(vd / vte, 700.0))
             return is_ * (e - 1) + gmin * vd, is_ * e / vte + gmin
-        if vd >= -self.bv:
+        if vd >= -self.xbv:
             arg = 3 * vte / (vd * math.e)
             arg = arg**3
             return -is_ * (1 + arg) + gmin * vd, is_ * 3 * arg / vd + gmin
-        e = math.exp(min(-(self.bv + vd) / vte, 700.0))
+        e = math.exp(min(-(self.xbv + vd) / vte, 700.0))
         return -is_ * e + gmin * vd, is_ * e / vte + gmin
 
     def charge_of(self, vd: float, id_: float, gd: float) -> tuple[float, float]:
@@ -137,7 +156,13 @@ class ShockleyDiode(Device):
 
     def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
         vd = self._vd(x)
-        vd_lim, limited = pnjlim(vd, self.vd_old, self.vte, self.vcrit)
+        xbv = self.xbv
+        if vd < min(0.0, -xbv + 10 * self.vte):
+            # in breakdown the reverse junction is limited like a forward one (SPICE)
+            vt_lim, limited = pnjlim(-(vd + xbv), -(self.vd_old + xbv), self.vte, self.vcrit)
+            vd_lim = -(vt_lim + xbv)
+        else:
+            vd_lim, limited = pnjlim(vd, self.vd_old, self.vte, self.vcrit)
         if limited:
             nl.limited = True
         self.vd_old = vd_lim

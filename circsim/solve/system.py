@@ -176,13 +176,16 @@ class System:
                 conducts_dc = True  # conducts when on; the OP decides its state
             if conducts_dc:
                 parent[find(a)] = find(b)
+                inner = getattr(d, "anode_int", None)  # a diode's RS internal node
+                if inner is not None and inner != idx[0]:
+                    parent[find(node_id(inner))] = find(a)
         ground = find(n_nodes)
         no_dc = [i for i in range(n_nodes) if find(i) != ground]
         needs_op = any(
             not isinstance(a, C.Tran) or not (a.uic or a.skipbp) for a in self.circuit.analyses
         )
-        if no_dc and needs_op:
-            names = [ix.nodes[i] for i in no_dc if ix.nodes[i] not in ix.internal]
+        names = [ix.nodes[i] for i in no_dc if ix.nodes[i] not in ix.internal]
+        if names and needs_op:
             self.warnings.append(
                 Diagnostic(
                     "no DC path to ground from node(s) "
