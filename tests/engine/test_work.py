@@ -21,6 +21,7 @@ MEASURED = {
     "capmode_ngspice": (1526, 1, 1527),
     "charge_cap": (3006, 0, 6045),
     "controlled": (806, 0, 1447),
+    "diode_recovery": (2426, 2, 2586),
     "diode_rectifier": (610, 0, 1725),
     "elastance_cap": (1606, 0, 1606),
     "ic_hold": (406, 0, 406),
@@ -35,6 +36,7 @@ MEASURED = {
     "sources": (1164, 2, 1166),
     "subckt_params": (1027, 3, 1030),
     "transformer": (1014, 1, 1015),
+    "zener": (1012, 0, 2140),
 }
 
 

@@ -1,5 +1,6 @@
 """Operating points (.OP) against ngspice's `op` on the same decks: nonlinear DC networks
-where plain Newton needs junction limiting, and behavioural sources.
+where plain Newton needs junction limiting (diodes driven to ~100 A, the flows of
+cardiovascular valves: engine-bugs.md #4), and behavioural sources.
 
 ngspice writes its operating point with `write` (a one-point rawfile), read back with
 circsim's reader. circsim runs at its default tolerances (RELTOL 1e-3, VNTOL 1e-6), so
@@ -45,6 +46,30 @@ R3 b 0 10k
 .END
 """,
         ["V(a)", "V(e)", "V(b)", "I(V1)"],
+    ),
+    "diode_100A": (
+        """one diode forward-driven to ~100 A (a valve's flow in mL/s)
+V1 a 0 100
+R1 a n0 1
+D1 n0 0 DM
+.MODEL DM D(IS=1e-14 N=1)
+.OP
+.END
+""",
+        ["V(n0)", "I(V1)"],
+    ),
+    "diode_string_100A": (
+        """three diodes in series at ~100 A
+V1 a 0 100
+R1 a n0 1
+D1 n0 n1 DM
+D2 n1 n2 DM
+D3 n2 0 DM
+.MODEL DM D(IS=1e-14 N=1)
+.OP
+.END
+""",
+        ["V(n0)", "V(n1)", "V(n2)", "I(V1)"],
     ),
     "diode_clamp": (
         """diode clamp of a 5 V source at a few mA
