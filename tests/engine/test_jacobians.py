@@ -25,6 +25,16 @@ R1 b 0 1k
 .TRAN 1u 1m
 .END"""
 
+DIODE_GROUNDED = """Shockley diodes with a grounded terminal (cathode, then anode)
+V1 a 0 DC 0
+D1 a 0 DMOD
+R1 a b 1k
+D2 0 b DMOD2
+.MODEL DMOD D(IS=1e-14 N=1.3 CJO=10p TT=1n)
+.MODEL DMOD2 D(IS=1e-12 N=1 RS=1 CJO=5p)
+.TRAN 1u 1m
+.END"""
+
 BEHAVIOURAL = """behavioural R, C, L and the charge form
 V1 in 0 DC 1
 R0 in a 100
@@ -101,6 +111,22 @@ def test_shockley_diode(vd: float, alpha: float) -> None:
         return x
 
     check(DIODE, x_of, 1e-4, alpha)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 2e6])
+@pytest.mark.parametrize("va", [-0.5, 0.3, 0.7])
+def test_shockley_diode_grounded_terminal(va: float, alpha: float) -> None:
+    """Ground is dropped from the stamps: the companion must still be right."""
+
+    def x_of(s):
+        x = np.zeros(s.n)
+        x[index(s, "V(a)")] = va
+        x[index(s, "V(b)")] = -va
+        x[s.ix.node_index["d2#internal"]] = -0.9 * va
+        x[index(s, "I(V1)")] = 1e-3
+        return x
+
+    check(DIODE_GROUNDED, x_of, 1e-4, alpha)
 
 
 @pytest.mark.parametrize("alpha", [0.0, 1e4])
