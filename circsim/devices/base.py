@@ -44,7 +44,10 @@ class NlValues:
     q: np.ndarray
     s: np.ndarray
     gmin: float = 1e-12
-    limited: bool = False  # set by a device that limited its junction voltage
+    limited: bool = False  # set by a device that limited its junction voltage or whose
+    # current is not yet consistent with its last linearisation (not converged)
+    reltol: float = 1e-3
+    abstol: float = 1e-12
 
 
 class Device:

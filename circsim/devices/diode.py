@@ -115,6 +115,7 @@ class ShockleyDiode(Device):
         if self.cjo > 0 or self.tt > 0:
             self.charge = NlCharge(st, self.name, [(ai, 1.0), (c, -1.0)], cols)
         self.vd_old = 0.0
+        self.last_lin: tuple[float, float, float] | None = None  # (vd, id, gd) of the last load
 
     def init_newton(self, x: np.ndarray) -> None:
         self.vd_old = self._vd(x)
@@ -167,6 +168,14 @@ class ShockleyDiode(Device):
             nl.limited = True
         self.vd_old = vd_lim
         id_, gd = self.current(vd_lim, nl.gmin)
+        # SPICE's device convergence test: the last linearisation must predict the current
+        # at this point (node-voltage tolerances alone accept a steep junction too early)
+        if self.last_lin is not None and not limited:
+            v0, i0, g0 = self.last_lin
+            predicted = i0 + g0 * (vd_lim - v0)
+            if abs(predicted - id_) > nl.reltol * max(abs(predicted), abs(id_)) + nl.abstol:
+                nl.limited = True
+        self.last_lin = (vd_lim, id_, gd)
         # Linearised at the limited voltage: i(x) ≈ id + gd·(vd(x) − vd_lim).
         di = (gd, -gd)
         i_at_x = id_ + gd * (vd - vd_lim)

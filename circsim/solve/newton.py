@@ -117,6 +117,8 @@ class Assembler:
             np.zeros(lay.n_nl_q),
             np.zeros(lay.n_nl_s),
             gmin=system.options.gmin,
+            reltol=system.options.reltol,
+            abstol=system.options.abstol,
         )
         self.solver = LinearSolver(system)
         self.extra_diag: np.ndarray | None = None  # (n,) conductances to ground (gmin, shunts)
