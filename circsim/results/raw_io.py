@@ -166,8 +166,10 @@ class RawSink:
                     )
                 )
                 index = 0
+                # at most CHUNK_POINTS points and about 8 MB per read, however wide the rows
+                points = max(1, min(self.CHUNK_POINTS, (8 << 20) // (8 * nvar)))
                 while True:
-                    chunk = src.read(8 * nvar * self.CHUNK_POINTS)
+                    chunk = src.read(8 * nvar * points)
                     if not chunk:
                         break
                     if self.binary:
