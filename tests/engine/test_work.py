@@ -36,6 +36,7 @@ MEASURED = {
     "sources": (1164, 2, 1166),
     "subckt_params": (1027, 3, 1030),
     "transformer": (1014, 1, 1015),
+    "uic_ics": (2506, 0, 2506),
     "zener": (1012, 0, 2140),
 }
 
