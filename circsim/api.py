@@ -183,7 +183,7 @@ def run_stepped(
     for variant in step_variants(circuit):
         c = load(source, {**overrides, **variant})
         r = run_circuit(c, sinks, outputs, progress)
-        r.params = {**r.params, **variant}
+        r.params = dict(variant)  # the stepped values: the long-format table's columns
         runs.append(r)
     first = runs[0]
     return Result(
