@@ -5,10 +5,10 @@ The engine assembles J = dF/dx + alpha*P*dq/dx and the companion right-hand side
 devices' `load()` outputs, and solves J·x_new = rhs; since rhs = J·x − G(x), the residual
 is J(x)·x − rhs(x). Both are captured by running one Newton iteration from x with the
 linear solver replaced by a recorder, so the test depends only on `Assembler.newton`'s
-signature and on `solver.solve(data, rhs)`, not on the slot layout (a public hook for
-"G and J at x" is requested in /work/notes/engine-bugs.md). Newton starts its junction
-limiting from x itself (`init_newton(x)`), so the first load is unlimited and J must be
-the exact derivative of G.
+signature and on `solver.solve(data, rhs)`, not on the slot layout; the engine's public
+hook `Assembler.residual_and_jacobian` (added on request, engine-bugs.md #2) is used when
+it exists. Either way the loads happen at x itself (junction limiting starts from x), so
+J must be the exact derivative of G.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ class _Recorder:
 
 def residual_and_jacobian(system, asm: Assembler, x: np.ndarray, t: float, alpha: float):
     hook = getattr(asm, "residual_and_jacobian", None)
-    if hook is not None:  # the public hook, once the engine has one
+    if hook is not None:  # the engine's public hook (it expects update_time first)
+        asm.update_time(t)
         G, J = hook(x, t, alpha, None)
         J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
         return np.asarray(G), J
