@@ -24,6 +24,7 @@ MEASURED = {
     "diode_recovery": (2426, 2, 2586),
     "diode_rectifier": (610, 0, 1725),
     "elastance_cap": (1606, 0, 1606),
+    "func_params": (2421, 0, 2764),
     "ic_hold": (406, 0, 406),
     "ideal_bridge": (709, 3, 803),
     "lv_closed_loop": (2406, 0, 4906),

@@ -373,7 +373,9 @@ def score(
     out = []
     for sig, (nt, mt) in tolerances.items():
         s = by_key[reference.key(sig).lower()]
-        rng = s.ref_range if s.ref_range > 0 else 1.0
+        # a flat reference would pass any candidate that is flat too: judge only what moves
+        assert s.ref_range > 1e-12, f"reference {sig} is flat: judging it tests nothing"
+        rng = s.ref_range
         out.append(Score(sig, s.nrms, s.max_abs / rng, s.t_max, nt, mt))
     return out
 
