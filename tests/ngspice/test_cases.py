@@ -61,3 +61,20 @@ def test_ideal_diode_translation() -> None:
     line = "CLV lv 0 C={1/(1 + time)}"
     assert h._tvcap(line) == "CLV lv 0 Q={(1/(1 + time))*V(lv)}"
     assert h._tvcap("C2 a b C={2*time}") == "C2 a b Q={(2*time)*V(a,b)}"
+
+
+GEAR_CASES = ["diode_rectifier", "ideal_bridge", "lv_closed_loop", "lv_ideal_valves"]
+
+
+@pytest.mark.parametrize("name", GEAR_CASES)
+def test_case_with_gear_matches_ngspice(name: str, tmp_path) -> None:
+    """The same decks integrated with .OPTIONS METHOD=GEAR (Gear-2 with valve events and
+    junctions) still meet the bar against the tight reference."""
+    h.require_ngspice()
+    case = h.load_case(name)
+    ref = h.run_ngspice(
+        h.ngspice_deck(case.text, case.signals, case.translations, case.tmax), tmp_path
+    )
+    gear = case.text.replace(".TRAN", ".OPTIONS METHOD=GEAR\n.TRAN", 1)
+    assert gear != case.text
+    h.assert_scores(h.score(ref, h.run_circsim(gear), case.tolerances), f"{name} (GEAR)")
