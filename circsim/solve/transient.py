@@ -342,9 +342,9 @@ class Transient:
                                 + " flipped state more than "
                                 f"{opts.max_flips} times at one time point"
                             )
+                        # charges are continuous across a flip: the history stays, so the
+                        # truncation error of the first steps after it is still checked
                         order = 1
-                        self.hist_t, self.hist_q = self.hist_t[:1], self.hist_q[:1]
-                        self.qdot = np.zeros_like(self.qdot)
                         h = max(min(h_saved, tmax) * 0.1, 10 * self.event_hmin)
                         cause = CAUSE["restart"]
                         continue
@@ -396,11 +396,13 @@ class Transient:
             external_change = self.poll(t) if self.poll is not None else False
             # ---- next step -------------------------------------------------------------
             if hit_bp or external_change:
+                # ngspice: order 1 after a corner, the step cut to a tenth of the smaller of
+                # the step before the corner and the gap to the next one; the history is
+                # kept (charges are continuous), so the LTE test still judges these steps
                 order = 1
-                self.hist_t, self.hist_q = self.hist_t[:1], self.hist_q[:1]
                 next_bp = self._next_breakpoint(t)
                 gap = next_bp - t
-                h = 0.1 * min(h_saved, gap, tmax)
+                h = min(h, 0.1 * min(h_saved, gap, tmax))
                 cause = CAUSE["breakpoint"]
                 continue
             h_next = min(2 * h, tmax)
