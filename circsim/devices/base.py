@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from circsim.errors import SimulationError, SourcePos, UnresolvedNameError
+from circsim.errors import CircsimError, SimulationError, SourcePos, UnresolvedNameError
 from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
 
 VT_300K = 1.380649e-23 * 300.15 / 1.602176634e-19  # thermal voltage at 27 °C
@@ -152,7 +152,12 @@ class CompiledInputs:
 
         self.expr = expr
         self.signals = list(signals_of(expr))
-        self.fn = compile_expr(expr, self.signals)
+        try:
+            self.fn = compile_expr(expr, self.signals)
+        except CircsimError as exc:
+            if exc.pos is None and pos is not None:  # say which card it came from
+                exc.pos = pos
+            raise
         cols: list[int] = [c for c in extra_cols if c != GROUND_INDEX]
         funcs = []
         for s in self.signals:
