@@ -6,8 +6,9 @@ VFWD 0 and RON 10 / ROFF 1e7 / VFWD 0.2).
 Purpose: event location on topologies nobody tuned (6-31 flips per run, several valves
 in series or sharing nodes). Expected: the bar (nrms <= 3e-3, max <= 8e-2). Oracle:
 ngspice 39, reltol=1e-6, TMAX 1 us. Of seeds 1-30 explored, 29 pass; seed 10 gives nrms
-4.3e-3 on V(n5) where ngspice's defaults give 2.9e-3 (engine-bugs.md #6: circsim runs
-several backward-Euler steps after each breakpoint and event).
+4.3e-3 on V(n5) where ngspice's defaults give 2.9e-3: after the PULSE edge a ~22 kHz
+mode rings with ~9 TMAX steps per period, and both simulators' trapezoidal phase errors
+there (±3.7 % and ±2.5 % of the range) dominate.
 """
 
 from __future__ import annotations
