@@ -95,3 +95,17 @@ def test_newton_failure_in_transient_names_time_node_device(tmp_path) -> None:
     assert proc.returncode == 1, proc.stderr
     err = proc.stderr.lower()
     assert "newton" in err and "t=0.0005" in err and "v(a)" in err and "b1" in err, proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("card", "what"),
+    [("B1 b 0 V=ddt(V(a))", "ddt"), ("E1 b 0 VALUE={SDT(V(a))}", "sdt")],
+    ids=["ddt", "sdt"],
+)
+def test_unsupported_function_names_the_card(tmp_path, card, what) -> None:
+    """Not done yet fails loudly, at the card (engine-bugs.md #8)."""
+    deck = f"unsupported\nV1 a 0 SIN(0 1 1k)\nR1 a 0 1k\n{card}\nR2 b 0 1k\n.TRAN 1u 1m\n.END\n"
+    proc = circsim_run(tmp_path, deck)
+    assert proc.returncode == 1, proc.stderr
+    assert "not supported yet" in proc.stderr and what in proc.stderr.lower()
+    assert "bad.cir:4:" in proc.stderr and card in proc.stderr, proc.stderr
