@@ -128,7 +128,11 @@ class ShockleyDiode(Device):
     def current(self, vd: float, gmin: float) -> tuple[float, float]:
         vte, is_ = self.vte, self.is_
         if vd >= -3 * vte:
-            e = math.exp(min(vd / vte, 700.0))
+            u = vd / vte
+            if u > 700.0:  # beyond exp's range: continue linearly, value and slope agreeing
+                e = math.exp(700.0)
+                return is_ * (e * (1 + u - 700.0) - 1) + gmin * vd, is_ * e / vte + gmin
+            e = math.exp(u)
             return is_ * (e - 1) + gmin * vd, is_ * e / vte + gmin
         if vd >= -self.xbv:
             arg = 3 * vte / (vd * math.e)
