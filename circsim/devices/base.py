@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from circsim.errors import CircsimError, SimulationError, SourcePos, UnresolvedNameError
+from circsim.errors import CircsimError, SourcePos, UnresolvedNameError
 from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
 
 VT_300K = 1.380649e-23 * 300.15 / 1.602176634e-19  # thermal voltage at 27 °C
@@ -185,7 +185,6 @@ class CompiledInputs:
         ]
         self.is_affine = bool(self.fn.is_affine)
         self.time_dependent = bool(self.fn.time_dependent)
-        self.constant = not self.signals and not self.time_dependent
 
     def inputs(self, x) -> list[float]:
         """The signal values at x (a list or an array of the unknowns)."""
@@ -219,12 +218,6 @@ class CompiledInputs:
         if not self.signals:
             return float(c0), [0.0] * self.ncols
         return float(c0), self._to_cols(g)
-
-
-def finite_or_raise(v: float, what: str, name: str, t: float) -> float:
-    if not math.isfinite(v):
-        raise SimulationError(f"{what} of {name} is not finite ({v}) at t={t:.6g} s")
-    return v
 
 
 class NlBranchCurrent:
