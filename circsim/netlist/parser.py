@@ -271,7 +271,9 @@ def _card(path: str, segments: list[_Segment]) -> Card:
             Word(m.group(0), posmap, m.start(), m.end()) for m in _FAST_TOKEN.finditer(text)
         )
     else:
-        fields = _parse_fields(text, posmap)
+        fields = _fast_fields(text, posmap)
+        if fields is None:
+            fields = _parse_fields(text, posmap)
     end_pos = posmap(len(text.rstrip()))
     if not fields:
         raise NetlistSyntaxError("empty card", posmap(0))
@@ -284,6 +286,92 @@ def _card(path: str, segments: list[_Segment]) -> Card:
             "expected an element name or a directive at the start of the card", head.pos
         )
     return Card(head.lower, fields[1:], head.pos, text, end_pos)
+
+
+# --- hand-written recogniser -----------------------------------------------------------------
+#
+# The same grammar as netlist.lark, for cards it accepts: the same terminal regexes, tried in
+# the order lark's contextual lexer tries them (HEAD has priority 2; WORD is tried before
+# "=", so `a ==b` is two words), and the same fields and offsets. Anything it is unsure of
+# (a syntax error, deep nesting) returns None and goes to lark, which gives the message.
+# Importing lark and loading its grammar costs ~30-90 ms, most of `circsim run`'s start-up
+# beyond numpy, and `PULSE(...)`, `key=value` and `{expr}` cards are in nearly every netlist.
+
+_HEAD = re.compile(r"""[^\s=(),{}'"]+[ \t]*\(""")
+_WORD = re.compile(r"""(?:[<>!=]=|[^\s=(),{}'"])+""")
+_QUOTED = re.compile(r"'[^']*'|\"[^\"]*\"")
+_IGNORE = re.compile(r"[\s,]*")
+_BRACES = re.compile(r"[{}]")
+_FAST_DEPTH = 100
+
+
+def _fast_fields(text: str, posmap: _PosMap) -> tuple | None:
+    """The card's fields exactly as the lark grammar gives them, or None (let lark decide)."""
+    n = len(text)
+    skip = _IGNORE.match
+
+    def value(i: int, depth: int):
+        if i >= n or depth > _FAST_DEPTH:
+            return None
+        m = _HEAD.match(text, i)
+        if m is not None:
+            got = fields(m.end(), depth + 1, True)
+            if got is None:
+                return None
+            items, close = got
+            raw = m.group(0)[:-1]
+            head = raw.rstrip()
+            return Group(head, items, posmap, i, close + 1, len(head) != len(raw)), close + 1
+        m = _WORD.match(text, i)
+        if m is not None:
+            return Word(m.group(0), posmap, i, m.end()), m.end()
+        ch = text[i]
+        if ch == "(":
+            got = fields(i + 1, depth + 1, True)
+            if got is None:
+                return None
+            items, close = got
+            return Group(None, items, posmap, i, close + 1), close + 1
+        if ch == "{":
+            level = 0
+            for b in _BRACES.finditer(text, i):
+                level += 1 if b.group(0) == "{" else -1
+                if level == 0:
+                    end = b.end()
+                    return Brace(text[i + 1 : end - 1], posmap, i, end), end
+            return None
+        if ch in "'\"":
+            m = _QUOTED.match(text, i)
+            if m is None:
+                return None
+            s = m.group(0)
+            return Quoted(s[1:-1], s[0], posmap, i, m.end()), m.end()
+        return None
+
+    def fields(i: int, depth: int, closing: bool):
+        out = []
+        while True:
+            i = skip(text, i).end()
+            if i >= n:
+                return None if closing else (tuple(out), i)
+            if text[i] == ")":
+                return (tuple(out), i) if closing else None
+            got = value(i, depth)
+            if got is None:
+                return None
+            field, i = got
+            j = skip(text, i).end()
+            # "=" only where WORD does not match first (`==x` is a word).
+            if j < n and text[j] == "=" and not text.startswith("==", j):
+                got = value(skip(text, j + 1).end(), depth)
+                if got is None:
+                    return None
+                val, i = got
+                field = KeyValue(field, val, field.start, val.end)
+            out.append(field)
+
+    got = fields(0, 0, False)
+    return None if got is None else got[0]
 
 
 # --- lark ----------------------------------------------------------------------------------
