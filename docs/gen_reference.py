@@ -238,15 +238,25 @@ def models_section(sig_mod) -> list[str]:
     table = getattr(sig_mod, "MODEL_PARAMS", None)
     if table:
         for kind, params in table.items():
-            out.append(f"### {kind}")
+            out.append(f"### {kind.upper()}")
             out.append("")
             out.append("| parameter | unit | default | meaning |")
             out.append("|---|---|---|---|")
             for p in params:
+                default = "∞" if p.default == float("inf") else p.default
                 out.append(
-                    f"| {p.name.upper()} | {_cell(p.unit or '—')} | {_cell(p.default)} | "
+                    f"| {p.name.upper()} | {_cell(p.unit or '—')} | {_cell(default)} | "
                     f"{_cell(p.doc)} |"
                 )
+            out.append("")
+        out.append("### Device equations")
+        out.append("")
+        out.append("From the device modules' docstrings:")
+        out.append("")
+        for mod_name in dict.fromkeys(mod for _, mod, _ in MODEL_DEVICES):
+            out.append("```text")
+            out.extend((inspect.getdoc(importlib.import_module(mod_name)) or "").splitlines())
+            out.append("```")
             out.append("")
         return out
     out.append(

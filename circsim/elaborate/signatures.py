@@ -4,8 +4,9 @@ ONE table, keyed by the element letter, says for every element: its node count, 
 positional values and `KEY=value` parameters it accepts (with unit, default and a one-line
 doc), its flags (`OFF`, `UIC` ...) and the card forms. Elaboration uses it to split a card
 into nodes, positional values, keywords and flags and to reject unknown keywords; the device
-reference in the docs is generated from it (`reference_markdown`). The grammar knows none of
-this. This module is data plus that one splitting helper: it must not build elements.
+reference in the docs is generated from it (`reference_markdown`), and from `MODEL_PARAMS`,
+the `.MODEL` parameters of each model type. The grammar knows none of this. This module is
+data plus that one splitting helper: it must not build elements.
 """
 
 from __future__ import annotations
@@ -257,6 +258,65 @@ MODEL_KINDS: dict[str, tuple[str, ...]] = {
     "d": ("d",),
     "s": ("sw", "vswitch"),
     "w": ("csw", "iswitch"),
+}
+
+_INF = float("inf")
+_SW_ON_OFF = (
+    Param("ron", "Ω", 1.0, "on resistance"),
+    Param("roff", "Ω", 1e12, "off resistance (ngspice: 1/GMIN)"),
+)
+_SMOOTH_ON_OFF = (
+    Param("ron", "Ω", 1.0, "resistance at and beyond the on control"),
+    Param("roff", "Ω", 1e6, "resistance at and beyond the off control"),
+)
+
+# `.MODEL` parameters per model type (the keys are the types of `MODEL_KINDS`): name, unit,
+# default and meaning, as circsim/devices/diode.py and switch.py read them. Parameter names
+# not listed are accepted and ignored. tests/api/test_model_params.py checks the defaults
+# against the devices built from empty models, so this table cannot drift from the code.
+MODEL_PARAMS: dict[str, tuple[Param, ...]] = {
+    "d": (
+        Param("is", "A", 1e-14, "saturation current; times the area"),
+        Param("n", "", 1.0, "emission coefficient"),
+        Param("rs", "Ω", 0.0, "series resistance; divided by the area; > 0 adds a node"),
+        Param("bv", "V", _INF, "reverse breakdown voltage"),
+        Param("ibv", "A", 1e-3, "reverse current at −BV; times the area"),
+        Param("cjo", "F", 0.0, "zero-bias junction capacitance (also CJ0); times the area"),
+        Param("vj", "V", 1.0, "junction potential"),
+        Param("m", "", 0.5, "grading coefficient"),
+        Param("fc", "", 0.5, "depletion capacitance linear beyond FC·VJ"),
+        Param("tt", "s", 0.0, "transit time (diffusion charge TT·id)"),
+        Param("ron", "Ω", 0.0, "ideal valve: on resistance (0: the zero-loss limit)"),
+        Param("roff", "Ω", _INF, "ideal valve: off resistance (∞ or ≤ 0: open)"),
+        Param("vfwd", "V", 0.0, "ideal valve: forward voltage at which it opens"),
+        Param(
+            "ideal",
+            "",
+            None,
+            "given with any value, or any of RON, ROFF, VFWD given: the ideal valve "
+            "(not scaled by the area), else the Shockley junction",
+        ),
+    ),
+    "sw": (
+        Param("vt", "V", 0.0, "threshold control voltage"),
+        Param("vh", "V", 0.0, "hysteresis: on above VT+|VH|, off below VT−|VH|"),
+        *_SW_ON_OFF,
+    ),
+    "csw": (
+        Param("it", "A", 0.0, "threshold control current"),
+        Param("ih", "A", 0.0, "hysteresis: on above IT+|IH|, off below IT−|IH|"),
+        *_SW_ON_OFF,
+    ),
+    "vswitch": (
+        *_SMOOTH_ON_OFF,
+        Param("von", "V", 1.0, "control voltage for RON"),
+        Param("voff", "V", 0.0, "control voltage for ROFF"),
+    ),
+    "iswitch": (
+        *_SMOOTH_ON_OFF,
+        Param("ion", "A", 1e-3, "control current for RON"),
+        Param("ioff", "A", 0.0, "control current for ROFF"),
+    ),
 }
 
 
