@@ -10,7 +10,6 @@ for `cli.py` to print; nothing here simulates or formats files itself.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -138,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         sys.stderr.write(_summary(result, out_path) + "\n")
     if args.stats:
+        import json  # only for --stats; kept out of start-up
+
         print(json.dumps(result.stats, indent=2, default=str))
     if args.plot:
         _plot(result, args)

@@ -106,6 +106,8 @@ def oversized_funcs(funcs: Mapping) -> list[tuple[str, bool]]:
     """`.FUNC`s whose body, with every call inlined, exceeds MAX_FUNC_NODES (a chain of
     functions each calling the next twice grows exponentially), as (name, is_root) where
     is_root is False when it is only too big because a callee is."""
+    if not funcs:  # the usual case; the expression engine is then not imported at all
+        return []
     from circsim.expr.analysis import walk
     from circsim.expr.nodes import Call
 

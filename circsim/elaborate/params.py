@@ -162,8 +162,6 @@ def resolve_params(
     Errors (unknown names, cycles, non-constant values) are appended to `errors`; the
     failed parameter is left out so independent problems are all reported.
     """
-    from circsim.expr import Const, free_names, substitute
-
     table: dict[str, ParamDef] = {}
     for d in defs:
         table[d.name] = d  # a later definition wins, as in ngspice
@@ -172,6 +170,10 @@ def resolve_params(
         for k, v in overrides.items():
             values[k] = float(v)
             table.pop(k, None)
+    if not table:  # nothing to resolve: keep the expression engine out of start-up
+        return values
+    from circsim.expr import Const, free_names, substitute
+
     exprs: dict[str, Any] = {}
     for name, d in table.items():
         try:
