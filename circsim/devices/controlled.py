@@ -6,8 +6,9 @@
     H n+ n− Vc r:       branch row  v(n+,n−) − r·I(Vc) = 0
     B/E/G behavioural:  v(n+,n−) = f(time, signals)  or  current f(time, signals)
 
-A behavioural expression that is affine in its signals (coefficients may depend on time,
-as in an elastance P = E(t)·V + Po) is stamped once per time point; any other expression is
+A behavioural expression that is affine in its signals with constant coefficients is a
+linear controlled source and is stamped once; one whose coefficients depend on time (an
+elastance P = E(t)·V + Po) is stamped once per time point; any other expression is
 linearised every Newton iteration with its exact symbolic derivatives. No I/O here.
 """
 
@@ -105,7 +106,14 @@ class BehavioralSource(Device):
         else:
             rows = [(p, 1.0), (n, -1.0)]  # F_p += f, F_n −= f
         self.rows = rows
-        if self.ci.is_affine:
+        if self.ci.is_affine and not self.ci.time_dependent:
+            # a linear controlled source in disguise (VALUE={I(V_IN)}): stamped once
+            c0, g = self.ci.affine(0.0)
+            for r, sign in rows:
+                for c, gc in zip(self.ci.cols, g, strict=True):
+                    st.add_g(r, c, sign * gc)
+                st.add_b(r, -sign * c0)
+        elif self.ci.is_affine:
             self.time_varying = True
             g_slots = [st.tv_g_slot(r, c) for r, _ in rows for c in self.ci.cols]
             b_slots = [st.tv_b_slot(r) for r, _ in rows]

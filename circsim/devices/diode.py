@@ -10,7 +10,8 @@ Shockley (`.MODEL D D(IS N RS BV IBV CJO VJ M FC TT)`), with GMIN in parallel:
   an internal node. IS [A], N [-], RS [Ω], BV [V], IBV [A], CJO [F], VJ [V], M [-], TT [s].
 
 Ideal diode (`.MODEL D D(RON= ROFF= VFWD=)`, LTspice's names; selected when any of RON,
-ROFF, VFWD or IDEAL=1 is given). Two states with a branch current i (anode → cathode):
+ROFF, VFWD or IDEAL is given, whatever its value). Two states with a branch current i
+(anode → cathode):
     on:   vd − Vfwd = RON·(i − Vfwd/ROFF)      (RON = 0: the zero-loss limit, vd = Vfwd)
     off:  i = vd/ROFF                          (ROFF = ∞: an open valve, i = 0)
   Defaults RON = 0 Ω, ROFF = ∞, VFWD = 0 V. The state flips by event location: while off
@@ -62,7 +63,9 @@ class ShockleyDiode(Device):
     def __init__(self, element, temp: float = 27.0):
         super().__init__(element)
         p = dict(element.model.params) if element.model else {}
-        area = element.area or 1.0
+        area = 1.0 if element.area is None else element.area
+        if area <= 0:
+            raise ElaborationError(f"diode {element.name}: area must be positive", element.pos)
         self.is_ = p.get("is", 1e-14) * area
         self.n = p.get("n", 1.0)
         self.rs = p.get("rs", 0.0) / area
@@ -204,6 +207,7 @@ class IdealDiode(Device):
             raise ElaborationError(f"diode {self.name}: RON must not be negative", self.pos)
         self.on = False
         self.i_scale = 0.0
+        self._stamped: bool | None = None
 
     def allocate_branches(self, ix: Unknowns) -> None:
         self.branch = ix.add_branch(self.name)
@@ -216,6 +220,9 @@ class IdealDiode(Device):
         self.b_slot = st.tv_b_slot(br)
 
     def update(self, t: float, tv: TvValues) -> None:
+        if self._stamped == self.on:
+            return  # the slots still hold this state's stamp
+        self._stamped = self.on
         if self.on:
             # vd − RON·i = Vfwd − RON·Goff·Vfwd
             tv.g[self.slots] = (1.0, -1.0, -self.ron)

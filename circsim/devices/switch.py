@@ -71,8 +71,10 @@ class HystereticSwitch(_SwitchBase):
         cc = self.current_controlled
         self.vt = p.get("it" if cc else "vt", 0.0)
         self.vh = abs(p.get("ih" if cc else "vh", 0.0))
-        self.gon = 1.0 / p.get("ron", 1.0)
-        self.goff = 1.0 / p.get("roff", 1e12)
+        ron, roff = p.get("ron", 1.0), p.get("roff", 1e12)
+        if ron <= 0 or roff <= 0:
+            raise ElaborationError(f"switch {self.name}: RON and ROFF must be positive", self.pos)
+        self.gon, self.goff = 1.0 / ron, 1.0 / roff
         self.on = bool(self.element.initial_on)
         a, b = self.idx[0], self.idx[1]
         self.slots = [st.tv_g_slot(r, c) for r in (a, b) for c in (a, b)]
