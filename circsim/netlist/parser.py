@@ -6,7 +6,9 @@ annotations) is a simple line loop, done by hand because it is line-oriented and
 every character's original line and column. Each card's joined text is then recognised by
 one LALR lark parser (built once, lazily, cached on disk) whose Transformer only builds
 `circsim.netlist.deck` fields. Cards without `= ( ) { } ' "` (most element cards) take a fast
-path, a regex split, which yields exactly what the grammar would. Input above
+path, a regex split, and the structured ones (`PULSE(...)`, `key=value`, `{expr}`) a small
+hand-written recogniser of the same grammar; both yield exactly what lark would, so lark is
+only imported for cards with a syntax error (whose messages it explains). Input above
 `MAX_BYTES` is refused with a clean error rather than parsed slowly. This module must not
 interpret cards: no element letters, no values, no directives beyond the block markers.
 """
