@@ -191,7 +191,8 @@ class Scatter:
         self.pos = pos[keep]
         self.size = size
         self.empty = len(self.pos) == 0
-        self.unique = len(np.unique(self.pos)) == len(self.pos)
+        srt = np.sort(self.pos)  # np.unique would import numpy's masked arrays (start-up)
+        self.unique = not bool((srt[1:] == srt[:-1]).any())
 
     def add(self, target: np.ndarray, vals: np.ndarray) -> None:
         if self.empty:

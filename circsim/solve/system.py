@@ -68,6 +68,11 @@ def _make_device(el: C.Element, options: Options, tstep: float, tstop: float, te
     raise NotSupportedError(f"not supported yet: element {el.name} ({type(el).__name__})", el.pos)
 
 
+class _NoBreakpoints:
+    def next_breakpoint(self, t: float) -> float:
+        return float("inf")
+
+
 class System:
     """A compiled circuit, ready for the operating point and the transient."""
 
@@ -112,11 +117,12 @@ class System:
         self.nl_devices = [d for d in self.devices if d.nonlinear]
         self.event_devices = [d for d in self.devices if d.has_events]
         self.source_devices = [d for d in self.devices if isinstance(d, sources._Independent)]
-        from circsim.devices.breakpoints import ExpressionBreakpoints
+        exprs = [d.ci.expr for d in self.devices if hasattr(d, "ci")]
+        self.expr_breakpoints = _NoBreakpoints()
+        if exprs:  # the expression engine is imported only when there are expressions
+            from circsim.devices.breakpoints import ExpressionBreakpoints
 
-        self.expr_breakpoints = ExpressionBreakpoints(
-            [d.ci.expr for d in self.devices if hasattr(d, "ci")]
-        )
+            self.expr_breakpoints = ExpressionBreakpoints(exprs)
         self.is_node = np.zeros(self.n, dtype=bool)
         self.is_node[: len(ix.nodes)] = True
         self.dc_shunt_nodes = self._check_topology()
