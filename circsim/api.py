@@ -185,14 +185,9 @@ def run_stepped(
         r = run_circuit(c, sinks, outputs, progress)
         r.params = dict(variant)  # the stepped values: the long-format table's columns
         runs.append(r)
-    first = runs[0]
-    return Result(
-        time=first.time,
-        signals=first.signals,
+    return Result.stepped(
+        runs,
         title=circuit.title,
-        analysis=first.analysis,
-        units=first.units,
-        runs=runs,
         stats={
             "runs": len(runs),
             "steps": sum(r.stats.get("steps", 0) for r in runs),

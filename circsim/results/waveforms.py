@@ -66,6 +66,23 @@ class Result:
     runs: list[Result] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
 
+    @classmethod
+    def stepped(cls, runs: list[Result], **fields: Any) -> Result:
+        """One Result over stepped runs: the first run's waveforms on top, every run in
+        `runs`, meta marked stepped; `fields` override (meta entries are merged)."""
+        top = runs[0]
+        meta = {**top.meta, "stepped": True, **fields.pop("meta", {})}
+        base: dict[str, Any] = {
+            "time": top.time,
+            "signals": dict(top.signals),
+            "title": top.title,
+            "analysis": top.analysis,
+            "units": dict(top.units),
+            "params": dict(top.params),
+        }
+        base.update(fields)
+        return cls(**base, runs=list(runs), meta=meta)
+
     @property
     def names(self) -> list[str]:
         return list(self.signals)

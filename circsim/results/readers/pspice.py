@@ -67,15 +67,7 @@ def parse_csdf(text: str, path: str) -> Result:
         runs.extend(_split_fallback(b))
     if len(runs) == 1:
         return runs[0]
-    top = runs[0]
-    return Result(
-        time=top.time,
-        signals=dict(top.signals),
-        title=top.title,
-        params=dict(top.params),
-        runs=runs,
-        meta={**top.meta, "stepped": True},
-    )
+    return Result.stepped(runs)
 
 
 def _csdf_block(lines: list[str], i: int, path: str) -> tuple[Result, int]:
@@ -313,11 +305,4 @@ def parse_out(text: str, path: str) -> Result:
         raise ReadError(f"{path}: the .PRINT TRAN tables hold no rows")
     if len(runs) == 1:
         return runs[0]
-    top = runs[0]
-    return Result(
-        time=top.time,
-        signals=dict(top.signals),
-        params=dict(top.params),
-        runs=runs,
-        meta={**top.meta, "stepped": True},
-    )
+    return Result.stepped(runs)

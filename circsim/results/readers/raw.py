@@ -294,16 +294,7 @@ def _to_result(plots: list[Plot], path: str) -> Result:
         return _split_steps(_plot_result(first, path, fmt), path)
     if len(same) == len(chosen) and len(chosen) > 1:
         runs = [_plot_result(p, path, fmt) for p in chosen]
-        top = runs[0]
-        return Result(
-            time=top.time,
-            signals=dict(top.signals),
-            title=top.title,
-            analysis=top.analysis,
-            units=dict(top.units),
-            runs=runs,
-            meta={**top.meta, "stepped": True, "plots": len(plots)},
-        )
+        return Result.stepped(runs, meta={"plots": len(plots)})
     res = _plot_result(first, path, fmt)
     res.meta["plots"] = len(plots)
     return res
@@ -328,16 +319,7 @@ def _split_steps(whole: Result, path: str) -> Result:
                 meta={**whole.meta, "run": k + 1},
             )
         )
-    top = runs[0]
-    return Result(
-        time=top.time,
-        signals=dict(top.signals),
-        title=whole.title,
-        units=dict(whole.units),
-        params=dict(top.params),
-        runs=runs,
-        meta={**whole.meta, "stepped": True},
-    )
+    return Result.stepped(runs, title=whole.title, units=dict(whole.units), meta=dict(whole.meta))
 
 
 _STEP_LINE = re.compile(r"^\s*\.step\s+(.*)$", re.I)

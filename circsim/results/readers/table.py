@@ -166,14 +166,7 @@ def parse_table(text: str, path: str, fmt: str = "table") -> Result:
         split.extend(_split_fallback(res))
     if len(split) == 1:
         return split[0]
-    top = split[0]
-    return Result(
-        time=top.time,
-        signals=dict(top.signals),
-        params=dict(top.params),
-        runs=split,
-        meta={**top.meta, "stepped": True},
-    )
+    return Result.stepped(split)
 
 
 def _columns_to_result(header: list[str], arr: np.ndarray, path: str, fmt: str) -> Result:
