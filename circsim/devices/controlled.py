@@ -48,9 +48,7 @@ class VCVS(Device):
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n, cp, cn = self.idx
         br, a = self.branch, self.element.gain
-        st.add_branch_kcl(p, n, br)
-        st.add_g(br, p, 1.0)
-        st.add_g(br, n, -1.0)
+        st.add_voltage_branch(p, n, br)
         st.add_g(br, cp, -a)
         st.add_g(br, cn, a)
 
@@ -81,9 +79,7 @@ class CCVS(Device):
         p, n = self.idx
         br = self.branch
         c = _control_branch(ix, self.element.control, self.name, self.pos)
-        st.add_branch_kcl(p, n, br)
-        st.add_g(br, p, 1.0)
-        st.add_g(br, n, -1.0)
+        st.add_voltage_branch(p, n, br)
         st.add_g(br, c, -self.element.gain)
 
 
@@ -99,9 +95,7 @@ class BehavioralSource(Device):
         self.ci = CompiledInputs(self.element.expr, smap, self.pos)
         if self.kind == "v":
             br = self.branch
-            st.add_branch_kcl(p, n, br)
-            st.add_g(br, p, 1.0)
-            st.add_g(br, n, -1.0)
+            st.add_voltage_branch(p, n, br)
             rows = [(br, -1.0)]  # F_br = v(p,n) − f
         else:
             rows = [(p, 1.0), (n, -1.0)]  # F_p += f, F_n −= f

@@ -64,9 +64,7 @@ class Resistor(Device):
         v = self.element.value
         if _is_number(v):
             if self.branch is not None:
-                st.add_branch_kcl(a, b, self.branch)
-                st.add_g(self.branch, a, 1.0)
-                st.add_g(self.branch, b, -1.0)
+                st.add_voltage_branch(a, b, self.branch)
             else:
                 st.add_conductance(a, b, 1.0 / v)
             return
@@ -180,9 +178,7 @@ class Inductor(Device):
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         a, b = self.idx
         br = self.branch
-        st.add_branch_kcl(a, b, br)
-        st.add_g(br, a, 1.0)
-        st.add_g(br, b, -1.0)
+        st.add_voltage_branch(a, b, br)
         rows = [(br, -1.0)]  # v(a,b) − dφ/dt = 0
         v = self.element.value
         if _is_number(v):

@@ -51,9 +51,7 @@ class VoltageSource(_Independent):
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx
         br = self.branch
-        st.add_branch_kcl(p, n, br)
-        st.add_g(br, p, 1.0)
-        st.add_g(br, n, -1.0)
+        st.add_voltage_branch(p, n, br)
         self.slot = st.tv_b_slot(br)
 
     def update(self, t: float, tv: TvValues) -> None:

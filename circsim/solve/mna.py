@@ -137,6 +137,13 @@ class Stamps:
         self.add_g(p, br, 1.0)
         self.add_g(n, br, -1.0)
 
+    def add_voltage_branch(self, p: int, n: int, br: int) -> None:
+        """A branch current `br` from p to n whose row starts `v(p) − v(n) …` (V, L, E, H,
+        B-V sources); the device adds the rest of the row."""
+        self.add_branch_kcl(p, n, br)
+        self.add_g(br, p, 1.0)
+        self.add_g(br, n, -1.0)
+
     def add_state(self, owner: str, rows: list[tuple[int, float]]) -> int:
         """A new charge/flux state whose current enters `rows` with the given signs."""
         k = self.n_states
