@@ -186,6 +186,7 @@ class Conditioner:
         self.hi = np.array([c.max for c in channels])
         self.step = np.array([c.slew / rate_hz if c.slew else math.inf for c in channels])
         self.slewed = any(c.slew for c in channels)
+        self.unslewed = np.isinf(self.step)
         self.scale = np.array([1.0 if c.table else c.scale for c in channels])
         self.offset = np.array([0.0 if c.table else c.offset for c in channels])
         self.tables = [
@@ -251,8 +252,12 @@ class Conditioner:
                 np.maximum(d, nstep, out=d)
                 np.minimum(d, step, out=d)
                 d += last
+                # last + (row - last) is not always row in floating point: channels
+                # without a slew limit take their target exactly
+                d[self.unslewed] = row[self.unslewed]
             else:
-                d = np.where(np.isfinite(row), last + np.clip(row - last, nstep, step), last)
+                moved = np.where(self.unslewed, row, last + np.clip(row - last, nstep, step))
+                d = np.where(np.isfinite(row), moved, last)
             # last + (target - last) can land an ulp outside [min, max]: clamp again
             np.maximum(d, self.lo, out=d)
             np.minimum(d, self.hi, out=d)

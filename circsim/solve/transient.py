@@ -31,6 +31,7 @@ CAUSES = ("start", "lte", "tmax", "breakpoint", "event", "newton", "stop", "rest
 CAUSE = {name: i for i, name in enumerate(CAUSES)}
 
 _TRAP_COEFF = (0.5, 1.0 / 12.0)
+_SCALAR_LTE_STATES = 48  # up to this many states the LTE runs on Python floats
 _GEAR_COEFF = (0.5, 2.0 / 9.0)
 
 
@@ -155,6 +156,8 @@ class Transient:
 
     def _lte_step(self, order: int, h: float, t_new: float, q_new, qdot_new) -> float:
         """SPICE's truncation-error step limit over all states (CKTterr)."""
+        if len(q_new) <= _SCALAR_LTE_STATES:
+            return self._lte_step_scalar(order, h, t_new, q_new, qdot_new)
         opts = self.opts
         ts = [t_new, *self.hist_t[: order + 1]]
         qs = [q_new, *self.hist_q[: order + 1]]
@@ -171,6 +174,42 @@ class Transient:
         if order == 2:
             dels = np.sqrt(dels)
         return float(dels.min()) if len(dels) else math.inf
+
+    def _lte_step_scalar(self, order: int, h: float, t_new: float, q_new, qdot_new) -> float:
+        """The same limit with Python floats, the same operations in the same order as the
+        array version (so the same bits): for a few dozen states numpy's per-call cost is
+        four times the arithmetic."""
+        opts = self.opts
+        abstol, reltol, chgtol, trtol = opts.abstol, opts.reltol, opts.chgtol, opts.trtol
+        coeff = (_TRAP_COEFF if opts.method == "trap" else _GEAR_COEFF)[order - 1]
+        t0, t1, t2 = t_new, self.hist_t[0], self.hist_t[1]
+        q0, q1, q2 = q_new.tolist(), self.hist_q[0].tolist(), self.hist_q[1].tolist()
+        e01, e12, e02 = t0 - t1, t1 - t2, t0 - t2
+        if order == 2:
+            t3 = self.hist_t[2]
+            q3 = self.hist_q[2].tolist()
+            e23, e13, e03 = t2 - t3, t1 - t3, t0 - t3
+        qd_new, qd_old = qdot_new.tolist(), self.qdot.tolist()
+        best = math.inf
+        for k in range(len(q0)):
+            x0, x1, x2 = q0[k], q1[k], q2[k]
+            d0, d1 = (x0 - x1) / e01, (x1 - x2) / e12
+            if order == 2:
+                d2 = (x2 - q3[k]) / e23
+                dd = abs(((d0 - d1) / e02 - (d1 - d2) / e13) / e03)
+            else:
+                dd = abs((d0 - d1) / e02)
+            a, b = abs(qd_new[k]), abs(qd_old[k])
+            volttol = abstol + reltol * (a if a >= b else b)
+            a, b = abs(x0), abs(x1)
+            m = a if a >= b else b
+            chargetol = reltol * (m if m >= chgtol else chgtol) / h
+            tol = volttol if volttol >= chargetol else chargetol
+            den = coeff * dd
+            d = trtol * tol / (abstol if abstol >= den else den)
+            if d < best:
+                best = d
+        return math.sqrt(best) if order == 2 else best
 
     # ---- the run ----------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
