@@ -217,13 +217,18 @@ def build_d(card: Card, scope: Scope, ctx: Context) -> Element:
     )
 
 
-def build_s(card: Card, scope: Scope, ctx: Context) -> Element:
-    sp = split(card, 4, "n+ n- nc+ nc-", ("on", "off"))
+def _switch_model(card: Card, sp: Split, scope: Scope, ctx: Context, letter: str):
+    """The model of an S or W card: one word after the nodes, nothing after it."""
     _check_keywords(card, sp, ctx)
     if not sp.positional or not isinstance(sp.positional[0], Word):
         raise NetlistSyntaxError(f"{card.name}: expected a switch model name", card.end_pos)
     _extra(card, sp.positional[1:], "field after the model")
-    model = ctx.model(sp.positional[0], "s", scope)
+    return ctx.model(sp.positional[0], letter, scope)
+
+
+def build_s(card: Card, scope: Scope, ctx: Context) -> Element:
+    sp = split(card, 4, "n+ n- nc+ nc-", ("on", "off"))
+    model = _switch_model(card, sp, scope, ctx, "s")
     return Switch(
         scope.element(card.name),
         tuple(scope.node(w.text) for w in sp.nodes),
@@ -236,11 +241,7 @@ def build_s(card: Card, scope: Scope, ctx: Context) -> Element:
 def build_w(card: Card, scope: Scope, ctx: Context) -> Element:
     nodes, rest = take_nodes(card, 3, "n+ n- vname")
     sp = split(card, 3, "n+ n- vname", ("on", "off"))
-    _check_keywords(card, sp, ctx)
-    if not sp.positional or not isinstance(sp.positional[0], Word):
-        raise NetlistSyntaxError(f"{card.name}: expected a switch model name", card.end_pos)
-    _extra(card, sp.positional[1:], "field after the model")
-    model = ctx.model(sp.positional[0], "w", scope)
+    model = _switch_model(card, sp, scope, ctx, "w")
     return Switch(
         scope.element(card.name),
         tuple(scope.node(w.text) for w in nodes[:2]),
