@@ -76,11 +76,11 @@ def run_circuit(
     wanted = outputs if outputs is not None else circuit.outputs
     tran = circuit.tran
     if tran is not None:
-        from circsim.solve.transient import Transient
+        from circsim.fast.kernel import make_transient
 
         rec = RecordingSink()
         keep = [rec] if record else []
-        tr = Transient(system, tran, [*keep, *sinks], wanted, progress=progress, poll=poll)
+        tr = make_transient(system, tran, [*keep, *sinks], wanted, progress=progress, poll=poll)
         try:
             stats = tr.run()
         finally:

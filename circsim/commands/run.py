@@ -240,7 +240,8 @@ class _Progress:
         now = time.perf_counter()
         if self.t0 is None:
             self.t0 = now
-            return
+            if not self.force:
+                return
         if self.bar is None:
             if now - self.t0 < 1.0 and not self.force:
                 return

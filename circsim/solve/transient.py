@@ -49,6 +49,8 @@ class TranStats:
     wall_time: float = 0.0
     failed_at: float | None = None
     t_end: float = 0.0
+    engine: str = "python"  # or "c" (circsim.fast)
+    engine_note: str = ""  # why the Python engine ran when the kernel was not used
 
     def cause_counts(self) -> dict[str, int]:
         counts = np.bincount(
@@ -68,6 +70,8 @@ class TranStats:
             "factorizations": self.factorizations,
             "step_causes": self.cause_counts(),
             "wall_time_s": round(self.wall_time, 6),
+            "engine": self.engine,
+            **({"engine_note": self.engine_note} if self.engine_note else {}),
             **{f"op_{k}" if not k.startswith("op_") else k: v for k, v in self.op.items()},
         }
 

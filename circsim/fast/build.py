@@ -1,0 +1,97 @@
+"""Compiling a kernel's C source into a shared library, once per source, cached on disk.
+
+The compiler is `$CC`, else the first of cc, gcc, clang on PATH, else the `ziglang` package
+(`pip install circsim[fast]` on a machine without a C compiler). Libraries are cached under
+`$CIRCSIM_CACHE_DIR` (default `~/.cache/circsim/kernels`), named by the SHA-256 of the
+source and the compiler command, written to a temporary name and renamed into place, so
+concurrent runs (sweep workers) never load a half-written file. No compiler, or a failed
+compile, returns None with the reason; the caller then runs the Python engine. This module
+knows nothing about circuits.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+FLAGS = ["-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-fno-fast-math"]
+
+_loaded: dict[str, ctypes.CDLL] = {}
+_compiler: list[str] | None | bool = False  # False: not looked up yet
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("CIRCSIM_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "circsim" / "kernels"
+
+
+def compiler() -> list[str] | None:
+    """The C compiler command, or None when there is none."""
+    global _compiler
+    if _compiler is not False:
+        return _compiler  # type: ignore[return-value]
+    cmd: list[str] | None = None
+    env = os.environ.get("CC")
+    if env and shutil.which(env.split()[0]):
+        cmd = env.split()
+    else:
+        for name in ("cc", "gcc", "clang"):
+            path = shutil.which(name)
+            if path:
+                cmd = [path]
+                break
+    if cmd is None:
+        try:
+            import ziglang  # noqa: F401
+
+            cmd = [sys.executable, "-m", "ziglang", "cc"]
+        except ImportError:
+            cmd = None
+    _compiler = cmd
+    return cmd
+
+
+def load(source: str) -> tuple[ctypes.CDLL | None, str]:
+    """(the library, "") or (None, why not)."""
+    cc = compiler()
+    if cc is None:
+        return None, "no C compiler (install gcc, or pip install circsim[fast])"
+    key = hashlib.sha256((" ".join(cc + FLAGS) + "\n" + source).encode()).hexdigest()[:32]
+    lib = _loaded.get(key)
+    if lib is not None:
+        return lib, ""
+    directory = cache_dir()
+    path = directory / f"kernel-{key}.so"
+    if not path.exists():
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=directory) as tmp:
+                c_file = Path(tmp) / "kernel.c"
+                c_file.write_text(source)
+                out = Path(tmp) / "kernel.so"
+                proc = subprocess.run(
+                    [*cc, *FLAGS, "-o", str(out), str(c_file), "-lm"],
+                    capture_output=True,
+                    text=True,
+                )
+                if proc.returncode != 0:
+                    first = (proc.stderr or proc.stdout).strip().splitlines()[:3]
+                    return None, "the C compiler failed: " + " / ".join(first)
+                os.replace(out, path)
+        except OSError as exc:
+            return None, f"cannot build the kernel in {directory}: {exc}"
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError as exc:
+        return None, f"cannot load {path}: {exc}"
+    _loaded[key] = lib
+    return lib, ""

@@ -1,0 +1,147 @@
+"""Substituted expression trees → C, for the compiled transient kernel.
+
+The C twin of `circsim.expr.compile`'s Python backend: the same code generator (`_Gen`:
+common subexpressions hoisted into locals, long chains cut), with C spelling and every
+numeric constant lifted into the kernel's parameter array, so that netlists differing only
+in values (the variants of a `.STEP`) share one compiled kernel. The helper functions it
+calls (`cs_sgn`, `cs_limit`, `cs_table`, …) are defined in engine.c with the rules of
+`circsim.expr.builtins`. C follows IEEE rules where the Python backend falls back to numpy
+(division by zero, domain errors), which gives the same inf/nan. It does no I/O and
+compiles nothing.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Sequence
+
+from circsim.errors import NotSupportedError, UnresolvedNameError
+from circsim.expr import builtins as bi
+from circsim.expr.compile import _Gen
+from circsim.expr.nodes import COMPARISONS, Binary, Const, Expr, Signal, Unary
+
+_C1 = {
+    "sqrt": "sqrt",
+    "exp": "exp",
+    "log": "log",
+    "ln": "log",
+    "log10": "log10",
+    "sin": "sin",
+    "cos": "cos",
+    "tan": "tan",
+    "asin": "asin",
+    "acos": "acos",
+    "atan": "atan",
+    "arctan": "atan",
+    "sinh": "sinh",
+    "cosh": "cosh",
+    "tanh": "tanh",
+    "sgn": "cs_sgn",
+    "nint": "cs_nint",
+    "sqrt_deriv": "cs_sqrt_deriv",
+    "abs": "fabs",
+    "floor": "cs_floor",
+    "ceil": "cs_ceil",
+    "int": "cs_trunc",
+}
+
+_TEMP = re.compile(r"^(_[tb]\d+) = (.*)$")
+
+
+class CGen(_Gen):
+    """`_Gen` speaking C; `param(v)` stores a constant and returns its C lvalue."""
+
+    def __init__(self, inputs: Sequence[Signal], param: Callable[[float], str], temp: float):
+        super().__init__("python", inputs, {}, temp)
+        self.param = param
+
+    def const(self, v: float) -> str:
+        return self.param(float(v))
+
+    def select(self, c: str, a: str, b: str) -> str:
+        return f"({c} ? {a} : {b})"
+
+    def raw_cond(self, e: Expr) -> str:
+        if isinstance(e, Binary) and e.op in COMPARISONS:
+            return f"({self.value(e.left)} {e.op} {self.value(e.right)})"
+        if isinstance(e, Binary) and e.op in ("&&", "||"):
+            return f"({self.cond(e.left)} {e.op} {self.cond(e.right)})"
+        if isinstance(e, Unary) and e.op == "!":
+            return f"(!{self.cond(e.arg)})"
+        return f"({self.value(e)} != 0.0)"
+
+    def power(self, a: str, exponent: Expr) -> str:
+        return f"pow({a}, {self.value(exponent)})"  # CPython's float ** int is C pow too
+
+    def call(self, e) -> str:
+        f, args = e.func, e.args
+        if f in bi.STATEFUL:
+            raise NotSupportedError(
+                f"not supported yet: {f}() in a behavioural expression (it needs simulator state)"
+            )
+        if f not in bi.ARITY:
+            raise UnresolvedNameError(f"unknown function '{f}'")
+        if f == "if":
+            return self.select(self.cond(args[0]), self.value(args[1]), self.value(args[2]))
+        if f in ("table", "table_slope"):
+            return self.table(f, args)
+        v = [self.value(a) for a in args]
+        if f in _C1:
+            return f"{_C1[f]}({v[0]})"
+        if f == "pow":
+            return self.power(v[0], args[1])
+        if f == "pwr":
+            return f"pow(fabs({v[0]}), {v[1]})"
+        if f == "pwrs":
+            return f"cs_pwrs({v[0]}, {v[1]})"
+        if f == "atan2":
+            return f"atan2({v[0]}, {v[1]})"
+        if f in ("min", "max"):
+            code = v[0]
+            for x in v[1:]:  # Python's min/max: left to right, the first of equals
+                code = f"cs_{f}({code}, {x})"
+            return code
+        if f == "limit":
+            return f"cs_limit({v[0]}, {v[1]}, {v[2]})"
+        if f in ("stp", "u"):
+            return f"(({v[0]}) > 0.0 ? 1.0 : 0.0)"
+        if f == "u2":
+            return f"cs_limit({v[0]}, 0.0, 1.0)"
+        if f == "uramp":
+            return f"cs_max({v[0]}, 0.0)"
+        if f in ("mod", "fmod"):
+            return f"fmod({v[0]}, {v[1]})"
+        raise NotSupportedError(f"not supported yet: {f}() in the compiled engine")
+
+    def table(self, f: str, args) -> str:
+        x = self.value(args[0])
+        pts = args[1:]
+        if not all(isinstance(p, Const) for p in pts):
+            raise NotSupportedError("not supported yet: a table() with non-constant points")
+        xs, ys = bi.split_table([p.value for p in pts])
+        first = self.param(xs[0])
+        for v in (*xs[1:], *ys):
+            self.param(v)
+        base = first[len("c->prm[") : -1]
+        fn = "cs_table" if f == "table" else "cs_table_slope"
+        return f"{fn}({x}, c->prm + {base}, {len(xs)})"
+
+    def c_lines(self) -> list[str]:
+        out = []
+        for line in self.lines:
+            m = _TEMP.match(line)
+            if m is None:  # pragma: no cover - _Gen writes only these
+                raise AssertionError(line)
+            kind = "int" if m.group(1).startswith("_b") else "double"
+            out.append(f"const {kind} {m.group(1)} = {m.group(2)};")
+        return out
+
+
+def c_function_body(
+    roots: Sequence[Expr], inputs: Sequence[Signal], param: Callable[[float], str], temp: float
+) -> tuple[list[str], list[str]]:
+    """(C statements, C expressions of the roots) with `u0…` standing for the inputs."""
+    gen = CGen(inputs, param, temp)
+    gen.plan(roots)
+    outs = [gen.value(r) for r in roots]
+    return gen.c_lines(), outs

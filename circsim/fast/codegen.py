@@ -1,0 +1,495 @@
+"""C source of one netlist's compiled transient kernel: the Ctx structure and device code.
+
+Given a compiled `System`, writes the device functions engine.c calls (`dev_update` once
+per time point, `dev_init_newton` and `dev_load` per Newton solve and iteration, `ev_*` for
+the ideal valves) by translating each device's Python `update`/`load`/`switching` into C,
+operation for operation, with every value (element values, model parameters, expression
+constants, source arguments) in a parameter array: the source depends on the netlist's
+structure only, so variants of a `.STEP` share a kernel. A device the kernel does not know
+raises `Unsupported`, and the caller runs the Python engine instead. No compiling, no I/O.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from circsim.devices import controlled, diode, passive, sources
+from circsim.devices import waveforms as wf
+from circsim.fast.cexpr import c_function_body
+from circsim.solve.mna import GROUND_INDEX
+
+# (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
+_I = "i64"
+_F = "f64"
+_PF = "pf64"
+_PI = "pi64"
+INT_FIELDS = (
+    "n ns n_tvg n_tvb n_tvs n_tvs_exp n_nlg n_nlrhs n_nlq n_nls n_nls_exp n_p n_s n_ev nout "
+    "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
+    "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
+    "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
+    "factorizations worst err_idx"
+).split()
+FLOAT_FIELDS = (
+    "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
+    "next_bp err_t err_h"
+).split()
+FLOAT_ARRAYS = (
+    "JG JS b_const tvs_sign nls_sign p_signs s_v atol o_c1 o_c2 prm dmem bp x xprev xnew xit "
+    "xguess x_load qdot hist_t hist_q q_new qdot_new beta tvg tvb tvs nlg nlrhs nlq nls J0 J "
+    "rhs0 rhs lu lu_data work_q work_s work_n"
+).split()
+INT_ARRAYS = (
+    "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
+    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit"
+).split()
+FIELDS = (
+    [(f, _I) for f in INT_FIELDS]
+    + [(f, _F) for f in FLOAT_FIELDS]
+    + [(f, _PF) for f in FLOAT_ARRAYS]
+    + [(f, _PI) for f in INT_ARRAYS]
+    + [("causes", "pu8")]
+)
+FIELDS_BY_NAME = dict(FIELDS)
+_CTYPE = {_I: "i64", _F: "double", _PF: "double *", _PI: "i64 *", "pu8": "uint8_t *"}
+
+
+class Unsupported(Exception):
+    """The netlist needs something the compiled kernel does not implement."""
+
+
+def ctx_struct() -> str:
+    body = "\n".join(f"    {_CTYPE[t]} {name};" for name, t in FIELDS)
+    return f"typedef struct {{\n{body}\n}} Ctx;"
+
+
+def _x(i: int, x: str = "x") -> str:
+    return "0.0" if i == GROUND_INDEX else f"{x}[{i}]"
+
+
+class Source:
+    """Collects the generated code, the parameter values and the device memory layout."""
+
+    def __init__(self, temp: float):
+        self.temp = temp
+        self.prm: list[float] = []
+        self.dmem_init: list = []  # callables giving each memory cell's value at the start
+        self.dmem_sync: list = []  # callables writing memory back into the Python devices
+        self.update: list[str] = []
+        self.init: list[str] = []
+        self.load: list[str] = []
+        self.ev_switch: list[str] = []
+        self.ev_tol: list[str] = []
+        self.ev_flip: list[str] = []
+        self.n_nl = 0
+
+    def p(self, v: float) -> str:
+        self.prm.append(float(v))
+        return f"c->prm[{len(self.prm) - 1}]"
+
+    def block(self, n: int, values) -> int:
+        off = len(self.prm)
+        self.prm.extend(float(v) for v in values)
+        assert len(self.prm) - off == n
+        return off
+
+    def mem(self, init) -> str:
+        self.dmem_init.append(init)
+        return f"c->dmem[{len(self.dmem_init) - 1}]"
+
+    # ---- expressions over a device's CompiledInputs ----------------------------------
+    def expr(
+        self, ci, with_grad: bool, zero_inputs: bool = False
+    ) -> tuple[list[str], str, list[str]]:
+        """Statements, the value's C name and the gradient over ci.cols (C names)."""
+        fn = ci.fn
+        roots = [fn.expr, *fn.grads] if with_grad else [fn.expr]
+        lines, outs = c_function_body(roots, fn.inputs, self.p, self.temp)
+        pre = []
+        for k, terms in enumerate(ci.terms):
+            if zero_inputs:
+                pre.append(f"const double u{k} = 0.0;")
+                continue
+            code = "0.0"
+            for i, coef in terms:
+                code = f"{code} + {self.p(coef)} * {_x(i)}"
+            pre.append(f"const double u{k} = {code};")
+        lines = pre + lines + [f"const double _v = {outs[0]};"]
+        dx = []
+        if with_grad:
+            for k, g in enumerate(outs[1:]):
+                lines.append(f"const double _g{k} = {g};")
+            for j in range(ci.ncols):
+                lines.append(f"double _dx{j} = 0.0;")
+                dx.append(f"_dx{j}")
+            for k, j, coef in ci.grad_map:
+                lines.append(f"_dx{j} += _g{k} * {self.p(coef)};")
+        return lines, "_v", dx
+
+    def _write_current(self, cur, i: str, di: list[str]) -> list[str]:
+        """NlBranchCurrent.write."""
+        out = ["double _lin = 0.0;"]
+        for j, col in cur.lin_cols:
+            out.append(f"_lin += {di[j]} * x[{col}];")
+        g = cur.g0
+        if cur.simple:
+            for d in di:
+                out.append(f"c->nlg[{g}] = {d};")
+                g += 1
+            for d in di:
+                out.append(f"c->nlg[{g}] = -({d});")
+                g += 1
+            out.append(f"c->nlrhs[{cur.r0}] = _lin - ({i});")
+            out.append(f"c->nlrhs[{cur.r0 + 1}] = -(_lin - ({i}));")
+        else:
+            for s in cur.signs:
+                for d in di:
+                    out.append(f"c->nlg[{g}] = {float(s)!r} * {d};")
+                    g += 1
+            for r, s in enumerate(cur.signs):
+                out.append(f"c->nlrhs[{cur.r0 + r}] = {float(s)!r} * (_lin - ({i}));")
+        return out
+
+    @staticmethod
+    def _write_charge(ch, q: str, dq: list[str]) -> list[str]:
+        out = [f"c->nlq[{ch.q_slot}] = {q};"]
+        out += [f"c->nls[{ch.s0 + j}] = {d};" for j, d in enumerate(dq)]
+        return out
+
+    # ---- devices ---------------------------------------------------------------------
+    def device(self, d) -> None:
+        if isinstance(d, sources._Independent):
+            self._source(d)
+        elif isinstance(d, diode.ShockleyDiode):
+            self._shockley(d)
+        elif isinstance(d, diode.IdealDiode):
+            self._ideal(d)
+        elif isinstance(d, controlled.BehavioralSource):
+            self._behavioral(d)
+        elif isinstance(d, passive.Resistor):
+            self._resistor(d)
+        elif isinstance(d, passive.Capacitor):
+            self._capacitor(d)
+        elif isinstance(d, passive.Inductor):
+            self._inductor(d)
+        else:
+            raise Unsupported(f"{d.name} ({type(d).__name__})")
+
+    def _waveform(self, fn) -> str:
+        if isinstance(fn, wf.Constant):
+            return self.p(fn.v)
+        if isinstance(fn, wf.Pulse):
+            off = self.block(7, (fn.v1, fn.v2, fn.td, fn.tr, fn.tf, fn.pw, fn.per))
+            return f"wf_pulse(c->prm + {off}, t)"
+        if isinstance(fn, wf.Sine):
+            off = self.block(6, (fn.vo, fn.va, fn.f, fn.td, fn.theta, fn.phase))
+            return f"wf_sine(c->prm + {off}, t)"
+        if isinstance(fn, wf.Exponential):
+            off = self.block(6, (fn.v1, fn.v2, fn.td1, fn.tau1, fn.td2, fn.tau2))
+            return f"wf_exp(c->prm + {off}, t)"
+        if isinstance(fn, wf.Sffm):
+            off = self.block(5, (fn.vo, fn.va, fn.fc, fn.mdi, fn.fs))
+            return f"wf_sffm(c->prm + {off}, t)"
+        if isinstance(fn, wf.PiecewiseLinear):
+            n = len(fn.ts)
+            rep = 0.0 if fn.repeat is None else float(fn.repeat)
+            head = (fn.delay, fn.period, rep, fn.r0, fn.t_end, float(n))
+            off = self.block(6 + 2 * n, (*head, *fn.ts, *fn.vs))
+            return f"wf_pwl(c->prm + {off}, t)"
+        raise Unsupported(f"source function {type(fn).__name__}")
+
+    def _source(self, d) -> None:
+        if d.external is not None:
+            raise Unsupported(f"{d.name} is driven from outside (rig inputs)")
+        code = self._waveform(d.fn)
+        if isinstance(d, sources.VoltageSource):
+            self.update.append(f"c->tvb[{d.slot}] = {code};")
+        else:
+            self.update.append(f"{{ const double _v = {code};")
+            self.update.append(f"c->tvb[{d.slots[0]}] = -_v; c->tvb[{d.slots[1]}] = _v; }}")
+
+    def _behavioral(self, d) -> None:
+        ci = d.ci
+        if d.time_varying:
+            lines, v, dx = self.expr(ci, True, zero_inputs=True)
+            out = ["{", *lines]
+            g = d.g0
+            for s in d.signs:
+                for dj in dx:
+                    out.append(f"c->tvg[{g}] = {float(s)!r} * {dj};")
+                    g += 1
+            for r, s in enumerate(d.signs):
+                out.append(f"c->tvb[{d.b0 + r}] = {-float(s)!r} * {v};")
+            self.update += [*out, "}"]
+        if d.nonlinear:
+            self.n_nl += 1
+            lines, v, dx = self.expr(ci, True)
+            self.load += ["{", *lines, *self._write_current(d.cur, v, dx), "}"]
+
+    def _resistor(self, d) -> None:
+        if d.time_varying:
+            lines, v, _ = self.expr(d.ci, False)
+            a, b, c_, e = d.slots
+            self.update += [
+                "{",
+                *lines,
+                f"const double _g = 1.0 / {v};",
+                f"c->tvg[{a}] = _g; c->tvg[{b}] = -_g; c->tvg[{c_}] = -_g; c->tvg[{e}] = _g;",
+                "}",
+            ]
+        if d.nonlinear:
+            self.n_nl += 1
+            lines, r, dr = self.expr(d.ci, True)
+            ia, ib = d.idx
+            out = ["{", *lines, f"const double _vab = {_x(ia)} - {_x(ib)};"]
+            out += ["const double _i = _vab / _v;", "const double _k = -_vab / (_v * _v);"]
+            di = []
+            for j, dj in enumerate(dr):
+                out.append(f"double _di{j} = _k * {dj};")
+                di.append(f"_di{j}")
+            if d.ia is not None:
+                out.append(f"_di{d.ia} += 1.0 / _v;")
+            if d.ib is not None:
+                out.append(f"_di{d.ib} -= 1.0 / _v;")
+            self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
+
+    def _capacitor(self, d) -> None:
+        if d.time_varying:
+            lines, v, _ = self.expr(d.ci, False)
+            s0, s1 = d.slots
+            out = ["{", *lines, f"c->tvs[{s0}] = {v}; c->tvs[{s1}] = -{v};"]
+            if d.capmode == "ngspice":
+                from circsim.fast.cexpr import c_function_body as body
+
+                dl, douts = body([d.dcdt.expr], [], self.p, self.temp)
+                g0, g1, g2, g3 = d.g_slots
+                out += ["{", *dl, f"const double _g = -({douts[0]});"]
+                out.append(
+                    f"c->tvg[{g0}] = _g; c->tvg[{g1}] = -_g; c->tvg[{g2}] = -_g; "
+                    f"c->tvg[{g3}] = _g; }}"
+                )
+            self.update += [*out, "}"]
+        if d.nonlinear:
+            self.n_nl += 1
+            lines, v, dx = self.expr(d.ci, True)
+            if d.charge_form:
+                self.load += ["{", *lines, *self._write_charge(d.q, v, dx), "}"]
+                return
+            ia, ib = d.idx
+            out = ["{", *lines, f"const double _vab = {_x(ia)} - {_x(ib)};"]
+            dq = []
+            for j, dj in enumerate(dx):
+                out.append(f"double _dq{j} = _vab * {dj};")
+                dq.append(f"_dq{j}")
+            if d.ia is not None:
+                out.append(f"_dq{d.ia} += _v;")
+            if d.ib is not None:
+                out.append(f"_dq{d.ib} -= _v;")
+            self.load += [*out, *self._write_charge(d.q, "_v * _vab", dq), "}"]
+
+    def _inductor(self, d) -> None:
+        if d.time_varying:
+            lines, v, _ = self.expr(d.ci, False)
+            self.update += ["{", *lines, f"c->tvs[{d.slot}] = {v};", "}"]
+        if d.nonlinear:
+            self.n_nl += 1
+            lines, v, dx = self.expr(d.ci, True)
+            out = ["{", *lines, f"const double _i = x[{d.branch}];"]
+            dq = []
+            for j, dj in enumerate(dx):
+                out.append(f"double _dq{j} = _i * {dj};")
+                dq.append(f"_dq{j}")
+            out.append(f"_dq{d.ibr} += _v;")
+            self.load += [*out, *self._write_charge(d.q, "_v * _i", dq), "}"]
+
+    def _ideal(self, d) -> None:
+        on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
+        scale = self.mem(lambda d=d: d.i_scale)
+        k_on, k_scale = int(on[8:-1]), int(scale[8:-1])
+
+        def sync(dmem, d=d, k_on=k_on, k_scale=k_scale):
+            d.on = bool(dmem[k_on])
+            d.i_scale = float(dmem[k_scale])
+            d._stamped = None
+
+        self.dmem_sync.append(sync)
+        ron, goff, vfwd = self.p(d.ron), self.p(d.goff), self.p(d.vfwd)
+        s0, s1, s2 = d.slots
+        self.update.append(
+            f"if ({on} != 0.0) {{ c->tvg[{s0}] = 1.0; c->tvg[{s1}] = -1.0; "
+            f"c->tvg[{s2}] = -{ron}; c->tvb[{d.b_slot}] = {vfwd} * (1.0 - {ron} * {goff}); }} "
+            f"else {{ c->tvg[{s0}] = {goff}; c->tvg[{s1}] = -{goff}; c->tvg[{s2}] = -1.0; "
+            f"c->tvb[{d.b_slot}] = 0.0; }}"
+        )
+        a, k = d.idx
+        br = d.branch
+        self.ev_switch.append(
+            f"return {on} != 0.0 ? -(x[{br}] - {goff} * {vfwd}) : ({_x(a)} - {_x(k)}) - {vfwd};"
+        )
+        ax = f"fabs({_x(a)})" if a >= 0 else "0.0"
+        kx = f"fabs({_x(k)})" if k >= 0 else "0.0"
+        self.ev_tol.append(
+            f"if ({on} != 0.0) {{ const double _a = fabs(x[{br}]); "
+            f"if (_a > {scale}) {scale} = _a; return 1e-3 * c->reltol * {scale} + c->abstol; }} "
+            f"{{ const double _a = {ax}, _b = {kx}; "
+            f"return 1e-3 * c->reltol * (_b > _a ? _b : _a) + c->vntol; }}"
+        )
+        self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
+
+    def _shockley(self, d) -> None:
+        self.n_nl += 1
+        vd_old = self.mem(lambda d=d: d.vd_old)
+        has = self.mem(lambda d=d: 0.0 if d.last_lin is None else 1.0)
+        l0 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[0])
+        l1 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[1])
+        l2 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[2])
+        p = self.p
+        is_, vte, vcrit, xbv = p(d.is_), p(d.vte), p(d.vcrit), p(d.xbv)
+        ai, cn = d.anode_int, d.idx[1]
+        vd = f"({_x(ai)} - {_x(cn)})"
+        self.init.append(f"{vd_old} = {vd};")
+        cur = d.cur
+        lines = [
+            "{",
+            f"const double vd = {vd};",
+            "double vd_lim; int lim;",
+            f"if (vd < cs_min(0.0, -{xbv} + 10 * {vte})) {{",
+            f"  double vt_lim = pnjlim(-(vd + {xbv}), -({vd_old} + {xbv}), {vte}, {vcrit}, &lim);",
+            f"  vd_lim = -(vt_lim + {xbv});",
+            f"}} else vd_lim = pnjlim(vd, {vd_old}, {vte}, {vcrit}, &lim);",
+            "if (lim) *limited = 1;",
+            f"{vd_old} = vd_lim;",
+            "double id, gd;",
+            f"shockley_current(vd_lim, c->gmin, {is_}, {vte}, {xbv}, &id, &gd);",
+            f"if ({has} != 0.0 && !lim) {{",
+            f"  const double pred = {l1} + {l2} * (vd_lim - {l0});",
+            "  const double ap = fabs(pred), ai = fabs(id);",
+            "  if (fabs(pred - id) > c->reltol * (ai > ap ? ai : ap) + c->abstol) *limited = 1;",
+            "}",
+            f"{has} = 1.0; {l0} = vd_lim; {l1} = id; {l2} = gd;",
+            "const double i_at_x = id + gd * (vd - vd_lim);",
+            "const double dg0 = gd, dg1 = -gd;",
+            *self._write_current(cur, "i_at_x", ["dg0", "dg1"]),
+        ]
+        if d.charge is not None:
+            tt, cjo, vj, m, fc = p(d.tt), p(d.cjo), p(d.vj), p(d.m), p(d.fc)
+            lines += [
+                "double q, cap;",
+                f"shockley_charge(vd_lim, id, gd, {tt}, {cjo}, {vj}, {m}, {fc}, &q, &cap);",
+                *self._write_charge(d.charge, "q + cap * (vd - vd_lim)", ["cap", "-cap"]),
+            ]
+        self.load += [*lines, "}"]
+
+    # ---- the whole source ---------------------------------------------------------------
+    def c_source(self) -> str:
+        def fn(head: str, body: list[str]) -> str:
+            return head + " {\n" + "\n".join("    " + b for b in body) + "\n}\n"
+
+        parts = [f"#define N_NL {self.n_nl}", _SHOCKLEY_C]
+        parts.append(fn("static void dev_update(Ctx *c, double t)", ["(void)t;", *self.update]))
+        parts.append(
+            fn("static void dev_init_newton(Ctx *c, const double *x)", ["(void)x;", *self.init])
+        )
+        parts.append(
+            fn(
+                "static void dev_load(Ctx *c, const double *x, double t, int *limited)",
+                ["(void)x; (void)t; (void)limited;", *self.load],
+            )
+        )
+        for name, items in (
+            ("ev_switching", self.ev_switch),
+            ("ev_tolerance", self.ev_tol),
+        ):
+            body = ["(void)x;", "switch (k) {"]
+            body += [f"case {k}: {{ {code} }}" for k, code in enumerate(items)]
+            body += ["}", "return 0.0;"]
+            parts.append(fn(f"static double {name}(Ctx *c, i64 k, const double *x)", body))
+        body = ["switch (k) {"]
+        body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
+        body += ["}", "(void)c;"]
+        parts.append(fn("static void ev_flip(Ctx *c, i64 k)", body))
+        engine = resources.files("circsim.fast").joinpath("engine.c").read_text()
+        devices = "\n".join(parts)
+        return engine.replace("/*@CTX@*/", ctx_struct()).replace("/*@DEVICES@*/", devices)
+
+
+_SHOCKLEY_C = r"""
+/* circsim.devices.diode: pnjlim, ShockleyDiode.current and .charge_of */
+static double pnjlim(double vnew, double vold, double vt, double vcrit, int *lim) {
+    if (vnew > vcrit && fabs(vnew - vold) > 2 * vt) {
+        if (vold > 0) {
+            double arg = 1 + (vnew - vold) / vt;
+            vnew = arg > 0 ? vold + vt * log(arg) : vcrit;
+        } else
+            vnew = vt * log(vnew / vt);
+        *lim = 1;
+        return vnew;
+    }
+    *lim = 0;
+    return vnew;
+}
+static void shockley_current(double vd, double gmin, double is, double vte, double xbv,
+                             double *id, double *gd) {
+    if (vd >= -3 * vte) {
+        double u = vd / vte;
+        if (u > 700.0) {
+            double e = exp(700.0);
+            *id = is * (e * (1 + u - 700.0) - 1) + gmin * vd;
+            *gd = is * e / vte + gmin;
+            return;
+        }
+        double e = exp(u);
+        *id = is * (e - 1) + gmin * vd;
+        *gd = is * e / vte + gmin;
+        return;
+    }
+    if (vd >= -xbv) {
+        double arg = 3 * vte / (vd * M_E);
+        arg = pow(arg, 3.0);
+        *id = -is * (1 + arg) + gmin * vd;
+        *gd = is * 3 * arg / vd + gmin;
+        return;
+    }
+    double a = -(xbv + vd) / vte;
+    double e = exp(a < 700.0 ? a : 700.0);
+    *id = -is * e + gmin * vd;
+    *gd = is * e / vte + gmin;
+}
+static void shockley_charge(double vd, double id, double gd, double tt, double cjo, double vj,
+                            double m, double fc, double *q, double *cap) {
+    *q = tt * id;
+    *cap = tt * gd;
+    if (cjo > 0) {
+        if (vd < fc * vj) {
+            double arg = 1 - vd / vj;
+            *q += cjo * vj / (1 - m) * (1 - pow(arg, 1 - m));
+            *cap += cjo * pow(arg, -m);
+        } else {
+            double f1 = vj / (1 - m) * (1 - pow(1 - fc, 1 - m));
+            double f2 = pow(1 - fc, 1 + m);
+            double f3 = 1 - fc * (1 + m);
+            double sq = pow(vd, 2.0) - pow(fc * vj, 2.0);
+            *q += cjo * (f1 + (f3 * (vd - fc * vj) + m / (2 * vj) * sq) / f2);
+            *cap += cjo / f2 * (f3 + m * vd / vj);
+        }
+    }
+}
+"""
+
+
+def generate(system) -> Source:
+    """The kernel source of a system, or `Unsupported`."""
+    lay = system.layout
+    if lay.sparse:
+        raise Unsupported(f"{system.n} unknowns (the kernel's solver is dense)")
+    src = Source(system.circuit.temp)
+    seen = set()
+    for group in (system.tv_devices, system.nl_devices, system.event_devices):
+        for d in group:
+            if id(d) not in seen:
+                seen.add(id(d))
+                src.device(d)
+    n_ev = len(src.ev_switch)
+    if n_ev != len(system.event_devices):
+        raise Unsupported("an event device other than the ideal diode")
+    return src

@@ -1,0 +1,554 @@
+/* circsim compiled transient kernel: the generic part.
+ *
+ * The same algorithm as circsim/solve/transient.py and circsim/solve/newton.py, step for
+ * step (that Python code is the reference; read it first): slot assembly into a dense
+ * matrix, Newton with SPICE's convergence test, the divided-difference truncation error,
+ * breakpoints from a list the Python side refills, ideal-valve event location. The device
+ * code (dev_update, dev_init_newton, dev_load, ev_*) and the Ctx structure are generated per
+ * netlist structure by circsim/fast/codegen.py and pasted where the markers are. No I/O, no
+ * allocation: every array belongs to the Python side.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef int64_t i64;
+#ifndef M_PI
+#define M_PI 3.14159265358979323846 /* math.pi */
+#endif
+#ifndef M_E
+#define M_E 2.7182818284590452354 /* math.e */
+#endif
+
+/*@CTX@*/
+
+enum { ST_DONE = 0, ST_FULL = 1, ST_PAUSE = 2, ST_NEED_BP = 3 };
+enum { ER_TSTEP = -1, ER_NEWTON = -2, ER_CHATTER = -3, ER_LOCATE = -4, ER_SINGULAR = -5 };
+enum { C_START, C_LTE, C_TMAX, C_BP, C_EVENT, C_NEWTON, C_STOP, C_RESTART, C_GROW };
+
+/* ---- helpers of the expression code (circsim.expr.builtins, the same rules) ---------- */
+static inline double cs_sgn(double x) { return x > 0.0 ? 1.0 : x < 0.0 ? -1.0 : x == 0.0 ? 0.0 : x; }
+static inline double cs_nint(double x) {
+    double t = trunc(x);
+    if (fabs(x - t) >= 0.5) t += copysign(1.0, x);
+    return copysign(t, x);
+}
+static inline double cs_floor(double x) { return copysign(floor(x), x); }
+static inline double cs_ceil(double x) { return copysign(ceil(x), x); }
+static inline double cs_trunc(double x) { return copysign(trunc(x), x); }
+static inline double cs_limit(double x, double lo, double hi) {
+    if (lo > hi) { double s = lo; lo = hi; hi = s; }
+    return x < lo ? lo : x > hi ? hi : x;
+}
+static inline double cs_min(double a, double b) { return b < a ? b : a; }  /* Python min() */
+static inline double cs_max(double a, double b) { return b > a ? b : a; }
+static inline double cs_sqrt_deriv(double x) { return 0.5 / sqrt(x > 1e-24 ? x : 1e-24); }
+static inline double cs_pwrs(double x, double y) { return cs_sgn(x) * pow(fabs(x), y); }
+static i64 cs_bisect_right(const double *xs, i64 n, double x) {
+    i64 lo = 0, hi = n;
+    while (lo < hi) { i64 mid = (lo + hi) / 2; if (x < xs[mid]) hi = mid; else lo = mid + 1; }
+    return lo;
+}
+/* tables: xs then ys, n points each, contiguous */
+static double cs_table(double x, const double *p, i64 n) {
+    const double *xs = p, *ys = p + n;
+    if (x != x) return x;
+    if (x <= xs[0]) return ys[0];
+    if (x >= xs[n - 1]) return ys[n - 1];
+    i64 k = cs_bisect_right(xs, n, x) - 1;
+    if (k < 0 || k >= n - 1) return NAN;
+    return ys[k] + (ys[k + 1] - ys[k]) * (x - xs[k]) / (xs[k + 1] - xs[k]);
+}
+static double cs_table_slope(double x, const double *p, i64 n) {
+    const double *xs = p, *ys = p + n;
+    if (x != x) return x;
+    if (x < xs[0] || x >= xs[n - 1]) return 0.0;
+    i64 k = cs_bisect_right(xs, n, x) - 1;
+    if (k < 0 || k >= n - 1) return NAN;
+    return (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k]);
+}
+
+/* ---- source functions (circsim.devices.waveforms, the same rules) -------------------- */
+/* PULSE: p = v1 v2 td tr tf pw per */
+static double wf_pulse(const double *p, double t) {
+    double v1 = p[0], v2 = p[1], td = p[2], tr = p[3], tf = p[4], pw = p[5], per = p[6];
+    double tau;
+    if (t < td) return v1;
+    if (isinf(per) || per <= 0) tau = t - td;
+    else { double k = floor((t - td) / per); tau = t - (td + k * per); }
+    if (tau < tr) return v1 + (v2 - v1) * tau / tr;
+    if (tau < tr + pw) return v2;
+    if (tau < tr + pw + tf) return v2 + (v1 - v2) * (tau - tr - pw) / tf;
+    return v1;
+}
+/* SIN: p = vo va f td theta phase(rad) */
+static double wf_sine(const double *p, double t) {
+    if (t < p[3]) return p[0] + p[1] * sin(p[5]);
+    double tau = t - p[3];
+    return p[0] + p[1] * exp(-p[4] * tau) * sin(2 * M_PI * p[2] * tau + p[5]);
+}
+/* EXP: p = v1 v2 td1 tau1 td2 tau2 */
+static double wf_exp(const double *p, double t) {
+    double v = p[0];
+    if (t > p[2]) v += (p[1] - p[0]) * (1 - exp(-(t - p[2]) / p[3]));
+    if (t > p[4]) v += (p[0] - p[1]) * (1 - exp(-(t - p[4]) / p[5]));
+    return v;
+}
+/* SFFM: p = vo va fc mdi fs */
+static double wf_sffm(const double *p, double t) {
+    double w = 2 * M_PI;
+    return p[0] + p[1] * sin(w * p[2] * t + p[3] * sin(w * p[4] * t));
+}
+/* PWL: p = delay period repeat(−1: forever, 0: none) r0 t_end n, then n times, n values */
+static double wf_pwl(const double *p, double t) {
+    double delay = p[0], period = p[1], repeat = p[2], r0 = p[3], t_end = p[4];
+    i64 n = (i64)p[5];
+    const double *ts = p + 6, *vs = p + 6 + n;
+    double tt = t - delay, local = tt;
+    if (period > 0 && tt > t_end) {
+        double k = floor((tt - r0) / period);
+        if (repeat > 0 && k > repeat) k = repeat;
+        local = tt - k * period;
+        if (local > t_end) local = t_end;
+        if (local == r0) return vs[n - 1];
+    }
+    if (local <= ts[0]) return vs[0];
+    if (local >= ts[n - 1]) return vs[n - 1];
+    i64 i = cs_bisect_right(ts, n, local);
+    double t0 = ts[i - 1], t1 = ts[i];
+    if (t1 == t0) return vs[i];
+    return vs[i - 1] + (vs[i] - vs[i - 1]) * (local - t0) / (t1 - t0);
+}
+
+/*@DEVICES@*/
+
+/* ---- dense LU with partial pivoting (LAPACK dgetf2's order) ------------------------- */
+static int lu_factor(i64 n, double *a, i64 *piv) {
+    for (i64 k = 0; k < n; k++) {
+        i64 p = k;
+        double m = fabs(a[k * n + k]);
+        for (i64 i = k + 1; i < n; i++) {
+            double v = fabs(a[i * n + k]);
+            if (v > m) { m = v; p = i; }
+        }
+        piv[k] = p;
+        if (m == 0.0 || m != m) return -1;
+        if (p != k)
+            for (i64 j = 0; j < n; j++) { double s = a[k * n + j]; a[k * n + j] = a[p * n + j]; a[p * n + j] = s; }
+        double inv = 1.0 / a[k * n + k];
+        for (i64 i = k + 1; i < n; i++) {
+            double l = a[i * n + k];
+            if (l == 0.0) continue;
+            l *= inv;
+            a[i * n + k] = l;
+            const double *rk = a + k * n;
+            double *ri = a + i * n;
+            for (i64 j = k + 1; j < n; j++) ri[j] -= l * rk[j];
+        }
+    }
+    return 0;
+}
+
+static void lu_solve(i64 n, const double *a, const i64 *piv, double *b) {
+    for (i64 k = 0; k < n; k++)
+        if (piv[k] != k) { double s = b[k]; b[k] = b[piv[k]]; b[piv[k]] = s; }
+    for (i64 i = 1; i < n; i++) {
+        double s = b[i];
+        const double *ri = a + i * n;
+        for (i64 j = 0; j < i; j++) s -= ri[j] * b[j];
+        b[i] = s;
+    }
+    for (i64 i = n - 1; i >= 0; i--) {
+        double s = b[i];
+        const double *ri = a + i * n;
+        for (i64 j = i + 1; j < n; j++) s -= ri[j] * b[j];
+        b[i] = s / ri[i];
+    }
+}
+
+/* ---- assembly ---------------------------------------------------------------------- */
+static void base_matrix(Ctx *c, double alpha) {
+    i64 nn = c->n * c->n;
+    double *J = c->J0;
+    if (alpha != 0.0)
+        for (i64 i = 0; i < nn; i++) J[i] = c->JG[i] + alpha * c->JS[i];
+    else
+        memcpy(J, c->JG, sizeof(double) * nn);
+    for (i64 k = 0; k < c->n_tvg; k++) {
+        i64 p = c->tvg_pos[k];
+        if (p >= 0) J[p] += c->tvg[k];
+    }
+    if (alpha != 0.0)
+        for (i64 k = 0; k < c->n_tvs_exp; k++) {
+            i64 p = c->tvs_pos[k];
+            if (p >= 0) J[p] += alpha * c->tvs_sign[k] * c->tvs[c->tvs_slot[k]];
+        }
+}
+
+static void base_rhs(Ctx *c, const double *beta) {
+    memcpy(c->rhs0, c->b_const, sizeof(double) * c->n);
+    for (i64 k = 0; k < c->n_tvb; k++) {
+        i64 r = c->tvb_rows[k];
+        if (r >= 0) c->rhs0[r] += c->tvb[k];
+    }
+    if (beta)
+        for (i64 j = 0; j < c->n_p; j++) c->rhs0[c->p_rows[j]] -= c->p_signs[j] * beta[c->p_states[j]];
+}
+
+/* q = S·x + S_tv·x (+ the nonlinear charges linearised at x_load) */
+static void states(Ctx *c, const double *x, const double *x_load, double *q) {
+    for (i64 k = 0; k < c->ns; k++) q[k] = 0.0;
+    for (i64 e = 0; e < c->n_s; e++) q[c->s_k[e]] += c->s_v[e] * x[c->s_c[e]];
+    for (i64 e = 0; e < c->n_tvs; e++)
+        if (c->tvs_c[e] >= 0) q[c->tvs_k[e]] += c->tvs[e] * x[c->tvs_c[e]];
+    if (c->n_nlq) {
+        double *qn = c->work_q;
+        for (i64 j = 0; j < c->n_nlq; j++) qn[j] = c->nlq[j];
+        if (c->n_nls && x_load)
+            for (i64 e = 0; e < c->n_nls; e++) {
+                i64 col = c->nls_c[e];
+                if (col >= 0) qn[c->nls_qslot[e]] += c->nls[e] * (x[col] - x_load[col]);
+            }
+        for (i64 j = 0; j < c->n_nlq; j++) q[c->nlq_states[j]] += qn[j];
+    }
+}
+
+/* Solve J0·x = rhs0 for a linear circuit, refactoring only when J0's values changed. */
+static int linear_solve(Ctx *c, double *x) {
+    i64 n = c->n, nn = n * n;
+    if (!c->lu_valid || memcmp(c->J0, c->lu_data, sizeof(double) * nn) != 0) {
+        memcpy(c->lu_data, c->J0, sizeof(double) * nn);
+        memcpy(c->lu, c->J0, sizeof(double) * nn);
+        c->factorizations++;
+        if (lu_factor(n, c->lu, c->piv) != 0) { c->lu_valid = 0; memcpy(c->J, c->J0, sizeof(double) * nn); return ER_SINGULAR; }
+        c->lu_valid = 1;
+    }
+    memcpy(x, c->rhs0, sizeof(double) * n);
+    lu_solve(n, c->lu, c->piv, x);
+    double s = 0.0;
+    for (i64 i = 0; i < n; i++) s += x[i];
+    if (!isfinite(s)) { memcpy(c->J, c->J0, sizeof(double) * nn); return ER_SINGULAR; }
+    return 0;
+}
+
+/* Newton from x0 (see Assembler.newton); the result in c->xnew. Returns 1 converged,
+ * 0 not converged (c->worst set), ER_SINGULAR. */
+static int newton(Ctx *c, const double *x0, double t, double alpha, const double *beta,
+                  i64 max_iter, i64 min_iter, const double *x_ref, i64 *iters) {
+    i64 n = c->n, nn = n * n;
+    c->have_x_load = 0;
+    base_matrix(c, alpha);
+    base_rhs(c, beta);
+    if (N_NL == 0) {
+        *iters = 1;
+        int r = linear_solve(c, c->xnew);
+        return r < 0 ? r : 1;
+    }
+    double *x = c->xit;
+    memcpy(x, x0, sizeof(double) * n);
+    dev_init_newton(c, x_ref ? x_ref : x);
+    int has_q = c->n_nlq && alpha != 0.0;
+    c->worst = -1;
+    for (i64 it = 1; it <= max_iter; it++) {
+        int limited = 0;
+        dev_load(c, x, t, &limited);
+        double *J = c->J, *rhs = c->rhs;
+        memcpy(J, c->J0, sizeof(double) * nn);
+        for (i64 k = 0; k < c->n_nlg; k++) { i64 p = c->nlg_pos[k]; if (p >= 0) J[p] += c->nlg[k]; }
+        memcpy(rhs, c->rhs0, sizeof(double) * n);
+        for (i64 k = 0; k < c->n_nlrhs; k++) { i64 r = c->nlrhs_rows[k]; if (r >= 0) rhs[r] += c->nlrhs[k]; }
+        if (has_q) {
+            for (i64 k = 0; k < c->n_nls_exp; k++) {
+                i64 p = c->nls_pos[k];
+                if (p >= 0) J[p] += alpha * c->nls_sign[k] * c->nls[c->nls_slot[k]];
+            }
+            double *comp = c->work_q, *qv = c->work_s, *pv = c->work_n;
+            for (i64 j = 0; j < c->n_nlq; j++) comp[j] = -c->nlq[j];
+            for (i64 e = 0; e < c->n_nls; e++) {
+                i64 col = c->nls_c[e];
+                if (col >= 0) comp[c->nls_qslot[e]] += c->nls[e] * x[col];
+            }
+            for (i64 k = 0; k < c->ns; k++) qv[k] = 0.0;
+            for (i64 j = 0; j < c->n_nlq; j++) qv[c->nlq_states[j]] += comp[j];
+            for (i64 i = 0; i < n; i++) pv[i] = 0.0;
+            for (i64 j = 0; j < c->n_p; j++) pv[c->p_rows[j]] += c->p_signs[j] * qv[c->p_states[j]];
+            for (i64 i = 0; i < n; i++) rhs[i] += alpha * pv[i];
+        }
+        memcpy(c->lu, J, sizeof(double) * nn);
+        c->factorizations++;
+        c->lu_valid = 0;
+        if (lu_factor(n, c->lu, c->piv) != 0) { *iters = it; return ER_SINGULAR; }
+        double *xn = c->xnew;
+        memcpy(xn, rhs, sizeof(double) * n);
+        lu_solve(n, c->lu, c->piv, xn);
+        double s = 0.0;
+        for (i64 i = 0; i < n; i++) s += xn[i];
+        if (!isfinite(s)) {
+            c->worst = 0;
+            for (i64 i = 0; i < n; i++) if (!isfinite(xn[i])) { c->worst = i; break; }
+            memcpy(xn, x, sizeof(double) * n);
+            *iters = it;
+            return 0;
+        }
+        double emax = -INFINITY;
+        i64 imax = 0;
+        for (i64 i = 0; i < n; i++) {
+            double ax = fabs(xn[i]), ao = fabs(x[i]);
+            double ex = fabs(xn[i] - x[i]) - c->reltol * (ax >= ao ? ax : ao) - c->atol[i];
+            if (ex > emax) { emax = ex; imax = i; }
+        }
+        memcpy(c->x_load, x, sizeof(double) * n);
+        c->have_x_load = 1;
+        memcpy(x, xn, sizeof(double) * n);
+        if (emax <= 0.0) {
+            if (!limited && it >= min_iter) { *iters = it; return 1; }
+        } else
+            c->worst = imax;
+    }
+    memcpy(c->xnew, x, sizeof(double) * n);
+    *iters = max_iter;
+    return 0;
+}
+
+/* ---- truncation error (Transient._lte_step_scalar) ---------------------------------- */
+static double lte_step(Ctx *c, i64 order, double h, double t_new, const double *q0,
+                       const double *qd_new) {
+    static const double trap[2] = {0.5, 1.0 / 12.0}, gear[2] = {0.5, 2.0 / 9.0};
+    double abstol = c->abstol, reltol = c->reltol, chgtol = c->chgtol, trtol = c->trtol;
+    double coeff = (c->method == 0 ? trap : gear)[order - 1];
+    i64 ns = c->ns;
+    double t0 = t_new, t1 = c->hist_t[0], t2 = c->hist_t[1];
+    const double *q1 = c->hist_q, *q2 = c->hist_q + ns, *q3 = c->hist_q + 2 * ns;
+    double e01 = t0 - t1, e12 = t1 - t2, e02 = t0 - t2, e23 = 0, e13 = 0, e03 = 0;
+    if (order == 2) { double t3 = c->hist_t[2]; e23 = t2 - t3; e13 = t1 - t3; e03 = t0 - t3; }
+    double best = INFINITY;
+    for (i64 k = 0; k < ns; k++) {
+        double x0 = q0[k], x1 = q1[k], x2 = q2[k];
+        double d0 = (x0 - x1) / e01, d1 = (x1 - x2) / e12, dd;
+        if (order == 2) {
+            double d2 = (x2 - q3[k]) / e23;
+            dd = fabs(((d0 - d1) / e02 - (d1 - d2) / e13) / e03);
+        } else
+            dd = fabs((d0 - d1) / e02);
+        double a = fabs(qd_new[k]), b = fabs(c->qdot[k]);
+        double volttol = abstol + reltol * (a >= b ? a : b);
+        a = fabs(x0); b = fabs(x1);
+        double m = a >= b ? a : b;
+        double chargetol = reltol * (m >= chgtol ? m : chgtol) / h;
+        double tol = volttol >= chargetol ? volttol : chargetol;
+        double den = coeff * dd;
+        double d = trtol * tol / (abstol >= den ? abstol : den);
+        if (d < best) best = d;
+    }
+    return order == 2 ? sqrt(best) : best;
+}
+
+/* ---- valve events (Transient._locate_event) ----------------------------------------- */
+static int locate_event(Ctx *c, const double *xo, const double *xn, double *theta_out) {
+    int found = 0;
+    double best = 0.0;
+    for (i64 k = 0; k < c->n_ev; k++) c->ev_hit[k] = 0;
+    for (i64 k = 0; k < c->n_ev; k++) {
+        double s_new = ev_switching(c, k, xn);
+        double tol = ev_tolerance(c, k, xn);
+        if (s_new <= tol) continue;
+        double s_old = ev_switching(c, k, xo);
+        double tol_old = ev_tolerance(c, k, xo);
+        double theta;
+        if (s_old >= -tol_old || s_old >= s_new) theta = 0.0;
+        else { theta = -s_old / (s_new - s_old); if (theta > 1.0) theta = 1.0; }
+        if (!found || theta < best - 1e-12) {
+            for (i64 j = 0; j < k; j++) c->ev_hit[j] = 0;
+            best = theta; found = 1; c->ev_hit[k] = 1;
+        } else if (fabs(theta - best) <= 1e-12)
+            c->ev_hit[k] = 1;
+    }
+    *theta_out = best;
+    return found;
+}
+
+/* ---- the loop (Transient._run from its `while` on) ---------------------------------- */
+static void coefficients(Ctx *c, i64 order, double h, double *alpha, double *beta) {
+    i64 ns = c->ns;
+    const double *qn = c->hist_q;
+    if (order == 1 || c->method == 2) {
+        *alpha = 1.0 / h;
+        for (i64 k = 0; k < ns; k++) beta[k] = -qn[k] / h;
+    } else if (c->method == 0) {
+        *alpha = 2.0 / h;
+        double f = -2.0 / h;
+        for (i64 k = 0; k < ns; k++) beta[k] = f * qn[k] - c->qdot[k];
+    } else {
+        double h1 = c->hist_t[0] - c->hist_t[1];
+        double a0 = (2 * h + h1) / (h * (h + h1)), a1 = -(h + h1) / (h * h1), a2 = h / (h1 * (h + h1));
+        *alpha = a0;
+        for (i64 k = 0; k < ns; k++) beta[k] = a1 * qn[k] + a2 * c->hist_q[ns + k];
+    }
+}
+
+/* First breakpoint strictly after t from the list; 0 when the list must be refilled. */
+static int next_breakpoint(Ctx *c, double t) {
+    while (c->bp_i < c->n_bp && c->bp[c->bp_i] <= t) c->bp_i++;
+    if (c->bp_i < c->n_bp) { c->next_bp = c->bp[c->bp_i]; return 1; }
+    if (c->bp_final) { c->next_bp = c->tstop; return 1; }
+    return 0;
+}
+
+static void emit(Ctx *c, double *out) {
+    c->causes[c->chunk_steps] = (uint8_t)c->cause;
+    c->chunk_steps++;
+    if (c->t < c->tstart) return;
+    double *row = out + c->chunk_rows * (1 + c->nout);
+    row[0] = c->t;
+    for (i64 j = 0; j < c->nout; j++) {
+        double v = c->o_c1[j] * c->x[c->o_i1[j]];
+        v += c->o_c2[j] * c->x[c->o_i2[j]];
+        row[1 + j] = v;
+    }
+    c->chunk_rows++;
+}
+
+/* Run until done, the chunk is full, a pause or the breakpoint list runs out. */
+int ck_run(Ctx *c, double *out, i64 capacity) {
+    i64 n = c->n, ns = c->ns;
+    c->chunk_rows = 0;
+    c->chunk_steps = 0;
+    if (c->need_bp) {  /* the list was refilled: finish the breakpoint step */
+        if (!next_breakpoint(c, c->t)) return ST_NEED_BP;
+        c->need_bp = 0;
+        double gap = c->next_bp - c->t, m = c->h_saved;
+        if (gap < m) m = gap;
+        if (c->tmax < m) m = c->tmax;
+        if (0.1 * m < c->h) c->h = 0.1 * m;
+        c->cause = C_BP;
+    }
+    if (c->external_change) {
+        c->external_change = 0;
+        c->order = 1;
+        if (!next_breakpoint(c, c->t)) { c->need_bp = 1; c->h = c->h_acc; return ST_NEED_BP; }
+        double gap = c->next_bp - c->t, m = c->h_saved;
+        if (gap < m) m = gap;
+        if (c->tmax < m) m = c->tmax;
+        c->h = c->h_acc < 0.1 * m ? c->h_acc : 0.1 * m;
+        c->cause = C_BP;
+    }
+    double *beta = c->beta;
+    while (c->t < c->tstop * (1 - 1e-15) - 1e-300) {
+        double t = c->t, h = c->h;
+        int hit_bp = 0;
+        if (t + h >= c->next_bp - c->hmin) {
+            c->h_saved = h;
+            h = c->next_bp - t;
+            hit_bp = 1;
+            c->cause = c->next_bp < c->tstop ? C_BP : C_STOP;
+        } else if (t + 2 * h > c->next_bp)
+            h = 0.5 * (c->next_bp - t);
+        if (h < c->hmin) { c->h = h; c->err_t = t; c->err_h = h; return ER_TSTEP; }
+        double t_new = hit_bp ? c->next_bp : t + h;
+        h = t_new - t;
+        c->h = h;
+        dev_update(c, t_new);
+        double alpha;
+        coefficients(c, c->order, h, &alpha, beta);
+        i64 iters = 0;
+        int r;
+        if (c->order == 2 && c->nhist >= 2 && c->have_xprev) {
+            double ratio = h / (c->hist_t[0] - c->hist_t[1]);
+            for (i64 i = 0; i < n; i++) c->xguess[i] = c->x[i] + (c->x[i] - c->xprev[i]) * ratio;
+            r = newton(c, c->xguess, t_new, alpha, beta, c->itl4, 1, c->x, &iters);
+        } else
+            r = newton(c, c->x, t_new, alpha, beta, c->itl4, 2, NULL, &iters);
+        c->newton_iterations += iters;
+        if (r == ER_SINGULAR) { c->err_t = t_new; return ER_SINGULAR; }
+        if (r == 0) {
+            c->rejected_newton++;
+            c->h = h / 8;
+            c->order = 1;
+            c->cause = C_NEWTON;
+            if (c->h < c->hmin) { c->err_t = t_new; c->err_h = h; c->err_idx = c->worst; return ER_NEWTON; }
+            continue;
+        }
+        double *xn = c->xnew;
+        if (c->n_ev) {
+            double theta;
+            if (locate_event(c, c->x, xn, &theta)) {
+                if (theta * h <= c->event_hmin) {
+                    i64 nf = 0;
+                    for (i64 k = 0; k < c->n_ev; k++)
+                        if (c->ev_hit[k]) { ev_flip(c, k); nf++; }
+                    c->flips += nf;
+                    c->flips_here += nf;
+                    if (c->flips_here > c->max_flips * (c->n_ev > 1 ? c->n_ev : 1)) { c->err_t = t; return ER_CHATTER; }
+                    c->order = 1;
+                    double hs = c->h_saved < c->tmax ? c->h_saved : c->tmax;
+                    double a = hs * 0.1, b = 10 * c->event_hmin;
+                    c->h = a > b ? a : b;
+                    c->cause = C_RESTART;
+                    continue;
+                }
+                c->event_retries++;
+                if (c->cause != C_EVENT) { c->h_saved = h; c->event_tries = 0; }
+                c->event_tries++;
+                if (c->event_tries > 2 && theta > 0.5) theta = 0.5;
+                if (c->event_tries > 200) { c->err_t = t; return ER_LOCATE; }
+                double a = theta * h, b = c->event_hmin * 0.5;
+                c->h = a > b ? a : b;
+                c->cause = C_EVENT;
+                continue;
+            }
+        }
+        double *q_new = c->q_new, *qd_new = c->qdot_new;
+        states(c, xn, c->have_x_load ? c->x_load : NULL, q_new);
+        for (i64 k = 0; k < ns; k++) qd_new[k] = alpha * q_new[k] + beta[k];
+        double h_lte = INFINITY, h_order2 = 0.0;
+        if (c->nhist >= c->order + 1 && ns) {
+            h_lte = lte_step(c, c->order, h, t_new, q_new, qd_new);
+            if (h_lte < 0.9 * h && !(h <= 2 * c->hmin)) {
+                c->rejected_lte++;
+                c->h = h_lte > c->hmin ? h_lte : c->hmin;
+                c->cause = C_LTE;
+                continue;
+            }
+            if (c->order == 1 && c->maxord >= 2 && c->nhist >= 3)
+                h_order2 = lte_step(c, 2, h, t_new, q_new, qd_new);
+        }
+        /* accept */
+        c->flips_here = 0;
+        c->t = t = t_new;
+        memcpy(c->xprev, c->x, sizeof(double) * n);
+        c->have_xprev = 1;
+        memcpy(c->x, xn, sizeof(double) * n);
+        memcpy(c->qdot, qd_new, sizeof(double) * ns);
+        memmove(c->hist_q + ns, c->hist_q, sizeof(double) * ns * 3);
+        memcpy(c->hist_q, q_new, sizeof(double) * ns);
+        c->hist_t[3] = c->hist_t[2]; c->hist_t[2] = c->hist_t[1]; c->hist_t[1] = c->hist_t[0];
+        c->hist_t[0] = t;
+        if (c->nhist < 4) c->nhist++;
+        c->steps++;
+        emit(c, out);
+        c->h_acc = h;
+        /* next step */
+        if (hit_bp) {
+            c->order = 1;
+            if (!next_breakpoint(c, t)) { c->need_bp = 1; return ST_NEED_BP; }
+            double gap = c->next_bp - t, m = c->h_saved;
+            if (gap < m) m = gap;
+            if (c->tmax < m) m = c->tmax;
+            c->h = h < 0.1 * m ? h : 0.1 * m;
+            c->cause = C_BP;
+        } else {
+            double h_next = 2 * h < c->tmax ? 2 * h : c->tmax;
+            c->cause = h_next == 2 * h ? C_GROW : C_TMAX;
+            if (h_lte < h_next) { h_next = h_lte; c->cause = C_LTE; }
+            if (h_order2 > 1.05 * h) {
+                c->order = 2;
+                double m = h_order2 < 2 * h ? h_order2 : 2 * h;
+                h_next = m < c->tmax ? m : c->tmax;
+            }
+            c->h = h_next;
+        }
+        if (c->pause_each_step) return ST_PAUSE;
+        if (c->chunk_steps >= capacity) return ST_FULL;
+    }
+    return ST_DONE;
+}

@@ -1,0 +1,339 @@
+"""The compiled transient: the Python `Transient` with its loop run by the C kernel.
+
+Everything before the first step stays in Python (bias point, UIC start, initial states,
+the first step size), everything after it too (sinks, progress, error messages); the loop
+itself (`ck_run` in engine.c) runs in C and hands back chunks of accepted points, and asks
+for the next breakpoints from the Python devices when its list runs out. `make_transient`
+chooses the engine: `.OPTIONS ENGINE=C|PYTHON|AUTO` or the environment variable
+`CIRCSIM_ENGINE` (which wins); AUTO takes the kernel when a C compiler is there and every
+device is one the kernel knows, and says which engine ran and why in the run's stats.
+No file I/O besides the kernel cache (circsim.fast.build).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+
+import numpy as np
+
+from circsim.errors import NotSupportedError, SimulationError
+from circsim.fast import build, codegen
+from circsim.solve.transient import CAUSE, Transient
+
+CHUNK = 4096
+PROGRESS_CHUNK = 512  # steps between progress reports (a bar wants a few updates a second)
+BP_CHUNK = 1024
+_ENGINES = ("auto", "c", "python")
+
+_CT = {
+    "i64": ctypes.c_int64,
+    "f64": ctypes.c_double,
+    "pf64": ctypes.POINTER(ctypes.c_double),
+    "pi64": ctypes.POINTER(ctypes.c_int64),
+    "pu8": ctypes.POINTER(ctypes.c_uint8),
+}
+
+
+class Ctx(ctypes.Structure):
+    _fields_ = [(name, _CT[t]) for name, t in codegen.FIELDS]
+
+
+def requested_engine(system) -> str:
+    value = os.environ.get("CIRCSIM_ENGINE") or system.options.extra.get("engine", "auto")
+    engine = str(value).strip().lower()
+    if engine not in _ENGINES:
+        raise SimulationError(f"engine '{value}': expected AUTO, C or PYTHON")
+    return engine
+
+
+def make_transient(system, tran, sinks=(), outputs=None, progress=None, poll=None) -> Transient:
+    """The transient of the engine asked for (see the module docstring)."""
+    engine = requested_engine(system)
+    reason = "ENGINE=PYTHON"
+    if engine != "python":
+        reason = ""
+        if poll is not None:
+            reason = "rig inputs are polled every step"
+        else:
+            try:
+                src = codegen.generate(system)
+            except codegen.Unsupported as exc:
+                reason = f"the kernel does not handle {exc}"
+            except NotSupportedError as exc:
+                reason = f"the kernel does not handle {exc}"
+        if not reason:
+            lib, reason = build.load(src.c_source())
+            if lib is not None:
+                return CompiledTransient(system, tran, sinks, outputs, progress, poll, lib, src)
+        if engine == "c":
+            raise NotSupportedError(f"not supported yet: the compiled engine: {reason}")
+    tr = Transient(system, tran, sinks, outputs, progress=progress, poll=poll)
+    tr.stats.engine = "python"
+    tr.stats.engine_note = reason
+    return tr
+
+
+def _ptr(a: np.ndarray, kind):
+    return a.ctypes.data_as(kind)
+
+
+class CompiledTransient(Transient):
+    """`Transient` whose step loop is the kernel's."""
+
+    def __init__(self, system, tran, sinks, outputs, progress, poll, lib, src):
+        super().__init__(system, tran, sinks, outputs, progress=progress, poll=poll)
+        self.lib = lib
+        self.src = src
+        self.stats.engine = "c"
+        lib.ck_run.restype = ctypes.c_int
+        lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
+
+    # ---- the context -------------------------------------------------------------------
+    def _bind(self, ctx: Ctx, name: str, array: np.ndarray) -> None:
+        kind = codegen.FIELDS_BY_NAME[name]
+        dtype = {"pf64": np.float64, "pi64": np.int64, "pu8": np.uint8}[kind]
+        a = np.ascontiguousarray(array, dtype=dtype)
+        if a.size == 0:
+            a = np.zeros(1, dtype=dtype)  # a valid pointer for empty groups
+        self._keep[name] = a
+        setattr(ctx, name, _ptr(a, _CT[kind]))
+
+    def _context(self) -> Ctx:
+        sys_, lay, st, opts, src = self.sys, self.sys.layout, self.sys.st, self.opts, self.src
+        n, ns = sys_.n, lay.n_states
+        ctx = Ctx()
+        self._keep: dict[str, np.ndarray] = {}
+
+        def b(name: str, array) -> None:
+            self._bind(ctx, name, array)
+
+        ints = {
+            "n": n,
+            "ns": ns,
+            "n_tvg": lay.n_tv_g,
+            "n_tvb": lay.n_tv_b,
+            "n_tvs": lay.n_tv_s,
+            "n_tvs_exp": len(lay.tvs_pos),
+            "n_nlg": lay.n_nl_g,
+            "n_nlrhs": lay.n_nl_rhs,
+            "n_nlq": lay.n_nl_q,
+            "n_nls": lay.n_nl_s,
+            "n_nls_exp": len(lay.nls_pos),
+            "n_p": len(lay.p_rows),
+            "n_s": len(lay.s_k),
+            "n_ev": len(sys_.event_devices),
+            "nout": len(self.out.names),
+            "method": {"trap": 0, "gear": 1, "euler": 2}[opts.method],
+            "maxord": opts.maxord,
+            "itl4": opts.itl4,
+            "max_flips": opts.max_flips,
+        }
+        for k, v in ints.items():
+            setattr(ctx, k, int(v))
+        floats = {
+            "reltol": opts.reltol,
+            "abstol": opts.abstol,
+            "vntol": opts.vntol,
+            "chgtol": opts.chgtol,
+            "trtol": opts.trtol,
+            "gmin": opts.gmin,
+            "tmax": self.tmax,
+            "hmin": self.hmin,
+            "event_hmin": self.event_hmin,
+            "tstop": self.tran.tstop,
+            "tstart": self.tran.tstart,
+        }
+        for k, v in floats.items():
+            setattr(ctx, k, float(v))
+        b("JG", lay.JG)
+        b("JS", lay.JS)
+        b("b_const", lay.b_const)
+        b("tvg_pos", lay.tvg_pos)
+        b("tvs_pos", lay.tvs_pos)
+        b("tvs_slot", lay.tvs_slot)
+        b("tvs_sign", lay.tvs_sign)
+        b("nlg_pos", lay.nlg_pos)
+        b("nls_pos", lay.nls_pos)
+        b("nls_slot", lay.nls_slot)
+        b("nls_sign", lay.nls_sign)
+        b("tvb_rows", np.asarray(st.tv_b_rows, dtype=np.int64))
+        b("nlrhs_rows", np.asarray(st.nl_rhs_rows, dtype=np.int64))
+        b("p_rows", lay.p_rows)
+        b("p_states", lay.p_states)
+        b("p_signs", lay.p_signs)
+        b("s_k", lay.s_k)
+        b("s_c", lay.s_c)
+        b("s_v", lay.s_v)
+        b("tvs_k", lay.tvs_k)
+        b("tvs_c", lay.tvs_c)
+        b("nls_k", lay.nls_k)
+        b("nls_c", lay.nls_c)
+        b("nls_qslot", lay.nls_qslot)
+        b("nlq_states", lay.nl_q_states)
+        b("atol", self.asm.atol)
+        b("o_i1", self.out.i1)
+        b("o_i2", self.out.i2)
+        b("o_c1", self.out.c1)
+        b("o_c2", self.out.c2)
+        b("prm", np.asarray(src.prm, dtype=float))
+        b("dmem", np.asarray([f() for f in src.dmem_init], dtype=float))
+        for name, size in (
+            ("x", n),
+            ("xprev", n),
+            ("xnew", n),
+            ("xit", n),
+            ("xguess", n),
+            ("x_load", n),
+            ("work_n", n),
+            ("rhs0", n),
+            ("rhs", n),
+            ("qdot", ns),
+            ("q_new", ns),
+            ("qdot_new", ns),
+            ("beta", ns),
+            ("work_s", ns),
+            ("hist_t", 4),
+            ("hist_q", 4 * ns),
+            ("tvg", lay.n_tv_g),
+            ("tvb", lay.n_tv_b),
+            ("tvs", lay.n_tv_s),
+            ("nlg", lay.n_nl_g),
+            ("nlrhs", lay.n_nl_rhs),
+            ("nlq", lay.n_nl_q),
+            ("nls", lay.n_nl_s),
+            ("work_q", lay.n_nl_q),
+            ("J0", n * n),
+            ("J", n * n),
+            ("lu", n * n),
+            ("lu_data", n * n),
+        ):
+            b(name, np.zeros(size))
+        b("piv", np.zeros(n, dtype=np.int64))
+        b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
+        b("causes", np.zeros(CHUNK, dtype=np.uint8))
+        return ctx
+
+    def _refill_breakpoints(self, ctx: Ctx, after: float, first: float | None = None) -> None:
+        tstop = self.tran.tstop
+        bps: list[float] = []
+        b = first if first is not None else self._next_breakpoint(after)
+        final = False
+        while len(bps) < BP_CHUNK:
+            if bps and b <= bps[-1]:  # a device that repeats a corner: the list ends here
+                b = tstop
+            bps.append(b)
+            if b >= tstop:
+                final = True
+                break
+            b = self._next_breakpoint(b)
+        self._bind(ctx, "bp", np.asarray(bps))
+        ctx.n_bp = len(bps)
+        ctx.bp_i = 0
+        ctx.bp_final = int(final)
+
+    # ---- the run ---------------------------------------------------------------------
+    def _run(self) -> None:
+        stats, tran = self.stats, self.tran
+        tstop = tran.tstop
+        self.t = 0.0
+        x = self.initial_state()
+        self.asm.update_time(0.0)
+        q = self.asm.states(x, None)
+        if tran.uic or tran.skipbp:
+            self._uic_capacitor_states(q)
+        self._emit(0.0, x)
+        stats.causes.append(CAUSE["start"])
+        step = tran.tstep if tran.tstep > 0 else self.tmax
+        h = min(tstop / 100, step) / 10 if tstop > 0 else 0.0
+        next_bp = self._next_breakpoint(0.0)
+        h_saved = h
+        h = min(h, 0.1 * (next_bp - 0.0)) / 10
+
+        ctx = self._context()
+        k = self._keep
+        k["x"][:] = x
+        k["hist_q"][: len(q)] = q
+        ctx.nhist = 1
+        ctx.t, ctx.h, ctx.h_saved, ctx.next_bp = 0.0, h, h_saved, next_bp
+        ctx.order = 1
+        ctx.cause = CAUSE["start"]
+        self._refill_breakpoints(ctx, 0.0, first=next_bp)
+        ctx.bp_i = 1  # next_bp is the first entry
+        out = np.zeros((CHUNK, 1 + len(self.out.names)))
+        self._out = out
+        causes = k["causes"]
+        capacity = CHUNK if self.progress is None else PROGRESS_CHUNK
+        try:
+            while True:
+                status = self.lib.ck_run(ctypes.byref(ctx), out.ctypes.data, capacity)
+                self.t = ctx.t
+                rows = ctx.chunk_rows
+                if rows:
+                    self._emit_rows(out[:rows])
+                stats.causes.extend(causes[: ctx.chunk_steps].tobytes())
+                if self.progress is not None and ctx.chunk_steps:
+                    self.progress(ctx.t, tstop, ctx.steps)
+                if status == 0:
+                    break
+                if status == 3:
+                    self._refill_breakpoints(ctx, ctx.t)
+                    continue
+                if status in (1, 2):
+                    continue
+                raise self._error(ctx, status)
+        finally:
+            self._collect(ctx)
+
+    def _emit_rows(self, rows: np.ndarray) -> None:
+        for s in self.sinks:
+            block = getattr(s, "emit_block", None)
+            if block is not None:
+                block(rows)
+            else:
+                for r in rows:
+                    s.emit(float(r[0]), r[1:])
+
+    def _collect(self, ctx: Ctx) -> None:
+        st = self.stats
+        st.steps = ctx.steps
+        st.rejected_lte = ctx.rejected_lte
+        st.rejected_newton = ctx.rejected_newton
+        st.event_retries = ctx.event_retries
+        st.flips = ctx.flips
+        st.newton_iterations = ctx.newton_iterations
+        st.factorizations_kernel = ctx.factorizations
+        dmem = self._keep["dmem"]
+        for sync in self.src.dmem_sync:
+            sync(dmem)
+
+    def run(self):
+        stats = super().run()
+        stats.factorizations = getattr(stats, "factorizations_kernel", 0) + stats.factorizations
+        return stats
+
+    def _error(self, ctx: Ctx, status: int) -> SimulationError:
+        x = self._keep["x"]
+        if status == -1:
+            return SimulationError(
+                f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s){self._culprit(x)}"
+            )
+        if status == -2:
+            worst = int(ctx.err_idx)
+            where = self.sys.ix.describe(worst) if worst >= 0 else "unknown"
+            return SimulationError(
+                f"Newton failed at t={ctx.err_t:.9g} s: no convergence even with "
+                f"h={ctx.err_h:.3g} s; largest update at {where}{self._device_near(worst)}"
+            )
+        hit = self._keep["ev_hit"]
+        names = ", ".join(d.name for d, h in zip(self.sys.event_devices, hit, strict=False) if h)
+        if status == -3:
+            return SimulationError(
+                f"valve chattering at t={ctx.err_t:.9g} s: {names} flipped state more than "
+                f"{self.opts.max_flips} times at one time point"
+            )
+        if status == -4:
+            return SimulationError(
+                f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
+            )
+        return self.asm.solver._singular(self._keep["J"].copy())
