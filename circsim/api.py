@@ -178,13 +178,25 @@ def run_stepped(
     progress: Callable[[float, float, int], None] | None = None,
 ) -> Result:
     """Every `.STEP` variant of `circuit` (elaborated anew with its parameter values) as
-    one Result whose `runs` are the variants."""
-    runs = []
-    for variant in step_variants(circuit):
-        c = load(source, {**overrides, **variant})
-        r = run_circuit(c, sinks, outputs, progress)
-        r.params = dict(variant)  # the stepped values: the long-format table's columns
-        runs.append(r)
+    one Result whose `runs` are the variants. Without sinks the variants run in parallel
+    processes (circsim.parallel), with the same results in the same order."""
+    variants = step_variants(circuit)
+    from circsim.parallel import run_variants, workers_for
+
+    workers = workers_for(len(variants))
+    if sinks or workers == 1:
+        from circsim.elaborate import load as _load
+        from circsim.elaborate import parse_source
+
+        deck = parse_source(source)  # parsed once, elaborated per variant
+        runs = []
+        for variant in variants:
+            c = _load(source, {**overrides, **variant}, deck=deck)
+            r = run_circuit(c, sinks, outputs, progress)
+            r.params = dict(variant)  # the stepped values: the long-format table's columns
+            runs.append(r)
+    else:  # nothing to stream: the variants run on every core
+        runs = run_variants(source, overrides, variants, outputs, workers, progress)
     return Result.stepped(
         runs,
         title=circuit.title,
@@ -192,6 +204,7 @@ def run_stepped(
             "runs": len(runs),
             "steps": sum(r.stats.get("steps", 0) for r in runs),
             "wall_time_s": sum(r.stats.get("wall_time_s", 0) for r in runs),
+            "workers": workers if not sinks else 1,
         },
         meta={"stepped": [s.name for s in circuit.steps], "annotations": list(circuit.annotations)},
     )

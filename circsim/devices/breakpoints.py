@@ -60,7 +60,19 @@ class _Switch:
         return t + dt if dt > 1e-15 * max(1.0, abs(t)) else math.inf
 
 
+_SWITCHES: dict = {}  # expr -> its switches (the variants of a .STEP share most trees)
+
+
 def find_switches(expr) -> list[_Switch]:
+    hit = _SWITCHES.get(expr)
+    if hit is None:
+        if len(_SWITCHES) >= 1024:
+            _SWITCHES.pop(next(iter(_SWITCHES)))
+        hit = _SWITCHES[expr] = _find_switches(expr)
+    return hit
+
+
+def _find_switches(expr) -> list[_Switch]:
     out: list[_Switch] = []
 
     def add(arg, offset=0.0, period=0.0):

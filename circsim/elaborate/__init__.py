@@ -22,21 +22,27 @@ def elaborate(deck, overrides: Mapping[str, float] | None = None) -> Circuit:
     return _elaborate(deck, overrides)
 
 
-def load(source: str | os.PathLike, overrides: Mapping[str, float] | None = None) -> Circuit:
-    """Parse and elaborate a netlist file (a path) or netlist text (contains a newline)."""
+def parse_source(source: str | os.PathLike):
+    """The `Deck` of a netlist file (a path) or netlist text (contains a newline)."""
     from circsim.netlist import parse, read_netlist
 
+    if isinstance(source, str) and "\n" in source:
+        return parse(source, "<text>")
+    path = os.fspath(source)
+    return parse(read_netlist(path), path)
+
+
+def load(
+    source: str | os.PathLike, overrides: Mapping[str, float] | None = None, deck=None
+) -> Circuit:
+    """Parse and elaborate a netlist file (a path) or netlist text (contains a newline);
+    `deck`, when given, is the source already parsed (the variants of a .STEP)."""
     try:
-        if isinstance(source, str) and "\n" in source:
-            deck = parse(source, "<text>")
-        else:
-            path = os.fspath(source)
-            deck = parse(read_netlist(path), path)
-        return elaborate(deck, overrides)
+        return elaborate(deck if deck is not None else parse_source(source), overrides)
     except RecursionError:
         raise NetlistError("the netlist nests too deeply (recursion limit reached)") from None
     except MemoryError:
         raise NetlistError("the netlist is too large to elaborate (out of memory)") from None
 
 
-__all__ = ["elaborate", "load"]
+__all__ = ["elaborate", "load", "parse_source"]

@@ -509,6 +509,10 @@ def compile_expr(
     if backend not in ("python", "numpy"):
         raise ValueError(f"unknown backend {backend!r} (python or numpy)")
     inputs = tuple(inputs)
+    key = (expr, inputs, backend, temp)
+    hit = _CACHE.get(key)
+    if hit is not None:
+        return hit
     if len(set(inputs)) != len(inputs):
         raise ValueError(f"duplicate inputs in {[str(s) for s in inputs]}")
     missing = [s for s in signals_of(expr) if s not in set(inputs)]
@@ -518,4 +522,14 @@ def compile_expr(
             f"{[str(s) for s in inputs]}"
         )
     _check_names(expr)
-    return CompiledExpr(expr, inputs, backend, temp)
+    compiled = CompiledExpr(expr, inputs, backend, temp)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))  # the oldest entry
+    _CACHE[key] = compiled
+    return compiled
+
+
+# The variants of a .STEP (and a sweep's runs) compile the same expressions again and again:
+# trees hash by structure in O(1), so the compiled functions are looked up instead.
+_CACHE: dict = {}
+_CACHE_SIZE = 2048

@@ -41,6 +41,12 @@ def _row(values) -> str:
     return ",".join(repr(float(v)) for v in values) + "\n"
 
 
+def _rows(block: np.ndarray) -> str:
+    """Rows of floats as CSV lines; repr keeps every bit (tolist gives Python floats, whose
+    repr is the shortest round-tripping text, with no per-value float() call)."""
+    return "".join(",".join(map(repr, r)) + "\n" for r in block.tolist())
+
+
 def _signal_names(runs: list[Result]) -> list[str]:
     names = list(runs[0].names)
     for r in runs[1:]:
@@ -105,6 +111,18 @@ class CsvSink:
         self._f.write(repr(float(t)) + "," + _row(np.asarray(values, float).tolist()))
         self.rows += 1
         self._pending += 1
+        if self._pending >= FLUSH_ROWS or _time.monotonic() - self._last_flush > FLUSH_SECONDS:
+            self._f.flush()
+            self._pending = 0
+            self._last_flush = _time.monotonic()
+
+    def emit_block(self, rows: np.ndarray) -> None:
+        """Many points at once (rows [t, values…]), as the compiled engine hands them out."""
+        if self._f is None:
+            raise RuntimeError("CsvSink.emit_block before start")
+        self._f.write(_rows(np.asarray(rows, float)))
+        self.rows += len(rows)
+        self._pending += len(rows)
         if self._pending >= FLUSH_ROWS or _time.monotonic() - self._last_flush > FLUSH_SECONDS:
             self._f.flush()
             self._pending = 0

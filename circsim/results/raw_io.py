@@ -150,6 +150,13 @@ class RawSink:
         self._tmp.write(row.tobytes())
         self.points += 1
 
+    def emit_block(self, rows: np.ndarray) -> None:
+        """Many points at once (rows [t, values…]), as the compiled engine hands them out."""
+        if self._tmp is None:
+            raise RuntimeError("RawSink.emit_block before start")
+        self._tmp.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+        self.points += len(rows)
+
     def finish(self, status: str) -> None:
         self.status = status
         if self._tmp is None:

@@ -2,10 +2,11 @@
 
 The transient engine knows only a list of sinks. It calls `start(names, units)` once, then
 `emit(t, values)` for every accepted time point (values in the order of `names`, a float
-array the sink must copy if it keeps it), and `finish(status)` once with "ok" or the error
-text, also after a failure so that partial results are kept. Writers (CSV, raw), the rig's
-command sinks and the in-memory recorder below all implement it. Sinks do the I/O; the
-engine never does.
+array the sink must copy if it keeps it) or, when the sink has it, `emit_block(rows)` with
+many points as rows [t, values…] (the compiled engine's chunks), and `finish(status)` once
+with "ok" or the error text, also after a failure so that partial results are kept.
+Writers (CSV, raw), the rig's command sinks and the in-memory recorder below implement it.
+Sinks do the I/O; the engine never does.
 """
 
 from __future__ import annotations
@@ -49,6 +50,19 @@ class RecordingSink:
         row[0] = t
         row[1:] = values
         self._fill += 1
+
+    def emit_block(self, rows: np.ndarray) -> None:
+        """Many points at once (rows [t, values…]): the compiled engine's chunks."""
+        rows = np.asarray(rows, dtype=float)
+        done = 0
+        while done < len(rows):
+            if self._fill == self.BLOCK:
+                self._blocks.append(np.empty((self.BLOCK, 1 + len(self.names))))
+                self._fill = 0
+            k = min(self.BLOCK - self._fill, len(rows) - done)
+            self._blocks[-1][self._fill : self._fill + k] = rows[done : done + k]
+            self._fill += k
+            done += k
 
     def finish(self, status: str) -> None:
         self.status = status

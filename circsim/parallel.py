@@ -1,0 +1,98 @@
+"""The variants of a `.STEP` across the machine's cores: contiguous slices, one per process.
+
+`run_variants` elaborates and runs each variant exactly as `api.run_stepped` does serially,
+in worker processes forked from the caller (so the compiled kernel, the parsed grammar and
+every import are already there), and returns the Results in variant order. A variant's
+error is raised in the caller as it would be serially (the earliest failing variant wins).
+`CIRCSIM_WORKERS` sets the number of processes (default: the CPUs this process may use);
+1, a platform without fork, or fewer than four variants run serially. No I/O beyond the
+pipes of the pool; sinks stay with the caller.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+
+_JOB: dict = {}  # set in the parent before forking; read by the workers
+
+
+def workers_for(n_variants: int) -> int:
+    env = os.environ.get("CIRCSIM_WORKERS")
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    n = int(env) if env and env.strip().isdigit() else cpus
+    if n_variants < 4:
+        return 1
+    return max(1, min(n, n_variants // 2))
+
+
+def _run_slice(bounds: tuple[int, int]):
+    from circsim import api
+    from circsim.elaborate import load
+
+    lo, hi = bounds
+    out = []
+    for k in range(lo, hi):
+        variant = _JOB["variants"][k]
+        try:
+            c = load(_JOB["source"], {**_JOB["overrides"], **variant}, deck=_JOB["deck"])
+            r = api.run_circuit(c, (), _JOB["outputs"])
+            r.params = dict(variant)
+            out.append(r)
+        except Exception as exc:  # noqa: BLE001 - handed back to the caller to raise
+            out.append(exc)
+            break
+    return out
+
+
+def run_variants(
+    source,
+    overrides: Mapping[str, float],
+    variants: Sequence[dict[str, float]],
+    outputs: list[str] | None,
+    workers: int,
+    progress: Callable[[float, float, int], None] | None = None,
+) -> list:
+    """The Results of every variant, in order (see the module docstring)."""
+    import multiprocessing as mp
+
+    from circsim.elaborate import parse_source
+
+    _JOB["deck"] = parse_source(source)  # parsed once, elaborated per variant
+    n = len(variants)
+    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+        _JOB.update(source=source, overrides=dict(overrides), variants=list(variants))
+        _JOB["outputs"] = outputs
+        try:
+            results = _run_slice((0, n))
+        finally:
+            _JOB.clear()
+        return _raise_first(results)
+    # more slices than workers: a slow slice does not hold the others back for long
+    n_slices = min(n, workers * 4)
+    edges = [round(i * n / n_slices) for i in range(n_slices + 1)]
+    slices = [(edges[i], edges[i + 1]) for i in range(n_slices) if edges[i + 1] > edges[i]]
+    _JOB.update(source=source, overrides=dict(overrides), variants=list(variants))
+    _JOB["outputs"] = outputs
+    results: list = []
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            done = 0
+            for part in pool.imap(_run_slice, slices):
+                results.extend(part)
+                done += len(part)
+                if progress is not None:
+                    progress(float(done), float(n), done)
+    finally:
+        _JOB.clear()
+    return _raise_first(results)
+
+
+def _raise_first(results: list) -> list:
+    for r in results:
+        if isinstance(r, BaseException):
+            raise r
+    return results
