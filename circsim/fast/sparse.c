@@ -1,0 +1,113 @@
+/* circsim compiled kernel: sparse LU with a fixed pattern and a fixed (static) pivot order.
+ *
+ * For the kernel's large circuits (n >= the sparse threshold). circsim/fast/sparse.py
+ * (make_plan) chooses the row and column permutations on sample values and computes the
+ * fill pattern; everything is flattened into one int64 "plan". Here only numbers move:
+ * sp_factor refactors the Jacobian (CSC data in Layout's pattern order) with the plan's
+ * pivot order, left-looking column by column (Gilbert-Peierls without the symbolic part),
+ * and refuses (-1) when a value is not finite, or a pivot is zero or tiny against the
+ * other entries of its column (cancellation, or an order gone bad for the current values),
+ * so the caller can ask Python for a new plan on the current values (and reports a singular
+ * matrix when the new plan refuses too); sp_solve does the two
+ * triangular solves. No pivot search, no allocation, no I/O: every array is the caller's.
+ *
+ * Plan (int64), header then sections, each section at the offset the header gives:
+ *   [0] SP_MAGIC  [1] n  [2] nnz_a (entries of a)  [3] nnz_lu (entries of the factor)
+ *   [4] lu_len = nnz_lu + 2n (the length of the lu array)
+ *   [5] cp     n+1  column j of L+U is lu[cp[j] .. cp[j+1]): U rows ascending, then the
+ *                   diagonal (at dp[j]), then L rows (unit diagonal not stored)
+ *   [6] dp     n    position of column j's diagonal
+ *   [7] ri     nnz_lu  permuted row of each factor entry
+ *   [8] acol   n    original column of permuted column j
+ *   [9] aptr   n+1  the CSC column pointers of a (Layout.csc_indptr)
+ *   [10] arow  nnz_a  permuted row of each entry of a
+ *   [11] pr    n    permuted position of original row r
+ *   [12] pc    n    permuted position of original column c
+ * lu: [0, nnz_lu) the factor, [nnz_lu, nnz_lu + n) the reciprocal pivots, then n doubles of
+ * scratch for sp_factor.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#ifndef CS_I64
+#define CS_I64
+typedef int64_t i64;
+#endif
+
+#define SP_MAGIC 0x53504c5501LL /* "SPLU", version 1 */
+/* Refusals: a pivot below SP_SINGULAR_RATIO times the largest entry of its column of L+U
+ * is cancellation (the matrix is singular to working precision); one below SP_GROWTH_RATIO
+ * times the largest entry under it means the static order no longer suits the values (the
+ * plan pivots rows at threshold 0.1 on its sample, so a fresh plan passes this test). */
+#define SP_SINGULAR_RATIO 1e-13
+#define SP_GROWTH_RATIO 1e-6
+
+static int sp_factor(const i64 *plan, const double *a, double *lu) {
+    if (plan[0] != SP_MAGIC) return -1;
+    const i64 n = plan[1], nnz = plan[3];
+    const i64 *cp = plan + plan[5], *dp = plan + plan[6], *ri = plan + plan[7];
+    const i64 *acol = plan + plan[8], *aptr = plan + plan[9], *arow = plan + plan[10];
+    double *inv = lu + nnz, *x = lu + nnz + n;
+    /* x is all zeros between columns: each column's gather clears what it touched */
+    memset(x, 0, sizeof(double) * (size_t)n);
+    for (i64 j = 0; j < n; j++) {
+        const i64 c = acol[j], d = dp[j], end = cp[j + 1];
+        for (i64 e = aptr[c]; e < aptr[c + 1]; e++) x[arow[e]] = a[e];
+        double above = 0.0, below = 0.0; /* largest |entry| of U's part, of L's candidates */
+        int nan = 0;                     /* a NaN anywhere refuses the column */
+        /* U part in ascending row order: a valid topological order of L's graph */
+        for (i64 p = cp[j]; p < d; p++) {
+            const i64 k = ri[p];
+            const double xk = x[k];
+            lu[p] = xk;
+            x[k] = 0.0;
+            if (fabs(xk) > above) above = fabs(xk);
+            nan |= xk != xk;
+            if (xk == 0.0) continue;
+            for (i64 q = dp[k] + 1; q < cp[k + 1]; q++) x[ri[q]] -= lu[q] * xk;
+        }
+        const double piv = x[j], apiv = fabs(piv);
+        x[j] = 0.0;
+        for (i64 p = d + 1; p < end; p++) {
+            const double v = fabs(x[ri[p]]);
+            if (v > below) below = v;
+            nan |= v != v;
+        }
+        const double big = above > below ? above : below;
+        if (nan || !isfinite(piv) || piv == 0.0 || apiv < SP_SINGULAR_RATIO * big ||
+            apiv < SP_GROWTH_RATIO * below)
+            return -1;
+        /* divide rather than multiply by 1/piv: the division is on the critical path of a
+         * chain of columns, the reciprocal (for sp_solve) is not */
+        lu[d] = piv;
+        for (i64 p = d + 1; p < end; p++) {
+            const i64 i = ri[p];
+            lu[p] = x[i] / piv;
+            x[i] = 0.0;
+        }
+        inv[j] = 1.0 / piv;
+    }
+    return 0;
+}
+
+static void sp_solve(const i64 *plan, const double *lu, double *b, double *work) {
+    const i64 n = plan[1], nnz = plan[3];
+    const i64 *cp = plan + plan[5], *dp = plan + plan[6], *ri = plan + plan[7];
+    const i64 *pr = plan + plan[11], *pc = plan + plan[12];
+    const double *inv = lu + nnz;
+    double *w = work;
+    for (i64 r = 0; r < n; r++) w[pr[r]] = b[r];
+    for (i64 k = 0; k < n; k++) { /* L y = P b, unit diagonal, by columns */
+        const double yk = w[k];
+        if (yk == 0.0) continue;
+        for (i64 q = dp[k] + 1; q < cp[k + 1]; q++) w[ri[q]] -= lu[q] * yk;
+    }
+    for (i64 k = n - 1; k >= 0; k--) { /* U z = y, by columns */
+        const double zk = w[k] * inv[k];
+        w[k] = zk;
+        if (zk == 0.0) continue;
+        for (i64 q = cp[k]; q < dp[k]; q++) w[ri[q]] -= lu[q] * zk;
+    }
+    for (i64 c = 0; c < n; c++) b[c] = w[pc[c]];
+}
