@@ -87,6 +87,7 @@ def load(source: str) -> tuple[ctypes.CDLL | None, str]:
                     first = (proc.stderr or proc.stdout).strip().splitlines()[:3]
                     return None, "the C compiler failed: " + " / ".join(first)
                 os.replace(out, path)
+            _prune(directory)
         except OSError as exc:
             return None, f"cannot build the kernel in {directory}: {exc}"
     try:
@@ -95,3 +96,16 @@ def load(source: str) -> tuple[ctypes.CDLL | None, str]:
         return None, f"cannot load {path}: {exc}"
     _loaded[key] = lib
     return lib, ""
+
+
+CACHE_LIMIT = 2000  # kernels kept; the oldest tenth goes when there are more
+
+
+def _prune(directory: Path) -> None:
+    try:
+        files = sorted(directory.glob("kernel-*.so"), key=lambda p: p.stat().st_mtime)
+        if len(files) > CACHE_LIMIT:
+            for old in files[: len(files) // 10]:
+                old.unlink(missing_ok=True)
+    except OSError:
+        pass  # a cache that cannot be tidied still works

@@ -1,0 +1,192 @@
+"""The compiled kernel against the Python engine (the reference) on every device it handles.
+
+Each netlist runs under CIRCSIM_ENGINE=python and CIRCSIM_ENGINE=c. The kernel performs
+the same operations in the same order, so the two take the same steps; the waveforms,
+interpolated onto the reference's grid, agree to rounding (normalised RMS and max error).
+A circuit the kernel cannot run fails loudly under ENGINE=C and falls back, saying why,
+under AUTO.
+"""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import circsim
+from circsim.errors import NotSupportedError
+from circsim.fast import build
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(
+    build.compiler() is None, reason="no C compiler: the compiled kernel cannot be built"
+)
+
+CASES = {
+    "sources": """sources: every source function into resistors and capacitors
+V1 a 0 PULSE(0 5 1m 0.2m 0.3m 2m 5m)
+R1 a b 1k
+C1 b 0 1u
+V2 c 0 SIN(1 2 300 0.5m 50 30)
+R2 c d 500
+C2 d 0 2u IC=0.5
+V3 e 0 EXP(0 3 1m 1m 6m 2m)
+R3 e f 200
+L3 f 0 10m
+V4 g 0 SFFM(0 1 500 2 60)
+R4 g 0 1k
+V5 h 0 PWL(0 0 1m 2 2m 2 3m -1) r=1m
+R5 h i 100
+C5 i 0 5u
+I6 0 j PULSE(0 1m 0.5m 0.1m 0.1m 1m 3m)
+R6 j 0 2k
+C6 j 0 1u
+.TRAN 10u 12m
+.END
+""",
+    "shockley": """shockley: rectifier with RS, CJO, TT and a zener in breakdown
+V1 in 0 SIN(0 10 1k)
+D1 in out DMOD
+R1 out 0 1k
+C1 out 0 1u
+D2 0 z DZ
+R2 in z 200
+.MODEL DMOD D(IS=1e-14 N=1.2 RS=5 CJO=2p VJ=0.7 M=0.4 TT=5n)
+.MODEL DZ D(IS=1e-12 BV=4.7 IBV=1m)
+.TRAN 10u 4m
+.END
+""",
+    "behavioural": """behavioural: nonlinear B/E/G sources, time-affine E, expression R/C/L
+V1 a 0 SIN(0 2 200)
+Ra a 0 1k
+B1 b 0 V={tanh(V(a))*2 + limit(V(a), -1, 1)}
+Rb b 0 1k
+G1 0 c VALUE={1m*pwr(V(a),2) + if(V(a) > 0.5, 1m, 0)}
+Cc c 0 1u
+Rc c 0 1k
+E1 d 0 VALUE={(1 + 0.5*sin(2*pi*50*TIME))*V(a)}
+Rd d 0 1k
+Rt d e R={1k + 500*sin(2*pi*100*TIME)}
+Ce e 0 C={1u*(1 + 0.5*cos(2*pi*80*TIME))}
+Cq f 0 Q={1u*V(f) + 0.1u*V(f)**3}
+Rf a f 1k
+Cn g 0 C={1u*(1 + 0.1*V(g))}
+Rg a g 1k
+Ln h 0 L={1m*(1 + 0.2*abs(I(Ln)))}
+Rh a h 100
+Rnl a k R={1k*(1 + 0.1*V(a)**2)}
+Ck k 0 1u
+Lt k m L={1m + 0.5m*sin(2*pi*100*TIME)}
+Rm m 0 10
+.TRAN 20u 20m
+.END
+""",
+    "valves": """valves: ideal diodes with RON, ROFF and VFWD in a pumped loop
+V1 a 0 SIN(0 10 50)
+D1 a b DI
+R1 b 0 100
+C1 b 0 10u
+D2 b c DI2
+C2 c 0 20u
+R2 c a 50
+.MODEL DI D(RON=0)
+.MODEL DI2 D(RON=1 ROFF=1meg VFWD=0.3)
+.TRAN 50u 60m
+.END
+""",
+    "gear_tstart": """gear method with TSTART and no UIC
+V1 a 0 PULSE(0 1 0 1m 1m 4m 10m)
+R1 a b 1k
+C1 b 0 1u
+L1 b c 1m
+R2 c 0 10
+.OPTIONS METHOD=GEAR
+.TRAN 20u 30m 5m
+.END
+""",
+    "euler": """backward Euler
+V1 a 0 SIN(0 1 100)
+R1 a b 100
+C1 b 0 10u
+.OPTIONS METHOD=EULER
+.TRAN 50u 20m
+.END
+""",
+}
+
+NETLISTS = sorted((ROOT / "netlists").glob("*.cir")) + [
+    ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"
+]
+
+
+def _run(source, engine: str, **params):
+    old = os.environ.get("CIRCSIM_ENGINE")
+    os.environ["CIRCSIM_ENGINE"] = engine
+    try:
+        return circsim.simulate(source, **params)
+    finally:
+        if old is None:
+            os.environ.pop("CIRCSIM_ENGINE")
+        else:
+            os.environ["CIRCSIM_ENGINE"] = old
+
+
+def _agree(ref, res, tol=1e-8):
+    assert res.stats["engine"] == "c", res.stats
+    assert ref.stats["engine"] == "python"
+    s_ref, s_res = ref.stats["steps"], res.stats["steps"]
+    assert abs(s_ref - s_res) <= max(2, 0.002 * s_ref), (s_ref, s_res)
+    for name in ref.signals:
+        a = ref.signals[name]
+        b = np.interp(ref.time, res.time, res.signals[name])
+        scale = max(np.ptp(a), np.abs(a).max(), 1e-30)
+        nrms = np.sqrt(np.mean((a - b) ** 2)) / scale
+        worst = np.abs(a - b).max() / scale
+        assert nrms <= tol and worst <= 100 * tol, (name, nrms, worst)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_devices_agree(case):
+    ref = _run(CASES[case], "python")
+    res = _run(CASES[case], "c")
+    _agree(ref, res)
+
+
+@pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
+def test_library_netlists_agree(path):
+    ref = _run(path, "python", TSTOP=3)
+    res = _run(path, "c", TSTOP=3)
+    _agree(ref, res)
+    # the same work, not just the same answer
+    assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.01)
+
+
+def test_unsupported_device_fails_loudly_or_falls_back():
+    text = """switch
+V1 a 0 PULSE(0 1 0 1m 1m 2m 5m)
+S1 a b a 0 SMOD
+R1 b 0 1k
+.MODEL SMOD SW(VT=0.5 VH=0.1 RON=1 ROFF=1meg)
+.TRAN 10u 10m
+.END
+"""
+    with pytest.raises(NotSupportedError, match="compiled engine.*s1"):
+        _run(text, "c")
+    res = _run(text, "auto")
+    assert res.stats["engine"] == "python"
+    assert "s1" in res.stats["engine_note"].lower()
+
+
+def test_stepped_variants_in_parallel_match_serial(monkeypatch):
+    text = (ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir").read_text()
+    text = text.replace(".TRAN 1m {TSTOP} 0 UIC", ".TRAN 1m 0.8 0 UIC\n.STEP PARAM V0 5 12 1")
+    monkeypatch.setenv("CIRCSIM_WORKERS", "2")
+    par = _run(text, "c")
+    monkeypatch.setenv("CIRCSIM_WORKERS", "1")
+    ser = _run(text, "python")
+    assert par.stats["workers"] == 2 and ser.stats["workers"] == 1
+    assert len(par.runs) == len(ser.runs) == 8
+    for a, b in zip(ser.runs, par.runs, strict=True):
+        assert a.params == b.params
+        _agree(a, b)
