@@ -28,8 +28,20 @@ def _time_only(e) -> bool:
     return depends_on_time(e) and not signals_of(e)
 
 
+_AFFINE: dict = {}
+
+
 def _affine_in_time(e) -> tuple[Callable[[float], float], float] | None:
     """(g, slope) when g(t) = g0 + slope·t exactly; None otherwise."""
+    if e in _AFFINE:
+        return _AFFINE[e]
+    if len(_AFFINE) >= 1024:
+        _AFFINE.pop(next(iter(_AFFINE)))
+    out = _AFFINE[e] = _affine_uncached(e)
+    return out
+
+
+def _affine_uncached(e) -> tuple[Callable[[float], float], float] | None:
     d = diff(e, "time")
     if depends_on_time(d) or signals_of(d):
         return None

@@ -64,15 +64,27 @@ def expr_text(f: Field) -> tuple[str, SourcePos] | None:
     return None
 
 
+_PARSED: dict[str, object] = {}  # text -> tree: the variants of a .STEP parse the same texts
+
+
 def parse_text(text: str, pos: SourcePos | None):
+    """The tree of an expression text (node offsets are relative to the text, so a tree
+    parsed for one position serves every other)."""
     from circsim.expr import parse_expr
 
+    hit = _PARSED.get(text)
+    if hit is not None:
+        return hit
     if not text.strip():
         raise NetlistSyntaxError("empty expression", pos)
     try:
-        return parse_expr(text, pos)
+        tree = parse_expr(text, pos)
     except RecursionError:
         raise NetlistSyntaxError("expression nests too deeply", pos) from None
+    if len(_PARSED) >= 4096:
+        _PARSED.pop(next(iter(_PARSED)))
+    _PARSED[text] = tree
+    return tree
 
 
 def resolve(expr, scope: Scope, pos: SourcePos | None):

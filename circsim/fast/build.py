@@ -2,7 +2,7 @@
 
 The compiler is `$CC`, else the first of cc, gcc, clang on PATH, else the `ziglang` package
 (`pip install circsim[fast]` on a machine without a C compiler). Libraries are cached under
-`$CIRCSIM_CACHE_DIR` (default `~/.cache/circsim/kernels`), named by the SHA-256 of the
+`$CIRCSIM_CACHE_DIR` (default `~/.cache/circsim/kernels`), named by the BLAKE2 hash of the
 source and the compiler command, written to a temporary name and renamed into place, so
 concurrent runs (sweep workers) never load a half-written file. No compiler, or a failed
 compile, returns None with the reason; the caller then runs the Python engine. This module
@@ -12,13 +12,14 @@ knows nothing about circuits.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
+
+try:  # blake2 is built into CPython; hashlib would load OpenSSL first (start-up time)
+    from _blake2 import blake2b
+except ImportError:  # pragma: no cover - another Python implementation
+    from hashlib import blake2b
 
 FLAGS = ["-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-fno-fast-math"]
 
@@ -39,6 +40,8 @@ def compiler() -> list[str] | None:
     global _compiler
     if _compiler is not False:
         return _compiler  # type: ignore[return-value]
+    import shutil
+
     cmd: list[str] | None = None
     env = os.environ.get("CC")
     if env and shutil.which(env.split()[0]):
@@ -65,13 +68,16 @@ def load(source: str) -> tuple[ctypes.CDLL | None, str]:
     cc = compiler()
     if cc is None:
         return None, "no C compiler (install gcc, or pip install circsim[fast])"
-    key = hashlib.sha256((" ".join(cc + FLAGS) + "\n" + source).encode()).hexdigest()[:32]
+    key = blake2b((" ".join(cc + FLAGS) + "\n" + source).encode(), digest_size=16).hexdigest()
     lib = _loaded.get(key)
     if lib is not None:
         return lib, ""
     directory = cache_dir()
     path = directory / f"kernel-{key}.so"
     if not path.exists():
+        import subprocess
+        import tempfile
+
         try:
             directory.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=directory) as tmp:

@@ -11,11 +11,10 @@ raises `Unsupported`, and the caller runs the Python engine instead. No compilin
 
 from __future__ import annotations
 
-from importlib import resources
+from pathlib import Path
 
 from circsim.devices import controlled, diode, passive, sources
 from circsim.devices import waveforms as wf
-from circsim.fast.cexpr import c_function_body
 from circsim.solve.mna import GROUND_INDEX
 
 # (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
@@ -102,6 +101,8 @@ class Source:
         self, ci, with_grad: bool, zero_inputs: bool = False
     ) -> tuple[list[str], str, list[str]]:
         """Statements, the value's C name and the gradient over ci.cols (C names)."""
+        from circsim.fast.cexpr import c_function_body  # the expression engine, when needed
+
         fn = ci.fn
         roots = [fn.expr, *fn.grads] if with_grad else [fn.expr]
         lines, outs = c_function_body(roots, fn.inputs, self.p, self.temp)
@@ -408,7 +409,7 @@ class Source:
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
         parts.append(fn("static void ev_flip(Ctx *c, i64 k)", body))
-        engine = resources.files("circsim.fast").joinpath("engine.c").read_text()
+        engine = (Path(__file__).parent / "engine.c").read_text()
         devices = "\n".join(parts)
         return engine.replace("/*@CTX@*/", ctx_struct()).replace("/*@DEVICES@*/", devices)
 
