@@ -54,7 +54,7 @@ static int sp_factor(const i64 *plan, const double *a, double *lu) {
     for (i64 j = 0; j < n; j++) {
         const i64 c = acol[j], d = dp[j], end = cp[j + 1];
         for (i64 e = aptr[c]; e < aptr[c + 1]; e++) x[arow[e]] = a[e];
-        double above = 0.0, below = 0.0; /* largest |entry| of U's part, of L's candidates */
+        double above = 0.0, below = 0.0; /* largest |entry| of U's part, of L's */
         int nan = 0;                     /* a NaN anywhere refuses the column */
         /* U part in ascending row order: a valid topological order of L's graph */
         for (i64 p = cp[j]; p < d; p++) {
@@ -69,9 +69,12 @@ static int sp_factor(const i64 *plan, const double *a, double *lu) {
         }
         const double piv = x[j], apiv = fabs(piv);
         x[j] = 0.0;
-        for (i64 p = d + 1; p < end; p++) {
-            const double v = fabs(x[ri[p]]);
-            if (v > below) below = v;
+        for (i64 p = d + 1; p < end; p++) { /* gathered unscaled, scaled below */
+            const i64 i = ri[p];
+            const double v = x[i];
+            lu[p] = v;
+            x[i] = 0.0;
+            if (fabs(v) > below) below = fabs(v);
             nan |= v != v;
         }
         const double big = above > below ? above : below;
@@ -81,11 +84,7 @@ static int sp_factor(const i64 *plan, const double *a, double *lu) {
         /* divide rather than multiply by 1/piv: the division is on the critical path of a
          * chain of columns, the reciprocal (for sp_solve) is not */
         lu[d] = piv;
-        for (i64 p = d + 1; p < end; p++) {
-            const i64 i = ri[p];
-            lu[p] = x[i] / piv;
-            x[i] = 0.0;
-        }
+        for (i64 p = d + 1; p < end; p++) lu[p] /= piv;
         inv[j] = 1.0 / piv;
     }
     return 0;

@@ -2,12 +2,13 @@
 
 Between `Layout` (the Jacobian's fixed CSC pattern) and the C kernel: `make_plan` runs once
 per run (and again whenever `sp_factor` refuses a pivot), picks the row and column orders
-with SuperLU on sample values (COLAMD columns, threshold row pivoting), computes the fill
-pattern of L and U for exactly that order by a symbolic elimination on the pattern (not from
-SuperLU's factors, which may leave out entries that happen to be zero for these values), and
-flattens everything the C code needs into one int64 array whose layout is documented at the
-top of sparse.c. It must not factor numerically for the kernel or know about circuits; the
-kernel owns the numbers, this module only the structure.
+with SuperLU on sample values (minimum degree or COLAMD columns, threshold row pivoting),
+computes the fill pattern of L and U for exactly that order by a symbolic elimination on the
+pattern (not from SuperLU's factors, which may leave out entries that happen to be zero for
+these values), renumbers the steps level by level so that the C loops find independent work
+next to each other, and flattens everything the C code needs into one int64 array whose
+layout is documented at the top of sparse.c. It must not factor numerically for the kernel
+or know about circuits; the kernel owns the numbers, this module only the structure.
 """
 
 from __future__ import annotations
@@ -19,6 +20,11 @@ HEADER = 16
 # row pivoting threshold for the ordering run: 0.1 prefers the diagonal (less fill) while
 # keeping growth bounded; the kernel replans when its own pivot test fails
 PIVOT_THRESHOLD = 0.1
+# column orderings tried (minimum degree on A+Aᵀ suits MNA's nearly symmetric pattern,
+# COLAMD the rest); the cheapest wins: factor entries plus LEVEL_COST per level of the
+# dependency chain, as measured on the ladders (a level costs the latency of a few entries)
+ORDERINGS = ("MMD_AT_PLUS_A", "COLAMD")
+LEVEL_COST = 3
 
 
 class SingularSample(RuntimeError):
@@ -41,18 +47,29 @@ def make_plan(
     if len(indptr) != n + 1 or len(rows) != indptr[-1] or len(data) != len(rows):
         raise ValueError("make_plan: pattern and data sizes do not agree")
     matrix = sp.csc_matrix((data, rows, indptr), shape=(n, n))
-    try:
-        lu = splu(matrix, permc_spec="COLAMD", diag_pivot_thresh=PIVOT_THRESHOLD)
-    except RuntimeError as exc:
-        raise SingularSample(str(exc)) from None
-    # SuperLU: Pr·A·Pc = L·U with row r of A at position perm_r[r], column c at perm_c[c]
-    pr = np.asarray(lu.perm_r, dtype=np.int64)
-    pc = np.asarray(lu.perm_c, dtype=np.int64)
-    acol = np.empty(n, dtype=np.int64)
-    acol[pc] = np.arange(n, dtype=np.int64)
+    best = None
+    for spec in ORDERINGS:
+        try:
+            lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
+        except RuntimeError as exc:
+            raise SingularSample(str(exc)) from None
+        # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
+        pr = np.asarray(lu.perm_r, dtype=np.int64)
+        pc = np.asarray(lu.perm_c, dtype=np.int64)
+        columns = _symbolic(n, pr[rows], indptr, _inverse(pc))
+        level = _levels(columns)
+        entries = sum(len(u) + 1 + len(low) for u, low in columns)
+        cost = entries + LEVEL_COST * (max(level) + 1)
+        if best is None or cost < best[0]:
+            best = (cost, pr, pc, columns, level)
+    _, pr, pc, columns, level = best
+    # the same eliminations renumbered level by level: the same factor, but consecutive
+    # columns (and unknowns of the triangular solves) no longer wait for each other
+    new = _inverse(np.lexsort((np.arange(n), np.asarray(level, dtype=np.int64))))
+    pr, pc = new[pr], new[pc]
+    acol = _inverse(pc)
     arow = pr[rows]
-
-    columns = _symbolic(n, arow, indptr, acol)
+    columns = _renumber(columns, new)
     counts = np.fromiter((len(u) + 1 + len(low) for u, low in columns), np.int64, n)
     cp = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=cp[1:])
@@ -96,3 +113,38 @@ def _symbolic(
         lower.append(below)
         out.append((upper, below))
     return out
+
+
+def _levels(columns: list[tuple[list[int], list[int]]]) -> list[int]:
+    """Each elimination step's depth in the dependency graph (k before j when U[k, j] or
+    L[j, k] is an entry). Any order that respects those dependencies gives the same L and U,
+    renumbered; the deepest level is the length of the chain that no CPU can overlap."""
+    level = [0] * len(columns)
+    for j, (upper, below) in enumerate(columns):
+        lj = level[j]
+        for k in upper:
+            if level[k] >= lj:
+                lj = level[k] + 1
+        level[j] = lj
+        for i in below:
+            if level[i] <= lj:
+                level[i] = lj + 1
+    return level
+
+
+def _inverse(perm: np.ndarray) -> np.ndarray:
+    out = np.empty(len(perm), dtype=np.int64)
+    out[perm] = np.arange(len(perm), dtype=np.int64)
+    return out
+
+
+def _renumber(
+    columns: list[tuple[list[int], list[int]]], new: np.ndarray
+) -> list[tuple[list[int], list[int]]]:
+    """The columns' patterns under the numbering `new` (upper parts stay above the
+    diagonal, lower below: `new` respects every dependency)."""
+    m = new.tolist()
+    out: list[tuple[list[int], list[int]] | None] = [None] * len(columns)
+    for j, (upper, below) in enumerate(columns):
+        out[m[j]] = (sorted(m[k] for k in upper), sorted(m[i] for i in below))
+    return out  # type: ignore[return-value]

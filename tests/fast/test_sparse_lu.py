@@ -1,12 +1,13 @@
 """The compiled kernel's sparse LU (circsim/fast/sparse.c with plans from sparse.py).
 
-Oracles: numpy's dense solve and scipy's spsolve on the same matrix, and SuperLU's own L and
-U (same orders, same values: the same factor). Every solve is also judged by its relative
-residual ||Ax - b|| / ||b|| < 1e-12. Matrices: random diagonally dominant ones (a hypothesis
-property), MNA matrices with zero-diagonal voltage-source rows, and RLC ladders compiled by
-circsim itself (303 unknowns; the plan made on one alpha = 2/h and reused on others, or made
-on the DC matrix whose inductor rows have zero diagonals). Refusals: a matrix that became
-singular on an existing plan gives -1, a singular sample raises SingularSample.
+Oracles: numpy's dense solve and scipy's spsolve on the same matrix, and the factor itself
+(L·U must give back the matrix in the plan's row and column order). Every solve is also
+judged by its relative residual ||Ax - b|| / ||b|| < 1e-12. Matrices: random diagonally
+dominant ones (a hypothesis property), MNA matrices with zero-diagonal voltage-source rows,
+and RLC ladders compiled by circsim itself (303 unknowns; the plan made on one alpha = 2/h
+and reused on others, or made on the DC matrix whose inductor rows have zero diagonals).
+Refusals: a matrix that became singular on an existing plan gives -1, a singular sample
+raises SingularSample.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.sparse.linalg import splu, spsolve
+from scipy.sparse.linalg import spsolve
 
 from circsim.fast import build
 from circsim.fast.sparse import SingularSample, make_plan
@@ -80,15 +81,22 @@ def _csc(dense: np.ndarray) -> sp.csc_matrix:
     return m
 
 
-def check_solves(solver: Solver, data: np.ndarray, rng: np.random.Generator) -> None:
-    """Factor `data` (on the solver's pattern) and solve against spsolve for a few b."""
+def check_solves(
+    solver: Solver, data: np.ndarray, rng: np.random.Generator, strict: bool = True
+) -> None:
+    """Factor `data` (on the solver's pattern) and solve against spsolve for a few b: the
+    relative residual below 1e-12 (`strict`), or else below 1e-12 or 100 times SuperLU's
+    own (ill-scaled random matrices, where ||A||·||x|| >> ||b||; SuperLU pivots afresh at
+    threshold 1, the plan keeps an order chosen at 0.1, typically within 1-15 times)."""
     m = sp.csc_matrix((data, solver.m.indices, solver.m.indptr), shape=solver.m.shape)
     assert solver.factor(data) == 0
     for _ in range(3):
         b = rng.standard_normal(solver.n)
         x = solver.solve(b)
-        assert np.linalg.norm(m @ x - b) / np.linalg.norm(b) < 1e-12
         ref = spsolve(m, b)
+        residual = np.linalg.norm(m @ x - b) / np.linalg.norm(b)
+        bar = 1e-12 if strict else max(1e-12, 100 * np.linalg.norm(m @ ref - b) / np.linalg.norm(b))
+        assert residual < bar
         assert np.allclose(x, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
 
 
@@ -120,11 +128,13 @@ def test_random_diagonally_dominant(lib, n, density, seed) -> None:
     check_solves(solver, data, rng)
 
 
-def test_factor_is_superlus_factor(lib) -> None:
-    """Same order, same values: L and U entry for entry (the plan's pattern holds them)."""
+def test_factor_reproduces_the_permuted_matrix(lib) -> None:
+    """L·U = Pr·A·Pc with the plan's permutations, L unit lower and U upper triangular,
+    and |L| <= 1/0.1: the rows were pivoted at threshold 0.1 on these very values."""
     rng = np.random.default_rng(7)
     n = 40
-    dense = sp.random(n, n, density=0.1, random_state=rng).toarray() + np.diag(rng.uniform(1, 3, n))
+    dense = sp.random(n, n, density=0.1, random_state=rng).toarray()
+    dense += np.diag(rng.uniform(0.01, 3, n))
     m = _csc(dense)
     solver = Solver(lib, m)
     assert solver.factor(m.data) == 0
@@ -133,13 +143,19 @@ def test_factor_is_superlus_factor(lib) -> None:
     cp = plan[plan[5] : plan[5] + n + 1]
     dp = plan[plan[6] : plan[6] + n]
     ri = plan[plan[7] : plan[7] + nnz_lu]
+    pr = plan[plan[11] : plan[11] + n]
+    pc = plan[plan[12] : plan[12] + n]
+    assert sorted(pr) == list(range(n)) and sorted(pc) == list(range(n))
     lower, upper = np.eye(n), np.zeros((n, n))
     for j in range(n):
+        assert ri[dp[j]] == j
         for p in range(cp[j], cp[j + 1]):
             (upper if p <= dp[j] else lower)[ri[p], j] = solver.lu[p]
-    ref = splu(m, permc_spec="COLAMD", diag_pivot_thresh=0.1)
-    assert np.allclose(lower, ref.L.toarray(), rtol=1e-12, atol=1e-14)
-    assert np.allclose(upper, ref.U.toarray(), rtol=1e-12, atol=1e-14)
+    assert np.array_equal(lower, np.tril(lower)) and np.array_equal(upper, np.triu(upper))
+    permuted = np.zeros((n, n))
+    permuted[np.ix_(pr, pc)] = dense
+    assert np.allclose(lower @ upper, permuted, rtol=0, atol=1e-14 * np.abs(dense).max())
+    assert np.abs(lower).max() <= 10.0 * (1 + 1e-12)
     assert np.allclose(solver.lu[nnz_lu : nnz_lu + n], 1.0 / np.diag(upper))
 
 
@@ -172,6 +188,65 @@ def test_voltage_source_rows(lib) -> None:
     assert x[1] == pytest.approx(n2, rel=1e-12)
     assert x[2] == pytest.approx(n2 - 1.0, rel=1e-12)
     check_solves(solver, m.data, np.random.default_rng(1))
+
+
+def random_mna(rng: np.random.Generator, nodes: int, sources: int, scale: np.ndarray | None):
+    """A resistor network (every node has one to ground, plus random ones between nodes)
+    with voltage sources that form no loop (a forest over the nodes and ground): a
+    nonsingular MNA matrix whose source rows have zero diagonals. `scale` multiplies the
+    conductances one by one (the same pattern with other values)."""
+    n_res = 2 * nodes
+    a = np.concatenate([np.arange(nodes), rng.integers(0, nodes, n_res - nodes)])
+    b = np.concatenate([np.full(nodes, -1), rng.integers(-1, nodes, n_res - nodes)])
+    g = 10.0 ** rng.uniform(-2, 2, n_res) * (1.0 if scale is None else scale)
+    parent = list(range(nodes + 1))  # union-find over nodes and ground (index `nodes`)
+
+    def root(v: int) -> int:
+        while parent[v] != v:
+            v = parent[v]
+        return v
+
+    branches = []
+    for _ in range(sources):
+        p, q = (int(v) for v in rng.integers(-1, nodes, 2))
+        rp, rq = root(p % (nodes + 1)), root(q % (nodes + 1))
+        if rp != rq:
+            parent[rp] = rq
+            branches.append((p, q))
+    n = nodes + len(branches)
+    dense = np.zeros((n, n))
+    for ai, bi, gi in zip(a, b, g, strict=True):
+        for r, c, v in ((ai, ai, gi), (bi, bi, gi), (ai, bi, -gi), (bi, ai, -gi)):
+            if r >= 0 and c >= 0 and ai != bi:
+                dense[r, c] += v
+    for k, (p, q) in enumerate(branches):
+        for node, sign in ((p, 1.0), (q, -1.0)):
+            if node >= 0:
+                dense[node, nodes + k] += sign
+                dense[nodes + k, node] += sign
+    return dense
+
+
+@settings(max_examples=40, deadline=None)
+@given(nodes=st.integers(2, 40), sources=st.integers(1, 15), seed=st.integers(0, 2**32 - 1))
+def test_random_mna_with_sources(lib, nodes, sources, seed) -> None:
+    dense = random_mna(np.random.default_rng(seed), nodes, sources, None)
+    m = _csc(dense)
+    solver = Solver(lib, m)
+    rng = np.random.default_rng(seed + 1)
+    check_solves(solver, m.data, rng, strict=False)
+    # other conductances, same pattern: the plan either serves them or refuses them
+    other = random_mna(
+        np.random.default_rng(seed), nodes, sources, rng.uniform(0.01, 100, 2 * nodes)
+    )
+    data = np.asarray(other[m.nonzero()]).ravel()
+    rows, cols = m.nonzero()
+    order = np.lexsort((rows, cols))
+    data = data[order]
+    if solver.factor(data) == 0:
+        check_solves(solver, data, rng, strict=False)
+    else:
+        check_solves(Solver(lib, m, sample=data), data, rng, strict=False)
 
 
 def test_singular_matrix_refused(lib) -> None:
