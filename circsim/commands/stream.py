@@ -74,10 +74,10 @@ def _logging() -> None:
 def run(args: argparse.Namespace) -> int:
     from circsim import api
     from circsim.commands.check import parse_overrides
+    from circsim.fast.kernel import make_transient
     from circsim.rig.cli_support import attach_inputs, prepare_map
     from circsim.rig.sinks import CommandSink, RigStopped
     from circsim.rig.transports import UdpCommandStream, parse_hostport
-    from circsim.solve.transient import Transient
 
     _logging()
     host, port = parse_hostport(args.udp, "--udp")
@@ -133,7 +133,9 @@ def run(args: argparse.Namespace) -> int:
     )
     stopped = None
     try:
-        Transient(system, tran, [sink], nm.required_signals(), poll=poll).run()
+        # chunks of 64 steps: a stop request (SIGINT, a stream that fell behind) is seen
+        # within ~0.1 s of model time
+        make_transient(system, tran, [sink], nm.required_signals(), poll=poll, chunk=64).run()
     except RigStopped as exc:
         stopped = exc
     finally:

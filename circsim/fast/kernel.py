@@ -47,8 +47,12 @@ def requested_engine(system) -> str:
     return engine
 
 
-def make_transient(system, tran, sinks=(), outputs=None, progress=None, poll=None) -> Transient:
-    """The transient of the engine asked for (see the module docstring)."""
+def make_transient(
+    system, tran, sinks=(), outputs=None, progress=None, poll=None, chunk: int = CHUNK
+) -> Transient:
+    """The transient of the engine asked for (see the module docstring). `chunk` bounds
+    the accepted steps the kernel takes between two hand-overs to the sinks (a live stream
+    wants small ones, so that a stop request is seen within a fraction of a second)."""
     engine = requested_engine(system)
     reason = "ENGINE=PYTHON"
     if engine != "python":
@@ -65,7 +69,9 @@ def make_transient(system, tran, sinks=(), outputs=None, progress=None, poll=Non
         if not reason:
             lib, reason = build.load(src.c_source())
             if lib is not None:
-                return CompiledTransient(system, tran, sinks, outputs, progress, poll, lib, src)
+                tr = CompiledTransient(system, tran, sinks, outputs, progress, poll, lib, src)
+                tr.chunk = max(1, min(int(chunk), CHUNK))
+                return tr
         if engine == "c":
             raise NotSupportedError(f"not supported yet: the compiled engine: {reason}")
     tr = Transient(system, tran, sinks, outputs, progress=progress, poll=poll)
@@ -86,6 +92,7 @@ class CompiledTransient(Transient):
         self.lib = lib
         self.src = src
         self.stats.engine = "c"
+        self.chunk = CHUNK
         lib.ck_run.restype = ctypes.c_int
         lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
 
@@ -263,7 +270,7 @@ class CompiledTransient(Transient):
         out = np.zeros((CHUNK, 1 + len(self.out.names)))
         self._out = out
         causes = k["causes"]
-        capacity = CHUNK if self.progress is None else PROGRESS_CHUNK
+        capacity = self.chunk if self.progress is None else min(self.chunk, PROGRESS_CHUNK)
         try:
             while True:
                 status = self.lib.ck_run(ctypes.byref(ctx), out.ctypes.data, capacity)

@@ -70,6 +70,24 @@ def grid_index_upto(t: float, rate_hz: float) -> int:
     return k
 
 
+def grid_indices_upto(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """`grid_index_upto` of every element of t (the same corrections, vectorised)."""
+    t = np.asarray(t, dtype=float)
+    k = np.floor(t * rate_hz + GRID_TOL).astype(np.int64)
+    lim = t + GRID_TOL / rate_hz
+    while True:
+        up = (k + 1) / rate_hz <= lim
+        if not up.any():
+            break
+        k += up
+    while True:
+        down = (k >= 0) & (k / rate_hz > lim)
+        if not down.any():
+            break
+        k -= down
+    return k
+
+
 class SignalPicker:
     """Turns emitted rows (all of the engine's names) into one signal value per channel."""
 

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from circsim.errors import SimulationError
-from circsim.rig.channels import Conditioner, SignalPicker, grid_index_upto
+from circsim.rig.channels import Conditioner, SignalPicker, grid_index_upto, grid_indices_upto
 from circsim.rig.nodemap import NodeMap
 
 log = logging.getLogger("circsim.rig")
@@ -30,7 +30,8 @@ class RigStopped(SimulationError):
 
 
 class CommandWriter(Protocol):
-    """Where command samples go. `open` once, `write` per sample in k order, `close` once."""
+    """Where command samples go. `open` once, `write` per sample in k order, `close` once;
+    a writer may also have `write_block(k0, t, values)` for consecutive samples at once."""
 
     def open(self, nodemap: NodeMap) -> None: ...
 
@@ -104,6 +105,9 @@ class CommandSink:
                         rows = u0 + frac[:, None] * (u - u0)
             self._produce(k0, tk, rows)
         self._prev = (t, u)
+        self._check_alarms(t)
+
+    def _check_alarms(self, t: float) -> None:
         if self.cond.alarms >= self.nodemap.alarm_count:
             reason = (
                 f"{self.cond.alarms} non-finite command samples (alarm_count = "
@@ -112,6 +116,51 @@ class CommandSink:
             log.error("rig alarm: %s; ramping to safe values", reason)
             self._safe_stop(reason)
             raise RigStopped(f"rig output stopped: {reason}")
+
+    def emit_block(self, rows: np.ndarray) -> None:
+        """Many solver points at once (rows [t, values…]): the same samples as `emit` row
+        by row, interpolated in one pass. Blocks with non-finite values go row by row, so
+        that the alarm stops the output at exactly the same sample."""
+        rows = np.asarray(rows, dtype=float)
+        if len(rows) == 0:
+            return
+        u_all = rows[:, 1:][:, self._cols]
+        if self.stopped is not None or not np.isfinite(u_all).all() or len(rows) < 2:
+            for r in rows:
+                self.emit(float(r[0]), r[1:])
+            return
+        external = self._stop_request or getattr(self.writer, "stopped", None)
+        if external:
+            self._safe_stop(str(external))
+            raise RigStopped(f"rig output stopped: {external}")
+        ts = rows[:, 0]
+        khi = grid_indices_upto(ts, self.rate_hz)
+        k0 = self.k_next
+        if khi[-1] >= k0:
+            ks = np.arange(k0, khi[-1] + 1)
+            tk = ks / self.rate_hz
+            i = np.searchsorted(khi, ks, side="left")  # the row that produces sample k
+            prev = self._prev
+            if prev is None:
+                t_all, u_prev_all = ts, u_all
+                j = i - 1  # the row before, −1 for samples of the first row (held)
+            else:
+                t_all = np.concatenate(([prev[0]], ts))
+                u_prev_all = np.vstack([prev[1][None, :], u_all])
+                j = i  # index into the arrays with the previous point first
+            t1, u1 = ts[i], u_all[i]
+            hold = j < 0
+            jj = np.where(hold, 0, j)
+            t0, u0 = t_all[jj], u_prev_all[jj]
+            hold |= t1 <= t0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                frac = (tk - t0) / (t1 - t0)
+            np.clip(frac, 0.0, 1.0, out=frac)
+            out = u0 + frac[:, None] * (u1 - u0)
+            out[hold] = u1[hold]
+            self._produce(k0, tk, out)
+        self._prev = (float(ts[-1]), u_all[-1].copy())
+        self._check_alarms(float(ts[-1]))
 
     def _produce(self, k0: int, tk: np.ndarray, rows: np.ndarray) -> None:
         before = self.cond.alarms
@@ -124,9 +173,13 @@ class CommandSink:
                 self.cond.alarms,
                 self.nodemap.alarm_count,
             )
-        write = self.writer.write
-        for m in range(len(tk)):
-            write(k0 + m, float(tk[m]), out[m])
+        block = getattr(self.writer, "write_block", None)
+        if block is not None and len(tk) > 1:
+            block(k0, tk, out)
+        else:
+            write = self.writer.write
+            for m in range(len(tk)):
+                write(k0 + m, float(tk[m]), out[m])
         self.k_next = k0 + len(tk)
 
     def _safe_stop(self, reason: str) -> None:

@@ -46,7 +46,11 @@ class PacketError(ValueError):
 def pack_binary(seq: int, t: float, values: Sequence[float]) -> bytes:
     """`u32 magic, u16 version, u16 count, u32 seq, f64 t, count x f64`, big-endian."""
     n = len(values)
-    return HEADER.pack(MAGIC, VERSION, n, seq & 0xFFFFFFFF, t) + struct.pack(f">{n}d", *values)
+    if isinstance(values, np.ndarray):  # the same big-endian bytes, without a Python loop
+        body = np.ascontiguousarray(values, dtype=">f8").tobytes()
+    else:
+        body = struct.pack(f">{n}d", *values)
+    return HEADER.pack(MAGIC, VERSION, n, seq & 0xFFFFFFFF, t) + body
 
 
 def unpack_binary(data: bytes) -> tuple[int, float, np.ndarray]:
@@ -262,6 +266,30 @@ class UdpCommandStream:
             raise RigStopped(f"rig stream stopped: {why}")
         self._chunk.append((k, t, np.array(values, dtype=float)))
         self._written += 1
+        self._after_write(t)
+
+    def write_block(self, k0: int, t: np.ndarray, values: np.ndarray) -> None:
+        """Samples k0, k0+1, … at once (the command sink's blocks): one pipe message."""
+        from circsim.rig.sinks import RigStopped
+
+        why = self.stopped or self._stop_reason
+        if why:
+            if not self._told:
+                self._told = True
+                log.error("rig stream: STOPPED SAFELY: %s", why)
+            raise RigStopped(f"rig stream stopped: {why}")
+        if len(t) == 0:
+            return
+        self._flush()
+        ks = np.arange(k0, k0 + len(t), dtype=np.int64)
+        try:
+            self._data_w.send(("data", ks, np.asarray(t, float), np.array(values, float)))
+        except (BrokenPipeError, OSError):
+            pass  # the sender is gone; close() reports why
+        self._written += len(t)
+        self._after_write(float(t[-1]))
+
+    def _after_write(self, t: float) -> None:
         self._model_t = t
         now = time.perf_counter()
         if len(self._chunk) >= self._chunk_n or now - self._t_flush > 0.002:
@@ -399,6 +427,21 @@ class _Inbox:
                     return "late"
                 self.cv.wait(0.002)
 
+    def get_batch(self, stop_flag):
+        """Every queued sample (at least one), None at the end, "stop" on a stop request:
+        the unpaced sender takes them all under one lock."""
+        with self.cv:
+            while True:
+                if stop_flag.value or self.lost:
+                    return "stop"
+                if self.items:
+                    items = list(self.items)
+                    self.items.clear()
+                    return items
+                if self.done:
+                    return None
+                self.cv.wait(0.002)
+
     def queued(self) -> int:
         return len(self.items)
 
@@ -483,11 +526,18 @@ class _Pacer:
         last: np.ndarray | None = None
         k_last = -1
         reason: str | None = None
+        batch: list = []
         while True:
             deadline = None if wall0 is None else wall0 + i / rate
-            item = inbox.get(
-                None if deadline is None else deadline + nm.late_limit_s, self.stop_flag
-            )
+            if self.realtime:
+                item = inbox.get(
+                    None if deadline is None else deadline + nm.late_limit_s, self.stop_flag
+                )
+            else:  # unpaced: no deadlines, so whole batches under one lock
+                if not batch:
+                    got = inbox.get_batch(self.stop_flag)
+                    batch = got[::-1] if isinstance(got, list) else [got]
+                item = batch.pop()
             if item is None:
                 break
             if isinstance(item, str):

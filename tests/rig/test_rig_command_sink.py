@@ -305,3 +305,42 @@ def test_bad_expression_names_line_and_column(write_map):
     with pytest.raises(CircsimError) as ei:
         load_map(write_map(text))
     assert ei.value.line == 9
+
+
+class _ListWriter:
+    def __init__(self):
+        self.samples = []
+
+    def open(self, nodemap):
+        pass
+
+    def write(self, k, t, values):
+        self.samples.append((k, t, np.array(values, dtype=float)))
+
+    def close(self, status):
+        self.status = status
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("block", [1, 2, 7, 64, 1000])
+def test_blocks_give_the_samples_of_points_one_by_one(write_map, seed, block):
+    """emit_block (the compiled engine's chunks) is emit row by row, sample for sample:
+    irregular solver times, points closer than the grid, repeated times, a first block."""
+    nm = load_map(write_map(MAP))
+    rng = np.random.default_rng(seed)
+    t = irregular_times(1.5, 400, seed=seed)
+    t = np.sort(np.concatenate([t, t[rng.integers(0, len(t), 5)]]))  # some repeated times
+    rows = np.column_stack([t, _wave(t)])
+    names = ["V(ao)", "v(LV)", "I(vm)", "V(other)"]
+    one, many = _ListWriter(), _ListWriter()
+    s1, s2 = CommandSink(nm, one), CommandSink(nm, many)
+    s1.start(names, [""] * 4)
+    s2.start(names, [""] * 4)
+    for r in rows:
+        s1.emit(r[0], r[1:])
+    for i in range(0, len(rows), block):
+        s2.emit_block(rows[i : i + block])
+    assert len(one.samples) == len(many.samples) > 200
+    for (k1, t1, v1), (k2, t2, v2) in zip(one.samples, many.samples, strict=True):
+        assert k1 == k2 and t1 == t2
+        np.testing.assert_allclose(v1, v2, rtol=1e-15, atol=1e-12)
