@@ -27,7 +27,7 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx"
+    "factorizations worst err_idx sparse size"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
@@ -36,21 +36,22 @@ FLOAT_FIELDS = (
 FLOAT_ARRAYS = (
     "JG JS b_const tvs_sign nls_sign p_signs s_v atol o_c1 o_c2 prm dmem bp x xprev xnew xit "
     "xguess x_load qdot hist_t hist_q q_new qdot_new beta tvg tvb tvs nlg nlrhs nlq nls J0 J "
-    "rhs0 rhs lu lu_data work_q work_s work_n"
+    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work"
 ).split()
 INT_ARRAYS = (
     "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
-    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit"
+    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan"
 ).split()
 FIELDS = (
     [(f, _I) for f in INT_FIELDS]
     + [(f, _F) for f in FLOAT_FIELDS]
     + [(f, _PF) for f in FLOAT_ARRAYS]
     + [(f, _PI) for f in INT_ARRAYS]
-    + [("causes", "pu8")]
+    + [("causes", "pu8"), ("replan", "fn")]
 )
 FIELDS_BY_NAME = dict(FIELDS)
 _CTYPE = {_I: "i64", _F: "double", _PF: "double *", _PI: "i64 *", "pu8": "uint8_t *"}
+_CTYPE["fn"] = "int (*{name})(void)"  # Python's callback: a new sparse plan on c->J
 
 
 class Unsupported(Exception):
@@ -58,7 +59,10 @@ class Unsupported(Exception):
 
 
 def ctx_struct() -> str:
-    body = "\n".join(f"    {_CTYPE[t]} {name};" for name, t in FIELDS)
+    body = "\n".join(
+        f"    {_CTYPE[t].format(name=name)};" if "{" in _CTYPE[t] else f"    {_CTYPE[t]} {name};"
+        for name, t in FIELDS
+    )
     return f"typedef struct {{\n{body}\n}} Ctx;"
 
 
@@ -409,9 +413,15 @@ class Source:
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
         parts.append(fn("static void ev_flip(Ctx *c, i64 k)", body))
-        engine = (Path(__file__).parent / "engine.c").read_text()
+        here = Path(__file__).parent
+        engine = (here / "engine.c").read_text()
         devices = "\n".join(parts)
-        return engine.replace("/*@CTX@*/", ctx_struct()).replace("/*@DEVICES@*/", devices)
+        sparse = (here / "sparse.c").read_text()
+        return (
+            engine.replace("/*@CTX@*/", ctx_struct())
+            .replace("/*@DEVICES@*/", devices)
+            .replace("/*@SPARSE@*/", sparse)
+        )
 
 
 _SHOCKLEY_C = r"""
@@ -480,9 +490,6 @@ static void shockley_charge(double vd, double id, double gd, double tt, double c
 
 def generate(system) -> Source:
     """The kernel source of a system, or `Unsupported`."""
-    lay = system.layout
-    if lay.sparse:
-        raise Unsupported(f"{system.n} unknowns (the kernel's solver is dense)")
     src = Source(system.circuit.temp)
     seen = set()
     for group in (system.tv_devices, system.nl_devices, system.event_devices):

@@ -13,6 +13,7 @@
 #include <string.h>
 
 typedef int64_t i64;
+#define CS_I64
 #ifndef M_PI
 #define M_PI 3.14159265358979323846 /* math.pi */
 #endif
@@ -122,6 +123,8 @@ static double wf_pwl(const double *p, double t) {
 
 /*@DEVICES@*/
 
+/*@SPARSE@*/
+
 /* ---- dense LU with partial pivoting (LAPACK dgetf2's order) ------------------------- */
 static int lu_factor(i64 n, double *a, i64 *piv) {
     for (i64 k = 0; k < n; k++) {
@@ -166,9 +169,28 @@ static void lu_solve(i64 n, const double *a, const i64 *piv, double *b) {
     }
 }
 
+/* ---- the linear solver: dense LU, or the sparse LU of sparse.c on the pattern ----- */
+/* Factor matrix data A (the pattern's values); a sparse plan that refuses the values is
+ * made anew by Python (c->replan, on the values copied into c->J). 0, or -1: singular. */
+static int factor(Ctx *c, const double *A) {
+    if (!c->sparse) {
+        memcpy(c->lu, A, sizeof(double) * c->size);
+        return lu_factor(c->n, c->lu, c->piv);
+    }
+    if (c->sp_plan != NULL && sp_factor(c->sp_plan, A, c->sp_lu) == 0) return 0;
+    if (A != c->J) memcpy(c->J, A, sizeof(double) * c->size);
+    if (c->replan() != 0) return -1;
+    return sp_factor(c->sp_plan, A, c->sp_lu);
+}
+
+static void solve(Ctx *c, double *b) {
+    if (c->sparse) sp_solve(c->sp_plan, c->sp_lu, b, c->sp_work);
+    else lu_solve(c->n, c->lu, c->piv, b);
+}
+
 /* ---- assembly ---------------------------------------------------------------------- */
 static void base_matrix(Ctx *c, double alpha) {
-    i64 nn = c->n * c->n;
+    i64 nn = c->size;
     double *J = c->J0;
     if (alpha != 0.0)
         for (i64 i = 0; i < nn; i++) J[i] = c->JG[i] + alpha * c->JS[i];
@@ -215,16 +237,15 @@ static void states(Ctx *c, const double *x, const double *x_load, double *q) {
 
 /* Solve J0·x = rhs0 for a linear circuit, refactoring only when J0's values changed. */
 static int linear_solve(Ctx *c, double *x) {
-    i64 n = c->n, nn = n * n;
+    i64 n = c->n, nn = c->size;
     if (!c->lu_valid || memcmp(c->J0, c->lu_data, sizeof(double) * nn) != 0) {
         memcpy(c->lu_data, c->J0, sizeof(double) * nn);
-        memcpy(c->lu, c->J0, sizeof(double) * nn);
         c->factorizations++;
-        if (lu_factor(n, c->lu, c->piv) != 0) { c->lu_valid = 0; memcpy(c->J, c->J0, sizeof(double) * nn); return ER_SINGULAR; }
+        if (factor(c, c->J0) != 0) { c->lu_valid = 0; memcpy(c->J, c->J0, sizeof(double) * nn); return ER_SINGULAR; }
         c->lu_valid = 1;
     }
     memcpy(x, c->rhs0, sizeof(double) * n);
-    lu_solve(n, c->lu, c->piv, x);
+    solve(c, x);
     double s = 0.0;
     for (i64 i = 0; i < n; i++) s += x[i];
     if (!isfinite(s)) { memcpy(c->J, c->J0, sizeof(double) * nn); return ER_SINGULAR; }
@@ -235,7 +256,7 @@ static int linear_solve(Ctx *c, double *x) {
  * 0 not converged (c->worst set), ER_SINGULAR. */
 static int newton(Ctx *c, const double *x0, double t, double alpha, const double *beta,
                   i64 max_iter, i64 min_iter, const double *x_ref, i64 *iters) {
-    i64 n = c->n, nn = n * n;
+    i64 n = c->n, nn = c->size;
     c->have_x_load = 0;
     base_matrix(c, alpha);
     base_rhs(c, beta);
@@ -274,13 +295,12 @@ static int newton(Ctx *c, const double *x0, double t, double alpha, const double
             for (i64 j = 0; j < c->n_p; j++) pv[c->p_rows[j]] += c->p_signs[j] * qv[c->p_states[j]];
             for (i64 i = 0; i < n; i++) rhs[i] += alpha * pv[i];
         }
-        memcpy(c->lu, J, sizeof(double) * nn);
         c->factorizations++;
         c->lu_valid = 0;
-        if (lu_factor(n, c->lu, c->piv) != 0) { *iters = it; return ER_SINGULAR; }
+        if (factor(c, J) != 0) { *iters = it; return ER_SINGULAR; }
         double *xn = c->xnew;
         memcpy(xn, rhs, sizeof(double) * n);
-        lu_solve(n, c->lu, c->piv, xn);
+        solve(c, xn);
         double s = 0.0;
         for (i64 i = 0; i < n; i++) s += xn[i];
         if (!isfinite(s)) {

@@ -32,6 +32,7 @@ _CT = {
     "pf64": ctypes.POINTER(ctypes.c_double),
     "pi64": ctypes.POINTER(ctypes.c_int64),
     "pu8": ctypes.POINTER(ctypes.c_uint8),
+    "fn": ctypes.CFUNCTYPE(ctypes.c_int),
 }
 
 
@@ -93,6 +94,8 @@ class CompiledTransient(Transient):
         self.src = src
         self.stats.engine = "c"
         self.chunk = CHUNK
+        self.replans = 0
+        self._callback_error: BaseException | None = None
         lib.ck_run.restype = ctypes.c_int
         lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
 
@@ -135,6 +138,8 @@ class CompiledTransient(Transient):
             "maxord": opts.maxord,
             "itl4": opts.itl4,
             "max_flips": opts.max_flips,
+            "sparse": int(lay.sparse),
+            "size": lay.size,
         }
         for k, v in ints.items():
             setattr(ctx, k, int(v))
@@ -210,16 +215,40 @@ class CompiledTransient(Transient):
             ("nlq", lay.n_nl_q),
             ("nls", lay.n_nl_s),
             ("work_q", lay.n_nl_q),
-            ("J0", n * n),
-            ("J", n * n),
-            ("lu", n * n),
-            ("lu_data", n * n),
+            ("J0", lay.size),
+            ("J", lay.size),
+            ("lu", 0 if lay.sparse else lay.size),
+            ("lu_data", lay.size),
+            ("sp_work", n),
         ):
             b(name, np.zeros(size))
+        # the sparse plan is made on the first transient matrix (sparse.py), by callback
+        self._replan_fn = _CT["fn"](lambda: self._replan(ctx))
+        ctx.replan = self._replan_fn
         b("piv", np.zeros(n, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
         b("causes", np.zeros(CHUNK, dtype=np.uint8))
         return ctx
+
+    def _replan(self, ctx: Ctx) -> int:
+        """A new sparse plan on the values in J (called from C: never raises)."""
+        try:
+            from circsim.fast.sparse import SingularSample, make_plan
+
+            lay = self.sys.layout
+            try:
+                plan, lu_len = make_plan(
+                    self.sys.n, lay.csc_rows, lay.csc_indptr, self._keep["J"].copy()
+                )
+            except SingularSample:
+                return -1
+            self._bind(ctx, "sp_plan", plan)
+            self._bind(ctx, "sp_lu", np.zeros(lu_len))
+            self.replans += 1
+            return 0
+        except BaseException as exc:  # noqa: BLE001 - reported after the kernel returns
+            self._callback_error = exc
+            return -1
 
     def _refill_breakpoints(self, ctx: Ctx, after: float, first: float | None = None) -> None:
         tstop = self.tran.tstop
@@ -288,6 +317,8 @@ class CompiledTransient(Transient):
                     continue
                 if status in (1, 2):
                     continue
+                if self._callback_error is not None:
+                    raise self._callback_error
                 raise self._error(ctx, status)
         finally:
             self._collect(ctx)

@@ -190,3 +190,34 @@ def test_stepped_variants_in_parallel_match_serial(monkeypatch):
     for a, b in zip(ser.runs, par.runs, strict=True):
         assert a.params == b.params
         _agree(a, b)
+
+
+def _ladder(segments: int) -> str:
+    lines = ["RLC ladder (sparse matrix in the kernel)", "V1 n0 0 PULSE(0 100 0 1m 1m 20m 50m)"]
+    for k in range(1, segments + 1):
+        lines += [
+            f"R{k} n{k - 1} m{k} 0.5",
+            f"L{k} m{k} n{k} 1m",
+            f"C{k} n{k} 0 10u",
+        ]
+    lines += [f"RL n{segments} 0 50", ".TRAN 0.1m 60m", ".END"]
+    return "\n".join(lines) + "\n"
+
+
+def test_sparse_ladder_agrees():
+    text = _ladder(60)  # 181 unknowns: above the sparse threshold
+    ref = _run(text, "python")
+    res = _run(text, "c")
+    assert ref.stats["unknowns"] > 120
+    _agree(ref, res)
+
+
+def test_sparse_nonlinear_network_agrees():
+    """Diodes and a behavioural source in a sparse system: Newton on the sparse LU."""
+    text = _ladder(50).replace(
+        ".TRAN",
+        "D1 n25 d1 DM\nRd d1 0 20\nB1 0 n40 I={1m*tanh(V(n10))}\n.MODEL DM D(IS=1n N=1.5)\n.TRAN",
+    )
+    ref = _run(text, "python")
+    res = _run(text, "c")
+    _agree(ref, res)
