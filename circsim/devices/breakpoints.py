@@ -24,8 +24,16 @@ _WRAP = frozenset(("floor", "ceil", "int", "nint"))
 _COMPARE = frozenset(("<", "<=", ">", ">=", "==", "!="))
 
 
+_TIME_ONLY: dict = {}
+
+
 def _time_only(e) -> bool:
-    return depends_on_time(e) and not signals_of(e)
+    hit = _TIME_ONLY.get(e)
+    if hit is None:
+        if len(_TIME_ONLY) >= 4096:
+            _TIME_ONLY.pop(next(iter(_TIME_ONLY)))
+        hit = _TIME_ONLY[e] = depends_on_time(e) and not signals_of(e)
+    return hit
 
 
 _AFFINE: dict = {}
