@@ -56,7 +56,7 @@ def compile_circuit(circuit: C.Circuit):
     from circsim.solve.options import Options
     from circsim.solve.system import System
 
-    return System(circuit, Options.from_circuit(circuit.options))
+    return System(circuit, Options.from_circuit(circuit.options, circuit.option_pos))
 
 
 def run_circuit(

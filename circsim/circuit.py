@@ -245,6 +245,7 @@ class Circuit:
     elements: list[Element] = field(default_factory=list)
     analyses: list[Analysis] = field(default_factory=list)
     options: dict[str, Any] = field(default_factory=dict)
+    option_pos: dict[str, Any] = field(default_factory=dict)  # key -> SourcePos of its value
     ic: dict[str, float] = field(default_factory=dict)
     nodeset: dict[str, float] = field(default_factory=dict)
     # Requested output signals in SPICE syntax ("V(ao)", "I(vs)", "V(a,b)"); None = default set.

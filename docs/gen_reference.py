@@ -92,6 +92,9 @@ OPTION_DOCS = {
     "capmode": "CHARGE: q = C(·)·v, i = dq/dt; NGSPICE: i = C(t)·dv/dt (see semantics.md)",
     "max_flips": "valve/switch flips allowed at one time point before a chattering error",
     "sparse_threshold": "number of unknowns from which the sparse solver is used",
+    "engine": "transient engine: AUTO (the compiled kernel when it handles the circuit and a "
+    "C compiler is there, else Python), C (the kernel or an error) or PYTHON (the reference); "
+    "the environment variable CIRCSIM_ENGINE overrides it",
 }
 
 # Devices whose .MODEL parameters the code reads: (model types, module, classes).

@@ -195,7 +195,7 @@ def _print_verbose(circuit) -> None:
 
     from circsim.solve.options import Options
 
-    opts = Options.from_circuit(circuit.options)
+    opts = Options.from_circuit(circuit.options, circuit.option_pos)
     err = sys.stderr
     err.write(f"title: {circuit.title}\n")
     kinds = Counter(type(e).__name__ for e in circuit.elements)

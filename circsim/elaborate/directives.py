@@ -193,6 +193,7 @@ def options(card: Card, scope: Scope, circuit: Circuit) -> None:
         if isinstance(f, KeyValue) and f.name:
             key = f.name
             v = f.value
+            circuit.option_pos[key] = v.pos
             if key in _STRING_OPTIONS or (isinstance(v, Word) and v.value is None):
                 if isinstance(v, Word | Quoted):
                     circuit.options[key] = v.text.lower()

@@ -41,10 +41,10 @@ class Ctx(ctypes.Structure):
 
 
 def requested_engine(system) -> str:
-    value = os.environ.get("CIRCSIM_ENGINE") or system.options.extra.get("engine", "auto")
+    value = os.environ.get("CIRCSIM_ENGINE") or system.options.engine
     engine = str(value).strip().lower()
     if engine not in _ENGINES:
-        raise SimulationError(f"engine '{value}': expected AUTO, C or PYTHON")
+        raise SimulationError(f"CIRCSIM_ENGINE={value}: expected AUTO, C or PYTHON")
     return engine
 
 

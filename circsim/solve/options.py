@@ -38,10 +38,17 @@ class Options:
     capmode: str = "charge"  # or "ngspice": i = C(t)·dv/dt
     max_flips: int = 20  # valve flips allowed at one time point before "chattering"
     sparse_threshold: int = 120  # unknowns at which the sparse solver takes over
+    engine: str = "auto"  # transient engine: auto, c (circsim.fast) or python
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_circuit(cls, options: dict[str, Any], pos=None) -> Options:
+        """`pos`: one SourcePos for every error, or a dict of them by option name."""
+        where = pos if isinstance(pos, dict) else {}
+
+        def at(key: str):
+            return where.get(key) if where else pos
+
         known = {f.name for f in fields(cls)} - {"extra"}
         kw: dict[str, Any] = {}
         extra: dict[str, Any] = {}
@@ -51,22 +58,29 @@ class Options:
                 m = _METHODS.get(str(value).lower())
                 if m is None:
                     raise ElaborationError(
-                        f".OPTIONS METHOD={value}: expected TRAP, GEAR or EULER", pos
+                        f".OPTIONS METHOD={value}: expected TRAP, GEAR or EULER", at(k)
                     )
                 kw["method"] = m
             elif k == "capmode":
                 v = str(value).lower()
                 if v not in ("charge", "ngspice"):
                     raise ElaborationError(
-                        f".OPTIONS CAPMODE={value}: expected CHARGE or NGSPICE", pos
+                        f".OPTIONS CAPMODE={value}: expected CHARGE or NGSPICE", at(k)
                     )
                 kw["capmode"] = v
+            elif k == "engine":
+                v = str(value).lower()
+                if v not in ("auto", "c", "python"):
+                    raise ElaborationError(
+                        f".OPTIONS ENGINE={value}: expected AUTO, C or PYTHON", at(k)
+                    )
+                kw["engine"] = v
             elif k in known:
                 try:
                     kw[k] = type(getattr(cls, k))(float(value))
                 except (TypeError, ValueError):
                     raise ElaborationError(
-                        f".OPTIONS {key.upper()}={value}: expected a number", pos
+                        f".OPTIONS {key.upper()}={value}: expected a number", at(k)
                     ) from None
             else:
                 extra[k] = value

@@ -78,7 +78,7 @@ class System:
 
     def __init__(self, circuit: C.Circuit, options: Options | None = None):
         self.circuit = circuit
-        self.options = options or Options.from_circuit(circuit.options)
+        self.options = options or Options.from_circuit(circuit.options, circuit.option_pos)
         self.warnings: list[Diagnostic] = []
         tran = circuit.tran
         tstep = tran.tstep if tran else 0.0

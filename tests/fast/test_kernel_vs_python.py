@@ -221,3 +221,17 @@ def test_sparse_nonlinear_network_agrees():
     ref = _run(text, "python")
     res = _run(text, "c")
     _agree(ref, res)
+
+
+def test_engine_option_and_its_errors(monkeypatch):
+    monkeypatch.delenv("CIRCSIM_ENGINE", raising=False)
+    text = CASES["euler"]
+    assert circsim.simulate(text).stats["engine"] == "c"
+    forced = text.replace(".OPTIONS METHOD=EULER", ".OPTIONS METHOD=EULER ENGINE=PYTHON")
+    assert circsim.simulate(forced).stats["engine"] == "python"
+    bad = text.replace(".OPTIONS METHOD=EULER", ".OPTIONS ENGINE=FORTRAN")
+    with pytest.raises(circsim.errors.ElaborationError, match="(?i)ENGINE=FORTRAN: expected AUTO"):
+        circsim.simulate(bad)
+    monkeypatch.setenv("CIRCSIM_ENGINE", "fortran")
+    with pytest.raises(circsim.errors.SimulationError, match="CIRCSIM_ENGINE=fortran"):
+        circsim.simulate(text)
