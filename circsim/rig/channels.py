@@ -263,6 +263,10 @@ class Conditioner:
             self.last = tgt[-1].copy()
             return tgt
         step, nstep = self.step, -self.step
+        native = _native_slew(self, tgt, ok_rows, first, last)
+        if native is not None:
+            self.last = native
+            return tgt
         for m in range(first, tgt.shape[0]):
             row = tgt[m]
             if ok_rows[m]:
@@ -283,6 +287,22 @@ class Conditioner:
             last = d
         self.last = last.copy()
         return tgt
+
+    def _one_row(self, row: np.ndarray, ok: bool, last: np.ndarray) -> np.ndarray:
+        """One sample of the slew loop below (the non-finite rows of the native path)."""
+        step, nstep = self.step, -self.step
+        if ok:
+            d = row - last
+            np.maximum(d, nstep, out=d)
+            np.minimum(d, step, out=d)
+            d += last
+            d[self.unslewed] = row[self.unslewed]
+        else:
+            moved = np.where(self.unslewed, row, last + np.clip(row - last, nstep, step))
+            d = np.where(np.isfinite(row), moved, last)
+        np.maximum(d, self.lo, out=d)
+        np.minimum(d, self.hi, out=d)
+        return d
 
     def ramp_to_safe(self, ramp_s: float, start: np.ndarray | None = None) -> np.ndarray:
         """Rows that bring every channel with a `safe` value there (others hold), linearly
@@ -308,3 +328,45 @@ class Conditioner:
         if n:
             self.last = rows[-1].copy()
         return rows
+
+
+def _native_slew(cond: Conditioner, tgt: np.ndarray, ok_rows: np.ndarray, first: int, last):
+    """The slew loop of Conditioner.process in C (circsim.fast.native) for runs of finite
+    rows, the odd non-finite row in Python; the new `last`, or None without a compiler."""
+    if tgt.shape[0] - first < 8:
+        return None  # a few rows: not worth the call
+    from circsim.fast.native import library
+
+    lib = library()
+    if lib is None:
+        return None
+    tgt_c = np.ascontiguousarray(tgt)
+    ok = np.ascontiguousarray(ok_rows, dtype=np.uint8)
+    last = np.array(last, dtype=float)
+    step = np.ascontiguousarray(cond.step, dtype=float)
+    lo = np.ascontiguousarray(cond.lo, dtype=float)
+    hi = np.ascontiguousarray(cond.hi, dtype=float)
+    unslewed = np.ascontiguousarray(cond.unslewed, dtype=np.uint8)
+    n, nch = tgt_c.shape
+    m = first
+    while m < n:
+        m = lib.slew_rows(
+            m,
+            n,
+            nch,
+            tgt_c.ctypes.data,
+            ok.ctypes.data,
+            last.ctypes.data,
+            step.ctypes.data,
+            lo.ctypes.data,
+            hi.ctypes.data,
+            unslewed.ctypes.data,
+        )
+        if m < n:
+            d = cond._one_row(tgt_c[m], False, last)
+            tgt_c[m] = d
+            last = d.copy()
+            m += 1
+    if tgt_c is not tgt:
+        tgt[...] = tgt_c
+    return last
