@@ -179,8 +179,18 @@ static int factor(Ctx *c, const double *A) {
     }
     if (c->sp_plan != NULL && sp_factor(c->sp_plan, A, c->sp_lu) == 0) return 0;
     if (A != c->J) memcpy(c->J, A, sizeof(double) * c->size);
-    if (c->replan() != 0) return -1;
-    return sp_factor(c->sp_plan, A, c->sp_lu);
+    /* twice: the first plan offered may be a cached one made on other values */
+    for (int tries = 0; tries < 2; tries++) {
+        if (c->replan() != 0) return -1;
+        if (sp_factor(c->sp_plan, A, c->sp_lu) == 0) return 0;
+    }
+    return -1;
+}
+
+/* the sparse LU for Python's bias point (circsim.fast.kernel.NativeSparseSolver) */
+int ck_sp_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(plan, a, lu); }
+void ck_sp_solve(const i64 *plan, const double *lu, double *b, double *work) {
+    sp_solve(plan, lu, b, work);
 }
 
 static void solve(Ctx *c, double *b) {

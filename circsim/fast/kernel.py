@@ -95,6 +95,11 @@ class CompiledTransient(Transient):
         self.stats.engine = "c"
         self.chunk = CHUNK
         self.replans = 0
+        self._plans_tried: set = set()
+        if system.layout.sparse:  # the bias point on the same LU (no scipy import)
+            from circsim.fast.plans import NativeSparseSolver
+
+            self.asm.solver = NativeSparseSolver(system, lib, self.asm.solver)
         self._callback_error: BaseException | None = None
         lib.ck_run.restype = ctypes.c_int
         lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
@@ -233,12 +238,12 @@ class CompiledTransient(Transient):
     def _replan(self, ctx: Ctx) -> int:
         """A new sparse plan on the values in J (called from C: never raises)."""
         try:
-            from circsim.fast.sparse import SingularSample, make_plan
+            from circsim.fast import plans
+            from circsim.fast.sparse import SingularSample
 
-            lay = self.sys.layout
             try:
-                plan, lu_len = make_plan(
-                    self.sys.n, lay.csc_rows, lay.csc_indptr, self._keep["J"].copy()
+                plan, lu_len = plans.make_or_load(
+                    self.sys.layout, self._keep["J"].copy(), "tran", self._plans_tried
                 )
             except SingularSample:
                 return -1

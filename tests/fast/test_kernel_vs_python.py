@@ -235,3 +235,31 @@ def test_engine_option_and_its_errors(monkeypatch):
     monkeypatch.setenv("CIRCSIM_ENGINE", "fortran")
     with pytest.raises(circsim.errors.SimulationError, match="CIRCSIM_ENGINE=fortran"):
         circsim.simulate(text)
+
+
+def test_kept_sparse_plans_serve_other_values_and_spare_scipy(tmp_path, monkeypatch):
+    """A plan kept from a run of the same pattern with other values is refused where it
+    does not suit (sparse.c) and made anew: the results are still the reference's. A
+    repeated run takes its plans from the cache and never imports scipy."""
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("CIRCSIM_CACHE_DIR", str(tmp_path))
+    first = _ladder(60)
+    other = first.replace(" 0.5\n", " 400\n").replace(" 1m\n", " 2u\n").replace(" 10u\n", " 3n\n")
+    assert other != first
+    _run(first, "c")  # keeps its plans
+    ref = _run(other, "python")
+    res = _run(other, "c")
+    _agree(ref, res)
+    path = tmp_path / "ladder.cir"
+    path.write_text(first)
+    probe = (
+        "import sys, circsim; r = circsim.simulate(sys.argv[1]); "
+        "print(r.stats['engine'], any(m.startswith('scipy') for m in sys.modules))"
+    )
+    env = {**os.environ, "CIRCSIM_ENGINE": "c"}
+    out = subprocess.run(
+        [sys.executable, "-c", probe, str(path)], env=env, capture_output=True, text=True
+    )
+    assert out.stdout.split() == ["c", "False"], out.stderr
