@@ -696,8 +696,10 @@ def markdown(report: dict) -> str:
         for k, v in report["startup"].items():
             out.append(f"- `{k}`: {v:.3f}" if not k.startswith("ratio") else f"- {k}: {v:.2f}")
         out.append("")
-    if "stream" in report:
-        s = report["stream"]
+    for key in ("stream", "stream60"):
+        if key not in report:
+            continue
+        s = report[key]
         out.append(
             f"Stream: {s['duration_s']:g} s of model time in {s['wall']:.2f} s wall "
             f"(whole process): {s['speed_whole_process']:.2f}x real time; the stream's own "
@@ -787,14 +789,19 @@ def main(argv: list[str] | None = None) -> int:
                 su["ratio circsim run / import numpy"] = ratio
                 print(f"{'':>11}circsim run / import numpy = {ratio:.2f} (interleaved probes)")
             elif name == "stream":
-                report["stream"] = stream_case(2.0 if args.quick else 8.0, tmp)
-                s = report["stream"]
-                print(
-                    f"   stream: {s['duration_s']:g} s model in {s['wall']:.2f} s: "
-                    f"{s['speed_whole_process']:.2f}x real time (reported "
-                    f"{fmt(s['speed_reported'])}x), {s['packets_received']} packets",
-                    flush=True,
-                )
+                # 8 s as before, and 60 s: a live stream runs for minutes, where the
+                # process start-up (~0.3 s with the sender process) no longer counts
+                for key, dur in (("stream", 8.0), ("stream60", 60.0)):
+                    if args.quick and key == "stream60":
+                        continue
+                    report[key] = stream_case(2.0 if args.quick else dur, tmp)
+                    s = report[key]
+                    print(
+                        f"   stream: {s['duration_s']:g} s model in {s['wall']:.2f} s: "
+                        f"{s['speed_whole_process']:.2f}x real time (reported "
+                        f"{fmt(s['speed_reported'])}x), {s['packets_received']} packets",
+                        flush=True,
+                    )
             elif name == "memory":
                 report["memory"] = memory_cases(args.quick, args.memory_s, tmp)
                 for mc in report["memory"]:
