@@ -545,11 +545,14 @@ NOISE_MB = 4.0
 
 
 def memory_cases(quick: bool, rc_s: float | None, tmp: Path) -> list[dict]:
-    """The RC for one simulated hour, and the ventricle at two lengths: its RSS slope gives
-    the extrapolation to one hour (3.6 M steps would take too long to run here)."""
+    """The RC for one simulated hour, the ventricle at two lengths (its RSS slope gives an
+    extrapolation to one hour), and, not quick, the ventricle's real hour (3.6 M steps:
+    seconds with the compiled kernel)."""
     rc_t = rc_s or (60.0 if quick else 3600.0)
     lv_t = (10.0, 40.0) if quick else (60.0, 300.0)
     rows = [memory_case("rc", rc_t, tmp)] + [memory_case("lv", t, tmp) for t in lv_t]
+    if not quick:
+        rows.append(memory_case("lv", 3600.0, tmp))
     a, b = rows[1], rows[2]
     grow = b["maxrss_mb"] - a["maxrss_mb"]
     # a few MB either way is the allocator and page granularity, not growth with the run
