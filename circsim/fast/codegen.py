@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from circsim.devices import controlled, diode, passive, sources
+from circsim.devices import controlled, diode, passive, sources, switch
 from circsim.devices import waveforms as wf
 from circsim.solve.mna import GROUND_INDEX
 
@@ -177,6 +177,10 @@ class Source:
             self._capacitor(d)
         elif isinstance(d, passive.Inductor):
             self._inductor(d)
+        elif isinstance(d, switch.HystereticSwitch):
+            self._sw(d)
+        elif isinstance(d, switch.SmoothSwitch):
+            self._vswitch(d)
         else:
             raise Unsupported(f"{d.name} ({type(d).__name__})")
 
@@ -341,6 +345,68 @@ class Source:
         )
         self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
 
+    def _control(self, d) -> str:
+        """_SwitchBase.control: the controlling voltage or current."""
+        code = "0.0"
+        for i, coef in zip(d.ctrl_cols, d.ctrl_coef, strict=True):
+            code = f"{code} + {float(coef)!r} * x[{i}]"
+        return f"({code})"
+
+    def _sw(self, d) -> None:
+        """HystereticSwitch: two conductances, flipped by event location."""
+        on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
+        k_on = int(on[8:-1])
+
+        def sync(dmem, d=d, k_on=k_on):
+            d.on = bool(dmem[k_on])
+
+        self.dmem_sync.append(sync)
+        gon, goff, vt, vh = self.p(d.gon), self.p(d.goff), self.p(d.vt), self.p(d.vh)
+        s0, s1, s2, s3 = d.slots
+        self.update.append(
+            f"{{ const double _g = {on} != 0.0 ? {gon} : {goff}; c->tvg[{s0}] = _g; "
+            f"c->tvg[{s1}] = -_g; c->tvg[{s2}] = -_g; c->tvg[{s3}] = _g; }}"
+        )
+        ctrl = self._control(d)
+        self.ev_switch.append(
+            f"const double _c = {ctrl}; "
+            f"return {on} != 0.0 ? ({vt} - {vh}) - _c : _c - ({vt} + {vh});"
+        )
+        atol = "c->abstol" if d.current_controlled else "c->vntol"
+        self.ev_tol.append(
+            f"const double _a = fabs({vt}), _b = fabs({ctrl}); "
+            f"return c->reltol * 1e-3 * (_b > _a ? _b : _a) + {atol};"
+        )
+        self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
+
+    def _vswitch(self, d) -> None:
+        """SmoothSwitch: PSPICE's resistance between the on and off controls."""
+        self.n_nl += 1
+        ron, roff, xon, xoff = self.p(d.ron), self.p(d.roff), self.p(d.xon), self.p(d.xoff)
+        a, b = d.idx[0], d.idx[1]
+        out = [
+            "{",
+            f"const double _lm = log(sqrt({ron} * {roff})), _lr = log({ron} / {roff});",
+            f"const double _xm = ({xon} + {xoff}) / 2, _xd = {xon} - {xoff};",
+            f"const double _u = ({self._control(d)} - _xm) / _xd;",
+            "double _r, _dr;",
+            f"if (_u >= 0.5) {{ _r = {ron}; _dr = 0.0; }}",
+            f"else if (_u <= -0.5) {{ _r = {roff}; _dr = 0.0; }}",
+            "else { _r = exp(_lm + 1.5 * _lr * _u - 2 * _lr * pow(_u, 3.0));",
+            "       _dr = _r * (1.5 * _lr - 6 * _lr * _u * _u) / _xd; }",
+            f"const double _vab = {_x(a)} - {_x(b)};",
+            "const double _i = _vab / _r;",
+        ]
+        di = [f"_di{j}" for j in range(len(d.cols))]
+        out += [f"double {v} = 0.0;" for v in di]
+        for node, sign in ((a, 1.0), (b, -1.0)):
+            if node != GROUND_INDEX:
+                out.append(f"{di[d.cols.index(node)]} += {sign!r} / _r;")
+        out.append("const double _didr = -_vab / (_r * _r);")
+        for j, coef in zip(d.ctrl_pos, d.ctrl_coef, strict=True):
+            out.append(f"{di[j]} += _didr * _dr * {float(coef)!r};")
+        self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
+
     def _shockley(self, d) -> None:
         self.n_nl += 1
         vd_old = self.mem(lambda d=d: d.vd_old)
@@ -499,5 +565,5 @@ def generate(system) -> Source:
                 src.device(d)
     n_ev = len(src.ev_switch)
     if n_ev != len(system.event_devices):
-        raise Unsupported("an event device other than the ideal diode")
+        raise Unsupported("an event device the kernel does not know")
     return src

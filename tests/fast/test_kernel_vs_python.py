@@ -95,6 +95,27 @@ R2 c a 50
 .TRAN 50u 60m
 .END
 """,
+    "switches": """switches: hysteretic SW and CSW, PSPICE VSWITCH and ISWITCH
+V1 c 0 SIN(0 2 100)
+Rc c 0 1k
+V2 s 0 5
+S1 s a c 0 SWH
+Ra a 0 100
+Vsense s b1 0
+W1 b1 b Vsense CSWH
+Rb b 0 200
+S2 s d c 0 SMOOTH
+Rd d 0 100
+W2 s e V1 ISMOOTH
+Re e 0 100
+Cd d 0 1u
+.MODEL SWH SW(VT=0.5 VH=0.2 RON=1 ROFF=1meg)
+.MODEL CSWH CSW(IT=10m IH=2m RON=2 ROFF=1meg)
+.MODEL SMOOTH VSWITCH(RON=1 ROFF=1meg VON=1 VOFF=-1)
+.MODEL ISMOOTH ISWITCH(RON=5 ROFF=1meg ION=1m IOFF=-1m)
+.TRAN 10u 30m
+.END
+""",
     "gear_tstart": """gear method with TSTART and no UIC
 V1 a 0 PULSE(0 1 0 1m 1m 4m 10m)
 R1 a b 1k
@@ -163,19 +184,19 @@ def test_library_netlists_agree(path):
 
 
 def test_unsupported_device_fails_loudly_or_falls_back():
-    text = """switch
-V1 a 0 PULSE(0 1 0 1m 1m 2m 5m)
-S1 a b a 0 SMOD
-R1 b 0 1k
-.MODEL SMOD SW(VT=0.5 VH=0.1 RON=1 ROFF=1meg)
+    text = """a table whose points are signals
+V1 a 0 SIN(0 1 100)
+R1 a 0 1k
+B1 b 0 V={table(V(a), -1, 0, 2 + sin(TIME), 1)}
+R2 b 0 1k
 .TRAN 10u 10m
 .END
 """
-    with pytest.raises(NotSupportedError, match="compiled engine.*s1"):
+    with pytest.raises(NotSupportedError, match="compiled engine.*table"):
         _run(text, "c")
     res = _run(text, "auto")
     assert res.stats["engine"] == "python"
-    assert "s1" in res.stats["engine_note"].lower()
+    assert "table" in res.stats["engine_note"]
 
 
 def test_stepped_variants_in_parallel_match_serial(monkeypatch):
