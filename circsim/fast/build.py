@@ -27,12 +27,30 @@ _loaded: dict[str, ctypes.CDLL] = {}
 _compiler: list[str] | None | bool = False  # False: not looked up yet
 
 
+_cache_dir: Path | None = None
+
+
 def cache_dir() -> Path:
+    """$CIRCSIM_CACHE_DIR, else ~/.cache/circsim/kernels, else (a home that cannot be
+    written, as in some CI sandboxes) a per-user directory under the temporary directory."""
+    global _cache_dir
     env = os.environ.get("CIRCSIM_CACHE_DIR")
     if env:
         return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "circsim" / "kernels"
+    if _cache_dir is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        home = Path(base) / "circsim" / "kernels"
+        try:
+            home.mkdir(parents=True, exist_ok=True)
+            if not os.access(home, os.W_OK):
+                raise PermissionError(home)
+            _cache_dir = home
+        except OSError:
+            import tempfile
+
+            uid = os.getuid() if hasattr(os, "getuid") else 0
+            _cache_dir = Path(tempfile.gettempdir()) / f"circsim-kernels-{uid}"
+    return _cache_dir
 
 
 def compiler() -> list[str] | None:
