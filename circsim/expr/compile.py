@@ -262,7 +262,10 @@ class _Gen:
             return self.select(self.cond(args[0]), self.value(args[1]), self.value(args[2]))
         if f == "table" or f == "table_slope":
             return self.table(f, args)
-        v = [self.value(a) for a in args]
+        return self.builtin(f, args, [self.value(a) for a in args])
+
+    def builtin(self, f: str, args: tuple[Expr, ...], v: list[str]) -> str:
+        """Code of built-in `f` on argument code `v` (args: their trees), for this backend."""
         np_ = self.np
         if f in _SIMPLE1:
             return f"{_SIMPLE1[f]}({v[0]})"

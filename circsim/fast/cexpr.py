@@ -15,7 +15,6 @@ from __future__ import annotations
 import re
 from collections.abc import Callable, Sequence
 
-from circsim.errors import NotSupportedError, UnresolvedNameError
 from circsim.expr import builtins as bi
 from circsim.expr.compile import _Gen
 from circsim.expr.nodes import COMPARISONS, Binary, Const, Expr, Signal, Unary
@@ -74,19 +73,7 @@ class CGen(_Gen):
     def power(self, a: str, exponent: Expr) -> str:
         return f"pow({a}, {self.value(exponent)})"  # CPython's float ** int is C pow too
 
-    def call(self, e) -> str:
-        f, args = e.func, e.args
-        if f in bi.STATEFUL:
-            raise NotSupportedError(
-                f"not supported yet: {f}() in a behavioural expression (it needs simulator state)"
-            )
-        if f not in bi.ARITY:
-            raise UnresolvedNameError(f"unknown function '{f}'")
-        if f == "if":
-            return self.select(self.cond(args[0]), self.value(args[1]), self.value(args[2]))
-        if f in ("table", "table_slope"):
-            return self.table(f, args)
-        v = [self.value(a) for a in args]
+    def builtin(self, f: str, args, v: list[str]) -> str:
         if f in _C1:
             return f"{_C1[f]}({v[0]})"
         if f == "pow":

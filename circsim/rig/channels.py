@@ -262,44 +262,30 @@ class Conditioner:
         if ok_rows.all() and not self.slewed:
             self.last = tgt[-1].copy()
             return tgt
-        step, nstep = self.step, -self.step
         native = _native_slew(self, tgt, ok_rows, first, last)
         if native is not None:
             self.last = native
             return tgt
         for m in range(first, tgt.shape[0]):
-            row = tgt[m]
-            if ok_rows[m]:
-                d = row - last
-                np.maximum(d, nstep, out=d)
-                np.minimum(d, step, out=d)
-                d += last
-                # last + (row - last) is not always row in floating point: channels
-                # without a slew limit take their target exactly
-                d[self.unslewed] = row[self.unslewed]
-            else:
-                moved = np.where(self.unslewed, row, last + np.clip(row - last, nstep, step))
-                d = np.where(np.isfinite(row), moved, last)
-            # last + (target - last) can land an ulp outside [min, max]: clamp again
-            np.maximum(d, self.lo, out=d)
-            np.minimum(d, self.hi, out=d)
-            tgt[m] = d
-            last = d
+            last = tgt[m] = self._one_row(tgt[m], bool(ok_rows[m]), last)
         self.last = last.copy()
         return tgt
 
     def _one_row(self, row: np.ndarray, ok: bool, last: np.ndarray) -> np.ndarray:
-        """One sample of the slew loop below (the non-finite rows of the native path)."""
+        """One sample of the slew: from `last` towards `row` by at most a step, clamped."""
         step, nstep = self.step, -self.step
         if ok:
             d = row - last
             np.maximum(d, nstep, out=d)
             np.minimum(d, step, out=d)
             d += last
+            # last + (row - last) is not always row in floating point: channels without a
+            # slew limit take their target exactly
             d[self.unslewed] = row[self.unslewed]
         else:
             moved = np.where(self.unslewed, row, last + np.clip(row - last, nstep, step))
             d = np.where(np.isfinite(row), moved, last)
+        # last + (target - last) can land an ulp outside [min, max]: clamp again
         np.maximum(d, self.lo, out=d)
         np.minimum(d, self.hi, out=d)
         return d

@@ -255,7 +255,7 @@ class UdpCommandStream:
             return self._stopped_text.value.decode("utf-8", "replace")
         return self.report.stopped
 
-    def write(self, k: int, t: float, values: np.ndarray) -> None:
+    def _raise_if_stopped(self) -> None:
         from circsim.rig.sinks import RigStopped
 
         why = self.stopped or self._stop_reason
@@ -264,20 +264,16 @@ class UdpCommandStream:
                 self._told = True
                 log.error("rig stream: STOPPED SAFELY: %s", why)
             raise RigStopped(f"rig stream stopped: {why}")
+
+    def write(self, k: int, t: float, values: np.ndarray) -> None:
+        self._raise_if_stopped()
         self._chunk.append((k, t, np.array(values, dtype=float)))
         self._written += 1
         self._after_write(t)
 
     def write_block(self, k0: int, t: np.ndarray, values: np.ndarray) -> None:
         """Samples k0, k0+1, … at once (the command sink's blocks): one pipe message."""
-        from circsim.rig.sinks import RigStopped
-
-        why = self.stopped or self._stop_reason
-        if why:
-            if not self._told:
-                self._told = True
-                log.error("rig stream: STOPPED SAFELY: %s", why)
-            raise RigStopped(f"rig stream stopped: {why}")
+        self._raise_if_stopped()
         if len(t) == 0:
             return
         self._flush()
