@@ -275,22 +275,8 @@ class CompiledTransient(Transient):
 
     # ---- the run ---------------------------------------------------------------------
     def _run(self) -> None:
-        stats, tran = self.stats, self.tran
-        tstop = tran.tstop
-        self.t = 0.0
-        x = self.initial_state()
-        self.asm.update_time(0.0)
-        q = self.asm.states(x, None)
-        if tran.uic or tran.skipbp:
-            self._uic_capacitor_states(q)
-        self._emit(0.0, x)
-        stats.causes.append(CAUSE["start"])
-        step = tran.tstep if tran.tstep > 0 else self.tmax
-        h = min(tstop / 100, step) / 10 if tstop > 0 else 0.0
-        next_bp = self._next_breakpoint(0.0)
-        h_saved = h
-        h = min(h, 0.1 * (next_bp - 0.0)) / 10
-
+        stats, tstop = self.stats, self.tran.tstop
+        x, q, h, h_saved, next_bp = self._start()
         ctx = self._context()
         k = self._keep
         k["x"][:] = x
@@ -302,7 +288,6 @@ class CompiledTransient(Transient):
         self._refill_breakpoints(ctx, 0.0, first=next_bp)
         ctx.bp_i = 1  # next_bp is the first entry
         out = np.zeros((CHUNK, 1 + len(self.out.names)))
-        self._out = out
         causes = k["causes"]
         capacity = self.chunk if self.progress is None else min(self.chunk, PROGRESS_CHUNK)
         try:

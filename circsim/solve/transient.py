@@ -299,29 +299,39 @@ class Transient:
         for s in self.sinks:
             s.emit(t, vals)
 
-    def _run(self) -> None:
-        sys_, opts, asm, stats = self.sys, self.opts, self.asm, self.stats
+    def _start(self) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+        """Everything before the first step (both engines): the bias point or UIC start,
+        the states, the t=0 point to the sinks, and ngspice's first step. Returns
+        (x, q, h, h_saved, next_bp)."""
         tran = self.tran
         tstop = tran.tstop
-        self.t = t = 0.0
+        self.t = 0.0
         x = self.initial_state()
-        asm.update_time(0.0)
-        q = asm.states(x, None)
+        self.asm.update_time(0.0)
+        q = self.asm.states(x, None)
         if tran.uic or tran.skipbp:
             self._uic_capacitor_states(q)
-        self.qdot = np.zeros_like(q)
-        self.hist_t = [0.0]
-        self.hist_q = [q]
-        self.x_prev = None
         self._emit(0.0, x)
-        stats.causes.append(CAUSE["start"])
-        tmax = self.tmax
+        self.stats.causes.append(CAUSE["start"])
         # ngspice's start: min(TSTOP/100, TSTEP)/10, cut as after any breakpoint, then /10
-        step = tran.tstep if tran.tstep > 0 else tmax
+        step = tran.tstep if tran.tstep > 0 else self.tmax
         h = min(tstop / 100, step) / 10 if tstop > 0 else 0.0
         next_bp = self._next_breakpoint(0.0)
         h_saved = h
         h = min(h, 0.1 * (next_bp - 0.0)) / 10
+        return x, q, h, h_saved, next_bp
+
+    def _run(self) -> None:
+        sys_, opts, asm, stats = self.sys, self.opts, self.asm, self.stats
+        tran = self.tran
+        tstop = tran.tstop
+        x, q, h, h_saved, next_bp = self._start()
+        t = 0.0
+        self.qdot = np.zeros_like(q)
+        self.hist_t = [0.0]
+        self.hist_q = [q]
+        self.x_prev = None
+        tmax = self.tmax
         order = 1
         flips_here = 0
         event_tries = 0
