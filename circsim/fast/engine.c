@@ -135,7 +135,8 @@ static int lu_factor(i64 n, double *a, i64 *piv) {
             if (v > m) { m = v; p = i; }
         }
         piv[k] = p;
-        if (m == 0.0 || m != m) return -1;
+        if (m != m) return -2; /* NaN: numpy's solve would give a NaN solution */
+        if (m == 0.0) return -1;
         if (p != k)
             for (i64 j = 0; j < n; j++) { double s = a[k * n + j]; a[k * n + j] = a[p * n + j]; a[p * n + j] = s; }
         double inv = 1.0 / a[k * n + k];
@@ -171,7 +172,8 @@ static void lu_solve(i64 n, const double *a, const i64 *piv, double *b) {
 
 /* ---- the linear solver: dense LU, or the sparse LU of sparse.c on the pattern ----- */
 /* Factor matrix data A (the pattern's values); a sparse plan that refuses the values is
- * made anew by Python (c->replan, on the values copied into c->J). 0, or -1: singular. */
+ * made anew by Python (c->replan, on the values copied into c->J). 0, -1: singular, -2: a
+ * NaN pivot (dense only). */
 static int factor(Ctx *c, const double *A) {
     if (!c->sparse) {
         memcpy(c->lu, A, sizeof(double) * c->size);
@@ -307,7 +309,14 @@ static int newton(Ctx *c, const double *x0, double t, double alpha, const double
         }
         c->factorizations++;
         c->lu_valid = 0;
-        if (factor(c, J) != 0) { *iters = it; return ER_SINGULAR; }
+        int fr = factor(c, J);
+        if (fr == -2) {  /* non-finite matrix: as a non-finite solution, the step is cut */
+            c->worst = 0;
+            memcpy(c->xnew, x, sizeof(double) * n);
+            *iters = it;
+            return 0;
+        }
+        if (fr != 0) { *iters = it; return ER_SINGULAR; }
         double *xn = c->xnew;
         memcpy(xn, rhs, sizeof(double) * n);
         solve(c, xn);

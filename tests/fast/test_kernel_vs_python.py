@@ -284,3 +284,21 @@ def test_kept_sparse_plans_serve_other_values_and_spare_scipy(tmp_path, monkeypa
         [sys.executable, "-c", probe, str(path)], env=env, capture_output=True, text=True
     )
     assert out.stdout.split() == ["c", "False"], out.stderr
+
+
+@pytest.mark.parametrize(
+    "element",
+    [
+        "B1 0 b I={1m*sqrt(V(a))}",  # NaN once V(a) < 0: the step is cut until it fails
+        "B1 0 b I={1m*exp(1e4*V(a))}",  # overflow
+    ],
+)
+def test_failures_say_the_same_as_the_python_engine(element):
+    head = "failing source\nV1 a 0 SIN(0.5 1 100)\nR1 a 0 1k\n"
+    text = f"{head}{element}\nR2 b 0 1k\n.TRAN 10u 20m\n.END\n"
+    errors = {}
+    for engine in ("python", "c"):
+        with pytest.raises(circsim.errors.SimulationError) as info:
+            _run(text, engine)
+        errors[engine] = str(info.value)
+    assert errors["python"] == errors["c"]
