@@ -85,6 +85,7 @@ class Source:
         self.ev_tol: list[str] = []
         self.ev_flip: list[str] = []
         self.n_nl = 0
+        self.externals: list = []  # (source device, dmem flag index, dmem value index)
 
     def p(self, v: float) -> str:
         self.prm.append(float(v))
@@ -208,9 +209,14 @@ class Source:
         raise Unsupported(f"source function {type(fn).__name__}")
 
     def _source(self, d) -> None:
-        if d.external is not None:
-            raise Unsupported(f"{d.name} is driven from outside (rig inputs)")
         code = self._waveform(d.fn)
+        if d.external is not None:
+            # driven from outside (the rig's measured inputs): the runner writes the value
+            # of d.external() before every step; "no value" (flag 0) means the waveform
+            flag = self.mem(lambda: 0.0)
+            value = self.mem(lambda: 0.0)
+            self.externals.append((d, int(flag[8:-1]), int(value[8:-1])))
+            code = f"({flag} != 0.0 ? {value} : {code})"
         if isinstance(d, sources.VoltageSource):
             self.update.append(f"c->tvb[{d.slot}] = {code};")
         else:

@@ -460,6 +460,7 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
         if (c->tmax < m) m = c->tmax;
         if (0.1 * m < c->h) c->h = 0.1 * m;
         c->cause = C_BP;
+        if (c->pause_each_step) return ST_PAUSE; /* the accepted step's pause, not yet had */
     }
     if (c->external_change) {
         c->external_change = 0;

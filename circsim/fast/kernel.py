@@ -58,15 +58,12 @@ def make_transient(
     reason = "ENGINE=PYTHON"
     if engine != "python":
         reason = ""
-        if poll is not None:
-            reason = "rig inputs are polled every step"
-        else:
-            try:
-                src = codegen.generate(system)
-            except codegen.Unsupported as exc:
-                reason = f"the kernel does not handle {exc}"
-            except NotSupportedError as exc:
-                reason = f"the kernel does not handle {exc}"
+        try:
+            src = codegen.generate(system)
+        except codegen.Unsupported as exc:
+            reason = f"the kernel does not handle {exc}"
+        except NotSupportedError as exc:
+            reason = f"the kernel does not handle {exc}"
         if not reason:
             lib, reason = build.load(src.c_source())
             if lib is not None:
@@ -290,8 +287,17 @@ class CompiledTransient(Transient):
         out = np.zeros((CHUNK, 1 + len(self.out.names)))
         causes = k["causes"]
         capacity = self.chunk if self.progress is None else min(self.chunk, PROGRESS_CHUNK)
+        externals = self.src.externals
+        dmem = k["dmem"]
+        # rig inputs: polled after every accepted step (a change is a breakpoint), and the
+        # measured values written into the kernel before every step, as the Python engine
+        # reads them at every time point
+        ctx.pause_each_step = int(self.poll is not None or bool(externals))
         try:
             while True:
+                for d, flag, value in externals:
+                    v = d.external()
+                    dmem[flag], dmem[value] = (0.0, 0.0) if v is None else (1.0, float(v))
                 status = self.lib.ck_run(ctypes.byref(ctx), out.ctypes.data, capacity)
                 self.t = ctx.t
                 rows = ctx.chunk_rows
@@ -305,7 +311,11 @@ class CompiledTransient(Transient):
                 if status == 3:
                     self._refill_breakpoints(ctx, ctx.t)
                     continue
-                if status in (1, 2):
+                if status == 2:  # paused after an accepted step
+                    if self.poll is not None and self.poll(ctx.t):
+                        ctx.external_change = 1
+                    continue
+                if status == 1:
                     continue
                 if self._callback_error is not None:
                     raise self._callback_error

@@ -302,3 +302,57 @@ def test_failures_say_the_same_as_the_python_engine(element):
             _run(text, engine)
         errors[engine] = str(info.value)
     assert errors["python"] == errors["c"]
+
+
+def _run_with_inputs(engine: str):
+    """A source driven from outside, its value changed by a poll at given times (the rig's
+    measured inputs): a change is a breakpoint in both engines."""
+    from circsim.api import compile_circuit, load
+    from circsim.fast.kernel import make_transient
+    from circsim.results.sinks import RecordingSink
+
+    text = """driven
+Vin a 0 0
+R1 a b 1k
+C1 b 0 1u
+D1 b c DM
+R2 c 0 2k
+.MODEL DM D(IS=1e-12)
+.TRAN 10u 30m
+.END
+"""
+    old = os.environ.get("CIRCSIM_ENGINE")
+    os.environ["CIRCSIM_ENGINE"] = engine
+    try:
+        circuit = load(text)
+        system = compile_circuit(circuit)
+        changes = [(0.004, 2.0), (0.011, None), (0.017, -1.5), (0.0231, 3.0)]
+        state = {"value": 1.0, "next": 0}
+        (src,) = [d for d in system.source_devices if d.name == "vin"]
+        src.external = lambda: state["value"]
+
+        def poll(t):
+            k = state["next"]
+            if k < len(changes) and t >= changes[k][0]:
+                state["value"] = changes[k][1]  # None: the netlist's own value again
+                state["next"] = k + 1
+                return True
+            return False
+
+        rec = RecordingSink()
+        tr = make_transient(system, circuit.tran, [rec], None, poll=poll)
+        stats = tr.run()
+        return stats, rec
+    finally:
+        if old is None:
+            os.environ.pop("CIRCSIM_ENGINE")
+        else:
+            os.environ["CIRCSIM_ENGINE"] = old
+
+
+def test_rig_inputs_and_poll_agree():
+    s_ref, ref = _run_with_inputs("python")
+    s_res, res = _run_with_inputs("c")
+    assert s_res.engine == "c" and s_ref.engine == "python"
+    assert s_res.steps == s_ref.steps and s_res.causes == s_ref.causes
+    np.testing.assert_allclose(res.data(), ref.data(), rtol=1e-9, atol=1e-12)
