@@ -5,7 +5,8 @@ in worker processes forked from the caller (so the compiled kernel, the parsed g
 every import are already there), and returns the Results in variant order. A variant's
 error is raised in the caller as it would be serially (the earliest failing variant wins).
 `CIRCSIM_WORKERS` sets the number of processes (default: the CPUs this process may use);
-1, a platform without fork, or fewer than four variants run serially. No I/O beyond the
+1, a platform without fork, a caller with other threads running (a fork would copy their
+locks), or fewer than four variants run serially. No I/O beyond the
 pipes of the pool; sinks stay with the caller.
 """
 
@@ -17,14 +18,23 @@ from collections.abc import Callable, Mapping, Sequence
 _JOB: dict = {}  # set in the parent before forking; read by the workers
 
 
+def _forkable() -> bool:
+    """fork only a single-threaded process: a fork copies locks other threads may hold."""
+    import multiprocessing as mp
+    import threading
+
+    return "fork" in mp.get_all_start_methods() and threading.active_count() == 1
+
+
 def workers_for(n_variants: int) -> int:
+    """Processes for the variants (1: run them serially in this process)."""
     env = os.environ.get("CIRCSIM_WORKERS")
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
     n = int(env) if env and env.strip().isdigit() else cpus
-    if n_variants < 4:
+    if n_variants < 4 or not _forkable():
         return 1
     return max(1, min(n, n_variants // 2))
 
@@ -63,7 +73,7 @@ def run_variants(
 
     _JOB["deck"] = parse_source(source)  # parsed once, elaborated per variant
     n = len(variants)
-    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+    if workers <= 1 or not _forkable():
         _JOB.update(source=source, overrides=dict(overrides), variants=list(variants))
         _JOB["outputs"] = outputs
         try:
