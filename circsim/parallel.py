@@ -5,8 +5,8 @@ in worker processes forked from the caller (so the compiled kernel, the parsed g
 every import are already there), and returns the Results in variant order. A variant's
 error is raised in the caller as it would be serially (the earliest failing variant wins).
 `CIRCSIM_WORKERS` sets the number of processes (default: the CPUs this process may use);
-1, a platform without fork, a caller with other threads running (a fork would copy their
-locks), or fewer than four variants run serially. No I/O beyond the
+1, a platform without fork, a caller with other (non-daemon) threads running (a fork would
+copy their locks), or fewer than four variants run serially. No I/O beyond the
 pipes of the pool; sinks stay with the caller.
 """
 
@@ -19,11 +19,17 @@ _JOB: dict = {}  # set in the parent before forking; read by the workers
 
 
 def _forkable() -> bool:
-    """fork only a single-threaded process: a fork copies locks other threads may hold."""
+    """fork only when no other non-daemon thread runs: a fork copies the locks other
+    threads hold (an application's worker threads); daemon helpers (a progress bar's
+    monitor) are let be."""
     import multiprocessing as mp
     import threading
 
-    return "fork" in mp.get_all_start_methods() and threading.active_count() == 1
+    main = threading.main_thread()
+    if threading.current_thread() is not main:
+        return False
+    others = [t for t in threading.enumerate() if t is not main]
+    return "fork" in mp.get_all_start_methods() and all(t.daemon for t in others)
 
 
 def workers_for(n_variants: int) -> int:
