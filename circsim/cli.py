@@ -11,9 +11,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-from circsim.errors import CircsimError
+# circsim's matrices are small (or factored by its own kernel): BLAS worker threads would
+# only spin against the solver, and against the .STEP workers, on the machine's cores.
+# Set before numpy is imported; a user's explicit setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from circsim.errors import CircsimError  # noqa: E402 - after the thread settings
 
 COMMANDS = {
     "run": "run a netlist's analyses and write the waveforms",
