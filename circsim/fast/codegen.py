@@ -55,7 +55,10 @@ _CTYPE["fn"] = "int (*{name})(void)"  # Python's callback: a new sparse plan on 
 
 
 class Unsupported(Exception):
-    """The netlist needs something the compiled kernel does not implement."""
+    """The netlist needs something the compiled kernel does not implement; `pos` is the
+    card of the element that needs it, when known."""
+
+    pos = None
 
 
 def ctx_struct() -> str:
@@ -164,6 +167,16 @@ class Source:
 
     # ---- devices ---------------------------------------------------------------------
     def device(self, d) -> None:
+        try:
+            self._device(d)
+        except Unsupported as exc:
+            if exc.pos is None:
+                exc.pos = d.pos
+            if d.name and d.name not in str(exc):
+                exc.args = (f"{exc} (in {d.name})",)
+            raise
+
+    def _device(self, d) -> None:
         if isinstance(d, sources._Independent):
             self._source(d)
         elif isinstance(d, diode.ShockleyDiode):

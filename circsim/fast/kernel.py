@@ -57,11 +57,11 @@ def make_transient(
     engine = requested_engine(system)
     reason = "ENGINE=PYTHON"
     if engine != "python":
-        reason = ""
+        reason, pos = "", None
         try:
             src = codegen.generate(system)
         except codegen.Unsupported as exc:
-            reason = f"the kernel does not handle {exc}"
+            reason, pos = f"the kernel does not handle {exc}", exc.pos
         except NotSupportedError as exc:
             reason = f"the kernel does not handle {exc}"
         if not reason:
@@ -71,7 +71,7 @@ def make_transient(
                 tr.chunk = max(1, min(int(chunk), CHUNK))
                 return tr
         if engine == "c":
-            raise NotSupportedError(f"not supported yet: the compiled engine: {reason}")
+            raise NotSupportedError(f"not supported yet: the compiled engine: {reason}", pos)
     tr = Transient(system, tran, sinks, outputs, progress=progress, poll=poll)
     tr.stats.engine = "python"
     tr.stats.engine_note = reason
