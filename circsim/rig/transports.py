@@ -211,7 +211,11 @@ class UdpCommandStream:
                 raise UsageError(
                     f"cannot write command file {self.record}: {exc.strerror}"
                 ) from None
-        ctx = mp.get_context("spawn")  # no fork of a threaded parent
+        from circsim.parallel import _forkable
+
+        # fork (a few ms) when nothing but daemon threads runs here; a threaded parent
+        # (measured inputs, an application) spawns a fresh interpreter instead (~0.2 s)
+        ctx = mp.get_context("fork" if _forkable() else "spawn")
         self._sent = ctx.RawValue("q", 0)  # model samples sent (back-pressure)
         self._stop_flag = ctx.RawValue("b", 0)  # parent → child: stop safely now
         self._stop_text = ctx.RawArray("c", 512)
