@@ -73,6 +73,23 @@ def _x(i: int, x: str = "x") -> str:
     return "0.0" if i == GROUND_INDEX else f"{x}[{i}]"
 
 
+def _conductance(slots, g: str) -> str:
+    """The four tv_g slots (aa, ab, ba, bb) of a conductance `g` between two nodes."""
+    aa, ab, ba, bb = slots
+    return f"c->tvg[{aa}] = {g}; c->tvg[{ab}] = -{g}; c->tvg[{ba}] = -{g}; c->tvg[{bb}] = {g};"
+
+
+def _plus_terminals(name: str, grads: list[str], scale: str, ia, ib, term: str) -> list[str]:
+    """C locals name0… = scale·grad_j, then ±term at the two terminal columns (ia, ib:
+    positions among the expression's columns, None for ground)."""
+    out = [f"double {name}{j} = {scale} * {g};" for j, g in enumerate(grads)]
+    if ia is not None:
+        out.append(f"{name}{ia} += {term};")
+    if ib is not None:
+        out.append(f"{name}{ib} -= {term};")
+    return out
+
+
 class Source:
     """Collects the generated code, the parameter values and the device memory layout."""
 
@@ -257,12 +274,11 @@ class Source:
     def _resistor(self, d) -> None:
         if d.time_varying:
             lines, v, _ = self.expr(d.ci, False)
-            a, b, c_, e = d.slots
             self.update += [
                 "{",
                 *lines,
                 f"const double _g = 1.0 / {v};",
-                f"c->tvg[{a}] = _g; c->tvg[{b}] = -_g; c->tvg[{c_}] = -_g; c->tvg[{e}] = _g;",
+                _conductance(d.slots, "_g"),
                 "}",
             ]
         if d.nonlinear:
@@ -271,14 +287,8 @@ class Source:
             ia, ib = d.idx
             out = ["{", *lines, f"const double _vab = {_x(ia)} - {_x(ib)};"]
             out += ["const double _i = _vab / _v;", "const double _k = -_vab / (_v * _v);"]
-            di = []
-            for j, dj in enumerate(dr):
-                out.append(f"double _di{j} = _k * {dj};")
-                di.append(f"_di{j}")
-            if d.ia is not None:
-                out.append(f"_di{d.ia} += 1.0 / _v;")
-            if d.ib is not None:
-                out.append(f"_di{d.ib} -= 1.0 / _v;")
+            out += _plus_terminals("_di", dr, "_k", d.ia, d.ib, "1.0 / _v")
+            di = [f"_di{j}" for j in range(len(dr))]
             self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
 
     def _capacitor(self, d) -> None:
@@ -290,12 +300,8 @@ class Source:
                 from circsim.fast.cexpr import c_function_body as body
 
                 dl, douts = body([d.dcdt.expr], [], self.p, self.temp)
-                g0, g1, g2, g3 = d.g_slots
                 out += ["{", *dl, f"const double _g = -({douts[0]});"]
-                out.append(
-                    f"c->tvg[{g0}] = _g; c->tvg[{g1}] = -_g; c->tvg[{g2}] = -_g; "
-                    f"c->tvg[{g3}] = _g; }}"
-                )
+                out += [_conductance(d.g_slots, "_g"), "}"]
             self.update += [*out, "}"]
         if d.nonlinear:
             self.n_nl += 1
@@ -305,14 +311,8 @@ class Source:
                 return
             ia, ib = d.idx
             out = ["{", *lines, f"const double _vab = {_x(ia)} - {_x(ib)};"]
-            dq = []
-            for j, dj in enumerate(dx):
-                out.append(f"double _dq{j} = _vab * {dj};")
-                dq.append(f"_dq{j}")
-            if d.ia is not None:
-                out.append(f"_dq{d.ia} += _v;")
-            if d.ib is not None:
-                out.append(f"_dq{d.ib} -= _v;")
+            out += _plus_terminals("_dq", dx, "_vab", d.ia, d.ib, "_v")
+            dq = [f"_dq{j}" for j in range(len(dx))]
             self.load += [*out, *self._write_charge(d.q, "_v * _vab", dq), "}"]
 
     def _inductor(self, d) -> None:
@@ -381,10 +381,8 @@ class Source:
 
         self.dmem_sync.append(sync)
         gon, goff, vt, vh = self.p(d.gon), self.p(d.goff), self.p(d.vt), self.p(d.vh)
-        s0, s1, s2, s3 = d.slots
         self.update.append(
-            f"{{ const double _g = {on} != 0.0 ? {gon} : {goff}; c->tvg[{s0}] = _g; "
-            f"c->tvg[{s1}] = -_g; c->tvg[{s2}] = -_g; c->tvg[{s3}] = _g; }}"
+            f"{{ const double _g = {on} != 0.0 ? {gon} : {goff}; {_conductance(d.slots, '_g')} }}"
         )
         ctrl = self._control(d)
         self.ev_switch.append(

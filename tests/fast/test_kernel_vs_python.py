@@ -126,6 +126,14 @@ R2 c 0 10
 .TRAN 20u 30m 5m
 .END
 """,
+    "capmode_ngspice": """C(t) with CAPMODE=NGSPICE: i = C(t) dv/dt (the -dC/dt conductance)
+V1 a 0 SIN(1 1 50)
+R1 a b 100
+Cv b 0 C={1m*(1 + 0.5*sin(2*pi*10*TIME))}
+.OPTIONS CAPMODE=NGSPICE
+.TRAN 50u 0.2
+.END
+""",
     "euler": """backward Euler
 V1 a 0 SIN(0 1 100)
 R1 a b 100
