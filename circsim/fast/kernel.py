@@ -22,6 +22,7 @@ from circsim.fast import build, codegen
 from circsim.solve.transient import CAUSE, Transient
 
 CHUNK = 4096
+CHUNK_BYTES = 8 << 20
 PROGRESS_CHUNK = 512  # steps between progress reports (a bar wants a few updates a second)
 BP_CHUNK = 1024
 _ENGINES = ("auto", "c", "python")
@@ -284,9 +285,14 @@ class CompiledTransient(Transient):
         ctx.cause = CAUSE["start"]
         self._refill_breakpoints(ctx, 0.0, first=next_bp)
         ctx.bp_i = 1  # next_bp is the first entry
-        out = np.zeros((CHUNK, 1 + len(self.out.names)))
+        # chunks of at most ~8 MB of points: a circuit with thousands of outputs would
+        # otherwise hold 4096 of its rows (100 MB for the 1000-segment ladder)
+        width = 1 + len(self.out.names)
+        rows_max = max(16, min(CHUNK, CHUNK_BYTES // (8 * width)))
+        out = np.zeros((rows_max, width))
         causes = k["causes"]
         capacity = self.chunk if self.progress is None else min(self.chunk, PROGRESS_CHUNK)
+        capacity = min(capacity, rows_max)
         externals = self.src.externals
         dmem = k["dmem"]
         # rig inputs: polled after every accepted step (a change is a breakpoint), and the
