@@ -263,6 +263,18 @@ class Transient:
                     q[d.k] = d.ci.value(0.0, np.zeros(0)) * el.ic
 
     def _next_breakpoint(self, t: float) -> float:
+        """The first corner after t; corners closer to t than the minimum step count as
+        reached (ngspice merges breakpoints closer than its minimum break): a source
+        delayed by 1e-45 s must not ask for a step no solver can take."""
+        bp = self._corner_after(t)
+        while bp - t < self.hmin and bp < self.tran.tstop:
+            nxt = self._corner_after(bp)
+            if nxt <= bp:
+                break
+            bp = nxt
+        return bp
+
+    def _corner_after(self, t: float) -> float:
         bp = min(self.tran.tstop, self.sys.expr_breakpoints.next_breakpoint(t))
         if t < self.tran.tstart < bp:
             bp = self.tran.tstart  # so that the output starts exactly at TSTART

@@ -57,3 +57,48 @@ def test_random_network_same_in_both_engines(family, seed):
         scale = max(np.ptp(a), np.abs(a).max(), 1e-30)
         assert np.sqrt(np.mean((a - b) ** 2)) / scale <= 1e-8, name
         assert np.abs(a - b).max() / scale <= 1e-6, name
+
+
+def _pulse(draw):
+    f = st.floats(0.0, 1.0, allow_nan=False)
+    v1, v2 = draw(st.floats(-5, 5)), draw(st.floats(-5, 5))
+    td, tr, tf, pw = (draw(f) * s for s in (2e-3, 1e-3, 1e-3, 3e-3))
+    per = draw(st.sampled_from([0.0, 4e-3, 7.5e-3]))
+    return f"PULSE({v1!r} {v2!r} {td!r} {tr!r} {tf!r} {pw!r} {per!r})"
+
+
+def _pwl(draw):
+    n = draw(st.integers(2, 6))
+    steps = draw(st.lists(st.floats(1e-5, 2e-3), min_size=n, max_size=n))
+    ts = [float(t) for t in np.cumsum(steps) - steps[0]]
+    vs = draw(st.lists(st.floats(-3, 3), min_size=n, max_size=n))
+    pts = " ".join(f"{t!r} {v!r}" for t, v in zip(ts, vs, strict=True))
+    rep = draw(st.sampled_from(["", " r=0", f" r={ts[(len(ts) - 1) // 2]!r}"]))
+    return f"PWL({pts}){rep}"
+
+
+def _sine(draw):
+    vals = [draw(st.floats(-2, 2)), draw(st.floats(0, 3)), draw(st.floats(50, 900))]
+    vals += [draw(st.floats(0, 2e-3)), draw(st.floats(0, 300)), draw(st.floats(-90, 90))]
+    return "SIN(" + " ".join(repr(v) for v in vals) + ")"
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_source_functions_same_in_both_engines(data):
+    """Random PULSE, PWL (with repeats) and SIN arguments through one netlist structure (so
+    one compiled kernel): the same breakpoints, steps and source values in both engines."""
+    kind = data.draw(st.sampled_from([_pulse, _pwl, _sine]))
+    wave = kind(data.draw)
+    deck = f"sources\nV1 a 0 {wave}\nR1 a b 1k\nC1 b 0 1u\n.TRAN 10u 12m\n.END\n"
+    ref = _run(deck, "python")
+    res = _run(deck, "c")
+    assert res.stats["engine"] == "c"
+    assert ref.stats["steps"] == res.stats["steps"], wave
+    np.testing.assert_allclose(res.time, ref.time, rtol=0, atol=1e-15)
+    for name in ("V(a)", "V(b)"):
+        np.testing.assert_allclose(res[name], ref[name], rtol=1e-10, atol=1e-12, err_msg=wave)
