@@ -425,11 +425,12 @@ static void coefficients(Ctx *c, i64 order, double h, double *alpha, double *bet
     }
 }
 
-/* First breakpoint after t from the list, corners closer than hmin counting as reached
- * (Transient._next_breakpoint); 0 when the list must be refilled. */
+/* First breakpoint after t from the list, corners closer than ten minimum steps counting
+ * as reached (Transient._next_breakpoint); 0 when the list must be refilled. */
 static int next_breakpoint(Ctx *c, double t) {
     while (c->bp_i < c->n_bp
-           && (c->bp[c->bp_i] <= t || (c->bp[c->bp_i] - t < c->hmin && c->bp[c->bp_i] < c->tstop)))
+           && (c->bp[c->bp_i] <= t
+               || (c->bp[c->bp_i] - t < 10 * c->hmin && c->bp[c->bp_i] < c->tstop)))
         c->bp_i++;
     if (c->bp_i < c->n_bp) { c->next_bp = c->bp[c->bp_i]; return 1; }
     if (c->bp_final) { c->next_bp = c->tstop; return 1; }

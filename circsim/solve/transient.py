@@ -263,11 +263,12 @@ class Transient:
                     q[d.k] = d.ci.value(0.0, np.zeros(0)) * el.ic
 
     def _next_breakpoint(self, t: float) -> float:
-        """The first corner after t; corners closer to t than the minimum step count as
-        reached (ngspice merges breakpoints closer than its minimum break): a source
-        delayed by 1e-45 s must not ask for a step no solver can take."""
+        """The first corner after t; corners closer to t than ten minimum steps count as
+        reached (ngspice merges breakpoints closer than CKTminBreak = 10·CKTdelmin, its
+        XSPICE build's rule): a source delayed by 1e-45 s must not ask for a step no
+        solver can take."""
         bp = self._corner_after(t)
-        while bp - t < self.hmin and bp < self.tran.tstop:
+        while bp - t < 10 * self.hmin and bp < self.tran.tstop:
             nxt = self._corner_after(bp)
             if nxt <= bp:
                 break
@@ -330,7 +331,8 @@ class Transient:
         h = min(tstop / 100, step) / 10 if tstop > 0 else 0.0
         next_bp = self._next_breakpoint(0.0)
         h_saved = h
-        h = min(h, 0.1 * (next_bp - 0.0)) / 10
+        # never below the minimum step: a corner ten minimum steps away would ask for less
+        h = max(min(h, 0.1 * (next_bp - 0.0)) / 10, self.hmin)
         return x, q, h, h_saved, next_bp
 
     def _run(self) -> None:

@@ -2,21 +2,34 @@
 
 A SIN delayed by 1e-45 s put a breakpoint 1e-45 s after t = 0, and the step control asked
 for a step of that size and stopped with "timestep too small". ngspice merges breakpoints
-closer than its minimum break; so does circsim now: the run equals the undelayed one.
+closer than its minimum break (10 minimum steps); so does circsim now: the run equals the
+undelayed one. A corner a little further away runs too (the first step is never below the
+minimum step).
 """
 
 import numpy as np
+import pytest
 
 import circsim
 
 DECK = "tiny delay\nV1 a 0 SIN(0 1 50 {td})\nR1 a b 1k\nC1 b 0 1u\n.TRAN 10u 40m\n.END\n"
 
 
-def test_a_corner_closer_than_the_minimum_step_counts_as_reached():
-    tiny = circsim.simulate(DECK.format(td="1.4e-45"))
+@pytest.mark.parametrize("td", ["1.4e-45", "2.2e-16"])  # hmin is 1e-16 s here
+def test_a_corner_closer_than_ten_minimum_steps_counts_as_reached(td):
+    tiny = circsim.simulate(DECK.format(td=td))
     none = circsim.simulate(DECK.format(td="0"))
     assert tiny.stats["steps"] == none.stats["steps"]
-    np.testing.assert_allclose(tiny["V(b)"], none["V(b)"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        tiny["V(b)"], none["V(b)"], rtol=0, atol=1e-10
+    )  # the source itself moved by td
+
+
+def test_a_corner_just_beyond_the_merge_distance_runs():
+    near = circsim.simulate(DECK.format(td="5e-15"))
+    none = circsim.simulate(DECK.format(td="0"))
+    b = np.interp(none.time, near.time, near["V(b)"])
+    assert np.abs(b - none["V(b)"]).max() < 1e-4  # other steps: the LTE-level difference
 
 
 def test_pulse_corners_a_hair_apart_run():
