@@ -102,3 +102,83 @@ def test_source_functions_same_in_both_engines(data):
     np.testing.assert_allclose(res.time, ref.time, rtol=0, atol=1e-15)
     for name in ("V(a)", "V(b)"):
         np.testing.assert_allclose(res[name], ref[name], rtol=1e-10, atol=1e-12, err_msg=wave)
+
+
+# ---- random behavioural expressions: the C translation of circsim.expr -----------------
+
+_UNARY = [
+    "sin({})",
+    "cos({})",
+    "tanh({})",
+    "atan({})",
+    "abs({})",
+    "sgn({})",
+    "floor({})",
+    "ceil({})",
+    "nint({})",
+    "int({})",
+    "sqrt(abs({}))",
+    "log(1 + abs({}))",
+    "exp(limit({}, -5, 5))",
+    "stp({})",
+    "uramp({})",
+    "u2({})",
+    "-({})",
+    "pwr({}, 1.5)",
+    "pwrs({}, 0.5)",
+    "({})**2",
+    "table({}, -1, 0, 0, 1, 2, -1)",
+]
+_BINARY = [
+    "({} + {})",
+    "({} - {})",
+    "({} * {})",
+    "({} / (1 + abs({})))",
+    "min({}, {})",
+    "max({}, {})",
+    "atan2({}, 1 + abs({}))",
+    "fmod({}, 0.7) + 0*{}",
+    "if({} > {}, 1, -1)",
+    "limit({}, -0.5, 0.5) + 0*{}",
+    "(({} > 0) && ({} < 1))",
+]
+
+
+def _expression(draw, depth: int = 0) -> str:
+    if depth >= 3 or (depth and draw(st.booleans())):
+        return draw(st.sampled_from(["V(a)", "V(c)", "TIME*100", "0.3", "-1.2", "(V(a) - V(c))"]))
+    if draw(st.booleans()):
+        return draw(st.sampled_from(_UNARY)).format(_expression(draw, depth + 1))
+    form = draw(st.sampled_from(_BINARY))
+    return form.format(_expression(draw, depth + 1), _expression(draw, depth + 1))
+
+
+@settings(max_examples=12, deadline=None)
+@given(data=st.data())
+def test_random_expressions_same_in_both_engines(data):
+    """Random trees of the built-in functions in a voltage and a current B source (each a
+    new structure: a new kernel); the same waveforms, or the same error, in both."""
+    e1 = _expression(data.draw)
+    e2 = _expression(data.draw)
+    deck = (
+        "expressions\nV1 a 0 SIN(0 1.5 120)\nRa a 0 1k\n"
+        f"B1 b 0 V={{{e1}}}\nRb b 0 1k\n"
+        f"B2 0 c I={{1m*({e2})}}\nRc c 0 1k\nCc c 0 1u\n.TRAN 20u 15m\n.END\n"
+    )
+    outcome = {}
+    for engine in ("python", "c"):
+        try:
+            outcome[engine] = _run(deck, engine)
+        except circsim.errors.CircsimError as exc:
+            outcome[engine] = str(exc)
+    ref, res = outcome["python"], outcome["c"]
+    if isinstance(ref, str) or isinstance(res, str):
+        assert ref == res, deck
+        return
+    assert res.stats["engine"] == "c", res.stats.get("engine_note")
+    assert abs(ref.stats["steps"] - res.stats["steps"]) <= max(2, ref.stats["steps"] // 500), deck
+    for name in ("V(b)", "V(c)"):
+        a = ref[name]
+        b = np.interp(ref.time, res.time, res[name])
+        scale = max(np.ptp(a), np.abs(a).max(), 1e-30)
+        assert np.sqrt(np.mean((a - b) ** 2)) / scale <= 1e-8, (name, deck)
