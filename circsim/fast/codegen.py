@@ -11,6 +11,7 @@ raises `Unsupported`, and the caller runs the Python engine instead. No compilin
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 from circsim.devices import controlled, diode, passive, sources, switch
@@ -61,6 +62,7 @@ class Unsupported(Exception):
     pos = None
 
 
+@functools.cache
 def ctx_struct() -> str:
     body = "\n".join(
         f"    {_CTYPE[t].format(name=name)};" if "{" in _CTYPE[t] else f"    {_CTYPE[t]} {name};"
@@ -496,15 +498,25 @@ class Source:
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
         parts.append(fn("static void ev_flip(Ctx *c, i64 k)", body))
-        here = Path(__file__).parent
-        engine = (here / "engine.c").read_text()
+        engine, sparse = _static_sources()
         devices = "\n".join(parts)
-        sparse = (here / "sparse.c").read_text()
         return (
             engine.replace("/*@CTX@*/", ctx_struct())
             .replace("/*@DEVICES@*/", devices)
             .replace("/*@SPARSE@*/", sparse)
         )
+
+
+_STATIC: tuple[str, str] | None = None
+
+
+def _static_sources() -> tuple[str, str]:
+    """engine.c and sparse.c, read once a process (every run of a .STEP needs them)."""
+    global _STATIC
+    if _STATIC is None:
+        here = Path(__file__).parent
+        _STATIC = ((here / "engine.c").read_text(), (here / "sparse.c").read_text())
+    return _STATIC
 
 
 _SHOCKLEY_C = r"""
