@@ -64,7 +64,8 @@ def make_transient(
         except codegen.Unsupported as exc:
             reason, pos = f"the kernel does not handle {exc}", exc.pos
         except NotSupportedError as exc:
-            reason = f"the kernel does not handle {exc}"
+            reason = f"the kernel does not handle {getattr(exc, 'message', exc)}"
+            pos = exc.pos
         if not reason:
             lib, reason = build.load(src.c_source())
             if lib is not None:
