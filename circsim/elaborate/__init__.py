@@ -22,14 +22,30 @@ def elaborate(deck, overrides: Mapping[str, float] | None = None) -> Circuit:
     return _elaborate(deck, overrides)
 
 
+_DECKS: dict = {}  # (path, mtime, size) -> Deck: the runs of a sweep parse the same file
+
+
 def parse_source(source: str | os.PathLike):
-    """The `Deck` of a netlist file (a path) or netlist text (contains a newline)."""
+    """The `Deck` of a netlist file (a path) or netlist text (contains a newline). A file
+    is parsed once a process while it is unchanged (decks are never modified)."""
     from circsim.netlist import parse, read_netlist
 
     if isinstance(source, str) and "\n" in source:
         return parse(source, "<text>")
     path = os.fspath(source)
-    return parse(read_netlist(path), path)
+    try:
+        st = os.stat(path)
+        key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = None  # read_netlist says what is wrong with the path
+    if key is not None and key in _DECKS:
+        return _DECKS[key]
+    deck = parse(read_netlist(path), path)
+    if key is not None:
+        if len(_DECKS) >= 32:
+            _DECKS.pop(next(iter(_DECKS)))
+        _DECKS[key] = deck
+    return deck
 
 
 def load(
