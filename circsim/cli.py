@@ -66,6 +66,10 @@ def _load(name: str):
         raise
 
 
+def _say(message: str) -> None:
+    sys.stderr.write(f"circsim: {message}\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     if argv is not None:
         sys.argv = [sys.argv[0], *argv]
@@ -78,6 +82,16 @@ def main(argv: list[str] | None = None) -> int:
     if module is None:
         sys.stderr.write(f"circsim: error: not supported yet: the '{args.command}' command\n")
         return 2
+    import circsim.fast
+
+    circsim.fast.announce = None if getattr(args, "quiet", False) else _say
+    try:
+        return _run(module, args)
+    finally:
+        circsim.fast.announce = None
+
+
+def _run(module, args) -> int:
     try:
         return int(module.run(args) or 0)
     except CircsimError as exc:

@@ -23,6 +23,14 @@ except ImportError:  # pragma: no cover - another Python implementation
 
 FLAGS = ["-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-fno-fast-math"]
 
+# In front of every source: what a library exports (Windows exports nothing by default)
+PRELUDE = """#if defined(_WIN32)
+#define CS_EXPORT __declspec(dllexport)
+#else
+#define CS_EXPORT __attribute__((visibility("default")))
+#endif
+"""
+
 _loaded: dict[str, ctypes.CDLL] = {}
 _compiler: list[str] | None | bool = False  # False: not looked up yet
 
@@ -81,11 +89,13 @@ def compiler() -> list[str] | None:
     return cmd
 
 
-def load(source: str) -> tuple[ctypes.CDLL | None, str]:
-    """(the library, "") or (None, why not)."""
+def load(source: str, what: str = "the kernel") -> tuple[ctypes.CDLL | None, str]:
+    """(the library, "") or (None, why not). `what` names the library in the message
+    that announces a compile."""
     cc = compiler()
     if cc is None:
-        return None, "no C compiler (install gcc, or pip install circsim[fast])"
+        return None, "no C compiler (install gcc, or the ziglang package)"
+    source = PRELUDE + source
     key = blake2b((" ".join(cc + FLAGS) + "\n" + source).encode(), digest_size=16).hexdigest()
     lib = _loaded.get(key)
     if lib is not None:
@@ -96,6 +106,10 @@ def load(source: str) -> tuple[ctypes.CDLL | None, str]:
         import subprocess
         import tempfile
 
+        import circsim.fast
+
+        if circsim.fast.announce is not None:
+            circsim.fast.announce(f"compiling {what} (once; cached in {directory})")
         try:
             directory.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=directory) as tmp:

@@ -4,7 +4,7 @@ The C twin of `circsim.expr.compile`'s Python backend: the same code generator (
 common subexpressions hoisted into locals, long chains cut), with C spelling and every
 numeric constant lifted into the kernel's parameter array, so that netlists differing only
 in values (the variants of a `.STEP`) share one compiled kernel. The helper functions it
-calls (`cs_sgn`, `cs_limit`, `cs_table`, …) are defined in engine.c with the rules of
+calls (`cs_sgn`, `cs_limit`, `cs_table`, …) are defined in devlib.c with the rules of
 `circsim.expr.builtins`. C follows IEEE rules where the Python backend falls back to numpy
 (division by zero, domain errors), which gives the same inf/nan. It does no I/O and
 compiles nothing.

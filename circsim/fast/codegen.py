@@ -28,7 +28,7 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx sparse size"
+    "factorizations worst err_idx sparse size n_nl"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
@@ -43,12 +43,23 @@ INT_ARRAYS = (
     "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
     "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan"
 ).split()
+# The circuit's device functions (device_source writes them, in a small library of their
+# own), which the core (engine.c, compiled once) calls through these pointers of Ctx.
+DEVICE_FUNCTIONS = {
+    "dev_update": "void (*{name})(struct Ctx *, double t)",
+    "dev_init_newton": "void (*{name})(struct Ctx *, const double *x)",
+    "dev_load": "void (*{name})(struct Ctx *, const double *x, double t, int *limited)",
+    "ev_switching": "double (*{name})(struct Ctx *, i64 k, const double *x)",
+    "ev_tolerance": "double (*{name})(struct Ctx *, i64 k, const double *x)",
+    "ev_flip": "void (*{name})(struct Ctx *, i64 k)",
+}
 FIELDS = (
     [(f, _I) for f in INT_FIELDS]
     + [(f, _F) for f in FLOAT_FIELDS]
     + [(f, _PF) for f in FLOAT_ARRAYS]
     + [(f, _PI) for f in INT_ARRAYS]
     + [("causes", "pu8"), ("replan", "fn")]
+    + [(f, "dfn") for f in DEVICE_FUNCTIONS]
 )
 FIELDS_BY_NAME = dict(FIELDS)
 _CTYPE = {_I: "i64", _F: "double", _PF: "double *", _PI: "i64 *", "pu8": "uint8_t *"}
@@ -64,11 +75,13 @@ class Unsupported(Exception):
 
 @functools.cache
 def ctx_struct() -> str:
-    body = "\n".join(
-        f"    {_CTYPE[t].format(name=name)};" if "{" in _CTYPE[t] else f"    {_CTYPE[t]} {name};"
-        for name, t in FIELDS
-    )
-    return f"typedef struct {{\n{body}\n}} Ctx;"
+    def field(name: str, t: str) -> str:
+        if t == "dfn":
+            return DEVICE_FUNCTIONS[name].format(name=name)
+        return _CTYPE[t].format(name=name) if "{" in _CTYPE[t] else f"{_CTYPE[t]} {name}"
+
+    body = "\n".join(f"    {field(name, t)};" for name, t in FIELDS)
+    return f"typedef struct Ctx {{\n{body}\n}} Ctx;"
 
 
 def _x(i: int, x: str = "x") -> str:
@@ -471,116 +484,53 @@ class Source:
         self.load += [*lines, "}"]
 
     # ---- the whole source ---------------------------------------------------------------
-    def c_source(self) -> str:
-        def fn(head: str, body: list[str]) -> str:
+    def device_source(self) -> str:
+        """The circuit's device library: the Ctx declaration, devlib.c's helpers and the
+        generated functions, which the core reaches through Ctx's function pointers."""
+
+        def fn(name: str, params: str, ret: str, body: list[str]) -> str:
+            head = f"CS_EXPORT {ret} cs_{name}(Ctx *c, {params})"
             return head + " {\n" + "\n".join("    " + b for b in body) + "\n}\n"
 
-        parts = [f"#define N_NL {self.n_nl}", _SHOCKLEY_C]
-        parts.append(fn("static void dev_update(Ctx *c, double t)", ["(void)t;", *self.update]))
-        parts.append(
-            fn("static void dev_init_newton(Ctx *c, const double *x)", ["(void)x;", *self.init])
-        )
+        parts = [_device_prelude()]
+        parts.append(fn("dev_update", "double t", "void", ["(void)t;", *self.update]))
+        parts.append(fn("dev_init_newton", "const double *x", "void", ["(void)x;", *self.init]))
         parts.append(
             fn(
-                "static void dev_load(Ctx *c, const double *x, double t, int *limited)",
+                "dev_load",
+                "const double *x, double t, int *limited",
+                "void",
                 ["(void)x; (void)t; (void)limited;", *self.load],
             )
         )
-        for name, items in (
-            ("ev_switching", self.ev_switch),
-            ("ev_tolerance", self.ev_tol),
-        ):
+        for name, items in (("ev_switching", self.ev_switch), ("ev_tolerance", self.ev_tol)):
             body = ["(void)x;", "switch (k) {"]
             body += [f"case {k}: {{ {code} }}" for k, code in enumerate(items)]
             body += ["}", "return 0.0;"]
-            parts.append(fn(f"static double {name}(Ctx *c, i64 k, const double *x)", body))
+            parts.append(fn(name, "i64 k, const double *x", "double", body))
         body = ["switch (k) {"]
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
-        parts.append(fn("static void ev_flip(Ctx *c, i64 k)", body))
-        engine, sparse = _static_sources()
-        devices = "\n".join(parts)
-        return (
-            engine.replace("/*@CTX@*/", ctx_struct())
-            .replace("/*@DEVICES@*/", devices)
-            .replace("/*@SPARSE@*/", sparse)
-        )
+        parts.append(fn("ev_flip", "i64 k", "void", body))
+        return "\n".join(parts)
 
 
-_STATIC: tuple[str, str] | None = None
+def _read(name: str) -> str:
+    return (Path(__file__).parent / name).read_text()
 
 
-def _static_sources() -> tuple[str, str]:
-    """engine.c and sparse.c, read once a process (every run of a .STEP needs them)."""
-    global _STATIC
-    if _STATIC is None:
-        here = Path(__file__).parent
-        _STATIC = ((here / "engine.c").read_text(), (here / "sparse.c").read_text())
-    return _STATIC
+@functools.cache
+def core_source() -> str:
+    """The core: engine.c with the Ctx declaration and sparse.c, the same for every
+    circuit (compiled once per machine and compiler, read once a process)."""
+    engine = _read("engine.c").replace("/*@CTX@*/", ctx_struct())
+    return engine.replace("/*@SPARSE@*/", _read("sparse.c"))
 
 
-_SHOCKLEY_C = r"""
-/* circsim.devices.diode: pnjlim, ShockleyDiode.current and .charge_of */
-static double pnjlim(double vnew, double vold, double vt, double vcrit, int *lim) {
-    if (vnew > vcrit && fabs(vnew - vold) > 2 * vt) {
-        if (vold > 0) {
-            double arg = 1 + (vnew - vold) / vt;
-            vnew = arg > 0 ? vold + vt * log(arg) : vcrit;
-        } else
-            vnew = vt * log(vnew / vt);
-        *lim = 1;
-        return vnew;
-    }
-    *lim = 0;
-    return vnew;
-}
-static void shockley_current(double vd, double gmin, double is, double vte, double xbv,
-                             double *id, double *gd) {
-    if (vd >= -3 * vte) {
-        double u = vd / vte;
-        if (u > 700.0) {
-            double e = exp(700.0);
-            *id = is * (e * (1 + u - 700.0) - 1) + gmin * vd;
-            *gd = is * e / vte + gmin;
-            return;
-        }
-        double e = exp(u);
-        *id = is * (e - 1) + gmin * vd;
-        *gd = is * e / vte + gmin;
-        return;
-    }
-    if (vd >= -xbv) {
-        double arg = 3 * vte / (vd * M_E);
-        arg = pow(arg, 3.0);
-        *id = -is * (1 + arg) + gmin * vd;
-        *gd = is * 3 * arg / vd + gmin;
-        return;
-    }
-    double a = -(xbv + vd) / vte;
-    double e = exp(a < 700.0 ? a : 700.0);
-    *id = -is * e + gmin * vd;
-    *gd = is * e / vte + gmin;
-}
-static void shockley_charge(double vd, double id, double gd, double tt, double cjo, double vj,
-                            double m, double fc, double *q, double *cap) {
-    *q = tt * id;
-    *cap = tt * gd;
-    if (cjo > 0) {
-        if (vd < fc * vj) {
-            double arg = 1 - vd / vj;
-            *q += cjo * vj / (1 - m) * (1 - pow(arg, 1 - m));
-            *cap += cjo * pow(arg, -m);
-        } else {
-            double f1 = vj / (1 - m) * (1 - pow(1 - fc, 1 - m));
-            double f2 = pow(1 - fc, 1 + m);
-            double f3 = 1 - fc * (1 + m);
-            double sq = pow(vd, 2.0) - pow(fc * vj, 2.0);
-            *q += cjo * (f1 + (f3 * (vd - fc * vj) + m / (2 * vj) * sq) / f2);
-            *cap += cjo / f2 * (f3 + m * vd / vj);
-        }
-    }
-}
-"""
+@functools.cache
+def _device_prelude() -> str:
+    head = "#include <math.h>\n#include <stdint.h>\n#include <string.h>\ntypedef int64_t i64;\n"
+    return head + ctx_struct() + "\n" + _read("devlib.c")
 
 
 def generate(system) -> Source:

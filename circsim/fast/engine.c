@@ -1,12 +1,14 @@
-/* circsim compiled transient kernel: the generic part.
+/* circsim compiled transient kernel: the generic part (the "core").
  *
  * The same algorithm as circsim/solve/transient.py and circsim/solve/newton.py, step for
  * step (that Python code is the reference; read it first): slot assembly into a dense
  * matrix, Newton with SPICE's convergence test, the divided-difference truncation error,
- * breakpoints from a list the Python side refills, ideal-valve event location. The device
- * code (dev_update, dev_init_newton, dev_load, ev_*) and the Ctx structure are generated per
- * netlist structure by circsim/fast/codegen.py and pasted where the markers are. No I/O, no
- * allocation: every array belongs to the Python side.
+ * breakpoints from a list the Python side refills, ideal-valve event location. It is
+ * compiled once per machine (and compiler), not once per circuit: the device code
+ * (dev_update, dev_init_newton, dev_load, ev_*) is a small library of its own, generated per
+ * netlist structure by circsim/fast/codegen.py, and reached through the function pointers
+ * of Ctx. The Ctx declaration is pasted where the marker is. No I/O, no allocation: every
+ * array belongs to the Python side.
  */
 #include <math.h>
 #include <stdint.h>
@@ -14,114 +16,12 @@
 
 typedef int64_t i64;
 #define CS_I64
-#ifndef M_PI
-#define M_PI 3.14159265358979323846 /* math.pi */
-#endif
-#ifndef M_E
-#define M_E 2.7182818284590452354 /* math.e */
-#endif
 
 /*@CTX@*/
 
 enum { ST_DONE = 0, ST_FULL = 1, ST_PAUSE = 2, ST_NEED_BP = 3 };
 enum { ER_TSTEP = -1, ER_NEWTON = -2, ER_CHATTER = -3, ER_LOCATE = -4, ER_SINGULAR = -5 };
 enum { C_START, C_LTE, C_TMAX, C_BP, C_EVENT, C_NEWTON, C_STOP, C_RESTART, C_GROW };
-
-/* ---- helpers of the expression code (circsim.expr.builtins, the same rules) ---------- */
-static inline double cs_sgn(double x) { return x > 0.0 ? 1.0 : x < 0.0 ? -1.0 : x == 0.0 ? 0.0 : x; }
-static inline double cs_nint(double x) {
-    double t = trunc(x);
-    if (fabs(x - t) >= 0.5) t += copysign(1.0, x);
-    return copysign(t, x);
-}
-static inline double cs_floor(double x) { return copysign(floor(x), x); }
-static inline double cs_ceil(double x) { return copysign(ceil(x), x); }
-static inline double cs_trunc(double x) { return copysign(trunc(x), x); }
-static inline double cs_limit(double x, double lo, double hi) {
-    if (lo > hi) { double s = lo; lo = hi; hi = s; }
-    return x < lo ? lo : x > hi ? hi : x;
-}
-static inline double cs_min(double a, double b) { return b < a ? b : a; }  /* Python min() */
-static inline double cs_max(double a, double b) { return b > a ? b : a; }
-static inline double cs_sqrt_deriv(double x) { return 0.5 / sqrt(x > 1e-24 ? x : 1e-24); }
-static inline double cs_pwrs(double x, double y) { return cs_sgn(x) * pow(fabs(x), y); }
-static i64 cs_bisect_right(const double *xs, i64 n, double x) {
-    i64 lo = 0, hi = n;
-    while (lo < hi) { i64 mid = (lo + hi) / 2; if (x < xs[mid]) hi = mid; else lo = mid + 1; }
-    return lo;
-}
-/* tables: xs then ys, n points each, contiguous */
-static double cs_table(double x, const double *p, i64 n) {
-    const double *xs = p, *ys = p + n;
-    if (x != x) return x;
-    if (x <= xs[0]) return ys[0];
-    if (x >= xs[n - 1]) return ys[n - 1];
-    i64 k = cs_bisect_right(xs, n, x) - 1;
-    if (k < 0 || k >= n - 1) return NAN;
-    return ys[k] + (ys[k + 1] - ys[k]) * (x - xs[k]) / (xs[k + 1] - xs[k]);
-}
-static double cs_table_slope(double x, const double *p, i64 n) {
-    const double *xs = p, *ys = p + n;
-    if (x != x) return x;
-    if (x < xs[0] || x >= xs[n - 1]) return 0.0;
-    i64 k = cs_bisect_right(xs, n, x) - 1;
-    if (k < 0 || k >= n - 1) return NAN;
-    return (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k]);
-}
-
-/* ---- source functions (circsim.devices.waveforms, the same rules) -------------------- */
-/* PULSE: p = v1 v2 td tr tf pw per */
-static double wf_pulse(const double *p, double t) {
-    double v1 = p[0], v2 = p[1], td = p[2], tr = p[3], tf = p[4], pw = p[5], per = p[6];
-    double tau;
-    if (t < td) return v1;
-    if (isinf(per) || per <= 0) tau = t - td;
-    else { double k = floor((t - td) / per); tau = t - (td + k * per); }
-    if (tau < tr) return v1 + (v2 - v1) * tau / tr;
-    if (tau < tr + pw) return v2;
-    if (tau < tr + pw + tf) return v2 + (v1 - v2) * (tau - tr - pw) / tf;
-    return v1;
-}
-/* SIN: p = vo va f td theta phase(rad) */
-static double wf_sine(const double *p, double t) {
-    if (t < p[3]) return p[0] + p[1] * sin(p[5]);
-    double tau = t - p[3];
-    return p[0] + p[1] * exp(-p[4] * tau) * sin(2 * M_PI * p[2] * tau + p[5]);
-}
-/* EXP: p = v1 v2 td1 tau1 td2 tau2 */
-static double wf_exp(const double *p, double t) {
-    double v = p[0];
-    if (t > p[2]) v += (p[1] - p[0]) * (1 - exp(-(t - p[2]) / p[3]));
-    if (t > p[4]) v += (p[0] - p[1]) * (1 - exp(-(t - p[4]) / p[5]));
-    return v;
-}
-/* SFFM: p = vo va fc mdi fs */
-static double wf_sffm(const double *p, double t) {
-    double w = 2 * M_PI;
-    return p[0] + p[1] * sin(w * p[2] * t + p[3] * sin(w * p[4] * t));
-}
-/* PWL: p = delay period repeat(−1: forever, 0: none) r0 t_end n, then n times, n values */
-static double wf_pwl(const double *p, double t) {
-    double delay = p[0], period = p[1], repeat = p[2], r0 = p[3], t_end = p[4];
-    i64 n = (i64)p[5];
-    const double *ts = p + 6, *vs = p + 6 + n;
-    double tt = t - delay, local = tt;
-    if (period > 0 && tt > t_end) {
-        double k = floor((tt - r0) / period);
-        if (repeat > 0 && k > repeat) k = repeat;
-        local = tt - k * period;
-        if (local > t_end) local = t_end;
-        if (local == r0) return vs[n - 1];
-    }
-    if (local <= ts[0]) return vs[0];
-    if (local >= ts[n - 1]) return vs[n - 1];
-    i64 i = cs_bisect_right(ts, n, local);
-    double t0 = ts[i - 1], t1 = ts[i];
-    if (t1 == t0) return vs[i];
-    return vs[i - 1] + (vs[i] - vs[i - 1]) * (local - t0) / (t1 - t0);
-}
-
-/*@DEVICES@*/
 
 /*@SPARSE@*/
 
@@ -190,8 +90,8 @@ static int factor(Ctx *c, const double *A) {
 }
 
 /* the sparse LU for Python's bias point (circsim.fast.kernel.NativeSparseSolver) */
-int ck_sp_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(plan, a, lu); }
-void ck_sp_solve(const i64 *plan, const double *lu, double *b, double *work) {
+CS_EXPORT int ck_sp_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(plan, a, lu); }
+CS_EXPORT void ck_sp_solve(const i64 *plan, const double *lu, double *b, double *work) {
     sp_solve(plan, lu, b, work);
 }
 
@@ -272,19 +172,19 @@ static int newton(Ctx *c, const double *x0, double t, double alpha, const double
     c->have_x_load = 0;
     base_matrix(c, alpha);
     base_rhs(c, beta);
-    if (N_NL == 0) {
+    if (c->n_nl == 0) {
         *iters = 1;
         int r = linear_solve(c, c->xnew);
         return r < 0 ? r : 1;
     }
     double *x = c->xit;
     memcpy(x, x0, sizeof(double) * n);
-    dev_init_newton(c, x_ref ? x_ref : x);
+    c->dev_init_newton(c, x_ref ? x_ref : x);
     int has_q = c->n_nlq && alpha != 0.0;
     c->worst = -1;
     for (i64 it = 1; it <= max_iter; it++) {
         int limited = 0;
-        dev_load(c, x, t, &limited);
+        c->dev_load(c, x, t, &limited);
         double *J = c->J, *rhs = c->rhs;
         memcpy(J, c->J0, sizeof(double) * nn);
         for (i64 k = 0; k < c->n_nlg; k++) { i64 p = c->nlg_pos[k]; if (p >= 0) J[p] += c->nlg[k]; }
@@ -388,11 +288,11 @@ static int locate_event(Ctx *c, const double *xo, const double *xn, double *thet
     double best = 0.0;
     for (i64 k = 0; k < c->n_ev; k++) c->ev_hit[k] = 0;
     for (i64 k = 0; k < c->n_ev; k++) {
-        double s_new = ev_switching(c, k, xn);
-        double tol = ev_tolerance(c, k, xn);
+        double s_new = c->ev_switching(c, k, xn);
+        double tol = c->ev_tolerance(c, k, xn);
         if (s_new <= tol) continue;
-        double s_old = ev_switching(c, k, xo);
-        double tol_old = ev_tolerance(c, k, xo);
+        double s_old = c->ev_switching(c, k, xo);
+        double tol_old = c->ev_tolerance(c, k, xo);
         double theta;
         if (s_old >= -tol_old || s_old >= s_new) theta = 0.0;
         else { theta = -s_old / (s_new - s_old); if (theta > 1.0) theta = 1.0; }
@@ -452,7 +352,7 @@ static void emit(Ctx *c, double *out) {
 }
 
 /* Run until done, the chunk is full, a pause or the breakpoint list runs out. */
-int ck_run(Ctx *c, double *out, i64 capacity) {
+CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
     i64 n = c->n, ns = c->ns;
     c->chunk_rows = 0;
     c->chunk_steps = 0;
@@ -491,7 +391,7 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
         double t_new = hit_bp ? c->next_bp : t + h;
         h = t_new - t;
         c->h = h;
-        dev_update(c, t_new);
+        c->dev_update(c, t_new);
         double alpha;
         coefficients(c, c->order, h, &alpha, beta);
         i64 iters = 0;
@@ -519,7 +419,7 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
                 if (theta * h <= c->event_hmin) {
                     i64 nf = 0;
                     for (i64 k = 0; k < c->n_ev; k++)
-                        if (c->ev_hit[k]) { ev_flip(c, k); nf++; }
+                        if (c->ev_hit[k]) { c->ev_flip(c, k); nf++; }
                     c->flips += nf;
                     c->flips_here += nf;
                     if (c->flips_here > c->max_flips * (c->n_ev > 1 ? c->n_ev : 1)) { c->err_t = t; return ER_CHATTER; }

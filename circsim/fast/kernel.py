@@ -34,6 +34,7 @@ _CT = {
     "pi64": ctypes.POINTER(ctypes.c_int64),
     "pu8": ctypes.POINTER(ctypes.c_uint8),
     "fn": ctypes.CFUNCTYPE(ctypes.c_int),
+    "dfn": ctypes.c_void_p,  # a device function of the circuit's library
 }
 
 
@@ -67,9 +68,9 @@ def make_transient(
             reason = f"the kernel does not handle {getattr(exc, 'message', exc)}"
             pos = exc.pos
         if not reason:
-            lib, reason = build.load(src.c_source())
-            if lib is not None:
-                tr = CompiledTransient(system, tran, sinks, outputs, progress, poll, lib, src)
+            libs, reason = load_libraries(src)
+            if libs is not None:
+                tr = CompiledTransient(system, tran, sinks, outputs, progress, poll, libs, src)
                 tr.chunk = max(1, min(int(chunk), CHUNK))
                 return tr
         if engine == "c":
@@ -80,6 +81,19 @@ def make_transient(
     return tr
 
 
+def load_libraries(src: codegen.Source):
+    """((core, device functions), "") or (None, why not). The core is the same library for
+    every circuit; the device library is the circuit's own, small, so that a new circuit
+    structure costs a short compile."""
+    core, reason = build.load(codegen.core_source(), "the simulation core")
+    if core is None:
+        return None, reason
+    devices, reason = build.load(src.device_source(), "this circuit's device code")
+    if devices is None:
+        return None, reason
+    return (core, devices), ""
+
+
 def _ptr(a: np.ndarray, kind):
     return a.ctypes.data_as(kind)
 
@@ -87,8 +101,9 @@ def _ptr(a: np.ndarray, kind):
 class CompiledTransient(Transient):
     """`Transient` whose step loop is the kernel's."""
 
-    def __init__(self, system, tran, sinks, outputs, progress, poll, lib, src):
+    def __init__(self, system, tran, sinks, outputs, progress, poll, libs, src):
         super().__init__(system, tran, sinks, outputs, progress=progress, poll=poll)
+        lib, self.devlib = libs
         self.lib = lib
         self.src = src
         self.stats.engine = "c"
@@ -229,6 +244,9 @@ class CompiledTransient(Transient):
         # the sparse plan is made on the first transient matrix (sparse.py), by callback
         self._replan_fn = _CT["fn"](lambda: self._replan(ctx))
         ctx.replan = self._replan_fn
+        ctx.n_nl = src.n_nl
+        for name in codegen.DEVICE_FUNCTIONS:
+            setattr(ctx, name, ctypes.cast(getattr(self.devlib, f"cs_{name}"), ctypes.c_void_p))
         b("piv", np.zeros(n, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
         b("causes", np.zeros(CHUNK, dtype=np.uint8))

@@ -12,7 +12,7 @@ typedef int64_t i64;
 /* Rows m0 <= m < m1 of tgt (row-major, nch channels): y = clamp(last + clip(row - last,
  * -step, step)), unslewed channels take their target; y replaces the row and becomes last.
  * Returns the first row with ok[m] == 0, or m1. */
-i64 slew_rows(i64 m0, i64 m1, i64 nch, double *tgt, const uint8_t *ok, double *last,
+CS_EXPORT i64 slew_rows(i64 m0, i64 m1, i64 nch, double *tgt, const uint8_t *ok, double *last,
               const double *step, const double *lo, const double *hi,
               const uint8_t *unslewed) {
     for (i64 m = m0; m < m1; m++) {

@@ -1,0 +1,168 @@
+/* circsim compiled kernel: the helpers of generated device code.
+ *
+ * Pasted, with the Ctx declaration, in front of every circuit's device library (the code
+ * circsim/fast/codegen.py writes): the expression built-ins (circsim.expr.builtins, the
+ * same rules) and the source functions (circsim.devices.waveforms, the same rules). The
+ * step loop (engine.c) never calls these: it is compiled once, without them.
+ */
+#ifndef M_PI
+#define M_PI 3.14159265358979323846 /* math.pi */
+#endif
+#ifndef M_E
+#define M_E 2.7182818284590452354 /* math.e */
+#endif
+
+/* ---- helpers of the expression code (circsim.expr.builtins, the same rules) ---------- */
+static inline double cs_sgn(double x) { return x > 0.0 ? 1.0 : x < 0.0 ? -1.0 : x == 0.0 ? 0.0 : x; }
+static inline double cs_nint(double x) {
+    double t = trunc(x);
+    if (fabs(x - t) >= 0.5) t += copysign(1.0, x);
+    return copysign(t, x);
+}
+static inline double cs_floor(double x) { return copysign(floor(x), x); }
+static inline double cs_ceil(double x) { return copysign(ceil(x), x); }
+static inline double cs_trunc(double x) { return copysign(trunc(x), x); }
+static inline double cs_limit(double x, double lo, double hi) {
+    if (lo > hi) { double s = lo; lo = hi; hi = s; }
+    return x < lo ? lo : x > hi ? hi : x;
+}
+static inline double cs_min(double a, double b) { return b < a ? b : a; }  /* Python min() */
+static inline double cs_max(double a, double b) { return b > a ? b : a; }
+static inline double cs_sqrt_deriv(double x) { return 0.5 / sqrt(x > 1e-24 ? x : 1e-24); }
+static inline double cs_pwrs(double x, double y) { return cs_sgn(x) * pow(fabs(x), y); }
+static i64 cs_bisect_right(const double *xs, i64 n, double x) {
+    i64 lo = 0, hi = n;
+    while (lo < hi) { i64 mid = (lo + hi) / 2; if (x < xs[mid]) hi = mid; else lo = mid + 1; }
+    return lo;
+}
+/* tables: xs then ys, n points each, contiguous */
+static double cs_table(double x, const double *p, i64 n) {
+    const double *xs = p, *ys = p + n;
+    if (x != x) return x;
+    if (x <= xs[0]) return ys[0];
+    if (x >= xs[n - 1]) return ys[n - 1];
+    i64 k = cs_bisect_right(xs, n, x) - 1;
+    if (k < 0 || k >= n - 1) return NAN;
+    return ys[k] + (ys[k + 1] - ys[k]) * (x - xs[k]) / (xs[k + 1] - xs[k]);
+}
+static double cs_table_slope(double x, const double *p, i64 n) {
+    const double *xs = p, *ys = p + n;
+    if (x != x) return x;
+    if (x < xs[0] || x >= xs[n - 1]) return 0.0;
+    i64 k = cs_bisect_right(xs, n, x) - 1;
+    if (k < 0 || k >= n - 1) return NAN;
+    return (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k]);
+}
+
+/* ---- source functions (circsim.devices.waveforms, the same rules) -------------------- */
+/* PULSE: p = v1 v2 td tr tf pw per */
+static double wf_pulse(const double *p, double t) {
+    double v1 = p[0], v2 = p[1], td = p[2], tr = p[3], tf = p[4], pw = p[5], per = p[6];
+    double tau;
+    if (t < td) return v1;
+    if (isinf(per) || per <= 0) tau = t - td;
+    else { double k = floor((t - td) / per); tau = t - (td + k * per); }
+    if (tau < tr) return v1 + (v2 - v1) * tau / tr;
+    if (tau < tr + pw) return v2;
+    if (tau < tr + pw + tf) return v2 + (v1 - v2) * (tau - tr - pw) / tf;
+    return v1;
+}
+/* SIN: p = vo va f td theta phase(rad) */
+static double wf_sine(const double *p, double t) {
+    if (t < p[3]) return p[0] + p[1] * sin(p[5]);
+    double tau = t - p[3];
+    return p[0] + p[1] * exp(-p[4] * tau) * sin(2 * M_PI * p[2] * tau + p[5]);
+}
+/* EXP: p = v1 v2 td1 tau1 td2 tau2 */
+static double wf_exp(const double *p, double t) {
+    double v = p[0];
+    if (t > p[2]) v += (p[1] - p[0]) * (1 - exp(-(t - p[2]) / p[3]));
+    if (t > p[4]) v += (p[0] - p[1]) * (1 - exp(-(t - p[4]) / p[5]));
+    return v;
+}
+/* SFFM: p = vo va fc mdi fs */
+static double wf_sffm(const double *p, double t) {
+    double w = 2 * M_PI;
+    return p[0] + p[1] * sin(w * p[2] * t + p[3] * sin(w * p[4] * t));
+}
+/* PWL: p = delay period repeat(−1: forever, 0: none) r0 t_end n, then n times, n values */
+static double wf_pwl(const double *p, double t) {
+    double delay = p[0], period = p[1], repeat = p[2], r0 = p[3], t_end = p[4];
+    i64 n = (i64)p[5];
+    const double *ts = p + 6, *vs = p + 6 + n;
+    double tt = t - delay, local = tt;
+    if (period > 0 && tt > t_end) {
+        double k = floor((tt - r0) / period);
+        if (repeat > 0 && k > repeat) k = repeat;
+        local = tt - k * period;
+        if (local > t_end) local = t_end;
+        if (local == r0) return vs[n - 1];
+    }
+    if (local <= ts[0]) return vs[0];
+    if (local >= ts[n - 1]) return vs[n - 1];
+    i64 i = cs_bisect_right(ts, n, local);
+    double t0 = ts[i - 1], t1 = ts[i];
+    if (t1 == t0) return vs[i];
+    return vs[i - 1] + (vs[i] - vs[i - 1]) * (local - t0) / (t1 - t0);
+}
+
+/* circsim.devices.diode: pnjlim, ShockleyDiode.current and .charge_of */
+static double pnjlim(double vnew, double vold, double vt, double vcrit, int *lim) {
+    if (vnew > vcrit && fabs(vnew - vold) > 2 * vt) {
+        if (vold > 0) {
+            double arg = 1 + (vnew - vold) / vt;
+            vnew = arg > 0 ? vold + vt * log(arg) : vcrit;
+        } else
+            vnew = vt * log(vnew / vt);
+        *lim = 1;
+        return vnew;
+    }
+    *lim = 0;
+    return vnew;
+}
+static void shockley_current(double vd, double gmin, double is, double vte, double xbv,
+                             double *id, double *gd) {
+    if (vd >= -3 * vte) {
+        double u = vd / vte;
+        if (u > 700.0) {
+            double e = exp(700.0);
+            *id = is * (e * (1 + u - 700.0) - 1) + gmin * vd;
+            *gd = is * e / vte + gmin;
+            return;
+        }
+        double e = exp(u);
+        *id = is * (e - 1) + gmin * vd;
+        *gd = is * e / vte + gmin;
+        return;
+    }
+    if (vd >= -xbv) {
+        double arg = 3 * vte / (vd * M_E);
+        arg = pow(arg, 3.0);
+        *id = -is * (1 + arg) + gmin * vd;
+        *gd = is * 3 * arg / vd + gmin;
+        return;
+    }
+    double a = -(xbv + vd) / vte;
+    double e = exp(a < 700.0 ? a : 700.0);
+    *id = -is * e + gmin * vd;
+    *gd = is * e / vte + gmin;
+}
+static void shockley_charge(double vd, double id, double gd, double tt, double cjo, double vj,
+                            double m, double fc, double *q, double *cap) {
+    *q = tt * id;
+    *cap = tt * gd;
+    if (cjo > 0) {
+        if (vd < fc * vj) {
+            double arg = 1 - vd / vj;
+            *q += cjo * vj / (1 - m) * (1 - pow(arg, 1 - m));
+            *cap += cjo * pow(arg, -m);
+        } else {
+            double f1 = vj / (1 - m) * (1 - pow(1 - fc, 1 - m));
+            double f2 = pow(1 - fc, 1 + m);
+            double f3 = 1 - fc * (1 + m);
+            double sq = pow(vd, 2.0) - pow(fc * vj, 2.0);
+            *q += cjo * (f1 + (f3 * (vd - fc * vj) + m / (2 * vj) * sq) / f2);
+            *cap += cjo / f2 * (f3 + m * vd / vj);
+        }
+    }
+}

@@ -1,0 +1,81 @@
+"""The kernel as two libraries: one core for every circuit, a small device library each.
+
+The core (engine.c + sparse.c) does not depend on the circuit, so a cache that already
+holds it compiles only the new circuit's device code; the CLI says on stderr when it
+compiles (a first run takes a noticeable moment), `-q` silences that.
+"""
+
+from pathlib import Path
+
+import pytest
+
+import circsim
+from circsim.api import compile_circuit, load
+from circsim.cli import main
+from circsim.fast import build, codegen
+
+pytestmark = pytest.mark.skipif(
+    build.compiler() is None, reason="no C compiler: the compiled kernel cannot be built"
+)
+
+RC = """rc
+V1 a 0 PULSE(0 1 0 1u 1u 1m 2m)
+R1 a b 1k
+C1 b 0 1u
+.tran 10u 4m
+.end
+"""
+
+DIODE = """rectifier
+V1 a 0 SIN(0 5 1k)
+D1 a b DX
+R1 b 0 1k
+C1 b 0 1u
+.model DX D(IS=1e-14)
+.tran 10u 3m
+.end
+"""
+
+
+@pytest.fixture
+def fresh_cache(tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("CIRCSIM_CACHE_DIR", str(cache))
+    monkeypatch.setattr(build, "_loaded", {})  # nothing loaded yet in this process
+    return cache
+
+
+def test_circuits_of_different_structure_share_one_core(fresh_cache):
+    circsim.simulate(RC)
+    assert len(list(fresh_cache.glob("kernel-*.so"))) == 2  # the core and the RC's devices
+    r = circsim.simulate(DIODE)
+    assert r.stats["engine"] == "c"
+    assert len(list(fresh_cache.glob("kernel-*.so"))) == 3  # one more: the diode's devices
+
+
+def test_the_core_does_not_depend_on_the_circuit():
+    a = codegen.generate(compile_circuit(load(RC)))
+    b = codegen.generate(compile_circuit(load(DIODE)))
+    assert a.device_source() != b.device_source()
+    assert "ck_run" in codegen.core_source() and "ck_run" not in a.device_source()
+
+
+def test_the_cli_says_when_it_compiles(fresh_cache, tmp_path, capsys):
+    net = tmp_path / "rc.cir"
+    net.write_text(RC)
+    assert main(["run", str(net), "-o", str(tmp_path / "a.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "compiling the simulation core" in err
+    assert "compiling this circuit's device code" in err
+    assert str(fresh_cache) in err
+    build._loaded.clear()  # as in a new process: the libraries come from the disk cache
+    assert main(["run", str(net), "-o", str(tmp_path / "b.csv")]) == 0
+    assert "compiling" not in capsys.readouterr().err
+    assert Path(tmp_path / "a.csv").read_bytes() == Path(tmp_path / "b.csv").read_bytes()
+
+
+def test_quiet_compiles_in_silence(fresh_cache, tmp_path, capsys):
+    net = tmp_path / "rc.cir"
+    net.write_text(RC)
+    assert main(["run", str(net), "-q", "-o", str(tmp_path / "a.csv")]) == 0
+    assert capsys.readouterr().err == ""
