@@ -1,11 +1,13 @@
 """Generate docs/reference-elements.md from the code that defines the netlist language.
 
 Sources, all read at generation time so the page cannot drift from the program:
-- elements: `circsim.elaborate.signatures.SIGNATURES` (card forms, positional values and
-  keywords with unit, default and doc, flags), `MODEL_KINDS` and `UNSUPPORTED`;
-- `.MODEL` parameters: `signatures.MODEL_PARAMS` when it exists; until then the names and
-  defaults the device code reads (`p.get("is", 1e-14)` calls, found with `ast`) and the
-  units its module docstring states (`IS [A]`), next to that docstring's equations;
+- elements: the cards of `circsim.registry` (each declared with its device: card forms,
+  positional values and keywords with unit, default and doc, flags, model types) and
+  `registry.UNSUPPORTED`;
+- `.MODEL` parameters: `registry.model_params()` (declared in the device modules) when
+  there are any; else the names and defaults the device code reads (`p.get("is", 1e-14)`
+  calls, found with `ast`) and the units its module docstring states (`IS [A]`), next to
+  that docstring's equations;
 - expression functions: `circsim.expr.builtins.ARITY`;
 - `.OPTIONS`: the fields and defaults of `circsim.solve.options.Options`;
 - accepted-but-ignored directives: `circsim.elaborate.directives.NOT_SIMULATED`;
@@ -117,14 +119,14 @@ def _cell(value) -> str:
     return text.replace("|", "\\|")
 
 
-def elements_section(sig_mod) -> list[str]:
+def elements_section(registry) -> list[str]:
     out = ["## Elements", ""]
     out.append(
         "The first letter of an element's name chooses its kind (`R1`, `R_R1` and `rload` are "
         "all resistors). Values are SPICE numbers (`2.2k`, `10uF`, `1meg`) or `{expressions}`."
     )
     out.append("")
-    for sig in sig_mod.SIGNATURES.values():
+    for sig in registry.signatures():
         out.append(f"### {sig.letter.upper()} — {sig.title}")
         out.append("")
         if sig.doc:
@@ -148,7 +150,7 @@ def elements_section(sig_mod) -> list[str]:
         if sig.flags:
             out.append("Flags: " + ", ".join(f"`{f.upper()}`" for f in sig.flags) + ".")
             out.append("")
-        kinds = sig_mod.MODEL_KINDS.get(sig.letter)
+        kinds = sig.models
         if kinds:
             out.append("Model types: " + ", ".join(f"`{k.upper()}`" for k in kinds) + ".")
             out.append("")
@@ -158,7 +160,7 @@ def elements_section(sig_mod) -> list[str]:
     out.append("")
     out.append("| letter | what |")
     out.append("|---|---|")
-    for letter, what in sig_mod.UNSUPPORTED.items():
+    for letter, what in registry.UNSUPPORTED.items():
         out.append(f"| {letter.upper()} | {what} |")
     out.append("")
     return out
@@ -230,7 +232,7 @@ def docstring_units(doc: str) -> dict[str, str]:
     return units
 
 
-def models_section(sig_mod) -> list[str]:
+def models_section(registry) -> list[str]:
     import importlib
 
     out = ["## .MODEL parameters", ""]
@@ -238,7 +240,7 @@ def models_section(sig_mod) -> list[str]:
     out.append(".MODEL name type(NAME=value ...)      (also: .MODEL name type NAME=value ...)")
     out.append("```")
     out.append("")
-    table = getattr(sig_mod, "MODEL_PARAMS", None)
+    table = registry.model_params()
     if table:
         for kind, params in table.items():
             out.append(f"### {kind.upper()}")
@@ -341,7 +343,7 @@ def ignored_section() -> list[str]:
 
 
 def generate() -> str:
-    from circsim.elaborate import signatures
+    from circsim import registry
 
     lines = [
         "# Netlist reference: elements, models, functions, options",
@@ -352,8 +354,8 @@ def generate() -> str:
         "[semantics.md](semantics.md) for where circsim differs from other simulators.",
         "",
     ]
-    lines += elements_section(signatures)
-    lines += models_section(signatures)
+    lines += elements_section(registry)
+    lines += models_section(registry)
     lines += functions_section()
     lines += options_section()
     lines += ignored_section()

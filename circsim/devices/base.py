@@ -51,16 +51,33 @@ class NlValues:
 
 
 class Device:
-    """Base class; subclasses set the flags they need and override the hooks."""
+    """Base class; subclasses set the flags they need and override the hooks.
 
-    nonlinear = False
-    time_varying = False
-    has_events = False
+    The class attributes below are the device's declared facts, read by the engine
+    (circsim.solve) and the kernel instead of asking what class a device is. A subclass
+    whose fact depends on its element (a zero resistor, a B source's V= or I=) makes it a
+    property."""
+
+    nonlinear = False  # load() every Newton iteration (may be set in setup)
+    time_varying = False  # update() every time point (may be set in setup)
+    has_events = False  # event-located: switching(x), tolerance(), flip()
+    needs_branch = False  # claims a branch-current unknown, `self.branch`
+    voltage_branch = False  # fixes v(n+, n-) (V, L, E, H, B V=): a loop of these is an error
+    conducts_dc = True  # a DC path between its terminals, for the no-DC-path check
+    independent_source = False  # a V/I source: DC mode, source stepping, .DC sweeps, rig inputs
+    initial_condition: str | None = None  # IC= is "voltage" v(n+,n-) or branch "current"
+    default_output = False  # I(name) is among the signals written by default
+    emitter: str | None = None  # its circsim.fast.codegen.Source method; None: not in the kernel
 
     def __init__(self, element) -> None:
         self.element = element
         self.name: str = element.name if element is not None else ""
         self.pos: SourcePos | None = getattr(element, "pos", None)
+
+    @classmethod
+    def from_element(cls, element, env) -> Device:
+        """The device factory the registry calls (`env`: a circsim.registry.Env)."""
+        return cls(element)
 
     # compile time
     def allocate(self, ix: Unknowns) -> None:
@@ -69,6 +86,15 @@ class Device:
 
     def allocate_branches(self, ix: Unknowns) -> None:
         """Claim branch-current unknowns (after all nodes are numbered)."""
+        self.branch = ix.add_branch(self.name) if self.needs_branch else None
+
+    def link(self, st: Stamps, devices: dict[str, Device]) -> None:
+        """After every device's setup: stamps that need other devices (K's inductors)."""
+
+    def linear_current(self) -> tuple[list[int], list[float]] | None:
+        """Its current as a linear functional of x when it has no branch unknown (a
+        constant resistor's `I(R)`), else None."""
+        return None
 
     def setup(self, st: Stamps, ix: Unknowns) -> None:  # pragma: no cover - interface
         raise NotImplementedError

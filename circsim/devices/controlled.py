@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from circsim import circuit as C
 from circsim.devices.base import (
     CompiledInputs,
     Device,
@@ -25,7 +26,10 @@ from circsim.devices.base import (
     TvValues,
 )
 from circsim.errors import UnresolvedNameError
+from circsim.registry import Param, Signature, register
 from circsim.solve.mna import Stamps, Unknowns
+
+_LINEAR = "circsim.netlist.printer:linear_controlled_card"
 
 
 def _control_branch(ix: Unknowns, name: str, owner: str, pos) -> int:
@@ -41,9 +45,28 @@ def _control_branch(ix: Unknowns, name: str, owner: str, pos) -> int:
     )
 
 
+@register(
+    C.VCVS,
+    Signature(
+        "e",
+        "voltage-controlled voltage source",
+        2,
+        (
+            "E n+ n- nc+ nc- gain",
+            "E n+ n- VALUE={expr}",
+            "E n+ n- TABLE {expr} = (x1,y1) (x2,y2) ...",
+            "E n+ n- POLY(n) nc1+ nc1- ... c0 c1 ...",
+        ),
+        positional=(Param("gain", "V/V", None, "voltage gain"),),
+        doc="v(n+,n-) = gain·v(nc+,nc-), or a PSPICE ABM expression.",
+        build="circsim.elaborate.controlled:build_e_g",
+        example="E1 a 0 b 0 2.0",
+    ),
+    printer=_LINEAR,
+)
 class VCVS(Device):
-    def allocate_branches(self, ix: Unknowns) -> None:
-        self.branch = ix.add_branch(self.name)
+    needs_branch = True
+    voltage_branch = True
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n, cp, cn = self.idx
@@ -53,7 +76,28 @@ class VCVS(Device):
         st.add_g(br, cn, a)
 
 
+@register(
+    C.VCCS,
+    Signature(
+        "g",
+        "voltage-controlled current source",
+        2,
+        (
+            "G n+ n- nc+ nc- gm",
+            "G n+ n- VALUE={expr}",
+            "G n+ n- TABLE {expr} = (x1,y1) ...",
+            "G n+ n- POLY(n) nc1+ nc1- ... c0 c1 ...",
+        ),
+        positional=(Param("gain", "A/V", None, "transconductance"),),
+        doc="Current gm·v(nc+,nc-) from n+ through the element to n-, or ABM.",
+        build="circsim.elaborate.controlled:build_e_g",
+        example="G1 a 0 b 0 0.001",
+    ),
+    printer=_LINEAR,
+)
 class VCCS(Device):
+    conducts_dc = False
+
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n, cp, cn = self.idx
         g = self.element.gain
@@ -63,7 +107,23 @@ class VCCS(Device):
         st.add_g(n, cn, g)
 
 
+@register(
+    C.CCCS,
+    Signature(
+        "f",
+        "current-controlled current source",
+        2,
+        ("F n+ n- vname gain", "F n+ n- POLY(n) v1 ... vn c0 c1 ..."),
+        positional=(Param("gain", "A/A", None, "current gain"),),
+        doc="Current gain·I(vname) from n+ through the element to n-.",
+        build="circsim.elaborate.controlled:build_f_h",
+        example="V1 a 0 1.0\nF1 b 0 V1 3.0",
+    ),
+    printer=_LINEAR,
+)
 class CCCS(Device):
+    conducts_dc = False
+
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx
         c = _control_branch(ix, self.element.control, self.name, self.pos)
@@ -71,9 +131,23 @@ class CCCS(Device):
         st.add_g(n, c, -self.element.gain)
 
 
+@register(
+    C.CCVS,
+    Signature(
+        "h",
+        "current-controlled voltage source",
+        2,
+        ("H n+ n- vname r", "H n+ n- POLY(n) v1 ... vn c0 c1 ..."),
+        positional=(Param("gain", "Ω", None, "transresistance"),),
+        doc="v(n+,n-) = r·I(vname).",
+        build="circsim.elaborate.controlled:build_f_h",
+        example="V1 a 0 1.0\nH1 b 0 V1 50.0",
+    ),
+    printer=_LINEAR,
+)
 class CCVS(Device):
-    def allocate_branches(self, ix: Unknowns) -> None:
-        self.branch = ix.add_branch(self.name)
+    needs_branch = True
+    voltage_branch = True
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx
@@ -83,12 +157,52 @@ class CCVS(Device):
         st.add_g(br, c, -self.element.gain)
 
 
+def behavioral_letter(el: C.BehavioralSource) -> str:
+    """E/G VALUE= sources print as E/G; the rest (F/H POLY, B) as B sources."""
+    letter = el.name[:1]
+    if letter == "e" and el.kind == "v" or letter == "g" and el.kind == "i":
+        return letter
+    return "b"
+
+
+@register(
+    C.BehavioralSource,
+    Signature(
+        "b",
+        "behavioural source (ngspice)",
+        2,
+        ("B n+ n- V={expr}", "B n+ n- I={expr}"),
+        keywords=(
+            Param("v", "V", None, "voltage expression"),
+            Param("i", "A", None, "current expression"),
+        ),
+        doc="ngspice B source; in PSPICE B is a GaAsFET (not supported).",
+        build="circsim.elaborate.controlled:build_b",
+        example="V1 a 0 1.0\nB1 b 0 I={0.001 * V(a) * V(a) + I(V1)}\nE1 c 0 VALUE={2.0 * V(b)}",
+    ),
+    printer="circsim.netlist.printer:behavioral_card",
+    letter_of=behavioral_letter,
+)
 class BehavioralSource(Device):
     """v(n+,n−) = expr (kind "v") or a current expr from n+ to n− (kind "i")."""
 
-    def allocate_branches(self, ix: Unknowns) -> None:
-        self.kind = self.element.kind.lower()
-        self.branch = ix.add_branch(self.name) if self.kind == "v" else None
+    emitter = "_behavioral"
+
+    def __init__(self, element) -> None:
+        super().__init__(element)
+        self.kind = element.kind.lower()
+
+    @property
+    def needs_branch(self) -> bool:
+        return self.kind == "v"
+
+    @property
+    def voltage_branch(self) -> bool:
+        return self.kind == "v"
+
+    @property
+    def conducts_dc(self) -> bool:
+        return self.kind == "v"
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx

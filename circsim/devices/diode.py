@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from circsim import circuit as C
 from circsim.devices.base import (
     VT_300K,
     Device,
@@ -35,14 +36,50 @@ from circsim.devices.base import (
     SignalMap,
     TvValues,
 )
-from circsim.errors import ElaborationError
+from circsim.errors import ElaborationError, UnresolvedNameError
+from circsim.registry import Param, Signature, register
 from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
 
 IDEAL_KEYS = ("ron", "roff", "vfwd", "ideal")
 
+# `.MODEL name D(...)` parameters as the classes below read them. Names not listed are
+# accepted and ignored. tests/api/test_model_params.py checks these defaults against the
+# devices built from empty models, and the names against the `p.get` calls.
+MODEL_PARAMS = (
+    Param("is", "A", 1e-14, "saturation current; times the area"),
+    Param("n", "", 1.0, "emission coefficient"),
+    Param("rs", "Ω", 0.0, "series resistance; divided by the area; > 0 adds a node"),
+    Param("bv", "V", math.inf, "reverse breakdown voltage"),
+    Param("ibv", "A", 1e-3, "reverse current at −BV; times the area"),
+    Param("cjo", "F", 0.0, "zero-bias junction capacitance (also CJ0); times the area"),
+    Param("vj", "V", 1.0, "junction potential"),
+    Param("m", "", 0.5, "grading coefficient"),
+    Param("fc", "", 0.5, "depletion capacitance linear beyond FC·VJ"),
+    Param("tt", "s", 0.0, "transit time (diffusion charge TT·id)"),
+    Param("ron", "Ω", 0.0, "ideal valve: on resistance (0: the zero-loss limit)"),
+    Param("roff", "Ω", math.inf, "ideal valve: off resistance (∞ or ≤ 0: open)"),
+    Param("vfwd", "V", 0.0, "ideal valve: forward voltage at which it opens"),
+    Param(
+        "ideal",
+        "",
+        None,
+        "given with any value, or any of RON, ROFF, VFWD given: the ideal valve "
+        "(not scaled by the area), else the Shockley junction",
+    ),
+)
+
 
 def is_ideal_model(params: dict[str, float]) -> bool:
     return any(k in params for k in IDEAL_KEYS)
+
+
+def make_diode(element, env) -> Device:
+    """The ideal valve when its model names any ideal key, else the Shockley junction."""
+    if element.model is None:
+        raise UnresolvedNameError(f"diode {element.name} has no model", element.pos)
+    if is_ideal_model(element.model.params):
+        return IdealDiode(element)
+    return ShockleyDiode(element, env.temp)
 
 
 def pnjlim(vnew: float, vold: float, vt: float, vcrit: float) -> tuple[float, bool]:
@@ -57,8 +94,32 @@ def pnjlim(vnew: float, vold: float, vt: float, vcrit: float) -> tuple[float, bo
     return vnew, False
 
 
+@register(
+    C.Diode,
+    Signature(
+        "d",
+        "diode",
+        2,
+        ("D anode cathode model [area] [OFF] [IC=v]",),
+        positional=(Param("area", "", 1.0, "area factor"),),
+        keywords=(
+            Param("area", "", 1.0, "area factor"),
+            Param("ic", "V", None, "initial voltage"),
+            Param("m", "", 1.0, "parallel multiplier (multiplies the area)"),
+        ),
+        flags=("off",),
+        doc="Diode with a .MODEL of type D.",
+        models=("d",),
+        build="circsim.elaborate.elements:build_d",
+        example="D1 a b dmod 2.0 OFF\n.model dmod d(is=1e-12 n=1.5)",
+    ),
+    models={"d": MODEL_PARAMS},
+    make=make_diode,
+    printer="circsim.netlist.printer:diode_card",
+)
 class ShockleyDiode(Device):
     nonlinear = True
+    emitter = "_shockley"
 
     def __init__(self, element, temp: float = 27.0):
         super().__init__(element)
@@ -193,8 +254,12 @@ class ShockleyDiode(Device):
 
 
 class IdealDiode(Device):
+    """The ideal valve: a second device of the D kind (see make_diode)."""
+
     time_varying = True
     has_events = True
+    needs_branch = True  # conducts DC: when on; the operating point decides its state
+    emitter = "_ideal"
 
     def __init__(self, element):
         super().__init__(element)
@@ -208,9 +273,6 @@ class IdealDiode(Device):
         self.on = False
         self.i_scale = 0.0
         self._stamped: bool | None = None
-
-    def allocate_branches(self, ix: Unknowns) -> None:
-        self.branch = ix.add_branch(self.name)
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         a, c = self.idx

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from circsim import circuit as C
 from circsim.devices.base import (
     CompiledInputs,
     Device,
@@ -31,21 +32,45 @@ from circsim.devices.base import (
     TvValues,
 )
 from circsim.errors import ElaborationError, NotSupportedError
+from circsim.registry import Param, Signature, register
 from circsim.solve.mna import Stamps, Unknowns
+
+_TC = (
+    Param("tc1", "1/°C", 0.0, "first-order temperature coefficient"),
+    Param("tc2", "1/°C²", 0.0, "second-order temperature coefficient"),
+    Param("tc", "1/°C", 0.0, "TC=tc1[,tc2] (PSPICE/Capture form)"),
+)
+_M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
 
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float))
 
 
+@register(
+    C.Resistor,
+    Signature(
+        "r",
+        "resistor",
+        2,
+        ("R n+ n- value [TC=tc1[,tc2]]", "R n+ n- R={expr}", "R n+ n- {expr of time/V()/I()}"),
+        positional=(Param("value", "Ω", None, "resistance, or an expression (behavioural)"),),
+        keywords=(Param("r", "Ω", None, "resistance (keyword form)"), _M, *_TC),
+        doc="Linear resistor; an expression of time or signals makes it behavioural.",
+        build="circsim.elaborate.elements:build_r",
+        example="R1 a b 2.5 tc1=0.001 tc2=0.0",
+    ),
+    printer="circsim.netlist.printer:resistor_card",
+)
 class Resistor(Device):
     """R n+ n− value; a zero resistance becomes a 0 V branch (SPICE refuses R=0)."""
 
-    def allocate_branches(self, ix: Unknowns) -> None:
+    emitter = "_resistor"
+
+    @property
+    def needs_branch(self) -> bool:
         v = self.element.value
-        self.branch = None
-        if _is_number(v) and v == 0:
-            self.branch = ix.add_branch(self.name)
+        return _is_number(v) and v == 0
 
     def linear_current(self) -> tuple[list[int], list[float]] | None:
         v = self.element.value
@@ -98,12 +123,41 @@ class Resistor(Device):
         self.cur.write(nl, x, i, di)
 
 
+@register(
+    C.Capacitor,
+    Signature(
+        "c",
+        "capacitor",
+        2,
+        ("C n+ n- value [IC=v]", "C n+ n- C={expr} [IC=v]", "C n+ n- Q={expr} (charge form)"),
+        positional=(Param("value", "F", None, "capacitance, or an expression"),),
+        keywords=(
+            Param("c", "F", None, "capacitance (keyword form)"),
+            Param("q", "C", None, "charge as an expression of V(n+,n-) and time"),
+            Param("ic", "V", None, "initial voltage"),
+            _M,
+            *_TC,
+        ),
+        doc="Capacitor, linear, behavioural (q = C(.)·v) or in charge form.",
+        build="circsim.elaborate.elements:build_c",
+        example="C1 a 0 {1e-06 * (1.0 + 0.5 * sin(6.283 * time))} IC=2.0",
+    ),
+    printer="circsim.netlist.printer:capacitor_card",
+)
 class Capacitor(Device):
     """C n+ n− value [IC=v], C n+ n− C={expr}, or C n+ n− Q={expr} (charge form)."""
+
+    conducts_dc = False
+    initial_condition = "voltage"
+    emitter = "_capacitor"
 
     def __init__(self, element, capmode: str = "charge"):
         super().__init__(element)
         self.capmode = capmode
+
+    @classmethod
+    def from_element(cls, element, env) -> Capacitor:
+        return cls(element, capmode=env.options.capmode)
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         a, b = self.idx
@@ -169,11 +223,34 @@ class Capacitor(Device):
         self.q.write(nl, c * v, dq)
 
 
+@register(
+    C.Inductor,
+    Signature(
+        "l",
+        "inductor",
+        2,
+        ("L n+ n- value [IC=i]", "L n+ n- L={expr} [IC=i]"),
+        positional=(Param("value", "H", None, "inductance, or an expression"),),
+        keywords=(
+            Param("l", "H", None, "inductance (keyword form)"),
+            Param("ic", "A", None, "initial current"),
+            _M,
+            *_TC,
+        ),
+        doc="Inductor; an expression makes it behavioural (flux = L·i).",
+        build="circsim.elaborate.elements:build_l",
+        example="L1 a b 0.01 IC=0.5",
+    ),
+    printer="circsim.netlist.printer:inductor_card",
+)
 class Inductor(Device):
     """L n+ n− value [IC=i]: branch current from n+ to n−, flux state on the branch row."""
 
-    def allocate_branches(self, ix: Unknowns) -> None:
-        self.branch = ix.add_branch(self.name)
+    needs_branch = True
+    voltage_branch = True  # at DC
+    initial_condition = "current"
+    default_output = True
+    emitter = "_inductor"
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         a, b = self.idx
@@ -206,20 +283,36 @@ class Inductor(Device):
         self.q.write(nl, l_val * i, dq)
 
 
+@register(
+    C.Coupling,
+    Signature(
+        "k",
+        "coupled inductors",
+        0,
+        ("K L1 L2 [L3 ...] k",),
+        positional=(Param("k", "", None, "coupling coefficient, 0 < k <= 1"),),
+        doc="Mutual coupling between two or more inductors.",
+        build="circsim.elaborate.elements:build_k",
+        example="L1 a 0 0.001\nL2 b 0 0.004\nK1 L1 L2 0.5",
+    ),
+    printer="circsim.netlist.printer:coupling_card",
+)
 class Coupling(Device):
     """K Lx Ly … k: mutual inductance between every pair of the named inductors."""
+
+    conducts_dc = False  # no terminals of its own
 
     def allocate(self, ix: Unknowns) -> None:
         self.idx = ()
 
-    def setup_coupling(self, st: Stamps, inductors: dict[str, Inductor]) -> None:
+    def link(self, st: Stamps, devices: dict[str, Device]) -> None:
         el = self.element
         if not -1.0 <= el.k <= 1.0:
             raise ElaborationError(f"coupling {self.name}: k={el.k:g} is outside [-1, 1]", self.pos)
         found = []
         for name in el.inductors:
-            ind = inductors.get(name.lower())
-            if ind is None:
+            ind = devices.get(name.lower())
+            if not isinstance(ind, Inductor):
                 raise ElaborationError(
                     f"coupling {self.name}: '{name}' is not an inductor in the circuit", self.pos
                 )
@@ -235,4 +328,4 @@ class Coupling(Device):
                 st.add_s(l2.k, l1.branch, m)
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
-        pass  # done by setup_coupling once all inductors exist
+        pass  # done by link() once all inductors exist

@@ -14,13 +14,29 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from circsim import circuit as C
 from circsim.devices.base import Device, SignalMap, TvValues
 from circsim.devices.waveforms import SourceFunction, compile_waveform
+from circsim.registry import Param, Signature, register
 from circsim.solve.mna import Stamps, Unknowns
+
+_WAVEFORMS = (
+    "PULSE(v1 v2 td tr tf pw per)",
+    "SIN(vo va freq td theta phase)",
+    "EXP(v1 v2 td1 tau1 td2 tau2)",
+    "SFFM(vo va fc mdi fs)",
+    "PWL(t1 v1 t2 v2 ...) [r=t] [td=t]",
+    "PWL REPEAT FOR n (t,v)... ENDREPEAT | PWL REPEAT FOREVER (t,v)... ENDREPEAT",
+    "PWL FILE name | PWL file=name",
+)
+_BUILD = "circsim.elaborate.sources:build_source"
+_PRINT = "circsim.netlist.printer:source_card"
 
 
 class _Independent(Device):
     time_varying = True
+    independent_source = True
+    emitter = "_source"
 
     def __init__(self, element, tstep: float = 0.0, tstop: float = 0.0):
         super().__init__(element)
@@ -30,6 +46,10 @@ class _Independent(Device):
         self.dc_value = element.dc if element.waveform is None or element.dc_given else None
         self.external: Callable[[], float | None] | None = None
         self.dc_mode = False  # .OP / .DC: the DC value, not the waveform at t=0
+
+    @classmethod
+    def from_element(cls, element, env) -> _Independent:
+        return cls(element, env.tstep, env.tstop)
 
     def value(self, t: float) -> float:
         if self.external is not None:
@@ -44,9 +64,25 @@ class _Independent(Device):
         return self.fn.next_breakpoint(t)
 
 
+@register(
+    C.VoltageSource,
+    Signature(
+        "v",
+        "independent voltage source",
+        2,
+        ("V n+ n- [DC] v [AC mag [phase]] [waveform]", *_WAVEFORMS),
+        positional=(Param("dc", "V", 0.0, "DC value"),),
+        keywords=(Param("dc", "V", 0.0, "DC value (keyword form)"),),
+        doc="Independent voltage source.",
+        build=_BUILD,
+        example="V1 a 0 DC 1.5 AC 1.0 0.0 PULSE(0.0 1.0 0.001 0.0001 0.0001 0.01 0.02)",
+    ),
+    printer=_PRINT,
+)
 class VoltageSource(_Independent):
-    def allocate_branches(self, ix: Unknowns) -> None:
-        self.branch = ix.add_branch(self.name)
+    needs_branch = True
+    voltage_branch = True
+    default_output = True
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx
@@ -58,7 +94,24 @@ class VoltageSource(_Independent):
         tv.b[self.slot] = tv.source_scale * self.value(t)
 
 
+@register(
+    C.CurrentSource,
+    Signature(
+        "i",
+        "independent current source",
+        2,
+        ("I n+ n- [DC] i [AC mag [phase]] [waveform]", *_WAVEFORMS),
+        positional=(Param("dc", "A", 0.0, "DC value"),),
+        keywords=(Param("dc", "A", 0.0, "DC value (keyword form)"),),
+        doc="Independent current source; current flows from n+ through it to n-.",
+        build=_BUILD,
+        example="I1 a 0 PWL(0.0 0.0 0.1 1.0 0.2 0.0) r=0.0",
+    ),
+    printer=_PRINT,
+)
 class CurrentSource(_Independent):
+    conducts_dc = False
+
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx
         self.slots = [st.tv_b_slot(p), st.tv_b_slot(n)]

@@ -20,13 +20,48 @@ import math
 
 import numpy as np
 
+from circsim import circuit as C
 from circsim.devices.base import Device, NlBranchCurrent, NlValues, SignalMap, TvValues
 from circsim.devices.controlled import _control_branch
 from circsim.errors import ElaborationError
+from circsim.registry import Param, Signature, register
 from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
 
+_SW_ON_OFF = (
+    Param("ron", "Ω", 1.0, "on resistance"),
+    Param("roff", "Ω", 1e12, "off resistance (ngspice: 1/GMIN)"),
+)
+_SMOOTH_ON_OFF = (
+    Param("ron", "Ω", 1.0, "resistance at and beyond the on control"),
+    Param("roff", "Ω", 1e6, "resistance at and beyond the off control"),
+)
+# `.MODEL` parameters per switch model type, as the classes below read them (names not
+# listed are accepted and ignored; tests/api/test_model_params.py holds them to the code).
+MODEL_PARAMS = {
+    "sw": (
+        Param("vt", "V", 0.0, "threshold control voltage"),
+        Param("vh", "V", 0.0, "hysteresis: on above VT+|VH|, off below VT−|VH|"),
+        *_SW_ON_OFF,
+    ),
+    "csw": (
+        Param("it", "A", 0.0, "threshold control current"),
+        Param("ih", "A", 0.0, "hysteresis: on above IT+|IH|, off below IT−|IH|"),
+        *_SW_ON_OFF,
+    ),
+    "vswitch": (
+        *_SMOOTH_ON_OFF,
+        Param("von", "V", 1.0, "control voltage for RON"),
+        Param("voff", "V", 0.0, "control voltage for ROFF"),
+    ),
+    "iswitch": (
+        *_SMOOTH_ON_OFF,
+        Param("ion", "A", 1e-3, "control current for RON"),
+        Param("ioff", "A", 0.0, "control current for ROFF"),
+    ),
+}
 
-def make_switch(el) -> Device:
+
+def make_switch(el, env=None) -> Device:
     kind = el.model.kind.lower() if el.model else ""
     if kind in ("vswitch", "iswitch"):
         return SmoothSwitch(el)
@@ -61,9 +96,43 @@ class _SwitchBase(Device):
         return float(v)
 
 
+def switch_letter(el: C.Switch) -> str:
+    return "w" if el.control is not None else "s"
+
+
+@register(
+    C.Switch,
+    Signature(
+        "s",
+        "voltage-controlled switch",
+        4,
+        ("S n+ n- nc+ nc- model [ON|OFF]",),
+        flags=("on", "off"),
+        doc="Switch with a .MODEL of type SW or VSWITCH.",
+        models=("sw", "vswitch"),
+        build="circsim.elaborate.elements:build_s",
+        example="S1 a b c 0 smod ON\n.model smod sw(vt=0.5 vh=0.1 ron=2.0)",
+    ),
+    Signature(
+        "w",
+        "current-controlled switch",
+        2,
+        ("W n+ n- vname model [ON|OFF]",),
+        flags=("on", "off"),
+        doc="Switch with a .MODEL of type CSW or ISWITCH, controlled by I(vname).",
+        models=("csw", "iswitch"),
+        build="circsim.elaborate.elements:build_w",
+        example="V1 c 0 1.0\nW1 a b V1 wmod OFF\n.model wmod iswitch(ion=0.002)",
+    ),
+    models=MODEL_PARAMS,
+    make=make_switch,
+    printer="circsim.netlist.printer:switch_card",
+    letter_of=switch_letter,
+)
 class HystereticSwitch(_SwitchBase):
     time_varying = True
     has_events = True
+    emitter = "_sw"
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         self.setup_control(ix)
@@ -97,7 +166,10 @@ class HystereticSwitch(_SwitchBase):
 
 
 class SmoothSwitch(_SwitchBase):
+    """PSPICE's smooth switch: a second device of the S/W kind (see make_switch)."""
+
     nonlinear = True
+    emitter = "_vswitch"
 
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         self.setup_control(ix)

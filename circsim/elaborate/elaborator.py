@@ -2,9 +2,9 @@
 
 Order: splice `.include`/`.lib` files (include.py), sort cards into bodies (subckt.py),
 resolve the global `.PARAM`s with command-line overrides (params.py), then walk the top
-body, building each element card with the builder its letter names (elements.py,
-sources.py, controlled.py) and opening a scope for each `X` instance, and finally read the
-top-level directives (directives.py) and check what only the flat circuit can show:
+body, building each element card with the builder `circsim.registry` names for its letter
+(elements.py, sources.py, controlled.py) and opening a scope for each `X` instance, and
+finally read the top-level directives (directives.py) and check what only the flat circuit can show:
 duplicate names, controlling sources and coupled inductors that exist, probed nodes.
 Independent errors are collected and raised together (`MultipleErrors`). This module wires
 the steps; it must not parse text or know element syntax itself.
@@ -18,16 +18,6 @@ from pathlib import Path
 
 from circsim.circuit import Circuit, Element, Inductor, Model, Op, VoltageSource
 from circsim.elaborate import directives as dirs
-from circsim.elaborate.controlled import build_b, build_e_g, build_f_h
-from circsim.elaborate.elements import (
-    build_c,
-    build_d,
-    build_k,
-    build_l,
-    build_r,
-    build_s,
-    build_w,
-)
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
 from circsim.elaborate.models import build_model
@@ -38,8 +28,6 @@ from circsim.elaborate.params import (
     param_funcs,
     resolve_params,
 )
-from circsim.elaborate.signatures import MODEL_KINDS, UNSUPPORTED
-from circsim.elaborate.sources import build_source
 from circsim.elaborate.subckt import MAX_DEPTH, Body, collect, instance_scope, param_assignments
 from circsim.errors import (
     CircsimError,
@@ -53,27 +41,11 @@ from circsim.errors import (
     UnresolvedNameError,
 )
 from circsim.netlist.deck import Card, Deck, KeyValue, Word
+from circsim.registry import UNSUPPORTED, builder, letters, model_kinds
 
 MAX_ERRORS = 50
 MAX_ELEMENTS = 500_000
 MAX_FUNC_NODES = 200_000
-
-BUILDERS = {
-    "r": build_r,
-    "c": build_c,
-    "l": build_l,
-    "k": build_k,
-    "v": build_source,
-    "i": build_source,
-    "d": build_d,
-    "e": build_e_g,
-    "g": build_e_g,
-    "f": build_f_h,
-    "h": build_f_h,
-    "b": build_b,
-    "s": build_s,
-    "w": build_w,
-}
 
 
 class _TooMany(Exception):
@@ -211,7 +183,7 @@ class Elaborator:
             mname = name.lower if global_model else scope.prefix + name.lower
             m = build_model(card, mscope, mname, self.warn)
             self._models[key] = m
-        kinds = MODEL_KINDS.get(letter, ())
+        kinds = model_kinds(letter)
         if kinds and m.kind not in kinds:
             raise ElaborationError(
                 f"model {name.text} is of type {m.kind.upper()}; a {letter.upper()} element "
@@ -353,18 +325,18 @@ class Elaborator:
         if letter == "x":
             self.instance(card, body, scope, depth, chain)
             return
-        builder = BUILDERS.get(letter)
-        if builder is None:
+        build = builder(letter)
+        if build is None:
             if letter in UNSUPPORTED:
                 raise NotSupportedError(
                     f"not supported yet: {UNSUPPORTED[letter]} ({card.name})", card.pos
                 )
             raise NetlistSyntaxError(
                 f"unknown element '{card.name}': the first letter must be one of "
-                "R C L K V I D E F G H B S W X (or a directive starting with '.')",
+                f"{' '.join(x.upper() for x in letters())} (or a directive starting with '.')",
                 card.pos,
             )
-        el = builder(card, scope, self)
+        el = build(card, scope, self)
         self.add(el)
 
     def add(self, el: Element) -> None:

@@ -4,8 +4,8 @@ sources in `sources.py` and `controlled.py`.
 Each builder takes one card, the scope it is elaborated in (parameters, functions, the
 subcircuit prefix and port map) and a context that resolves models and collects warnings,
 and returns the `circsim.circuit` element with hierarchical lower-case names. What a card
-may contain comes from `signatures.SIGNATURES`. This module must not flatten subcircuits
-or touch files.
+may contain comes from the card's `Signature` in `circsim.registry` (declared with its
+device). This module must not flatten subcircuits or touch files.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from typing import Any, Protocol
 from circsim.circuit import Capacitor, Coupling, Diode, Element, Inductor, Model, Resistor, Switch
 from circsim.elaborate.cardfields import Split, split, take_nodes
 from circsim.elaborate.expressions import Scope, field_number, field_value
-from circsim.elaborate.signatures import SIGNATURES
 from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
 from circsim.netlist.deck import Card, Field, Word
+from circsim.registry import card as signature
 
 
 class Context(Protocol):
@@ -29,8 +29,8 @@ class Context(Protocol):
 
 
 def _check_keywords(card: Card, sp: Split, ctx: Context) -> None:
-    """Keywords the signature table does not list are ignored with a warning."""
-    allowed = {p.name for p in SIGNATURES[card.name[0]].keywords}
+    """Keywords the card's signature does not list are ignored with a warning."""
+    allowed = {p.name for p in signature(card.name[0]).keywords}
     for key, kv in sp.keywords.items():
         if key not in allowed:
             ctx.warn(f"{card.name}: parameter {key.upper()}= is not used; ignored", kv.pos)
@@ -192,7 +192,7 @@ def build_k(card: Card, scope: Scope, ctx: Context) -> Element:
 
 
 def build_d(card: Card, scope: Scope, ctx: Context) -> Element:
-    sig = SIGNATURES["d"]
+    sig = signature("d")
     sp = split(card, 2, "anode cathode", sig.flags)
     _check_keywords(card, sp, ctx)
     if not sp.positional or not isinstance(sp.positional[0], Word):

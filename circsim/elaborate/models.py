@@ -3,8 +3,8 @@
 Accepts `type(p=v …)`, `type (p=v …)` and `type p=v …`; names, types and parameter names are
 lower-case, parameter values are floats after parameters are substituted. PSPICE's
 tolerance specs (`DEV=`, `LOT=`) are ignored with a warning. Which element takes which model
-type is checked by the caller against `signatures.MODEL_KINDS`. This module must not know
-what a model parameter does.
+type is checked by the caller against the card's `Signature.models` (circsim.registry).
+This module must not know what a model parameter does.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ reads them), `{...}` brace groups, quoted strings, `key=value` pairs and parenth
 groups such as `PULSE(...)`, `V(out)` or `(x, y)`. Every field keeps its offsets in the card's
 logical text (continuation lines joined by one blank) so elaboration can take a raw slice,
 for example an unbraced expression. This module holds data only: it must not know what an
-element means (that is `circsim.elaborate.signatures`).
+element means (that is `circsim.registry` and circsim.elaborate).
 """
 
 from __future__ import annotations

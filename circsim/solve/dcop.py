@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from circsim import circuit as C
-from circsim.devices import passive
 from circsim.errors import SimulationError
 from circsim.solve.newton import Assembler, NewtonResult
 from circsim.solve.system import System
@@ -48,7 +46,7 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
     if include_ic:
         for d in system.devices:
             el = d.element
-            if isinstance(el, C.Capacitor) and (el.ic is not None or uic):
+            if d.initial_condition == "voltage" and (el.ic is not None or uic):
                 a, b = d.idx
                 if el.ic is not None:
                     ic = el.ic
@@ -63,7 +61,7 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
                     rhs[a] += G_HOLD * ic
                 if b >= 0:
                     rhs[b] -= G_HOLD * ic
-            elif isinstance(d, passive.Inductor) and (el.ic is not None or uic):
+            elif d.initial_condition == "current" and (el.ic is not None or uic):
                 br = d.branch
                 pos.append(lay.position(br, br))
                 vals.append(G_HOLD)

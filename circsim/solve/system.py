@@ -1,9 +1,10 @@
 """Compile a flat `Circuit` into a `System`: devices, unknowns, stamps and output functionals.
 
-This is the pipeline's compile stage: it instantiates one device per element, numbers the
-unknowns (nodes, then branch currents), lets every device register its stamps, builds the
-assembly `Layout`, checks the topology (nodes without a DC path, loops of voltage sources
-or inductors, unknown names) and resolves the requested output signals to linear functionals
+This is the pipeline's compile stage: it instantiates one device per element (the factory
+`circsim.registry` names for the element's kind), numbers the unknowns (nodes, then branch
+currents), lets every device register its stamps, builds the assembly `Layout`, checks the
+topology from the devices' declared facts (nodes without a DC path, loops of voltage
+sources or inductors, unknown names) and resolves the requested output signals to linear functionals
 of x. It never runs an analysis and never writes files.
 """
 
@@ -15,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from circsim import circuit as C
-from circsim.devices import controlled, diode, passive, sources
+from circsim import registry
 from circsim.devices.base import Device, SignalMap
-from circsim.errors import Diagnostic, ElaborationError, NotSupportedError, UnresolvedNameError
+from circsim.errors import Diagnostic, ElaborationError, UnresolvedNameError
 from circsim.solve.mna import GROUND_INDEX, Layout, Stamps, Unknowns
 from circsim.solve.options import Options
 
@@ -30,42 +31,6 @@ class OutputSpec:
     idx: np.ndarray
     coef: np.ndarray
     unit: str
-
-
-def _make_device(el: C.Element, options: Options, tstep: float, tstop: float, temp: float):
-    if isinstance(el, C.Resistor):
-        return passive.Resistor(el)
-    if isinstance(el, C.Capacitor):
-        return passive.Capacitor(el, capmode=options.capmode)
-    if isinstance(el, C.Inductor):
-        return passive.Inductor(el)
-    if isinstance(el, C.Coupling):
-        return passive.Coupling(el)
-    if isinstance(el, C.VoltageSource):
-        return sources.VoltageSource(el, tstep, tstop)
-    if isinstance(el, C.CurrentSource):
-        return sources.CurrentSource(el, tstep, tstop)
-    if isinstance(el, C.Diode):
-        if el.model is None:
-            raise UnresolvedNameError(f"diode {el.name} has no model", el.pos)
-        if diode.is_ideal_model(el.model.params):
-            return diode.IdealDiode(el)
-        return diode.ShockleyDiode(el, temp)
-    if isinstance(el, C.VCVS):
-        return controlled.VCVS(el)
-    if isinstance(el, C.VCCS):
-        return controlled.VCCS(el)
-    if isinstance(el, C.CCCS):
-        return controlled.CCCS(el)
-    if isinstance(el, C.CCVS):
-        return controlled.CCVS(el)
-    if isinstance(el, C.BehavioralSource):
-        return controlled.BehavioralSource(el)
-    if isinstance(el, C.Switch):
-        from circsim.devices import switch
-
-        return switch.make_switch(el)
-    raise NotSupportedError(f"not supported yet: element {el.name} ({type(el).__name__})", el.pos)
 
 
 class _NoBreakpoints:
@@ -85,9 +50,8 @@ class System:
         tstop = tran.tstop if tran else 0.0
         if tran and tstep <= 0:
             tstep = tstop / 50 if tstop > 0 else 0.0
-        self.devices: list[Device] = [
-            _make_device(el, self.options, tstep, tstop, circuit.temp) for el in circuit.elements
-        ]
+        env = registry.Env(self.options, tstep, tstop, circuit.temp)
+        self.devices: list[Device] = [registry.make_device(el, env) for el in circuit.elements]
         ix = self.ix = Unknowns()
         for d in self.devices:
             d.allocate(ix)
@@ -97,26 +61,22 @@ class System:
             raise ElaborationError("the circuit has no nodes to solve for")
         linear_currents = {}
         for d in self.devices:
-            if isinstance(d, passive.Resistor):
-                lc = d.linear_current()
-                if lc is not None:
-                    linear_currents[d.name] = lc
+            lc = d.linear_current()
+            if lc is not None:
+                linear_currents[d.name] = lc
         self.smap = SignalMap(ix, linear_currents)
         st = self.st = Stamps(ix)
-        inductors = {}
         for d in self.devices:
             d.setup(st, ix, self.smap)
-            if isinstance(d, passive.Inductor):
-                inductors[d.name] = d
+        by_name = {d.name: d for d in self.devices}
         for d in self.devices:
-            if isinstance(d, passive.Coupling):
-                d.setup_coupling(st, inductors)
+            d.link(st, by_name)
         self.n = ix.size
         self.layout = Layout(st, sparse=self.n >= self.options.sparse_threshold)
         self.tv_devices = [d for d in self.devices if d.time_varying]
         self.nl_devices = [d for d in self.devices if d.nonlinear]
         self.event_devices = [d for d in self.devices if d.has_events]
-        self.source_devices = [d for d in self.devices if isinstance(d, sources._Independent)]
+        self.source_devices = [d for d in self.devices if d.independent_source]
         exprs = [d.ci.expr for d in self.devices if hasattr(d, "ci")]
         self.expr_breakpoints = _NoBreakpoints()
         if exprs:  # the expression engine is imported only when there are expressions
@@ -157,13 +117,10 @@ class System:
         for d in self.devices:
             el = d.element
             idx = getattr(d, "idx", ())
-            if isinstance(el, C.Coupling) or len(idx) < 2:
+            if len(idx) < 2:  # K: no terminals of its own
                 continue
             a, b = node_id(idx[0]), node_id(idx[1])
-            is_vbranch = isinstance(el, (C.VoltageSource, C.Inductor, C.VCVS, C.CCVS)) or (
-                isinstance(el, C.BehavioralSource) and el.kind.lower() == "v"
-            )
-            if is_vbranch:
+            if d.voltage_branch:
                 ra, rb = vfind(a), vfind(b)
                 if ra == rb:
                     loop = ", ".join(self._loop_members(d, vbranches))
@@ -175,12 +132,7 @@ class System:
                     )
                 vparent[ra] = rb
                 vbranches.append(d)
-            conducts_dc = not isinstance(
-                el, (C.Capacitor, C.CurrentSource, C.VCCS, C.CCCS)
-            ) and not (isinstance(el, C.BehavioralSource) and el.kind.lower() == "i")
-            if isinstance(el, C.Diode) and isinstance(d, diode.IdealDiode) and d.goff == 0:
-                conducts_dc = True  # conducts when on; the OP decides its state
-            if conducts_dc:
+            if d.conducts_dc:
                 parent[find(a)] = find(b)
                 inner = getattr(d, "anode_int", None)  # a diode's RS internal node
                 if inner is not None and inner != idx[0]:
@@ -237,7 +189,7 @@ class System:
     def default_outputs(self) -> list[str]:
         names = [f"V({n})" for n in self.ix.nodes if n not in self.ix.internal]
         for d in self.devices:
-            if isinstance(d.element, (C.VoltageSource, C.Inductor)):
+            if d.default_output:
                 names.append(f"I({d.name})")
         return names
 

@@ -243,20 +243,20 @@ class Transient:
                 x[i] = v
         for d in sys_.devices:
             el = d.element
-            if isinstance(el, C.Capacitor) and el.ic is not None:
+            if d.initial_condition == "voltage" and el.ic is not None:
                 a, b = d.idx
                 if b < 0 <= a:
                     x[a] = el.ic
                 elif a < 0 <= b:
                     x[b] = -el.ic
-            elif isinstance(el, C.Inductor) and el.ic is not None:
+            elif d.initial_condition == "current" and el.ic is not None:
                 x[d.branch] = el.ic
 
     def _uic_capacitor_states(self, q: np.ndarray) -> None:
         """With UIC, a capacitor's IC= sets its charge whatever its node voltages are."""
         for d in self.sys.devices:
             el = d.element
-            if isinstance(el, C.Capacitor) and el.ic is not None and hasattr(d, "k"):
+            if d.initial_condition == "voltage" and el.ic is not None and hasattr(d, "k"):
                 if isinstance(el.value, (int, float)):
                     q[d.k] = el.value * el.ic
                 else:

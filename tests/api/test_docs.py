@@ -35,12 +35,12 @@ def test_generated_reference_is_up_to_date(capsys):
 
 
 def test_reference_covers_every_element_and_command():
+    from circsim import registry
     from circsim.cli import COMMANDS
-    from circsim.elaborate.signatures import SIGNATURES
 
     ref = (DOCS / "reference-elements.md").read_text()
-    for letter, sig in SIGNATURES.items():
-        assert f"### {letter.upper()} — {sig.title}" in ref
+    for sig in registry.signatures():
+        assert f"### {sig.letter.upper()} — {sig.title}" in ref
     cli = (DOCS / "cli.md").read_text()
     for name in COMMANDS:
         assert f"### circsim {name}" in cli

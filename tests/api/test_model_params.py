@@ -1,7 +1,8 @@
-"""The `.MODEL` parameter table (`signatures.MODEL_PARAMS`, which the reference docs print)
-agrees with the device code: devices built from empty models carry the table's defaults,
-given values land where the table says (area scaling, the CJ0 alias), the ideal-valve rule
-holds, and the names the devices read are exactly the table's names."""
+"""The `.MODEL` parameter tables (declared with the devices, `registry.model_params()`,
+which the reference docs print) agree with the device code: devices built from empty models
+carry the table's defaults, given values land where the table says (area scaling, the CJ0
+alias), the ideal-valve rule holds, and the names the devices read are exactly the table's
+names."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import math
 
 import pytest
 
-from circsim import api
+from circsim import api, registry
 from circsim.devices import diode, switch
-from circsim.elaborate.signatures import MODEL_KINDS, MODEL_PARAMS
+
+MODEL_PARAMS = registry.model_params()
 
 
 def _inv(r: float) -> float:
@@ -94,7 +96,7 @@ def _check(device, kind: str, mapping: dict, values: dict[str, float] | None = N
 
 
 def test_the_table_covers_every_model_type_and_parameter_mapping():
-    assert set(MODEL_PARAMS) == {k for kinds in MODEL_KINDS.values() for k in kinds}
+    assert set(MODEL_PARAMS) == {k for sig in registry.signatures() for k in sig.models}
     covered = {
         "d": {*SHOCKLEY, *IDEAL, "ideal"},
         "sw": set(HYSTERETIC),

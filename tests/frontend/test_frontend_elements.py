@@ -43,10 +43,19 @@ def test_missing_node():
         load("t\nR1 a\n")
 
 
-def test_element_reference_is_generated_from_the_signature_table():
-    from circsim.elaborate.signatures import SIGNATURES, reference_markdown
+def test_element_reference_is_generated_from_the_registry():
+    import importlib.util
+    from pathlib import Path
 
-    doc = reference_markdown()
-    for letter, sig in SIGNATURES.items():
-        assert f"## {letter.upper()}: {sig.title}" in doc
-    assert "| ic | V | None | initial voltage |" in doc
+    from circsim import registry
+
+    gen = Path(__file__).parents[2] / "docs" / "gen_reference.py"
+    spec = importlib.util.spec_from_file_location("gen_reference", gen)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    doc = "\n".join(module.elements_section(registry))
+    for sig in registry.signatures():
+        assert f"### {sig.letter.upper()} — {sig.title}" in doc
+        for p in sig.keywords:
+            assert f"| {p.name.upper()}= | keyword | {p.unit or '—'} |" in doc, (sig.letter, p)
+    assert "| IC= | keyword | V | — | initial voltage |" in doc
