@@ -8,21 +8,17 @@ front, ngspice style (`r.x1.r2`), since a card named `x1.r2` would read as a sub
 instance; references to them (controlling sources, coupled inductors, `I()` in expressions
 and outputs) are renamed alike. Only such names do not round-trip. F/H sources that
 elaboration turned into behavioural sources (POLY) are written as B sources under the same
-rule. This module must not parse.
+rule. Each element kind's card is written by the function below that its registration in
+`circsim.registry` names. This module must not parse.
 """
 
 from __future__ import annotations
 
 from circsim.circuit import (
-    CCCS,
-    CCVS,
-    VCCS,
-    VCVS,
     BehavioralSource,
     Capacitor,
     Circuit,
     Coupling,
-    CurrentSource,
     DCSweep,
     Diode,
     Element,
@@ -33,40 +29,25 @@ from circsim.circuit import (
     Source,
     Switch,
     Tran,
-    VoltageSource,
     Waveform,
 )
+from circsim.registry import kind_of
 
 
 def _num(v: float) -> str:
     return repr(float(v))
 
 
-_LETTER = {
-    Resistor: "r",
-    Capacitor: "c",
-    Inductor: "l",
-    Coupling: "k",
-    VoltageSource: "v",
-    CurrentSource: "i",
-    Diode: "d",
-    VCVS: "e",
-    VCCS: "g",
-    CCCS: "f",
-    CCVS: "h",
-}
+def _kind(el: Element):
+    kind = kind_of(el)
+    if kind is None:
+        raise TypeError(f"cannot print {type(el).__name__}")
+    return kind
 
 
 def card_letter(el: Element) -> str:
     """The letter of the card that reads back as this element."""
-    if isinstance(el, BehavioralSource):
-        letter = el.name[:1]
-        if letter == "e" and el.kind == "v" or letter == "g" and el.kind == "i":
-            return letter
-        return "b"
-    if isinstance(el, Switch):
-        return "w" if el.control is not None else "s"
-    return _LETTER[type(el)]
+    return _kind(el).card_letter(el)
 
 
 def printed_name(el: Element) -> str:
@@ -111,55 +92,17 @@ class _Printer:
             return f"I({self.ref(sig[2:-1])})"
         return sig
 
+    def head(self, el: Element) -> str:
+        """The card's name and nodes."""
+        return f"{self.names[el.name]} {' '.join(el.nodes)}"
+
+    def model(self, m: Model) -> str:
+        """The model's name; the model is written once after the elements."""
+        self.models[m.name] = m
+        return m.name
+
     def element(self, el: Element) -> str:
-        name = self.names[el.name]
-        nodes = " ".join(el.nodes)
-        if isinstance(el, Resistor):
-            s = f"{name} {nodes} {self.val(el.value)}"
-            if el.tc1 or el.tc2:
-                s += f" tc1={_num(el.tc1)} tc2={_num(el.tc2)}"
-            return s
-        if isinstance(el, Capacitor):
-            if el.charge is not None:
-                s = f"{name} {nodes} Q={self.val(el.charge)}"
-            else:
-                s = f"{name} {nodes} {self.val(el.value)}"
-            return s + (f" IC={_num(el.ic)}" if el.ic is not None else "")
-        if isinstance(el, Inductor):
-            s = f"{name} {nodes} {self.val(el.value)}"
-            return s + (f" IC={_num(el.ic)}" if el.ic is not None else "")
-        if isinstance(el, Coupling):
-            return f"{name} {' '.join(self.ref(n) for n in el.inductors)} {_num(el.k)}"
-        if isinstance(el, Source):
-            s = f"{name} {nodes}"
-            if el.dc_given:
-                s += f" DC {_num(el.dc)}"
-            if el.ac is not None:
-                s += f" AC {_num(el.ac[0])} {_num(el.ac[1])}"
-            if el.waveform is not None:
-                s += " " + _waveform(el.waveform)
-            return s
-        if isinstance(el, Diode):
-            self.models[el.model.name] = el.model
-            s = f"{name} {nodes} {el.model.name} {_num(el.area)}"
-            if el.off:
-                s += " OFF"
-            return s + (f" IC={_num(el.ic)}" if el.ic is not None else "")
-        if isinstance(el, VCVS | VCCS):
-            return f"{name} {nodes} {_num(el.gain)}"
-        if isinstance(el, CCCS | CCVS):
-            return f"{name} {nodes} {self.ref(el.control)} {_num(el.gain)}"
-        if isinstance(el, BehavioralSource):
-            if card_letter(el) in "eg":
-                return f"{name} {nodes} VALUE={self.val(el.expr)}"
-            return f"{name} {nodes} {el.kind.upper()}={self.val(el.expr)}"
-        if isinstance(el, Switch):
-            self.models[el.model.name] = el.model
-            state = "" if el.initial_on is None else (" ON" if el.initial_on else " OFF")
-            if el.control is not None:
-                return f"{name} {nodes} {self.ref(el.control)} {el.model.name}{state}"
-            return f"{name} {nodes} {el.model.name}{state}"
-        raise TypeError(f"cannot print {type(el).__name__}")
+        return _kind(el).print(el, self)
 
     def analysis(self, a) -> str:
         if isinstance(a, Tran):
@@ -228,3 +171,70 @@ class _Printer:
 def circuit_to_netlist(c: Circuit) -> str:
     """The netlist text of a flat circuit."""
     return _Printer(c).text()
+
+
+# ---- one card per element kind: the `printer` each kind names in circsim.registry ----
+
+
+def resistor_card(el: Resistor, p: _Printer) -> str:
+    s = f"{p.head(el)} {p.val(el.value)}"
+    if el.tc1 or el.tc2:
+        s += f" tc1={_num(el.tc1)} tc2={_num(el.tc2)}"
+    return s
+
+
+def _ic(el) -> str:
+    return f" IC={_num(el.ic)}" if el.ic is not None else ""
+
+
+def capacitor_card(el: Capacitor, p: _Printer) -> str:
+    if el.charge is not None:
+        return f"{p.head(el)} Q={p.val(el.charge)}{_ic(el)}"
+    return f"{p.head(el)} {p.val(el.value)}{_ic(el)}"
+
+
+def inductor_card(el: Inductor, p: _Printer) -> str:
+    return f"{p.head(el)} {p.val(el.value)}{_ic(el)}"
+
+
+def coupling_card(el: Coupling, p: _Printer) -> str:
+    return f"{p.names[el.name]} {' '.join(p.ref(n) for n in el.inductors)} {_num(el.k)}"
+
+
+def source_card(el: Source, p: _Printer) -> str:
+    s = p.head(el)
+    if el.dc_given:
+        s += f" DC {_num(el.dc)}"
+    if el.ac is not None:
+        s += f" AC {_num(el.ac[0])} {_num(el.ac[1])}"
+    if el.waveform is not None:
+        s += " " + _waveform(el.waveform)
+    return s
+
+
+def diode_card(el: Diode, p: _Printer) -> str:
+    s = f"{p.head(el)} {p.model(el.model)} {_num(el.area)}"
+    if el.off:
+        s += " OFF"
+    return s + _ic(el)
+
+
+def linear_controlled_card(el, p: _Printer) -> str:
+    """E, G (nodes include the controlling pair), F, H (a controlling source)."""
+    control = getattr(el, "control", None)
+    if control is not None:
+        return f"{p.head(el)} {p.ref(control)} {_num(el.gain)}"
+    return f"{p.head(el)} {_num(el.gain)}"
+
+
+def behavioral_card(el: BehavioralSource, p: _Printer) -> str:
+    if card_letter(el) in "eg":
+        return f"{p.head(el)} VALUE={p.val(el.expr)}"
+    return f"{p.head(el)} {el.kind.upper()}={p.val(el.expr)}"
+
+
+def switch_card(el: Switch, p: _Printer) -> str:
+    state = "" if el.initial_on is None else (" ON" if el.initial_on else " OFF")
+    if el.control is not None:
+        return f"{p.head(el)} {p.ref(el.control)} {p.model(el.model)}{state}"
+    return f"{p.head(el)} {p.model(el.model)}{state}"
