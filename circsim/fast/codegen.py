@@ -14,7 +14,8 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from circsim.devices import controlled, diode, passive, sources, switch
+from circsim import registry
+from circsim.devices import sources
 from circsim.devices import waveforms as wf
 from circsim.solve.mna import GROUND_INDEX
 
@@ -196,26 +197,10 @@ class Source:
             raise
 
     def _device(self, d) -> None:
-        if isinstance(d, sources._Independent):
-            self._source(d)
-        elif isinstance(d, diode.ShockleyDiode):
-            self._shockley(d)
-        elif isinstance(d, diode.IdealDiode):
-            self._ideal(d)
-        elif isinstance(d, controlled.BehavioralSource):
-            self._behavioral(d)
-        elif isinstance(d, passive.Resistor):
-            self._resistor(d)
-        elif isinstance(d, passive.Capacitor):
-            self._capacitor(d)
-        elif isinstance(d, passive.Inductor):
-            self._inductor(d)
-        elif isinstance(d, switch.HystereticSwitch):
-            self._sw(d)
-        elif isinstance(d, switch.SmoothSwitch):
-            self._vswitch(d)
-        else:
+        name = registry.emitter(d)  # the device class declares its emitter method
+        if name is None:
             raise Unsupported(f"{d.name} ({type(d).__name__})")
+        getattr(self, name)(d)
 
     def _waveform(self, fn) -> str:
         if isinstance(fn, wf.Constant):
