@@ -48,9 +48,9 @@ class Param:
 @dataclass(frozen=True)
 class Signature:
     """One card letter: its syntax (for elaboration and the reference), its builder (a
-    callable `(card, scope, ctx) -> Element` or its "module:function" name) and an example
-    card that reads back through the printer (used by the registry's tests; lines before
-    the last are context such as the controlling source)."""
+    callable `(card, scope, ctx) -> Element` or its "module:function" name) and an example:
+    netlist lines with the card and any context it needs (a controlling source, a .MODEL),
+    which tests/api/test_registry.py reads, prints and reads back."""
 
     letter: str
     title: str
