@@ -107,6 +107,14 @@ class MultipleErrors(NetlistError):
         return "\n".join(e.format() for e in self.errors)
 
 
+class KernelUnsupported(Exception):
+    """Internal, never shown as such: the circuit needs something the compiled kernel's code
+    generator does not implement (circsim.fast); `pos` is the card of the element that
+    needs it, when known. ENGINE=AUTO then runs the Python engine, ENGINE=C reports it."""
+
+    pos = None
+
+
 class SimulationError(CircsimError):
     """The circuit could not be simulated (singular matrix, Newton failure, step too small)."""
 

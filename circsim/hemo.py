@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from circsim.errors import UsageError
+from circsim.errors import NetlistError, UsageError
 
 ML_S_TO_L_MIN = 0.06
 
@@ -402,4 +402,25 @@ def _average(beats: list[Beat]) -> dict[str, float | int | None]:
             out[k] = sum(v * (b.end - b.start) for v, b in zip(vals, beats, strict=True)) / total
         else:
             out[k] = float(np.mean(vals))
+    return out
+
+
+def roles_from_annotations(annotations, source: str) -> dict[str, str]:
+    """`* circsim: role <role> <signal>` directives -> {role: signal}."""
+    out: dict[str, str] = {}
+    for key, rest in annotations:
+        if key.lower() != "role":
+            continue
+        parts = rest.split(None, 1)
+        if len(parts) != 2:
+            raise NetlistError(
+                f"{source}: '* circsim: role {rest}': expected '* circsim: role <role> <signal>'"
+            )
+        role, sig = parts[0].lower(), parts[1].strip()
+        if role not in ROLES:
+            raise NetlistError(
+                f"{source}: '* circsim: role {rest}': unknown role {role!r}; "
+                f"known: {', '.join(ROLES)}"
+            )
+        out[role] = sig
     return out

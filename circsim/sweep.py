@@ -238,7 +238,7 @@ def prepare(
             circuit.steps[0].pos,
         )
     if hemo:
-        from circsim.commands.hemo import roles_from_annotations
+        from circsim.hemo import roles_from_annotations
 
         roles = roles_from_annotations(circuit.annotations, path)
         if not roles:

@@ -17,7 +17,7 @@ import re
 import sys
 from pathlib import Path
 
-from circsim.errors import NetlistError, NotSupportedError, UsageError
+from circsim.errors import NotSupportedError, UsageError
 
 NETLIST_EXT = {".cir", ".net", ".sp", ".spi", ".spice", ".ckt", ".inp"}
 WAVEFORM_EXT = {".csv", ".raw", ".csd", ".prn", ".dat", ".tsv", ".out"}
@@ -94,32 +94,10 @@ def is_netlist(path: Path) -> bool:
     return any(_CARD.match(line) for line in lines[1:])
 
 
-def roles_from_annotations(annotations, source: str) -> dict[str, str]:
-    """`* circsim: role <role> <signal>` directives -> {role: signal}."""
-    from circsim.hemo import ROLES
-
-    out: dict[str, str] = {}
-    for key, rest in annotations:
-        if key.lower() != "role":
-            continue
-        parts = rest.split(None, 1)
-        if len(parts) != 2:
-            raise NetlistError(
-                f"{source}: '* circsim: role {rest}': expected '* circsim: role <role> <signal>'"
-            )
-        role, sig = parts[0].lower(), parts[1].strip()
-        if role not in ROLES:
-            raise NetlistError(
-                f"{source}: '* circsim: role {rest}': unknown role {role!r}; "
-                f"known: {', '.join(ROLES)}"
-            )
-        out[role] = sig
-    return out
-
-
 def _simulate_netlist(path: Path, overrides: dict[str, float]):
     """(Result, roles from directives) of a netlist, run by the engine."""
     from circsim.elaborate import load
+    from circsim.hemo import roles_from_annotations
 
     circuit = load(str(path), overrides or None)
     roles = roles_from_annotations(circuit.annotations, str(path))

@@ -3,7 +3,7 @@
 A device is built from one `circsim.circuit` element. The engine calls, in order:
 `allocate(ix)` then `allocate_branches(ix)` (claim nodes, then branch unknowns),
 `setup(st, ix, smap)` (register constant stamps and the slots it will fill later, see
-`circsim.solve.mna`), then during a run
+`circsim.mna`), then during a run
 `update(t, tv)` once per time point (only if `time_varying`) and `load(x, t, nl)` once per
 Newton iteration (only if `nonlinear`). Event devices (ideal diodes, hysteretic switches)
 also give a `switching(x)` function whose sign change is located by the step control, and
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from circsim.errors import CircsimError, SourcePos, UnresolvedNameError
-from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
+from circsim.mna import GROUND_INDEX, Stamps, Unknowns
 
 VT_300K = 1.380649e-23 * 300.15 / 1.602176634e-19  # thermal voltage at 27 °C
 

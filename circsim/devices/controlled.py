@@ -26,8 +26,8 @@ from circsim.devices.base import (
     TvValues,
 )
 from circsim.errors import UnresolvedNameError
+from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
-from circsim.solve.mna import Stamps, Unknowns
 
 _LINEAR = "circsim.netlist.printer:linear_controlled_card"
 

@@ -37,8 +37,8 @@ from circsim.devices.base import (
     TvValues,
 )
 from circsim.errors import ElaborationError, UnresolvedNameError
+from circsim.mna import GROUND_INDEX, Stamps, Unknowns
 from circsim.registry import Param, Signature, register
-from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
 
 IDEAL_KEYS = ("ron", "roff", "vfwd", "ideal")
 

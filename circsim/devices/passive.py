@@ -32,8 +32,8 @@ from circsim.devices.base import (
     TvValues,
 )
 from circsim.errors import ElaborationError, NotSupportedError
+from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
-from circsim.solve.mna import Stamps, Unknowns
 
 _TC = (
     Param("tc1", "1/°C", 0.0, "first-order temperature coefficient"),

@@ -17,8 +17,8 @@ from collections.abc import Callable
 from circsim import circuit as C
 from circsim.devices.base import Device, SignalMap, TvValues
 from circsim.devices.waveforms import SourceFunction, compile_waveform
+from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
-from circsim.solve.mna import Stamps, Unknowns
 
 _WAVEFORMS = (
     "PULSE(v1 v2 td tr tf pw per)",

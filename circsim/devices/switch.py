@@ -24,8 +24,8 @@ from circsim import circuit as C
 from circsim.devices.base import Device, NlBranchCurrent, NlValues, SignalMap, TvValues
 from circsim.devices.controlled import _control_branch
 from circsim.errors import ElaborationError
+from circsim.mna import GROUND_INDEX, Stamps, Unknowns
 from circsim.registry import Param, Signature, register
-from circsim.solve.mna import GROUND_INDEX, Stamps, Unknowns
 
 _SW_ON_OFF = (
     Param("ron", "Ω", 1.0, "on resistance"),

@@ -2,11 +2,11 @@
 
 The compiler is `$CC`, else the first of cc, gcc, clang on PATH, else the `ziglang` package
 (a dependency of circsim, so that a machine without a C compiler runs the same engine).
-Libraries are cached under `$CIRCSIM_CACHE_DIR` (default `~/.cache/circsim/kernels`), named by the BLAKE2 hash of the
-source and the compiler command, written to a temporary name and renamed into place, so
-concurrent runs (sweep workers) never load a half-written file. No compiler, or a failed
-compile, returns None with the reason; the caller then runs the Python engine. This module
-knows nothing about circuits.
+Libraries are cached under `$CIRCSIM_CACHE_DIR` (default `~/.cache/circsim/kernels`),
+named by the BLAKE2 hash of the source and the compiler command, written to a temporary
+name and renamed into place, so concurrent runs (sweep workers) never load a half-written
+file. No compiler, or a failed compile, returns None with the reason; the caller then runs
+the Python engine. This module knows nothing about circuits.
 """
 
 from __future__ import annotations

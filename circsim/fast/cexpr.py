@@ -15,10 +15,10 @@ from __future__ import annotations
 import re
 from collections.abc import Callable, Sequence
 
+from circsim.errors import KernelUnsupported
 from circsim.expr import builtins as bi
 from circsim.expr.compile import _Gen
 from circsim.expr.nodes import COMPARISONS, Binary, Const, Expr, Signal, Unary
-from circsim.fast.codegen import Unsupported
 
 _C1 = {
     "sqrt": "sqrt",
@@ -99,13 +99,13 @@ class CGen(_Gen):
             return f"cs_max({v[0]}, 0.0)"
         if f in ("mod", "fmod"):
             return f"fmod({v[0]}, {v[1]})"
-        raise Unsupported(f"{f}()")
+        raise KernelUnsupported(f"{f}()")
 
     def table(self, f: str, args) -> str:
         x = self.value(args[0])
         pts = args[1:]
         if not all(isinstance(p, Const) for p in pts):
-            raise Unsupported("a table() with non-constant points")
+            raise KernelUnsupported("a table() with non-constant points")
         xs, ys = bi.split_table([p.value for p in pts])
         first = self.param(xs[0])
         for v in (*xs[1:], *ys):

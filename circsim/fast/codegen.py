@@ -1,12 +1,13 @@
-"""C source of one netlist's compiled transient kernel: the Ctx structure and device code.
+"""C source of the compiled kernel: the Ctx structure, the core, and each circuit's devices.
 
-Given a compiled `System`, writes the device functions engine.c calls (`dev_update` once
-per time point, `dev_init_newton` and `dev_load` per Newton solve and iteration, `ev_*` for
-the ideal valves) by translating each device's Python `update`/`load`/`switching` into C,
-operation for operation, with every value (element values, model parameters, expression
-constants, source arguments) in a parameter array: the source depends on the netlist's
-structure only, so variants of a `.STEP` share a kernel. A device the kernel does not know
-raises `Unsupported`, and the caller runs the Python engine instead. No compiling, no I/O.
+Given a compiled `System`, writes the device functions the core (engine.c) calls through
+Ctx (`dev_update` once per time point, `dev_init_newton` and `dev_load` per Newton solve and
+iteration, `ev_*` for the ideal valves) by translating each device's Python `update`/`load`/
+`switching` into C, operation for operation, with every value (element values, model
+parameters, expression constants, source arguments) in a parameter array: the source
+depends on the netlist's structure only, so variants of a `.STEP` share a library. A device
+the kernel does not know raises `KernelUnsupported`, and the caller runs the Python engine
+instead. No compiling, no I/O.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from pathlib import Path
 from circsim import registry
 from circsim.devices import sources
 from circsim.devices import waveforms as wf
-from circsim.solve.mna import GROUND_INDEX
+from circsim.errors import KernelUnsupported
+from circsim.mna import GROUND_INDEX
 
 # (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
 _I = "i64"
@@ -65,13 +67,6 @@ FIELDS = (
 FIELDS_BY_NAME = dict(FIELDS)
 _CTYPE = {_I: "i64", _F: "double", _PF: "double *", _PI: "i64 *", "pu8": "uint8_t *"}
 _CTYPE["fn"] = "int (*{name})(void)"  # Python's callback: a new sparse plan on c->J
-
-
-class Unsupported(Exception):
-    """The netlist needs something the compiled kernel does not implement; `pos` is the
-    card of the element that needs it, when known."""
-
-    pos = None
 
 
 @functools.cache
@@ -202,7 +197,7 @@ class Source:
     def device(self, d) -> None:
         try:
             self._device(d)
-        except Unsupported as exc:
+        except KernelUnsupported as exc:
             if exc.pos is None:
                 exc.pos = d.pos
             if d.name and d.name not in str(exc):
@@ -212,7 +207,7 @@ class Source:
     def _device(self, d) -> None:
         name = registry.emitter(d)  # the device class declares its emitter method
         if name is None:
-            raise Unsupported(f"{d.name} ({type(d).__name__})")
+            raise KernelUnsupported(f"{d.name} ({type(d).__name__})")
         getattr(self, name)(d)
 
     def _waveform(self, fn) -> str:
@@ -236,7 +231,7 @@ class Source:
             head = (fn.delay, fn.period, rep, fn.r0, fn.t_end, float(n))
             off = self.block(6 + 2 * n, (*head, *fn.ts, *fn.vs))
             return f"wf_pwl(c->prm + {off}, t)"
-        raise Unsupported(f"source function {type(fn).__name__}")
+        raise KernelUnsupported(f"source function {type(fn).__name__}")
 
     def _source(self, d) -> None:
         code = self._waveform(d.fn)
@@ -519,7 +514,7 @@ def _device_prelude() -> str:
 
 
 def generate(system) -> Source:
-    """The kernel source of a system, or `Unsupported`."""
+    """The kernel source of a system, or `KernelUnsupported`."""
     src = Source(system.circuit.temp)
     seen = set()
     for group in (system.tv_devices, system.nl_devices, system.event_devices):
@@ -529,5 +524,5 @@ def generate(system) -> Source:
                 src.device(d)
     n_ev = len(src.ev_switch)
     if n_ev != len(system.event_devices):
-        raise Unsupported("an event device the kernel does not know")
+        raise KernelUnsupported("an event device the kernel does not know")
     return src

@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-from circsim.errors import NotSupportedError, SimulationError
+from circsim.errors import KernelUnsupported, NotSupportedError, SimulationError
 from circsim.fast import build, codegen
 from circsim.solve.transient import CAUSE, Transient
 
@@ -62,7 +62,7 @@ def make_transient(
         reason, pos = "", None
         try:
             src = codegen.generate(system)
-        except codegen.Unsupported as exc:
+        except KernelUnsupported as exc:
             reason, pos = f"the kernel does not handle {exc}", exc.pos
         except NotSupportedError as exc:
             reason = f"the kernel does not handle {getattr(exc, 'message', exc)}"

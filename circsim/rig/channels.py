@@ -18,45 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from circsim.errors import CircsimError, NotSupportedError, SourcePos
 from circsim.results.waveforms import canonical_signal
-from circsim.rig.nodemap import Channel, MapError, NodeMap, SignalRef
+from circsim.rig.nodemap import Channel, MapError, NodeMap
 
 # A grid time counts as reached when the solver is within this fraction of a sample period
 # of it: the engine's last time point may differ from tstop by rounding.
 GRID_TOL = 1e-6
-
-
-def parse_channel_expr(
-    text: str, pos: SourcePos, params: dict[str, float] | None = None
-) -> tuple[Any, tuple[SignalRef, ...]]:
-    """Parse a `{expression}` channel signal with circsim.expr, substitute the map's
-    [params], and check that it compiles; returns the tree and its plain signals in order.
-    `pos` is the position of the expression's first character."""
-    try:
-        from circsim.expr import compile_expr, parse_expr, signals_of, substitute
-    except ImportError:
-        raise NotSupportedError(
-            "not supported yet: {expression} channel signals (the expression engine "
-            "circsim.expr is not available); use V(node), V(a,b) or I(source)",
-            pos,
-        ) from None
-    expr = parse_expr(text, pos)
-    expr = substitute(expr, {k.lower(): v for k, v in (params or {}).items()}, pos=pos)
-    sigs = signals_of(expr)
-    try:
-        compile_expr(expr, sigs, backend="numpy")
-    except CircsimError as exc:
-        raise MapError(f"signal expression: {exc.message}", pos) from None
-    except ValueError as exc:
-        raise MapError(f"signal expression: {exc}", pos) from None
-    refs = []
-    for s in sigs:
-        kind, args = s.kind, tuple(s.args)
-        if kind not in ("v", "i") or not 1 <= len(args) <= (2 if kind == "v" else 1):
-            raise MapError(f"unsupported signal {s} in a channel expression", pos)
-        refs.append(SignalRef(kind, args))
-    return expr, tuple(refs)
 
 
 def grid_index_upto(t: float, rate_hz: float) -> int:

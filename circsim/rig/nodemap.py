@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from circsim.errors import NetlistError, SourcePos
+from circsim.errors import CircsimError, NetlistError, NotSupportedError, SourcePos
 from circsim.results.waveforms import canonical_signal
 
 
@@ -335,8 +335,6 @@ def _channel(lines: _Lines, index: int, data: Any, params: dict[str, float]) -> 
     expr, refs = None, (ref,) if ref is not None else ()
     if expr_text is not None:
         # Expressions are parsed now, so a typo is refused before the run, not mid-stream.
-        from circsim.rig.channels import parse_channel_expr
-
         spos = r.pos("signal")
         at = spos.text.find(expr_text, spos.col - 1)
         expr, refs = parse_channel_expr(expr_text, spos.at_col(at + 1) if at >= 0 else spos, params)
@@ -495,3 +493,35 @@ def load_map(path: str) -> NodeMap:
     except UnicodeDecodeError as exc:
         raise MapError(f"map {path} is not UTF-8 text: {exc}") from None
     return parse_map(text, str(path))
+
+
+def parse_channel_expr(
+    text: str, pos: SourcePos, params: dict[str, float] | None = None
+) -> tuple[Any, tuple[SignalRef, ...]]:
+    """Parse a `{expression}` channel signal with circsim.expr, substitute the map's
+    [params], and check that it compiles; returns the tree and its plain signals in order.
+    `pos` is the position of the expression's first character."""
+    try:
+        from circsim.expr import compile_expr, parse_expr, signals_of, substitute
+    except ImportError:
+        raise NotSupportedError(
+            "not supported yet: {expression} channel signals (the expression engine "
+            "circsim.expr is not available); use V(node), V(a,b) or I(source)",
+            pos,
+        ) from None
+    expr = parse_expr(text, pos)
+    expr = substitute(expr, {k.lower(): v for k, v in (params or {}).items()}, pos=pos)
+    sigs = signals_of(expr)
+    try:
+        compile_expr(expr, sigs, backend="numpy")
+    except CircsimError as exc:
+        raise MapError(f"signal expression: {exc.message}", pos) from None
+    except ValueError as exc:
+        raise MapError(f"signal expression: {exc}", pos) from None
+    refs = []
+    for s in sigs:
+        kind, args = s.kind, tuple(s.args)
+        if kind not in ("v", "i") or not 1 <= len(args) <= (2 if kind == "v" else 1):
+            raise MapError(f"unsupported signal {s} in a channel expression", pos)
+        refs.append(SignalRef(kind, args))
+    return expr, tuple(refs)

@@ -18,7 +18,7 @@ import numpy as np
 
 from circsim.devices.base import NlValues, TvValues
 from circsim.errors import SimulationError
-from circsim.solve.mna import bincount
+from circsim.mna import bincount
 from circsim.solve.system import System
 
 

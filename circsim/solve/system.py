@@ -19,7 +19,7 @@ from circsim import circuit as C
 from circsim import registry
 from circsim.devices.base import Device, SignalMap
 from circsim.errors import Diagnostic, ElaborationError, UnresolvedNameError
-from circsim.solve.mna import GROUND_INDEX, Layout, Stamps, Unknowns
+from circsim.mna import GROUND_INDEX, Layout, Stamps, Unknowns
 from circsim.solve.options import Options
 
 

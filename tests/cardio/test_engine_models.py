@@ -14,8 +14,7 @@ from cardio_ref import Params, simulate
 from test_reproduction import CARDIO_X0, cardiovascular_params
 
 from circsim import api
-from circsim.commands.hemo import roles_from_annotations
-from circsim.hemo import analyze
+from circsim.hemo import analyze, roles_from_annotations
 
 NETLISTS = Path(__file__).resolve().parents[2] / "netlists"
 SIMAAN_VOLUME = 140 + 4.4 * 10 + 1.33 * 75 + 0.08 * 80  # the reference's x0: 290.15 mL

@@ -13,9 +13,9 @@ import pytest
 from hemo_synth import make_beats
 
 from circsim.cli import main
-from circsim.commands.hemo import is_netlist, roles_from_annotations
+from circsim.commands.hemo import is_netlist
 from circsim.errors import NetlistError
-from circsim.hemo import KEYS
+from circsim.hemo import KEYS, roles_from_annotations
 from circsim.results.csv_io import write_csv
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "cardio"))

@@ -1,0 +1,123 @@
+"""circsim's modules import each other without cycles, lazy imports included.
+
+A cycle means two layers that cannot be read, tested or changed apart. The graph is made
+from the source (every `import circsim…` and `from circsim… import …`, also inside
+functions: a lazy import still ties two modules together). The cycles that remain are
+listed in KNOWN with the reason; the test fails on a new one, and on a listed one that is
+gone (so that the list stays true).
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2] / "circsim"
+
+# frozenset of modules in the cycle -> why it is still there
+KNOWN = {
+    frozenset(
+        {
+            "circsim.results.csv_io",
+            "circsim.results.raw_io",
+            "circsim.results.readers.raw",
+            "circsim.results.waveforms",
+        }
+    ): "Result.to_csv/to_raw import the writers, which import Result (issue 12)",
+    frozenset({"circsim.api", "circsim.parallel"}): (
+        "parallel .STEP calls back into api to run a variant (issue 12)"
+    ),
+}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in ROOT.rglob("*.py"):
+        parts = path.relative_to(ROOT.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+def _graph(mods: dict[str, Path]) -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for name, path in mods.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                targets = [f"{node.module}.{a.name}" for a in node.names] + [node.module]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            for t in targets:
+                if t in mods and t != name and t != "circsim":
+                    graph[name].add(t)
+                    break  # `from pkg import module` counts as the module only
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    found: list[frozenset[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(frozenset(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_new_import_cycles():
+    cycles = set(_cycles(_graph(_modules())))
+    new = [sorted(c) for c in cycles if c not in KNOWN]
+    assert not new, f"import cycles: {new}"
+
+
+def test_the_known_cycles_are_still_there():
+    cycles = set(_cycles(_graph(_modules())))
+    gone = [sorted(c) for c in KNOWN if c not in cycles]
+    assert not gone, f"no longer cycles, remove them from KNOWN: {gone}"
+
+
+def test_subpackages_are_layered():
+    """solve/ and devices/ (and every other pair of subpackages) do not import each other
+    both ways: what both need (stamps, unknowns, layout) is the base layer circsim.mna."""
+    graph = _graph(_modules())
+
+    def package(m: str) -> str:
+        return ".".join(m.split(".")[:2])
+
+    packages: dict[str, set[str]] = {}
+    for a, targets in graph.items():
+        packages.setdefault(package(a), set()).update(
+            package(b) for b in targets if package(b) != package(a)
+        )
+    packages = {k: {b for b in v if b in packages} for k, v in packages.items()}
+    new = [sorted(c) for c in _cycles(packages) if c not in KNOWN]
+    assert not new, f"subpackages importing each other: {new}"
+
+
+def test_the_finder_sees_a_cycle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert _cycles(graph) == [frozenset({"a", "b", "c"})]
