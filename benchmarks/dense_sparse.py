@@ -1,0 +1,160 @@
+"""The kernel's dense LU against its sparse LU on every shipped netlist (issue 12).
+
+    python benchmarks/dense_sparse.py [--rounds 3] [--netlists netlists/a.cir ...]
+
+Each netlist (default: netlists/*.cir and benchmarks/cases/lv_closed_loop.cir) runs in this
+process with `.OPTIONS SPARSE_THRESHOLD` forced to 100000 (dense) and to 1 (sparse),
+alternating, after one untimed run of each (kernel and plan caches warm, scipy imported).
+Per run: the time in the kernel's step loop (`ck_run`) less the sparse-plan callbacks it
+makes into Python, per accepted step; the number and time of those callbacks (a static pivot
+order that a matrix refuses is made anew by SuperLU, circsim/fast/sparse.py); the engine's
+whole `wall_time_s` (bias point, hand-over, plans). Also the pattern's entries (nnz), the
+factor's (L+U, the last plan's) and the Newton iterations of both paths. Prints medians;
+asserts nothing, writes nothing.
+
+A third column, "sparse, plans kept", runs the sparse path with a prototype of the fix
+this measurement points to (in this script only; the kernel is not changed): every plan
+made during a run is kept, and when the kernel asks for a new one the kept plans are tried
+on the current matrix first (one sp_factor each), SuperLU only when none suits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from handwritten_ratio import _TimedLib  # noqa: E402
+
+from circsim.api import compile_circuit, load  # noqa: E402
+from circsim.fast.kernel import make_transient  # noqa: E402
+
+DENSE, SPARSE = 100000, 1
+
+
+def _keep_plans(tr, inner):
+    """A replan callback that offers the plans made earlier in the run before SuperLU."""
+    kept: list[tuple[np.ndarray, int]] = []
+    lib = tr.lib
+    lib.ck_sp_factor.restype = ctypes.c_int
+    lib.ck_sp_factor.argtypes = [ctypes.c_void_p] * 3
+
+    def replan(ctx) -> int:
+        values = tr._keep["J"]
+        current = tr._keep.get("sp_plan")
+        for plan, lu_len in kept:
+            if plan is current:
+                continue
+            lu = np.zeros(lu_len)
+            if lib.ck_sp_factor(plan.ctypes.data, values.ctypes.data, lu.ctypes.data) == 0:
+                tr._bind(ctx, "sp_plan", plan)
+                tr._bind(ctx, "sp_lu", lu)
+                return 0
+        status = inner(ctx)
+        if status == 0:
+            kept.append((tr._keep["sp_plan"], len(tr._keep["sp_lu"])))
+        return status
+
+    return replan
+
+
+def run(path: Path, threshold: int, keep_plans: bool = False) -> dict:
+    c = load(path)
+    c.options["sparse_threshold"] = threshold
+    system = compile_circuit(c)
+    tr = make_transient(system, c.tran, [], None)
+    if getattr(tr.stats, "engine", "") != "c":
+        raise SystemExit(f"{path}: the kernel did not run: {tr.stats.engine_note}")
+    tr.lib = _TimedLib(tr.lib)
+    replan_s = [0.0]
+    replan = tr._replan
+
+    def timed_replan(ctx):
+        t0 = time.perf_counter()
+        try:
+            return replan(ctx)
+        finally:
+            replan_s[0] += time.perf_counter() - t0
+
+    if keep_plans:  # the tries of kept plans are callback time too
+        inner = _keep_plans(tr, replan)
+
+        def timed_replan(ctx):  # noqa: F811
+            t0 = time.perf_counter()
+            try:
+                return inner(ctx)
+            finally:
+                replan_s[0] += time.perf_counter() - t0
+
+    tr._replan = timed_replan
+    st = tr.run()
+    lay = system.layout
+    plan = tr._keep.get("sp_plan")
+    return {
+        "n": system.n,
+        "nnz": int(lay.size) if lay.sparse else None,
+        "fill": int(plan[3]) if plan is not None and len(plan) > 3 else None,
+        "events": len(system.event_devices),
+        "steps": st.steps,
+        "newton": st.newton_iterations,
+        "flips": st.flips,
+        "ns_step": (tr.lib.seconds - replan_s[0]) / st.steps * 1e9,
+        "replans": tr.replans,
+        "replan_ms": replan_s[0] * 1e3,
+        "wall_ms": st.wall_time * 1e3,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--netlists", nargs="+", type=Path)
+    args = ap.parse_args()
+    paths = args.netlists or [
+        *sorted((ROOT / "netlists").glob("*.cir")),
+        ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir",
+    ]
+    head = (
+        "| netlist | n | nnz | L+U | valves | flips | Newton d / s | dense ns/step |"
+        " sparse ns/step | loop d/s | plans made | plan ms | engine ms d / s | engine d/s |"
+        " kept: plans made | kept: callback ms | kept: engine ms | kept: engine d/s |"
+    )
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for path in paths:
+        run(path, DENSE)
+        run(path, SPARSE)
+        d_runs, s_runs, k_runs = [], [], []
+        for _ in range(args.rounds):
+            d_runs.append(run(path, DENSE))
+            s_runs.append(run(path, SPARSE))
+            k_runs.append(run(path, SPARSE, keep_plans=True))
+
+        def med(runs, key):
+            return statistics.median(r[key] for r in runs)
+
+        d, s = d_runs[-1], s_runs[-1]
+        dn, sn = med(d_runs, "ns_step"), med(s_runs, "ns_step")
+        dw, sw = med(d_runs, "wall_ms"), med(s_runs, "wall_ms")
+        kw = med(k_runs, "wall_ms")
+        print(
+            f"| {path.name} | {d['n']} | {s['nnz']} | {s['fill']} | {d['events']} | {d['flips']} |"
+            f" {d['newton']} / {s['newton']} | {dn:.0f} | {sn:.0f} | {dn / sn:.2f} |"
+            f" {med(s_runs, 'replans'):.0f} | {med(s_runs, 'replan_ms'):.1f} |"
+            f" {dw:.1f} / {sw:.1f} | {dw / sw:.2f} |"
+            f" {med(k_runs, 'replans'):.0f} | {med(k_runs, 'replan_ms'):.1f} | {kw:.1f} |"
+            f" {dw / kw:.2f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
