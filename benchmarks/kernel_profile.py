@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("case", choices=["lvcl", "vbench"])
+    ap.add_argument("case", choices=["lvcl", "lvcl_ideal", "vbench"])
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--tstop", type=float, default=8.0)
     ap.add_argument("--noinline", action="store_true")

@@ -1,4 +1,5 @@
-/* Hand-written integrator of benchmarks/cases/lv_closed_loop.cir (Shockley valves).
+/* Hand-written integrator of benchmarks/cases/lv_closed_loop.cir (Shockley valves), and,
+ * compiled with -DIDEAL_VALVES, of its ideal-valve twin (generated/lv_closed_loop_ideal.cir).
  *
  * The closed-loop ventricle of issue 8's benchmark, written by hand for issue 12's speed of
  * light: the same equations and values as the netlist (passed on the command line by
@@ -15,6 +16,9 @@
  *   Qm = Id(V(m2) - V(lv)), V(m2) = la - Rm.Qm;  Qa = Id(V(lv) - V(a2)), V(a2) = ao + Ra.Qa
  *   Id: SPICE's diode (IS, N at 27 C, GMIN in parallel), limited by pnjlim, with SPICE's
  *   device convergence test, as circsim's kernel (circsim/fast/codegen.py) does it.
+ *   IDEAL_VALVES: circsim's ideal diode (RON = 0, VFWD = 0) instead, event-located with the
+ *   switching functions and tolerances of circsim/devices/diode.py IdealDiode; linear within
+ *   a valve state, so one solve a step (the same 5 x 5, the valve conductance 1/R or 0).
  * Parameters (after trap.h's): EMAX EMIN V0 TMX CR RM CA RA RC LS CS RS IS N
  *   IC_LA IC_VOL IC_AO IC_AS
  */
@@ -24,7 +28,11 @@
 #define NX 12 /* la m2 lv vol a2 ao x as | I(Vmi) I(ELV) I(Vao) I(Ls) */
 #define NS 5
 #define NOUT 5 /* V(lv) V(vol) V(ao) I(Vmi) I(Vao) */
+#ifdef IDEAL_VALVES
+#define N_EV 2
+#else
 #define N_EV 0
+#endif
 #define GMIN 1e-12
 
 enum { X_LA, X_M2, X_LV, X_VOL, X_A2, X_AO, X_X, X_AS, X_QM, X_IE, X_QA, X_IL };
@@ -41,6 +49,8 @@ typedef struct {
     double ic_la, ic_vol, ic_ao, ic_as;
     double e; /* E(t) of the time point being solved */
     Diode dm, da;
+    int on[2];        /* IDEAL_VALVES: mitral, aortic open */
+    double iscale[2]; /* the largest open-valve flow seen (the event tolerance's scale) */
 } Model;
 
 static double act_e(const Model *m, double t) {
@@ -51,6 +61,7 @@ static double act_e(const Model *m, double t) {
     return m->emin + (m->emax - m->emin) * a;
 }
 
+#ifndef IDEAL_VALVES /* the Shockley valve: SPICE's diode, limiting and convergence test */
 static double pnjlim(double vnew, double vold, double vt, double vcrit, int *lim) {
     if (vnew > vcrit && fabs(vnew - vold) > 2 * vt) {
         if (vold > 0) {
@@ -101,6 +112,7 @@ static void diode_load(Diode *d, double vd, double *gd_out, double *ieq, int *li
     *gd_out = gd;
     *ieq = id - gd * vl;
 }
+#endif
 
 #define N5 5
 /* Gaussian elimination with partial pivoting, 5 x 5 (constant bounds: unrolled by cc) */
@@ -144,6 +156,7 @@ static int model_params(Model *m, int argc, char **argv) {
     m->dm = d;
     m->da = d;
     m->ic_la = v[14]; m->ic_vol = v[15]; m->ic_ao = v[16]; m->ic_as = v[17];
+    m->iscale[0] = m->iscale[1] = 0.0;
     return 0;
 }
 
@@ -157,6 +170,7 @@ static void model_states(const Model *m, const double *x, double *q) {
     q[4] = m->cs * x[X_AS];
 }
 
+#ifndef IDEAL_VALVES
 /* the valve with resistor r across the pressure difference dp: vd and its flow (bisection,
  * the flow is monotonic in vd) */
 static double valve_start(const Diode *d, double r, double dp, double *q) {
@@ -170,14 +184,25 @@ static double valve_start(const Diode *d, double r, double dp, double *q) {
     *q = id;
     return 0.5 * (lo + hi);
 }
+#endif
 
 /* UIC: the capacitors and the inductor at their initial values, the valves solved */
 static void model_start(Model *m, double *x, double *q) {
     m->e = act_e(m, 0.0);
     const double lv = m->e * (m->ic_vol - m->v0);
-    double qm, qa;
-    const double vdm = valve_start(&m->dm, m->rm, m->ic_la - lv, &qm);
-    const double vda = valve_start(&m->da, m->ra, lv - m->ic_ao, &qa);
+    double qm, qa, vdm, vda;
+#ifdef IDEAL_VALVES
+    /* a valve is open when it conducts forward (the bias point's valve states) */
+    m->on[0] = m->ic_la > lv;
+    m->on[1] = lv > m->ic_ao;
+    qm = m->on[0] ? (m->ic_la - lv) / m->rm : 0.0;
+    qa = m->on[1] ? (lv - m->ic_ao) / m->ra : 0.0;
+    vdm = m->on[0] ? 0.0 : m->ic_la - lv;
+    vda = m->on[1] ? 0.0 : lv - m->ic_ao;
+#else
+    vdm = valve_start(&m->dm, m->rm, m->ic_la - lv, &qm);
+    vda = valve_start(&m->da, m->ra, lv - m->ic_ao, &qa);
+#endif
     x[X_LA] = m->ic_la; x[X_VOL] = m->ic_vol; x[X_AO] = m->ic_ao; x[X_AS] = m->ic_as;
     x[X_IL] = 0.0; x[X_LV] = lv; x[X_M2] = lv + vdm; x[X_A2] = lv - vda; x[X_X] = m->ic_ao;
     x[X_QM] = qm; x[X_QA] = qa; x[X_IE] = qa - qm;
@@ -189,18 +214,28 @@ static int model_newton(Model *m, const double *x0, const double *x_ref, double 
     (void)t;
     double x[NX];
     memcpy(x, x0, sizeof x);
+#ifdef IDEAL_VALVES
+    (void)x_ref; (void)min_iter;
+    itl = 1; /* linear: one solve, accepted as it is (the kernel's linear_solve) */
+#endif
     const double *xr = x_ref ? x_ref : x;
     m->dm.vold = xr[X_M2] - xr[X_LV];
     m->da.vold = xr[X_LV] - xr[X_A2];
     const double e = m->e, grs = 1.0 / m->rs;
     for (int it = 1; it <= itl; it++) {
         int limited = 0;
+#ifdef IDEAL_VALVES
+        /* an open ideal valve is a short: the branch is its resistor */
+        const double gm = m->on[0] ? 1.0 / m->rm : 0.0, ga = m->on[1] ? 1.0 / m->ra : 0.0;
+        const double jm = 0.0, ja = 0.0;
+#else
         double gdm, iem, gda, iea;
         diode_load(&m->dm, x[X_M2] - x[X_LV], &gdm, &iem, &limited);
         diode_load(&m->da, x[X_LV] - x[X_A2], &gda, &iea, &limited);
         /* valve + resistor: Q = G.(p_in - p_out) + J */
         const double km = 1.0 / (1 + m->rm * gdm), ka = 1.0 / (1 + m->ra * gda);
         const double gm = gdm * km, jm = iem * km, ga = gda * ka, ja = iea * ka;
+#endif
         const double ev0 = e * m->v0;
         /* unknowns la vol ao IL as; V(lv) = e.vol - e.V0 */
         double a[N5][N5] = {
@@ -232,13 +267,40 @@ static int model_newton(Model *m, const double *x0, const double *x_ref, double 
                               (i < X_QM ? VNTOL : ABSTOL);
             if (ex > emax) emax = ex;
         }
+#ifdef IDEAL_VALVES
+        (void)emax; (void)limited;
+        *iters = 1;
+        return 1;
+#else
         memcpy(x, xn, sizeof x);
         if (emax <= 0.0 && !limited && it >= min_iter) { *iters = it; return 1; }
+#endif
     }
     memcpy(xn, x, sizeof x);
     *iters = itl;
     return 0;
 }
+
+#ifdef IDEAL_VALVES
+/* circsim/devices/diode.py IdealDiode.switching / tolerance / flip, VFWD = 0, ROFF = inf;
+ * Dm is m2 -> lv, Da is a1 (= lv) -> a2 */
+static double model_ev_switching(Model *m, int k, const double *x) {
+    if (m->on[k]) return -x[k ? X_QA : X_QM];
+    return k ? x[X_LV] - x[X_A2] : x[X_M2] - x[X_LV];
+}
+
+static double model_ev_tolerance(Model *m, int k, const double *x) {
+    if (m->on[k]) {
+        const double a = fabs(x[k ? X_QA : X_QM]);
+        if (a > m->iscale[k]) m->iscale[k] = a;
+        return 1e-3 * RELTOL * m->iscale[k] + ABSTOL;
+    }
+    const double va = fabs(x[k ? X_LV : X_M2]), vb = fabs(x[k ? X_A2 : X_LV]);
+    return 1e-3 * RELTOL * (vb > va ? vb : va) + VNTOL;
+}
+
+static void model_ev_flip(Model *m, int k) { m->on[k] = !m->on[k]; }
+#endif
 
 static void model_outputs(const Model *m, const double *x, double *row) {
     (void)m;
