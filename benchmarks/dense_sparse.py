@@ -8,9 +8,10 @@ alternating, after one untimed run of each (kernel and plan caches warm, scipy i
 Per run: the time in the kernel's step loop (`ck_run`) less the sparse-plan callbacks it
 makes into Python, per accepted step; the number and time of those callbacks (a static pivot
 order that a matrix refuses is made anew by SuperLU, circsim/fast/sparse.py); the engine's
-whole `wall_time_s` (bias point, hand-over, plans). Also the pattern's entries (nnz), the
-factor's (L+U, the last plan's) and the Newton iterations of both paths. Prints medians;
-asserts nothing, writes nothing.
+whole run (`Transient.run`: bias point, loop, hand-over, plans). All are the thread's CPU
+time (time.thread_time), which leaves out the time other processes had the CPU. Also the
+pattern's entries (nnz), the factor's (L+U, the last plan's) and the Newton iterations of
+both paths. Prints medians; asserts nothing, writes nothing.
 
 A third column, "sparse, plans kept", runs the sparse path with a prototype of the fix
 this measurement points to (in this script only; the kernel is not changed): every plan
@@ -78,24 +79,26 @@ def run(path: Path, threshold: int, keep_plans: bool = False) -> dict:
     replan = tr._replan
 
     def timed_replan(ctx):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         try:
             return replan(ctx)
         finally:
-            replan_s[0] += time.perf_counter() - t0
+            replan_s[0] += time.thread_time() - t0
 
     if keep_plans:  # the tries of kept plans are callback time too
         inner = _keep_plans(tr, replan)
 
         def timed_replan(ctx):  # noqa: F811
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             try:
                 return inner(ctx)
             finally:
-                replan_s[0] += time.perf_counter() - t0
+                replan_s[0] += time.thread_time() - t0
 
     tr._replan = timed_replan
+    c0 = time.thread_time()
     st = tr.run()
+    engine_s = time.thread_time() - c0
     lay = system.layout
     plan = tr._keep.get("sp_plan")
     return {
@@ -106,10 +109,10 @@ def run(path: Path, threshold: int, keep_plans: bool = False) -> dict:
         "steps": st.steps,
         "newton": st.newton_iterations,
         "flips": st.flips,
-        "ns_step": (tr.lib.seconds - replan_s[0]) / st.steps * 1e9,
+        "ns_step": (tr.lib.cpu_seconds - replan_s[0]) / st.steps * 1e9,
         "replans": tr.replans,
         "replan_ms": replan_s[0] * 1e3,
-        "wall_ms": st.wall_time * 1e3,
+        "engine_ms": engine_s * 1e3,
     }
 
 
@@ -143,8 +146,8 @@ def main() -> None:
 
         d, s = d_runs[-1], s_runs[-1]
         dn, sn = med(d_runs, "ns_step"), med(s_runs, "ns_step")
-        dw, sw = med(d_runs, "wall_ms"), med(s_runs, "wall_ms")
-        kw = med(k_runs, "wall_ms")
+        dw, sw = med(d_runs, "engine_ms"), med(s_runs, "engine_ms")
+        kw = med(k_runs, "engine_ms")
         print(
             f"| {path.name} | {d['n']} | {s['nnz']} | {s['fill']} | {d['events']} | {d['flips']} |"
             f" {d['newton']} / {s['newton']} | {dn:.0f} | {sn:.0f} | {dn / sn:.2f} |"
