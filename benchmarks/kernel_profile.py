@@ -1,16 +1,21 @@
 """Run the compiled kernel on one case many times, for a profiler to look at (issue 12).
 
-    perf record -g -o perf.data python benchmarks/kernel_profile.py lvcl --runs 20
-    valgrind --tool=callgrind --toggle-collect=ck_run \
-        python benchmarks/kernel_profile.py lvcl --runs 1 --noinline
+    perf record -o perf.data python benchmarks/kernel_profile.py lvcl --runs 20 --noinline
+    perf report -i perf.data --sort sym --dsos kernel-HASH.so,libm.so.6 --percentage relative
+    valgrind --tool=callgrind python benchmarks/kernel_profile.py lvcl --runs 1 --noinline
+    callgrind_annotate --tree=calling --inclusive=yes callgrind.out.PID
 
-Cases are those of handwritten_ratio.py (`lvcl`, `vbench`); `--noinline` builds the kernel
-with `-g -fno-inline` (in a kernel cache of its own under the temporary directory, kept so
-that the profiler can read the library's symbols afterwards; the shared cache is not
-touched) so that
-a profile attributes the time to engine.c's functions (assembly, LU, device code, LTE,
-events, output) instead of one inlined ck_run; the default build is the one circsim runs.
-Prints the steps and the time in ck_run; asserts nothing.
+(Run the interpreter binary itself, not a pyenv shim, under valgrind. `--toggle-collect=ck_run`
+collects nothing here: called through libffi, ck_run shows up under a libffi address in
+callgrind's output, and its callees — newton, lte_step, dev_update... — under their names.)
+
+Cases are those of handwritten_ratio.py (`lvcl`, `lvcl_ideal`, `vbench`); `--noinline`
+builds the kernel with `-g -fno-inline` (in a kernel cache of its own under the temporary
+directory, kept so that the profiler can read the library's symbols afterwards; the shared
+cache is not touched) so that a profile attributes the time to engine.c's functions
+(assembly, LU, device code, LTE, events, output) instead of one inlined ck_run; the
+default build is the one circsim runs. Prints the steps and the time in ck_run; asserts
+nothing.
 """
 
 from __future__ import annotations
