@@ -48,14 +48,15 @@ def main() -> None:
     import handwritten_ratio as hr
 
     case = hr.CASES[args.case]
-    total_s = total_steps = 0
+    total_s = total_steps = cpu_ns = 0
     for _ in range(args.runs):
         r = hr.run_kernel(case, args.tstop, args.sparse_threshold)
         total_s += r["loop_s"]
         total_steps += r["steps"]
+        cpu_ns += r["ns_per_step"] * r["steps"]
     print(
         f"{args.case}: {args.runs} runs, {total_steps} steps, {total_s * 1e3:.1f} ms in ck_run,"
-        f" {total_s / total_steps * 1e9:.0f} ns/step"
+        f" {total_s / total_steps * 1e9:.0f} ns/step wall, {cpu_ns / total_steps:.0f} CPU"
     )
 
 
