@@ -109,6 +109,11 @@ class Device:
     def next_breakpoint(self, t: float) -> float:
         return math.inf
 
+    def expressions(self) -> list:
+        """Its compiled expression trees (their time corners are breakpoints)."""
+        ci = getattr(self, "ci", None)
+        return [ci.expr] if ci is not None else []
+
     def init_newton(self, x: np.ndarray) -> None:
         """Reset per-solve memory (junction voltage limiting starts from x)."""
 

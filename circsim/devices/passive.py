@@ -19,19 +19,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from circsim import circuit as C
-from circsim.devices.base import (
-    CompiledInputs,
-    Device,
-    NlBranchCurrent,
-    NlCharge,
-    NlValues,
-    SignalMap,
-    TvValues,
-)
+from circsim.devices.base import Device, SignalMap
+from circsim.devices.equations import Charge, EquationDevice, Flow, I, V, linear_form
 from circsim.errors import ElaborationError, NotSupportedError
+from circsim.expr.nodes import Binary, Const, Expr, Unary
 from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
 
@@ -62,65 +54,41 @@ def _is_number(v) -> bool:
     ),
     printer="circsim.netlist.printer:resistor_card",
 )
-class Resistor(Device):
-    """R n+ n− value; a zero resistance becomes a 0 V branch (SPICE refuses R=0)."""
+class Resistor(EquationDevice):
+    """R n+ n− value; a zero resistance becomes a 0 V branch (SPICE refuses R=0).
 
-    emitter = "_resistor"
+    i = V(n+,n−)/R from n+ to n−; R = 0: a branch current I(R) with V(n+,n−) = 0."""
 
     @property
     def needs_branch(self) -> bool:
         v = self.element.value
         return _is_number(v) and v == 0
 
-    def linear_current(self) -> tuple[list[int], list[float]] | None:
-        v = self.element.value
-        if _is_number(v) and v != 0:
-            a, b = self.idx
-            idx, coef = [], []
-            for i, c in ((a, 1.0 / v), (b, -1.0 / v)):
-                if i >= 0:
-                    idx.append(i)
-                    coef.append(c)
-            return idx, coef
-        return None
+    def _current(self) -> Expr:
+        na, nb = self.element.nodes[:2]
+        r = self.element.value
+        return Binary("/", V(na, nb), Const(float(r)) if _is_number(r) else r)
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow | Charge]:
         a, b = self.idx
-        v = self.element.value
-        if _is_number(v):
-            if self.branch is not None:
-                st.add_voltage_branch(a, b, self.branch)
-            else:
-                st.add_conductance(a, b, 1.0 / v)
-            return
-        self.ci = CompiledInputs(v, smap, self.pos, extra_cols=(a, b))
-        if not self.ci.signals:
-            self.time_varying = True
-            self.slots = [st.tv_g_slot(r, c) for r in (a, b) for c in (a, b)]
-        else:
-            self.nonlinear = True
-            self.cur = NlBranchCurrent(st, [(a, 1.0), (b, -1.0)], self.ci.cols)
-            self.ia = self.ci.col_pos.get(a)
-            self.ib = self.ci.col_pos.get(b)
+        if self.branch is not None:
+            na, nb = self.element.nodes[:2]
+            return [
+                Flow([(a, 1.0), (b, -1.0)], I(self.name)),
+                Flow([(self.branch, 1.0)], V(na, nb)),
+            ]
+        return [Flow([(a, 1.0), (b, -1.0)], self._current())]
 
-    def update(self, t: float, tv: TvValues) -> None:
-        r = self.ci.value(t, ())
-        g = 1.0 / r
-        tv.g[self.slots] = (g, -g, -g, g)
-
-    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
-        r, dr = self.ci.value_and_dx(t, x)
-        va = x[self.idx[0]] if self.idx[0] >= 0 else 0.0
-        vb = x[self.idx[1]] if self.idx[1] >= 0 else 0.0
-        v = va - vb
-        i = v / r
-        k = -v / (r * r)
-        di = [k * d for d in dr]
-        if self.ia is not None:
-            di[self.ia] += 1.0 / r
-        if self.ib is not None:
-            di[self.ib] -= 1.0 / r
-        self.cur.write(nl, x, i, di)
+    def linear_current(self) -> tuple[list[int], list[float]] | None:
+        if self.branch is not None or not _is_number(self.element.value):
+            return None
+        _, [(_, g)] = linear_form(self._current())
+        idx, coef = [], []
+        for k, c in zip(self.idx, (1.0, -1.0), strict=True):
+            if k >= 0:
+                idx.append(k)
+                coef.append(g * c)
+        return idx, coef
 
 
 @register(
@@ -144,12 +112,11 @@ class Resistor(Device):
     ),
     printer="circsim.netlist.printer:capacitor_card",
 )
-class Capacitor(Device):
+class Capacitor(EquationDevice):
     """C n+ n− value [IC=v], C n+ n− C={expr}, or C n+ n− Q={expr} (charge form)."""
 
     conducts_dc = False
     initial_condition = "voltage"
-    emitter = "_capacitor"
 
     def __init__(self, element, capmode: str = "charge"):
         super().__init__(element)
@@ -159,68 +126,41 @@ class Capacitor(Device):
     def from_element(cls, element, env) -> Capacitor:
         return cls(element, capmode=env.options.capmode)
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow | Charge]:
         a, b = self.idx
         el = self.element
         rows = [(a, 1.0), (b, -1.0)]
         if el.charge is not None:
-            self.ci = CompiledInputs(el.charge, smap, self.pos, extra_cols=(a, b))
-            self.nonlinear = True
-            self.charge_form = True
-            self.q = NlCharge(st, self.name, rows, self.ci.cols)
-            return
-        self.charge_form = False
-        v = el.value
-        if _is_number(v):
-            self.k = st.add_state(self.name, rows)
-            st.add_s(self.k, a, v)
-            st.add_s(self.k, b, -v)
-            return
-        self.ci = CompiledInputs(v, smap, self.pos, extra_cols=(a, b))
-        if not self.ci.signals:
-            self.time_varying = True
-            self.k = st.add_state(self.name, rows)
-            self.slots = [st.tv_s_slot(self.k, a), st.tv_s_slot(self.k, b)]
-            if self.capmode == "ngspice":
-                from circsim.expr import compile_expr, diff
+            return [Charge(rows, el.charge)]
+        vab = V(*el.nodes[:2])
+        c = Const(float(el.value)) if _is_number(el.value) else el.value
+        out: list[Flow | Charge] = [Charge(rows, Binary("*", c, vab))]
+        if self.capmode == "ngspice" and not _is_number(el.value):
+            from circsim.expr import diff, signals_of
 
-                # i = C·dv/dt = d(C·v)/dt − v·dC/dt: the extra conductance −dC/dt.
-                self.dcdt = compile_expr(diff(v, "time"), [])
-                self.g_slots = [st.tv_g_slot(r, c) for r in (a, b) for c in (a, b)]
-            return
-        if self.capmode == "ngspice":
-            raise NotSupportedError(
-                "not supported yet: CAPMODE=NGSPICE for a capacitor whose value depends on "
-                f"signals ({self.name})",
-                self.pos,
-            )
-        self.nonlinear = True
-        self.q = NlCharge(st, self.name, rows, self.ci.cols)
-        self.ia = self.ci.col_pos.get(a)
-        self.ib = self.ci.col_pos.get(b)
+            if signals_of(el.value):
+                raise NotSupportedError(
+                    "not supported yet: CAPMODE=NGSPICE for a capacitor whose value depends "
+                    f"on signals ({self.name})",
+                    self.pos,
+                )
+            # i = C·dv/dt = d(C·v)/dt − v·dC/dt: the extra conductance −dC/dt
+            out.append(Flow(rows, Binary("*", Unary("-", diff(el.value, "time")), vab), True))
+        return out
 
-    def update(self, t: float, tv: TvValues) -> None:
-        c = self.ci.value(t, ())
-        tv.s[self.slots] = (c, -c)
-        if self.capmode == "ngspice":
-            g = 0.0 if tv.dc else -float(self.dcdt.value(t, ()))
-            tv.g[self.g_slots] = (g, -g, -g, g)
+    def uic_charge(self, ic: float) -> tuple[int, float] | None:
+        """(state, charge) that IC= sets under UIC, whatever the node voltages: C·IC for a
+        constant or time-varying C; None for a charge form or a C of signals."""
+        el = self.element
+        if el.charge is not None:
+            return None
+        if _is_number(el.value):
+            return self.eq.state(), el.value * ic
+        from circsim.expr import compile_expr, signals_of
 
-    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
-        if self.charge_form:
-            q, dq = self.ci.value_and_dx(t, x)
-            self.q.write(nl, q, dq)
-            return
-        c, dc = self.ci.value_and_dx(t, x)
-        va = x[self.idx[0]] if self.idx[0] >= 0 else 0.0
-        vb = x[self.idx[1]] if self.idx[1] >= 0 else 0.0
-        v = va - vb
-        dq = [v * d for d in dc]
-        if self.ia is not None:
-            dq[self.ia] += c
-        if self.ib is not None:
-            dq[self.ib] -= c
-        self.q.write(nl, c * v, dq)
+        if signals_of(el.value):
+            return None
+        return self.eq.state(), compile_expr(el.value, []).value(0.0, ()) * ic
 
 
 @register(
@@ -243,44 +183,28 @@ class Capacitor(Device):
     ),
     printer="circsim.netlist.printer:inductor_card",
 )
-class Inductor(Device):
+class Inductor(EquationDevice):
     """L n+ n− value [IC=i]: branch current from n+ to n−, flux state on the branch row."""
 
     needs_branch = True
     voltage_branch = True  # at DC
     initial_condition = "current"
     default_output = True
-    emitter = "_inductor"
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow | Charge]:
         a, b = self.idx
         br = self.branch
-        st.add_voltage_branch(a, b, br)
-        rows = [(br, -1.0)]  # v(a,b) − dφ/dt = 0
-        v = self.element.value
-        if _is_number(v):
-            self.k = st.add_state(self.name, rows)
-            st.add_s(self.k, br, v)
-            return
-        self.ci = CompiledInputs(v, smap, self.pos, extra_cols=(br,))
-        if not self.ci.signals:
-            self.time_varying = True
-            self.k = st.add_state(self.name, rows)
-            self.slot = st.tv_s_slot(self.k, br)
-        else:
-            self.nonlinear = True
-            self.q = NlCharge(st, self.name, rows, self.ci.cols)
-            self.ibr = self.ci.col_pos[br]
+        el = self.element
+        value = Const(float(el.value)) if _is_number(el.value) else el.value
+        return [
+            Flow([(a, 1.0), (b, -1.0)], I(self.name)),  # the branch current, n+ → n−
+            Flow([(br, 1.0)], V(*el.nodes[:2])),  # v(a,b) − dφ/dt = 0
+            Charge([(br, -1.0)], Binary("*", value, I(self.name))),
+        ]
 
-    def update(self, t: float, tv: TvValues) -> None:
-        tv.s[self.slot] = self.ci.value(t, ())
-
-    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
-        l_val, dl = self.ci.value_and_dx(t, x)
-        i = x[self.branch]
-        dq = [i * d for d in dl]
-        dq[self.ibr] += l_val
-        self.q.write(nl, l_val * i, dq)
+    @property
+    def k(self) -> int:
+        return self.eq.state()
 
 
 @register(

@@ -90,17 +90,6 @@ def _conductance(slots, g: str) -> str:
     return f"c->tvg[{aa}] = {g}; c->tvg[{ab}] = -{g}; c->tvg[{ba}] = -{g}; c->tvg[{bb}] = {g};"
 
 
-def _plus_terminals(name: str, grads: list[str], scale: str, ia, ib, term: str) -> list[str]:
-    """C locals name0… = scale·grad_j, then ±term at the two terminal columns (ia, ib:
-    positions among the expression's columns, None for ground)."""
-    out = [f"double {name}{j} = {scale} * {g};" for j, g in enumerate(grads)]
-    if ia is not None:
-        out.append(f"{name}{ia} += {term};")
-    if ib is not None:
-        out.append(f"{name}{ib} -= {term};")
-    return out
-
-
 class Source:
     """Collects the generated code, the parameter values and the device memory layout."""
 
@@ -266,64 +255,35 @@ class Source:
             lines, v, dx = self.expr(ci, True)
             self.load += ["{", *lines, *self._write_current(d.cur, v, dx), "}"]
 
-    def _resistor(self, d) -> None:
-        if d.time_varying:
-            lines, v, _ = self.expr(d.ci, False)
-            self.update += [
-                "{",
-                *lines,
-                f"const double _g = 1.0 / {v};",
-                _conductance(d.slots, "_g"),
-                "}",
-            ]
-        if d.nonlinear:
+    def _equations(self, d) -> None:
+        """An EquationDevice (circsim.devices.equations): the C of its contribution trees,
+        writing the slots that its Python update/load write, in the same order."""
+        nonlinear = False
+        for term in d.eq.terms:
+            if term.regime == "tv":
+                lines, val, dx = self.expr(term.ci, True, zero_inputs=True)
+                out = ["{", *lines]
+                if term.is_flow:  # a d/dt-like (dynamic) flow: the kernel has no DC step
+                    g = term.g0
+                    for s in term.signs:
+                        for dj in dx:
+                            out.append(f"c->tvg[{g}] = {float(s)!r} * {dj};")
+                            g += 1
+                    for r, s in enumerate(term.signs):
+                        out.append(f"c->tvb[{term.b0 + r}] = {-float(s)!r} * {val};")
+                else:
+                    out += [f"c->tvs[{term.s0 + j}] = {dj};" for j, dj in enumerate(dx)]
+                self.update += [*out, "}"]
+            elif term.regime == "nl":
+                nonlinear = True
+                lines, val, dx = self.expr(term.ci, True)
+                if term.is_flow:
+                    write = self._write_current(term.cur, val, dx)
+                else:
+                    write = self._write_charge(term.charge, val, dx)
+                self.load += ["{", *lines, *write, "}"]
+        if nonlinear:
             self.n_nl += 1
-            lines, r, dr = self.expr(d.ci, True)
-            ia, ib = d.idx
-            out = ["{", *lines, f"const double _vab = {_x(ia)} - {_x(ib)};"]
-            out += ["const double _i = _vab / _v;", "const double _k = -_vab / (_v * _v);"]
-            out += _plus_terminals("_di", dr, "_k", d.ia, d.ib, "1.0 / _v")
-            di = [f"_di{j}" for j in range(len(dr))]
-            self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
-
-    def _capacitor(self, d) -> None:
-        if d.time_varying:
-            lines, v, _ = self.expr(d.ci, False)
-            s0, s1 = d.slots
-            out = ["{", *lines, f"c->tvs[{s0}] = {v}; c->tvs[{s1}] = -{v};"]
-            if d.capmode == "ngspice":
-                from circsim.fast.cexpr import c_function_body as body
-
-                dl, douts = body([d.dcdt.expr], [], self.p, self.temp)
-                out += ["{", *dl, f"const double _g = -({douts[0]});"]
-                out += [_conductance(d.g_slots, "_g"), "}"]
-            self.update += [*out, "}"]
-        if d.nonlinear:
-            self.n_nl += 1
-            lines, v, dx = self.expr(d.ci, True)
-            if d.charge_form:
-                self.load += ["{", *lines, *self._write_charge(d.q, v, dx), "}"]
-                return
-            ia, ib = d.idx
-            out = ["{", *lines, f"const double _vab = {_x(ia)} - {_x(ib)};"]
-            out += _plus_terminals("_dq", dx, "_vab", d.ia, d.ib, "_v")
-            dq = [f"_dq{j}" for j in range(len(dx))]
-            self.load += [*out, *self._write_charge(d.q, "_v * _vab", dq), "}"]
-
-    def _inductor(self, d) -> None:
-        if d.time_varying:
-            lines, v, _ = self.expr(d.ci, False)
-            self.update += ["{", *lines, f"c->tvs[{d.slot}] = {v};", "}"]
-        if d.nonlinear:
-            self.n_nl += 1
-            lines, v, dx = self.expr(d.ci, True)
-            out = ["{", *lines, f"const double _i = x[{d.branch}];"]
-            dq = []
-            for j, dj in enumerate(dx):
-                out.append(f"double _dq{j} = _i * {dj};")
-                dq.append(f"_dq{j}")
-            out.append(f"_dq{d.ibr} += _v;")
-            self.load += [*out, *self._write_charge(d.q, "_v * _i", dq), "}"]
 
     def _ideal(self, d) -> None:
         on = self.mem(lambda d=d: 1.0 if d.on else 0.0)

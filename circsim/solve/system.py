@@ -77,7 +77,7 @@ class System:
         self.nl_devices = [d for d in self.devices if d.nonlinear]
         self.event_devices = [d for d in self.devices if d.has_events]
         self.source_devices = [d for d in self.devices if d.independent_source]
-        exprs = [d.ci.expr for d in self.devices if hasattr(d, "ci")]
+        exprs = [e for d in self.devices for e in d.expressions()]
         self.expr_breakpoints = _NoBreakpoints()
         if exprs:  # the expression engine is imported only when there are expressions
             from circsim.devices.breakpoints import ExpressionBreakpoints

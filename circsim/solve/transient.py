@@ -256,11 +256,10 @@ class Transient:
         """With UIC, a capacitor's IC= sets its charge whatever its node voltages are."""
         for d in self.sys.devices:
             el = d.element
-            if d.initial_condition == "voltage" and el.ic is not None and hasattr(d, "k"):
-                if isinstance(el.value, (int, float)):
-                    q[d.k] = el.value * el.ic
-                else:
-                    q[d.k] = d.ci.value(0.0, np.zeros(0)) * el.ic
+            if d.initial_condition == "voltage" and el.ic is not None:
+                kq = d.uic_charge(el.ic)
+                if kq is not None:
+                    q[kq[0]] = kq[1]
 
     def _next_breakpoint(self, t: float) -> float:
         """The first corner after t; corners closer to t than ten minimum steps count as

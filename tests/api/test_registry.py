@@ -68,14 +68,14 @@ def test_letters_are_registered_once_and_not_reserved():
 def _all_device_classes() -> set[type]:
     for mod in registry.DEVICE_MODULES:
         __import__(mod)
-    out, todo = set(), [Device]
-    while todo:
+    seen, todo = set(), [Device]
+    while todo:  # through intermediate bases too (circsim.devices.equations.EquationDevice)
         cls = todo.pop()
         for sub in cls.__subclasses__():
-            if sub.__module__ in registry.DEVICE_MODULES and sub not in out:
-                out.add(sub)
+            if sub not in seen:
+                seen.add(sub)
                 todo.append(sub)
-    return out
+    return {c for c in seen if c.__module__ in registry.DEVICE_MODULES}
 
 
 def test_every_emitter_is_a_code_generator_method():
@@ -89,7 +89,7 @@ def test_every_emitter_is_a_code_generator_method():
             named.add(name)
     emitters = {n for n, _ in inspect.getmembers(Source, inspect.isfunction)}
     # Source's device emitters are exactly the declared ones (helpers are not devices).
-    assert {"_source", "_shockley", "_ideal", "_behavioral", "_resistor"} <= named
+    assert {"_source", "_shockley", "_ideal", "_behavioral", "_equations"} <= named
     assert named <= emitters
 
 
