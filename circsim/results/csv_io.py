@@ -1,11 +1,12 @@
 """circsim's own CSV waveform files: the writer, the incremental sink, and the reader.
 
 The engine hands accepted points to `CsvSink` (a `Sink`), which writes the header
-`time,V(node),...` and one row per point at full precision (`repr(float)`), flushing often
-enough that a run that fails keeps every row written so far. `write_csv` writes a finished
-`Result`; stepped results go in long format `run,<params...>,time,<signals...>`. `read_csv`
-reads both shapes back. This module does no simulation and knows no foreign formats (those
-are in `circsim.results.readers`).
+`time,V(node),...` and one row per point at full precision (every number as `repr(float)`,
+formatted by `circsim.results.floattext`, in C when it can), flushing often enough that a
+run that fails keeps every row written so far. `write_csv` writes a finished `Result`;
+stepped results go in long format `run,<params...>,time,<signals...>`. `read_csv` reads both
+shapes back. This module does no simulation and knows no foreign formats (those are in
+`circsim.results.readers`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from circsim.results.floattext import RowWriter
 from circsim.results.readers.base import (
     ReadError,
     decode_text,
@@ -37,16 +39,6 @@ def _header_line(cells: list[str]) -> str:
     return buf.getvalue()
 
 
-def _row(values) -> str:
-    return ",".join(repr(float(v)) for v in values) + "\n"
-
-
-def _rows(block: np.ndarray) -> str:
-    """Rows of floats as CSV lines; repr keeps every bit (tolist gives Python floats, whose
-    repr is the shortest round-tripping text, with no per-value float() call)."""
-    return "".join(",".join(map(repr, r)) + "\n" for r in block.tolist())
-
-
 def _signal_names(runs: list[Result]) -> list[str]:
     names = list(runs[0].names)
     for r in runs[1:]:
@@ -55,84 +47,107 @@ def _signal_names(runs: list[Result]) -> list[str]:
     return names
 
 
+def _columns(r: Result, names: list[str]) -> np.ndarray:
+    cols = [np.asarray(r.time, float)] + [np.asarray(r.signals[n], float) for n in names]
+    return np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
+
+
 def write_csv(result: Result, path: str | Path) -> None:
     """Write `result` as circsim CSV; stepped results (`runs`) in long format."""
     path = Path(path)
-    with open_for_writing(path) as f:
+    with open_for_writing(path, "wb") as f:
+        rows = RowWriter(f)
         if not result.runs:
-            f.write(_header_line(["time", *result.names]))
-            cols = [np.asarray(result.time, float)] + [
-                np.asarray(result.signals[n], float) for n in result.names
-            ]
-            data = np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
-            for row in data.tolist():
-                f.write(_row(row))
+            f.write(_header_line(["time", *result.names]).encode())
+            rows.write(_columns(result, result.names))
             return
         runs = result.runs
         names = _signal_names(runs)
         params: list[str] = []
         for r in runs:
             params += [p for p in r.params if p not in params]
-        f.write(_header_line(["run", *params, "time", *names]))
+        f.write(_header_line(["run", *params, "time", *names]).encode())
         for i, r in enumerate(runs, start=1):
             pvals = [float(r.params.get(p, np.nan)) for p in params]
-            cols = [np.asarray(r.time, float)] + [np.asarray(r.signals[n], float) for n in names]
-            data = np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
             prefix = ",".join([str(i), *(repr(v) for v in pvals)]) + ","
-            for row in data.tolist():
-                f.write(prefix + _row(row))
+            rows.write(_columns(r, names), prefix)
 
 
 class CsvSink:
     """A Sink writing circsim CSV as the points arrive.
 
-    Rows are flushed every `FLUSH_SECONDS` or `FLUSH_ROWS` rows, so after a crash or a failed
-    run the file holds a valid CSV of the points so far. A failed `finish` adds nothing to
-    the data; the CLI reports the failure.
+    Rows reach the file every `FLUSH_SECONDS` or `FLUSH_ROWS` rows (points from `emit` are
+    gathered into blocks until then, so that they are formatted together), so after a crash
+    or a failed run the file holds a valid CSV of the points so far. A failed `finish` adds
+    nothing to the data; the CLI reports the failure.
     """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self._f = None
+        self._rows: RowWriter | None = None
         self._pending = 0
         self._last_flush = 0.0
+        self._block: np.ndarray | None = None  # points from emit not yet formatted
+        self._fill = 0
         self.status: str | None = None
         self.rows = 0
 
     def start(self, names: list[str], units: list[str]) -> None:
-        self._f = open_for_writing(self.path)
-        self._f.write(_header_line(["time", *names]))
+        self._f = open_for_writing(self.path, "wb")
+        self._rows = RowWriter(self._f)
+        self._f.write(_header_line(["time", *names]).encode())
         self._f.flush()
+        # about a megabyte of gathered points at most, however wide the rows
+        width = 1 + len(names)
+        self._block = np.empty((max(1, min(FLUSH_ROWS, (1 << 17) // width)), width))
+        self._fill = 0
         self._last_flush = _time.monotonic()
 
     def emit(self, t: float, values: np.ndarray) -> None:
         if self._f is None:
             raise RuntimeError("CsvSink.emit before start")
-        self._f.write(repr(float(t)) + "," + _row(np.asarray(values, float).tolist()))
+        row = self._block[self._fill]
+        row[0] = t
+        row[1:] = values
+        self._fill += 1
         self.rows += 1
         self._pending += 1
+        if self._fill == len(self._block):
+            self._write_gathered()
         if self._pending >= FLUSH_ROWS or _time.monotonic() - self._last_flush > FLUSH_SECONDS:
-            self._f.flush()
-            self._pending = 0
-            self._last_flush = _time.monotonic()
+            self._flush()
 
     def emit_block(self, rows: np.ndarray) -> None:
         """Many points at once (rows [t, values…]), as the compiled engine hands them out."""
         if self._f is None:
             raise RuntimeError("CsvSink.emit_block before start")
-        self._f.write(_rows(np.asarray(rows, float)))
+        self._write_gathered()
+        self._rows.write(rows)
         self.rows += len(rows)
         self._pending += len(rows)
         if self._pending >= FLUSH_ROWS or _time.monotonic() - self._last_flush > FLUSH_SECONDS:
-            self._f.flush()
-            self._pending = 0
-            self._last_flush = _time.monotonic()
+            self._flush()
+
+    def _write_gathered(self) -> None:
+        if self._fill:
+            self._rows.write(self._block[: self._fill])
+            self._fill = 0
+
+    def _flush(self) -> None:
+        self._write_gathered()
+        self._f.flush()
+        self._pending = 0
+        self._last_flush = _time.monotonic()
 
     def finish(self, status: str) -> None:
         self.status = status
         if self._f is not None:
-            self._f.close()
-            self._f = None
+            try:
+                self._write_gathered()
+            finally:
+                self._f.close()
+                self._f = None
 
 
 def read_csv(path: str | Path) -> Result:
