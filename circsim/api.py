@@ -79,8 +79,10 @@ def run_circuit(
         from circsim.fast.kernel import make_transient
 
         rec = RecordingSink()
-        keep = [rec] if record else []
-        tr = make_transient(system, tran, [*keep, *sinks], wanted, progress=progress, poll=poll)
+        outs = [*([rec] if record else []), *sinks]
+        if system.options.interp:
+            outs = _interpolated(outs, tran)
+        tr = make_transient(system, tran, outs, wanted, progress=progress, poll=poll)
         try:
             stats = tr.run()
         finally:
@@ -120,6 +122,16 @@ def run_circuit(
         r.stats = {**st, "wall_time_s": time.perf_counter() - t0}
         return r
     raise NetlistError("the netlist has no analysis to run: add .TRAN, .OP or .DC", None)
+
+
+def _interpolated(sinks: list, tran: C.Tran) -> list:
+    """`.OPTIONS INTERP`: the outputs get the TSTEP grid; sinks that resample the accepted
+    points themselves (`resamples = True`: the rig's command sinks) still get those."""
+    from circsim.results.resample import InterpSink
+
+    own = [s for s in sinks if getattr(s, "resamples", False)]
+    grid = [s for s in sinks if not getattr(s, "resamples", False)]
+    return [InterpSink(grid, tran.tstart, tran.tstep, tran.tstop), *own] if grid else own
 
 
 def _result_of(rec: RecordingSink, circuit: C.Circuit, system) -> Result:

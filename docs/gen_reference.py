@@ -95,6 +95,9 @@ OPTION_DOCS = {
     "engine": "transient engine: AUTO (the compiled kernel when it handles the circuit and a "
     "C compiler is there, else Python), C (the kernel or an error) or PYTHON (the reference); "
     "the environment variable CIRCSIM_ENGINE overrides it",
+    "interp": "`.OPTIONS INTERP` (ngspice's): the transient output (files, the returned "
+    "result) only at TSTART + k·TSTEP, interpolated linearly between the accepted steps, and "
+    "TSTOP; the simulation itself is unchanged (see language.md)",
 }
 
 # Devices whose .MODEL parameters the code reads: (model types, module, classes).

@@ -6,7 +6,9 @@ array the sink must copy if it keeps it) or, when the sink has it, `emit_block(r
 many points as rows [t, values…] (the compiled engine's chunks), and `finish(status)` once
 with "ok" or the error text, also after a failure so that partial results are kept.
 Writers (CSV, raw), the rig's command sinks and the in-memory recorder below implement it.
-Sinks do the I/O; the engine never does.
+Under `.OPTIONS INTERP` the sinks sit behind `circsim.results.resample.InterpSink` and get
+the TSTEP grid, except those with `resamples = True` (they interpolate the accepted points
+themselves). Sinks do the I/O; the engine never does.
 """
 
 from __future__ import annotations

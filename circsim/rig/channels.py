@@ -19,12 +19,9 @@ from typing import Any
 import numpy as np
 
 from circsim.errors import CircsimError, NotSupportedError, SourcePos
+from circsim.results.resample import Grid
 from circsim.results.waveforms import canonical_signal
 from circsim.rig.nodemap import Channel, MapError, NodeMap, SignalRef
-
-# A grid time counts as reached when the solver is within this fraction of a sample period
-# of it: the engine's last time point may differ from tstop by rounding.
-GRID_TOL = 1e-6
 
 
 def parse_channel_expr(
@@ -60,32 +57,14 @@ def parse_channel_expr(
 
 
 def grid_index_upto(t: float, rate_hz: float) -> int:
-    """The largest k with k / rate_hz <= t (within GRID_TOL of a sample period)."""
-    k = math.floor(t * rate_hz + GRID_TOL)
-    # floor of a product can be one off the exact division test; settle it on k / rate_hz.
-    while (k + 1) / rate_hz <= t + GRID_TOL / rate_hz:
-        k += 1
-    while k >= 0 and k / rate_hz > t + GRID_TOL / rate_hz:
-        k -= 1
-    return k
+    """The largest k with k / rate_hz <= t (within circsim.results.resample.GRID_TOL of a sample
+    period)."""
+    return Grid(rate=rate_hz).index_upto(t)
 
 
 def grid_indices_upto(t: np.ndarray, rate_hz: float) -> np.ndarray:
-    """`grid_index_upto` of every element of t (the same corrections, vectorised)."""
-    t = np.asarray(t, dtype=float)
-    k = np.floor(t * rate_hz + GRID_TOL).astype(np.int64)
-    lim = t + GRID_TOL / rate_hz
-    while True:
-        up = (k + 1) / rate_hz <= lim
-        if not up.any():
-            break
-        k += up
-    while True:
-        down = (k >= 0) & (k / rate_hz > lim)
-        if not down.any():
-            break
-        k -= down
-    return k
+    """`grid_index_upto` of every element of t (vectorised)."""
+    return Grid(rate=rate_hz).indices_upto(t)
 
 
 class SignalPicker:

@@ -19,7 +19,8 @@ from typing import Protocol
 import numpy as np
 
 from circsim.errors import SimulationError
-from circsim.rig.channels import Conditioner, SignalPicker, grid_index_upto, grid_indices_upto
+from circsim.results.resample import Grid, interpolate_block
+from circsim.rig.channels import Conditioner, SignalPicker
 from circsim.rig.nodemap import NodeMap
 
 log = logging.getLogger("circsim.rig")
@@ -43,10 +44,13 @@ class CommandWriter(Protocol):
 class CommandSink:
     """A Sink producing command samples incrementally; see the module docstring."""
 
+    resamples = True  # it takes the accepted points, also under .OPTIONS INTERP
+
     def __init__(self, nodemap: NodeMap, writer: CommandWriter):
         self.nodemap = nodemap
         self.writer = writer
         self.rate_hz = nodemap.rate_hz
+        self.grid = Grid(rate=nodemap.rate_hz)
         self.cond = Conditioner(nodemap.channels, nodemap.rate_hz)
         self.picker: SignalPicker | None = None
         self.k_next = 0  # next command sample to produce
@@ -82,7 +86,7 @@ class CommandSink:
             raise RigStopped(f"rig output stopped: {external}")
         t = float(t)
         u = np.asarray(values, dtype=float)[self._cols]  # fancy indexing copies
-        k_hi = grid_index_upto(t, self.rate_hz)
+        k_hi = self.grid.index_upto(t)
         if k_hi >= self.k_next:
             k0 = self.k_next
             if k_hi == k0:  # the usual case: one sample between two solver points
@@ -134,31 +138,9 @@ class CommandSink:
             self._safe_stop(str(external))
             raise RigStopped(f"rig output stopped: {external}")
         ts = rows[:, 0]
-        khi = grid_indices_upto(ts, self.rate_hz)
-        k0 = self.k_next
-        if khi[-1] >= k0:
-            ks = np.arange(k0, khi[-1] + 1)
-            tk = ks / self.rate_hz
-            i = np.searchsorted(khi, ks, side="left")  # the row that produces sample k
-            prev = self._prev
-            if prev is None:
-                t_all, u_prev_all = ts, u_all
-                j = i - 1  # the row before, −1 for samples of the first row (held)
-            else:
-                t_all = np.concatenate(([prev[0]], ts))
-                u_prev_all = np.vstack([prev[1][None, :], u_all])
-                j = i  # index into the arrays with the previous point first
-            t1, u1 = ts[i], u_all[i]
-            hold = j < 0
-            jj = np.where(hold, 0, j)
-            t0, u0 = t_all[jj], u_prev_all[jj]
-            hold |= t1 <= t0
-            with np.errstate(divide="ignore", invalid="ignore"):
-                frac = (tk - t0) / (t1 - t0)
-            np.clip(frac, 0.0, 1.0, out=frac)
-            out = u0 + frac[:, None] * (u1 - u0)
-            out[hold] = u1[hold]
-            self._produce(k0, tk, out)
+        got = interpolate_block(self.grid, self.k_next, ts, u_all, self._prev)
+        if got is not None:
+            self._produce(self.k_next, *got)
         self._prev = (float(ts[-1]), u_all[-1].copy())
         self._check_alarms(float(ts[-1]))
 

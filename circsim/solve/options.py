@@ -39,6 +39,7 @@ class Options:
     max_flips: int = 20  # valve flips allowed at one time point before "chattering"
     sparse_threshold: int = 120  # unknowns at which the sparse solver takes over
     engine: str = "auto"  # transient engine: auto, c (circsim.fast) or python
+    interp: bool = False  # output at TSTART + k*TSTEP only (circsim.results.resample)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
