@@ -129,6 +129,10 @@ def _interpolated(sinks: list, tran: C.Tran) -> list:
     points themselves (`resamples = True`: the rig's command sinks) still get those."""
     from circsim.results.resample import InterpSink
 
+    if not tran.tstep > 0:
+        raise NetlistError(
+            ".OPTIONS INTERP needs a .TRAN TSTEP above 0 (its output grid)", tran.pos
+        )
     own = [s for s in sinks if getattr(s, "resamples", False)]
     grid = [s for s in sinks if not getattr(s, "resamples", False)]
     return [InterpSink(grid, tran.tstart, tran.tstep, tran.tstop), *own] if grid else own

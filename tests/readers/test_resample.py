@@ -114,3 +114,11 @@ def test_options_interp_through_the_cli_csv(tmp_path):
     assert api.compile_circuit(api.load(str(deck))).options.interp is True
     off = api.compile_circuit(api.load(DECK.replace("interp", "interp=0")))
     assert off.options.interp is False
+
+
+def test_interp_without_a_grid_is_a_netlist_error():
+    from circsim.errors import NetlistError
+
+    with pytest.raises(NetlistError, match="INTERP needs a .TRAN TSTEP above 0") as ei:
+        api.simulate(DECK.replace(".tran 0.7m 10m 2m", ".tran 0 10m"))
+    assert ei.value.pos is not None and ei.value.pos.line == 5
