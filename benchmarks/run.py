@@ -568,6 +568,103 @@ def memory_cases(quick: bool, rc_s: float | None, tmp: Path) -> list[dict]:
     return rows
 
 
+CSV_CHILD = """
+import json, statistics, sys, time
+from circsim import api
+from circsim.results.csv_io import CsvSink
+from circsim.results.raw_io import RawSink
+
+deck, tstop, repeat, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+circuit = api.load(deck, {"TSTOP": float(tstop)} if tstop != "-" else None)
+system = api.compile_circuit(circuit)
+sinks = {
+    "none": lambda: [],
+    "csv": lambda: [CsvSink(out + ".csv")],
+    "rawbin": lambda: [RawSink(out + ".raw", binary=True)],
+}
+api.run_circuit(circuit, [], system=system, record=False)  # warm: kernel, caches
+times = {k: [] for k in sinks}
+for _ in range(repeat):
+    for k, make in sinks.items():
+        t0 = time.perf_counter()
+        api.run_circuit(circuit, make(), system=system, record=False)
+        times[k].append(time.perf_counter() - t0)
+print(json.dumps({k: statistics.median(v) for k, v in times.items()}))
+"""
+
+
+def csv_cases(quick: bool, repeat: int, tmp: Path) -> list[dict]:
+    """Writing CSV against writing binary raw (issue 12: CSV <= 1.5x rawbin on the 1000-
+    segment ladder with all 3003 signals). Two measurements per deck: whole `circsim run`
+    processes writing each format (alternating), and, in one child process, the run with no
+    file sink, with the CSV sink and with the rawbin sink (alternating), whose differences
+    are the writing alone (formatting and the file, the raw header assembled at the end)."""
+    ladder_t = 2.0 if quick else 10.0
+    ladder = write_if_changed(tmp / f"ladder_1000_{ladder_t:g}.cir", ladder_deck(1000, ladder_t))
+    decks = [
+        ("ladder1000", f"RLC ladder, 1000 segments, {ladder_t:g} s, 3004 columns", ladder, "-"),
+        (
+            "lv60",
+            f"closed-loop LV, {8 if quick else 60} s",
+            CASES / "lv_closed_loop.cir",
+            "8" if quick else "60",
+        ),
+    ]
+    rows = []
+    for key, what, deck, tstop in decks:
+        params = [] if tstop == "-" else ["--param", f"TSTOP={tstop}"]
+        walls: dict[str, list[float]] = {"csv": [], "rawbin": []}
+        for i in range(repeat):
+            for fmt in ("csv", "rawbin") if i % 2 == 0 else ("rawbin", "csv"):
+                out = "w.csv" if fmt == "csv" else "w.raw"
+                argv = ["run", str(deck), "-o", out, "--format", fmt, "-q", *params]
+                walls[fmt].append(measure(CIRCSIM + argv, tmp).wall)
+        size = {f: (tmp / n).stat().st_size for f, n in (("csv", "w.csv"), ("rawbin", "w.raw"))}
+        child = subprocess.run(
+            [PY, "-c", CSV_CHILD, str(deck), tstop, str(repeat), str(tmp / "inproc")],
+            capture_output=True,
+            text=True,
+            env=CHILD_ENV,
+            cwd=tmp,
+        )
+        inproc = json.loads(child.stdout) if child.returncode == 0 else {}
+        row = {
+            "case": key,
+            "what": what,
+            "repeat": repeat,
+            "wall_csv": statistics.median(walls["csv"]),
+            "wall_rawbin": statistics.median(walls["rawbin"]),
+            "csv_mb": size["csv"] / 2**20,
+            "rawbin_mb": size["rawbin"] / 2**20,
+            "inproc": inproc,
+            "error": child.stderr[-500:] if child.returncode else "",
+        }
+        row["ratio_wall"] = row["wall_csv"] / row["wall_rawbin"]
+        if inproc:
+            row["write_csv_s"] = inproc["csv"] - inproc["none"]
+            row["write_rawbin_s"] = inproc["rawbin"] - inproc["none"]
+            row["ratio_write"] = row["write_csv_s"] / row["write_rawbin_s"]
+        rows.append(row)
+    return rows
+
+
+def csv_line(r: dict) -> str:
+    line = (
+        f"{r['what']}: whole run csv {r['wall_csv']:.3f} s / rawbin {r['wall_rawbin']:.3f} s "
+        f"= **{r['ratio_wall']:.2f}** ({r['csv_mb']:.0f} MB / {r['rawbin_mb']:.0f} MB)"
+    )
+    if "ratio_write" in r:
+        ip = r["inproc"]
+        line += (
+            f"; in one process: simulation {ip['none']:.3f} s, writing csv "
+            f"{r['write_csv_s']:.3f} s / rawbin {r['write_rawbin_s']:.3f} s = "
+            f"{r['ratio_write']:.2f}"
+        )
+    elif r.get("error"):
+        line += f"; in-process child failed: {r['error']}"
+    return line
+
+
 def profile_case(tmp: Path, tstop: float, top: int = 30) -> str:
     """cProfile of the closed-loop ventricle in one circsim process: top functions."""
     import pstats
@@ -712,6 +809,11 @@ def markdown(report: dict) -> str:
             f"{s['run_steps']} steps ({s['duration_s'] / (s['run_engine_s'] or 1):.2f}x real "
             "time in the engine alone).\n"
         )
+    if report.get("csv"):
+        out.append("CSV against binary raw (medians, alternating; ratio csv / rawbin):\n")
+        for r in report["csv"]:
+            out.append(f"- {csv_line(r)}")
+        out.append("")
     if report.get("memory"):
         out.append("Memory (circsim run writing binary raw to disk):\n")
         for mcase in report["memory"]:
@@ -755,7 +857,7 @@ def print_row(r: dict) -> None:
             print(f"{'':>11}{a['signal']}: nrms {a['nrms']:.2e} max {a['max']:.2e}")
 
 
-ALL = ["startup", "lv8", "lv60", "ladder100", "ladder1000", "step200", "stream", "memory"]
+ALL = ["startup", "lv8", "lv60", "ladder100", "ladder1000", "step200", "stream", "memory", "csv"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -805,6 +907,10 @@ def main(argv: list[str] | None = None) -> int:
                         f"{fmt(s['speed_reported'])}x), {s['packets_received']} packets",
                         flush=True,
                     )
+            elif name == "csv":
+                report["csv"] = csv_cases(args.quick, max(repeat, 3), tmp)
+                for r in report["csv"]:
+                    print(f"      csv: {csv_line(r)}", flush=True)
             elif name == "memory":
                 report["memory"] = memory_cases(args.quick, args.memory_s, tmp)
                 for mc in report["memory"]:
