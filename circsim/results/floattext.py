@@ -1,9 +1,10 @@
 """Float64 rows as CSV text, every number spelled exactly as Python's `repr(float)`.
 
-The CSV writers (`circsim.results.csv_io`) hand blocks of rows here. `write_rows` formats
+The CSV writers (`circsim.results.csv_io`) hand blocks of rows here. `RowWriter` formats
 them with the compiled formatter (circsim/fast/numfmt.c, through `circsim.fast.native`)
 into a bounded buffer and writes it, piece by piece, to a binary file; without a C compiler
-`rows_text` does the same in Python (`repr`). Both give the same bytes: repr is the
+(and for small blocks until the formatter is loaded) `rows_text` does the same in Python
+(`repr`). Both give the same bytes: repr is the
 definition, the C code reproduces it, and tests/results compares the two. The scaled powers
 of ten the C code needs are computed here, exactly, with Python integers. Nothing here
 opens files or knows what the columns mean.
@@ -19,6 +20,10 @@ import numpy as np
 # + 1 with r = floor(log2 10^e) - 127 (2^127 <= g < 2^128; Schubfach's overestimate).
 POW10_MIN, POW10_MAX = -292, 324
 BUFFER_BYTES = 1 << 20  # text formatted per write: bounded, however long the block
+# Loading the compiled formatter costs ~5 ms (build lookup, library, table): what repr does
+# for ~15 000 numbers. Smaller blocks use repr until something larger has loaded it, so a
+# tiny run starts no slower; the bytes are the same either way.
+NATIVE_FROM = 20_000
 
 _state: dict = {}
 
@@ -90,8 +95,8 @@ class RowWriter:
         self._buf: np.ndarray | None = None
 
     def write(self, block: np.ndarray, prefix: str = "") -> None:
-        nat = native()
         block = np.ascontiguousarray(block, dtype=np.float64)
+        nat = native() if "native" in _state or block.size >= NATIVE_FROM else None
         if block.ndim == 1:
             block = block.reshape(1, -1)
         nrows, ncols = block.shape

@@ -180,6 +180,22 @@ def test_row_writer_pieces_and_empty_rows(monkeypatch):
         assert f.getvalue() == floattext.rows_text(b, "7,").encode()
 
 
+@needs_c
+def test_small_blocks_do_not_load_the_formatter(monkeypatch):
+    import io
+
+    monkeypatch.setattr(floattext, "_state", {})  # a fresh process
+    f = io.BytesIO()
+    w = floattext.RowWriter(f)
+    small = np.full((10, 3), 0.1)
+    w.write(small)
+    assert "native" not in floattext._state  # repr did it: no start-up cost for tiny runs
+    big = np.full((floattext.NATIVE_FROM // 3 + 1, 3), 0.1)
+    w.write(big)
+    assert floattext._state["native"] is not None
+    assert f.getvalue() == floattext.rows_text(np.vstack([small, big])).encode()
+
+
 def _sink_file(path, rows, names, split):
     sink = CsvSink(path)
     sink.start(names, [""] * len(names))
