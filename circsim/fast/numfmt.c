@@ -1,15 +1,14 @@
 /* circsim number text: float64 rows as CSV lines, each number as Python's repr(float).
  *
  * repr(float) is the shortest decimal that reads back to the same double (the closest of
- * those to the double, ties to an even last digit), spelled with an exponent when the
- * decimal point would sit more than 16 places right or 4 or more places left of the
- * first digit ('1e+16', '1e-05', '0.0001', '5.0', '-0.0', 'inf', 'nan'). The digits come
+ * those to the double, ties to an even last digit), spelled with an exponent from 1e16 up
+ * and below 1e-4 ('1e+16', '1e-05', '0.0001', '5.0', '-0.0', 'inf', 'nan'). The digits come
  * from R. Giulietti's Schubfach method ("The Schubfach way to render doubles", 2020): the
  * double's rounding interval is scaled by 10^-k with one 128-bit multiply per bound
  * (round to odd), and the shortest candidate inside it is read off. The 617 scaled powers
  * of ten are computed exactly by the caller (circsim.results.floattext) and passed in, so
  * this file holds no table. No I/O, no allocation: the caller sizes the buffer
- * (CSV_CELL_MAX bytes a number plus the prefix and the newline a row).
+ * (CSV_CELL_MAX bytes a number, the prefix and the newline a row, CSV_SLACK at the end).
  */
 #include <stdint.h>
 #include <string.h>
