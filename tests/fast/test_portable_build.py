@@ -10,6 +10,7 @@ side loads must be exported: on Windows a symbol is exported only when marked so
 import importlib.util
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -33,7 +34,13 @@ C1 b 0 1
 
 def _sources() -> dict[str, str]:
     devices = codegen.generate(compile_circuit(load(NETLIST))).device_source()
-    return {"core": build.PRELUDE + codegen.core_source(), "devices": build.PRELUDE + devices}
+    here = Path(codegen.__file__).parent
+    return {
+        "core": build.PRELUDE + codegen.core_source(),
+        "devices": build.PRELUDE + devices,
+        "native": build.PRELUDE + (here / "native.c").read_text(),
+        "numfmt": build.PRELUDE + (here / "numfmt.c").read_text(),
+    }
 
 
 def _zig(tmp_path, target: str, name: str, text: str, link: bool):
@@ -53,17 +60,19 @@ def _zig(tmp_path, target: str, name: str, text: str, link: bool):
 ENTRY_POINTS = {
     "core": ["ck_run", "ck_sp_factor", "ck_sp_solve"],
     "devices": [f"cs_{f}" for f in codegen.DEVICE_FUNCTIONS],
+    "native": ["slew_rows"],
+    "numfmt": ["csv_rows", "csv_cell_max", "csv_slack", "csv_pow10_min"],
 }
 
 
-@pytest.mark.parametrize("name", ["core", "devices"])
+@pytest.mark.parametrize("name", sorted(ENTRY_POINTS))
 def test_macos_shared_library_exports_the_entry_points(tmp_path, name):
     lib = _zig(tmp_path, "aarch64-macos", name, _sources()[name], link=True)
     for symbol in ENTRY_POINTS[name]:
         assert b"_" + symbol.encode() in lib  # Mach-O names carry a leading underscore
 
 
-@pytest.mark.parametrize("name", ["core", "devices"])
+@pytest.mark.parametrize("name", sorted(ENTRY_POINTS))
 def test_windows_objects_mark_the_entry_points_exported(tmp_path, name):
     obj = _zig(tmp_path, "x86_64-windows-gnu", name, _sources()[name], link=False)
     for symbol in ENTRY_POINTS[name]:
