@@ -25,6 +25,12 @@ KNOWN = {
     frozenset({"circsim.api", "circsim.parallel"}): (
         "parallel .STEP calls back into api to run a variant (issue 12)"
     ),
+    # subpackages (test_subpackages_are_layered)
+    frozenset({"circsim.fast", "circsim.results", "circsim.solve"}): (
+        "the CSV writer's C formatter is loaded by circsim.fast.native, beside the kernel that "
+        "runs solve's Transient, and solve.dcsweep returns a Result: build.py and native.py "
+        "belong in a base package below all three (issue 12)"
+    ),
 }
 
 
@@ -51,6 +57,20 @@ def _graph(mods: dict[str, Path]) -> dict[str, set[str]]:
                     graph[name].add(t)
                     break  # `from pkg import module` counts as the module only
     return graph
+
+
+def _packages(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The graph between circsim's subpackages (and top-level modules)."""
+
+    def package(m: str) -> str:
+        return ".".join(m.split(".")[:2])
+
+    out: dict[str, set[str]] = {}
+    for a, targets in graph.items():
+        out.setdefault(package(a), set()).update(
+            package(b) for b in targets if package(b) != package(a)
+        )
+    return {k: {b for b in v if b in out} for k, v in out.items()}
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
@@ -95,7 +115,7 @@ def test_no_new_import_cycles():
 
 
 def test_the_known_cycles_are_still_there():
-    cycles = set(_cycles(_graph(_modules())))
+    cycles = set(_cycles(_graph(_modules()))) | set(_cycles(_packages(_graph(_modules()))))
     gone = [sorted(c) for c in KNOWN if c not in cycles]
     assert not gone, f"no longer cycles, remove them from KNOWN: {gone}"
 
@@ -103,18 +123,7 @@ def test_the_known_cycles_are_still_there():
 def test_subpackages_are_layered():
     """solve/ and devices/ (and every other pair of subpackages) do not import each other
     both ways: what both need (stamps, unknowns, layout) is the base layer circsim.mna."""
-    graph = _graph(_modules())
-
-    def package(m: str) -> str:
-        return ".".join(m.split(".")[:2])
-
-    packages: dict[str, set[str]] = {}
-    for a, targets in graph.items():
-        packages.setdefault(package(a), set()).update(
-            package(b) for b in targets if package(b) != package(a)
-        )
-    packages = {k: {b for b in v if b in packages} for k, v in packages.items()}
-    new = [sorted(c) for c in _cycles(packages) if c not in KNOWN]
+    new = [sorted(c) for c in _cycles(_packages(_graph(_modules()))) if c not in KNOWN]
     assert not new, f"subpackages importing each other: {new}"
 
 
