@@ -6,27 +6,21 @@
     H n+ n− Vc r:       branch row  v(n+,n−) − r·I(Vc) = 0
     B/E/G behavioural:  v(n+,n−) = f(time, signals)  or  current f(time, signals)
 
-A behavioural expression that is affine in its signals with constant coefficients is a
-linear controlled source and is stamped once; one whose coefficients depend on time (an
-elastance P = E(t)·V + Po) is stamped once per time point; any other expression is
-linearised every Newton iteration with its exact symbolic derivatives. No I/O here.
+Every one is a set of contributions (circsim.devices.equations): a behavioural expression
+that is affine in its signals with constant coefficients is a linear controlled source and
+is stamped once; one whose coefficients depend on time (an elastance P = E(t)·V + Po) is
+stamped once per time point; any other expression is linearised every Newton iteration
+with its exact symbolic derivatives. No I/O here.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from circsim import circuit as C
-from circsim.devices.base import (
-    CompiledInputs,
-    Device,
-    NlBranchCurrent,
-    NlValues,
-    SignalMap,
-    TvValues,
-)
+from circsim.devices.base import Device
+from circsim.devices.equations import EquationDevice, Flow, I, V
 from circsim.errors import UnresolvedNameError
-from circsim.mna import Stamps, Unknowns
+from circsim.expr.nodes import Binary, Const
+from circsim.mna import Unknowns
 from circsim.registry import Param, Signature, register
 
 _LINEAR = "circsim.netlist.printer:linear_controlled_card"
@@ -64,16 +58,15 @@ def _control_branch(ix: Unknowns, name: str, owner: str, pos) -> int:
     ),
     printer=_LINEAR,
 )
-class VCVS(Device):
+class VCVS(EquationDevice):
     needs_branch = True
     voltage_branch = True
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
-        p, n, cp, cn = self.idx
-        br, a = self.branch, self.element.gain
-        st.add_voltage_branch(p, n, br)
-        st.add_g(br, cp, -a)
-        st.add_g(br, cn, a)
+    def contributions(self) -> list[Flow]:
+        p, n = self.idx[:2]
+        np_, nn, ncp, ncn = self.element.nodes[:4]
+        gain = Binary("*", Const(float(self.element.gain)), V(ncp, ncn))
+        return [*_voltage_branch(self, p, n, np_, nn), Flow([(self.branch, -1.0)], gain)]
 
 
 @register(
@@ -95,16 +88,14 @@ class VCVS(Device):
     ),
     printer=_LINEAR,
 )
-class VCCS(Device):
+class VCCS(EquationDevice):
     conducts_dc = False
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
-        p, n, cp, cn = self.idx
-        g = self.element.gain
-        st.add_g(p, cp, g)
-        st.add_g(p, cn, -g)
-        st.add_g(n, cp, -g)
-        st.add_g(n, cn, g)
+    def contributions(self) -> list[Flow]:
+        p, n = self.idx[:2]
+        ncp, ncn = self.element.nodes[2:4]
+        gm = Binary("*", Const(float(self.element.gain)), V(ncp, ncn))
+        return [Flow([(p, 1.0), (n, -1.0)], gm)]
 
 
 @register(
@@ -121,14 +112,16 @@ class VCCS(Device):
     ),
     printer=_LINEAR,
 )
-class CCCS(Device):
+class CCCS(EquationDevice):
+    """Its control is any current a signal can name: V, E, H, B-v sources, inductors,
+    constant resistors (`I(x)` of an expression)."""
+
     conducts_dc = False
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow]:
         p, n = self.idx
-        c = _control_branch(ix, self.element.control, self.name, self.pos)
-        st.add_g(p, c, self.element.gain)
-        st.add_g(n, c, -self.element.gain)
+        gain = Binary("*", Const(float(self.element.gain)), I(self.element.control))
+        return [Flow([(p, 1.0), (n, -1.0)], gain)]
 
 
 @register(
@@ -145,16 +138,23 @@ class CCCS(Device):
     ),
     printer=_LINEAR,
 )
-class CCVS(Device):
+class CCVS(EquationDevice):
     needs_branch = True
     voltage_branch = True
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow]:
         p, n = self.idx
-        br = self.branch
-        c = _control_branch(ix, self.element.control, self.name, self.pos)
-        st.add_voltage_branch(p, n, br)
-        st.add_g(br, c, -self.element.gain)
+        r = Binary("*", Const(float(self.element.gain)), I(self.element.control))
+        return [
+            *_voltage_branch(self, p, n, *self.element.nodes[:2]),
+            Flow([(self.branch, -1.0)], r),
+        ]
+
+
+def _voltage_branch(d: Device, p: int, n: int, np_: str, nn: str) -> list[Flow]:
+    """A branch current I(d) from n+ to n−, and its row's V(n+,n−) (the device adds the
+    rest of the row: F_br = V(n+,n−) − v)."""
+    return [Flow([(p, 1.0), (n, -1.0)], I(d.name)), Flow([(d.branch, 1.0)], V(np_, nn))]
 
 
 def behavioral_letter(el: C.BehavioralSource) -> str:
@@ -183,10 +183,8 @@ def behavioral_letter(el: C.BehavioralSource) -> str:
     printer="circsim.netlist.printer:behavioral_card",
     letter_of=behavioral_letter,
 )
-class BehavioralSource(Device):
+class BehavioralSource(EquationDevice):
     """v(n+,n−) = expr (kind "v") or a current expr from n+ to n− (kind "i")."""
-
-    emitter = "_behavioral"
 
     def __init__(self, element) -> None:
         super().__init__(element)
@@ -204,41 +202,11 @@ class BehavioralSource(Device):
     def conducts_dc(self) -> bool:
         return self.kind == "v"
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow]:
         p, n = self.idx
-        self.ci = CompiledInputs(self.element.expr, smap, self.pos)
-        if self.kind == "v":
-            br = self.branch
-            st.add_voltage_branch(p, n, br)
-            rows = [(br, -1.0)]  # F_br = v(p,n) − f
-        else:
-            rows = [(p, 1.0), (n, -1.0)]  # F_p += f, F_n −= f
-        self.rows = rows
-        if self.ci.is_affine and not self.ci.time_dependent:
-            # a linear controlled source in disguise (VALUE={I(V_IN)}): stamped once
-            c0, g = self.ci.affine(0.0)
-            for r, sign in rows:
-                for c, gc in zip(self.ci.cols, g, strict=True):
-                    st.add_g(r, c, sign * gc)
-                st.add_b(r, -sign * c0)
-        elif self.ci.is_affine:
-            self.time_varying = True
-            g_slots = [st.tv_g_slot(r, c) for r, _ in rows for c in self.ci.cols]
-            b_slots = [st.tv_b_slot(r) for r, _ in rows]
-            # consecutive slots: one slice assignment each per step
-            self.g0, self.g1 = (g_slots[0], g_slots[-1] + 1) if g_slots else (0, 0)
-            self.b0, self.b1 = b_slots[0], b_slots[-1] + 1
-            self.signs = [s for _, s in rows]
-        else:
-            self.nonlinear = True
-            self.cur = NlBranchCurrent(st, rows, self.ci.cols)
-
-    def update(self, t: float, tv: TvValues) -> None:
-        c0, g = self.ci.affine(t)
-        if self.g1 > self.g0:
-            tv.g[self.g0 : self.g1] = [s * d for s in self.signs for d in g]
-        tv.b[self.b0 : self.b1] = [-s * c0 for s in self.signs]
-
-    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
-        f, df = self.ci.value_and_dx(t, x)
-        self.cur.write(nl, x, f, df)
+        if self.kind == "v":  # F_br = v(p,n) − f
+            return [
+                *_voltage_branch(self, p, n, *self.element.nodes[:2]),
+                Flow([(self.branch, -1.0)], self.element.expr),
+            ]
+        return [Flow([(p, 1.0), (n, -1.0)], self.element.expr)]  # F_p += f, F_n −= f

@@ -237,24 +237,6 @@ class Source:
             self.update.append(f"{{ const double _v = {code};")
             self.update.append(f"c->tvb[{d.slots[0]}] = -_v; c->tvb[{d.slots[1]}] = _v; }}")
 
-    def _behavioral(self, d) -> None:
-        ci = d.ci
-        if d.time_varying:
-            lines, v, dx = self.expr(ci, True, zero_inputs=True)
-            out = ["{", *lines]
-            g = d.g0
-            for s in d.signs:
-                for dj in dx:
-                    out.append(f"c->tvg[{g}] = {float(s)!r} * {dj};")
-                    g += 1
-            for r, s in enumerate(d.signs):
-                out.append(f"c->tvb[{d.b0 + r}] = {-float(s)!r} * {v};")
-            self.update += [*out, "}"]
-        if d.nonlinear:
-            self.n_nl += 1
-            lines, v, dx = self.expr(ci, True)
-            self.load += ["{", *lines, *self._write_current(d.cur, v, dx), "}"]
-
     def _equations(self, d) -> None:
         """An EquationDevice (circsim.devices.equations): the C of its contribution trees,
         writing the slots that its Python update/load write, in the same order."""
