@@ -106,7 +106,8 @@ class VCCS(EquationDevice):
         2,
         ("F n+ n- vname gain", "F n+ n- POLY(n) v1 ... vn c0 c1 ..."),
         positional=(Param("gain", "A/A", None, "current gain"),),
-        doc="Current gain·I(vname) from n+ through the element to n-.",
+        doc="Current gain·I(vname) from n+ through the element to n-; vname is a V, E, H or "
+        "B source, an inductor or a constant resistor.",
         build="circsim.elaborate.controlled:build_f_h",
         example="V1 a 0 1.0\nF1 b 0 V1 3.0",
     ),
@@ -132,7 +133,8 @@ class CCCS(EquationDevice):
         2,
         ("H n+ n- vname r", "H n+ n- POLY(n) v1 ... vn c0 c1 ..."),
         positional=(Param("gain", "Ω", None, "transresistance"),),
-        doc="v(n+,n-) = r·I(vname).",
+        doc="v(n+,n-) = r·I(vname); vname is a V, E, H or B source, an inductor or a "
+        "constant resistor.",
         build="circsim.elaborate.controlled:build_f_h",
         example="V1 a 0 1.0\nH1 b 0 V1 50.0",
     ),

@@ -16,7 +16,18 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
-from circsim.circuit import Circuit, Element, Inductor, Model, Op, VoltageSource
+from circsim.circuit import (
+    CCVS,
+    VCVS,
+    BehavioralSource,
+    Circuit,
+    Element,
+    Inductor,
+    Model,
+    Op,
+    Resistor,
+    VoltageSource,
+)
 from circsim.elaborate import directives as dirs
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
@@ -46,6 +57,12 @@ from circsim.registry import UNSUPPORTED, builder, letters, model_kinds
 MAX_ERRORS = 50
 MAX_ELEMENTS = 500_000
 MAX_FUNC_NODES = 200_000
+
+
+# Elements whose current I(name) is an unknown or a linear functional of the unknowns:
+# what F, H and W can be controlled by (the engine resolves the signal and names any
+# that still cannot be read, such as a behavioural resistor's).
+_CURRENT_CARRIERS = (VoltageSource, Inductor, VCVS, CCVS, BehavioralSource, Resistor)
 
 
 class _TooMany(Exception):
@@ -508,10 +525,12 @@ class Elaborator:
                             f"{el.name}: controlling source '{control}' does not exist", el.pos
                         )
                     )
-                elif not isinstance(src, VoltageSource):
+                elif not isinstance(src, _CURRENT_CARRIERS):
                     self._add_error(
                         ElaborationError(
-                            f"{el.name}: controlling element '{control}' must be a V source",
+                            f"{el.name}: controlling element '{control}' carries no current "
+                            "a signal can name (expected a V, E, H or B source, an inductor "
+                            "or a resistor)",
                             el.pos,
                         )
                     )

@@ -92,3 +92,24 @@ C1 out 0 {Cap:g}
     exact_ss = lambda tt: np.sin(w * tt - np.arctan(wrc)) / np.hypot(1, wrc)  # noqa: E731
     assert_close(r, "V(out)", exact_ss, 5e-4, 2e-3, t_from=5e-3)
     assert_work(r, 3100, 3)
+
+
+def test_current_controlled_sources_read_any_named_current() -> None:
+    # F and H take I(control) as a signal: a constant resistor's current (1 mA through
+    # R1) and an inductor's (its DC current, 2 mA) control them like a source's would.
+    r = run(
+        """F and H controlled by R and L
+V1 a 0 DC 1
+R1 a 0 1k
+F1 0 b R1 2
+R2 b 0 1k
+V2 c 0 DC 2
+L1 c d 1m
+R3 d 0 1k
+H1 e 0 L1 500
+R4 e 0 1k
+.TRAN 1u 10u
+.END"""
+    )
+    assert_close(r, "V(b)", lambda t: 2.0 + 0 * t, 1e-9, 1e-9)  # 2·1 mA into 1 kΩ
+    assert_close(r, "V(e)", lambda t: 1.0 + 0 * t, 1e-9, 1e-9)  # 500 Ω · 2 mA
