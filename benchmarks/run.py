@@ -454,6 +454,30 @@ def startup_extra(repeat: int, tmp: Path) -> dict:
     return {k: statistics.median(v) for k, v in res.items()}
 
 
+def first_run_case(repeat: int, tmp: Path) -> dict:
+    """The first run of a new circuit structure against a warm run of it (issue 12: the
+    difference <= 0.3 s). Each round gets a new kernel cache that already holds the core
+    (copied from a cache a tiny RC filled), so the first run compiles only the closed-loop
+    ventricle's device library, as on a machine that has run circsim before; the cold
+    run (empty cache: core and devices) is measured too."""
+    lv = CASES / "lv_closed_loop.cir"
+    argv = CIRCSIM + ["run", str(lv), "-o", "fr.raw", "--format", "rawbin", "-q"]
+    seed = tmp / "cache-seed"
+    env0 = {**os.environ, "CIRCSIM_CACHE_DIR": str(seed)}
+    measure(CIRCSIM + ["run", str(GEN / "rc_tiny.cir"), "-o", "s.raw", "-q"], tmp, env0)
+    first, warm, cold = [], [], []
+    for k in range(repeat):
+        cache = tmp / f"cache-{k}"
+        shutil.copytree(seed, cache)
+        env = {**os.environ, "CIRCSIM_CACHE_DIR": str(cache)}
+        first.append(measure(argv, tmp, env).wall)
+        warm.append(measure(argv, tmp, env).wall)
+        empty = {**os.environ, "CIRCSIM_CACHE_DIR": str(tmp / f"cold-{k}")}
+        cold.append(measure(argv, tmp, empty).wall)
+    f, w, c = (statistics.median(x) for x in (first, warm, cold))
+    return {"first_s": f, "warm_s": w, "cold_s": c, "first_minus_warm_s": f - w}
+
+
 def stream_case(duration: float, tmp: Path) -> dict:
     """`circsim stream` of netlists/cardiovascular.cir to a local UDP port, unpaced, no park
     ramp: model seconds per wall second of the whole process, and the stream's own report."""
@@ -857,7 +881,18 @@ def print_row(r: dict) -> None:
             print(f"{'':>11}{a['signal']}: nrms {a['nrms']:.2e} max {a['max']:.2e}")
 
 
-ALL = ["startup", "lv8", "lv60", "ladder100", "ladder1000", "step200", "stream", "memory", "csv"]
+ALL = [
+    "startup",
+    "lv8",
+    "lv60",
+    "ladder100",
+    "ladder1000",
+    "step200",
+    "stream",
+    "memory",
+    "csv",
+    "first-run",
+]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -907,6 +942,13 @@ def main(argv: list[str] | None = None) -> int:
                         f"{fmt(s['speed_reported'])}x), {s['packets_received']} packets",
                         flush=True,
                     )
+            elif name == "first-run":
+                report["first_run"] = fr = first_run_case(max(repeat, 3), tmp)
+                print(
+                    f"first-run: new structure {fr['first_s']:.3f} s, warm {fr['warm_s']:.3f} s "
+                    f"(+{fr['first_minus_warm_s']:.3f} s), empty cache {fr['cold_s']:.3f} s",
+                    flush=True,
+                )
             elif name == "csv":
                 report["csv"] = csv_cases(args.quick, max(repeat, 3), tmp)
                 for r in report["csv"]:
