@@ -10,15 +10,11 @@ file, line and column. This module wires stages together; it implements none of 
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
 from circsim import circuit as C
-from circsim.errors import NetlistError, NotSupportedError
-from circsim.results.sinks import RecordingSink
+from circsim.errors import NotSupportedError
 from circsim.results.waveforms import Result
 
 
@@ -68,88 +64,16 @@ def run_circuit(
     system=None,
     record: bool = True,
 ) -> Result:
-    """Run the analyses of one (unstepped) circuit; every accepted point also goes to
-    `sinks`. Returns the transient `Result` (or the operating point / DC sweep). With
-    `record=False` the waveforms are not kept in memory (the sinks have them): long runs
-    written to disk then use bounded memory."""
+    """Run the analyses of one (unstepped) circuit (circsim.solve.analyses); every accepted
+    point of the primary one (the transient, else the DC sweep, else the operating point)
+    also goes to `sinks`. Returns the primary `Result`, every analysis in `r.analyses`.
+    With `record=False` the waveforms are not kept in memory (the sinks have them): long
+    runs written to disk then use bounded memory."""
+    from circsim.solve.analyses import run_analyses
+
     system = system or compile_circuit(circuit)
     wanted = outputs if outputs is not None else circuit.outputs
-    tran = circuit.tran
-    if tran is not None:
-        from circsim.fast.kernel import make_transient
-
-        rec = RecordingSink()
-        outs = [*([rec] if record else []), *sinks]
-        if system.options.interp:
-            outs = _interpolated(outs, tran)
-        tr = make_transient(system, tran, outs, wanted, progress=progress, poll=poll)
-        try:
-            stats = tr.run()
-        finally:
-            partial = _result_of(rec, circuit, system)
-        partial.stats = stats.as_dict()
-        partial.stats["unknowns"] = system.n
-        return partial
-    dc = next((a for a in circuit.analyses if isinstance(a, C.DCSweep)), None)
-    if dc is not None:
-        from circsim.solve.dcsweep import dc_sweep
-
-        r = dc_sweep(system, dc, wanted, sinks)
-        r.meta["annotations"] = list(circuit.annotations)
-        return r
-    if any(isinstance(a, C.Op) for a in circuit.analyses):
-        from circsim.solve.dcop import operating_point
-        from circsim.solve.newton import Assembler
-        from circsim.solve.transient import OutputMap
-
-        t0 = time.perf_counter()
-        asm = Assembler(system)
-        x, st = operating_point(system, asm, 0.0, hold_ic=True)
-        out = OutputMap(system.outputs(wanted), system.n)
-        vals = out(x)
-        for s in sinks:
-            s.start(out.names, out.units)
-            s.emit(0.0, vals)
-            s.finish("ok")
-        r = Result(
-            time=np.zeros(1),
-            signals={n: np.array([v]) for n, v in zip(out.names, vals, strict=True)},
-            title=circuit.title,
-            analysis="op",
-            units=dict(zip(out.names, out.units, strict=True)),
-            meta={"annotations": list(circuit.annotations)},
-        )
-        r.stats = {**st, "wall_time_s": time.perf_counter() - t0}
-        return r
-    raise NetlistError("the netlist has no analysis to run: add .TRAN, .OP or .DC", None)
-
-
-def _interpolated(sinks: list, tran: C.Tran) -> list:
-    """`.OPTIONS INTERP`: the outputs get the TSTEP grid; sinks that resample the accepted
-    points themselves (`resamples = True`: the rig's command sinks) still get those."""
-    from circsim.results.resample import InterpSink
-
-    if not tran.tstep > 0:
-        raise NetlistError(
-            ".OPTIONS INTERP needs a .TRAN TSTEP above 0 (its output grid)", tran.pos
-        )
-    own = [s for s in sinks if getattr(s, "resamples", False)]
-    grid = [s for s in sinks if not getattr(s, "resamples", False)]
-    return [InterpSink(grid, tran.tstart, tran.tstep, tran.tstop), *own] if grid else own
-
-
-def _result_of(rec: RecordingSink, circuit: C.Circuit, system) -> Result:
-    data = rec.data()
-    signals = {n: data[:, j + 1].copy() for j, n in enumerate(rec.names)}
-    return Result(
-        time=data[:, 0].copy(),
-        signals=signals,
-        title=circuit.title,
-        analysis="tran",
-        units=dict(zip(rec.names, rec.units, strict=False)),
-        params=dict(circuit.params),
-        meta={"status": rec.status, "annotations": list(circuit.annotations)},
-    )
+    return run_analyses(circuit, system, compile_circuit, sinks, wanted, progress, poll, record)
 
 
 def step_variants(circuit: C.Circuit) -> list[dict[str, float]]:

@@ -134,6 +134,9 @@ def run(args: argparse.Namespace) -> int:
                 progress.close()
     if result.analysis == "op" and not args.quiet:
         _print_op(result)
+    for name, message in result.meta.get("analysis_errors", {}).items():
+        # another analysis of the deck failed: the primary one's output stands
+        sys.stderr.write(f"circsim: warning: the .{name.upper()} analysis failed: {message}\n")
     if not args.quiet:
         sys.stderr.write(_summary(result, out_path) + "\n")
     if args.stats:

@@ -45,7 +45,7 @@ class _Independent(Device):
         )
         self.dc_value = element.dc if element.waveform is None or element.dc_given else None
         self.external: Callable[[], float | None] | None = None
-        self.dc_mode = False  # .OP / .DC: the DC value, not the waveform at t=0
+        self.dc_mode = False  # .OP / .DC: the DC value (when given), not the waveform at t
 
     @classmethod
     def from_element(cls, element, env) -> _Independent:
@@ -56,7 +56,7 @@ class _Independent(Device):
             v = self.external()
             if v is not None:
                 return v
-        if self.dc_mode and self.dc_value is not None and self.element.waveform is None:
+        if self.dc_mode and self.dc_value is not None:
             return self.dc_value
         return self.fn.value(t)
 

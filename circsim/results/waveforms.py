@@ -65,6 +65,8 @@ class Result:
     params: dict[str, float] = field(default_factory=dict)
     runs: list[Result] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+    # every analysis of the deck by name ("op", "dc", "tran"), this one among them
+    analyses: dict[str, Result] = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def stepped(cls, runs: list[Result], **fields: Any) -> Result:

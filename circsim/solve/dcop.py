@@ -70,16 +70,23 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
 
 
 def operating_point(
-    system: System, asm: Assembler, t: float = 0.0, hold_ic: bool = True, uic: bool = False
+    system: System,
+    asm: Assembler,
+    t: float = 0.0,
+    hold_ic: bool = True,
+    uic: bool = False,
+    dc_values: bool = False,
 ) -> tuple[np.ndarray, dict]:
     """Solve the bias point at time t; returns x and a stats dict. With `uic` the
     capacitor voltages and inductor currents are held at their initial values instead
-    (the consistent start of a UIC transient: algebraic nodes and valve states agree)."""
+    (the consistent start of a UIC transient: algebraic nodes and valve states agree).
+    `dc_values`: sources take their DC value where one is given (`.OP`, `.DC`, as SPICE's
+    MODEDCOP); otherwise their waveform's value at t (a transient's bias point)."""
     opts = system.options
     n = system.n
     stats = {"op_iterations": 0, "op_method": "newton"}
     for d in system.source_devices:
-        d.dc_mode = True
+        d.dc_mode = dc_values
     asm.tv.dc = True
     shunt = np.zeros(n)
     shunt[system.dc_shunt_nodes] = opts.gmin

@@ -53,7 +53,7 @@ def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=()) -> Result:
             for v in inner_vals:
                 inner_src.fn = sources.compile_waveform(None, float(v), 0.0, 0.0)
                 inner_src.dc_value = float(v)
-                x, st = operating_point(system, asm, 0.0, hold_ic=True)
+                x, st = operating_point(system, asm, 0.0, hold_ic=True, dc_values=True)
                 iterations += st["op_iterations"]
                 rows.append(out(x))
             data = np.vstack(rows)
