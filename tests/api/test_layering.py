@@ -28,8 +28,10 @@ KNOWN = {
     # subpackages (test_subpackages_are_layered)
     frozenset({"circsim.fast", "circsim.results", "circsim.solve"}): (
         "the CSV writer's C formatter is loaded by circsim.fast.native, beside the kernel that "
-        "runs solve's Transient, and solve.dcsweep returns a Result: build.py and native.py "
-        "belong in a base package below all three (issue 12)"
+        "runs solve's Transient (fast.kernel subclasses it; solve.analyses asks fast.kernel "
+        "for the engine), and solve.dcsweep returns a Result: build.py and native.py belong "
+        "in a base package below all three, and the engine choice goes once the Python "
+        "transient leaves the product (issue 12)"
     ),
 }
 
