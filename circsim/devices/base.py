@@ -56,6 +56,7 @@ class Device:
     nonlinear = False
     time_varying = False
     has_events = False
+    has_flow = False  # a valve: the step control judges its current (`flow`)
 
     def __init__(self, element) -> None:
         self.element = element
@@ -85,6 +86,11 @@ class Device:
 
     def init_newton(self, x: np.ndarray) -> None:
         """Reset per-solve memory (junction voltage limiting starts from x)."""
+
+    def flow(self, x: np.ndarray, gmin: float) -> float | None:
+        """A valve's current at x, judged by the step control (`has_flow`); None while the
+        valve carries none (an ideal valve that is shut)."""
+        return None
 
 
 # ---- signals as linear functionals of x -------------------------------------------------

@@ -59,6 +59,7 @@ def pnjlim(vnew: float, vold: float, vt: float, vcrit: float) -> tuple[float, bo
 
 class ShockleyDiode(Device):
     nonlinear = True
+    has_flow = True
 
     def __init__(self, element, temp: float = 27.0):
         super().__init__(element)
@@ -144,6 +145,9 @@ class ShockleyDiode(Device):
         e = math.exp(min(-(self.xbv + vd) / vte, 700.0))
         return -is_ * e + gmin * vd, is_ * e / vte + gmin
 
+    def flow(self, x: np.ndarray, gmin: float) -> float | None:
+        return self.current(self._vd(x), gmin)[0]
+
     def charge_of(self, vd: float, id_: float, gd: float) -> tuple[float, float]:
         q, cap = self.tt * id_, self.tt * gd
         if self.cjo > 0:
@@ -195,6 +199,7 @@ class ShockleyDiode(Device):
 class IdealDiode(Device):
     time_varying = True
     has_events = True
+    has_flow = True
 
     def __init__(self, element):
         super().__init__(element)
@@ -235,6 +240,9 @@ class IdealDiode(Device):
     def vd(self, x: np.ndarray) -> float:
         a, c = self.idx
         return (x[a] if a >= 0 else 0.0) - (x[c] if c >= 0 else 0.0)
+
+    def flow(self, x: np.ndarray, gmin: float) -> float | None:
+        return float(x[self.branch]) if self.on else None
 
     def switching(self, x: np.ndarray) -> float:
         """Positive when the present state is wrong (the valve should flip)."""

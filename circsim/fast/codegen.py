@@ -17,6 +17,7 @@ from pathlib import Path
 from circsim.devices import controlled, diode, passive, sources, switch
 from circsim.devices import waveforms as wf
 from circsim.solve.mna import GROUND_INDEX
+from circsim.solve.transient import FLOW_COEFF, OPENING_STEP, RESTART_STEP
 
 # (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
 _I = "i64"
@@ -28,7 +29,7 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx sparse size"
+    "factorizations worst err_idx sparse size n_fl"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
@@ -37,11 +38,12 @@ FLOAT_FIELDS = (
 FLOAT_ARRAYS = (
     "JG JS b_const tvs_sign nls_sign p_signs s_v atol o_c1 o_c2 prm dmem bp x xprev xnew xit "
     "xguess x_load qdot hist_t hist_q q_new qdot_new beta tvg tvb tvs nlg nlrhs nlq nls J0 J "
-    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work"
+    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work fl_hist fl_scale fl_new"
 ).split()
 INT_ARRAYS = (
     "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
-    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan"
+    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan "
+    "fl_valid fl_act fl_of_ev"
 ).split()
 FIELDS = (
     [(f, _I) for f in INT_FIELDS]
@@ -106,6 +108,9 @@ class Source:
         self.ev_switch: list[str] = []
         self.ev_tol: list[str] = []
         self.ev_flip: list[str] = []
+        self.ev_on: list[str] = []
+        self.fl_value: dict[int, str] = {}  # id(device) -> C statements (Device.flow)
+        self.fl_code: list[str] = []  # the same in system.flow_devices' order
         self.n_nl = 0
         self.externals: list = []  # (source device, dmem flag index, dmem value index)
 
@@ -365,6 +370,8 @@ class Source:
             f"return 1e-3 * c->reltol * (_b > _a ? _b : _a) + c->vntol; }}"
         )
         self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
+        self.ev_on.append(f"return {on} != 0.0;")
+        self.fl_value[id(d)] = f"if ({on} == 0.0) return 0; *v = x[{br}]; return 1;"
 
     def _control(self, d) -> str:
         """_SwitchBase.control: the controlling voltage or current."""
@@ -397,6 +404,7 @@ class Source:
             f"return c->reltol * 1e-3 * (_b > _a ? _b : _a) + {atol};"
         )
         self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
+        self.ev_on.append(f"return {on} != 0.0;")
 
     def _vswitch(self, d) -> None:
         """SmoothSwitch: PSPICE's resistance between the on and off controls."""
@@ -438,6 +446,9 @@ class Source:
         ai, cn = d.anode_int, d.idx[1]
         vd = f"({_x(ai)} - {_x(cn)})"
         self.init.append(f"{vd_old} = {vd};")
+        self.fl_value[id(d)] = (
+            f"double _gd; shockley_current({vd}, c->gmin, {is_}, {vte}, {xbv}, v, &_gd); return 1;"
+        )
         cur = d.cur
         lines = [
             "{",
@@ -475,7 +486,13 @@ class Source:
         def fn(head: str, body: list[str]) -> str:
             return head + " {\n" + "\n".join("    " + b for b in body) + "\n}\n"
 
-        parts = [f"#define N_NL {self.n_nl}", _SHOCKLEY_C]
+        parts = [
+            f"#define N_NL {self.n_nl}",
+            f"#define OPENING_STEP {OPENING_STEP!r}",
+            f"#define RESTART_STEP {RESTART_STEP!r}",
+            f"#define FLOW_COEFF {FLOW_COEFF!r}",
+            _SHOCKLEY_C,
+        ]
         parts.append(fn("static void dev_update(Ctx *c, double t)", ["(void)t;", *self.update]))
         parts.append(
             fn("static void dev_init_newton(Ctx *c, const double *x)", ["(void)x;", *self.init])
@@ -498,6 +515,14 @@ class Source:
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
         parts.append(fn("static void ev_flip(Ctx *c, i64 k)", body))
+        body = ["switch (k) {"]
+        body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.ev_on)]
+        body += ["}", "(void)c;", "return 0;"]
+        parts.append(fn("static int ev_on(Ctx *c, i64 k)", body))
+        body = ["(void)x; (void)v;", "switch (k) {"]
+        body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.fl_code)]
+        body += ["}", "(void)c;", "return 0;"]
+        parts.append(fn("static int fl_value(Ctx *c, i64 k, const double *x, double *v)", body))
         engine, sparse = _static_sources()
         devices = "\n".join(parts)
         return (
@@ -593,6 +618,11 @@ def generate(system) -> Source:
                 seen.add(id(d))
                 src.device(d)
     n_ev = len(src.ev_switch)
-    if n_ev != len(system.event_devices):
+    if n_ev != len(system.event_devices) or len(src.ev_on) != n_ev:
         raise Unsupported("an event device the kernel does not know")
+    # flow k of the kernel is system.flow_devices[k], as in the Python engine
+    missing = [d.name for d in system.flow_devices if id(d) not in src.fl_value]
+    if missing:
+        raise Unsupported(f"the current of {', '.join(missing)}")
+    src.fl_code = [src.fl_value[id(d)] for d in system.flow_devices]
     return src

@@ -2,9 +2,10 @@
  *
  * The same algorithm as circsim/solve/transient.py and circsim/solve/newton.py, step for
  * step (that Python code is the reference; read it first): slot assembly into a dense
- * matrix, Newton with SPICE's convergence test, the divided-difference truncation error,
- * breakpoints from a list the Python side refills, ideal-valve event location. The device
- * code (dev_update, dev_init_newton, dev_load, ev_*) and the Ctx structure are generated per
+ * matrix, Newton with SPICE's convergence test, the divided-difference truncation error
+ * (charges, and valve currents), breakpoints from a list the Python side refills,
+ * ideal-valve event location. The device code (dev_update, dev_init_newton, dev_load, ev_*,
+ * fl_value) and the Ctx structure are generated per
  * netlist structure by circsim/fast/codegen.py and pasted where the markers are. No I/O, no
  * allocation: every array belongs to the Python side.
  */
@@ -382,6 +383,45 @@ static double lte_step(Ctx *c, i64 order, double h, double t_new, const double *
     return order == 2 ? sqrt(best) : best;
 }
 
+/* ---- valve currents (Transient._flow_step, _accept_flows) --------------------------- */
+static double flow_step(Ctx *c, double t_new, const double *xn, int landing) {
+    double abstol = c->abstol, reltol = c->reltol, trtol = c->trtol;
+    double best = INFINITY;
+    double t0 = c->hist_t[0];
+    for (i64 k = 0; k < c->n_fl; k++) {
+        double v = 0.0;
+        c->fl_act[k] = fl_value(c, k, xn, &v);
+        c->fl_new[k] = v;
+        if (!c->fl_act[k] || c->fl_valid[k] < 2 || landing) continue;
+        double i0 = c->fl_hist[2 * k], i1 = c->fl_hist[2 * k + 1];
+        double t1 = c->hist_t[1];
+        double dd = fabs(((v - i0) / (t_new - t0) - (i0 - i1) / (t0 - t1)) / (t_new - t1));
+        double a = fabs(v), m = c->fl_scale[k];
+        double tol = abstol + reltol * (m >= a ? m : a);
+        double den = FLOW_COEFF * dd;
+        double lim = trtol * tol / (abstol >= den ? abstol : den);
+        if (lim < best) best = lim;
+    }
+    return sqrt(best);
+}
+
+static void restart_flows(Ctx *c) {
+    for (i64 k = 0; k < c->n_fl; k++)
+        if (c->fl_valid[k] > 1) c->fl_valid[k] = 1;
+}
+
+static void accept_flows(Ctx *c) {
+    for (i64 k = 0; k < c->n_fl; k++) {
+        if (!c->fl_act[k]) continue;
+        double v = c->fl_new[k];
+        c->fl_hist[2 * k + 1] = c->fl_hist[2 * k];
+        c->fl_hist[2 * k] = v;
+        if (c->fl_valid[k] < 2) c->fl_valid[k]++;
+        double a = fabs(v);
+        if (a > c->fl_scale[k]) c->fl_scale[k] = a;
+    }
+}
+
 /* ---- valve events (Transient._locate_event) ----------------------------------------- */
 static int locate_event(Ctx *c, const double *xo, const double *xn, double *theta_out) {
     int found = 0;
@@ -469,6 +509,7 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
     if (c->external_change) {
         c->external_change = 0;
         c->order = 1;
+        restart_flows(c);
         if (!next_breakpoint(c, c->t)) { c->need_bp = 1; c->h = c->h_acc; return ST_NEED_BP; }
         double gap = c->next_bp - c->t, m = c->h_saved;
         if (gap < m) m = gap;
@@ -518,14 +559,22 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
             if (locate_event(c, c->x, xn, &theta)) {
                 if (theta * h <= c->event_hmin) {
                     i64 nf = 0;
+                    int opened = 0;
                     for (i64 k = 0; k < c->n_ev; k++)
-                        if (c->ev_hit[k]) { ev_flip(c, k); nf++; }
+                        if (c->ev_hit[k]) {
+                            ev_flip(c, k);
+                            nf++;
+                            if (!opened) opened = ev_on(c, k);
+                            if (c->fl_of_ev[k] >= 0) c->fl_valid[c->fl_of_ev[k]] = 0;
+                        }
                     c->flips += nf;
                     c->flips_here += nf;
                     if (c->flips_here > c->max_flips * (c->n_ev > 1 ? c->n_ev : 1)) { c->err_t = t; return ER_CHATTER; }
                     c->order = 1;
                     double hs = c->h_saved < c->tmax ? c->h_saved : c->tmax;
-                    double a = hs * 0.1, b = 10 * c->event_hmin;
+                    int first = c->flips_here == nf;
+                    double a = hs * (opened && first ? OPENING_STEP : RESTART_STEP);
+                    double b = 10 * c->event_hmin;
                     c->h = a > b ? a : b;
                     c->cause = C_RESTART;
                     continue;
@@ -545,16 +594,18 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
         states(c, xn, c->have_x_load ? c->x_load : NULL, q_new);
         for (i64 k = 0; k < ns; k++) qd_new[k] = alpha * q_new[k] + beta[k];
         double h_lte = INFINITY, h_order2 = 0.0;
-        if (c->nhist >= c->order + 1 && ns) {
-            h_lte = lte_step(c, c->order, h, t_new, q_new, qd_new);
-            if (h_lte < 0.9 * h && !(h <= 2 * c->hmin)) {
-                c->rejected_lte++;
-                c->h = h_lte > c->hmin ? h_lte : c->hmin;
-                c->cause = C_LTE;
-                continue;
-            }
-            if (c->order == 1 && c->maxord >= 2 && c->nhist >= 3)
-                h_order2 = lte_step(c, 2, h, t_new, q_new, qd_new);
+        double h_flow = c->n_fl ? flow_step(c, t_new, xn, hit_bp) : INFINITY;
+        if (c->nhist >= c->order + 1 && ns) h_lte = lte_step(c, c->order, h, t_new, q_new, qd_new);
+        if (h_flow < h_lte) h_lte = h_flow;
+        if (h_lte < 0.9 * h && !(h <= 2 * c->hmin)) {
+            c->rejected_lte++;
+            c->h = h_lte > c->hmin ? h_lte : c->hmin;
+            c->cause = C_LTE;
+            continue;
+        }
+        if (c->order == 1 && c->maxord >= 2 && c->nhist >= 3 && ns) {
+            h_order2 = lte_step(c, 2, h, t_new, q_new, qd_new);
+            if (h_flow < h_order2) h_order2 = h_flow;
         }
         /* accept */
         c->flips_here = 0;
@@ -568,12 +619,14 @@ int ck_run(Ctx *c, double *out, i64 capacity) {
         c->hist_t[3] = c->hist_t[2]; c->hist_t[2] = c->hist_t[1]; c->hist_t[1] = c->hist_t[0];
         c->hist_t[0] = t;
         if (c->nhist < 4) c->nhist++;
+        if (c->n_fl) accept_flows(c);
         c->steps++;
         emit(c, out);
         c->h_acc = h;
         /* next step */
         if (hit_bp) {
             c->order = 1;
+            restart_flows(c);
             if (!next_breakpoint(c, t)) { c->need_bp = 1; return ST_NEED_BP; }
             double gap = c->next_bp - t, m = c->h_saved;
             if (gap < m) m = gap;

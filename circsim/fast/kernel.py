@@ -137,6 +137,7 @@ class CompiledTransient(Transient):
             "n_p": len(lay.p_rows),
             "n_s": len(lay.s_k),
             "n_ev": len(sys_.event_devices),
+            "n_fl": len(sys_.flow_devices),
             "nout": len(self.out.names),
             "method": {"trap": 0, "gear": 1, "euler": 2}[opts.method],
             "maxord": opts.maxord,
@@ -231,6 +232,13 @@ class CompiledTransient(Transient):
         ctx.replan = self._replan_fn
         b("piv", np.zeros(n, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
+        # the valve-current history starts from the Python side's (Transient._init_flows)
+        b("fl_hist", np.asarray(self.f_hist, dtype=float))
+        b("fl_scale", np.asarray(self.f_scale, dtype=float))
+        b("fl_new", np.zeros(len(self.flows)))
+        b("fl_valid", np.asarray(self.f_valid, dtype=np.int64))
+        b("fl_act", np.zeros(len(self.flows), dtype=np.int64))
+        b("fl_of_ev", [self.f_index.get(id(d), -1) for d in sys_.event_devices])
         b("causes", np.zeros(CHUNK, dtype=np.uint8))
         return ctx
 

@@ -116,6 +116,7 @@ class System:
         self.tv_devices = [d for d in self.devices if d.time_varying]
         self.nl_devices = [d for d in self.devices if d.nonlinear]
         self.event_devices = [d for d in self.devices if d.has_events]
+        self.flow_devices = [d for d in self.devices if d.has_flow]
         self.source_devices = [d for d in self.devices if isinstance(d, sources._Independent)]
         exprs = [d.ci.expr for d in self.devices if hasattr(d, "ci")]
         self.expr_breakpoints = _NoBreakpoints()

@@ -8,7 +8,9 @@ is estimated from divided differences exactly as SPICE does (TRTOL, RELTOL, ABST
 the step never exceeds TMAX and lands on every source corner. Ideal valves switch by event
 location: a sign change of a valve's switching function on a step is located by secant
 iteration on the step, the step ends there, the valve flips and integration restarts at
-order 1. Every accepted point goes to the sinks; why each step was taken is recorded as
+order 1 (with a much shorter first step after an opening). Valve currents are judged too
+(`_flow_step`): the fast mode an opening valve starts lives in them, not in the charges.
+Every accepted point goes to the sinks; why each step was taken is recorded as
 one byte per step. Nothing here does I/O: sinks do.
 """
 
@@ -33,6 +35,16 @@ CAUSE = {name: i for i, name in enumerate(CAUSES)}
 _TRAP_COEFF = (0.5, 1.0 / 12.0)
 _SCALAR_LTE_STATES = 48  # up to this many states the LTE runs on Python floats
 _GEAR_COEFF = (0.5, 2.0 / 9.0)
+# The first step after a valve opens (or a switch closes), as a fraction of the step before
+# the event: the new path into a compliance is a fast mode (tau = R.C, 0.07 ms for the
+# aortic valve into the arterial compliance) that the first two, unjudged steps must not
+# overshoot. 0.1 (ngspice's breakpoint rule) gave -22 % on the first step; 1e-2 of a 1 ms
+# step gives ~1 % (benchmarks/valve_accuracy.py); 1e-3 was no better there and made the
+# located steps of tests/fast's random valve networks sensitive to rounding. After any
+# other event the step is a tenth, as after a breakpoint.
+OPENING_STEP = 1e-2
+RESTART_STEP = 0.1
+FLOW_COEFF = 0.5  # the first-order truncation coefficient, for a valve's current
 
 
 @dataclass
@@ -333,7 +345,27 @@ class Transient:
         h_saved = h
         # never below the minimum step: a corner ten minimum steps away would ask for less
         h = max(min(h, 0.1 * (next_bp - 0.0)) / 10, self.hmin)
+        self._init_flows(x)
         return x, q, h, h_saved, next_bp
+
+    def _init_flows(self, x: np.ndarray) -> None:
+        """The valve-current history (`_flow_step`) at the start point: per valve its current
+        at the last two accepted points of its present phase (f_hist, newest first), how many
+        of those there are (f_valid, 0..2: an ideal valve's phase starts after its flip) and
+        the largest current it has carried at an accepted point (f_scale)."""
+        flows = self.flows = self.sys.flow_devices
+        gmin = self.opts.gmin
+        self.f_hist = [0.0] * (2 * len(flows))
+        self.f_valid = [0] * len(flows)
+        self.f_scale = [0.0] * len(flows)
+        self.f_new: list[float | None] = [None] * len(flows)
+        self.f_index = {id(d): k for k, d in enumerate(flows)}
+        for k, d in enumerate(flows):
+            v = d.flow(x, gmin)
+            if v is not None:
+                self.f_hist[2 * k] = v
+                self.f_valid[k] = 1
+                self.f_scale[k] = abs(v)
 
     def _run(self) -> None:
         sys_, opts, asm, stats = self.sys, self.opts, self.asm, self.stats
@@ -398,8 +430,13 @@ class Transient:
                 if crossing is not None:
                     theta, devs = crossing
                     if theta * h <= self.event_hmin:
+                        opened = False
                         for d in devs:
                             d.flip()
+                            opened = opened or d.on
+                            k = self.f_index.get(id(d))
+                            if k is not None:
+                                self.f_valid[k] = 0  # its current starts a new phase
                         stats.flips += len(devs)
                         flips_here += len(devs)
                         if flips_here > opts.max_flips * max(1, len(events)):
@@ -412,7 +449,11 @@ class Transient:
                         # charges are continuous across a flip: the history stays, so the
                         # truncation error of the first steps after it is still checked
                         order = 1
-                        h = max(min(h_saved, tmax) * 0.1, 10 * self.event_hmin)
+                        # the short step only for the first flip at a point: a valve that
+                        # flips back here found it too short to establish its new state
+                        first = flips_here == len(devs)
+                        frac = OPENING_STEP if opened and first else RESTART_STEP
+                        h = max(min(h_saved, tmax) * frac, 10 * self.event_hmin)
                         cause = CAUSE["restart"]
                         continue
                     stats.event_retries += 1
@@ -437,15 +478,20 @@ class Transient:
             # ---- truncation error ------------------------------------------------------
             h_lte = math.inf
             h_order2 = 0.0
+            h_flow = self._flow_step(t_new, x_new, hit_bp) if self.flows else math.inf
             if len(self.hist_q) >= order + 1 and len(q_new):
                 h_lte = self._lte_step(order, h, t_new, q_new, qdot_new)
-                if h_lte < 0.9 * h and not hit_bp_tiny(h, self.hmin):
-                    stats.rejected_lte += 1
-                    h = max(h_lte, self.hmin)
-                    cause = CAUSE["lte"]
-                    continue
-                if order == 1 and opts.maxord >= 2 and len(self.hist_q) >= 3:
-                    h_order2 = self._lte_step(2, h, t_new, q_new, qdot_new)
+            if h_flow < h_lte:
+                h_lte = h_flow
+            if h_lte < 0.9 * h and not hit_bp_tiny(h, self.hmin):
+                stats.rejected_lte += 1
+                h = max(h_lte, self.hmin)
+                cause = CAUSE["lte"]
+                continue
+            if order == 1 and opts.maxord >= 2 and len(self.hist_q) >= 3 and len(q_new):
+                h_order2 = self._lte_step(2, h, t_new, q_new, qdot_new)
+                if h_flow < h_order2:
+                    h_order2 = h_flow
             # ---- accept ----------------------------------------------------------------
             flips_here = 0
             self.t = t = t_new
@@ -455,6 +501,8 @@ class Transient:
             self.hist_t.insert(0, t)
             self.hist_q.insert(0, q_new)
             del self.hist_t[4:], self.hist_q[4:]
+            if self.flows:
+                self._accept_flows()
             stats.steps += 1
             stats.causes.append(cause)
             self._emit(t, x)
@@ -467,6 +515,7 @@ class Transient:
                 # the step before the corner and the gap to the next one; the history is
                 # kept (charges are continuous), so the LTE test still judges these steps
                 order = 1
+                self._restart_flows()
                 next_bp = self._next_breakpoint(t)
                 gap = next_bp - t
                 h = min(h, 0.1 * min(h_saved, gap, tmax))
@@ -480,6 +529,58 @@ class Transient:
                 order = 2
                 h_next = min(h_order2, 2 * h, tmax)
             h = h_next
+
+    def _flow_step(self, t_new: float, x_new: np.ndarray, landing: bool) -> float:
+        """The step the valve currents allow (and each valve's current at x_new, kept in
+        f_new for `_accept_flows`); a step landing on a breakpoint is not judged (a source
+        may jump there, and the currents with it: their history restarts at the corner).
+
+        An opening valve starts a fast mode (its path into a compliance, tau = R.C, often far
+        below the step) that the charges' truncation error hardly sees: a compliance's
+        charge tolerance is RELTOL of its whole volume. The mode lives in the valve's
+        current, so each valve's current i is judged like a state at first order: its second
+        divided difference over the step's two ends and the point before, both in the
+        present phase, must satisfy 0.5.|dd2|.h^2 <= TRTOL.(ABSTOL + RELTOL.max(|i|, peak)),
+        peak being the largest current the valve has carried. That bounds the error of the
+        straight line between points and keeps the trapezoidal rule at h <~ tau while the
+        mode lasts, so it does not ring; a shut ideal valve is not judged."""
+        opts = self.opts
+        abstol, reltol, trtol, gmin = opts.abstol, opts.reltol, opts.trtol, opts.gmin
+        best = math.inf
+        t0 = self.hist_t[0]
+        for k, d in enumerate(self.flows):
+            v = d.flow(x_new, gmin)
+            self.f_new[k] = v
+            if v is None or self.f_valid[k] < 2 or landing:
+                continue
+            i0, i1 = self.f_hist[2 * k], self.f_hist[2 * k + 1]
+            t1 = self.hist_t[1]
+            dd = abs(((v - i0) / (t_new - t0) - (i0 - i1) / (t0 - t1)) / (t_new - t1))
+            a, m = abs(v), self.f_scale[k]
+            tol = abstol + reltol * (m if m >= a else a)
+            den = FLOW_COEFF * dd
+            lim = trtol * tol / (abstol if abstol >= den else den)
+            if lim < best:
+                best = lim
+        return math.sqrt(best)
+
+    def _accept_flows(self) -> None:
+        for k, v in enumerate(self.f_new):
+            if v is None:
+                continue
+            self.f_hist[2 * k + 1] = self.f_hist[2 * k]
+            self.f_hist[2 * k] = v
+            if self.f_valid[k] < 2:
+                self.f_valid[k] += 1
+            a = abs(v)
+            if a > self.f_scale[k]:
+                self.f_scale[k] = a
+
+    def _restart_flows(self) -> None:
+        """After a breakpoint the valve currents' history starts at the corner's point."""
+        for k, n in enumerate(self.f_valid):
+            if n > 1:
+                self.f_valid[k] = 1
 
     def _locate_event(self, x_old: np.ndarray, x_new: np.ndarray, h: float):
         """The fraction θ of the step at which the first valve's state goes wrong, and the

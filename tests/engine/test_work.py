@@ -15,20 +15,25 @@ from circsim.api import simulate
 
 CASES = Path(__file__).parents[1] / "ngspice" / "cases"
 
-# case: (steps, rejected LTE + Newton, Newton iterations) measured, bounds are 1.5x (min +3)
+# case: (steps, rejected LTE + Newton, Newton iterations) measured, bounds are 1.5x (min +3).
+# The five diode/valve decks were measured again when diode currents joined the truncation
+# error and an opening valve got a short first step (issue 12): before, 610/0/1297
+# (diode_rectifier), 708/3/801 (ideal_bridge), 2406/0/3610 (lv_closed_loop, Shockley
+# valves: the LTE now rejects the steps that jump over a valve's opening), 2480/0/2522
+# (lv_ideal_valves), 1012/0/2206 (zener).
 MEASURED = {
     "abm": (2006, 0, 2841),
     "capmode_ngspice": (1524, 1, 1525),
     "charge_cap": (3006, 0, 3180),
     "controlled": (806, 0, 1447),
     "diode_recovery": (2424, 0, 2627),
-    "diode_rectifier": (610, 0, 1297),
+    "diode_rectifier": (699, 2, 1479),
     "elastance_cap": (1606, 0, 1606),
     "func_params": (2421, 0, 2758),
     "ic_hold": (406, 0, 406),
-    "ideal_bridge": (708, 3, 801),
-    "lv_closed_loop": (2406, 0, 3610),
-    "lv_ideal_valves": (2480, 0, 2522),
+    "ideal_bridge": (789, 5, 876),
+    "lv_closed_loop": (2726, 46, 4412),
+    "lv_ideal_valves": (2529, 1, 2567),
     "pulse_defaults": (568, 5, 573),
     "rc_pulse": (1239, 1, 1240),
     "rlc_gear": (1509, 0, 1509),
@@ -38,7 +43,7 @@ MEASURED = {
     "subckt_params": (1026, 2, 1028),
     "transformer": (1014, 1, 1015),
     "uic_ics": (2506, 0, 2506),
-    "zener": (1012, 0, 2206),
+    "zener": (1058, 5, 2354),
 }
 
 
