@@ -61,6 +61,7 @@ class Device:
     nonlinear = False  # load() every Newton iteration (may be set in setup)
     time_varying = False  # update() every time point (may be set in setup)
     has_events = False  # event-located: switching(x), tolerance(), flip()
+    has_flow = False  # a valve: the step control judges its current (`flow`)
     needs_branch = False  # claims a branch-current unknown, `self.branch`
     voltage_branch = False  # fixes v(n+, n-) (V, L, E, H, B V=): a loop of these is an error
     conducts_dc = True  # a DC path between its terminals, for the no-DC-path check
@@ -116,6 +117,11 @@ class Device:
 
     def init_newton(self, x: np.ndarray) -> None:
         """Reset per-solve memory (junction voltage limiting starts from x)."""
+
+    def flow(self, x: np.ndarray, gmin: float) -> float | None:
+        """A valve's current at x, judged by the step control (`has_flow`); None while the
+        valve carries none (an ideal valve that is shut)."""
+        return None
 
 
 # ---- signals as linear functionals of x -------------------------------------------------

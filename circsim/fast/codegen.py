@@ -20,6 +20,7 @@ from circsim.devices import sources
 from circsim.devices import waveforms as wf
 from circsim.errors import KernelUnsupported
 from circsim.mna import GROUND_INDEX
+from circsim.solve.transient import FLOW_COEFF, OPENING_STEP, RESTART_STEP
 
 # (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
 _I = "i64"
@@ -31,7 +32,7 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx sparse size n_nl"
+    "factorizations worst err_idx sparse size n_nl n_fl"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
@@ -40,11 +41,12 @@ FLOAT_FIELDS = (
 FLOAT_ARRAYS = (
     "JG JS b_const tvs_sign nls_sign p_signs s_v atol o_c1 o_c2 prm dmem bp x xprev xnew xit "
     "xguess x_load qdot hist_t hist_q q_new qdot_new beta tvg tvb tvs nlg nlrhs nlq nls J0 J "
-    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work"
+    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work fl_hist fl_scale fl_new"
 ).split()
 INT_ARRAYS = (
     "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
-    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan"
+    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan "
+    "fl_valid fl_act fl_of_ev"
 ).split()
 # The circuit's device functions (device_source writes them, in a small library of their
 # own), which the core (engine.c, compiled once) calls through these pointers of Ctx.
@@ -55,6 +57,8 @@ DEVICE_FUNCTIONS = {
     "ev_switching": "double (*{name})(struct Ctx *, i64 k, const double *x)",
     "ev_tolerance": "double (*{name})(struct Ctx *, i64 k, const double *x)",
     "ev_flip": "void (*{name})(struct Ctx *, i64 k)",
+    "ev_on": "int (*{name})(struct Ctx *, i64 k)",
+    "fl_value": "int (*{name})(struct Ctx *, i64 k, const double *x, double *v)",
 }
 FIELDS = (
     [(f, _I) for f in INT_FIELDS]
@@ -104,6 +108,9 @@ class Source:
         self.ev_switch: list[str] = []
         self.ev_tol: list[str] = []
         self.ev_flip: list[str] = []
+        self.ev_on: list[str] = []
+        self.fl_value: dict[int, str] = {}  # id(device) -> C statements (Device.flow)
+        self.fl_code: list[str] = []  # the same in system.flow_devices' order
         self.n_nl = 0
         self.externals: list = []  # (source device, dmem flag index, dmem value index)
 
@@ -300,6 +307,8 @@ class Source:
             f"return 1e-3 * c->reltol * (_b > _a ? _b : _a) + c->vntol; }}"
         )
         self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
+        self.ev_on.append(f"return {on} != 0.0;")
+        self.fl_value[id(d)] = f"if ({on} == 0.0) return 0; *v = x[{br}]; return 1;"
 
     def _control(self, d) -> str:
         """_SwitchBase.control: the controlling voltage or current."""
@@ -332,6 +341,7 @@ class Source:
             f"return c->reltol * 1e-3 * (_b > _a ? _b : _a) + {atol};"
         )
         self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
+        self.ev_on.append(f"return {on} != 0.0;")
 
     def _vswitch(self, d) -> None:
         """SmoothSwitch: PSPICE's resistance between the on and off controls."""
@@ -373,6 +383,9 @@ class Source:
         ai, cn = d.anode_int, d.idx[1]
         vd = f"({_x(ai)} - {_x(cn)})"
         self.init.append(f"{vd_old} = {vd};")
+        self.fl_value[id(d)] = (
+            f"double _gd; shockley_current({vd}, c->gmin, {is_}, {vte}, {xbv}, v, &_gd); return 1;"
+        )
         cur = d.cur
         lines = [
             "{",
@@ -434,6 +447,14 @@ class Source:
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
         parts.append(fn("ev_flip", "i64 k", "void", body))
+        body = ["switch (k) {"]
+        body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.ev_on)]
+        body += ["}", "(void)c;", "return 0;"]
+        parts.append(fn("ev_on", "i64 k", "int", body))
+        body = ["(void)x; (void)v;", "switch (k) {"]
+        body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.fl_code)]
+        body += ["}", "(void)c;", "return 0;"]
+        parts.append(fn("fl_value", "i64 k, const double *x, double *v", "int", body))
         return "\n".join(parts)
 
 
@@ -445,7 +466,12 @@ def _read(name: str) -> str:
 def core_source() -> str:
     """The core: engine.c with the Ctx declaration and sparse.c, the same for every
     circuit (compiled once per machine and compiler, read once a process)."""
-    engine = _read("engine.c").replace("/*@CTX@*/", ctx_struct())
+    # the step-control constants that solve/transient.py defines, once for both engines
+    consts = (
+        f"#define OPENING_STEP {OPENING_STEP!r}\n#define RESTART_STEP {RESTART_STEP!r}\n"
+        f"#define FLOW_COEFF {FLOW_COEFF!r}\n"
+    )
+    engine = _read("engine.c").replace("/*@CTX@*/", consts + ctx_struct())
     return engine.replace("/*@SPARSE@*/", _read("sparse.c"))
 
 
@@ -465,6 +491,11 @@ def generate(system) -> Source:
                 seen.add(id(d))
                 src.device(d)
     n_ev = len(src.ev_switch)
-    if n_ev != len(system.event_devices):
+    if n_ev != len(system.event_devices) or len(src.ev_on) != n_ev:
         raise KernelUnsupported("an event device the kernel does not know")
+    # flow k of the kernel is system.flow_devices[k], as in the Python engine
+    missing = [d.name for d in system.flow_devices if id(d) not in src.fl_value]
+    if missing:
+        raise KernelUnsupported(f"the current of {', '.join(missing)}")
+    src.fl_code = [src.fl_value[id(d)] for d in system.flow_devices]
     return src

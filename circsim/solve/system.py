@@ -76,6 +76,7 @@ class System:
         self.tv_devices = [d for d in self.devices if d.time_varying]
         self.nl_devices = [d for d in self.devices if d.nonlinear]
         self.event_devices = [d for d in self.devices if d.has_events]
+        self.flow_devices = [d for d in self.devices if d.has_flow]
         self.source_devices = [d for d in self.devices if d.independent_source]
         exprs = [e for d in self.devices for e in d.expressions()]
         self.expr_breakpoints = _NoBreakpoints()
