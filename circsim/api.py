@@ -149,6 +149,46 @@ def step_variants(circuit: C.Circuit) -> list[dict[str, float]]:
     return variants
 
 
+class _FullPlan:
+    """Variants elaborated in full (the deck's first variant does not elaborate)."""
+
+    def __init__(self, deck, overrides, note: str):
+        self.deck, self.overrides, self.note = deck, dict(overrides), note
+
+    def circuit(self, values):
+        from circsim.elaborate import elaborate
+
+        return elaborate(self.deck, {**self.overrides, **values}), self.note
+
+
+def variant_plan(source, overrides: Mapping[str, float], varied: Sequence[str], first):
+    """How the variants of `source` are elaborated (circsim.elaborate.variants): once, then
+    only the cards the varied parameters reach; the whole deck for each when that is not
+    possible (`note` says why)."""
+    from circsim.elaborate import parse_source
+    from circsim.elaborate.variants import VariantPlan
+    from circsim.errors import CircsimError
+
+    deck = parse_source(source)  # parsed once for all variants
+    try:
+        plan = VariantPlan(deck, overrides, varied, first)
+    except CircsimError:  # the first variant's own run reports it
+        return _FullPlan(deck, overrides, "the first variant does not elaborate")
+    plan.note = plan.reason
+    return plan
+
+
+def run_variant(plan, variant: Mapping[str, float], sinks=(), outputs=None, progress=None):
+    """One variant of a plan (`variant_plan`) as its Result; `stats["variant_note"]` is
+    empty on the fast path, else why the variant was elaborated in full."""
+    c, why = plan.circuit(variant)
+    r = run_circuit(c, sinks, outputs, progress)
+    r.params = dict(variant)  # the stepped values: the long-format table's columns
+    if r.stats is not None:
+        r.stats["variant_note"] = why
+    return r
+
+
 def simulate(
     source: str | os.PathLike,
     *,
@@ -183,20 +223,13 @@ def run_stepped(
     variants = step_variants(circuit)
     from circsim.parallel import run_variants, workers_for
 
+    plan = variant_plan(source, overrides, [s.name for s in circuit.steps], variants[0])
     workers = workers_for(len(variants))
     if sinks or workers == 1:
-        from circsim.elaborate import load as _load
-        from circsim.elaborate import parse_source
-
-        deck = parse_source(source)  # parsed once, elaborated per variant
-        runs = []
-        for variant in variants:
-            c = _load(source, {**overrides, **variant}, deck=deck)
-            r = run_circuit(c, sinks, outputs, progress)
-            r.params = dict(variant)  # the stepped values: the long-format table's columns
-            runs.append(r)
+        runs = [run_variant(plan, v, sinks, outputs, progress) for v in variants]
     else:  # nothing to stream: the variants run on every core
-        runs = run_variants(source, overrides, variants, outputs, workers, progress)
+        runs = run_variants(plan, variants, outputs, workers, progress)
+    rebuilt = sum(1 for r in runs if not r.stats.get("variant_note"))
     return Result.stepped(
         runs,
         title=circuit.title,
@@ -205,6 +238,10 @@ def run_stepped(
             "steps": sum(r.stats.get("steps", 0) for r in runs),
             "wall_time_s": sum(r.stats.get("wall_time_s", 0) for r in runs),
             "workers": workers if not sinks else 1,
+            # variants elaborated once and re-built where the stepped values reach, and
+            # why the others were elaborated in full
+            "variants_rebuilt": rebuilt,
+            "variant_note": plan.note,
         },
         meta={"stepped": [s.name for s in circuit.steps], "annotations": list(circuit.annotations)},
     )

@@ -1,7 +1,7 @@
 """The variants of a `.STEP` across the machine's cores: contiguous slices, one per process.
 
-`run_variants` elaborates and runs each variant exactly as `api.run_stepped` does serially,
-in worker processes forked from the caller (so the compiled kernel, the parsed grammar and
+`run_variants` runs each variant of a plan (`api.variant_plan`) exactly as `api.run_stepped`
+does serially, in worker processes forked from the caller (so the compiled kernel, the parsed grammar and
 every import are already there), and returns the Results in variant order. A variant's
 error is raised in the caller as it would be serially (the earliest failing variant wins).
 `CIRCSIM_WORKERS` sets the number of processes (default: the CPUs this process may use);
@@ -13,7 +13,7 @@ pipes of the pool; sinks stay with the caller.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 
 _JOB: dict = {}  # set in the parent before forking; read by the workers
 
@@ -47,17 +47,13 @@ def workers_for(n_variants: int) -> int:
 
 def _run_slice(bounds: tuple[int, int]):
     from circsim import api
-    from circsim.elaborate import load
 
     lo, hi = bounds
     out = []
     for k in range(lo, hi):
         variant = _JOB["variants"][k]
         try:
-            c = load(_JOB["source"], {**_JOB["overrides"], **variant}, deck=_JOB["deck"])
-            r = api.run_circuit(c, (), _JOB["outputs"])
-            r.params = dict(variant)
-            out.append(r)
+            out.append(api.run_variant(_JOB["plan"], variant, (), _JOB["outputs"]))
         except Exception as exc:  # noqa: BLE001 - handed back to the caller to raise
             out.append(exc)
             break
@@ -65,8 +61,7 @@ def _run_slice(bounds: tuple[int, int]):
 
 
 def run_variants(
-    source,
-    overrides: Mapping[str, float],
+    plan,
     variants: Sequence[dict[str, float]],
     outputs: list[str] | None,
     workers: int,
@@ -75,12 +70,9 @@ def run_variants(
     """The Results of every variant, in order (see the module docstring)."""
     import multiprocessing as mp
 
-    from circsim.elaborate import parse_source
-
-    _JOB["deck"] = parse_source(source)  # parsed once, elaborated per variant
     n = len(variants)
     if workers <= 1 or not _forkable():
-        _JOB.update(source=source, overrides=dict(overrides), variants=list(variants))
+        _JOB.update(plan=plan, variants=list(variants))
         _JOB["outputs"] = outputs
         try:
             results = _run_slice((0, n))
@@ -91,7 +83,7 @@ def run_variants(
     n_slices = min(n, workers * 4)
     edges = [round(i * n / n_slices) for i in range(n_slices + 1)]
     slices = [(edges[i], edges[i + 1]) for i in range(n_slices) if edges[i + 1] > edges[i]]
-    _JOB.update(source=source, overrides=dict(overrides), variants=list(variants))
+    _JOB.update(plan=plan, variants=list(variants))
     _JOB["outputs"] = outputs
     results: list = []
     try:
