@@ -208,6 +208,8 @@ class _Gen:
 
     def _value(self, e: Expr) -> str:
         if isinstance(e, Const):
+            if type(e) is _Slot:  # a template's constant: read from the namespace
+                return f"_p{int(e.value)}"
             return self.const(e.value)
         if isinstance(e, Signal):
             return f"u{self.index[e]}"
@@ -242,7 +244,7 @@ class _Gen:
     def power(self, a: str, exponent: Expr) -> str:
         if (
             not self.np
-            and isinstance(exponent, Const)
+            and type(exponent) is Const
             and float(exponent.value).is_integer()
             and abs(exponent.value) <= 64
         ):
@@ -418,6 +420,66 @@ def _function(
     return head + ["    " + b for b in body]
 
 
+class _Slot(Const):
+    """A constant of a template tree (its value is the index of the constant)."""
+
+
+def _literal_exponent(e: Expr) -> bool:
+    """An exponent the python backend writes as a literal (`x ** 2`): kept in templates."""
+    return type(e) is Const and float(e.value).is_integer() and abs(e.value) <= 64
+
+
+def _template(roots: Sequence[Expr]) -> tuple[tuple[Expr, ...], list[float]] | None:
+    """The roots with every constant replaced by a slot (equal subtrees stay equal, so the
+    common subexpressions are those of the roots), and the constants in slot order; None
+    when the code would depend on constant values beyond their slot (tables)."""
+    values: list[float] = []
+    memo: dict[Expr, Expr] = {}
+
+    def go(e: Expr) -> Expr:
+        hit = memo.get(e)
+        if hit is not None:
+            return hit
+        if type(e) is Const:
+            values.append(e.value)
+            r: Expr = _Slot(float(len(values) - 1))
+        elif isinstance(e, Name | Signal):
+            r = e
+        elif isinstance(e, Unary):
+            r = Unary(e.op, go(e.arg))
+        elif isinstance(e, Binary):
+            right = e.right if e.op == "**" and _literal_exponent(e.right) else go(e.right)
+            r = Binary(e.op, go(e.left), right)
+        elif isinstance(e, Ternary):
+            r = Ternary(go(e.cond), go(e.a), go(e.b))
+        elif isinstance(e, Call):
+            if e.func in ("table", "table_slope"):
+                raise _NoTemplate
+            args = list(e.args)
+            for k, a in enumerate(args):
+                args[k] = a if (e.func == "pow" and k == 1 and _literal_exponent(a)) else go(a)
+            r = Call(e.func, tuple(args))
+        else:
+            raise _NoTemplate
+        memo[e] = r
+        return r
+
+    try:
+        return tuple(go(r) for r in roots), values
+    except _NoTemplate:
+        return None
+
+
+class _NoTemplate(Exception):
+    pass
+
+
+# The python backend's generated code, by template (the trees with their constants as
+# slots): the variants of a .STEP differ in constants only, so they compile once and bind
+# their own constants into a fresh namespace.
+_CODE: dict = {}
+
+
 def _build(
     backend: str,
     inputs: Sequence[Signal],
@@ -437,10 +499,25 @@ def _build(
         ns["_value_fallback"], ns["_vg_fallback"] = fallbacks
     uses_time = depends_on_time(expr)  # d/du never brings in time
     n = len(inputs)
+    tpl = _template((expr, *grads)) if backend == "python" else None
+    if tpl is not None:
+        roots, values = tpl
+        key = (roots, tuple(inputs), temp, uses_time)
+        hit = _CODE.get(key)
+        ns.update({f"_p{k}": v for k, v in enumerate(values)})
+        if hit is not None:
+            code, source = hit
+            exec(code, ns)  # noqa: S102 - compiled below from a checked tree
+            return ns["_value"], ns["_vg"], source
+        expr, grads = roots[0], roots[1:]
     lines = _function(_Gen(backend, inputs, ns, temp), "_value", n, [expr], False, uses_time)
     lines += _function(_Gen(backend, inputs, ns, temp), "_vg", n, [expr, *grads], True, uses_time)
     source = "\n".join(lines) + "\n"
     code = compile(source, f"<circsim expr {backend}>", "exec")
+    if tpl is not None:
+        if len(_CODE) >= _CACHE_SIZE:
+            _CODE.pop(next(iter(_CODE)))
+        _CODE[key] = (code, source)
     exec(code, ns)  # noqa: S102 - the source is generated above from a checked tree
     return ns["_value"], ns["_vg"], source
 
