@@ -189,6 +189,37 @@ def run_variant(plan, variant: Mapping[str, float], sinks=(), outputs=None, prog
     return r
 
 
+_PLANS: dict = {}  # the runs of a sweep in this process: (deck, fixed, varied) -> plan
+
+
+def simulate_variant(
+    source: str | os.PathLike, fixed: Mapping[str, float], values: Mapping[str, float]
+) -> Result:
+    """One run of a sweep: `source` with the `.PARAM` values `fixed` and `values`, as
+    `simulate(source, **fixed, **values)` gives it, through the variant plan the runs of
+    the same netlist and names share in this process (elaborated once, re-built where the
+    varied values reach; `stats["variant_note"]` says when a run was elaborated in full)."""
+    from circsim.elaborate import parse_source
+
+    fixed = {k.lower(): float(v) for k, v in fixed.items()}
+    values = {k.lower(): float(v) for k, v in values.items()}
+    deck = parse_source(source)
+    key = (id(deck), tuple(sorted(fixed.items())), tuple(sorted(values)))
+    hit = _PLANS.get(key)
+    if hit is None or hit.deck is not deck:
+        hit = variant_plan(source, fixed, list(values), values)
+        if len(_PLANS) >= 8:
+            _PLANS.pop(next(iter(_PLANS)))
+        _PLANS[key] = hit
+    c, why = hit.circuit(values)
+    if c.steps:  # a .STEP inside a run: the ordinary path runs its variants
+        return simulate(source, **fixed, **values)
+    r = run_circuit(c)
+    if r.stats is not None:
+        r.stats["variant_note"] = why
+    return r
+
+
 def simulate(
     source: str | os.PathLike,
     *,

@@ -2,7 +2,7 @@
 
 This sits on top of the whole pipeline: it builds the list of runs (a Cartesian grid, or a
 scrambled Sobol / Latin-hypercube sample from `scipy.stats.qmc`), runs each one through
-`circsim.api.simulate` (and `circsim.hemo.analyze` for cardiovascular metrics) in a work
+`circsim.api.simulate_variant` (and `circsim.hemo.analyze` for cardiovascular metrics) in a work
 function that any executor can call — in this process, in local worker processes, or on a Dask
 distributed cluster — and writes the rows to a CSV table as they finish, so an interrupted
 sweep keeps what finished and can be resumed. A failed run is a row with status "error" and its
@@ -161,10 +161,10 @@ def run_one(job: Job, run: int, params: Mapping[str, float]) -> dict[str, Any]:
     t0 = time.perf_counter()
     row: dict[str, Any] = {"run": run, **params, "status": "ok", "error": None, "steps": None}
     try:
-        from circsim.api import simulate
+        from circsim.api import simulate_variant
 
-        overrides = {**job.fixed, **{k.lower(): float(v) for k, v in params.items()}}
-        result = simulate(job.model, **overrides)
+        # the runs share one elaboration (circsim.elaborate.variants) in each process
+        result = simulate_variant(job.model, job.fixed, params)
         steps = result.stats.get("steps")
         row["steps"] = int(steps) if steps is not None else None
         row.update(_metrics(job, result))

@@ -169,3 +169,18 @@ def test_a_failing_variant_reports_the_full_elaborations_error():
         elaborate(parse_source(bad), {"rv": 0.0})
     assert type(fast.value) is type(full.value)
     assert str(fast.value) == str(full.value)
+
+
+def test_sweep_runs_share_one_plan_and_equal_simulate(tmp_path):
+    path = tmp_path / "lv.cir"
+    path.write_text(_lv(1, 0.3).replace(".STEP PARAM K 1 1 1\n", ""))
+    api._PLANS.clear()
+    for k in (3.0, 40.0, 7.5):
+        a = api.simulate_variant(str(path), {"hr": 80.0}, {"K": k})
+        assert a.stats["variant_note"] == ""
+        _same(a, api.simulate(str(path), HR=80.0, K=k))
+    assert len(api._PLANS) == 1
+    # a value that reaches a directive (TSTOP: .TRAN): elaborated in full, said so
+    a = api.simulate_variant(str(path), {}, {"tstop": 0.2})
+    assert "reaches .TRAN" in a.stats["variant_note"]
+    _same(a, api.simulate(str(path), TSTOP=0.2))
