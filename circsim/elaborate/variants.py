@@ -39,6 +39,10 @@ def _names(text: str) -> set[str]:
     return {t.lower() for t in _TOKEN.findall(text)}
 
 
+class _Differs(Exception):
+    pass
+
+
 class _Recording(Elaborator):
     """The elaborator, noting which element each top-level card became."""
 
@@ -130,6 +134,8 @@ class VariantPlan:
                 return self._rebuild(values), ""
             except CircsimError:
                 why = "its re-built cards failed: elaborated in full for the error"
+            except _Differs:
+                why = "it sets parameters the plan does not vary: elaborated in full"
         else:
             why = self.reason
         from circsim.elaborate import elaborate
@@ -143,7 +149,14 @@ class VariantPlan:
         errors: list[CircsimError] = []
         scope0 = elab._global_scope
         ov = check_overrides({**self.overrides, **values}, self._defs)
-        params = resolve_params(self._defs, {}, scope0.funcs, errors, ov)
+        # only what the values reach is resolved again: every other .PARAM keeps the value
+        # of the first elaboration (its definition names nothing that changed)
+        defs = [d for d in self._defs if d.name in self.reached]
+        kept = {k: v for k, v in scope0.params.items() if k not in self.reached}
+        reached = {k: v for k, v in ov.items() if k in self.reached}
+        if any(k not in self.reached and kept.get(k) != v for k, v in ov.items()):
+            raise _Differs  # a value of a name the plan was not made for: in full
+        params = resolve_params(defs, kept, scope0.funcs, errors, reached)
         if errors:
             raise errors[0]
         scope = dataclasses.replace(scope0, params=params)

@@ -31,7 +31,9 @@ PRELUDE = """#if defined(_WIN32)
 #endif
 """
 
-_loaded: dict[str, ctypes.CDLL] = {}
+# loaded libraries by hash, and by (compiler, text) so that a text seen before is not
+# hashed again
+_loaded: dict[str | tuple, ctypes.CDLL] = {}
 _compiler: list[str] | None | bool = False  # False: not looked up yet
 
 
@@ -95,7 +97,19 @@ def load(source: str, what: str = "the kernel") -> tuple[ctypes.CDLL | None, str
     cc = compiler()
     if cc is None:
         return None, "no C compiler (install gcc, or the ziglang package)"
-    source = PRELUDE + source
+    # by the text itself first: a str keeps its hash, so the core (one string a process)
+    # and a .STEP variant's device code are found without hashing them again
+    memo = (tuple(cc), source)
+    lib = _loaded.get(memo)
+    if lib is not None:
+        return lib, ""
+    lib, why = _load(PRELUDE + source, cc, what)
+    if lib is not None:
+        _loaded[memo] = lib
+    return lib, why
+
+
+def _load(source: str, cc: list[str], what: str) -> tuple[ctypes.CDLL | None, str]:
     key = blake2b((" ".join(cc + FLAGS) + "\n" + source).encode(), digest_size=16).hexdigest()
     lib = _loaded.get(key)
     if lib is not None:

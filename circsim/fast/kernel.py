@@ -30,9 +30,11 @@ _ENGINES = ("auto", "c", "python")
 _CT = {
     "i64": ctypes.c_int64,
     "f64": ctypes.c_double,
-    "pf64": ctypes.POINTER(ctypes.c_double),
-    "pi64": ctypes.POINTER(ctypes.c_int64),
-    "pu8": ctypes.POINTER(ctypes.c_uint8),
+    # array fields as plain addresses (the C side declares their types): assigning an int
+    # costs a third of building a typed pointer, and a run binds some sixty of them
+    "pf64": ctypes.c_void_p,
+    "pi64": ctypes.c_void_p,
+    "pu8": ctypes.c_void_p,
     "fn": ctypes.CFUNCTYPE(ctypes.c_int),
     "dfn": ctypes.c_void_p,  # a device function of the circuit's library
 }
@@ -94,10 +96,6 @@ def load_libraries(src: codegen.Source):
     return (core, devices), ""
 
 
-def _ptr(a: np.ndarray, kind):
-    return a.ctypes.data_as(kind)
-
-
 class CompiledTransient(Transient):
     """`Transient` whose step loop is the kernel's."""
 
@@ -126,7 +124,7 @@ class CompiledTransient(Transient):
         if a.size == 0:
             a = np.zeros(1, dtype=dtype)  # a valid pointer for empty groups
         self._keep[name] = a
-        setattr(ctx, name, _ptr(a, _CT[kind]))
+        setattr(ctx, name, a.ctypes.data)
 
     def _context(self) -> Ctx:
         sys_, lay, st, opts, src = self.sys, self.sys.layout, self.sys.st, self.opts, self.src
