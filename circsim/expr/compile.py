@@ -487,6 +487,7 @@ def _build(
     grads: Sequence[Expr],
     temp: float,
     fallbacks: tuple[Callable, Callable] | None = None,
+    uses_time: bool | None = None,
 ) -> tuple[Callable, Callable, str]:
     """Generate and compile `_value(t, u)` and `_vg(t, u)` in one source; return both."""
     if backend == "numpy":
@@ -497,7 +498,8 @@ def _build(
         ns = dict(_PY_NS)
         assert fallbacks is not None
         ns["_value_fallback"], ns["_vg_fallback"] = fallbacks
-    uses_time = depends_on_time(expr)  # d/du never brings in time
+    if uses_time is None:
+        uses_time = depends_on_time(expr)  # d/du never brings in time
     n = len(inputs)
     tpl = _template((expr, *grads)) if backend == "python" else None
     if tpl is not None:
@@ -525,22 +527,32 @@ def _build(
 class CompiledExpr:
     """A behavioural expression compiled for fixed inputs; see compile_expr."""
 
-    def __init__(self, expr: Expr, inputs: Sequence[Signal], backend: str, temp: float):
+    def __init__(
+        self,
+        expr: Expr,
+        inputs: Sequence[Signal],
+        backend: str,
+        temp: float,
+        facts: tuple[bool, bool] | None = None,
+    ):
         self.expr = expr
         self.inputs: tuple[Signal, ...] = tuple(inputs)
         self.backend = backend
         self.temp = temp
         self.grads: tuple[Expr, ...] = tuple(diff(expr, s) for s in self.inputs)
-        self.is_affine: bool = _is_affine(expr)
-        self.time_dependent: bool = depends_on_time(expr)
+        if facts is None:
+            facts = (_is_affine(expr), depends_on_time(expr))
+        self.is_affine: bool = facts[0]
+        self.time_dependent: bool = facts[1]
         self._np: tuple[Callable, Callable] | None = None
         if backend == "numpy":
             self.value, self.value_and_grad, self.source = _build(
-                "numpy", self.inputs, expr, self.grads, temp
+                "numpy", self.inputs, expr, self.grads, temp, uses_time=facts[1]
             )
         else:
+            slow = (self._slow_value, self._slow_vg)
             self.value, self.value_and_grad, self.source = _build(
-                "python", self.inputs, expr, self.grads, temp, (self._slow_value, self._slow_vg)
+                "python", self.inputs, expr, self.grads, temp, slow, facts[1]
             )
 
     def _numpy(self) -> tuple[Callable, Callable]:
@@ -593,16 +605,27 @@ def compile_expr(
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    if len(set(inputs)) != len(inputs):
-        raise ValueError(f"duplicate inputs in {[str(s) for s in inputs]}")
-    missing = [s for s in signals_of(expr) if s not in set(inputs)]
-    if missing:
-        raise ValueError(
-            f"signals {[str(s) for s in missing]} are not among the inputs "
-            f"{[str(s) for s in inputs]}"
-        )
-    _check_names(expr)
-    compiled = CompiledExpr(expr, inputs, backend, temp)
+    # What depends on the tree's structure only (its signals, names, affinity, time) is
+    # the same for every tree of one template: checked once per template.
+    tpl = _template((expr,))
+    fkey = (tpl[0][0], inputs) if tpl is not None else None
+    facts = _FACTS.get(fkey) if fkey is not None else None
+    if facts is None:
+        if len(set(inputs)) != len(inputs):
+            raise ValueError(f"duplicate inputs in {[str(s) for s in inputs]}")
+        missing = [s for s in signals_of(expr) if s not in set(inputs)]
+        if missing:
+            raise ValueError(
+                f"signals {[str(s) for s in missing]} are not among the inputs "
+                f"{[str(s) for s in inputs]}"
+            )
+        _check_names(expr)
+        facts = (_is_affine(expr), depends_on_time(expr))
+        if fkey is not None:
+            if len(_FACTS) >= _CACHE_SIZE:
+                _FACTS.pop(next(iter(_FACTS)))
+            _FACTS[fkey] = facts
+    compiled = CompiledExpr(expr, inputs, backend, temp, facts)
     if len(_CACHE) >= _CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))  # the oldest entry
     _CACHE[key] = compiled
@@ -613,3 +636,4 @@ def compile_expr(
 # trees hash by structure in O(1), so the compiled functions are looked up instead.
 _CACHE: dict = {}
 _CACHE_SIZE = 2048
+_FACTS: dict = {}  # template of a tree, inputs -> (is_affine, time_dependent)

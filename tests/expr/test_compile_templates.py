@@ -53,9 +53,11 @@ def test_variants_through_templates_equal_their_own_compile(monkeypatch, text, v
     C._CODE.clear()
     shared = [compile_expr(t, inputs) for t in trees]
     C._CACHE.clear()
+    C._FACTS.clear()
     monkeypatch.setattr(C, "_template", lambda roots: None)  # each tree's own source
     own = [compile_expr(t, inputs) for t in trees]
     for a, b in zip(shared, own, strict=True):
+        assert (a.is_affine, a.time_dependent) == (b.is_affine, b.time_dependent)
         for t, u in POINTS:
             _same(_call(a, t, u), _call(b, t, u))
 
