@@ -1,8 +1,9 @@
 """The variants of a `.STEP` across the machine's cores: contiguous slices, one per process.
 
-`run_variants` runs each variant of a plan (`api.variant_plan`) exactly as `api.run_stepped`
-does serially, in worker processes forked from the caller (so the compiled kernel, the parsed grammar and
-every import are already there), and returns the Results in variant order. A variant's
+`run_variants` runs each variant of a plan (`api.variant_plan`: the netlist elaborated once)
+exactly as `api.run_stepped` does serially, in worker processes forked from the caller (so
+the plan, the compiled kernel and every import are already there), and returns the Results
+in variant order. A variant's
 error is raised in the caller as it would be serially (the earliest failing variant wins).
 `CIRCSIM_WORKERS` sets the number of processes (default: the CPUs this process may use);
 1, a platform without fork, a caller with other (non-daemon) threads running (a fork would
