@@ -208,6 +208,8 @@ class _Gen:
 
     def _value(self, e: Expr) -> str:
         if isinstance(e, Const):
+            if type(e) is _Slot:  # a template's constant: read from the namespace
+                return f"_p{int(e.value)}"
             return self.const(e.value)
         if isinstance(e, Signal):
             return f"u{self.index[e]}"
@@ -242,7 +244,7 @@ class _Gen:
     def power(self, a: str, exponent: Expr) -> str:
         if (
             not self.np
-            and isinstance(exponent, Const)
+            and type(exponent) is Const
             and float(exponent.value).is_integer()
             and abs(exponent.value) <= 64
         ):
@@ -418,6 +420,66 @@ def _function(
     return head + ["    " + b for b in body]
 
 
+class _Slot(Const):
+    """A constant of a template tree (its value is the index of the constant)."""
+
+
+def _literal_exponent(e: Expr) -> bool:
+    """An exponent the python backend writes as a literal (`x ** 2`): kept in templates."""
+    return type(e) is Const and float(e.value).is_integer() and abs(e.value) <= 64
+
+
+def _template(roots: Sequence[Expr]) -> tuple[tuple[Expr, ...], list[float]] | None:
+    """The roots with every constant replaced by a slot (equal subtrees stay equal, so the
+    common subexpressions are those of the roots), and the constants in slot order; None
+    when the code would depend on constant values beyond their slot (tables)."""
+    values: list[float] = []
+    memo: dict[Expr, Expr] = {}
+
+    def go(e: Expr) -> Expr:
+        hit = memo.get(e)
+        if hit is not None:
+            return hit
+        if type(e) is Const:
+            values.append(e.value)
+            r: Expr = _Slot(float(len(values) - 1))
+        elif isinstance(e, Name | Signal):
+            r = e
+        elif isinstance(e, Unary):
+            r = Unary(e.op, go(e.arg))
+        elif isinstance(e, Binary):
+            right = e.right if e.op == "**" and _literal_exponent(e.right) else go(e.right)
+            r = Binary(e.op, go(e.left), right)
+        elif isinstance(e, Ternary):
+            r = Ternary(go(e.cond), go(e.a), go(e.b))
+        elif isinstance(e, Call):
+            if e.func in ("table", "table_slope"):
+                raise _NoTemplate
+            args = list(e.args)
+            for k, a in enumerate(args):
+                args[k] = a if (e.func == "pow" and k == 1 and _literal_exponent(a)) else go(a)
+            r = Call(e.func, tuple(args))
+        else:
+            raise _NoTemplate
+        memo[e] = r
+        return r
+
+    try:
+        return tuple(go(r) for r in roots), values
+    except _NoTemplate:
+        return None
+
+
+class _NoTemplate(Exception):
+    pass
+
+
+# The python backend's generated code, by template (the trees with their constants as
+# slots): the variants of a .STEP differ in constants only, so they compile once and bind
+# their own constants into a fresh namespace.
+_CODE: dict = {}
+
+
 def _build(
     backend: str,
     inputs: Sequence[Signal],
@@ -425,6 +487,7 @@ def _build(
     grads: Sequence[Expr],
     temp: float,
     fallbacks: tuple[Callable, Callable] | None = None,
+    uses_time: bool | None = None,
 ) -> tuple[Callable, Callable, str]:
     """Generate and compile `_value(t, u)` and `_vg(t, u)` in one source; return both."""
     if backend == "numpy":
@@ -435,12 +498,28 @@ def _build(
         ns = dict(_PY_NS)
         assert fallbacks is not None
         ns["_value_fallback"], ns["_vg_fallback"] = fallbacks
-    uses_time = depends_on_time(expr)  # d/du never brings in time
+    if uses_time is None:
+        uses_time = depends_on_time(expr)  # d/du never brings in time
     n = len(inputs)
+    tpl = _template((expr, *grads)) if backend == "python" else None
+    if tpl is not None:
+        roots, values = tpl
+        key = (roots, tuple(inputs), temp, uses_time)
+        hit = _CODE.get(key)
+        ns.update({f"_p{k}": v for k, v in enumerate(values)})
+        if hit is not None:
+            code, source = hit
+            exec(code, ns)  # noqa: S102 - compiled below from a checked tree
+            return ns["_value"], ns["_vg"], source
+        expr, grads = roots[0], roots[1:]
     lines = _function(_Gen(backend, inputs, ns, temp), "_value", n, [expr], False, uses_time)
     lines += _function(_Gen(backend, inputs, ns, temp), "_vg", n, [expr, *grads], True, uses_time)
     source = "\n".join(lines) + "\n"
     code = compile(source, f"<circsim expr {backend}>", "exec")
+    if tpl is not None:
+        if len(_CODE) >= _CACHE_SIZE:
+            _CODE.pop(next(iter(_CODE)))
+        _CODE[key] = (code, source)
     exec(code, ns)  # noqa: S102 - the source is generated above from a checked tree
     return ns["_value"], ns["_vg"], source
 
@@ -448,22 +527,32 @@ def _build(
 class CompiledExpr:
     """A behavioural expression compiled for fixed inputs; see compile_expr."""
 
-    def __init__(self, expr: Expr, inputs: Sequence[Signal], backend: str, temp: float):
+    def __init__(
+        self,
+        expr: Expr,
+        inputs: Sequence[Signal],
+        backend: str,
+        temp: float,
+        facts: tuple[bool, bool] | None = None,
+    ):
         self.expr = expr
         self.inputs: tuple[Signal, ...] = tuple(inputs)
         self.backend = backend
         self.temp = temp
         self.grads: tuple[Expr, ...] = tuple(diff(expr, s) for s in self.inputs)
-        self.is_affine: bool = _is_affine(expr)
-        self.time_dependent: bool = depends_on_time(expr)
+        if facts is None:
+            facts = (_is_affine(expr), depends_on_time(expr))
+        self.is_affine: bool = facts[0]
+        self.time_dependent: bool = facts[1]
         self._np: tuple[Callable, Callable] | None = None
         if backend == "numpy":
             self.value, self.value_and_grad, self.source = _build(
-                "numpy", self.inputs, expr, self.grads, temp
+                "numpy", self.inputs, expr, self.grads, temp, uses_time=facts[1]
             )
         else:
+            slow = (self._slow_value, self._slow_vg)
             self.value, self.value_and_grad, self.source = _build(
-                "python", self.inputs, expr, self.grads, temp, (self._slow_value, self._slow_vg)
+                "python", self.inputs, expr, self.grads, temp, slow, facts[1]
             )
 
     def _numpy(self) -> tuple[Callable, Callable]:
@@ -516,16 +605,27 @@ def compile_expr(
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    if len(set(inputs)) != len(inputs):
-        raise ValueError(f"duplicate inputs in {[str(s) for s in inputs]}")
-    missing = [s for s in signals_of(expr) if s not in set(inputs)]
-    if missing:
-        raise ValueError(
-            f"signals {[str(s) for s in missing]} are not among the inputs "
-            f"{[str(s) for s in inputs]}"
-        )
-    _check_names(expr)
-    compiled = CompiledExpr(expr, inputs, backend, temp)
+    # What depends on the tree's structure only (its signals, names, affinity, time) is
+    # the same for every tree of one template: checked once per template.
+    tpl = _template((expr,))
+    fkey = (tpl[0][0], inputs) if tpl is not None else None
+    facts = _FACTS.get(fkey) if fkey is not None else None
+    if facts is None:
+        if len(set(inputs)) != len(inputs):
+            raise ValueError(f"duplicate inputs in {[str(s) for s in inputs]}")
+        missing = [s for s in signals_of(expr) if s not in set(inputs)]
+        if missing:
+            raise ValueError(
+                f"signals {[str(s) for s in missing]} are not among the inputs "
+                f"{[str(s) for s in inputs]}"
+            )
+        _check_names(expr)
+        facts = (_is_affine(expr), depends_on_time(expr))
+        if fkey is not None:
+            if len(_FACTS) >= _CACHE_SIZE:
+                _FACTS.pop(next(iter(_FACTS)))
+            _FACTS[fkey] = facts
+    compiled = CompiledExpr(expr, inputs, backend, temp, facts)
     if len(_CACHE) >= _CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))  # the oldest entry
     _CACHE[key] = compiled
@@ -536,3 +636,4 @@ def compile_expr(
 # trees hash by structure in O(1), so the compiled functions are looked up instead.
 _CACHE: dict = {}
 _CACHE_SIZE = 2048
+_FACTS: dict = {}  # template of a tree, inputs -> (is_affine, time_dependent)
