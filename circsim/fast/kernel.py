@@ -108,12 +108,13 @@ class CompiledTransient(Transient):
         self.src = src
         self.stats.engine = "c"
         self.chunk = CHUNK
-        self.replans = 0
-        self._plans_tried: set = set()
+        self.replans = 0  # plans taken into use by the kernel (the first included)
+        self.plans = None
         if system.layout.sparse:  # the bias point on the same LU (no scipy import)
-            from circsim.fast.plans import NativeSparseSolver
+            from circsim.fast.plans import NativeSparseSolver, PlanSet
 
             self.asm.solver = NativeSparseSolver(system, lib, self.asm.solver)
+            self.plans = PlanSet(system.layout, "tran", lib)
         self._callback_error: BaseException | None = None
         lib.ck_run.restype = ctypes.c_int
         lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
@@ -253,19 +254,16 @@ class CompiledTransient(Transient):
         return ctx
 
     def _replan(self, ctx: Ctx) -> int:
-        """A new sparse plan on the values in J (called from C: never raises)."""
+        """A plan that factors the values in J (called from C when the plan in use refuses
+        them, or there is none yet: never raises). The run's plans are tried first, so a
+        circuit whose valves switch between two or three pivot orders makes each once."""
         try:
-            from circsim.fast import plans
-            from circsim.fast.sparse import SingularSample
-
-            try:
-                plan, lu_len = plans.make_or_load(
-                    self.sys.layout, self._keep["J"].copy(), "tran", self._plans_tried
-                )
-            except SingularSample:
+            found = self.plans.factor(self._keep["J"], refused=self._keep.get("sp_plan"))
+            if found is None:
                 return -1
+            plan, lu = found
             self._bind(ctx, "sp_plan", plan)
-            self._bind(ctx, "sp_lu", np.zeros(lu_len))
+            self._bind(ctx, "sp_lu", lu)
             self.replans += 1
             return 0
         except BaseException as exc:  # noqa: BLE001 - reported after the kernel returns
@@ -366,6 +364,11 @@ class CompiledTransient(Transient):
         st.flips = ctx.flips
         st.newton_iterations = ctx.newton_iterations
         st.factorizations_kernel = ctx.factorizations
+        if self.plans is not None:
+            st.sparse_plans = {
+                "sparse_plans_made": self.plans.made,
+                "sparse_plan_changes": self.plans.changes,
+            }
         dmem = self._keep["dmem"]
         for sync in self.src.dmem_sync:
             sync(dmem)

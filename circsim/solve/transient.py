@@ -51,6 +51,7 @@ class TranStats:
     t_end: float = 0.0
     engine: str = "python"  # or "c" (circsim.fast)
     engine_note: str = ""  # why the Python engine ran when the kernel was not used
+    sparse_plans: dict = field(default_factory=dict)  # the kernel's sparse LU plans made/used
 
     def cause_counts(self) -> dict[str, int]:
         counts = np.bincount(
@@ -72,6 +73,7 @@ class TranStats:
             "wall_time_s": round(self.wall_time, 6),
             "engine": self.engine,
             **({"engine_note": self.engine_note} if self.engine_note else {}),
+            **self.sparse_plans,
             **{f"op_{k}" if not k.startswith("op_") else k: v for k, v in self.op.items()},
         }
 

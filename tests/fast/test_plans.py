@@ -1,0 +1,153 @@
+"""The kernel's sparse LU plans kept within a run and on disk (circsim/fast/plans.py).
+
+A circuit whose valves open and close needs two or three static pivot orders; the run keeps
+every plan it makes and tries them before SuperLU, so the number of plans made is bounded
+by the orders the circuit needs, not by its valve events (before: one per refusal, 22 on
+8 s of the closed-loop LV). Oracles: the plan counts in the run's stats, the waveforms of
+the same netlist on the dense LU, and the cache file itself (a damaged one must be ignored,
+never run: sparse.c does no bounds checks).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import circsim
+from circsim.api import compile_circuit, load
+from circsim.fast import build, plans
+
+ROOT = Path(__file__).resolve().parents[2]
+LV = ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"
+
+pytestmark = pytest.mark.skipif(
+    build.compiler() is None, reason="no C compiler: the compiled kernel cannot be built"
+)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """An empty plan cache, with the compiled libraries copied (no rebuild)."""
+    for lib in build.cache_dir().glob("kernel-*"):
+        shutil.copy2(lib, tmp_path / lib.name)
+    monkeypatch.setenv("CIRCSIM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CIRCSIM_ENGINE", "c")
+    return tmp_path
+
+
+def _lv(threshold: int, tstop: float = 4.0) -> str:
+    text = LV.read_text().replace("TSTOP=8", f"TSTOP={tstop}")
+    return text.replace("\n.TRAN ", f"\n.OPTIONS SPARSE_THRESHOLD={threshold}\n.TRAN ")
+
+
+def _same(a, b, tol=1e-8):
+    for name in a.signals:
+        x = a.signals[name]
+        y = np.interp(a.time, b.time, b.signals[name])
+        scale = max(np.ptp(x), np.abs(x).max(), 1e-30)
+        assert np.sqrt(np.mean((x - y) ** 2)) / scale <= tol, name
+
+
+def test_a_run_with_valve_events_reuses_its_plans(cache):
+    dense = circsim.simulate(_lv(100000))
+    first = circsim.simulate(_lv(1))
+    s = first.stats
+    assert s["engine"] == "c" and s["unknowns"] < 100000
+    # the aortic valve refuses the order at every opening and closing (10 a beat here):
+    # each refusal is a change of plan, but only the first of each order is made
+    assert s["sparse_plan_changes"] >= 10
+    assert 1 <= s["sparse_plans_made"] <= 3
+    _same(dense, first)
+    # the next run finds all of them on disk: no SuperLU at all, the same run
+    again = circsim.simulate(_lv(1))
+    assert again.stats["sparse_plans_made"] == 0
+    assert again.stats["steps"] == s["steps"]
+    np.testing.assert_array_equal(again.signals["V(lv)"], first.signals["V(lv)"])
+
+
+def _tran_key_and_layout(threshold: int = 1):
+    system = compile_circuit(load(_lv(threshold)))
+    return plans.pattern_key(system.layout, "tran"), system.layout
+
+
+def _sections(plan: np.ndarray) -> list[np.ndarray]:
+    o = [*plan[5:13].tolist(), len(plan)]
+    return [plan[a:b].copy() for a, b in zip(o[:-1], o[1:], strict=True)]
+
+
+def _pack(plan: np.ndarray, sections: list[np.ndarray]) -> np.ndarray:
+    """A plan with its header redone around new sections (sparse.c's layout)."""
+    head = plan[:16].copy()
+    n, nnz_lu = int(plan[1]), len(sections[2])
+    head[3], head[4] = nnz_lu, nnz_lu + 2 * n
+    head[5:13] = np.cumsum([16] + [len(s) for s in sections[:-1]])
+    return np.concatenate([head, *sections])
+
+
+def _without_a_fill_entry(plan: np.ndarray, layout) -> np.ndarray:
+    """The plan with one entry of L+U that is fill (not an entry of A) left out."""
+    cp, dp, ri, acol, aptr, arow, pr, pc = _sections(plan)
+    n = layout.n
+    col = np.repeat(np.arange(n), np.diff(cp))
+    a_keys = set((pc[np.repeat(np.arange(n), np.diff(aptr))] * n + arow).tolist())
+    fill = [p for p in range(len(ri)) if int(col[p] * n + ri[p]) not in a_keys]
+    assert fill, "the closed loop's factor has fill (58 entries for 40)"
+    p, j = fill[0], col[fill[0]]
+    cp[j + 1 :] -= 1
+    dp[dp > p] -= 1
+    return _pack(plan, [cp, dp, np.delete(ri, p), acol, aptr, arow, pr, pc])
+
+
+def test_the_cache_keeps_a_bounded_set_of_valid_plans(cache):
+    circsim.simulate(_lv(1, tstop=1.0))
+    key, layout = _tran_key_and_layout()
+    kept = plans.load_plans(key, layout)
+    assert 1 <= len(kept) <= plans.MAX_PLANS
+    assert all(plans.valid_plan(p, layout) for p in kept)
+    # more distinct plans than the bound (not runnable ones: only the file is looked at)
+    many = [np.concatenate([kept[0], [i]]) for i in range(plans.MAX_PLANS + 3)]
+    plans.save_plans(key, many, layout)
+    words = np.load(plans._path(key))
+    assert words[2] == plans.MAX_PLANS
+    assert plans.load_plans(key, layout) == []  # none of them is a plan of this pattern
+    plans.save_plans(key, [kept[0], kept[0]], layout)
+    assert np.load(plans._path(key))[2] == 1  # one copy of a plan
+
+
+@pytest.mark.parametrize(
+    "damage", ["truncated", "garbage", "bit flipped", "wrong pattern", "missing fill"]
+)
+def test_a_damaged_plan_file_is_ignored_and_replaced(cache, damage):
+    ref = circsim.simulate(_lv(1, tstop=1.0))
+    key, layout = _tran_key_and_layout()
+    path = plans._path(key)
+    assert path.parent == cache
+    good = plans.load_plans(key, layout)
+    assert good
+    if damage == "truncated":
+        raw = path.read_bytes()
+        path.write_bytes(raw[: len(raw) // 2])
+    elif damage == "garbage":
+        path.write_bytes(b"\x93NUMPY not a plan at all" * 10)
+    elif damage == "bit flipped":
+        words = np.load(path)
+        words[len(words) // 2] ^= 1 << 3  # the checksum no longer matches
+        np.save(path, words)
+    else:  # a well-formed file (its checksum right) with plans sparse.c must not run
+        if damage == "wrong pattern":
+            bad = [p.copy() for p in good]
+            for p in bad:
+                p[1] += 1  # another n
+        else:
+            bad = [_without_a_fill_entry(p, layout) for p in good]
+        path.unlink()
+        plans.save_plans(key, bad, layout)
+        assert np.load(path)[2] == len(bad)  # in the file ...
+    assert plans.load_plans(key, layout) == []  # ... but never loaded
+    res = circsim.simulate(_lv(1, tstop=1.0))
+    assert res.stats["sparse_plans_made"] >= 1
+    np.testing.assert_array_equal(res.signals["V(lv)"], ref.signals["V(lv)"])
+    assert plans.load_plans(key, layout), "the damaged file was not replaced"
