@@ -13,16 +13,15 @@ time (time.thread_time), which leaves out the time other processes had the CPU. 
 pattern's entries (nnz), the factor's (L+U, the last plan's) and the Newton iterations of
 both paths. Prints medians; asserts nothing, writes nothing.
 
-A third column, "sparse, plans kept", runs the sparse path with a prototype of the fix
-this measurement points to (in this script only; the kernel is not changed): every plan
-made during a run is kept, and when the kernel asks for a new one the kept plans are tried
-on the current matrix first (one sp_factor each), SuperLU only when none suits.
+The sparse path keeps every plan it makes in a run and tries them on a refused matrix
+before SuperLU (circsim/fast/plans.py), and the plans are cached on disk: the timed runs
+find them there. "cold" runs the sparse path once more with the disk cache left out (the
+plans made within one run, and that run's whole time, scipy already imported).
 """
 
 from __future__ import annotations
 
 import argparse
-import ctypes
 import statistics
 import sys
 import time
@@ -32,7 +31,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
 from handwritten_ratio import _TimedLib  # noqa: E402
 
 from circsim.api import compile_circuit, load  # noqa: E402
@@ -41,33 +39,7 @@ from circsim.fast.kernel import make_transient  # noqa: E402
 DENSE, SPARSE = 100000, 1
 
 
-def _keep_plans(tr, inner):
-    """A replan callback that offers the plans made earlier in the run before SuperLU."""
-    kept: list[tuple[np.ndarray, int]] = []
-    lib = tr.lib
-    lib.ck_sp_factor.restype = ctypes.c_int
-    lib.ck_sp_factor.argtypes = [ctypes.c_void_p] * 3
-
-    def replan(ctx) -> int:
-        values = tr._keep["J"]
-        current = tr._keep.get("sp_plan")
-        for plan, lu_len in kept:
-            if plan is current:
-                continue
-            lu = np.zeros(lu_len)
-            if lib.ck_sp_factor(plan.ctypes.data, values.ctypes.data, lu.ctypes.data) == 0:
-                tr._bind(ctx, "sp_plan", plan)
-                tr._bind(ctx, "sp_lu", lu)
-                return 0
-        status = inner(ctx)
-        if status == 0:
-            kept.append((tr._keep["sp_plan"], len(tr._keep["sp_lu"])))
-        return status
-
-    return replan
-
-
-def run(path: Path, threshold: int, keep_plans: bool = False) -> dict:
+def run(path: Path, threshold: int, cold: bool = False) -> dict:
     c = load(path)
     c.options["sparse_threshold"] = threshold
     system = compile_circuit(c)
@@ -85,15 +57,8 @@ def run(path: Path, threshold: int, keep_plans: bool = False) -> dict:
         finally:
             replan_s[0] += time.thread_time() - t0
 
-    if keep_plans:  # the tries of kept plans are callback time too
-        inner = _keep_plans(tr, replan)
-
-        def timed_replan(ctx):  # noqa: F811
-            t0 = time.thread_time()
-            try:
-                return inner(ctx)
-            finally:
-                replan_s[0] += time.thread_time() - t0
+    if cold and tr.plans is not None:
+        tr.plans._plans = []  # as if nothing were on disk
 
     tr._replan = timed_replan
     c0 = time.thread_time()
@@ -111,6 +76,7 @@ def run(path: Path, threshold: int, keep_plans: bool = False) -> dict:
         "flips": st.flips,
         "ns_step": (tr.lib.cpu_seconds - replan_s[0]) / st.steps * 1e9,
         "replans": tr.replans,
+        "made": tr.plans.made if tr.plans is not None else 0,
         "replan_ms": replan_s[0] * 1e3,
         "engine_ms": engine_s * 1e3,
     }
@@ -127,19 +93,19 @@ def main() -> None:
     ]
     head = (
         "| netlist | n | nnz | L+U | valves | flips | Newton d / s | dense ns/step |"
-        " sparse ns/step | loop d/s | plans made | plan ms | engine ms d / s | engine d/s |"
-        " kept: plans made | kept: callback ms | kept: engine ms | kept: engine d/s |"
+        " sparse ns/step | loop d/s | plan changes | plan ms | engine ms d / s | engine d/s |"
+        " cold: plans made | cold: plan ms | cold: engine ms | cold: engine d/s |"
     )
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     for path in paths:
         run(path, DENSE)
         run(path, SPARSE)
-        d_runs, s_runs, k_runs = [], [], []
+        d_runs, s_runs, k_runs = [], [], []  # dense, sparse, sparse with no disk cache
         for _ in range(args.rounds):
             d_runs.append(run(path, DENSE))
             s_runs.append(run(path, SPARSE))
-            k_runs.append(run(path, SPARSE, keep_plans=True))
+            k_runs.append(run(path, SPARSE, cold=True))
 
         def med(runs, key):
             return statistics.median(r[key] for r in runs)
@@ -153,7 +119,7 @@ def main() -> None:
             f" {d['newton']} / {s['newton']} | {dn:.0f} | {sn:.0f} | {dn / sn:.2f} |"
             f" {med(s_runs, 'replans'):.0f} | {med(s_runs, 'replan_ms'):.1f} |"
             f" {dw:.1f} / {sw:.1f} | {dw / sw:.2f} |"
-            f" {med(k_runs, 'replans'):.0f} | {med(k_runs, 'replan_ms'):.1f} | {kw:.1f} |"
+            f" {med(k_runs, 'made'):.0f} | {med(k_runs, 'replan_ms'):.1f} | {kw:.1f} |"
             f" {dw / kw:.2f} |",
             flush=True,
         )

@@ -91,6 +91,10 @@ static int factor(Ctx *c, const double *A) {
 
 /* the sparse LU for Python's bias point (circsim.fast.kernel.NativeSparseSolver) */
 CS_EXPORT int ck_sp_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(plan, a, lu); }
+CS_EXPORT int ck_sp_valid(const i64 *plan, i64 len, i64 n, const i64 *aptr, const i64 *rows,
+                          i64 *work) {
+    return sp_valid(plan, len, n, aptr, rows, work);
+}
 CS_EXPORT void ck_sp_solve(const i64 *plan, const double *lu, double *b, double *work) {
     sp_solve(plan, lu, b, work);
 }

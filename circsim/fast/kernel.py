@@ -110,6 +110,7 @@ class CompiledTransient(Transient):
         self.chunk = CHUNK
         self.replans = 0  # plans taken into use by the kernel (the first included)
         self.plans = None
+        self._plan_ptrs: dict[int, tuple] = {}
         if system.layout.sparse:  # the bias point on the same LU (no scipy import)
             from circsim.fast.plans import NativeSparseSolver, PlanSet
 
@@ -262,8 +263,13 @@ class CompiledTransient(Transient):
             if found is None:
                 return -1
             plan, lu = found
-            self._bind(ctx, "sp_plan", plan)
-            self._bind(ctx, "sp_lu", lu)
+            # the kept plans' ctypes pointers are made once: data_as costs ~20 µs a call
+            ptrs = self._plan_ptrs.get(id(plan))
+            if ptrs is None or ptrs[0] is not plan:
+                ptrs = (plan, lu, _ptr(plan, _CT["pi64"]), _ptr(lu, _CT["pf64"]))
+                self._plan_ptrs[id(plan)] = ptrs
+            self._keep["sp_plan"], self._keep["sp_lu"] = plan, lu
+            ctx.sp_plan, ctx.sp_lu = ptrs[2], ptrs[3]
             self.replans += 1
             return 0
         except BaseException as exc:  # noqa: BLE001 - reported after the kernel returns

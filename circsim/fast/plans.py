@@ -10,7 +10,8 @@ longer suits (sparse.c). So a `PlanSet` keeps every plan of a pattern and role (
 or transient) and, when a plan is refused, tries the others on the current values, most
 recently successful first, before it asks SuperLU for a new one; the set is kept on disk
 next to the compiled kernels (bounded, written atomically, checksummed, and every plan
-checked against the pattern when loaded: a bad file is ignored and replaced). A kept plan
+checked against the pattern by sparse.c's `sp_valid` when loaded: a bad file is ignored and
+replaced). A kept plan
 can only cost time, never accuracy. `NativeSparseSolver` is LinearSolver's interface on
 that LU, for the Python bias point of a compiled run. No circuit knowledge; the only I/O is
 the cache.
@@ -24,7 +25,7 @@ import os
 import numpy as np
 
 from circsim.fast import build
-from circsim.fast.sparse import HEADER, MAGIC
+from circsim.fast.sparse import HEADER
 
 try:  # blake2 is built in; hashlib would load OpenSSL (start-up time)
     from _blake2 import blake2b
@@ -51,72 +52,42 @@ def _digest(words: np.ndarray) -> int:
 
 
 def _path(key: str):
-    return build.cache_dir() / f"plans-{key}.npy"
+    return build.cache_dir() / f"plans-{key}.bin"
 
 
-def valid_plan(plan: np.ndarray, layout) -> bool:
-    """Whether `plan` is one sparse.c can run on `layout`'s pattern without reading or
-    writing out of bounds and without leaving out a fill entry (which would give a wrong
-    factor, not an error): the header and sections as make_plan writes them, permutations,
-    each column of L+U strictly ascending around its diagonal, and the pattern closed under
-    the elimination (A's entries, and every L column its U entries use)."""
-    n, rows, indptr = layout.n, layout.csc_rows, layout.csc_indptr
-    nnz_a = len(rows)
-    if plan.dtype != np.int64 or plan.ndim != 1 or len(plan) < HEADER:
-        return False
-    nnz_lu = int(plan[3])
-    if plan[0] != MAGIC or plan[1] != n or plan[2] != nnz_a or not n <= nnz_lu <= n * n:
-        return False
-    if plan[4] != nnz_lu + 2 * n:
-        return False
-    sizes = [n + 1, n, nnz_lu, n, n + 1, nnz_a, n, n]
-    offsets = np.cumsum([HEADER, *sizes])
-    if not np.array_equal(plan[5:13], offsets[:-1]) or len(plan) != offsets[-1]:
-        return False
-    cp, dp, ri, acol, aptr, arow, pr, pc = (
-        plan[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)
-    )
-    every = np.arange(n)
-    if not (
-        np.array_equal(aptr, indptr)
-        and np.array_equal(np.sort(pr), every)
-        and np.array_equal(np.sort(pc), every)
-        and np.array_equal(acol[pc], every)
-        and np.array_equal(arow, pr[rows])
-        and cp[0] == 0
-        and cp[-1] == nnz_lu
-        and np.all(np.diff(cp) > 0)
-        and np.all((dp >= cp[:-1]) & (dp < cp[1:]))
-        and np.all((ri >= 0) & (ri < n))
-    ):
-        return False
-    col = np.repeat(every, np.diff(cp))
-    if not np.array_equal(ri[dp], every) or not np.all(np.diff(col * n + ri) > 0):
-        return False  # the diagonal where dp says, rows strictly ascending in a column
-    have = col * n + ri  # sorted: the test above
-    # the fill each column must hold: its entries of A, and L(k) for each k in its U part
-    a_cols = pc[np.repeat(every, np.diff(indptr))]
-    is_u = np.arange(nnz_lu) < dp[col]
-    u_col, u_row = col[is_u], ri[is_u]
-    lo, hi = dp[u_row] + 1, cp[u_row + 1]
-    count = hi - lo
-    start = np.repeat(lo - np.concatenate(([0], np.cumsum(count)[:-1])), count)
-    fill_rows = ri[start + np.arange(int(count.sum()))]
-    need = np.concatenate((a_cols * n + arow, np.repeat(u_col, count) * n + fill_rows))
-    at = np.searchsorted(have, need)
-    return bool(
-        np.all(at < len(have)) and np.array_equal(have[np.minimum(at, len(have) - 1)], need)
-    )
+class Checker:
+    """sparse.c's plan check (`sp_valid`) bound to one pattern: whether a plan read from a
+    file can run on it (bounds, permutations, fill closed under the elimination)."""
+
+    def __init__(self, layout, lib):
+        self.n = layout.n
+        self._aptr = np.ascontiguousarray(layout.csc_indptr, dtype=np.int64)
+        self._rows = np.ascontiguousarray(layout.csc_rows, dtype=np.int64)
+        self._work = np.zeros(max(1, self.n), dtype=np.int64)
+        lib.ck_sp_valid.restype = ctypes.c_int
+        lib.ck_sp_valid.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64] + [
+            ctypes.c_void_p
+        ] * 3
+        self._valid = lib.ck_sp_valid
+        self._at = (self._aptr.ctypes.data, self._rows.ctypes.data, self._work.ctypes.data)
+
+    def __call__(self, plan: np.ndarray) -> bool:
+        if plan.dtype != np.int64 or plan.ndim != 1 or not plan.flags.c_contiguous:
+            return False
+        return bool(self._valid(plan.ctypes.data, len(plan), self.n, *self._at))
 
 
-def load_plans(key: str, layout) -> list[np.ndarray]:
-    """The valid plans of the set on disk (none when the file is missing or damaged)."""
+def load_plans(key: str, valid: Checker) -> list[np.ndarray]:
+    """The valid plans of the set on disk (none when the file is missing or damaged).
+    A raw little-endian int64 file: FILE_MAGIC, FILE_VERSION, count, each plan's length,
+    the plans, a blake2b digest of all that (np.load would cost ~0.3 ms a file)."""
     try:
-        words = np.load(_path(key), allow_pickle=False)
-    except (OSError, ValueError, EOFError):
+        raw = _path(key).read_bytes()
+    except OSError:
         return []
-    if words.dtype != np.int64 or words.ndim != 1 or len(words) < 4:
+    if len(raw) % 8 or len(raw) < 32:
         return []
+    words = np.frombuffer(raw, dtype="<i8").astype(np.int64)
     count = int(words[2])
     if words[0] != FILE_MAGIC or words[1] != FILE_VERSION or not 0 <= count <= MAX_PLANS:
         return []
@@ -131,28 +102,27 @@ def load_plans(key: str, layout) -> list[np.ndarray]:
     for length in lengths.tolist():
         plan = words[at : at + length].copy()
         at += length
-        if valid_plan(plan, layout):
+        if valid(plan):
             out.append(plan)
     return out
 
 
-def save_plans(key: str, plans: list[np.ndarray], layout) -> None:
+def save_plans(key: str, plans: list[np.ndarray], valid: Checker) -> None:
     """Write the set (`plans` first, then those another process saved meanwhile, at most
     MAX_PLANS), atomically: a reader sees the old file or the new one, never a part."""
     merged: list[np.ndarray] = []
-    for plan in [*plans, *load_plans(key, layout)]:
+    for plan in [*plans, *load_plans(key, valid)]:
         if len(merged) < MAX_PLANS and not any(np.array_equal(plan, m) for m in merged):
             merged.append(plan)
     head = np.array([FILE_MAGIC, FILE_VERSION, len(merged), *map(len, merged)], dtype=np.int64)
-    body = np.concatenate([head, *merged])
+    body = np.concatenate([head, *merged]).astype(np.int64)
     words = np.concatenate([body, np.array([_digest(body)], dtype=np.int64)])
     directory = build.cache_dir()
-    path = _path(key)
-    tmp = directory / f"plans-{key}.{os.getpid()}.tmp.npy"
+    tmp = directory / f"plans-{key}.{os.getpid()}.tmp"
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        np.save(tmp, words, allow_pickle=False)
-        os.replace(tmp, path)
+        tmp.write_bytes(words.astype("<i8").tobytes())
+        os.replace(tmp, _path(key))
     except OSError:
         try:
             tmp.unlink()
@@ -169,18 +139,26 @@ class PlanSet:
         self.layout = layout
         self.key = pattern_key(layout, role)
         self.lib = lib
+        self.valid = Checker(layout, lib)
         lib.ck_sp_factor.restype = ctypes.c_int
         lib.ck_sp_factor.argtypes = [ctypes.c_void_p] * 3
-        self._plans: list[tuple[np.ndarray, np.ndarray]] | None = None  # (plan, lu)
+        # (plan, lu, their addresses): a refusal tries several, at a few µs of ctypes each
+        self._plans: list[tuple[np.ndarray, np.ndarray, int, int]] | None = None
         self.made = 0  # plans made by SuperLU in this run
         self.changes = 0  # plans taken into use (the first included)
 
-    def _kept(self) -> list[tuple[np.ndarray, np.ndarray]]:
+    @staticmethod
+    def _entry(plan: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+        lu = np.zeros(int(plan[4]))
+        return plan, lu, plan.ctypes.data, lu.ctypes.data
+
+    def _kept(self) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
         if self._plans is None:  # read once, when the first matrix asks for a plan
-            self._plans = [(p, np.zeros(int(p[4]))) for p in load_plans(self.key, self.layout)]
+            self._plans = [self._entry(p) for p in load_plans(self.key, self.valid)]
         return self._plans
 
-    def _factors(self, plan: np.ndarray, lu: np.ndarray, data: np.ndarray) -> bool:
+    def factors(self, plan: np.ndarray, lu: np.ndarray, data: np.ndarray) -> bool:
+        """Whether `plan` factors `data` (into `lu`)."""
         return self.lib.ck_sp_factor(plan.ctypes.data, data.ctypes.data, lu.ctypes.data) == 0
 
     def factor(
@@ -193,8 +171,10 @@ class PlanSet:
         if not np.isfinite(data).all():
             return None  # every plan refuses a NaN; no new order helps
         kept = self._kept()
-        for i, (plan, lu) in enumerate(kept):
-            if plan is not refused and self._factors(plan, lu, data):
+        at, sp_factor = data.ctypes.data, self.lib.ck_sp_factor
+        for i, entry in enumerate(kept):
+            plan, lu, plan_at, lu_at = entry
+            if plan is not refused and sp_factor(plan_at, at, lu_at) == 0:
                 if i:
                     kept.insert(0, kept.pop(i))
                 self.changes += 1
@@ -203,18 +183,18 @@ class PlanSet:
 
         lay = self.layout
         try:
-            plan, lu_len = make_plan(lay.n, lay.csc_rows, lay.csc_indptr, data.copy())
+            plan, _ = make_plan(lay.n, lay.csc_rows, lay.csc_indptr, data.copy())
         except SingularSample:
             return None
         self.made += 1
-        lu = np.zeros(lu_len)
-        kept.insert(0, (plan, lu))
+        entry = self._entry(plan)
+        kept.insert(0, entry)
         del kept[MAX_PLANS:]
-        save_plans(self.key, [p for p, _ in kept], lay)
-        if not self._factors(plan, lu, data):
+        save_plans(self.key, [e[0] for e in kept], self.valid)
+        if sp_factor(entry[2], at, entry[3]) != 0:
             return None  # a fresh order on these very values refuses them: singular
         self.changes += 1
-        return plan, lu
+        return plan, entry[1]
 
 
 class NativeSparseSolver:
@@ -235,7 +215,7 @@ class NativeSparseSolver:
         lib.ck_sp_solve.argtypes = [ctypes.c_void_p] * 4
 
     def _factor(self, data: np.ndarray) -> bool:
-        if self._plan is not None and self.plans._factors(self._plan, self._lu, data):
+        if self._plan is not None and self.plans.factors(self._plan, self._lu, data):
             return True
         found = self.plans.factor(data, refused=self._plan)
         if found is None:

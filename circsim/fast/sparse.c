@@ -25,6 +25,7 @@
  *   [12] pc    n    permuted position of original column c
  * lu: [0, nnz_lu) the factor, [nnz_lu, nnz_lu + n) the reciprocal pivots, then n doubles of
  * scratch for sp_factor.
+ * sp_valid checks a plan read from a file before it is used (circsim/fast/plans.py).
  */
 #include <math.h>
 #include <stdint.h>
@@ -36,6 +37,7 @@ typedef int64_t i64;
 #endif
 
 #define SP_MAGIC 0x53504c5501LL /* "SPLU", version 1 */
+#define SP_HEADER 16
 /* Refusals: a pivot below SP_SINGULAR_RATIO times the largest entry of its column of L+U
  * is cancellation (the matrix is singular to working precision); one below SP_GROWTH_RATIO
  * times the largest entry under it means the static order no longer suits the values (the
@@ -109,4 +111,64 @@ static void sp_solve(const i64 *plan, const double *lu, double *b, double *work)
         for (i64 q = cp[k]; q < dp[k]; q++) w[ri[q]] -= lu[q] * zk;
     }
     for (i64 c = 0; c < n; c++) b[c] = w[pc[c]];
+}
+
+/* Whether plan (len words) is one that sp_factor and sp_solve can run on the n×n CSC
+ * pattern (aptr, rows: Layout's indptr and rows) without reading or writing out of bounds
+ * and without leaving out a fill entry (which would give a wrong factor, not a refusal):
+ * the header and sections as make_plan writes them, permutations that agree with each
+ * other and with the pattern, every column of L+U strictly ascending with its diagonal
+ * where dp says, and the pattern closed under the elimination (column j holds its entries
+ * of A and, for each k in its U part, every row of L's column k). 1 valid, 0 not; work: n
+ * i64 of scratch. Cost: one pass over the plan and one over the elimination's updates. */
+static int sp_valid(const i64 *plan, i64 len, i64 n, const i64 *aptr, const i64 *rows,
+                    i64 *work) {
+    if (n < 1 || len < SP_HEADER || plan[0] != SP_MAGIC || plan[1] != n) return 0;
+    const i64 nnz_a = aptr[n], nnz = plan[3];
+    if (plan[2] != nnz_a || nnz < n || nnz > n * n || plan[4] != nnz + 2 * n) return 0;
+    const i64 sizes[8] = {n + 1, n, nnz, n, n + 1, nnz_a, n, n};
+    i64 off = SP_HEADER;
+    for (int s = 0; s < 8; s++) {
+        if (plan[5 + s] != off) return 0;
+        off += sizes[s];
+    }
+    if (off != len) return 0;
+    const i64 *cp = plan + plan[5], *dp = plan + plan[6], *ri = plan + plan[7];
+    const i64 *acol = plan + plan[8], *paptr = plan + plan[9], *arow = plan + plan[10];
+    const i64 *pr = plan + plan[11], *pc = plan + plan[12];
+    i64 *mark = work;
+    for (i64 j = 0; j <= n; j++)
+        if (paptr[j] != aptr[j]) return 0;
+    const i64 *perms[2] = {pr, pc};
+    for (int s = 0; s < 2; s++) { /* pr and pc are permutations */
+        for (i64 i = 0; i < n; i++) mark[i] = 0;
+        for (i64 i = 0; i < n; i++) {
+            const i64 v = perms[s][i];
+            if (v < 0 || v >= n || mark[v]) return 0;
+            mark[v] = 1;
+        }
+    }
+    for (i64 c = 0; c < n; c++)
+        if (acol[pc[c]] != c) return 0;
+    for (i64 e = 0; e < nnz_a; e++)
+        if (rows[e] < 0 || rows[e] >= n || arow[e] != pr[rows[e]]) return 0;
+    if (cp[0] != 0 || cp[n] != nnz) return 0;
+    for (i64 j = 0; j < n; j++) {
+        if (cp[j + 1] <= cp[j] || dp[j] < cp[j] || dp[j] >= cp[j + 1] || ri[dp[j]] != j) return 0;
+        for (i64 p = cp[j]; p < cp[j + 1]; p++)
+            if (ri[p] < 0 || ri[p] >= n || (p > cp[j] && ri[p] <= ri[p - 1])) return 0;
+    }
+    for (i64 i = 0; i < n; i++) mark[i] = -1;
+    for (i64 j = 0; j < n; j++) { /* closure; mark[i] == j: row i is in column j */
+        for (i64 p = cp[j]; p < cp[j + 1]; p++) mark[ri[p]] = j;
+        const i64 c = acol[j];
+        for (i64 e = aptr[c]; e < aptr[c + 1]; e++)
+            if (mark[arow[e]] != j) return 0;
+        for (i64 p = cp[j]; p < dp[j]; p++) {
+            const i64 k = ri[p];
+            for (i64 q = dp[k] + 1; q < cp[k + 1]; q++)
+                if (mark[ri[q]] != j) return 0;
+        }
+    }
+    return 1;
 }

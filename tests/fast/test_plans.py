@@ -18,7 +18,7 @@ import pytest
 
 import circsim
 from circsim.api import compile_circuit, load
-from circsim.fast import build, plans
+from circsim.fast import build, codegen, plans
 
 ROOT = Path(__file__).resolve().parents[2]
 LV = ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"
@@ -69,8 +69,12 @@ def test_a_run_with_valve_events_reuses_its_plans(cache):
 
 
 def _tran_key_and_layout(threshold: int = 1):
+    """The transient plans' key, the pattern's plan check, and the pattern."""
     system = compile_circuit(load(_lv(threshold)))
-    return plans.pattern_key(system.layout, "tran"), system.layout
+    core, why = build.load(codegen.core_source())
+    assert core is not None, why
+    layout = system.layout
+    return plans.pattern_key(layout, "tran"), plans.Checker(layout, core), layout
 
 
 def _sections(plan: np.ndarray) -> list[np.ndarray]:
@@ -103,18 +107,18 @@ def _without_a_fill_entry(plan: np.ndarray, layout) -> np.ndarray:
 
 def test_the_cache_keeps_a_bounded_set_of_valid_plans(cache):
     circsim.simulate(_lv(1, tstop=1.0))
-    key, layout = _tran_key_and_layout()
-    kept = plans.load_plans(key, layout)
+    key, valid, layout = _tran_key_and_layout()
+    kept = plans.load_plans(key, valid)
     assert 1 <= len(kept) <= plans.MAX_PLANS
-    assert all(plans.valid_plan(p, layout) for p in kept)
+    assert all(valid(p) for p in kept)
     # more distinct plans than the bound (not runnable ones: only the file is looked at)
     many = [np.concatenate([kept[0], [i]]) for i in range(plans.MAX_PLANS + 3)]
-    plans.save_plans(key, many, layout)
-    words = np.load(plans._path(key))
+    plans.save_plans(key, many, valid)
+    words = np.fromfile(plans._path(key), dtype="<i8")
     assert words[2] == plans.MAX_PLANS
-    assert plans.load_plans(key, layout) == []  # none of them is a plan of this pattern
-    plans.save_plans(key, [kept[0], kept[0]], layout)
-    assert np.load(plans._path(key))[2] == 1  # one copy of a plan
+    assert plans.load_plans(key, valid) == []  # none of them is a plan of this pattern
+    plans.save_plans(key, [kept[0], kept[0]], valid)
+    assert np.fromfile(plans._path(key), dtype="<i8")[2] == 1  # one copy of a plan
 
 
 @pytest.mark.parametrize(
@@ -122,20 +126,20 @@ def test_the_cache_keeps_a_bounded_set_of_valid_plans(cache):
 )
 def test_a_damaged_plan_file_is_ignored_and_replaced(cache, damage):
     ref = circsim.simulate(_lv(1, tstop=1.0))
-    key, layout = _tran_key_and_layout()
+    key, valid, layout = _tran_key_and_layout()
     path = plans._path(key)
     assert path.parent == cache
-    good = plans.load_plans(key, layout)
+    good = plans.load_plans(key, valid)
     assert good
     if damage == "truncated":
         raw = path.read_bytes()
         path.write_bytes(raw[: len(raw) // 2])
     elif damage == "garbage":
-        path.write_bytes(b"\x93NUMPY not a plan at all" * 10)
+        path.write_bytes(b"not a plan at all" * 16)
     elif damage == "bit flipped":
-        words = np.load(path)
+        words = np.fromfile(path, dtype="<i8")
         words[len(words) // 2] ^= 1 << 3  # the checksum no longer matches
-        np.save(path, words)
+        words.tofile(path)
     else:  # a well-formed file (its checksum right) with plans sparse.c must not run
         if damage == "wrong pattern":
             bad = [p.copy() for p in good]
@@ -144,10 +148,10 @@ def test_a_damaged_plan_file_is_ignored_and_replaced(cache, damage):
         else:
             bad = [_without_a_fill_entry(p, layout) for p in good]
         path.unlink()
-        plans.save_plans(key, bad, layout)
-        assert np.load(path)[2] == len(bad)  # in the file ...
-    assert plans.load_plans(key, layout) == []  # ... but never loaded
+        plans.save_plans(key, bad, valid)
+        assert np.fromfile(path, dtype="<i8")[2] == len(bad)  # in the file ...
+    assert plans.load_plans(key, valid) == []  # ... but never loaded
     res = circsim.simulate(_lv(1, tstop=1.0))
     assert res.stats["sparse_plans_made"] >= 1
     np.testing.assert_array_equal(res.signals["V(lv)"], ref.signals["V(lv)"])
-    assert plans.load_plans(key, layout), "the damaged file was not replaced"
+    assert plans.load_plans(key, valid), "the damaged file was not replaced"

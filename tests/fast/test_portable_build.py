@@ -51,7 +51,7 @@ def _zig(tmp_path, target: str, name: str, text: str, link: bool):
 
 
 ENTRY_POINTS = {
-    "core": ["ck_run", "ck_sp_factor", "ck_sp_solve"],
+    "core": ["ck_run", "ck_sp_factor", "ck_sp_solve", "ck_sp_valid"],
     "devices": [f"cs_{f}" for f in codegen.DEVICE_FUNCTIONS],
 }
 

@@ -30,6 +30,9 @@ int t_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(pl
 void t_solve(const i64 *plan, const double *lu, double *b, double *work) {
     sp_solve(plan, lu, b, work);
 }
+int t_valid(const i64 *plan, i64 len, i64 n, const i64 *aptr, const i64 *rows, i64 *work) {
+    return sp_valid(plan, len, n, aptr, rows, work);
+}
 """
 _P = ctypes.c_void_p
 
@@ -44,6 +47,8 @@ def lib():
         pytest.fail(why)
     library.t_factor.restype = ctypes.c_int
     library.t_solve.restype = None
+    library.t_valid.restype = ctypes.c_int
+    library.t_valid.argtypes = [_P, ctypes.c_int64, ctypes.c_int64, _P, _P, _P]
     return library
 
 
@@ -58,6 +63,15 @@ class Solver:
             self.n, m.indices, m.indptr, m.data if sample is None else sample
         )
         self.lu = np.full(lu_len, np.nan)
+        # every plan make_plan writes passes the check a plan read from a file must pass
+        assert self.valid(self.plan)
+
+    def valid(self, plan: np.ndarray) -> bool:
+        aptr = np.ascontiguousarray(self.m.indptr, dtype=np.int64)
+        rows = np.ascontiguousarray(self.m.indices, dtype=np.int64)
+        work = np.zeros(self.n, dtype=np.int64)
+        args = (_ptr(plan), len(plan), self.n, _ptr(aptr), _ptr(rows), _ptr(work))
+        return self.lib.t_valid(*args) == 1
 
     def factor(self, data: np.ndarray) -> int:
         data = np.ascontiguousarray(data, dtype=float)
