@@ -182,13 +182,50 @@ def test_devices_agree(case):
     _agree(ref, res)
 
 
+def _run_lu(path, engine: str, threshold: int, **params):
+    """A run with `.OPTIONS SPARSE_THRESHOLD` set: 100000 for the dense LU in both engines
+    (the kernel's is LAPACK dgetf2's order), 1 for the sparse one (SuperLU in the Python
+    engine, the kernel's static-pivot LU)."""
+    from circsim.api import load, run_circuit
+
+    old = os.environ.get("CIRCSIM_ENGINE")
+    os.environ["CIRCSIM_ENGINE"] = engine
+    try:
+        circuit = load(path, {k.lower(): v for k, v in params.items()})
+        circuit.options["sparse_threshold"] = threshold
+        return run_circuit(circuit)
+    finally:
+        if old is None:
+            os.environ.pop("CIRCSIM_ENGINE")
+        else:
+            os.environ["CIRCSIM_ENGINE"] = old
+
+
 @pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
 def test_library_netlists_agree(path):
-    ref = _run(path, "python", TSTOP=3)
-    res = _run(path, "c", TSTOP=3)
+    """On the dense LU the kernel does the Python engine's operations in their order."""
+    ref = _run_lu(path, "python", 100000, TSTOP=3)
+    res = _run_lu(path, "c", 100000, TSTOP=3)
     _agree(ref, res)
     # the same work, not just the same answer
     assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.01)
+
+
+@pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
+def test_library_netlists_agree_on_the_sparse_lu(path):
+    """On the sparse LU (the default from 14 unknowns) the two engines factor with
+    different pivot orders (SuperLU's, the kernel's static plan), so they round differently
+    and agree to the Newton tolerance, not to rounding: a shut valve's current is exactly 0
+    through the dense LU but carries ~1e-12 of rounding through a sparse one, at SPICE's
+    ABSTOL=1e-12, so whether an iterate is accepted at once differs from step to step
+    (aortic_stenosis: 5079 Newton iterations in Python, 5161 in the kernel, 4484 both on
+    the dense LU; with ABSTOL=1e-9 the difference goes, 4510 / 4505), and behavioural IFs
+    near their switch (the LVAD pump's suction term) take such differences along. Measured
+    worst: normalised RMS 1.0e-7 (I(v_mi) of aortic_stenosis), max 5.4e-6."""
+    ref = _run_lu(path, "python", 1, TSTOP=3)
+    res = _run_lu(path, "c", 1, TSTOP=3)
+    _agree(ref, res, tol=1e-6)
+    assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.05)
 
 
 def test_unsupported_device_fails_loudly_or_falls_back():
@@ -237,7 +274,7 @@ def test_sparse_ladder_agrees():
     text = _ladder(60)  # 181 unknowns: above the sparse threshold
     ref = _run(text, "python")
     res = _run(text, "c")
-    assert ref.stats["unknowns"] > 120
+    assert ref.stats["unknowns"] > 120  # sparse under any threshold up to the old 120
     _agree(ref, res)
 
 
