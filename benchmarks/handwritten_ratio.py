@@ -216,8 +216,12 @@ def run_kernel(case: dict, tstop: float, sparse_threshold: int | None) -> dict:
         "rejected": st.rejected_lte + st.rejected_newton,
         "event_retries": st.event_retries,
         "flips": st.flips,
-        "replans": tr.replans,
+        "replans": tr.replans,  # plans taken into use (each a callback)
+        "plans_made": tr.plans.made if tr.plans is not None else 0,
         "replan_s": replan_s[0],
+        # the callbacks counted in: plan changes recur at every valve event, they are part
+        # of the loop's cost now that a plan is made once and reused
+        "ns_per_step_with_callbacks": tr.lib.cpu_seconds / st.steps * 1e9,
         "loop_s": loop,
         "wall_ns_per_step": loop / st.steps * 1e9,
         "ns_per_step": cpu / st.steps * 1e9,
@@ -336,9 +340,11 @@ def main() -> None:
                     f" {r['event_retries']:10d} {r['flips']:5d} {ns:8.0f}"
                 )
             lu = "sparse" if cs["sparse"] else "dense"
+            cb_ns = statistics.median(r["ns_per_step_with_callbacks"] for r in cs_runs)
             print(
-                f"  kernel: {cs['n']} unknowns, {lu} LU, {cs['replans']} sparse plans made in"
-                f" the run ({cs['replan_s'] * 1e3:.1f} ms, not counted)"
+                f"  kernel: {cs['n']} unknowns, {lu} LU, {cs['plans_made']} sparse plans made"
+                f" and {cs['replans']} taken into use in the run ({cs['replan_s'] * 1e3:.1f} ms"
+                f" wall, not counted; counted: {cb_ns:.0f} ns/step, ratio {cb_ns / hw_ns:.2f})"
             )
             print(
                 f"  ratio kernel / hand-written: {cs_ns / hw_ns:.2f} (thread-CPU-time medians of"
@@ -360,6 +366,8 @@ def main() -> None:
                 "kernel_wall_ns_per_step": cs_wall,
                 "handwritten_wall_ns_per_step": hw_wall,
                 "ratio": cs_ns / hw_ns,
+                "kernel_ns_per_step_with_callbacks": cb_ns,
+                "ratio_with_callbacks": cb_ns / hw_ns,
                 "kernel_rounds_ns": [r["ns_per_step"] for r in cs_runs],
                 "handwritten_rounds_ns": [r["ns_per_step"] for r in hw_runs],
                 "kernel": {k: v for k, v in cs.items() if k not in ("time", "y")},

@@ -82,7 +82,10 @@ def main() -> None:
 
             tr._replan = replan
             tr.run()
-            print(f"{path.name}: {tr.replans} plans made, {len(seen)} refusals of a plan in use")
+            print(
+                f"{path.name}: {tr.plans.made} plans made, {tr.replans} taken into use,"
+                f" {len(seen)} refusals of a plan in use"
+            )
             for name, count in Counter(d for _, d in seen).most_common():
                 print(f"    {count:3d}x  {name}")
             print("    first (time in the beat, refused column):", seen[:6])

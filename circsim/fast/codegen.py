@@ -31,7 +31,7 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx sparse size n_nl"
+    "factorizations worst err_idx sparse size n_nl n_kept plan_changes"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
@@ -44,7 +44,7 @@ FLOAT_ARRAYS = (
 ).split()
 INT_ARRAYS = (
     "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
-    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan"
+    "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan sp_kept"
 ).split()
 # The circuit's device functions (device_source writes them, in a small library of their
 # own), which the core (engine.c, compiled once) calls through these pointers of Ctx.

@@ -71,15 +71,31 @@ static void lu_solve(i64 n, const double *a, const i64 *piv, double *b) {
 }
 
 /* ---- the linear solver: dense LU, or the sparse LU of sparse.c on the pattern ----- */
-/* Factor matrix data A (the pattern's values); a sparse plan that refuses the values is
- * made anew by Python (c->replan, on the values copied into c->J). 0, -1: singular, -2: a
- * NaN pivot (dense only). */
+/* Factor matrix data A (the pattern's values). When the sparse plan in use refuses the
+ * values, the run's other plans are tried, most recently successful first (c->sp_kept:
+ * n_kept pairs of plan and lu addresses, kept by circsim/fast/plans.py; a valve circuit
+ * switches between two or three orders at its openings and closings), and only when none
+ * suits is one made anew by Python (c->replan, on the values copied into c->J).
+ * 0, -1: singular, -2: a NaN pivot (dense only). */
 static int factor(Ctx *c, const double *A) {
     if (!c->sparse) {
         memcpy(c->lu, A, sizeof(double) * c->size);
         return lu_factor(c->n, c->lu, c->piv);
     }
     if (c->sp_plan != NULL && sp_factor(c->sp_plan, A, c->sp_lu) == 0) return 0;
+    for (i64 k = 0; k < c->n_kept; k++) {
+        i64 *plan = (i64 *)(intptr_t)c->sp_kept[2 * k];
+        double *lu = (double *)(intptr_t)c->sp_kept[2 * k + 1];
+        if (plan == c->sp_plan || sp_factor(plan, A, lu) != 0) continue;
+        c->sp_plan = plan;
+        c->sp_lu = lu;
+        c->plan_changes++;
+        const i64 p = c->sp_kept[2 * k], l = c->sp_kept[2 * k + 1];
+        memmove(c->sp_kept + 2, c->sp_kept, sizeof(i64) * 2 * (size_t)k);
+        c->sp_kept[0] = p;
+        c->sp_kept[1] = l;
+        return 0;
+    }
     if (A != c->J) memcpy(c->J, A, sizeof(double) * c->size);
     /* twice: the first plan offered may be a cached one made on other values */
     for (int tries = 0; tries < 2; tries++) {

@@ -250,31 +250,47 @@ class CompiledTransient(Transient):
         for name in codegen.DEVICE_FUNCTIONS:
             setattr(ctx, name, ctypes.cast(getattr(self.devlib, f"cs_{name}"), ctypes.c_void_p))
         b("piv", np.zeros(n, dtype=np.int64))
+        from circsim.fast.plans import MAX_PLANS
+
+        b("sp_kept", np.zeros(2 * MAX_PLANS, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
         b("causes", np.zeros(CHUNK, dtype=np.uint8))
         return ctx
 
     def _replan(self, ctx: Ctx) -> int:
-        """A plan that factors the values in J (called from C when the plan in use refuses
-        them, or there is none yet: never raises). The run's plans are tried first, so a
-        circuit whose valves switch between two or three pivot orders makes each once."""
+        """A new plan for the values in J (called from C when the plan in use and every
+        other kept plan refuse them: never raises). Each order a run needs is made once:
+        the kernel switches between the kept plans itself (engine.c's factor)."""
         try:
-            found = self.plans.factor(self._keep["J"], refused=self._keep.get("sp_plan"))
+            plans = self.plans
+            plans.reorder(self._keep["sp_kept"][: 2 * ctx.n_kept : 2])
+            found = plans.factor(self._keep["J"], fresh=True)
             if found is None:
                 return -1
-            plan, lu = found
-            # the kept plans' ctypes pointers are made once: data_as costs ~20 µs a call
-            ptrs = self._plan_ptrs.get(id(plan))
-            if ptrs is None or ptrs[0] is not plan:
-                ptrs = (plan, lu, _ptr(plan, _CT["pi64"]), _ptr(lu, _CT["pf64"]))
-                self._plan_ptrs[id(plan)] = ptrs
-            self._keep["sp_plan"], self._keep["sp_lu"] = plan, lu
-            ctx.sp_plan, ctx.sp_lu = ptrs[2], ptrs[3]
+            self._use_plan(ctx, *found)
+            self._publish_plans(ctx)
             self.replans += 1
             return 0
         except BaseException as exc:  # noqa: BLE001 - reported after the kernel returns
             self._callback_error = exc
             return -1
+
+    def _use_plan(self, ctx: Ctx, plan: np.ndarray, lu: np.ndarray) -> None:
+        # the plans' ctypes pointers are made once: data_as costs ~20 µs a call
+        ptrs = self._plan_ptrs.get(id(plan))
+        if ptrs is None or ptrs[0] is not plan:
+            ptrs = (plan, lu, _ptr(plan, _CT["pi64"]), _ptr(lu, _CT["pf64"]))
+            self._plan_ptrs[id(plan)] = ptrs
+        self._keep["sp_plan"], self._keep["sp_lu"] = plan, lu
+        ctx.sp_plan, ctx.sp_lu = ptrs[2], ptrs[3]
+
+    def _publish_plans(self, ctx: Ctx) -> None:
+        """Hand the kept plans to the kernel (addresses: PlanSet holds the arrays)."""
+        entries = self.plans.entries()
+        kept = self._keep["sp_kept"]
+        for k, (_, _, plan_at, lu_at) in enumerate(entries):
+            kept[2 * k], kept[2 * k + 1] = plan_at, lu_at
+        ctx.n_kept = len(entries)
 
     def _refill_breakpoints(self, ctx: Ctx, after: float, first: float | None = None) -> None:
         tstop = self.tran.tstop
@@ -307,6 +323,8 @@ class CompiledTransient(Transient):
         ctx.order = 1
         ctx.cause = CAUSE["start"]
         self._refill_breakpoints(ctx, 0.0, first=next_bp)
+        if self.plans is not None:  # the plans on disk, read before the loop, not in it
+            self._publish_plans(ctx)
         ctx.bp_i = 1  # next_bp is the first entry
         # chunks of at most ~8 MB of points: a circuit with thousands of outputs would
         # otherwise hold 4096 of its rows (100 MB for the 1000-segment ladder)
@@ -373,7 +391,7 @@ class CompiledTransient(Transient):
         if self.plans is not None:
             st.sparse_plans = {
                 "sparse_plans_made": self.plans.made,
-                "sparse_plan_changes": self.plans.changes,
+                "sparse_plan_changes": self.plans.changes + ctx.plan_changes,
             }
         dmem = self._keep["dmem"]
         for sync in self.src.dmem_sync:

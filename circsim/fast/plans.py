@@ -161,18 +161,30 @@ class PlanSet:
         """Whether `plan` factors `data` (into `lu`)."""
         return self.lib.ck_sp_factor(plan.ctypes.data, data.ctypes.data, lu.ctypes.data) == 0
 
+    def entries(self) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
+        """The kept (plan, lu, plan address, lu address), most recently successful first
+        (read from disk on the first call)."""
+        return self._kept()
+
+    def reorder(self, plan_addresses) -> None:
+        """Take the order of `plan_addresses` (the kernel's, which moves a plan to the
+        front when it switches to it without asking Python)."""
+        rank = {int(a): i for i, a in enumerate(plan_addresses)}
+        self._kept().sort(key=lambda e: rank.get(e[2], len(rank)))
+
     def factor(
-        self, data: np.ndarray, refused: np.ndarray | None = None
+        self, data: np.ndarray, refused: np.ndarray | None = None, fresh: bool = False
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """(plan, lu) with `data` factored into lu, or None when `data` is singular (no
         kept plan suits it, and SuperLU cannot order it or its order fails too). `refused`:
-        the plan in use, which has just refused these values (not tried again)."""
+        the plan in use, which has just refused these values (not tried again); `fresh`:
+        the caller has tried every kept plan already."""
         data = np.ascontiguousarray(data, dtype=float)
         if not np.isfinite(data).all():
             return None  # every plan refuses a NaN; no new order helps
         kept = self._kept()
         at, sp_factor = data.ctypes.data, self.lib.ck_sp_factor
-        for i, entry in enumerate(kept):
+        for i, entry in enumerate([] if fresh else kept):
             plan, lu, plan_at, lu_at = entry
             if plan is not refused and sp_factor(plan_at, at, lu_at) == 0:
                 if i:
