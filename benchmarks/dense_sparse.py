@@ -6,8 +6,9 @@ Each netlist (default: netlists/*.cir and benchmarks/cases/lv_closed_loop.cir) r
 process with `.OPTIONS SPARSE_THRESHOLD` forced to 100000 (dense) and to 1 (sparse),
 alternating, after one untimed run of each (kernel and plan caches warm, scipy imported).
 Per run: the time in the kernel's step loop (`ck_run`) less the sparse-plan callbacks it
-makes into Python, per accepted step; the number and time of those callbacks (a static pivot
-order that a matrix refuses is made anew by SuperLU, circsim/fast/sparse.py); the engine's
+makes into Python, per accepted step; the changes of plan (a static pivot order that a
+matrix refuses is replaced by another plan of the run, in C, or made anew by SuperLU,
+circsim/fast/sparse.py, in a callback) and the time of the callbacks; the engine's
 whole run (`Transient.run`: bias point, loop, hand-over, plans). All are the thread's CPU
 time (time.thread_time), which leaves out the time other processes had the CPU. Also the
 pattern's entries (nnz), the factor's (L+U, the last plan's) and the Newton iterations of
@@ -65,7 +66,8 @@ def run(path: Path, threshold: int, cold: bool = False) -> dict:
     st = tr.run()
     engine_s = time.thread_time() - c0
     lay = system.layout
-    plan = tr._keep.get("sp_plan")
+    kept = tr.plans.entries() if tr.plans is not None else []
+    plan = kept[0][0] if kept else None  # the plan used last
     return {
         "n": system.n,
         "nnz": int(lay.size) if lay.sparse else None,
@@ -75,8 +77,8 @@ def run(path: Path, threshold: int, cold: bool = False) -> dict:
         "newton": st.newton_iterations,
         "flips": st.flips,
         "ns_step": (tr.lib.cpu_seconds - replan_s[0]) / st.steps * 1e9,
-        "replans": tr.replans,
-        "made": tr.plans.made if tr.plans is not None else 0,
+        "replans": st.sparse_plans.get("sparse_plan_changes", 0),
+        "made": st.sparse_plans.get("sparse_plans_made", 0),
         "replan_ms": replan_s[0] * 1e3,
         "engine_ms": engine_s * 1e3,
     }
