@@ -7,7 +7,10 @@ callback from the kernel, factors the matrix of that moment with the plan in use
 copy of circsim/fast/sparse.c's `sp_factor` that returns the refused column instead of -1
 (compiled into a temporary directory; the kernel is not changed). Prints how many plans were
 asked for, the refused unknowns counted, and the first few (time within the beat, unknown).
-Asserts nothing, writes nothing outside its temporary directory.
+Asserts nothing, writes nothing outside its temporary directory. Since a run keeps its
+plans (circsim/fast/plans.py) the kernel calls back only when none of them suits, so this
+sees the first refusal of each order; the plans cached on disk are left out (as if the
+cache were empty) so that a repeated run still sees them.
 """
 
 from __future__ import annotations
@@ -65,9 +68,12 @@ def main() -> None:
             tr = make_transient(system, c.tran, [], None)
             period = 60 / c.params["hr"] if "hr" in c.params else None
             inner, seen = tr._replan, []
+            tr.plans._plans = []  # not the plans on disk: see the docstring
 
             def replan(ctx, inner=inner, seen=seen, system=system, tr=tr, period=period):
-                plan = tr._keep.get("sp_plan")
+                # the plan in use: the kernel switches between kept plans by itself
+                at = ctypes.cast(ctx.sp_plan, ctypes.c_void_p).value
+                plan = next((e[0] for e in tr.plans.entries() if e[2] == at), None)
                 if plan is not None and len(plan) > 16:
                     values = tr._keep["J"].copy()
                     lu = np.zeros(int(plan[4]))

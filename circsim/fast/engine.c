@@ -97,12 +97,9 @@ static int factor(Ctx *c, const double *A) {
         return 0;
     }
     if (A != c->J) memcpy(c->J, A, sizeof(double) * c->size);
-    /* twice: the first plan offered may be a cached one made on other values */
-    for (int tries = 0; tries < 2; tries++) {
-        if (c->replan() != 0) return -1;
-        if (sp_factor(c->sp_plan, A, c->sp_lu) == 0) return 0;
-    }
-    return -1;
+    /* a plan Python hands back has factored these very values (plans.PlanSet.factor) */
+    if (c->replan() != 0) return -1;
+    return sp_factor(c->sp_plan, A, c->sp_lu) == 0 ? 0 : -1;
 }
 
 /* the sparse LU for Python's bias point (circsim.fast.kernel.NativeSparseSolver) */
