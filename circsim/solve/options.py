@@ -40,9 +40,10 @@ class Options:
     # unknowns at which the sparse solver takes over. 14: the smallest shipped circuit (the
     # closed-loop LV of benchmarks/cases) and every larger one run faster in the kernel on
     # its sparse LU, once a run keeps its pivot plans (benchmarks/dense_sparse.py,
-    # 2026-12-18, RESULTS.md): whole transient 1.20-3.7x (n = 14-36), per step 1.6-3.9x; a
-    # 3-unknown RC is 0.73x (0.3 ms). Costs: the Python engine is ~2.2x slower on SuperLU
-    # than on LAPACK at these sizes, and the first run of a structure imports scipy (0.25 s).
+    # 2026-12-18, RESULTS.md): whole transient 1.48-4.03x (n = 14-36; 1.03-3.98x on a
+    # structure's first run), per step 1.76-4.11x; a 3-unknown RC is 0.57x (1 ms). Costs:
+    # the Python engine is 2.1-2.4x slower on SuperLU than on LAPACK at these sizes, and the
+    # first run of a structure imports scipy (0.25 s) for its plans.
     sparse_threshold: int = 14
     engine: str = "auto"  # transient engine: auto, c (circsim.fast) or python
     extra: dict[str, Any] = field(default_factory=dict)
