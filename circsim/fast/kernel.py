@@ -106,12 +106,13 @@ class CompiledTransient(Transient):
         self.src = src
         self.stats.engine = "c"
         self.chunk = CHUNK
-        self.replans = 0
-        self._plans_tried: set = set()
+        self.replans = 0  # plans taken into use by the kernel (the first included)
+        self.plans = None
         if system.layout.sparse:  # the bias point on the same LU (no scipy import)
-            from circsim.fast.plans import NativeSparseSolver
+            from circsim.fast.plans import NativeSparseSolver, PlanSet
 
             self.asm.solver = NativeSparseSolver(system, lib, self.asm.solver)
+            self.plans = PlanSet(system.layout, "tran", lib)
         self._callback_error: BaseException | None = None
         lib.ck_run.restype = ctypes.c_int
         lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
@@ -247,6 +248,9 @@ class CompiledTransient(Transient):
         for name in codegen.DEVICE_FUNCTIONS:
             setattr(ctx, name, ctypes.cast(getattr(self.devlib, f"cs_{name}"), ctypes.c_void_p))
         b("piv", np.zeros(n, dtype=np.int64))
+        from circsim.fast.plans import MAX_PLANS
+
+        b("sp_kept", np.zeros(2 * MAX_PLANS, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
         # the valve-current history starts from the Python side's (Transient._init_flows)
         b("fl_hist", np.asarray(self.f_hist, dtype=float))
@@ -259,24 +263,35 @@ class CompiledTransient(Transient):
         return ctx
 
     def _replan(self, ctx: Ctx) -> int:
-        """A new sparse plan on the values in J (called from C: never raises)."""
+        """A new plan for the values in J (called from C when the plan in use and every
+        other kept plan refuse them: never raises). Each order a run needs is made once:
+        the kernel switches between the kept plans itself (engine.c's factor)."""
         try:
-            from circsim.fast import plans
-            from circsim.fast.sparse import SingularSample
-
-            try:
-                plan, lu_len = plans.make_or_load(
-                    self.sys.layout, self._keep["J"].copy(), "tran", self._plans_tried
-                )
-            except SingularSample:
+            plans = self.plans
+            plans.reorder(self._keep["sp_kept"][: 2 * ctx.n_kept : 2])
+            found = plans.factor(self._keep["J"], fresh=True)
+            if found is None:
                 return -1
-            self._bind(ctx, "sp_plan", plan)
-            self._bind(ctx, "sp_lu", np.zeros(lu_len))
+            self._use_plan(ctx, *found)
+            self._publish_plans(ctx)
             self.replans += 1
             return 0
         except BaseException as exc:  # noqa: BLE001 - reported after the kernel returns
             self._callback_error = exc
             return -1
+
+    def _use_plan(self, ctx: Ctx, plan: np.ndarray, lu: np.ndarray) -> None:
+        # array fields are plain addresses (see _CT): an int each, no ctypes pointer
+        self._keep["sp_plan"], self._keep["sp_lu"] = plan, lu
+        ctx.sp_plan, ctx.sp_lu = plan.ctypes.data, lu.ctypes.data
+
+    def _publish_plans(self, ctx: Ctx) -> None:
+        """Hand the kept plans to the kernel (addresses: PlanSet holds the arrays)."""
+        entries = self.plans.entries()
+        kept = self._keep["sp_kept"]
+        for k, (_, _, plan_at, lu_at) in enumerate(entries):
+            kept[2 * k], kept[2 * k + 1] = plan_at, lu_at
+        ctx.n_kept = len(entries)
 
     def _refill_breakpoints(self, ctx: Ctx, after: float, first: float | None = None) -> None:
         tstop = self.tran.tstop
@@ -309,6 +324,8 @@ class CompiledTransient(Transient):
         ctx.order = 1
         ctx.cause = CAUSE["start"]
         self._refill_breakpoints(ctx, 0.0, first=next_bp)
+        if self.plans is not None:  # the plans on disk, read before the loop, not in it
+            self._publish_plans(ctx)
         ctx.bp_i = 1  # next_bp is the first entry
         # chunks of at most ~8 MB of points: a circuit with thousands of outputs would
         # otherwise hold 4096 of its rows (100 MB for the 1000-segment ladder)
@@ -372,6 +389,11 @@ class CompiledTransient(Transient):
         st.flips = ctx.flips
         st.newton_iterations = ctx.newton_iterations
         st.factorizations_kernel = ctx.factorizations
+        if self.plans is not None:
+            st.sparse_plans = {
+                "sparse_plans_made": self.plans.made,
+                "sparse_plan_changes": self.plans.changes + ctx.plan_changes,
+            }
         dmem = self._keep["dmem"]
         for sync in self.src.dmem_sync:
             sync(dmem)

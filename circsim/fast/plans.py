@@ -1,11 +1,17 @@
-"""Sparse LU plans kept between runs, and the kernel's sparse LU for the bias point.
+"""Sparse LU plans kept within a run and between runs, and the kernel's sparse LU for the
+bias point.
 
-Making a plan (circsim.fast.sparse.make_plan) needs SuperLU's orderings, and importing
-scipy.sparse costs a quarter of a second, more than the whole run of a 300-unknown circuit.
-A plan depends on the pattern and, through pivoting, on the values it was made on; it is
-kept on disk next to the compiled kernels, keyed by the pattern and its role (bias point
-or transient), and offered first the next time. The kernel's sparse LU refuses a plan that
-does not suit the current values (sparse.c), and a fresh one is made then, so a kept plan
+Making a plan (circsim.fast.sparse.make_plan) needs SuperLU's orderings: ~1–2 ms, and
+importing scipy.sparse costs a quarter of a second, more than the whole run of a
+300-unknown circuit. A plan depends on the pattern and, through pivoting, on the values it
+was made on: a circuit whose matrix changes character (a valve opening or closing) needs
+two or three static pivot orders, and the kernel's LU refuses the one in use when it no
+longer suits (sparse.c). So a `PlanSet` keeps every plan of a pattern and role (bias point
+or transient) and, when a plan is refused, tries the others on the current values, most
+recently successful first, before it asks SuperLU for a new one; the set is kept on disk
+next to the compiled kernels (bounded, written atomically, checksummed, and every plan
+checked against the pattern by sparse.c's `sp_valid` when loaded: a bad file is ignored and
+replaced). A kept plan
 can only cost time, never accuracy. `NativeSparseSolver` is LinearSolver's interface on
 that LU, for the Python bias point of a compiled run. No circuit knowledge; the only I/O is
 the cache.
@@ -19,11 +25,18 @@ import os
 import numpy as np
 
 from circsim.fast import build
+from circsim.fast.sparse import HEADER
 
 try:  # blake2 is built in; hashlib would load OpenSSL (start-up time)
     from _blake2 import blake2b
 except ImportError:  # pragma: no cover
     from hashlib import blake2b
+
+# plans kept per pattern and role: the shipped valve circuits need 2–3 (benchmarks/
+# RESULTS.md), so 8 leaves room and bounds the tries of a refusal to 8 factorisations
+MAX_PLANS = 8
+FILE_MAGIC = 0x53504C5353  # "SPLSS": a set of plans, then a blake2b digest of the rest
+FILE_VERSION = 1
 
 
 def pattern_key(layout, role: str) -> str:
@@ -34,43 +47,166 @@ def pattern_key(layout, role: str) -> str:
     return h.hexdigest()
 
 
-def load_plan(key: str) -> tuple[np.ndarray, int] | None:
-    path = build.cache_dir() / f"plan-{key}.npy"
+def _digest(words: np.ndarray) -> int:
+    return int.from_bytes(blake2b(words.tobytes(), digest_size=8).digest(), "little", signed=True)
+
+
+def _path(key: str):
+    return build.cache_dir() / f"plans-{key}.bin"
+
+
+class Checker:
+    """sparse.c's plan check (`sp_valid`) bound to one pattern: whether a plan read from a
+    file can run on it (bounds, permutations, fill closed under the elimination)."""
+
+    def __init__(self, layout, lib):
+        self.n = layout.n
+        self._aptr = np.ascontiguousarray(layout.csc_indptr, dtype=np.int64)
+        self._rows = np.ascontiguousarray(layout.csc_rows, dtype=np.int64)
+        self._work = np.zeros(max(1, self.n), dtype=np.int64)
+        lib.ck_sp_valid.restype = ctypes.c_int
+        lib.ck_sp_valid.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64] + [
+            ctypes.c_void_p
+        ] * 3
+        self._valid = lib.ck_sp_valid
+        self._at = (self._aptr.ctypes.data, self._rows.ctypes.data, self._work.ctypes.data)
+
+    def __call__(self, plan: np.ndarray) -> bool:
+        if plan.dtype != np.int64 or plan.ndim != 1 or not plan.flags.c_contiguous:
+            return False
+        return bool(self._valid(plan.ctypes.data, len(plan), self.n, *self._at))
+
+
+def load_plans(key: str, valid: Checker) -> list[np.ndarray]:
+    """The valid plans of the set on disk (none when the file is missing or damaged).
+    A raw little-endian int64 file: FILE_MAGIC, FILE_VERSION, count, each plan's length,
+    the plans, a blake2b digest of all that (np.load would cost ~0.3 ms a file)."""
     try:
-        plan = np.load(path, allow_pickle=False)
-    except (OSError, ValueError):
-        return None
-    if plan.dtype != np.int64 or plan.ndim != 1 or len(plan) < 16:
-        return None
-    return plan, int(plan[4])
+        raw = _path(key).read_bytes()
+    except OSError:
+        return []
+    if len(raw) % 8 or len(raw) < 32:
+        return []
+    words = np.frombuffer(raw, dtype="<i8").astype(np.int64)
+    count = int(words[2])
+    if words[0] != FILE_MAGIC or words[1] != FILE_VERSION or not 0 <= count <= MAX_PLANS:
+        return []
+    if _digest(words[:-1]) != int(words[-1]):
+        return []
+    lengths = words[3 : 3 + count]
+    if len(lengths) != count or np.any(lengths < HEADER):
+        return []
+    if 3 + count + int(lengths.sum()) + 1 != len(words):
+        return []
+    out, at = [], 3 + count
+    for length in lengths.tolist():
+        plan = words[at : at + length].copy()
+        at += length
+        if valid(plan):
+            out.append(plan)
+    return out
 
 
-def save_plan(key: str, plan: np.ndarray) -> None:
+def save_plans(key: str, plans: list[np.ndarray], valid: Checker) -> None:
+    """Write the set (`plans` first, then those another process saved meanwhile, at most
+    MAX_PLANS), atomically: a reader sees the old file or the new one, never a part."""
+    merged: list[np.ndarray] = []
+    for plan in [*plans, *load_plans(key, valid)]:
+        if len(merged) < MAX_PLANS and not any(np.array_equal(plan, m) for m in merged):
+            merged.append(plan)
+    head = np.array([FILE_MAGIC, FILE_VERSION, len(merged), *map(len, merged)], dtype=np.int64)
+    body = np.concatenate([head, *merged]).astype(np.int64)
+    words = np.concatenate([body, np.array([_digest(body)], dtype=np.int64)])
     directory = build.cache_dir()
-    path = directory / f"plan-{key}.npy"
-    tmp = directory / f"plan-{key}.{os.getpid()}.tmp.npy"
+    tmp = directory / f"plans-{key}.{os.getpid()}.tmp"
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        np.save(tmp, plan, allow_pickle=False)
-        os.replace(tmp, path)
+        tmp.write_bytes(words.astype("<i8").tobytes())
+        os.replace(tmp, _path(key))
     except OSError:
-        pass  # a cache that cannot be written only costs time
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        # a cache that cannot be written only costs time
 
 
-def make_or_load(layout, data: np.ndarray, role: str, tried: set) -> tuple[np.ndarray, int]:
-    """A kept plan the first time a role asks, else a new one (kept for next time).
-    Raises circsim.fast.sparse.SingularSample."""
-    key = pattern_key(layout, role)
-    if key not in tried:
-        tried.add(key)
-        kept = load_plan(key)
-        if kept is not None:
-            return kept
-    from circsim.fast.sparse import make_plan
+class PlanSet:
+    """The plans of one pattern and role: those kept on disk, then those made in this run,
+    each with its own factor array, offered most recently successful first."""
 
-    plan, lu_len = make_plan(layout.n, layout.csc_rows, layout.csc_indptr, data)
-    save_plan(key, plan)
-    return plan, lu_len
+    def __init__(self, layout, role: str, lib):
+        self.layout = layout
+        self.key = pattern_key(layout, role)
+        self.lib = lib
+        self.valid = Checker(layout, lib)
+        lib.ck_sp_factor.restype = ctypes.c_int
+        lib.ck_sp_factor.argtypes = [ctypes.c_void_p] * 3
+        # (plan, lu, their addresses): a refusal tries several, at a few µs of ctypes each
+        self._plans: list[tuple[np.ndarray, np.ndarray, int, int]] | None = None
+        self.made = 0  # plans made by SuperLU in this run
+        self.changes = 0  # plans taken into use (the first included)
+
+    @staticmethod
+    def _entry(plan: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+        lu = np.zeros(int(plan[4]))
+        return plan, lu, plan.ctypes.data, lu.ctypes.data
+
+    def _kept(self) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
+        if self._plans is None:  # read once, when the first matrix asks for a plan
+            self._plans = [self._entry(p) for p in load_plans(self.key, self.valid)]
+        return self._plans
+
+    def factors(self, plan: np.ndarray, lu: np.ndarray, data: np.ndarray) -> bool:
+        """Whether `plan` factors `data` (into `lu`)."""
+        return self.lib.ck_sp_factor(plan.ctypes.data, data.ctypes.data, lu.ctypes.data) == 0
+
+    def entries(self) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
+        """The kept (plan, lu, plan address, lu address), most recently successful first
+        (read from disk on the first call)."""
+        return self._kept()
+
+    def reorder(self, plan_addresses) -> None:
+        """Take the order of `plan_addresses` (the kernel's, which moves a plan to the
+        front when it switches to it without asking Python)."""
+        rank = {int(a): i for i, a in enumerate(plan_addresses)}
+        self._kept().sort(key=lambda e: rank.get(e[2], len(rank)))
+
+    def factor(
+        self, data: np.ndarray, refused: np.ndarray | None = None, fresh: bool = False
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(plan, lu) with `data` factored into lu, or None when `data` is singular (no
+        kept plan suits it, and SuperLU cannot order it or its order fails too). `refused`:
+        the plan in use, which has just refused these values (not tried again); `fresh`:
+        the caller has tried every kept plan already."""
+        data = np.ascontiguousarray(data, dtype=float)
+        if not np.isfinite(data).all():
+            return None  # every plan refuses a NaN; no new order helps
+        kept = self._kept()
+        at, sp_factor = data.ctypes.data, self.lib.ck_sp_factor
+        for i, entry in enumerate([] if fresh else kept):
+            plan, lu, plan_at, lu_at = entry
+            if plan is not refused and sp_factor(plan_at, at, lu_at) == 0:
+                if i:
+                    kept.insert(0, kept.pop(i))
+                self.changes += 1
+                return plan, lu
+        from circsim.fast.sparse import SingularSample, make_plan
+
+        lay = self.layout
+        try:
+            plan, _ = make_plan(lay.n, lay.csc_rows, lay.csc_indptr, data.copy())
+        except SingularSample:
+            return None
+        self.made += 1
+        entry = self._entry(plan)
+        kept.insert(0, entry)
+        del kept[MAX_PLANS:]
+        save_plans(self.key, [e[0] for e in kept], self.valid)
+        if sp_factor(entry[2], at, entry[3]) != 0:
+            return None  # a fresh order on these very values refuses them: singular
+        self.changes += 1
+        return plan, entry[1]
 
 
 class NativeSparseSolver:
@@ -79,38 +215,25 @@ class NativeSparseSolver:
     def __init__(self, system, lib, fallback):
         self.layout = system.layout
         self.system = system
-        self.lib = lib
         self.fallback = fallback  # the LinearSolver: its diagnostics name the unknowns
         self.factorizations = 0
-        self._tried: set = set()
+        self.plans = PlanSet(system.layout, "dc", lib)
+        self.lib = lib
         self._plan: np.ndarray | None = None
         self._lu: np.ndarray | None = None
         self._data: np.ndarray | None = None
         self._work = np.zeros(system.n)
-        lib.ck_sp_factor.restype = ctypes.c_int
-        lib.ck_sp_factor.argtypes = [ctypes.c_void_p] * 3
         lib.ck_sp_solve.restype = None
         lib.ck_sp_solve.argtypes = [ctypes.c_void_p] * 4
 
     def _factor(self, data: np.ndarray) -> bool:
-        from circsim.fast.sparse import SingularSample
-
-        for _ in range(2):  # a kept plan, then a fresh one
-            if self._plan is not None:
-                ok = self.lib.ck_sp_factor(
-                    self._plan.ctypes.data, data.ctypes.data, self._lu.ctypes.data
-                )
-                if ok == 0:
-                    return True
-            try:
-                self._plan, lu_len = make_or_load(self.layout, data, "dc", self._tried)
-            except SingularSample:
-                return False
-            self._lu = np.zeros(lu_len)
-        return (
-            self.lib.ck_sp_factor(self._plan.ctypes.data, data.ctypes.data, self._lu.ctypes.data)
-            == 0
-        )
+        if self._plan is not None and self.plans.factors(self._plan, self._lu, data):
+            return True
+        found = self.plans.factor(data, refused=self._plan)
+        if found is None:
+            return False
+        self._plan, self._lu = found
+        return True
 
     def solve(self, data, rhs, changed: bool = False, check: bool = True) -> np.ndarray:
         data = np.ascontiguousarray(data, dtype=float)

@@ -87,6 +87,7 @@ def run_reference(
     """The transient of a netlist (path or text, `.PARAM` overrides as keywords) by the
     reference method; `outputs` as circsim names them (default: the netlist's)."""
     circuit = api.load(netlist, {k.lower(): float(v) for k, v in params.items()} or None)
+    circuit.options["sparse_threshold"] = 10**9  # dense LAPACK solves: the plainest oracle
     system = api.compile_circuit(circuit)
     tran = circuit.tran
     st = _Stepper(system, rtol, atol_v, atol_i)
