@@ -30,6 +30,13 @@ class NewtonResult:
     worst: int = -1  # unknown with the largest last update
 
 
+# Up to this many unknowns the Python engine solves a sparse layout densely (LAPACK on the
+# scattered matrix): the kernel's sparse LU starts at 14 unknowns (circsim.solve.options),
+# where SuperLU's per-call cost made the Python engine 2.1–2.4× slower and cost scipy's
+# import (measured 2026-12-18 on the shipped 14–36-unknown netlists).
+DENSE_SOLVE_MAX = 200
+
+
 class LinearSolver:
     """Solves J·x = rhs, refactoring only when J's values change."""
 
@@ -39,6 +46,12 @@ class LinearSolver:
         self._data: np.ndarray | None = None
         self._lu = None
         self.factorizations = 0
+        lay = self.layout
+        self._dense_pos = None  # where each CSC entry lands in a dense n·n array
+        if lay.sparse and lay.n <= DENSE_SOLVE_MAX:
+            counts = np.diff(np.asarray(lay.csc_indptr, dtype=np.int64))
+            cols = np.repeat(np.arange(lay.n, dtype=np.int64), counts)
+            self._dense_pos = np.asarray(lay.csc_rows, dtype=np.int64) * lay.n + cols
 
     def solve(
         self, data: np.ndarray, rhs: np.ndarray, changed: bool = False, check: bool = True
@@ -47,7 +60,18 @@ class LinearSolver:
         `check=False` leaves a non-finite solution to the caller (Newton cuts the step)."""
         lay = self.layout
         same = not changed and self._data is not None and np.array_equal(data, self._data)
-        if lay.sparse:
+        if self._dense_pos is not None:
+            if not same:
+                dense = np.zeros(lay.n * lay.n)
+                dense[self._dense_pos] = data
+                self._lu = dense.reshape(lay.n, lay.n)
+                self._data = data.copy()
+                self.factorizations += 1
+            try:
+                x = np.linalg.solve(self._lu, rhs)
+            except np.linalg.LinAlgError:
+                raise self._singular(data) from None
+        elif lay.sparse:
             if not same:
                 from scipy.sparse.linalg import splu
 

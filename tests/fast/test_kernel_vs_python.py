@@ -221,11 +221,14 @@ def test_library_netlists_agree_on_the_sparse_lu(path):
     (aortic_stenosis: 5079 Newton iterations in Python, 5161 in the kernel, 4484 both on
     the dense LU; with ABSTOL=1e-9 the difference goes, 4510 / 4505), and behavioural IFs
     near their switch (the LVAD pump's suction term) take such differences along. Measured
-    worst: normalised RMS 1.0e-7 (I(v_mi) of aortic_stenosis), max 5.4e-6."""
+    worst: normalised RMS 1.0e-7 (I(v_mi) of aortic_stenosis), max 5.4e-6. The Python
+    engine solves layouts of up to DENSE_SOLVE_MAX unknowns densely, so here the kernel's
+    sparse LU meets the dense reference: the rounding of shut valves costs the kernel up to
+    15 % more Newton iterations (aortic_stenosis 5288 against 4602, measured 2026-12-18)."""
     ref = _run_lu(path, "python", 1, TSTOP=3)
     res = _run_lu(path, "c", 1, TSTOP=3)
     _agree(ref, res, tol=1e-6)
-    assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.05)
+    assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.2)
 
 
 def test_unsupported_device_fails_loudly_or_falls_back():
