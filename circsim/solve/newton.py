@@ -60,18 +60,7 @@ class LinearSolver:
         `check=False` leaves a non-finite solution to the caller (Newton cuts the step)."""
         lay = self.layout
         same = not changed and self._data is not None and np.array_equal(data, self._data)
-        if self._dense_pos is not None:
-            if not same:
-                dense = np.zeros(lay.n * lay.n)
-                dense[self._dense_pos] = data
-                self._lu = dense.reshape(lay.n, lay.n)
-                self._data = data.copy()
-                self.factorizations += 1
-            try:
-                x = np.linalg.solve(self._lu, rhs)
-            except np.linalg.LinAlgError:
-                raise self._singular(data) from None
-        elif lay.sparse:
+        if lay.sparse and self._dense_pos is None:
             if not same:
                 from scipy.sparse.linalg import splu
 
@@ -84,9 +73,15 @@ class LinearSolver:
             x = self._lu.solve(rhs)
         else:
             if not same:
-                self._lu = data.reshape(lay.n, lay.n)
-                if not changed:
-                    self._data = data.copy()
+                if self._dense_pos is not None:  # a small sparse layout, scattered
+                    dense = np.zeros(lay.n * lay.n)
+                    dense[self._dense_pos] = data
+                    self._lu = dense.reshape(lay.n, lay.n)
+                else:
+                    self._lu = data.reshape(lay.n, lay.n)
+                # a rebuilt J (`changed`) is not kept: the next unchanged one must not match
+                # a stale copy and reuse this matrix
+                self._data = None if changed else data.copy()
                 self.factorizations += 1
             try:
                 x = np.linalg.solve(self._lu, rhs)

@@ -83,3 +83,18 @@ def index(system, name: str) -> int:
     ix = system.ix
     kind, arg = name[0].lower(), name[2:-1].lower()
     return ix.node_index[arg] if kind == "v" else ix.branch_index[arg]
+
+
+def assert_jacobian(system, asm, x, t: float, alpha: float, label: str = "") -> None:
+    """J(x) must be the derivative of G(x), entry by entry: relative error 1e-5, with an
+    absolute floor at the finite difference's rounding noise (eps·|G_row|/h_col, times a
+    margin of 1e3)."""
+    G, J = residual_and_jacobian(system, asm, x, t, alpha)
+    J_fd, gmax, steps = fd_jacobian(system, asm, x, t, alpha)
+    noise = 1e3 * 2.2e-16 * np.maximum(gmax, np.abs(G))[:, None] / steps[None, :] + 1e-30
+    err = np.abs(J - J_fd) / (1e-5 * np.maximum(np.abs(J), np.abs(J_fd)) + noise)
+    r, c = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() <= 1.0, (
+        f"{label}dG[{system.ix.describe(int(r))}]/d{system.ix.describe(int(c))}: "
+        f"analytic {J[r, c]:.9g}, finite difference {J_fd[r, c]:.9g}"
+    )

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from residual import fd_jacobian, index, residual_and_jacobian, system_of
+from residual import assert_jacobian, index, system_of
 
 from circsim.solve.newton import Assembler
 
@@ -79,19 +79,7 @@ W1 a 0 Vc WMOD
 def check(deck: str, x_of, t: float, alpha: float) -> None:
     sys_ = system_of(deck)
     assert sys_.nl_devices, "the deck has no nonlinear device to test"
-    asm = Assembler(sys_)
-    x = x_of(sys_)
-    G, J = residual_and_jacobian(sys_, asm, x, t, alpha)
-    J_fd, gmax, steps = fd_jacobian(sys_, asm, x, t, alpha)
-    # entry by entry: relative error, with an absolute floor at the finite difference's
-    # rounding noise (eps*|G_row|/h_col, times a margin of 1e3)
-    noise = 1e3 * 2.2e-16 * np.maximum(gmax, np.abs(G))[:, None] / steps[None, :] + 1e-30
-    err = np.abs(J - J_fd) / (1e-5 * np.maximum(np.abs(J), np.abs(J_fd)) + noise)
-    r, c = np.unravel_index(np.argmax(err), err.shape)
-    assert err.max() <= 1.0, (
-        f"dG[{sys_.ix.describe(int(r))}]/d{sys_.ix.describe(int(c))}: analytic {J[r, c]:.9g}, "
-        f"finite difference {J_fd[r, c]:.9g}"
-    )
+    assert_jacobian(sys_, Assembler(sys_), x_of(sys_), t, alpha)
 
 
 @pytest.mark.parametrize("alpha", [0.0, 2e6])

@@ -10,7 +10,7 @@ sources) go deeper where the equations bend.
 
 import numpy as np
 import pytest
-from residual import fd_jacobian, residual_and_jacobian, system_of
+from residual import assert_jacobian, system_of
 
 from circsim import registry
 from circsim.solve.newton import Assembler
@@ -29,13 +29,4 @@ def test_the_jacobian_is_the_derivative_of_the_residual(letter, seed, alpha):
     rng = np.random.default_rng(seed)
     # node voltages within ±1 V (a junction forward and reversed), currents within ±1 mA
     x = np.where(system.is_node, 1.0, 1e-3) * rng.uniform(-1, 1, system.n)
-    t = 0.3e-3
-    G, J = residual_and_jacobian(system, asm, x, t, alpha)
-    J_fd, gmax, steps = fd_jacobian(system, asm, x, t, alpha)
-    noise = 1e3 * 2.2e-16 * np.maximum(gmax, np.abs(G))[:, None] / steps[None, :] + 1e-30
-    err = np.abs(J - J_fd) / (1e-5 * np.maximum(np.abs(J), np.abs(J_fd)) + noise)
-    r, c = np.unravel_index(np.argmax(err), err.shape)
-    assert err.max() <= 1.0, (
-        f"{letter.upper()}: dG[{system.ix.describe(int(r))}]/d{system.ix.describe(int(c))}: "
-        f"analytic {J[r, c]:.9g}, finite difference {J_fd[r, c]:.9g}"
-    )
+    assert_jacobian(system, asm, x, 0.3e-3, alpha, f"{letter.upper()}: ")
