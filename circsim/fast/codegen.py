@@ -88,6 +88,17 @@ def _x(i: int, x: str = "x") -> str:
     return "0.0" if i == GROUND_INDEX else f"{x}[{i}]"
 
 
+def _signed_slots(array: str, first: int, signs, values: list[str]) -> list[str]:
+    """array[first…] = sign·value for every sign, then every value: a current's gradient
+    entered into each of its rows (Python writes `[s * d for s in signs for d in values]`)."""
+    out, k = [], first
+    for s in signs:
+        for v in values:
+            out.append(f"{array}[{k}] = {float(s)!r} * {v};")
+            k += 1
+    return out
+
+
 def _conductance(slots, g: str) -> str:
     """The four tv_g slots (aa, ab, ba, bb) of a conductance `g` between two nodes."""
     aa, ab, ba, bb = slots
@@ -175,10 +186,7 @@ class Source:
             out.append(f"c->nlrhs[{cur.r0}] = _lin - ({i});")
             out.append(f"c->nlrhs[{cur.r0 + 1}] = -(_lin - ({i}));")
         else:
-            for s in cur.signs:
-                for d in di:
-                    out.append(f"c->nlg[{g}] = {float(s)!r} * {d};")
-                    g += 1
+            out += _signed_slots("c->nlg", g, cur.signs, di)
             for r, s in enumerate(cur.signs):
                 out.append(f"c->nlrhs[{cur.r0 + r}] = {float(s)!r} * (_lin - ({i}));")
         return out
@@ -252,12 +260,8 @@ class Source:
             if term.regime == "tv":
                 lines, val, dx = self.expr(term.ci, True, zero_inputs=True)
                 out = ["{", *lines]
-                if term.is_flow:  # a d/dt-like (dynamic) flow: the kernel has no DC step
-                    g = term.g0
-                    for s in term.signs:
-                        for dj in dx:
-                            out.append(f"c->tvg[{g}] = {float(s)!r} * {dj};")
-                            g += 1
+                if term.is_flow:  # (a dynamic flow is as any: the kernel has no DC step)
+                    out += _signed_slots("c->tvg", term.g0, term.signs, dx)
                     for r, s in enumerate(term.signs):
                         out.append(f"c->tvb[{term.b0 + r}] = {-float(s)!r} * {val};")
                 else:
