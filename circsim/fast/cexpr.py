@@ -105,7 +105,10 @@ class CGen(_Gen):
         x = self.value(args[0])
         pts = args[1:]
         if not all(isinstance(p, Const) for p in pts):
-            raise KernelUnsupported("a table() with non-constant points")
+            # points of signals or time: an array of this evaluation (a C99 literal)
+            fn = "cs_table_dyn" if f == "table" else "cs_table_slope_dyn"
+            values = ", ".join(self.value(p) for p in pts)
+            return f"{fn}({x}, (const double[]){{{values}}}, {len(pts) // 2})"
         xs, ys = bi.split_table([p.value for p in pts])
         first = self.param(xs[0])
         for v in (*xs[1:], *ys):

@@ -166,3 +166,35 @@ static void shockley_charge(double vd, double id, double gd, double tt, double c
         }
     }
 }
+
+/* table() whose points are not constants: x1,y1,x2,y2,... interleaved, n pairs (the
+ * compiled-Python rules of circsim.expr.compile._py_table_dyn: NaN unless the x points
+ * ascend strictly, then builtins.table_value / table_slope) */
+static i64 cs_dyn_ok(const double *p, i64 n) {
+    for (i64 k = 1; k < n; k++)
+        if (!(p[2 * k] > p[2 * k - 2])) return 0;
+    return 1;
+}
+static i64 cs_dyn_segment(const double *p, i64 n, double x) {
+    i64 lo = 0, hi = n; /* bisect_right over the x points */
+    while (lo < hi) { i64 mid = (lo + hi) / 2; if (x < p[2 * mid]) hi = mid; else lo = mid + 1; }
+    return lo - 1;
+}
+static double cs_table_dyn(double x, const double *p, i64 n) {
+    if (!cs_dyn_ok(p, n)) return NAN;
+    if (x != x) return x;
+    if (x <= p[0]) return p[1];
+    if (x >= p[2 * (n - 1)]) return p[2 * n - 1];
+    i64 k = cs_dyn_segment(p, n, x);
+    if (k < 0 || k >= n - 1) return NAN;
+    double x0 = p[2 * k], x1 = p[2 * k + 2];
+    return p[2 * k + 1] + (p[2 * k + 3] - p[2 * k + 1]) * (x - x0) / (x1 - x0);
+}
+static double cs_table_slope_dyn(double x, const double *p, i64 n) {
+    if (!cs_dyn_ok(p, n)) return NAN;
+    if (x != x) return x;
+    if (x < p[0] || x >= p[2 * (n - 1)]) return 0.0;
+    i64 k = cs_dyn_segment(p, n, x);
+    if (k < 0 || k >= n - 1) return NAN;
+    return (p[2 * k + 3] - p[2 * k + 1]) / (p[2 * k + 2] - p[2 * k]);
+}

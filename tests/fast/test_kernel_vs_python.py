@@ -142,6 +142,18 @@ C1 b 0 10u
 .TRAN 50u 20m
 .END
 """,
+    "dynamic_table": """tables whose points move with time (their derivative: table_slope)
+V1 a 0 SIN(0 1.5 100)
+R1 a 0 1k
+V2 c 0 SIN(0.5 0.4 37)
+R5 c 0 1k
+B1 b 0 V={table(V(a), -1, 0, 0.5 + 0.4*sin(6.283*100*TIME), 1 + 0.3*TIME, 3, -1)}
+R2 b 0 1k
+B2 d 0 I={1m*table(V(a)*V(c), -1, 2*TIME, 0.2 + TIME, 1, 2, -1)}
+R3 d 0 1k
+.TRAN 10u 30m
+.END
+""",
 }
 
 NETLISTS = sorted((ROOT / "netlists").glob("*.cir")) + [
@@ -231,20 +243,22 @@ def test_library_netlists_agree_on_the_sparse_lu(path):
     assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.2)
 
 
-def test_unsupported_device_fails_loudly_or_falls_back():
-    text = """a table whose points are signals
-V1 a 0 SIN(0 1 100)
-R1 a 0 1k
-B1 b 0 V={table(V(a), -1, 0, 2 + sin(TIME), 1)}
-R2 b 0 1k
-.TRAN 10u 10m
-.END
-"""
-    with pytest.raises(NotSupportedError, match="compiled engine.*table"):
+def test_unsupported_device_fails_loudly_or_falls_back(monkeypatch):
+    """Every device and built-in has C today; the path for one that has not (a code
+    generator that raises KernelUnsupported) must still fail loudly or fall back."""
+    from circsim.errors import KernelUnsupported
+    from circsim.fast import codegen
+
+    def refuse(self, d):
+        raise KernelUnsupported("a device of a kind to come")
+
+    monkeypatch.setattr(codegen.Source, "_equations", refuse)
+    text = CASES["capmode_ngspice"]  # a C(t): a per-step equation device
+    with pytest.raises(NotSupportedError, match="compiled engine.*kind to come"):
         _run(text, "c")
     res = _run(text, "auto")
     assert res.stats["engine"] == "python"
-    assert "table" in res.stats["engine_note"]
+    assert "kind to come" in res.stats["engine_note"]
 
 
 def test_stepped_variants_in_parallel_match_serial(monkeypatch):
