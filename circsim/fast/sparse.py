@@ -25,10 +25,6 @@ PIVOT_THRESHOLD = 0.1
 # dependency chain, as measured on the ladders (a level costs the latency of a few entries)
 ORDERINGS = ("MMD_AT_PLUS_A", "COLAMD")
 LEVEL_COST = 3
-# Up to this many unknowns the orders come from numpy (minimum degree on A+Aᵀ, threshold
-# row pivoting on the dense sample): the plan of a new circuit structure then costs no
-# scipy import (~0.15 s of a first run, whose target is +0.3 s over a warm one).
-SMALL = 64
 
 
 class SingularSample(RuntimeError):
@@ -42,13 +38,24 @@ def make_plan(
 
     Raises SingularSample when SuperLU cannot factor `data` (the caller reports a singular
     matrix, as the Python engine does)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
     rows = np.asarray(csc_rows, dtype=np.int64)
     indptr = np.asarray(csc_indptr, dtype=np.int64)
     data = np.asarray(data, dtype=float)
     if len(indptr) != n + 1 or len(rows) != indptr[-1] or len(data) != len(rows):
         raise ValueError("make_plan: pattern and data sizes do not agree")
+    matrix = sp.csc_matrix((data, rows, indptr), shape=(n, n))
     best = None
-    for pr, pc in _orders(n, rows, indptr, data):
+    for spec in ORDERINGS:
+        try:
+            lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
+        except RuntimeError as exc:
+            raise SingularSample(str(exc)) from None
+        # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
+        pr = np.asarray(lu.perm_r, dtype=np.int64)
+        pc = np.asarray(lu.perm_c, dtype=np.int64)
         columns = _symbolic(n, pr[rows], indptr, _inverse(pc))
         level = _levels(columns)
         entries = sum(len(u) + 1 + len(low) for u, low in columns)
@@ -78,85 +85,6 @@ def make_plan(
     header[5 : 5 + len(sections)] = offsets
     plan = np.concatenate([header, *sections]).astype(np.int64)
     return plan, nnz_lu + 2 * n
-
-
-def _orders(n: int, rows: np.ndarray, indptr: np.ndarray, data: np.ndarray):
-    """Candidate (pr, pc): row r of A at position pr[r], column c at position pc[c]."""
-    if n <= SMALL:
-        for rule in ("degree", "fill"):
-            yield _small_orders(n, rows, indptr, data, rule)
-        return
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
-
-    matrix = sp.csc_matrix((data, rows, indptr), shape=(n, n))
-    for spec in ORDERINGS:
-        try:
-            lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
-        except RuntimeError as exc:
-            raise SingularSample(str(exc)) from None
-        # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
-        yield np.asarray(lu.perm_r, dtype=np.int64), np.asarray(lu.perm_c, dtype=np.int64)
-
-
-def _small_orders(
-    n: int, rows: np.ndarray, indptr: np.ndarray, data: np.ndarray, rule: str
-) -> tuple[np.ndarray, np.ndarray]:
-    """SuperLU's recipe for small n, in numpy: columns by a greedy elimination on the
-    pattern of A+Aᵀ — the unknown of least degree, or ("fill") the one whose elimination
-    adds the fewest entries, ties by degree then index —, rows by threshold partial pivoting
-    on the dense sample (the diagonal while it is within PIVOT_THRESHOLD of the column's
-    largest entry)."""
-    cols = np.repeat(np.arange(n), np.diff(indptr))
-    adj = [set() for _ in range(n)]
-    for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
-        if r != c:
-            adj[r].add(c)
-            adj[c].add(r)
-    order, alive = [], set(range(n))
-
-    def fill(k: int) -> int:
-        nb = list(adj[k])
-        return sum(1 for i, a in enumerate(nb) for b in nb[i + 1 :] if b not in adj[a])
-
-    while alive:
-        if rule == "fill":
-            v = min(alive, key=lambda k: (fill(k), len(adj[k]), k))
-        else:
-            v = min(alive, key=lambda k: (len(adj[k]), k))
-        order.append(v)
-        alive.discard(v)
-        nbrs = adj[v]
-        for a in nbrs:
-            adj[a].discard(v)
-            adj[a] |= nbrs - {a}
-        adj[v] = set()
-    return _pivot_rows(n, rows, cols, data, np.asarray(order, dtype=np.int64))
-
-
-def _pivot_rows(n: int, rows, cols, data, order_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Threshold partial pivoting on the dense sample, its columns in `order_c`."""
-    dense = np.zeros((n, n))
-    dense[rows, cols] = data
-    m = dense[:, order_c]  # columns in elimination order
-    pr = np.full(n, -1, dtype=np.int64)
-    free = np.ones(n, dtype=bool)
-    for k in range(n):
-        column = np.where(free, np.abs(m[:, k]), -1.0)
-        top = int(np.argmax(column))
-        if not column[top] > 0.0 or not np.isfinite(column[top]):
-            raise SingularSample(f"no pivot for column {int(order_c[k])} of the sample")
-        diag = int(order_c[k])
-        p = diag if free[diag] and column[diag] >= PIVOT_THRESHOLD * column[top] else top
-        pr[p] = k
-        free[p] = False
-        below = np.flatnonzero(free)
-        if len(below):
-            factors = m[below, k] / m[p, k]
-            m[np.ix_(below, np.arange(k + 1, n))] -= np.outer(factors, m[p, k + 1 :])
-    pc = np.empty(n, dtype=np.int64)
-    pc[order_c] = np.arange(n)
-    return pr, pc
 
 
 def _symbolic(

@@ -61,12 +61,7 @@ def _heart(threshold: int, where: Path) -> str:
     return str(path)
 
 
-def test_a_run_with_valve_events_reuses_its_plans(cache, tmp_path, monkeypatch):
-    # SuperLU's orders: the valves refuse them as they open and close, which is what this
-    # test needs (numpy's small-circuit orders, the default here, suit every valve state)
-    from circsim.fast import sparse
-
-    monkeypatch.setattr(sparse, "SMALL", 0)
+def test_a_run_with_valve_events_reuses_its_plans(cache, tmp_path):
     dense = circsim.simulate(_heart(100000, tmp_path))
     first = circsim.simulate(_heart(1, tmp_path))
     s = first.stats
