@@ -19,6 +19,7 @@ import numpy as np
 
 from circsim.errors import KernelUnsupported, NotSupportedError, SimulationError
 from circsim.fast import build, codegen
+from circsim.results.sinks import emit_rows
 from circsim.solve.transient import CAUSE, Transient
 
 CHUNK = 4096
@@ -350,7 +351,7 @@ class CompiledTransient(Transient):
                 self.t = ctx.t
                 rows = ctx.chunk_rows
                 if rows:
-                    self._emit_rows(out[:rows])
+                    emit_rows(self.sinks, out[:rows])
                 stats.causes.extend(causes[: ctx.chunk_steps].tobytes())
                 if self.progress is not None and ctx.chunk_steps:
                     self.progress(ctx.t, tstop, ctx.steps)
@@ -370,15 +371,6 @@ class CompiledTransient(Transient):
                 raise self._error(ctx, status)
         finally:
             self._collect(ctx)
-
-    def _emit_rows(self, rows: np.ndarray) -> None:
-        for s in self.sinks:
-            block = getattr(s, "emit_block", None)
-            if block is not None:
-                block(rows)
-            else:
-                for r in rows:
-                    s.emit(float(r[0]), r[1:])
 
     def _collect(self, ctx: Ctx) -> None:
         st = self.stats

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from circsim.results.sinks import emit_rows
+
 # The engine's last time point may differ from a grid time by rounding.
 GRID_TOL = 1e-6
 
@@ -143,13 +145,7 @@ class InterpSink:
 
     def _send(self, out: np.ndarray) -> None:
         self._t_sent = float(out[-1, 0])
-        for s in self.sinks:
-            block = getattr(s, "emit_block", None)
-            if block is not None:
-                block(out)
-            else:
-                for r in out:
-                    s.emit(float(r[0]), r[1:])
+        emit_rows(self.sinks, out)
 
     def finish(self, status: str) -> None:
         try:

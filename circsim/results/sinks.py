@@ -26,6 +26,18 @@ class Sink(Protocol):
     def finish(self, status: str) -> None: ...
 
 
+def emit_rows(sinks, rows: np.ndarray) -> None:
+    """Rows (time, values…) to every sink: as one block where the sink takes blocks
+    (`emit_block`), else point by point."""
+    for s in sinks:
+        block = getattr(s, "emit_block", None)
+        if block is not None:
+            block(rows)
+        else:
+            for r in rows:
+                s.emit(float(r[0]), r[1:])
+
+
 class RecordingSink:
     """Keeps every emitted point in memory, in preallocated blocks (no per-point objects)."""
 
