@@ -12,7 +12,7 @@ __version__ = "0.1.0"
 
 _API = ("simulate", "parse", "load", "check", "read", "run_circuit", "compile_circuit")
 
-__all__ = ["CircsimError", "NetlistError", "SimulationError", "__version__", *_API]
+__all__ = ["CircsimError", "NetlistError", "Result", "SimulationError", "__version__", *_API]
 
 
 def __getattr__(name: str):
@@ -21,4 +21,8 @@ def __getattr__(name: str):
         from circsim import api
 
         return getattr(api, name)
+    if name == "Result":
+        from circsim.results.waveforms import Result
+
+        return Result
     raise AttributeError(f"module 'circsim' has no attribute {name!r}")

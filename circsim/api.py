@@ -168,10 +168,32 @@ def simulate(
     progress: Callable[[float, float, int], None] | None = None,
     **params: Any,
 ) -> Result:
-    """Run a netlist (path or text) with `.PARAM` overrides; returns the waveforms.
+    """Run a netlist's analyses and return their waveforms.
 
-    >>> r = simulate("netlists/cardiovascular.cir", HR=80)   # doctest: +SKIP
-    >>> r["V(ao)"], r.time, r.stats["steps"]                  # doctest: +SKIP
+    Arguments:
+        source: a path to a netlist, or the netlist's text itself (any string holding a
+            newline is read as text).
+        sinks: objects that receive every accepted point as it is computed (the CSV
+            writer, a rig's command sink; see circsim.results.sinks): used to write long
+            runs to disk without keeping them in memory.
+        outputs: the signals to keep, in SPICE notation (`["V(lv)", "I(VAO)"]`); default
+            the deck's `.PRINT`/`.PROBE`/`.SAVE` cards, else every node voltage and
+            branch current (sources, inductors).
+        progress: called as `progress(t, tstop, steps)` while a transient runs.
+        **params: `.PARAM` overrides by name, case-insensitive (`HR=80`), numbers.
+
+    Returns a `circsim.Result`: `r.time`, `r["V(ao)"]` (case-insensitive, `V(a,b)` is a
+    difference), `r.stats` (steps, Newton iterations, engine, wall time), `r.analyses`
+    (every analysis of the deck by name: `"op"`, `"dc"`, `"tran"`; `r` itself is the
+    last); under `.STEP`, `r.runs` holds one Result per variant and `r.to_dataframe()`
+    gives them all in long format.
+
+    Raises `circsim.NetlistError` (file, line and column) for a netlist that cannot be
+    read and `circsim.SimulationError` for a run that fails.
+
+    >>> import circsim
+    >>> r = circsim.simulate("netlists/cardiovascular.cir", HR=80)  # doctest: +SKIP
+    >>> round(float(r["V(ao)"].max()))                               # doctest: +SKIP
     """
     overrides = {k.lower(): float(v) for k, v in params.items()}
     circuit = load(source, overrides or None)

@@ -52,7 +52,7 @@ def canonical_signal(name: str) -> str:
     return f"v({s})"
 
 
-@dataclass
+@dataclass(repr=False)
 class Result:
     """Waveforms of one analysis, or of a stepped set of them (`runs`)."""
 
@@ -136,10 +136,133 @@ class Result:
 
         write_raw(self, path, binary=binary)
 
-    def to_dataframe(self):
+    def run(self, k: int) -> Result:
+        """Run `k` (0-based) of a stepped result; an unstepped result is its own run 0."""
+        if not self.runs:
+            if k != 0:
+                raise IndexError(f"run {k}: this result is not stepped (it has run 0 only)")
+            return self
+        if not -len(self.runs) <= k < len(self.runs):
+            raise IndexError(f"run {k}: this result has runs 0..{len(self.runs) - 1}")
+        return self.runs[k]
+
+    def _param_names(self) -> list[str]:
+        names: list[str] = []
+        for r in self.runs:
+            names += [p for p in r.params if p not in names]
+        return names
+
+    def to_dataframe(self, run: int | None = None):
+        """The waveforms as a pandas DataFrame. Unstepped: columns `time` and every signal.
+        Stepped: the long format `to_csv` writes, one row per point of every run, with the
+        columns `run` (1-based, as in the CSV), each stepped parameter, `time`, the signals;
+        `run=k` gives run k (0-based, as in `runs`) alone in the unstepped layout."""
         try:
             import pandas as pd
         except ImportError as exc:  # pragma: no cover - depends on the extra
             raise ImportError("to_dataframe needs pandas: pip install 'circsim[pandas]'") from exc
-        data = {"time": self.time, **self.signals}
-        return pd.DataFrame(data)
+        if run is not None or not self.runs:
+            one = self.run(run or 0)
+            return pd.DataFrame({self._x_name(): one.time, **one.signals})
+        params = self._param_names()
+        frames = []
+        for i, r in enumerate(self.runs, start=1):
+            n = len(r.time)
+            cols: dict[str, Any] = {"run": np.full(n, i, dtype=np.int64)}
+            for p in params:
+                cols[p] = np.full(n, float(r.params.get(p, np.nan)))
+            cols[self._x_name()] = r.time
+            cols.update(r.signals)
+            frames.append(pd.DataFrame(cols))
+        return pd.concat(frames, ignore_index=True)
+
+    def to_xarray(self, grid: np.ndarray | None = None):
+        """The waveforms as an xarray Dataset, one variable per signal. Unstepped: dimension
+        `time`. Stepped: dimensions `run` × `time` with the stepped parameters as
+        coordinates along `run`, when every run has the same time points (`.OPTIONS INTERP`
+        gives that) or when `grid` is given (each run linearly interpolated onto it);
+        otherwise `run` × `point`, with `time` a 2-D coordinate and runs padded with NaN, so
+        that nothing is interpolated without being asked for."""
+        try:
+            import xarray as xr
+        except ImportError as exc:  # pragma: no cover - depends on the extra
+            raise ImportError("to_xarray needs xarray: pip install 'circsim[xarray]'") from exc
+        x = self._x_name()
+        attrs = {"title": self.title, "analysis": self.analysis}
+        if not self.runs:
+            t = self.time if grid is None else np.asarray(grid, dtype=float)
+            data = {
+                k: ((x,), v if grid is None else np.interp(t, self.time, v))
+                for k, v in self.signals.items()
+            }
+            return xr.Dataset(data, coords={x: t}, attrs=attrs)
+        runs = self.runs
+        names = list(runs[0].signals)
+        coords: dict[str, Any] = {"run": np.arange(len(runs))}
+        for p in self._param_names():
+            coords[p] = ("run", np.array([float(r.params.get(p, np.nan)) for r in runs]))
+        same = all(
+            len(r.time) == len(runs[0].time) and np.array_equal(r.time, runs[0].time) for r in runs
+        )
+        if grid is not None or same:
+            t = runs[0].time if grid is None else np.asarray(grid, dtype=float)
+            coords[x] = t
+            data = {
+                k: (
+                    ("run", x),
+                    np.stack([r[k] if grid is None else np.interp(t, r.time, r[k]) for r in runs]),
+                )
+                for k in names
+            }
+            return xr.Dataset(data, coords=coords, attrs=attrs)
+        width = max(len(r.time) for r in runs)
+
+        def padded(get) -> np.ndarray:
+            out = np.full((len(runs), width), np.nan)
+            for i, r in enumerate(runs):
+                v = get(r)
+                out[i, : len(v)] = v
+            return out
+
+        coords[x] = (("run", "point"), padded(lambda r: r.time))
+        data = {k: (("run", "point"), padded(lambda r, k=k: r[k])) for k in names}
+        return xr.Dataset(data, coords=coords, attrs=attrs)
+
+    def _x_name(self) -> str:
+        return "frequency" if self.analysis == "ac" else "time"
+
+    def _summary(self) -> tuple[str, list[str]]:
+        n = len(self.time)
+        unit = {"tran": " s", "ac": " Hz"}.get(self.analysis, "")
+        span = f", {self._x_name()} {self.time[0]:.6g}…{self.time[-1]:.6g}{unit}" if n else ""
+        parts = [f"{n} points{span}", f"{len(self.signals)} signals"]
+        if self.runs:
+            parts.append(f"{len(self.runs)} runs")
+        if len(self.analyses) > 1:
+            parts.append("analyses " + ", ".join(self.analyses))
+        return self.analysis, parts
+
+    def __repr__(self) -> str:
+        analysis, parts = self._summary()
+        title = f" {self.title!r}" if self.title else ""
+        return f"<Result {analysis}{title}: {', '.join(parts)}>"
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: the summary and one row per signal (unit, min, max, last)."""
+        from html import escape
+
+        analysis, parts = self._summary()
+        rows = []
+        for k, v in self.signals.items():
+            finite = np.isfinite(v) if len(v) else v
+            lo = f"{np.min(v[finite]):.6g}" if np.any(finite) else ""
+            hi = f"{np.max(v[finite]):.6g}" if np.any(finite) else ""
+            last = f"{v[-1]:.6g}" if len(v) else ""
+            cells = (k, self.units.get(k, ""), lo, hi, last)
+            rows.append("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in cells) + "</tr>")
+        head = "".join(f"<th>{h}</th>" for h in ("signal", "unit", "min", "max", "last"))
+        caption = escape(f"Result {analysis} {self.title}: {', '.join(parts)}")
+        return (
+            f"<table><caption>{caption}</caption><thead><tr>{head}</tr></thead>"
+            f"<tbody>{''.join(rows)}</tbody></table>"
+        )
