@@ -60,6 +60,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plot", metavar="PNG", help="draw the PV loop and pressure traces")
     parser.add_argument(
+        "--netlist",
+        metavar="MODEL.cir",
+        help="for a waveform INPUT: the netlist it came from, whose `* circsim: role` lines "
+        "give the roles (the role flags still override them)",
+    )
+    parser.add_argument(
         "--param",
         action="append",
         default=[],
@@ -94,13 +100,18 @@ def is_netlist(path: Path) -> bool:
     return any(_CARD.match(line) for line in lines[1:])
 
 
-def _simulate_netlist(path: Path, overrides: dict[str, float]):
-    """(Result, roles from directives) of a netlist, run by the engine."""
+def netlist_roles(path: Path, overrides: dict[str, float] | None = None):
+    """(the elaborated circuit, its roles from `* circsim: role` lines) of a netlist."""
     from circsim.elaborate import load
     from circsim.hemo import roles_from_annotations
 
     circuit = load(str(path), overrides or None)
-    roles = roles_from_annotations(circuit.annotations, str(path))
+    return circuit, roles_from_annotations(circuit.annotations, str(path))
+
+
+def _simulate_netlist(path: Path, overrides: dict[str, float]):
+    """(Result, roles from directives) of a netlist, run by the engine."""
+    _, roles = netlist_roles(path, overrides)
     try:
         from circsim.api import simulate
     except ImportError:
@@ -110,7 +121,7 @@ def _simulate_netlist(path: Path, overrides: dict[str, float]):
     return simulate(str(path), **overrides), roles
 
 
-def load_input(path_text: str, params: list[str] | None = None):
+def load_input(path_text: str, params: list[str] | None = None, netlist: str | None = None):
     from circsim.commands.check import parse_overrides
 
     path = Path(path_text)
@@ -118,18 +129,27 @@ def load_input(path_text: str, params: list[str] | None = None):
         raise UsageError(f"no such file: {path_text}")
     overrides = parse_overrides(params or [])
     if is_netlist(path):
+        if netlist:
+            raise UsageError(
+                "--netlist names the netlist of a waveform INPUT; this INPUT is a netlist"
+            )
         return _simulate_netlist(path, overrides)
     if overrides:
         raise UsageError("--param applies to a netlist INPUT, not to a waveform file")
+    roles = {}
+    if netlist:
+        if not Path(netlist).exists():
+            raise UsageError(f"no such file: {netlist}")
+        roles = netlist_roles(Path(netlist))[1]
     from circsim.results.readers import read
 
-    return read(path), {}
+    return read(path), roles
 
 
 def run(args: argparse.Namespace) -> int:
     from circsim.hemo import ROLES, analyze
 
-    result, roles = load_input(args.input, args.param)
+    result, roles = load_input(args.input, args.param, args.netlist)
     for role in ROLES:
         sig = getattr(args, f"role_{role}", None)
         if sig:
@@ -137,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     if not roles:
         raise UsageError(
             f"{args.input}: no hemodynamic roles: give --lv-pressure, --aortic-flow, ... "
-            "(netlists declare them with '* circsim: role <role> <signal>')"
+            "or --netlist MODEL.cir (netlists declare them with '* circsim: role <role> <signal>')"
         )
     report = analyze(result, roles, beats=args.beats)
     reports = report.runs or [report]

@@ -201,3 +201,24 @@ def test_param_overrides_reach_the_netlist_and_are_refused_for_waveforms(tmp_pat
     write_csv(make_beats([130.0] * 5, [70.0] * 4), path)
     code, _, err = run_cli(capsys, str(path), "--param", "RS=1", *FLAGS)
     assert code == 2 and "netlist INPUT" in err
+
+
+def test_netlist_flag_gives_a_run_outputs_roles(tmp_path, capsys):
+    """`hemo run.csv --netlist model.cir` takes the roles from the netlist's role lines and
+    gives what `hemo model.cir` gives for the same run."""
+    root = Path(__file__).resolve().parents[2] / "netlists"
+    model = root / "heart_failure.cir"
+    csv = tmp_path / "hf.csv"
+    assert main(["run", str(model), "-o", str(csv), "-q", "--param", "TSTOP=2.5"]) == 0
+    capsys.readouterr()
+    code, out, err = run_cli(capsys, str(csv), "--json", "--netlist", str(model))
+    assert code == 0, err
+    from_csv = json.loads(out)
+    code, out, _ = run_cli(capsys, str(model), "--json", "--param", "TSTOP=2.5")
+    from_netlist = json.loads(out)
+    for key in ("cardiac_output_l_min", "stroke_volume_ml", "aortic_mean_mmhg"):
+        assert from_csv[key] == pytest.approx(from_netlist[key], rel=1e-9), key
+    code, _, err = run_cli(capsys, str(model), "--netlist", str(model))
+    assert code == 2 and "waveform INPUT" in err
+    code, _, err = run_cli(capsys, str(csv), "--netlist", str(tmp_path / "none.cir"))
+    assert code == 2 and "no such file" in err
