@@ -80,6 +80,13 @@ class NetlistError(CircsimError):
     """A problem in the netlist text or its meaning (syntax, unresolved names, bad values)."""
 
 
+class NetlistFileError(NetlistError):
+    """The netlist file named on the command line cannot be read (missing, a directory,
+    unreadable): a usage error, exit status 2, as docs/cli.md's table says."""
+
+    exit_code = 2
+
+
 class NetlistSyntaxError(NetlistError):
     """The text does not form valid cards (bad token, unbalanced braces, missing field)."""
 

@@ -22,7 +22,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from circsim.errors import Diagnostic, NetlistError, NetlistSyntaxError, SourcePos
+from circsim.errors import Diagnostic, NetlistError, NetlistFileError, NetlistSyntaxError, SourcePos
 from circsim.netlist.deck import Annotation, Brace, Card, Deck, Group, KeyValue, Quoted, Word
 
 # A netlist beyond this is refused (a clean error instead of minutes of parsing and GBs of
@@ -145,11 +145,11 @@ def read_netlist(path: str | Path) -> str:
             )
         data = p.read_bytes()
     except FileNotFoundError:
-        raise NetlistError(f"netlist file not found: {p}") from None
+        raise NetlistFileError(f"netlist file not found: {p}") from None
     except IsADirectoryError:
-        raise NetlistError(f"not a netlist file (a directory): {p}") from None
+        raise NetlistFileError(f"not a netlist file (a directory): {p}") from None
     except OSError as exc:
-        raise NetlistError(f"cannot read netlist file {p}: {exc.strerror or exc}") from None
+        raise NetlistFileError(f"cannot read netlist file {p}: {exc.strerror or exc}") from None
     return decode(data, str(p))
 
 

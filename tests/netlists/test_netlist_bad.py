@@ -281,7 +281,12 @@ def test_cli_usage_errors(tmp_path, capsys):
     path.write_text("t\n.param a=1\nR1 x 0 {a}\n")
     assert main(["check", str(path), "--param", "a"]) == 2
     assert main(["check", str(path), "--param", "a=xyz"]) == 2
-    assert main(["check", str(tmp_path / "missing.cir")]) == 1
-    err = capsys.readouterr().err
-    assert "missing.cir" in err and "Traceback" not in err
+    # a netlist file that cannot be read is a usage error (docs/cli.md: exit 2), for
+    # every command that reads one
+    for command in ("check", "run"):
+        assert main([command, str(tmp_path / "missing.cir")]) == 2
+        err = capsys.readouterr().err
+        assert "missing.cir" in err and "Traceback" not in err
+    assert main(["run", str(tmp_path)]) == 2
+    assert "a directory" in capsys.readouterr().err
     assert main(["check", str(path), "--param", "A=2k"]) == 0
