@@ -262,7 +262,7 @@ class _Progress:
                 dynamic_ncols=True,
                 mininterval=0.25,
                 bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} s "
-                "[{elapsed}<{remaining}, {postfix}]",
+                "[{elapsed}<{remaining}{postfix}]",  # tqdm puts ", " before a postfix
             )
         if self.bar:
             self.bar.n = t

@@ -32,6 +32,7 @@ def test_progress_forced(netlist, capsys):
     err = capsys.readouterr().err
     assert "tran" in err and "%|" in err and "steps" in err
     assert "100%" in err  # the bar is closed at the end
+    assert ", ," not in err and ", ]" not in err  # no empty postfix fields
 
 
 def test_no_progress_when_stderr_is_not_a_terminal(netlist, capsys):
