@@ -164,6 +164,9 @@ def plot_report(ref, cand, report, path: str) -> None:
         squeeze=False,
         gridspec_kw={"height_ratios": [2, 1] * len(sigs)},
     )
+    from circsim.units import axis_label, result_unit_map
+
+    umap = result_unit_map(ref)
     t0, t1 = report.window
     rruns = ref.runs or [ref]
     cruns = cand.runs or [cand]
@@ -177,12 +180,14 @@ def plot_report(ref, cand, report, path: str) -> None:
         top.plot(ct, cy, "--", label=f"candidate {s.candidate}", lw=1.2)
         top.set_xlim(t0, t1)
         top.set_title(f"{s.label}: {'ok' if s.passed else 'FAIL'} (norm {s.norm:.3g})")
-        top.legend(loc="best", fontsize=8)
+        unit = umap.unit(s.name, r.units.get(s.name))
+        top.set_ylabel(axis_label(unit))
+        top.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
         order = np.argsort(ct, kind="stable")
         g = rt[(rt >= t0) & (rt <= t1)]
         bottom.plot(g, np.interp(g, ct[order], cy[order]) - np.interp(g, rt, ry), lw=1)
         bottom.axhline(0, color="0.6", lw=0.6)
-        bottom.set_ylabel("cand − ref")
+        bottom.set_ylabel(f"cand − ref ({unit})" if unit else "cand − ref")
     axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
     try:

@@ -183,6 +183,7 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(format_table(rep, args.input, args.per_beat))
     if args.plot:
         plot(result, report, roles, args.plot)
+        sys.stderr.write(f"hemo: wrote {Path(args.plot).resolve()}\n")
     return 0
 
 
@@ -274,8 +275,8 @@ def plot(result, report, roles: dict[str, str], path: str) -> None:
     ax_p.set_xlabel("time (s)")
     ax_p.set_ylabel("pressure (mmHg)")
     ax_p.set_title("pressures")
-    if ax_p.lines:
-        ax_p.legend(loc="upper right", fontsize=8)
+    if ax_p.lines:  # beside the axes, so that it never covers a trace
+        ax_p.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
     fig.tight_layout()
     try:
         fig.savefig(path, dpi=110)

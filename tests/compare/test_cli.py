@@ -157,6 +157,21 @@ def test_plot_png(tmp_path, circsim_csv, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10000
 
 
+def test_plot_axes_have_units_and_legends_beside_them(tmp_path, circsim_csv, monkeypatch):
+    pytest.importorskip("matplotlib", reason="--plot needs the plot extra")
+    from matplotlib.figure import Figure
+
+    seen = []
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: seen.append(fig))
+    args = ["compare", str(DATA / "pspice_rc.csd"), str(circsim_csv), "--plot", "x.png"]
+    assert main(args) == 0
+    (fig,) = seen
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels and all(label.endswith("(V)") or label.endswith("(A)") for label in labels)
+    for ax in fig.axes[::2]:  # each overlay's legend sits outside its axes
+        assert ax.get_legend()._bbox_to_anchor is not None
+
+
 def test_plot_without_matplotlib_says_how_to_install(monkeypatch, circsim_csv, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     code = main(

@@ -118,9 +118,10 @@ def test_plot_writes_a_png(tmp_path, capsys):
     path = tmp_path / "run.csv"
     write_csv(make_beats([130.0] * 11, [70.0] * 10), path)
     png = tmp_path / "pv.png"
-    code, _, _ = run_cli(capsys, str(path), "--plot", str(png), *FLAGS)
+    code, _, err = run_cli(capsys, str(path), "--plot", str(png), *FLAGS)
     assert code == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"wrote {png.resolve()}" in err  # says where the file went
 
 
 def test_no_roles_and_bad_signal_are_usage_errors(tmp_path, capsys):
