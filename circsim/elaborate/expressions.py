@@ -148,9 +148,9 @@ def field_number(f: Field, scope: Scope, what: str) -> float:
     v = field_value(f, scope, what)
     if isinstance(v, float):
         return v
-    raise NetlistError(
-        f"{what} must be a constant; this expression depends on time or signals", f.pos
-    )
+    from circsim.expr.evaluate import not_constant_reason
+
+    raise NetlistError(f"{what} must be a constant; {not_constant_reason(v)}", f.pos)
 
 
 def to_expr(v):

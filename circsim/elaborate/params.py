@@ -228,9 +228,14 @@ def resolve_params(
                 failed.add(name)
                 continue
             if not isinstance(out, Const):
+                from circsim.expr.evaluate import not_constant_reason
+
+                used = sorted(n for n in free_names(exprs[name]) if n in values)
+                given = ", ".join(f"{n}={values[n]:g}" for n in used)
                 errors.append(
                     ElaborationError(
-                        f"parameter {name} must be a constant; it depends on time or signals",
+                        f"parameter {name} must be a constant; {not_constant_reason(out)}"
+                        + (f" (with {given})" if given else ""),
                         d.value_pos,
                     )
                 )

@@ -211,7 +211,11 @@ def instance_scope(
             )
         v = field_value(f, caller, f"parameter {name}")
         if not isinstance(v, float):
-            raise ElaborationError(f"parameter {name} must be a constant", f.pos)
+            from circsim.expr.evaluate import not_constant_reason
+
+            raise ElaborationError(
+                f"parameter {name} must be a constant; {not_constant_reason(v)}", f.pos
+            )
         given[name] = v
     # Defaults may refer to globals and to each other; instance values win.
     default_defs = [

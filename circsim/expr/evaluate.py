@@ -109,3 +109,19 @@ def evaluate(expr: Expr, env: Mapping[str, float] = {}, pos: SourcePos | None = 
         raise TypeError(f"not an expression node: {e!r}")
 
     return go(expr)
+
+
+def not_constant_reason(expr: Expr) -> str:
+    """Why a substituted tree did not fold to one number, in words for an error message:
+    it reads time or signals, or (every leaf a number) one of its operations has no value,
+    e.g. `it cannot be evaluated: division by zero`."""
+    from circsim.errors import CircsimError
+    from circsim.expr.analysis import free_names, signals_of
+
+    if signals_of(expr) or free_names(expr):
+        return "it depends on time or signals"
+    try:
+        evaluate(expr)
+    except CircsimError as exc:
+        return f"it cannot be evaluated: {exc.message}"
+    return "it did not reduce to a number"

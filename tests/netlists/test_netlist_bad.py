@@ -290,3 +290,20 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert main(["run", str(tmp_path)]) == 2
     assert "a directory" in capsys.readouterr().err
     assert main(["check", str(path), "--param", "A=2k"]) == 0
+
+
+def test_a_parameter_that_divides_by_zero_says_so(capsys):
+    """`--param HR=0` makes the period 60/HR infinite: the error says that the library's
+    parameter divides by zero with hr=0, not that it depends on time or signals."""
+    netlist = Path(__file__).resolve().parents[2] / "netlists" / "cardiovascular.cir"
+    assert main(["check", str(netlist), "--param", "HR=0"]) == 1
+    err = capsys.readouterr().err
+    assert "cannot be evaluated: division by zero (with hr=0)" in err
+    assert "depends on time" not in err
+
+
+def test_a_parameter_of_time_still_says_it_depends_on_time(tmp_path, capsys):
+    path = tmp_path / "t.cir"
+    path.write_text("t\n.param a={time*2}\nR1 x 0 {a}\nV1 x 0 1\n.tran 1m 1\n.end\n")
+    assert main(["check", str(path)]) == 1
+    assert "depends on time or signals" in capsys.readouterr().err
