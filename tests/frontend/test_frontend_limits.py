@@ -75,5 +75,5 @@ def test_empty_and_blank_files(tmp_path, capsys):
 
 
 def test_directory_instead_of_a_file(tmp_path, capsys):
-    assert main(["check", str(tmp_path)]) == 1
+    assert main(["check", str(tmp_path)]) == 2  # a usage error (docs/cli.md)
     assert "directory" in capsys.readouterr().err
