@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from circsim import circuit as C
-from circsim.errors import NotSupportedError
+from circsim.errors import NotSupportedError, UnknownParameterError
 from circsim.results.waveforms import Result
 
 
@@ -33,12 +33,18 @@ def load(source: str | os.PathLike, overrides: Mapping[str, float] | None = None
     """Parse and elaborate a netlist into a flat `Circuit`."""
     from circsim.elaborate import load as _load
 
-    return _load(source, overrides)
+    try:
+        return _load(source, overrides)
+    except UnknownParameterError as exc:
+        raise exc.name_as("overrides key", final=False) from None
 
 
 def check(source: str | os.PathLike, **params: float) -> C.Circuit:
     """Parse and elaborate without simulating; raises `NetlistError` on problems."""
-    return load(source, params or None)
+    try:
+        return load(source, params or None)
+    except UnknownParameterError as exc:
+        raise exc.name_as("check() keyword argument", final=False) from None
 
 
 def read(path: str | os.PathLike) -> Result:
@@ -196,7 +202,10 @@ def simulate(
     >>> round(float(r["V(ao)"].max()))                               # doctest: +SKIP
     """
     overrides = {k.lower(): float(v) for k, v in params.items()}
-    circuit = load(source, overrides or None)
+    try:
+        circuit = load(source, overrides or None)
+    except UnknownParameterError as exc:
+        raise exc.name_as("simulate() keyword argument", final=False) from None
     if not circuit.steps:
         return run_circuit(circuit, sinks, outputs, progress)
     return run_stepped(source, circuit, overrides, sinks, outputs, progress)

@@ -20,7 +20,7 @@ import sys
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from circsim.errors import CircsimError  # noqa: E402 - after the thread settings
+from circsim.errors import CircsimError, UnknownParameterError  # noqa: E402 - after the thread settings
 
 COMMANDS = {
     "run": "run a netlist's analyses and write the waveforms",
@@ -95,6 +95,8 @@ def _run(module, args) -> int:
     try:
         return int(module.run(args) or 0)
     except CircsimError as exc:
+        if isinstance(exc, UnknownParameterError):  # overrides come from --param here
+            exc.name_as("--param")
         sys.stderr.write(exc.format() + "\n")
         return exc.exit_code
     except KeyboardInterrupt:

@@ -95,6 +95,35 @@ class UnresolvedNameError(NetlistError):
     """A parameter, model, subcircuit, node, function or include file that does not resolve."""
 
 
+class UnknownParameterError(UnresolvedNameError):
+    """Overrides of parameters the netlist does not define. The elaborator does not know
+    how the caller spelled them, so each caller names them its way: the CLI by its flag
+    (`--param nope`, `--grid nope`), the API by its argument (`simulate(nope=...)`)."""
+
+    def __init__(self, names: list[str], known: list[str], how: str = "parameter override"):
+        self.names = sorted(names)
+        self.known = sorted(known)
+        self.how = how
+        self.named = False  # set once a caller has said how the names were given
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        have = ", ".join(self.known) or "none"
+        return (
+            f"{self.how} {', '.join(self.names)}: no such .PARAM in the netlist (defined: {have})"
+        )
+
+    def name_as(self, how: str, final: bool = True) -> UnknownParameterError:
+        """The same error, the names given as `how`. The outermost caller knows best (the
+        CLI calls the API), so an API names them with `final=False` and a CLI command's
+        naming wins; a command that named them already (`final`) is not overridden."""
+        if not self.named:
+            self.how, self.named = how, final
+            self.message = self._text()
+            self.args = (self.message,)
+        return self
+
+
 class ElaborationError(NetlistError):
     """The cards are well formed but do not make a valid circuit (duplicates, cycles, ...)."""
 

@@ -209,7 +209,7 @@ def prepare(
     every run); if those values make it invalid, with the defaults — the first run will then
     be recorded as failed like any other."""
     from circsim.api import compile_circuit, load
-    from circsim.errors import UnresolvedNameError
+    from circsim.errors import UnknownParameterError, UnresolvedNameError
 
     path = os.path.abspath(os.fspath(model))
     if not os.path.isfile(path):
@@ -222,9 +222,11 @@ def prepare(
             circuit = load(path, overrides or None)
             system = None if hemo else compile_circuit(circuit)
             break
+        except UnknownParameterError as exc:
+            swept = set(first or {})
+            how = "swept parameter" if set(exc.names) <= swept else "fixed parameter"
+            raise exc.name_as(how, final=False) from None
         except UnresolvedNameError as exc:
-            if exc.message.startswith("--param"):
-                raise
             error = error or exc
         except CircsimError as exc:
             error = error or exc

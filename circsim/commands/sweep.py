@@ -14,7 +14,7 @@ import argparse
 import sys
 import time
 
-from circsim.errors import UsageError
+from circsim.errors import UnknownParameterError, UsageError
 from circsim.numbers import parse_number
 
 
@@ -185,6 +185,15 @@ def _client(address: str):
         raise UsageError(f"--dask {address}: cannot reach the scheduler: {exc}") from None
 
 
+def _flag_of(args: argparse.Namespace, name: str) -> str:
+    """The flag that gave parameter `name`: --grid, --sample or --param."""
+    for flag in ("grid", "sample", "param"):
+        for item in getattr(args, flag, None) or []:
+            if item.split("=", 1)[0].strip().lower() == name:
+                return f"--{flag}"
+    return "--param"
+
+
 def run(args: argparse.Namespace) -> int:
     from circsim import sweep as sw
     from circsim.commands.check import parse_overrides
@@ -205,7 +214,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--param {', '.join(both)}: also swept; give it one way only")
     if args.output.lower().endswith((".parquet", ".pq")):
         sw.check_parquet()
-    job = sw.prepare(args.model, fixed, runs[0].params, args.hemo, args.signal, args.beats)
+    try:
+        job = sw.prepare(args.model, fixed, runs[0].params, args.hemo, args.signal, args.beats)
+    except UnknownParameterError as exc:
+        raise exc.name_as(_flag_of(args, exc.names[0])) from None
     client = _client(args.dask) if args.dask else None
     progress = _Progress(len(runs))
     try:

@@ -21,6 +21,7 @@ from circsim.errors import (
     NetlistError,
     NetlistSyntaxError,
     SourcePos,
+    UnknownParameterError,
     UnresolvedNameError,
 )
 from circsim.netlist.deck import Card, Group, KeyValue, Word
@@ -268,9 +269,5 @@ def check_overrides(
             bad.append(low)
         out[low] = float(v)
     if bad:
-        names = ", ".join(sorted(bad))
-        have = ", ".join(sorted(known)) or "none"
-        raise UnresolvedNameError(
-            f"--param {names}: no such .PARAM in the netlist (defined: {have})"
-        )
+        raise UnknownParameterError(bad, list(known))
     return out

@@ -208,3 +208,13 @@ def test_read_any_waveform_file(rc, tmp_path):
     for f in ("a.raw", "a.csv"):
         back = api.read(tmp_path / f)
         np.testing.assert_allclose(back["v(out)"], rc["V(out)"], rtol=1e-14, atol=1e-15)
+
+
+def test_unknown_overrides_are_named_as_the_api_arguments_they_were():
+    """The API's errors name API arguments (the CLI's name its flags: tests/sweep)."""
+    with pytest.raises(NetlistError, match=r"simulate\(\) keyword argument nope: no such"):
+        api.simulate(RC, nope=1)
+    with pytest.raises(NetlistError, match=r"check\(\) keyword argument nope: no such"):
+        api.check(RC, nope=1)
+    with pytest.raises(NetlistError, match=r"overrides key nope: no such"):
+        api.load(RC, {"nope": 1})

@@ -6,7 +6,7 @@ are those of `circsim.hemo.analyze` on a separate `simulate` of the same paramet
 from __future__ import annotations
 
 import pytest
-from sweep_helpers import CARDIO, read_table, without_wall_time
+from sweep_helpers import CARDIO, assert_same_table, read_table
 
 from circsim.cli import main
 
@@ -55,7 +55,7 @@ def test_serial_table(serial):
 def test_local_workers_give_the_same_table(serial, tmp_path):
     out = tmp_path / "pool.csv"
     assert main([*ARGS, "-o", str(out), "--workers", "2"]) == 0
-    assert without_wall_time(read_table(out)) == without_wall_time(serial)
+    assert_same_table(read_table(out), serial)
 
 
 def test_dask_cluster_gives_the_same_table(serial, tmp_path):
@@ -72,4 +72,4 @@ def test_dask_cluster_gives_the_same_table(serial, tmp_path):
         dashboard_address=":0",
     ) as cluster:
         assert main([*ARGS, "-o", str(out), "--dask", cluster.scheduler_address]) == 0
-    assert without_wall_time(read_table(out)) == without_wall_time(serial)
+    assert_same_table(read_table(out), serial)

@@ -71,8 +71,9 @@ def test_signal_choice_and_fixed_params(tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra, message, code",
     [
-        (["--grid", "NOPE=1:2:2"], "no such .PARAM", 1),
-        (["--grid", "R=1k:2k:2", "--param", "ZZ=1"], "no such .PARAM", 1),
+        (["--grid", "NOPE=1:2:2"], "--grid nope: no such .PARAM", 1),
+        (["--sample", "NOPE=1:2", "--n", "2"], "--sample nope: no such .PARAM", 1),
+        (["--grid", "R=1k:2k:2", "--param", "ZZ=1"], "--param zz: no such .PARAM", 1),
         (["--grid", "R=1k:2k:2", "--param", "r=3"], "also swept", 2),
         (["--grid", "R=1k:2k:2", "--signal", "V(nowhere)"], "nowhere", 1),
         (["--grid", "R=1k:2k:2", "--hemo"], "needs hemodynamic roles", 2),
