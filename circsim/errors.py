@@ -56,6 +56,14 @@ class CircsimError(Exception):
         super().__init__(message)
         self.message = message
         self.pos = pos
+        # where the error was reached from, innermost first: the subcircuit instances a
+        # library line was flattened through, the overrides in force (as compilers show an
+        # instantiation chain)
+        self.notes: list[tuple[str, SourcePos | None]] = []
+
+    def add_note(self, text: str, pos: SourcePos | None = None) -> None:
+        if (text, pos) not in self.notes:
+            self.notes.append((text, pos))
 
     @property
     def file(self) -> str | None:
@@ -70,7 +78,8 @@ class CircsimError(Exception):
         return self.pos.col if self.pos else None
 
     def format(self) -> str:
-        return format_diagnostic("error", self.message, self.pos)
+        head = format_diagnostic("error", self.message, self.pos)
+        return "\n".join([head, *(format_diagnostic("note", t, p) for t, p in self.notes)])
 
     def __str__(self) -> str:
         return self.format()

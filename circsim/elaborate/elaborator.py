@@ -255,6 +255,10 @@ class Elaborator:
         except _Fatal as fatal:
             self.errors.append(fatal.error)
         self.circuit.warnings = self.warnings
+        if self.errors and overrides:  # the values the user changed may be the cause
+            given = ", ".join(f"{k}={v:g}" for k, v in overrides.items())
+            for exc in self.errors:
+                exc.add_note(f"with the parameter overrides {given}")
         if self.errors:
             if len(self.errors) == 1:
                 raise self.errors[0]
@@ -406,11 +410,22 @@ class Elaborator:
             loop = " -> ".join([*chain[chain.index(sub.name) :], sub.name])
             raise ElaborationError(f"recursive subcircuit: {loop}", card.pos)
         assignments = param_assignments(card, fields[k:])
-        inner = instance_scope(
-            card, sub, scope, words[:-1], assignments, self.errors, self.funcs_of
-        )
-        inner.body = sub
-        self.instantiate(sub, inner, depth + 1, [*chain, sub.name])
+        before = len(self.errors)
+        note = f"in {card.name} (subcircuit {sub.name}), instantiated here"
+        try:
+            inner = instance_scope(
+                card, sub, scope, words[:-1], assignments, self.errors, self.funcs_of
+            )
+            inner.body = sub
+            self.instantiate(sub, inner, depth + 1, [*chain, sub.name])
+        except CircsimError as exc:
+            if exc.pos is not card.pos:  # an error on the instance line needs no note
+                exc.add_note(note, card.pos)
+            raise
+        finally:
+            for exc in self.errors[before:]:
+                if exc.pos is not card.pos:
+                    exc.add_note(note, card.pos)
 
     def directives(self, top: Body, scope: Scope) -> None:
         c = self.circuit

@@ -307,3 +307,25 @@ def test_a_parameter_of_time_still_says_it_depends_on_time(tmp_path, capsys):
     path.write_text("t\n.param a={time*2}\nR1 x 0 {a}\nV1 x 0 1\n.tran 1m 1\n.end\n")
     assert main(["check", str(path)]) == 1
     assert "depends on time or signals" in capsys.readouterr().err
+
+
+def test_an_error_in_a_subcircuit_shows_the_instantiation_chain(tmp_path, capsys):
+    """As compilers show an instantiation: the library line, then each instance line that
+    led there (innermost first), then the overrides in force."""
+    lib = tmp_path / "blocks.lib"
+    lib.write_text(
+        ".SUBCKT INNER a b PARAMS: RS=1\nR_S a b {RS}\n.ENDS\n"
+        ".SUBCKT OUTER a b PARAMS: R=1\nX_IN a b INNER PARAMS: RS={R}\n.ENDS\n"
+    )
+    top = tmp_path / "top.cir"
+    top.write_text(
+        f'chain\n.INCLUDE "{lib}"\n.PARAM R=1\nV1 a 0 1\nX_OUT a 0 OUTER PARAMS: R={{R}}\n'
+        ".TRAN 1m 10m\n.END\n"
+    )
+    assert main(["check", str(top), "--param", "R=0"]) == 1
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if ": error: " in line or "note: " in line]
+    assert lines[0].startswith(f"{lib}:2:1: error: r_s: resistance is zero")
+    assert lines[1].startswith(f"{lib}:5:1: note: in x_in (subcircuit inner)")
+    assert lines[2].startswith(f"{top}:5:1: note: in x_out (subcircuit outer)")
+    assert lines[3] == "note: with the parameter overrides r=0"
