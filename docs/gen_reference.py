@@ -383,7 +383,14 @@ def _arg_row(action) -> str:
         notes.append("required")
     if isinstance(action, argparse._AppendAction) and "repeat" not in (action.help or ""):
         notes.append("repeatable")
-    if action.default not in (None, False, [], argparse.SUPPRESS) and action.option_strings:
+    flag = isinstance(action, argparse._StoreTrueAction | argparse._StoreFalseAction)
+    said = "(default" in (action.help or "")
+    if (
+        action.default not in (None, False, [], argparse.SUPPRESS)
+        and action.option_strings
+        and not flag  # a switch's default is its help's business (pairs share one dest)
+        and not said
+    ):
         notes.append(f"default `{action.default}`")
     text = (action.help or "").replace("|", "\\|")
     if notes:

@@ -39,7 +39,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="hemodynamic role of a reference signal, e.g. aortic_pressure=V(ao) (repeatable;"
         " adds per-beat metric differences)",
     )
-    parser.add_argument("--grid", choices=["reference", "union"], default="reference")
+    parser.add_argument(
+        "--grid",
+        choices=["reference", "union"],
+        default="reference",
+        help="the common time grid both waveforms are interpolated onto: the reference's "
+        "points, or the union of both files' points",
+    )
     parser.add_argument("--plot", metavar="PNG", help="draw waveforms and differences")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
