@@ -99,6 +99,7 @@ def _csv_rows(path):
         return np.array(list(csv.reader(fh))[1:], dtype=float)
 
 
+@pytest.mark.realtime
 def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver):
     nm = load_map(write_map(MAP.format(extra="", safe="")))
     t = irregular_times(0.5, 300)
