@@ -77,10 +77,11 @@ def run(args: argparse.Namespace) -> int:
     from circsim.fast.kernel import make_transient
     from circsim.rig.cli_support import attach_inputs, prepare_map
     from circsim.rig.sinks import CommandSink, RigStopped
-    from circsim.rig.transports import UdpCommandStream, parse_hostport
+    from circsim.rig.transports import UdpCommandStream, parse_hostport, udp_socket
 
     _logging()
     host, port = parse_hostport(args.udp, "--udp")
+    udp_socket(host, port)[0].close()  # a host that does not resolve fails before any output
     listen = parse_hostport(args.listen, "--listen") if args.listen else None
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0 seconds, not {args.duration:g}")

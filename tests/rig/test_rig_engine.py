@@ -350,3 +350,16 @@ def test_sender_parks_the_rig_when_the_simulation_process_dies(tmp_path):
     assert [g[0] for g in got] == list(range(len(got)))
     assert y[-1] == -2.0 and np.abs(np.diff(y)).max() <= 50 / 100 + 1e-9
     assert got[-1][1] < 5.0
+
+
+def test_stream_to_a_host_that_does_not_resolve_says_so_before_anything_else(capsys):
+    root = Path(__file__).resolve().parents[2] / "netlists"
+    code = cli_main(
+        [
+            "stream", str(root / "cardiovascular.cir"), "--map", str(root / "rig.toml"),
+            "--udp", "nosuchhost.invalid:5000", "--duration", "0.1",
+        ]
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot resolve nosuchhost.invalid:5000" in err
+    assert "streaming" not in err and "packets" not in err
