@@ -1,0 +1,229 @@
+"""The docs' shell and Python snippets, run: the test suite's collector and the docs script.
+
+Every fenced block tagged ``sh`` or ``python`` in README.md and docs/*.md is code a reader
+will paste, so tests/docs runs each file's blocks in order in a scratch directory that sees
+the repository's `netlists/` and `examples/` (outputs land in the scratch directory):
+shell blocks with bash, `circsim` being this Python's circsim; Python blocks in one
+namespace per file, as a reader's session would. A block the suite cannot run says so on
+the line before its fence, with the reason:
+
+    <!-- docs-test: skip: needs the rig on the network -->
+
+`pip install …` and `pytest` in a shell line are CI's to run (.ci/run runs the README's
+Quick start itself) and are left out; the rest of the line runs.
+
+A number beside a Python expression, as a comment (`r.stats["steps"]   # 8239`), is the
+expression's value in a real run: the suite checks it, and
+
+    python docs/snippets.py --update
+
+rewrites every such number from a run of the snippets (the numbers cannot drift: a change
+that moves one fails the suite until this is run). This module runs code; it does not
+judge waveforms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import re
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+SHARED = ("netlists", "examples")  # what snippets read, seen from the scratch directory
+
+_FENCE = re.compile(r"^```(\w*)\s*$")
+_SKIP = re.compile(r"^<!--\s*docs-test:\s*skip:\s*(.+?)\s*-->\s*$")
+# `expr   # 8239` or `expr  # 97.4`: a value shown beside its expression
+_SHOWN = re.compile(r"^(?P<code>[^#\n]*\S)(?P<gap>\s+#\s*)(?P<value>-?\d+(?:\.\d+)?)\s*$")
+_NOT_RUN = re.compile(r"^\s*(pip\s+install\b.*|pytest(\s.*)?|python\s+-m\s+pytest\b.*)$")
+
+
+@dataclass
+class Block:
+    page: Path
+    line: int  # of the first line of code (1-based)
+    lang: str
+    code: str
+    skip: str | None
+
+    @property
+    def where(self) -> str:
+        return f"{_name(self.page)}:{self.line}"
+
+
+def _name(page: Path) -> str:
+    return str(page.relative_to(ROOT)) if page.is_relative_to(ROOT) else str(page)
+
+
+def blocks(page: Path, langs: tuple[str, ...] = ("sh", "python")) -> list[Block]:
+    """The fenced blocks of `page` in the given languages, in order."""
+    out: list[Block] = []
+    lines = page.read_text(encoding="utf-8").splitlines()
+    i = 0
+    while i < len(lines):
+        m = _FENCE.match(lines[i])
+        if not m:
+            i += 1
+            continue
+        lang, start = m.group(1), i + 1
+        j = start
+        while j < len(lines) and not lines[j].startswith("```"):
+            j += 1
+        skip = _SKIP.match(lines[i - 1]) if i else None
+        if lang in langs:
+            code = "\n".join(lines[start:j]) + "\n"
+            out.append(Block(page, start + 1, lang, code, skip.group(1) if skip else None))
+        i = j + 1
+    return out
+
+
+@contextlib.contextmanager
+def scratch():
+    """A temporary working directory that sees the repository's netlists and examples."""
+    with tempfile.TemporaryDirectory(prefix="circsim-docs-") as tmp:
+        for name in SHARED:
+            os.symlink(ROOT / name, Path(tmp) / name)
+        yield Path(tmp)
+
+
+def shell_commands(code: str) -> str:
+    """The block as bash runs it, without the install and test-suite commands."""
+    kept = []
+    for line in code.replace("\\\n", " ").splitlines():
+        parts = [p for p in line.split("&&") if not _NOT_RUN.match(p)]
+        if parts and any(p.strip() for p in parts):
+            kept.append("&&".join(parts).strip())
+    return "\n".join(kept) + "\n"
+
+
+def run_shell(block: Block, cwd: Path) -> None:
+    """Run a shell block (`set -e`: the first failing command fails it)."""
+    script = (
+        "set -euo pipefail\n"
+        f'circsim() {{ "{sys.executable}" -m circsim "$@"; }}\n' + shell_commands(block.code)
+    )
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
+    done = subprocess.run(
+        ["bash", "-c", script], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
+    )
+    if done.returncode:
+        raise AssertionError(
+            f"{block.where}: the shell block failed (exit {done.returncode})\n"
+            f"{shell_commands(block.code)}\n--- stderr ---\n{done.stderr[-3000:]}"
+        )
+
+
+def _same(shown: str, value) -> bool:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return False
+    if "." not in shown:
+        return v == int(shown)
+    digits = len(shown.split(".")[1])
+    return round(v, digits) == float(shown)
+
+
+def _format_like(shown: str, value) -> str:
+    if "." not in shown:
+        return str(int(round(float(value))))
+    return f"{float(value):.{len(shown.split('.')[1])}f}"
+
+
+def run_python(
+    page_blocks: list[Block], cwd: Path, update: bool = False
+) -> list[tuple[Block, int, str, float]]:
+    """Run a page's Python blocks in one namespace in `cwd`. Returns each shown number as
+    (block, line offset, shown, value of its expression); unless `update`, a shown number
+    the run does not give is an AssertionError."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+    except ImportError:  # pragma: no cover - the plot extra is in the test extra
+        pass
+    namespace: dict = {"__name__": "__docs__"}
+    shown: list[tuple[Block, int, str, float]] = []
+    old = Path.cwd()
+    os.chdir(cwd)
+    try:
+        for block in (b for b in page_blocks if not b.skip):
+            try:
+                shown += _run_block(block, namespace)
+            except Exception as exc:
+                raise AssertionError(f"{block.where}: the Python block failed: {exc!r}") from exc
+    finally:
+        os.chdir(old)
+    for block, k, text, value in shown:
+        if not update and not _same(text, value):
+            raise AssertionError(
+                f"{_name(block.page)}:{block.line + k}: shown {text} beside "
+                f"`{_SHOWN.match(block.code.splitlines()[k]).group('code').strip()}`, a run "
+                f"gives {value} (python docs/snippets.py --update rewrites the docs' numbers)"
+            )
+    return shown
+
+
+def _run_block(block: Block, namespace: dict) -> list[tuple[Block, int, str, float]]:
+    """Execute the block; each unindented `expr  # number` line is evaluated where it
+    stands (after the lines before it) and its value returned beside the number shown."""
+    lines = block.code.splitlines()
+    out, start = [], 0
+    for k, line in enumerate(lines):
+        m = _SHOWN.match(line)
+        if not m or line[:1].isspace():
+            continue
+        exec(compile("\n".join(lines[start:k]) + "\n", block.where, "exec"), namespace)
+        value = eval(compile(m.group("code").strip(), block.where, "eval"), namespace)
+        out.append((block, k, m.group("value"), value))
+        start = k + 1
+    exec(compile("\n".join(lines[start:]) + "\n", block.where, "exec"), namespace)
+    return out
+
+
+def update_page(page: Path) -> int:
+    """Rewrite the shown numbers of `page` from a run; returns how many changed."""
+    page_blocks = [b for b in blocks(page, ("python",)) if not b.skip]
+    if not page_blocks:
+        return 0
+    with scratch() as cwd:
+        results = run_python(page_blocks, cwd, update=True)
+    lines = page.read_text(encoding="utf-8").splitlines(keepends=True)
+    changed = 0
+    for block, k, shown, actual in results:
+        i = block.line - 1 + k
+        m = _SHOWN.match(lines[i].rstrip("\n"))
+        new = _format_like(shown, actual)
+        if m and new != shown:
+            lines[i] = f"{m.group('code')}{m.group('gap')}{new}\n"
+            changed += 1
+    if changed:
+        page.write_text("".join(lines), encoding="utf-8")
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--update", action="store_true", help="rewrite the shown numbers")
+    ap.add_argument("pages", nargs="*", type=Path, help="default: README.md and docs/*.md")
+    args = ap.parse_args(argv)
+    pages = [p.resolve() for p in args.pages] or PAGES
+    if not args.update:
+        ap.error("run the snippets with pytest tests/docs; this script only --update's")
+    for page in pages:
+        n = update_page(page)
+        print(f"{_name(page)}: {n} number(s) rewritten")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
