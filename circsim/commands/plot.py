@@ -75,5 +75,5 @@ def run(args: argparse.Namespace) -> int:
         title=args.title,
     )
     if args.output:
-        sys.stderr.write(f"plot: wrote {args.output}\n")
+        sys.stderr.write(f"plot: wrote {Path(args.output).resolve()}\n")
     return 0

@@ -291,7 +291,7 @@ def _plot(result, args) -> None:
         out = Path(args.file).stem + ".png"  # headless: a file rather than an error
     plot_signals(result, args.plot, out)
     if out is not None and not args.quiet:
-        sys.stderr.write(f"plot: wrote {out}\n")
+        sys.stderr.write(f"plot: wrote {Path(out).resolve()}\n")
 
 
 def _has_display() -> bool:
