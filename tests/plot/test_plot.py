@@ -226,12 +226,13 @@ def rc_csv(tmp_path_factory, rc):
     return path
 
 
-def test_cli_plot_writes_png(rc_csv, tmp_path, capsys):
-    out = tmp_path / "fig.png"
-    rc_ = main(["plot", str(rc_csv), "V(out)", "I(v1)", "-o", str(out), "--tmin", "1e-3"])
+def test_cli_plot_writes_png(rc_csv, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc_ = main(["plot", str(rc_csv), "V(out)", "I(v1)", "-o", "fig.png", "--tmin", "1e-3"])
     assert rc_ == 0
-    assert out.read_bytes()[:8] == PNG_MAGIC
-    assert "wrote" in capsys.readouterr().err
+    assert (tmp_path / "fig.png").read_bytes()[:8] == PNG_MAGIC
+    # a relative -o is said in full, so the user knows where it went
+    assert f"wrote {(tmp_path / 'fig.png').resolve()}" in capsys.readouterr().err
 
 
 def test_cli_plot_units_from_netlist(tmp_path):
