@@ -189,10 +189,20 @@ class Conditioner:
             [c.safe if c.safe is not None else min(max(0.0, c.min), c.max) for c in self.channels]
         )
 
-    def process(self, sig: np.ndarray) -> np.ndarray:
-        """Outputs (m x channels) for channel signal values (m x channels), in order."""
+    def process(self, sig: np.ndarray, alarm_limit: int | None = None) -> np.ndarray:
+        """Outputs (m x channels) for channel signal values (m x channels), in order.
+
+        With `alarm_limit`, processing ends at the sample that brings the alarm count to
+        the limit (that held sample is the last row returned), so a block of many samples
+        never counts, or emits, alarms beyond it."""
         tgt = self.targets(sig)
         ok_rows = np.isfinite(tgt).all(axis=1)
+        if alarm_limit is not None and not ok_rows.all():
+            bad = np.flatnonzero(~ok_rows)
+            room = max(1, alarm_limit - self.alarms)
+            if len(bad) >= room:
+                end = int(bad[room - 1]) + 1
+                tgt, ok_rows = tgt[:end], ok_rows[:end]
         self.alarms += int(ok_rows.size - np.count_nonzero(ok_rows))
         last = self.last
         if last is None:

@@ -109,10 +109,12 @@ class CommandSink:
                         rows = u0 + frac[:, None] * (u - u0)
             self._produce(k0, tk, rows)
         self._prev = (t, u)
-        self._check_alarms(t)
+        self._check_alarms()
 
-    def _check_alarms(self, t: float) -> None:
+    def _check_alarms(self) -> None:
         if self.cond.alarms >= self.nodemap.alarm_count:
+            # _produce ends a block at the sample that reached the limit: it is the last one
+            t = (self.k_next - 1) / self.rate_hz
             reason = (
                 f"{self.cond.alarms} non-finite command samples (alarm_count = "
                 f"{self.nodemap.alarm_count}) at t = {t:.6g} s"
@@ -142,16 +144,19 @@ class CommandSink:
         if got is not None:
             self._produce(self.k_next, *got)
         self._prev = (float(ts[-1]), u_all[-1].copy())
-        self._check_alarms(float(ts[-1]))
+        self._check_alarms()
 
     def _produce(self, k0: int, tk: np.ndarray, rows: np.ndarray) -> None:
         before = self.cond.alarms
-        out = self.cond.process(self.picker.signals(tk, rows))
+        out = self.cond.process(self.picker.signals(tk, rows), self.nodemap.alarm_count)
+        if len(out) < len(tk):  # the alarm limit was reached inside this block
+            tk = tk[: len(out)]
         if self.cond.alarms > before:
             log.warning(
-                "rig: non-finite command value near t = %.6g s held at the last good value "
-                "(%d of %d allowed)",
+                "rig: non-finite command value(s) in t = %.6g..%.6g s held at the last good "
+                "value (%d of %d allowed)",
                 tk[0],
+                tk[-1],
                 self.cond.alarms,
                 self.nodemap.alarm_count,
             )
