@@ -8,7 +8,9 @@ netlist's own value), `version` changes whenever that answer may have changed, s
 can treat it as a breakpoint. After `timeout_s` without a packet the input's fallback
 applies (hold the last value, return to the netlist value, or stop the run) and a warning is
 logged. Bad packets (layout, count, non-finite or implausible values, stale sequence) are
-dropped and counted, never used. This module does not touch the circuit or the solver.
+dropped and counted, never used; `SequenceWindow` is the rule for sequence numbers (a
+window ahead of the last accepted one, modulo 2**32, with resynchronisation to a new
+sequence). This module does not touch the circuit or the solver.
 """
 
 from __future__ import annotations
@@ -28,6 +30,78 @@ log = logging.getLogger("circsim.rig")
 
 class InputTimeoutError(SimulationError):
     """A measured input with fallback = "stop" went silent for longer than its timeout_s."""
+
+
+SEQ_MOD = 1 << 32
+# A packet is in sequence when it is 1..SEQ_WINDOW after the last accepted one: gaps up to
+# ~1 s of lost packets at 1 kHz are losses; a larger jump is one packet that cannot be
+# trusted on its own (a stray, a forged or corrupted number), so it is dropped.
+SEQ_WINDOW = 1024
+# ... unless it completes a run of SEQ_RESYNC packets each in sequence with the one before
+# (a restarted sender, or a gap beyond the window) with no in-sequence packet meanwhile.
+# One hostile packet then costs at most SEQ_RESYNC - 1 real packets, and a new sender waits
+# as many packets, not as long as the old one had run. SEQ_RUNS runs are followed at once,
+# so stray packets between a new sender's packets do not hide it.
+SEQ_RESYNC = 3
+SEQ_RUNS = 4
+
+
+class SequenceWindow:
+    """The sequence-number rule of measured inputs (docs/rig.md, "Measured inputs").
+
+    `check(seq)` says what to do with a packet: "accept" (in sequence), "resync" (accept:
+    it completes SEQ_RESYNC packets of a new sequence) or "stale" / "repeated" / "jump"
+    (drop). `commit(seq)` records an accepted packet (the caller may still refuse one whose
+    values are all unusable) and returns the packets lost before it."""
+
+    def __init__(self, window: int = SEQ_WINDOW, resync: int = SEQ_RESYNC, runs: int = SEQ_RUNS):
+        self.window, self.resync, self.max_runs = window, resync, runs
+        self.last: int | None = None
+        # candidate new sequences: newest packet -> run length, least recently extended first
+        self._runs: dict[int, int] = {}
+
+    def _ahead(self, seq: int, ref: int) -> int:
+        return (seq - ref) % SEQ_MOD
+
+    def check(self, seq: int) -> str:
+        seq %= SEQ_MOD
+        if self.last is None:
+            return "accept"
+        ahead = self._ahead(seq, self.last)
+        if 1 <= ahead <= self.window:
+            self._runs.clear()
+            return "accept"
+        n = self._runs.pop(seq, 0)  # a repeat of a run's newest packet does not extend it
+        if not n:
+            n = 1
+            for head in self._runs:
+                if 1 <= self._ahead(seq, head) <= self.window:
+                    n = self._runs.pop(head) + 1
+                    break
+        self._runs[seq] = n
+        while len(self._runs) > self.max_runs:
+            del self._runs[next(iter(self._runs))]
+        if n >= self.resync:
+            return "resync"
+        if ahead == 0:
+            return "repeated"
+        return "stale" if ahead >= SEQ_MOD // 2 else "jump"
+
+    def commit(self, seq: int, verdict: str) -> int:
+        seq %= SEQ_MOD
+        lost = 0
+        if verdict == "accept" and self.last is not None:
+            lost = self._ahead(seq, self.last) - 1
+        self.last = seq
+        self._runs.clear()
+        return lost
+
+
+_DROP_TEXT = {
+    "stale": "sequence number behind the last accepted one (stale or out-of-order UDP)",
+    "repeated": "repeated sequence number",
+    "jump": f"sequence number more than {SEQ_WINDOW} ahead of the last accepted one",
+}
 
 
 @dataclass
@@ -55,8 +129,9 @@ class InputServer:
         self.packets = 0  # accepted
         self.bad_packets = 0
         self.lost_packets = 0  # gaps in the sender's sequence
+        self.resyncs = 0  # times a new sequence was taken up (a restarted sender)
         self.failed: str | None = None
-        self._last_seq: int | None = None
+        self._seq = SequenceWindow()
         self._warned: set[str] = set()
         self.sock, _ = udp_socket(host, port, bind=True)
         self.address = self.sock.getsockname()[:2]
@@ -156,12 +231,10 @@ class InputServer:
         if len(vals) != n:
             self._bad(f"packet has {len(vals)} values, the map declares {n} inputs")
             return
-        if self._last_seq is not None:
-            ahead = (seq - self._last_seq) & 0xFFFFFFFF
-            if ahead == 0 or ahead >= 1 << 31:
-                self._bad("stale or repeated sequence number (out-of-order UDP)")
-                return
-            self.lost_packets += ahead - 1
+        verdict = self._seq.check(seq)
+        if verdict not in ("accept", "resync"):
+            self._bad(_DROP_TEXT[verdict])
+            return
         good = []
         for st, v in zip(self._states, vals, strict=True):
             ok = math.isfinite(v)
@@ -174,7 +247,12 @@ class InputServer:
             good.append(ok)
         if not any(good):
             return
-        self._last_seq = seq
+        if verdict == "resync":
+            self.resyncs += 1
+            log.warning(
+                "rig inputs: resynchronised to a new sequence at %d (a restarted sender?)", seq
+            )
+        self.lost_packets += self._seq.commit(seq, verdict)
         with self._lock:
             for st, v, ok in zip(self._states, vals, good, strict=True):
                 if not ok:
