@@ -19,6 +19,10 @@ import sys
 from circsim.errors import UsageError
 
 
+class _Aborted(BaseException):
+    """A second SIGINT/SIGTERM: leave at once (BaseException: no handler may swallow it)."""
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", help="netlist file with a .TRAN")
     parser.add_argument("--map", required=True, help="rig output node map (TOML)")
@@ -122,8 +126,16 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"circsim: {name}: ramping to safe values (again to abort)\n")
         stream.request_stop(name)
         sink.request_stop(name)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, on_second_signal)
+        signal.signal(signal.SIGTERM, on_second_signal)
+
+    def on_second_signal(signum, frame):
+        # the sender stops at once (the rig's own watchdog takes over); raising unwinds
+        # whatever the main thread waits in (the ramp, the report)
+        name = signal.Signals(signum).name
+        stream.abort(name)
+        sys.stderr.write(f"circsim: {name} again: aborted, nothing more is sent\n")
+        raise _Aborted(name)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     sys.stderr.write(
@@ -132,23 +144,29 @@ def run(args: argparse.Namespace) -> int:
         f"{tran.tstop:g} s of model time\n"
     )
     stopped = None
+    aborted = None
     try:
         # chunks of 64 steps: a stop request (SIGINT, a stream that fell behind) is seen
         # within ~0.1 s of model time
         make_transient(system, tran, [sink], nm.required_signals(), poll=poll, chunk=64).run()
     except RigStopped as exc:
         stopped = exc
+    except _Aborted as exc:
+        aborted = exc.args[0]
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        stream.abandon()  # no sender may outlive us (an abort, an exception in close)
         if server is not None:
             server.close()
         sys.stderr.write(stream.report.format() + "\n")
         if server is not None:
             sys.stderr.write(
                 f"circsim: inputs: {server.packets} packets used, {server.bad_packets} "
-                f"dropped, {server.lost_packets} lost\n"
+                f"dropped, {server.lost_packets} lost, {server.resyncs} resynchronised\n"
             )
+    if aborted is not None:
+        return 130 if aborted == "SIGINT" else 143
     reason = stream.stopped or (str(stopped) if stopped else None)
     if reason in ("SIGINT", "SIGTERM"):
         return 130 if reason == "SIGINT" else 143

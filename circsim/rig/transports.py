@@ -7,9 +7,12 @@ scheduling where the OS allows it) sends one packet per sample at absolute deadl
 measures how late each packet left, and stops safely — dropping what is queued and ramping
 from the last *sent* values to the channels' `safe` values — when asked (signal, alarm,
 failed run) or when the simulation falls behind the clock. The simulation may run at most
-`lead_s` of model time ahead. Packet layouts (big-endian, for LabVIEW's Unflatten From
-String) are defined here and in docs/rig.md. This module knows nothing of the engine or of
-the map's arithmetic.
+`lead_s` of model time ahead. Each pipe end lives in one process only, so either side sees
+the other die: the simulation at its next sample (RigStopped: nothing can be sent any more,
+the rig's watchdog takes over), the sender at once (it ramps from what it last sent and
+says so itself). A second signal aborts: no ramp, nothing more is sent. Packet layouts
+(big-endian, for LabVIEW's Unflatten From String) are defined here and in docs/rig.md. This
+module knows nothing of the engine or of the map's arithmetic.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ MAGIC = 0x43534D31  # b"CSM1"
 VERSION = 1
 HEADER = struct.Struct(">IHHId")  # magic, version, count, sequence, model time: 20 bytes
 MAX_UDP_PAYLOAD = 1472  # an Ethernet MTU without fragmentation
+STOP, ABORT = 1, 2  # the parent's requests to the sender: ramp to safe, or stop sending now
 
 
 class PacketError(ValueError):
@@ -186,6 +190,8 @@ class UdpCommandStream:
         self._t_flush = 0.0
         self._model_t = 0.0
         self._stop_reason: str | None = None
+        self._dead: str | None = None  # why the sender process is gone, if it died
+        self._aborted: str | None = None
         self._told = False
 
     # --- the engine's side -----------------------------------------------------------------
@@ -217,7 +223,7 @@ class UdpCommandStream:
         # (measured inputs, an application) spawns a fresh interpreter instead (~0.2 s)
         ctx = mp.get_context("fork" if _forkable() else "spawn")
         self._sent = ctx.RawValue("q", 0)  # model samples sent (back-pressure)
-        self._stop_flag = ctx.RawValue("b", 0)  # parent → child: stop safely now
+        self._stop_flag = ctx.RawValue("b", 0)  # parent → child: STOP (ramp) or ABORT
         self._stop_text = ctx.RawArray("c", 512)
         self._stopped_flag = ctx.RawValue("b", 0)  # child → parent: it stopped safely
         self._stopped_text = ctx.RawArray("c", 512)
@@ -231,6 +237,7 @@ class UdpCommandStream:
             "record": self.record,
             "park": self.park,
             "prefill_s": self.prefill_s,
+            "parent_pid": os.getpid(),
         }
         self._proc = ctx.Process(
             target=_sender_main,
@@ -238,6 +245,7 @@ class UdpCommandStream:
                 cfg,
                 self._data_r,
                 self._res_w,
+                (self._data_w, self._res_r),  # the child closes its copies of our ends
                 self._sent,
                 self._stop_flag,
                 self._stop_text,
@@ -248,25 +256,53 @@ class UdpCommandStream:
             daemon=True,
         )
         self._proc.start()
+        # Each end lives in one process only: a dead sender then makes our writes fail
+        # (EPIPE) instead of filling the pipe and blocking, and our death gives it EOF.
+        self._data_r.close()
+        self._res_w.close()
         self._t_open = self._t_flush = time.perf_counter()
         self._lead = max(1, round(nodemap.lead_s * nodemap.rate_hz))
         self._chunk_n = max(1, round(0.005 * nodemap.rate_hz))
 
     @property
+    def sender_pid(self) -> int | None:
+        """The sender process's id while it runs (tests, operators' tools)."""
+        return None if self._proc is None else self._proc.pid
+
+    @property
     def stopped(self) -> str | None:
-        """Why the sender stopped safely (None while it runs normally)."""
+        """Why the stream stopped: safely (the sender ramped), or because the sender died
+        or was aborted (nothing more is sent); None while it runs normally."""
+        if self._aborted or self._dead:
+            return self._aborted or self._dead
         if self._proc is not None and self._stopped_flag.value:
             return self._stopped_text.value.decode("utf-8", "replace")
         return self.report.stopped
 
+    def _sender_died(self) -> str | None:
+        """Why the sender process is gone while it should still be sending (a waitpid, so
+        cheap enough for every write), else None."""
+        if self._dead is None and self._proc is not None and not self._proc.is_alive():
+            if self._stopped_flag.value:
+                return None  # it ended after a safe stop of its own; `stopped` says why
+            code = self._proc.exitcode
+            how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit {code}"
+            self._dead = (
+                f"the sender process died ({how}) after {self._sent.value} packets: nothing "
+                f"is sent any more and the rig holds its last command until its own watchdog "
+                f"acts"
+            )
+        return self._dead
+
     def _raise_if_stopped(self) -> None:
         from circsim.rig.sinks import RigStopped
 
-        why = self.stopped or self._stop_reason
+        dead = self._aborted or self._sender_died()
+        why = dead or self.stopped or self._stop_reason
         if why:
             if not self._told:
                 self._told = True
-                log.error("rig stream: STOPPED SAFELY: %s", why)
+                log.error("rig stream: %s: %s", "STOPPED" if dead else "STOPPED SAFELY", why)
             raise RigStopped(f"rig stream stopped: {why}")
 
     def write(self, k: int, t: float, values: np.ndarray) -> None:
@@ -298,10 +334,11 @@ class UdpCommandStream:
             self._flush()  # the sender must see everything before we wait for it
             t0 = time.perf_counter()
             while self._written - self._sent.value > self._lead:
-                if self.stopped or self._stop_reason or not self._proc.is_alive():
+                if self.stopped or self._stop_reason or self._sender_died():
                     break
-                time.sleep(0.001)
+                time.sleep(0.001)  # a dead sender is seen within a millisecond here
             self._blocked_s += time.perf_counter() - t0
+            self._raise_if_stopped()
 
     def _flush(self) -> None:
         if self._chunk:
@@ -322,7 +359,31 @@ class UdpCommandStream:
             self._stop_reason = reason
             if self._proc is not None:
                 self._stop_text.value = reason.encode("utf-8", "replace")[:500]
-                self._stop_flag.value = 1
+                self._stop_flag.value = STOP
+
+    def abort(self, reason: str) -> None:
+        """Stop sending at once, without the ramp (a second Ctrl-C): the rig is left to its
+        own watchdog. Signal-safe like `request_stop`; `abandon` makes sure of the rest."""
+        self._aborted = self._aborted or f"aborted ({reason}): nothing more was sent"
+        self._stop_reason = self._stop_reason or reason
+        if self._proc is not None:
+            self._stop_text.value = reason.encode("utf-8", "replace")[:500]
+            self._stop_flag.value = ABORT
+
+    def abandon(self, wait_s: float = 0.5) -> None:
+        """After an abort or an exception out of `close`: give the sender `wait_s` to see
+        the abort, then kill it, so that no packet leaves after circsim has exited."""
+        if self._proc is None:
+            return
+        if self._proc.is_alive():
+            self._stop_flag.value = ABORT
+            self._proc.join(wait_s)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(1.0)
+        self._proc = None
+        self._data_w.close()
+        self._res_r.close()
 
     def safe_stop(self, reason: str) -> None:
         self.request_stop(reason)
@@ -344,13 +405,16 @@ class UdpCommandStream:
             if self._res_r.poll(0.1):
                 try:
                     result = self._res_r.recv()
-                except EOFError:
-                    result = {"error": "the sender process ended without a report"}
-            elif not self._proc.is_alive():
-                result = {"error": f"the sender process died (exit code {self._proc.exitcode})"}
+                except EOFError:  # it died without a report
+                    self._proc.join(1.0)
+                    why = self._sender_died() or "the sender process ended without a report"
+                    result = {"error": why}
+            elif self._sender_died():
+                result = {"error": self._dead}
         self._proc.join(timeout=5)
         self._proc = None
         self._data_w.close()
+        self._res_r.close()
         if "report" in result:
             self.report = result["report"]
         if self.report.stopped and not self._told:
@@ -359,6 +423,11 @@ class UdpCommandStream:
         busy = (self._t_done - self._t_open) - self._blocked_s
         if busy > 0 and self._model_t > 0:
             self.report.sim_speed = self._model_t / busy
+        if self._dead or self._aborted:
+            if not self._told:
+                self._told = True
+                log.error("rig stream: STOPPED: %s", self._aborted or self._dead)
+            return  # `stopped` says why; there is no report to read
         if result.get("error"):
             raise UsageError(f"UDP stream to {self.host}:{self.port} failed: {result['error']}")
 
@@ -382,16 +451,24 @@ def _realtime_priority() -> None:
 
 class _Inbox:
     """The child's side of the data pipe: a reader thread fills a deque, so the pacing loop
-    never blocks on the pipe."""
+    never blocks on the pipe. The parent is `lost` when the pipe ends without "end" (it is
+    the only writer) or when this process has been re-parented (it died)."""
 
-    def __init__(self, conn):
+    def __init__(self, conn, parent_pid: int):
         self.conn = conn
+        self.parent_pid = parent_pid
         self.items: collections.deque = collections.deque()
         self.done = False
         self.status = "ok"
-        self.lost = False
+        self._lost = False
         self.cv = threading.Condition()
         threading.Thread(target=self._read, daemon=True).start()
+
+    @property
+    def lost(self) -> bool:
+        if not self._lost and not self.done and os.getppid() != self.parent_pid:
+            self._lost = True
+        return self._lost
 
     def _read(self) -> None:
         while True:
@@ -400,7 +477,7 @@ class _Inbox:
             except (EOFError, OSError):
                 # the parent died without saying "end": stop safely, do not drain the queue
                 with self.cv:
-                    self.lost = True
+                    self._lost = True
                     self.cv.notify()
                 return
             with self.cv:
@@ -446,13 +523,17 @@ class _Inbox:
         return len(self.items)
 
 
-def _sender_main(cfg, data_r, res_w, sent, stop_flag, stop_text, stopped_flag, stopped_text):
+def _sender_main(
+    cfg, data_r, res_w, parent_ends, sent, stop_flag, stop_text, stopped_flag, stopped_text
+):
     import signal
 
     # The parent coordinates signals (it asks for the safe ramp); a terminal's Ctrl-C
     # reaches the whole process group, so this process must not die of it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for conn in parent_ends:  # a fork's copies: holding them would hide the parent's death
+        conn.close()
     _realtime_priority()
     result: dict = {}
     record = None
@@ -467,9 +548,11 @@ def _sender_main(cfg, data_r, res_w, sent, stop_flag, stop_text, stopped_flag, s
 
             record = file_writer(cfg["record"])
             record.open(nm)
-        inbox = _Inbox(data_r)
+        inbox = _Inbox(data_r, cfg["parent_pid"])
         loop = _Pacer(nm, sock, cfg, inbox, record, sent, stop_flag, stop_text)
         rep = loop.run()
+        if inbox.lost:  # nobody else will say it
+            _say(f"rig stream: STOPPED SAFELY: {rep.stopped}; {rep.packets} packets sent")
         if rep.stopped:
             stopped_text.value = rep.stopped.encode("utf-8", "replace")[:500]
             stopped_flag.value = 1
@@ -489,7 +572,21 @@ def _sender_main(cfg, data_r, res_w, sent, stop_flag, stop_text, stopped_flag, s
                 result.setdefault("error", f"command log: {exc}")
         if sock is not None:
             sock.close()
-        res_w.send(result)
+        try:
+            res_w.send(result)
+        except OSError:
+            pass  # the parent is gone (and was told, or is dead)
+
+
+def _say(text: str) -> None:
+    """A line on stderr from the sender itself (its parent cannot report any more)."""
+    import sys
+
+    try:
+        sys.stderr.write(f"circsim: {text}\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
 
 
 class _Pacer:
@@ -542,7 +639,10 @@ class _Pacer:
                 break
             if isinstance(item, str):
                 if item == "stop" and inbox.lost:
-                    reason = "the simulation process went away"
+                    reason = (
+                        f"the simulation process (pid {inbox.parent_pid}) died without "
+                        f"ending the stream"
+                    )
                 elif item == "stop":
                     reason = self.stop_text.value.decode("utf-8", "replace") or "stop requested"
                 else:
@@ -577,7 +677,8 @@ class _Pacer:
                     )
                     break
         rep.model_packets = i
-        if last is not None and (reason is not None or self.park):
+        aborted = self.stop_flag.value == ABORT
+        if last is not None and not aborted and (reason is not None or self.park):
             # queued samples are never sent: the ramp starts from what the rig last received
             rows = Conditioner(nm.channels, rate).ramp_to_safe(nm.safe_ramp_s, start=last)
             if wall0 is None:
@@ -586,6 +687,9 @@ class _Pacer:
                 k = k_last + 1 + m
                 if self.realtime:
                     self._wait(wall0 + i / rate)
+                if self.stop_flag.value == ABORT:  # a second Ctrl-C during the ramp
+                    aborted = True
+                    break
                 self.sock.sendto(self.pack(i, k / rate, rows[m]), self.addr)
                 if self.record is not None:
                     self.record.write(k, k / rate, rows[m])
@@ -602,4 +706,6 @@ class _Pacer:
         if len(sent_at) > 1:
             rep.rate_hz = (len(sent_at) - 1) / (sent_at[-1] - sent_at[0])
         rep.stopped = reason
+        if aborted:
+            rep.stopped = f"aborted ({self.stop_text.value.decode('utf-8', 'replace')})"
         return rep

@@ -40,3 +40,27 @@ def by_hand(t_pts, x_pts, rate, *, scale=1.0, offset=0.0, table=None, lo, hi, sl
             d = max(-slew / rate, min(slew / rate, d))
         y[k] = y[k - 1] + d
     return grid, y
+
+
+# A netlist whose output echoes its measured input, and a map streaming it at 100 Hz.
+ECHO = """echo a measured input
+Vmeas meas 0 DC 1
+R1 meas echo 1k
+R2 echo 0 1k
+.TRAN 1m {dur}
+.END
+"""
+ECHO_MAP = """rate_hz = 100
+lead_s = 0.05
+late_limit_s = 0.5
+[[channel]]
+name = "echo"
+signal = "V(echo)"
+scale = 2
+min = -100
+max = 100
+[[input]]
+name = "meas"
+source = "Vmeas"
+timeout_s = 10
+"""

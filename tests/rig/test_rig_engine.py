@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rig_helpers import by_hand
+from rig_helpers import ECHO, ECHO_MAP, by_hand
 
 from circsim import api
 from circsim.cli import main as cli_main
@@ -145,29 +145,6 @@ def test_run_refuses_a_map_naming_a_missing_signal(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 1
     assert "bad.toml:11:" in err and "I(V9)" in err and "Traceback" not in err
-
-
-ECHO = """echo a measured input
-Vmeas meas 0 DC 1
-R1 meas echo 1k
-R2 echo 0 1k
-.TRAN 1m {dur}
-.END
-"""
-ECHO_MAP = """rate_hz = 100
-lead_s = 0.05
-late_limit_s = 0.5
-[[channel]]
-name = "echo"
-signal = "V(echo)"
-scale = 2
-min = -100
-max = 100
-[[input]]
-name = "meas"
-source = "Vmeas"
-timeout_s = 10
-"""
 
 
 def _free_port() -> int:
@@ -300,53 +277,3 @@ def test_stream_signal_ramps_to_safe_and_exits(tmp_path, sig):
     assert y[-1] == -2.0  # ramped to safe ...
     assert np.abs(np.diff(y)).max() <= 50 / 100 + 1e-9  # ... within the slew limit
     assert got[-1][1] < 5.0  # long before the 30 s of model time
-
-
-def test_sender_parks_the_rig_when_the_simulation_process_dies(tmp_path):
-    import signal as _signal
-
-    (tmp_path / "echo.cir").write_text(ECHO.format(dur=30))
-    text = ECHO_MAP.replace("max = 100\n", "max = 100\nslew = 50\nsafe = -2\n")
-    (tmp_path / "echo.toml").write_text(text)
-    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rx.bind(("127.0.0.1", 0))
-    rx.settimeout(0.05)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "circsim.cli",
-            "stream",
-            str(tmp_path / "echo.cir"),
-            "--map",
-            str(tmp_path / "echo.toml"),
-            "--udp",
-            f"127.0.0.1:{rx.getsockname()[1]}",
-        ],
-        stderr=subprocess.DEVNULL,
-        env=env,
-    )
-    got = []
-    quiet_since = None
-    deadline = time.monotonic() + 60
-    try:
-        while time.monotonic() < deadline:
-            try:
-                got.append(unpack_binary(rx.recv(65536)))
-                quiet_since = None
-            except TimeoutError:
-                if proc.poll() is not None:
-                    quiet_since = quiet_since or time.monotonic()
-                    if time.monotonic() - quiet_since > 1.0:
-                        break
-                continue
-            if len(got) == 30:
-                proc.send_signal(_signal.SIGKILL)  # no handler, no goodbye
-    finally:
-        proc.wait(timeout=30)
-        rx.close()
-    y = np.array([g[2][0] for g in got])
-    assert [g[0] for g in got] == list(range(len(got)))
-    assert y[-1] == -2.0 and np.abs(np.diff(y)).max() <= 50 / 100 + 1e-9
-    assert got[-1][1] < 5.0

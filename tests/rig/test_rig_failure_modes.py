@@ -1,0 +1,228 @@
+"""The rig stream's failure modes (issue 17): a process of the stream that dies, a second
+signal. (The alarm limit and hostile input packets: test_rig_alarm_limit.py and
+test_rig_input_sequence.py.)
+
+Each test reproduced its failure before the fix. Timing is judged in packets (sequence
+numbers at 100 Hz), never by wall-clock thresholds: a loaded CI machine stretches the wall
+clock, not the count of packets the sender lets out. Wall-clock timeouts only bound how long
+a broken build may hang the suite.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rig_helpers import ECHO, ECHO_MAP
+
+from circsim.rig.nodemap import load_map
+from circsim.rig.sinks import CommandSink, RigStopped
+from circsim.rig.transports import UdpCommandStream, unpack_binary
+
+ROOT = Path(__file__).resolve().parents[2]
+RATE = 100  # ECHO_MAP's rate_hz: one packet per 10 ms
+# the echo map with a safe value and a slew limit: a stop ramps 1 -> -2 in 100 packets
+# (safe_ramp_s = 1 s); the ramp's own steps are 0.03, the slew allows 0.5
+SAFE_MAP = ECHO_MAP.replace("max = 100\n", "max = 100\nslew = 50\nsafe = -2\n")
+
+
+# --- helpers ----------------------------------------------------------------------------
+
+
+class Stream:
+    """`circsim stream` of the echo netlist in a subprocess, with a receiver socket."""
+
+    def __init__(self, tmp_path, map_text: str, *args: str, dur: float = 30):
+        (tmp_path / "echo.cir").write_text(ECHO.format(dur=dur))
+        (tmp_path / "echo.toml").write_text(map_text)
+        self.rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.rx.bind(("127.0.0.1", 0))
+        self.rx.settimeout(0.05)
+        self.got: list[tuple[int, float, np.ndarray]] = []
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "circsim.cli", "stream", str(tmp_path / "echo.cir")]
+            + ["--map", str(tmp_path / "echo.toml")]
+            + ["--udp", f"127.0.0.1:{self.rx.getsockname()[1]}", *args],
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
+
+    def receive_until(self, done, limit_s: float = 60.0, quiet_s: float = 1.0) -> None:
+        """Collect packets until done(self) is true, or the circsim process has exited and
+        nothing arrived for quiet_s (an orphaned sender may still be sending)."""
+        end = time.monotonic() + limit_s
+        quiet_since = None
+        while time.monotonic() < end and not done(self):
+            try:
+                self.got.append(unpack_binary(self.rx.recv(65536)))
+                quiet_since = None
+            except TimeoutError:
+                if self.proc.poll() is not None:
+                    quiet_since = quiet_since or time.monotonic()
+                    if time.monotonic() - quiet_since > quiet_s:
+                        return
+        return
+
+    def sender_pid(self) -> int:
+        """The sender process: circsim's one child once packets flow."""
+        path = f"/proc/{self.proc.pid}/task/{self.proc.pid}/children"
+        end = time.monotonic() + 10
+        while time.monotonic() < end:
+            kids = Path(path).read_text().split()
+            if len(kids) == 1:
+                return int(kids[0])
+            time.sleep(0.01)
+        raise AssertionError(f"circsim has children {kids}, expected the one sender")
+
+    def finish(self, timeout: float = 30) -> str:
+        """circsim's stderr, once it and every process holding its stderr have ended."""
+        try:
+            return self.proc.communicate(timeout=timeout)[1]
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            err = self.proc.communicate()[1]
+            raise AssertionError(f"circsim stream hung; stderr so far:\n{err}") from None
+        finally:
+            self.rx.close()
+
+    @property
+    def values(self) -> np.ndarray:
+        return np.array([g[2][0] for g in self.got])
+
+
+def _ramp_start(y: np.ndarray, after: int) -> int:
+    """The first packet from `after` on whose value leaves the model's steady value."""
+    moved = np.flatnonzero(np.abs(y[after:] - y[after - 1]) > 1e-9)
+    assert moved.size, "the values never left the model's value: no ramp"
+    return after + int(moved[0])
+
+
+needs_proc = pytest.mark.skipif(
+    not Path("/proc/self/task").is_dir(), reason="finds the sender through Linux's /proc"
+)
+
+
+# --- kill -9 of the simulating process: the sender ramps at once ----------------------
+
+
+@needs_proc
+def test_sender_ramps_to_safe_at_once_when_the_simulation_process_dies(tmp_path):
+    # lead_s = 2: the sender has ~180 samples queued when circsim dies. Before the fix it
+    # played them all (it held the pipe's write end itself, so it never saw EOF), then
+    # blamed "fell behind real time" half a second later.
+    st = Stream(tmp_path, SAFE_MAP.replace("lead_s = 0.05", "lead_s = 2.0"))
+    killed_at = None
+
+    def kill_at_30(s):
+        nonlocal killed_at
+        if killed_at is None and len(s.got) >= 30:
+            s.proc.send_signal(signal.SIGKILL)  # no handler, no goodbye
+            killed_at = len(s.got)
+        return False
+
+    st.receive_until(kill_at_30)
+    err = st.finish()
+    assert killed_at is not None, err
+    y = st.values
+    assert [g[0] for g in st.got] == list(range(len(st.got)))  # in order, none lost
+    start = _ramp_start(y, killed_at)
+    # at once: within 25 packets (0.25 s, a generous allowance for a loaded machine to
+    # deliver the kill and for the receiver to count) of the last packet seen before it
+    assert start - killed_at <= 25, (killed_at, start)
+    ramp = y[start:]
+    assert len(ramp) == RATE * 1.0  # safe_ramp_s = 1: exactly the ramp, then silence
+    assert ramp[-1] == -2.0 and np.all(np.diff(ramp) < 0)
+    assert np.abs(np.diff(y)).max() <= 50 / RATE + 1e-9
+    # the sender names the cause itself: nobody else is left to say it
+    assert "STOPPED SAFELY" in err and "simulation process" in err and "died" in err
+
+
+# --- kill -9 of the sender: circsim stops with a message ------------------------------
+
+
+@needs_proc
+def test_circsim_stops_with_a_message_when_the_sender_dies(tmp_path):
+    # Before the fix circsim blocked forever in a pipe write (it held the read end too).
+    st = Stream(tmp_path, SAFE_MAP)
+    killed = []
+
+    def kill_sender_at_30(s):
+        if not killed and len(s.got) >= 30:
+            pid = s.sender_pid()
+            os.kill(pid, signal.SIGKILL)
+            killed.append(len(s.got))
+        return False
+
+    st.receive_until(kill_sender_at_30)
+    err = st.finish()
+    assert killed, err
+    assert st.proc.returncode == 1, err
+    assert "sender process died (killed by signal 9)" in err and "watchdog" in err
+    assert "Traceback" not in err
+    assert len(st.got) <= killed[0] + 5  # nothing is sent once it is dead (no ramp either)
+
+
+def test_a_dead_sender_stops_the_next_write(write_map, tmp_path):
+    """In-process: after the sender dies, the very next sample the simulation produces
+    raises RigStopped (a sample period at most), and closing neither hangs nor hides it."""
+    nm = load_map(write_map(SAFE_MAP.replace("lead_s = 0.05", "lead_s = 0.5")))
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    stream = UdpCommandStream("127.0.0.1", rx.getsockname()[1])
+    sink = CommandSink(nm, stream)
+    sink.start(["V(echo)"], ["V"])
+    for k in range(40):
+        sink.emit(k / RATE, np.array([0.5]))
+    os.kill(stream.sender_pid, signal.SIGKILL)
+    while stream._proc.is_alive():  # wait for its death (no wall-clock threshold)
+        time.sleep(0.001)
+    with pytest.raises(RigStopped, match=r"sender process died \(killed by signal 9\)"):
+        sink.emit(40 / RATE, np.array([0.5]))
+    sink.finish("stopped")  # returns, and raises nothing more
+    assert "killed by signal 9" in stream.stopped
+    rx.close()
+
+
+# --- a second Ctrl-C aborts at once ---------------------------------------------------
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_second_signal_aborts_at_once(tmp_path, sig):
+    # a 20 s ramp (2000 packets): the first signal starts it, the second must end it.
+    # Before the fix a second SIGINT waited for the whole ramp (multiprocessing's exit
+    # joins the sender, which ignores signals), and a second SIGTERM killed circsim and
+    # left the sender ramping on its own.
+    st = Stream(tmp_path, SAFE_MAP.replace("lead_s = 0.05", "lead_s = 0.05\nsafe_ramp_s = 20"))
+    signum = getattr(signal, sig)
+    marks: dict[str, int] = {}
+
+    def two_signals(s):
+        n = len(s.got)
+        if "first" not in marks and n >= 30:
+            s.proc.send_signal(signum)
+            marks["first"] = n
+        elif "first" in marks and "second" not in marks:
+            y = s.values
+            if np.count_nonzero(np.abs(y[marks["first"] :] - 1.0) > 1e-9) >= 20:
+                s.proc.send_signal(signum)  # 20 packets into the ramp
+                marks["second"] = n
+        return False
+
+    st.receive_until(two_signals)
+    err = st.finish()
+    assert "second" in marks, err
+    assert st.proc.returncode == (130 if sig == "SIGINT" else 143), err
+    assert "aborted" in err and "Traceback" not in err
+    after = len(st.got) - marks["second"]
+    assert after <= 50, after  # at once: not the ~1980 packets of the rest of the ramp
+    assert st.values[-1] > -1.9  # the ramp was cut short
+    assert [g[0] for g in st.got] == list(range(len(st.got)))
