@@ -114,3 +114,15 @@ def test_listen_server_survives_rogue_and_restarted_senders(write_map):
         assert srv.packets == 40 + 10 - (SEQ_RESYNC - 1)
         assert srv.bad_packets == 1 + SEQ_RESYNC - 1
     tx.close()
+
+
+def test_docs_state_the_rule_with_the_codes_numbers():
+    from pathlib import Path
+
+    from circsim.rig.inputs import SEQ_RUNS
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "rig.md").read_text()
+    words = {3: "three", 4: "Four"}
+    assert f"`1 ≤ d ≤ {SEQ_WINDOW}` (`SEQ_WINDOW`)" in doc
+    assert f"a run of {SEQ_RESYNC} (`SEQ_RESYNC`)" in doc
+    assert f"{words[SEQ_RUNS]} runs (`SEQ_RUNS`)" in doc
