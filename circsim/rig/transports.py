@@ -191,6 +191,7 @@ class UdpCommandStream:
         self._model_t = 0.0
         self._stop_reason: str | None = None
         self._dead: str | None = None  # why the sender process is gone, if it died
+        self._t_alive = -math.inf  # when _sender_died last asked the OS
         self._aborted: str | None = None
         self._told = False
 
@@ -279,10 +280,17 @@ class UdpCommandStream:
             return self._stopped_text.value.decode("utf-8", "replace")
         return self.report.stopped
 
-    def _sender_died(self) -> str | None:
-        """Why the sender process is gone while it should still be sending (a waitpid, so
-        cheap enough for every write), else None."""
-        if self._dead is None and self._proc is not None and not self._proc.is_alive():
+    def _sender_died(self, now: float | None = None) -> str | None:
+        """Why the sender process is gone while it should still be sending, else None.
+        It asks the OS (a waitpid, ~5-25 us) at most every 0.5 ms, so a write per sample
+        stays cheap and a death is still seen within a sample period (at up to 2 kHz)."""
+        if self._dead is None and self._proc is not None:
+            now = time.perf_counter() if now is None else now
+            if now - self._t_alive < 0.0005:
+                return None
+            self._t_alive = now
+            if self._proc.is_alive():
+                return None
             if self._stopped_flag.value:
                 return None  # it ended after a safe stop of its own; `stopped` says why
             code = self._proc.exitcode
@@ -336,7 +344,7 @@ class UdpCommandStream:
             while self._written - self._sent.value > self._lead:
                 if self.stopped or self._stop_reason or self._sender_died():
                     break
-                time.sleep(0.001)  # a dead sender is seen within a millisecond here
+                time.sleep(0.001)  # a dead sender is seen within ~1 ms here
             self._blocked_s += time.perf_counter() - t0
             self._raise_if_stopped()
 
@@ -407,9 +415,10 @@ class UdpCommandStream:
                     result = self._res_r.recv()
                 except EOFError:  # it died without a report
                     self._proc.join(1.0)
+                    self._t_alive = -math.inf
                     why = self._sender_died() or "the sender process ended without a report"
                     result = {"error": why}
-            elif self._sender_died():
+            elif self._sender_died(math.inf):
                 result = {"error": self._dead}
         self._proc.join(timeout=5)
         self._proc = None

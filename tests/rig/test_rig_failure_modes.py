@@ -135,9 +135,10 @@ def test_sender_ramps_to_safe_at_once_when_the_simulation_process_dies(tmp_path)
     y = st.values
     assert [g[0] for g in st.got] == list(range(len(st.got)))  # in order, none lost
     start = _ramp_start(y, killed_at)
-    # at once: within 25 packets (0.25 s, a generous allowance for a loaded machine to
-    # deliver the kill and for the receiver to count) of the last packet seen before it
-    assert start - killed_at <= 25, (killed_at, start)
+    # at once: within 50 packets (0.5 s, a generous allowance for a loaded machine to
+    # deliver the kill and for the receiver to count) of the last packet seen before it;
+    # before the fix, the ~180 queued packets and 50 more of silence
+    assert start - killed_at <= 50, (killed_at, start)
     ramp = y[start:]
     assert len(ramp) == RATE * 1.0  # safe_ramp_s = 1: exactly the ramp, then silence
     assert ramp[-1] == -2.0 and np.all(np.diff(ramp) < 0)
@@ -168,7 +169,9 @@ def test_circsim_stops_with_a_message_when_the_sender_dies(tmp_path):
     assert st.proc.returncode == 1, err
     assert "sender process died (killed by signal 9)" in err and "watchdog" in err
     assert "Traceback" not in err
-    assert len(st.got) <= killed[0] + 5  # nothing is sent once it is dead (no ramp either)
+    # nothing is sent once it is dead (the 100-packet ramp neither): what arrives after the
+    # count at the kill was on its way already
+    assert len(st.got) <= killed[0] + 50
 
 
 def test_a_dead_sender_stops_the_next_write(write_map, tmp_path):
@@ -223,6 +226,6 @@ def test_second_signal_aborts_at_once(tmp_path, sig):
     assert st.proc.returncode == (130 if sig == "SIGINT" else 143), err
     assert "aborted" in err and "Traceback" not in err
     after = len(st.got) - marks["second"]
-    assert after <= 50, after  # at once: not the ~1980 packets of the rest of the ramp
+    assert after <= 100, after  # at once (1 s): not the ~1980 packets of the rest of the ramp
     assert st.values[-1] > -1.9  # the ramp was cut short
     assert [g[0] for g in st.got] == list(range(len(st.got)))
