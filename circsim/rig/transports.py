@@ -135,7 +135,7 @@ class StreamReport:
         if self.packets > self.model_packets:
             head += f" ({self.packets - self.model_packets} of them the safe ramp)"
         head += f" in {self.wall_s:.3f} s"
-        if self.realtime and self.packets > 1:
+        if self.realtime and self.packets > 1 and self.rate_hz > 0:  # 0: no sender's report
             head += (
                 f" at {self.rate_hz:.3f} Hz (target {self.target_hz:g} Hz); lateness mean "
                 f"{1e3 * self.late_mean_s:.3f} ms, p99 {1e3 * self.late_p99_s:.3f} ms, max "
@@ -223,7 +223,7 @@ class UdpCommandStream:
         # fork (a few ms) when nothing but daemon threads runs here; a threaded parent
         # (measured inputs, an application) spawns a fresh interpreter instead (~0.2 s)
         ctx = mp.get_context("fork" if _forkable() else "spawn")
-        self._sent = ctx.RawValue("q", 0)  # model samples sent (back-pressure)
+        self._sent = ctx.RawValue("q", 0)  # packets sent (back-pressure, then the ramp's)
         self._stop_flag = ctx.RawValue("b", 0)  # parent → child: STOP (ramp) or ABORT
         self._stop_text = ctx.RawArray("c", 512)
         self._stopped_flag = ctx.RawValue("b", 0)  # child → parent: it stopped safely
@@ -392,6 +392,14 @@ class UdpCommandStream:
         self._proc = None
         self._data_w.close()
         self._res_r.close()
+        self._count_without_report()
+
+    def _count_without_report(self) -> None:
+        """No report came from the sender: the shared counter still says what was sent."""
+        if self.report.packets == 0:
+            self.report.packets = int(self._sent.value)
+            self.report.model_packets = self.report.packets  # (which were the ramp: unknown)
+            self.report.wall_s = time.perf_counter() - self._t_open
 
     def safe_stop(self, reason: str) -> None:
         self.request_stop(reason)
@@ -436,7 +444,9 @@ class UdpCommandStream:
             if not self._told:
                 self._told = True
                 log.error("rig stream: STOPPED: %s", self._aborted or self._dead)
-            return  # `stopped` says why; there is no report to read
+            if "report" not in result:
+                self._count_without_report()
+            return  # `stopped` says why
         if result.get("error"):
             raise UsageError(f"UDP stream to {self.host}:{self.port} failed: {result['error']}")
 
@@ -703,6 +713,7 @@ class _Pacer:
                 if self.record is not None:
                     self.record.write(k, k / rate, rows[m])
                 i += 1
+                self.sent.value = i  # the writer is stopped: this counts only for the report
         rep.packets = i
         rep.wall_s = time.perf_counter() - (t_first if t_first is not None else t_start)
         if late:
