@@ -37,6 +37,11 @@ ROLES = (
     "mitral_flow",
     "pump_flow",
     "atrial_pressure",
+    "rv_pressure",
+    "rv_volume",
+    "ra_pressure",
+    "pa_pressure",
+    "pulmonary_flow",
 )
 
 BEAT_METRICS = (
@@ -54,7 +59,35 @@ BEAT_METRICS = (
     "stroke_work_mmhg_ml",
     "pump_flow_l_min",
     "regurgitant_fraction",
+    "rv_stroke_volume_ml",
+    "rv_ejection_fraction",
+    "rv_edv_ml",
+    "rv_esv_ml",
+    "rv_edp_mmhg",
+    "rv_peak_pressure_mmhg",
+    "ra_mean_mmhg",
+    "pa_systolic_mmhg",
+    "pa_diastolic_mmhg",
+    "pa_mean_mmhg",
+    "pcwp_mmhg",
+    "svr_mmhg_s_per_ml",
+    "pvr_mmhg_s_per_ml",
+    "aortic_valve_opening_fraction",
+    "pulsatility_index",
 )
+
+# Time means: averaged over beats as integrals over the total time.
+_TIME_MEANS = (
+    "cardiac_output_l_min",
+    "pump_flow_l_min",
+    "aortic_mean_mmhg",
+    "ra_mean_mmhg",
+    "pa_mean_mmhg",
+    "pcwp_mmhg",
+)
+# An aortic valve "opens" in a beat when its forward volume exceeds this share of the
+# beat's output (aortic + pump): an ideal valve's numerical dribble is far below it.
+_AV_OPEN_SHARE = 0.01
 
 KEYS = (*BEAT_METRICS, "beats_analyzed", "cycle_to_cycle_change")
 
@@ -310,21 +343,7 @@ def _beat_metrics(t: np.ndarray, sig: dict[str, np.ndarray], a: float, b: float)
 
     t_ed = None
     if "lv_volume" in sig:
-        v = sig["lv_volume"]
-        tt, vv = _segment(t, v, a, b)
-        i_es = int(np.argmin(vv))
-        t_es = tt[i_es]
-        m["lv_esv_ml"] = float(vv[i_es])
-        # End diastole: the largest volume between shortly before the onset and end systole,
-        # so a leak during isovolumic contraction (MR) does not hide the true EDV.
-        lo = max(float(t[0]), a - 0.25 * period)
-        t2, v2 = _segment(t, v, lo, t_es) if t_es > lo else (tt[:1], vv[:1])
-        vmax = float(v2.max())
-        # The isovolumic plateau holds the maximum too (to rounding): end diastole is where
-        # the volume first gets there, i.e. the mitral closure, not a point up the upstroke.
-        tol = max(1e-4 * (vmax - m["lv_esv_ml"]), 1e-12 * max(abs(vmax), 1.0))
-        t_ed = float(t2[int(np.argmax(v2 >= vmax - tol))])
-        m["lv_edv_ml"] = vmax
+        m["lv_edv_ml"], m["lv_esv_ml"], t_ed = _end_volumes(t, sig["lv_volume"], a, b)
         if m["lv_edv_ml"] > 0:
             m["ejection_fraction"] = (m["lv_edv_ml"] - m["lv_esv_ml"]) / m["lv_edv_ml"]
     elif "mitral_flow" in sig:
@@ -361,7 +380,83 @@ def _beat_metrics(t: np.ndarray, sig: dict[str, np.ndarray], a: float, b: float)
             leaving = m["lv_edv_ml"] - m["lv_esv_ml"]
         if leaving > 0:
             m["regurgitant_fraction"] = ((back_a or 0.0) + (back_m or 0.0)) / leaving
+    if fwd_a is not None:
+        output = fwd_a + (fwd_p or 0.0)
+        m["aortic_valve_opening_fraction"] = float(output > 0 and fwd_a > _AV_OPEN_SHARE * output)
+    if "pump_flow" in sig:
+        _, q = _segment(t, sig["pump_flow"], a, b)
+        if vol_p and vol_p > 0:
+            m["pulsatility_index"] = float(q.max() - q.min()) / (vol_p / period)
+    _right_heart(t, sig, a, b, m)
     return m
+
+
+def _end_volumes(t: np.ndarray, v: np.ndarray, a: float, b: float) -> tuple[float, float, float]:
+    """(EDV, ESV, time of end diastole) of a ventricle's volume over the beat [a, b]."""
+    period = b - a
+    tt, vv = _segment(t, v, a, b)
+    i_es = int(np.argmin(vv))
+    t_es = tt[i_es]
+    esv = float(vv[i_es])
+    # End diastole: the largest volume between shortly before the onset and end systole,
+    # so a leak during isovolumic contraction (MR) does not hide the true EDV.
+    lo = max(float(t[0]), a - 0.25 * period)
+    t2, v2 = _segment(t, v, lo, t_es) if t_es > lo else (tt[:1], vv[:1])
+    vmax = float(v2.max())
+    # The isovolumic plateau holds the maximum too (to rounding): end diastole is where
+    # the volume first gets there, i.e. the valve closure, not a point up the upstroke.
+    tol = max(1e-4 * (vmax - esv), 1e-12 * max(abs(vmax), 1.0))
+    return vmax, esv, float(t2[int(np.argmax(v2 >= vmax - tol))])
+
+
+def _time_mean(t: np.ndarray, y: np.ndarray, a: float, b: float) -> float:
+    tt, yy = _segment(t, y, a, b)
+    return _trapz(yy, tt) / (b - a)
+
+
+def _right_heart(t: np.ndarray, sig: dict[str, np.ndarray], a: float, b: float, m: dict) -> None:
+    """RV, RA, PA and LA (PCWP) metrics and the two vascular resistances, into m.
+
+    The beat is the left heart's (beats are detected on the LV); both ventricles share it.
+    """
+    t_ed = None
+    if "rv_volume" in sig:
+        m["rv_edv_ml"], m["rv_esv_ml"], t_ed = _end_volumes(t, sig["rv_volume"], a, b)
+        if m["rv_edv_ml"] > 0:
+            m["rv_ejection_fraction"] = (m["rv_edv_ml"] - m["rv_esv_ml"]) / m["rv_edv_ml"]
+    if "pulmonary_flow" in sig:
+        tt, q = _segment(t, sig["pulmonary_flow"], a, b)
+        m["rv_stroke_volume_ml"] = _trapz(q, tt)
+    elif m["rv_edv_ml"] is not None:
+        m["rv_stroke_volume_ml"] = m["rv_edv_ml"] - m["rv_esv_ml"]
+    if "rv_pressure" in sig:
+        _, pp = _segment(t, sig["rv_pressure"], a, b)
+        m["rv_peak_pressure_mmhg"] = float(pp.max())
+        if t_ed is not None:
+            m["rv_edp_mmhg"] = float(np.interp(t_ed, t, sig["rv_pressure"]))
+    if "ra_pressure" in sig:
+        m["ra_mean_mmhg"] = _time_mean(t, sig["ra_pressure"], a, b)
+    if "pa_pressure" in sig:
+        _, pa = _segment(t, sig["pa_pressure"], a, b)
+        m["pa_systolic_mmhg"] = float(pa.max())
+        m["pa_diastolic_mmhg"] = float(pa.min())
+        m["pa_mean_mmhg"] = _time_mean(t, sig["pa_pressure"], a, b)
+    if "atrial_pressure" in sig:
+        m["pcwp_mmhg"] = _time_mean(t, sig["atrial_pressure"], a, b)
+    _resistances(m)
+
+
+def _resistances(m: dict) -> None:
+    """SVR = (MAP - RA mean)/CO and PVR = (PA mean - PCWP)/CO_right, CO in mL/s; the
+    right output is the RV's when it is known, else the left's."""
+    co = m["cardiac_output_l_min"]
+    if co and m["aortic_mean_mmhg"] is not None and m["ra_mean_mmhg"] is not None:
+        m["svr_mmhg_s_per_ml"] = (m["aortic_mean_mmhg"] - m["ra_mean_mmhg"]) / (co / ML_S_TO_L_MIN)
+    co_r = co
+    if m.get("rv_stroke_volume_ml") is not None and m["heart_rate_bpm"]:
+        co_r = m["rv_stroke_volume_ml"] * m["heart_rate_bpm"] / 60.0 * ML_S_TO_L_MIN
+    if co_r and m["pa_mean_mmhg"] is not None and m["pcwp_mmhg"] is not None:
+        m["pvr_mmhg_s_per_ml"] = (m["pa_mean_mmhg"] - m["pcwp_mmhg"]) / (co_r / ML_S_TO_L_MIN)
 
 
 def _loop_area(v: np.ndarray, p: np.ndarray) -> float:
@@ -397,11 +492,16 @@ def _average(beats: list[Beat]) -> dict[str, float | int | None]:
             continue
         if k == "heart_rate_bpm":
             out[k] = 60.0 * len(beats) / total
-        elif k in ("cardiac_output_l_min", "pump_flow_l_min", "aortic_mean_mmhg"):
+        elif k in _TIME_MEANS:
             # per-beat value x period = the beat's integral; sum and divide by total time
             out[k] = sum(v * (b.end - b.start) for v, b in zip(vals, beats, strict=True)) / total
         else:
             out[k] = float(np.mean(vals))
+    # the resistances of the averages, so SVR = (MAP - RA)/CO holds for the report too
+    for k in ("svr_mmhg_s_per_ml", "pvr_mmhg_s_per_ml"):
+        if out.get(k) is not None:
+            out[k] = None
+    _resistances(out)
     return out
 
 

@@ -38,6 +38,21 @@ LABELS = {
     "stroke_work_mmhg_ml": ("stroke work", "mmHg.mL", "{:.0f}"),
     "pump_flow_l_min": ("pump flow", "L/min", "{:.3f}"),
     "regurgitant_fraction": ("regurgitant fraction", "%", "pct"),
+    "rv_stroke_volume_ml": ("RV stroke volume", "mL", "{:.1f}"),
+    "rv_ejection_fraction": ("RV ejection fraction", "%", "pct"),
+    "rv_edv_ml": ("RV end-diastolic volume", "mL", "{:.1f}"),
+    "rv_esv_ml": ("RV end-systolic volume", "mL", "{:.1f}"),
+    "rv_edp_mmhg": ("RV end-diastolic pressure", "mmHg", "{:.1f}"),
+    "rv_peak_pressure_mmhg": ("RV peak pressure", "mmHg", "{:.1f}"),
+    "ra_mean_mmhg": ("RA mean (CVP)", "mmHg", "{:.1f}"),
+    "pa_systolic_mmhg": ("PA systolic", "mmHg", "{:.1f}"),
+    "pa_diastolic_mmhg": ("PA diastolic", "mmHg", "{:.1f}"),
+    "pa_mean_mmhg": ("PA mean", "mmHg", "{:.1f}"),
+    "pcwp_mmhg": ("PCWP (LA mean)", "mmHg", "{:.1f}"),
+    "svr_mmhg_s_per_ml": ("SVR", "mmHg.s/mL", "{:.3f}"),
+    "pvr_mmhg_s_per_ml": ("PVR", "mmHg.s/mL", "{:.3f}"),
+    "aortic_valve_opening_fraction": ("aortic valve opening", "% beats", "pct"),
+    "pulsatility_index": ("pump pulsatility index", "", "{:.2f}"),
     "beats_analyzed": ("beats analysed", "", "{:d}"),
     "cycle_to_cycle_change": ("cycle-to-cycle EDV change", "%", "pct2"),
 }
@@ -204,6 +219,9 @@ def format_table(report, source: str, per_beat: bool = False) -> str:
             "aortic_systolic_mmhg": "AoSys",
             "aortic_diastolic_mmhg": "AoDia",
             "cardiac_output_l_min": "CO",
+            "rv_stroke_volume_ml": "RVSV",
+            "ra_mean_mmhg": "RA",
+            "pcwp_mmhg": "PCWP",
         }
         lines.append("  beat  start_s " + " ".join(f"{h:>8s}" for h in cols.values()))
         for i, b in enumerate(report.beats):
@@ -231,14 +249,22 @@ def plot(result, report, roles: dict[str, str], path: str) -> None:
             continue
         t = np.asarray(res.time)
         sel = (t >= rep.beats[0].start) & (t <= rep.beats[-1].end)
-        if "lv_pressure" in roles and "lv_volume" in roles:
-            ax_pv.plot(
-                _signal(res, roles["lv_volume"])[sel], _signal(res, roles["lv_pressure"])[sel], lw=1
-            )
+        for side in ("lv", "rv"):
+            if f"{side}_pressure" in roles and f"{side}_volume" in roles:
+                ax_pv.plot(
+                    _signal(res, roles[f"{side}_volume"])[sel],
+                    _signal(res, roles[f"{side}_pressure"])[sel],
+                    "-" if side == "lv" else "--",
+                    lw=1,
+                    label=side.upper() if res is runs[0][0] else None,
+                )
         for role, style in (
             ("lv_pressure", "-"),
             ("aortic_pressure", "--"),
             ("atrial_pressure", ":"),
+            ("rv_pressure", "-"),
+            ("pa_pressure", "--"),
+            ("ra_pressure", ":"),
         ):
             if role in roles:
                 ax_p.plot(
@@ -248,9 +274,11 @@ def plot(result, report, roles: dict[str, str], path: str) -> None:
                     lw=1,
                     label=role.replace("_", " ") if res is runs[0][0] else None,
                 )
-    ax_pv.set_xlabel("LV volume (mL)")
-    ax_pv.set_ylabel("LV pressure (mmHg)")
-    ax_pv.set_title("PV loop" if "lv_volume" in roles else "PV loop (no lv_volume role)")
+    ax_pv.set_xlabel("ventricular volume (mL)")
+    ax_pv.set_ylabel("ventricular pressure (mmHg)")
+    ax_pv.set_title("PV loops" if "lv_volume" in roles else "PV loop (no lv_volume role)")
+    if len(ax_pv.lines) > 1:
+        ax_pv.legend(loc="upper right", fontsize=8)
     ax_p.set_xlabel("time (s)")
     ax_p.set_ylabel("pressure (mmHg)")
     ax_p.set_title("pressures")
