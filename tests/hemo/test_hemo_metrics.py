@@ -192,3 +192,79 @@ def test_ripple_within_the_hysteresis_band_does_not_split_beats():
     rep = analyze(res, {"lv_pressure": "V(lv)", "lv_volume": "V(vol)"})
     assert len(rep.beats) == 4
     assert rep["heart_rate_bpm"] == pytest.approx(75.0, rel=1e-3)
+
+
+def right_heart(nb=10, edv=130.0, sv=70.0, ph=None):
+    """The synthetic LV beats plus an RV with the same volumes at RV pressures (same time
+    grid: same seed and phases), PA 25/9 (mean 17), RA 4 + 1·sin (mean 4), LA 9."""
+    ph = ph or Phases()
+    left = steady(nb=nb, edv=edv, sv=sv, ph=ph)
+    rv = steady(nb=nb, edv=edv, sv=sv, ph=Phases(**{**ph.__dict__, "p_fill": 4.0, "p_eject": 25.0}))
+    assert np.array_equal(left.time, rv.time)
+    t = left.time
+    w = 2 * np.pi * t / ph.period
+    sig = dict(left.signals)
+    sig.update(
+        {
+            "V(rv)": rv["V(lv)"],
+            "V(vrv)": rv["V(vol)"],
+            "I(vpu)": rv["I(vao)"],
+            "V(pa)": 17.0 + 8.0 * np.sin(w),
+            "V(ra)": 4.0 + np.sin(w),
+        }
+    )
+    roles = {
+        **ROLES,
+        "atrial_pressure": "V(la)",
+        "rv_pressure": "V(rv)",
+        "rv_volume": "V(vrv)",
+        "pulmonary_flow": "I(vpu)",
+        "pa_pressure": "V(pa)",
+        "ra_pressure": "V(ra)",
+    }
+    return Result(time=t, signals=sig), roles
+
+
+def test_right_heart_metrics_in_closed_form():
+    ph = Phases()
+    res, roles = right_heart(ph=ph)
+    m = analyze(res, roles).metrics
+    q = 70.0 / ph.period  # mean output, mL/s
+    assert m["rv_edv_ml"] == pytest.approx(130.0, rel=1e-9)
+    assert m["rv_esv_ml"] == pytest.approx(60.0, rel=1e-9)
+    assert m["rv_ejection_fraction"] == pytest.approx(70.0 / 130.0, rel=1e-6)
+    assert m["rv_stroke_volume_ml"] == pytest.approx(70.0, rel=REL)
+    assert m["rv_edp_mmhg"] == pytest.approx(4.0, abs=1e-6)
+    assert m["rv_peak_pressure_mmhg"] == pytest.approx(25.0)
+    assert m["pa_systolic_mmhg"] == pytest.approx(25.0, abs=1e-3)
+    assert m["pa_diastolic_mmhg"] == pytest.approx(9.0, abs=1e-3)
+    assert m["pa_mean_mmhg"] == pytest.approx(17.0, abs=1e-3)
+    assert m["ra_mean_mmhg"] == pytest.approx(4.0, abs=1e-3)
+    assert m["pcwp_mmhg"] == pytest.approx(9.0, abs=1e-9)
+    assert m["svr_mmhg_s_per_ml"] == pytest.approx((100.0 - 4.0) / q, rel=REL)
+    assert m["pvr_mmhg_s_per_ml"] == pytest.approx((17.0 - 9.0) / q, rel=REL)
+    assert m["aortic_valve_opening_fraction"] == 1.0
+    assert m["pulsatility_index"] is None
+    # without the pulmonary flow, the RV stroke volume is EDV - ESV
+    roles.pop("pulmonary_flow")
+    assert analyze(res, roles)["rv_stroke_volume_ml"] == pytest.approx(70.0, rel=1e-9)
+    # without the RA pressure there is no SVR (no CVP to subtract); the rest stays
+    roles.pop("ra_pressure")
+    m2 = analyze(res, roles).metrics
+    assert m2["svr_mmhg_s_per_ml"] is None and m2["ra_mean_mmhg"] is None
+    assert m2["pvr_mmhg_s_per_ml"] == pytest.approx(m["pvr_mmhg_s_per_ml"], rel=REL)
+
+
+def test_pump_pulsatility_and_a_shut_aortic_valve():
+    ph = Phases()
+    nb = 10
+    # full support: no aortic ejection, the pump takes 60 mL/s +- 10 (PI = 20/60)
+    res = make_beats([130.0] * (nb + 1), [0.0] * nb, ph=ph, pump=(60.0, 10.0))
+    m = analyze(res, {**ROLES, "pump_flow": "I(vpump)"}).metrics
+    assert m["aortic_valve_opening_fraction"] == 0.0
+    assert m["pulsatility_index"] == pytest.approx(20.0 / 60.0, rel=1e-3)
+    # partial support: the valve opens every beat
+    res = make_beats([130.0] * (nb + 1), [40.0] * nb, ph=ph, pump=(30.0, 5.0))
+    m = analyze(res, {**ROLES, "pump_flow": "I(vpump)"}).metrics
+    assert m["aortic_valve_opening_fraction"] == 1.0
+    assert m["pulsatility_index"] == pytest.approx(10.0 / 30.0, rel=1e-3)
