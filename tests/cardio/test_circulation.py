@@ -114,6 +114,17 @@ def test_hemo_of_the_netlist_sits_in_the_clinical_normal_ranges():
     assert abs(m["cycle_to_cycle_change"]) < 1e-4
 
 
+def test_reproduction_starts_from_the_netlists_initial_state():
+    # X0 above is copied from the netlist's ICs; hold the two equal
+    res = run()
+    names = ["V(vlv)", "V(vrv)", "V(vla)", "V(vra)", "V(sa)", None, "V(per)", "V(sv)", "V(ev)"]
+    names += ["V(pa)", None, "V(pp)", "V(pv)"]
+    for name, x in zip(names, X0, strict=True):
+        if name:
+            # the first step is 10 µs in: the ventricles fill by ~2e-3 mL in it
+            assert res[name][1] == pytest.approx(x, abs=5e-3), name
+
+
 def test_waveforms_match_the_independent_reproduction():
     res, ref = run(), reference()
     grid = np.linspace(0.01, 7.5, 7500)
