@@ -168,7 +168,7 @@ def test_blood_volume_is_about_five_litres_and_conserved():
     res, p = run(), from_netlist(NETLIST)
     vol = blood_volume(res, p)[1:]  # row 0 of a UIC run holds 0 for non-capacitor nodes
     assert 4700 <= vol[0] <= 5600  # 70 mL/kg
-    stressed = vol[0] - unstressed_volume(p) - p.v0_la - p.v0_ra
+    stressed = vol[0] - unstressed_volume(p)  # the atrial V0 are unstressed too
     assert 1500 <= stressed <= 1900  # the reference's model range of stressed volume
     assert np.ptp(vol) < 1e-6 * vol[0]  # 10 beats
 
