@@ -2,7 +2,8 @@
 
 `simulate(path_or_text, **params)` parses, elaborates, compiles and runs a netlist's
 analyses (`.TRAN`, `.OP`, `.DC`, with `.STEP` variants as `Result.runs`) and returns a
-`Result`. Extra sinks (the CSV writer, the rig's command sinks) can be passed so that the
+`Result` (with `.MEAS` results in `measures`, a failed one NaN and a `MeasureWarning`).
+Extra sinks (the CSV writer, the rig's command sinks) can be passed so that the
 command line and scripts share one code path. Errors are `circsim.errors` exceptions with
 file, line and column. This module wires stages together; it implements none of them.
 """
@@ -176,8 +177,27 @@ def simulate(
     overrides = {k.lower(): float(v) for k, v in params.items()}
     circuit = load(source, overrides or None)
     if not circuit.steps:
-        return run_circuit(circuit, sinks, outputs, progress)
-    return run_stepped(source, circuit, overrides, sinks, outputs, progress)
+        r = run_circuit(circuit, sinks, outputs, progress)
+    else:
+        r = run_stepped(source, circuit, overrides, sinks, outputs, progress)
+    _warn_failed_measures(r)
+    return r
+
+
+class MeasureWarning(UserWarning):
+    """A `.MEAS` that could not be computed on a run (its value is NaN)."""
+
+
+def _warn_failed_measures(r: Result) -> None:
+    import warnings
+
+    for i, run in enumerate(r.runs or [r]):
+        where = f" (run {i + 1})" if r.runs else ""
+        for m in run.measured:
+            if m.error is not None:
+                warnings.warn(
+                    f"measure '{m.name}'{where} failed: {m.error}", MeasureWarning, stacklevel=3
+                )
 
 
 def run_stepped(

@@ -251,6 +251,9 @@ class Circuit:
     # Requested output signals in SPICE syntax ("V(ao)", "I(vs)", "V(a,b)"); None = default set.
     outputs: list[str] | None = None
     steps: list[StepSpec] = field(default_factory=list)
+    # `.MEAS` and `.FOUR` cards (circsim.measure.Measure / FourierSpec), in deck order
+    measures: list[Any] = field(default_factory=list)
+    fouriers: list[Any] = field(default_factory=list)
     temp: float = 27.0
     params: dict[str, float] = field(default_factory=dict)
     # `* circsim: key value…` comment directives in order (hemodynamic roles, units, ...),

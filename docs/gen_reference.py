@@ -11,6 +11,7 @@ Sources, all read at generation time so the page cannot drift from the program:
 - expression functions: `circsim.expr.builtins.ARITY`;
 - `.OPTIONS`: the fields and defaults of `circsim.solve.options.Options`;
 - accepted-but-ignored directives: `circsim.elaborate.directives.NOT_SIMULATED`;
+- `.MEAS` kinds and AC signal forms: `circsim.measure.KINDS` and `AC_PARTS`;
 - and, in docs/cli.md between the GENERATED markers, every subcommand's arguments from
   its `configure(parser)` in `circsim/commands/*.py` (with `circsim.cli.COMMANDS`).
 
@@ -334,6 +335,26 @@ def options_section() -> list[str]:
     return out
 
 
+def measures_section() -> list[str]:
+    from circsim import measure
+
+    out = ["## `.MEAS` measures", ""]
+    out.append(
+        "The kinds a `.MEAS`/`.MEASURE` card can compute (syntax and semantics in "
+        "[language.md](language.md#measures-meas-and-fourier-analysis-four)):"
+    )
+    out.append("")
+    out.append("| kind | computes |")
+    out.append("|---|---|")
+    for k, doc in measure.KINDS.items():
+        out.append(f"| {k.upper()} | {doc} |")
+    out.append("")
+    forms = ", ".join(f"`V{p.upper()}(x)` {what}" for p, what in measure.AC_PARTS.items())
+    out.append(f"AC signal forms (for `.MEAS AC`, once `.AC` runs): {forms}.")
+    out.append("")
+    return out
+
+
 def ignored_section() -> list[str]:
     from circsim.elaborate.directives import NOT_SIMULATED
 
@@ -361,6 +382,7 @@ def generate() -> str:
     lines += models_section(registry)
     lines += functions_section()
     lines += options_section()
+    lines += measures_section()
     lines += ignored_section()
     return "\n".join(lines).rstrip() + "\n"
 

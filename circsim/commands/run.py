@@ -57,6 +57,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", nargs="+", metavar="SIGNAL", help="plot these signals")
     parser.add_argument("--plot-out", help="file for --plot (PNG/SVG/PDF)")
     parser.add_argument("--compare", metavar="REFERENCE", help="compare against an export")
+    parser.add_argument(
+        "--json",
+        metavar="PATH",
+        help="write the .MEAS and .FOUR results as JSON ('-': stdout; see docs/language.md)",
+    )
 
 
 def _writer(path: Path, fmt: str, title: str):
@@ -134,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 progress.close()
     if result.analysis == "op" and not args.quiet:
         _print_op(result)
+    _report_measures(result, args)
     for name, message in result.meta.get("analysis_errors", {}).items():
         # another analysis of the deck failed: the primary one's output stands
         sys.stderr.write(f"circsim: warning: the .{name.upper()} analysis failed: {message}\n")
@@ -148,6 +154,40 @@ def run(args: argparse.Namespace) -> int:
     if args.compare:
         return _compare(result, args)
     return 0
+
+
+def _report_measures(result, args) -> None:
+    """`.MEAS`/`.FOUR` results after the run: printed on stdout as ngspice prints them (a
+    table with one row per run under .STEP), a warning per failed measure, `--json`."""
+    from circsim import measure as M
+
+    runs = result.runs or [result]
+    for i, r in enumerate(runs):
+        for m in r.measured:
+            if m.error is not None:
+                where = f" (run {i + 1})" if result.runs else ""
+                sys.stderr.write(f"circsim: warning: measure '{m.name}'{where} failed: {m.error}\n")
+    if result.measured or any(r.measured for r in runs):
+        if result.runs:
+            print(M.format_measure_table(runs, result.meta.get("stepped", [])))
+        else:
+            for analysis in dict.fromkeys(m.analysis for m in result.measured):
+                print(
+                    M.format_measures(
+                        [m for m in result.measured if m.analysis == analysis], analysis
+                    )
+                )
+    if result.fourier and not result.runs:
+        for f in result.fourier.values():
+            print(M.format_fourier(f))
+    if args.json:
+        import json
+
+        text = json.dumps(M.to_json(result), indent=2)
+        if args.json == "-":
+            print(text)
+        else:
+            Path(args.json).write_text(text + "\n", encoding="utf-8")
 
 
 def _rig_sinks(args, circuit, system):

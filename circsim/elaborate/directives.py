@@ -1,10 +1,10 @@
 """Top-level directives -> analyses, options, initial conditions, outputs, steps, temperature.
 
 `.TRAN .OP .DC .OPTIONS .IC .NODESET .PROBE/.PRINT/.SAVE .STEP .TEMP .GLOBAL` fill the
-`Circuit`; PSPICE and ngspice directives circsim does not simulate are accepted with a
-warning naming them; an unknown directive is a warning too (as in ngspice). Signal names in
-outputs and `.IC` are checked later against the flattened circuit by the elaborator. This
-module must not build elements.
+`Circuit` (`.MEAS`/`.FOUR` through meascards.py); PSPICE and ngspice directives circsim
+does not simulate are accepted with a warning naming them; an unknown directive is a warning
+too (as in ngspice). Signal names in outputs and `.IC` are checked later against the
+flattened circuit by the elaborator. This module must not build elements.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ NOT_SIMULATED = {
     ".watch": "PSPICE .WATCH",
     ".mc": "Monte Carlo analysis (.MC)",
     ".wcase": "worst-case analysis (.WCASE)",
-    ".four": "Fourier analysis (.FOUR)",
     ".text": "PSPICE .TEXT",
     ".width": ".WIDTH",
     ".sens": "sensitivity analysis (.SENS)",
@@ -30,8 +29,6 @@ NOT_SIMULATED = {
     ".tf": "transfer-function analysis (.TF)",
     ".pz": "pole-zero analysis (.PZ)",
     ".disto": "distortion analysis (.DISTO)",
-    ".meas": ".MEAS",
-    ".measure": ".MEASURE",
     ".plot": ".PLOT",
     ".distribution": "PSPICE .DISTRIBUTION",
     ".loadbias": "PSPICE .LOADBIAS",

@@ -453,6 +453,15 @@ class Elaborator:
                             f"{base.upper()}: {listed}: not signals circsim writes; ignored",
                             card.pos,
                         )
+                elif base in (".meas", ".measure"):
+                    from circsim.elaborate import meascards
+
+                    earlier = [m.name for m in c.measures]
+                    c.measures.append(meascards.measure(card, scope, earlier))
+                elif base == ".four":
+                    from circsim.elaborate import meascards
+
+                    c.fouriers.append(meascards.four(card, scope))
                 elif base == ".step":
                     c.steps.append(dirs.step(card, scope))
                 elif base == ".temp":
@@ -472,6 +481,10 @@ class Elaborator:
                 raise
             except NetlistError as exc:
                 self._add_error(exc)
+        if c.measures:
+            from circsim.elaborate import meascards
+
+            c.measures = meascards.default_analysis(c.measures, c.analyses)
         if temps:
             c.temp = temps[0][0]
             if len(temps) > 1:
@@ -556,6 +569,7 @@ class Elaborator:
                 self._add_error(
                     UnresolvedNameError(f"{s}: no element named '{inner[0]}' in the circuit", pos)
                 )
+        self._check_measures(by_name)
         for table, what in ((c.ic, ".IC"), (c.nodeset, ".NODESET")):
             for node in [n for n in table if n not in nodes]:
                 self.warn(
@@ -564,6 +578,28 @@ class Elaborator:
                 del table[node]
         if not c.elements and not self.errors:
             self.warn("the netlist has no elements", None)
+
+    def _check_measures(self, by_name: Mapping[str, Element]) -> None:
+        """The signals `.MEAS` and `.FOUR` cards read exist in the flat circuit."""
+        from circsim.measure import Measure, signal_label, signals_needed
+
+        nodes = self._node_set()
+        for card in [*self.circuit.measures, *self.circuit.fouriers]:
+            mine = (
+                signals_needed([card]) if isinstance(card, Measure) else signals_needed([], [card])
+            )
+            for s in mine:
+                if s.kind == "v":
+                    bad = [n for n in s.args if n not in nodes]
+                    what = f"no node named '{bad[0]}'" if bad else ""
+                else:
+                    n = s.args[0]
+                    ok = n in by_name or self._prefixless(n, by_name) or n in self._failed
+                    what = "" if ok else f"no element named '{n}'"
+                if what:
+                    self._add_error(
+                        UnresolvedNameError(f"{signal_label(s)}: {what} in the circuit", card.pos)
+                    )
 
     def _prefixless(self, name: str, by_name: Mapping[str, Element]) -> bool:
         return any(n.split("_", 1)[-1] == name for n in by_name if "_" in n)

@@ -95,3 +95,28 @@ class RecordingSink:
     @property
     def values(self) -> np.ndarray:
         return self.data()[:, 1:]
+
+
+class AcceptedRecorder(RecordingSink):
+    """Keeps only the named columns (case-insensitive output names) of every *accepted*
+    point, also under `.OPTIONS INTERP` (`resamples`): what `.MEAS`/`.FOUR` read after the
+    run, without keeping every waveform when the writers stream to disk."""
+
+    resamples = True
+
+    def __init__(self, wanted: list[str]) -> None:
+        super().__init__()
+        self.wanted = [w.lower() for w in wanted]
+        self._cols = np.zeros(0, dtype=np.int64)
+
+    def start(self, names: list[str], units: list[str]) -> None:
+        low = [n.lower() for n in names]
+        keep = [low.index(w) for w in self.wanted if w in low]
+        self._cols = np.asarray([0, *(k + 1 for k in keep)], dtype=np.int64)
+        super().start([names[k] for k in keep], [units[k] for k in keep])
+
+    def emit(self, t: float, values: np.ndarray) -> None:
+        super().emit(t, np.asarray(values)[self._cols[1:] - 1])
+
+    def emit_block(self, rows: np.ndarray) -> None:
+        super().emit_block(np.asarray(rows, dtype=float)[:, self._cols])

@@ -3,7 +3,8 @@
 A `Result` holds one analysis' independent variable (`time` for transients) and named signal
 arrays in SPICE notation (`V(ao)`, `I(vs1)`). Lookups are case-insensitive and accept the
 equivalent spellings users know (`v(ao)`, `vs1#branch`, `V(a,b)` computed as a difference).
-Stepped runs keep one `Result` per variant in `runs`. This module holds data and lookups
+Stepped runs keep one `Result` per variant in `runs`; `.MEAS` and `.FOUR` results ride along
+(`measures`, `fourier`), per run under `.STEP`. This module holds data and lookups
 only: no file formats (see csv_io/raw_io/readers) and no simulation.
 """
 
@@ -67,6 +68,11 @@ class Result:
     meta: dict[str, Any] = field(default_factory=dict)
     # every analysis of the deck by name ("op", "dc", "tran"), this one among them
     analyses: dict[str, Result] = field(default_factory=dict, repr=False, compare=False)
+    # `.MEAS` results by lower-case name (NaN: failed; `measured` has why and the numbers
+    # printed beside each value, circsim.measure.Measured) and `.FOUR` results by signal
+    measures: dict[str, float] = field(default_factory=dict, compare=False)
+    measured: list[Any] = field(default_factory=list, repr=False, compare=False)
+    fourier: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def stepped(cls, runs: list[Result], **fields: Any) -> Result:
@@ -81,6 +87,9 @@ class Result:
             "analysis": top.analysis,
             "units": dict(top.units),
             "params": dict(top.params),
+            "measures": dict(top.measures),
+            "measured": list(top.measured),
+            "fourier": dict(top.fourier),
         }
         base.update(fields)
         return cls(**base, runs=list(runs), meta=meta)

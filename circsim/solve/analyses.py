@@ -5,6 +5,8 @@ runner, `run(analysis, system, sinks, outputs, progress, poll, record) -> Result
 `run_analyses` runs a circuit's analyses in deck order through it. Adding an analysis
 (`.AC`) is one runner and one entry here. Every accepted point of a runner goes to the
 sinks it is given; runners do no file I/O themselves and know nothing of the command line.
+After each analysis its `.MEAS`/`.FOUR` cards are evaluated (circsim.measure) on its accepted
+points, into the Result; the signals they read are added to the outputs.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from circsim import circuit as C
 from circsim.errors import CircsimError, NetlistError
-from circsim.results.sinks import RecordingSink
+from circsim.results.sinks import AcceptedRecorder, RecordingSink
 from circsim.results.waveforms import Result
 
 Progress = Callable[[float, float, int], None] | None
@@ -113,7 +115,16 @@ def run_analyses(
     if not present:
         raise NetlistError("the netlist has no analysis to run: add .TRAN, .OP or .DC", None)
     primary = next(a for kind in _PRIMARY for a in present if isinstance(a, kind))
-    top = RUNNERS[type(primary)](primary, system, sinks, outputs, progress, poll, record)
+    outputs, need = _with_measured(circuit, system, outputs)
+
+    def run(a, system, sinks, *rest) -> Result:
+        # .MEAS/.FOUR read the accepted points, whatever the sinks get (INTERP, record=False)
+        rec = AcceptedRecorder(need) if need and isinstance(a, C.Tran) else None
+        r = RUNNERS[type(a)](a, system, [*sinks, *([rec] if rec else [])], outputs, *rest)
+        _measure(circuit, NAMES[type(a)], r, rec)
+        return r
+
+    top = run(primary, system, sinks, progress, poll, record)
     results: dict[str, Result] = {NAMES[type(primary)]: top}
     # the others after it (a failure of theirs cannot lose the primary's output), each on
     # a System of its own (valve states and device memory start as in a run of its own)
@@ -122,12 +133,78 @@ def run_analyses(
         if name in results:
             continue  # a second card of a kind: the first one runs (as before)
         try:
-            results[name] = RUNNERS[type(a)](a, compile_system(circuit), (), outputs)
+            results[name] = run(a, compile_system(circuit), ())
         except CircsimError as exc:
             top.meta.setdefault("analysis_errors", {})[name] = exc.format()
     order = dict.fromkeys(NAMES[type(a)] for a in present)  # deck order, each kind once
     top.analyses = {name: results[name] for name in order if name in results}
+    if circuit.measures:
+        _gather_measures(circuit, top, results)
     return top
+
+
+def _with_measured(circuit: C.Circuit, system, outputs: list[str] | None):
+    """The outputs with the signals `.MEAS`/`.FOUR` read added (ngspice saves them too),
+    and those signals' names."""
+    from circsim.measure import signal_label, signals_needed
+
+    if not circuit.measures and not circuit.fouriers:
+        return outputs, []
+    need = [signal_label(s) for s in signals_needed(circuit.measures, circuit.fouriers)]
+    base = list(outputs) if outputs else system.default_outputs()
+    have = {n.lower().replace(" ", "") for n in base}
+    extra = [n for n in need if n.lower() not in have]
+    return (base + extra if extra else outputs), need
+
+
+def _measure(circuit: C.Circuit, name: str, r: Result, rec) -> None:
+    """The deck's measures and Fourier cards of analysis `name`, into `r`."""
+    from circsim import measure as M
+
+    ms = [m for m in circuit.measures if m.analysis == name]
+    fs = [f for f in circuit.fouriers if f.analysis == name]
+    if not ms and not fs:
+        return
+    src = r
+    if rec is not None:
+        data = rec.data()
+        src = Result(time=data[:, 0], signals={n: data[:, j + 1] for j, n in enumerate(rec.names)})
+    scale, lookup = src.time, src.__getitem__
+    if r.runs:  # a nested .DC: every inner sweep one after the other (measure.py refuses it)
+        scale = np.concatenate([x.time for x in r.runs])
+
+        def lookup(n: str) -> np.ndarray:
+            return np.concatenate([x[n] for x in r.runs])
+
+    if ms:
+        r.measured = M.measure_all(ms, name, scale, lookup, circuit.params)
+        r.measures = {m.name: m.value for m in r.measured}
+    if fs:
+        r.fourier = {f.signal: f for f in M.fourier_all(fs, scale, lookup)}
+
+
+def _gather_measures(circuit: C.Circuit, top: Result, results: dict[str, Result]) -> None:
+    """Every analysis's measures on the primary Result, in deck order; the measures of an
+    analysis that is not in the deck or failed are NaN saying so."""
+    from circsim.measure import not_measured
+
+    failed = top.meta.get("analysis_errors", {})
+    measured = []
+    for name in dict.fromkeys(m.analysis for m in circuit.measures):
+        r = results.get(name)
+        if r is not None:
+            measured += r.measured
+        elif name in failed:
+            measured += not_measured(circuit.measures, name, f"the .{name.upper()} failed")
+        else:
+            why = f"the deck has no .{name.upper()} analysis"
+            if name == "ac":
+                why += " (.AC is not simulated yet)"
+            measured += not_measured(circuit.measures, name, why)
+    top.measured = measured
+    top.measures = {m.name: m.value for m in measured}
+    if "tran" in results:
+        top.fourier = results["tran"].fourier
 
 
 def _interpolated(sinks: list, tran: C.Tran) -> list:
