@@ -277,8 +277,11 @@ def not_measured(measures: Sequence[Measure], analysis: str, why: str) -> list[M
 
 
 def _param(m: Measure, known: Mapping[str, float]) -> float:
-    from circsim.expr import Const, evaluate, substitute
+    from circsim.expr import Const, evaluate, free_names, substitute
 
+    for n in free_names(m.expr):
+        if n in known and math.isnan(known[n]):
+            raise MeasureError(f"it needs '{n}', which failed")
     e = substitute(m.expr, known, keep=())
     if not isinstance(e, Const):
         e = Const(evaluate(e))

@@ -74,7 +74,7 @@ class _Reader:
                 out["edge"], out["count"] = "cross", LAST
                 continue
             if not _is_option(f) or f.name not in allowed:
-                raise self.err(f"unexpected {describe(f)} in {what}", f.pos)
+                raise self.err(f"unexpected '{self.card.raw(f.start, f.end)}' in {what}", f.pos)
             key = f.name
             if key in ("rise", "fall", "cross"):
                 if "edge" in out:
