@@ -177,8 +177,10 @@ def _report_measures(result, args) -> None:
                         [m for m in result.measured if m.analysis == analysis], analysis
                     )
                 )
-    if result.fourier and not result.runs:
-        for f in result.fourier.values():
+    for i, r in enumerate(runs):
+        if r.fourier and result.runs:
+            print(f"Fourier analysis of run {i + 1} ({_params_text(r.params)})\n")
+        for f in r.fourier.values():
             print(M.format_fourier(f))
     if args.json:
         import json
@@ -188,6 +190,10 @@ def _report_measures(result, args) -> None:
             print(text)
         else:
             Path(args.json).write_text(text + "\n", encoding="utf-8")
+
+
+def _params_text(params) -> str:
+    return ", ".join(f"{k}={v:g}" for k, v in params.items())
 
 
 def _rig_sinks(args, circuit, system):
