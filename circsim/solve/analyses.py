@@ -117,10 +117,13 @@ def run_analyses(
     primary = next(a for kind in _PRIMARY for a in present if isinstance(a, kind))
     outputs, need = _with_measured(circuit, system, outputs)
 
-    def run(a, system, sinks, *rest) -> Result:
-        # .MEAS/.FOUR read the accepted points, whatever the sinks get (INTERP, record=False)
-        rec = AcceptedRecorder(need) if need and isinstance(a, C.Tran) else None
-        r = RUNNERS[type(a)](a, system, [*sinks, *([rec] if rec else [])], outputs, *rest)
+    def run(a, system, sinks, progress=None, poll=None, record=True) -> Result:
+        # .MEAS/.FOUR read the accepted points: the recorded waveforms, or a recorder of
+        # their own when those are not kept (record=False) or are the INTERP grid
+        own = need and isinstance(a, C.Tran) and (not record or system.options.interp)
+        rec = AcceptedRecorder(need) if own else None
+        sinks = [*sinks, *([rec] if rec else [])]
+        r = RUNNERS[type(a)](a, system, sinks, outputs, progress, poll, record)
         _measure(circuit, NAMES[type(a)], r, rec)
         return r
 
@@ -169,7 +172,9 @@ def _measure(circuit: C.Circuit, name: str, r: Result, rec) -> None:
     if rec is not None:
         data = rec.data()
         src = Result(time=data[:, 0], signals={n: data[:, j + 1] for j, n in enumerate(rec.names)})
-    scale, lookup = src.time, src.__getitem__
+    # the scale: time, the swept value, or (an AC Result) its frequency
+    scale = getattr(src, "frequency", None) if name == "ac" else None
+    scale, lookup = (src.time if scale is None else scale), src.__getitem__
     if r.runs:  # a nested .DC: every inner sweep one after the other (measure.py refuses it)
         scale = np.concatenate([x.time for x in r.runs])
 

@@ -68,11 +68,17 @@ def test_cookbook_examples_run(tmp_path):
     loop = api.simulate(
         _cut(ROOT / "examples" / "lv_wk3.cir", tmp_path / "examples", 1.6),
         outputs=["V(ao)", "V(vol)", "V(n1)", "V(la)"],
+        TSTOP=1.6,  # the .MEAS windows: the last beat of the cut run
     )
     pump = api.simulate(_cut(ROOT / "examples" / "lv_pump.cir", tmp_path / "examples", 1.6))
     late = loop.time > 0.8
     ao = loop["V(ao)"][late]
     assert 60 < ao.min() < 90 and 120 < ao.max() < 160
+    # the example's .MEAS cards: the last beat's numbers from the same accepted points
+    m = loop.measures
+    assert m["sys"] == pytest.approx(ao.max(), rel=1e-12) and m["dia"] >= ao.min()
+    assert m["dia"] < m["map"] < m["sys"] and 0.3 < m["ef"] < 0.8
+    assert m["co"] == pytest.approx(m["sv"] * 75 / 60, rel=1e-12)
     # the closed loop conserves the stressed volume set by the initial conditions
     vol = loop["V(vol)"] + 1.4 * loop["V(n1)"] + 4.4 * loop["V(la)"]
     assert np.ptp(vol) < 1e-3 * vol[0]
