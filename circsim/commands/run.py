@@ -159,9 +159,11 @@ def run(args: argparse.Namespace) -> int:
 def _report_measures(result, args) -> None:
     """`.MEAS`/`.FOUR` results after the run: printed on stdout as ngspice prints them (a
     table with one row per run under .STEP), a warning per failed measure, `--json`."""
+    runs = result.runs or [result]
+    if not args.json and not any(r.measured or r.fourier for r in runs):
+        return  # nothing to report: not even the import
     from circsim import measure as M
 
-    runs = result.runs or [result]
     for i, r in enumerate(runs):
         for m in r.measured:
             if m.error is not None:
