@@ -185,7 +185,7 @@ def simulate(
 
 
 class MeasureWarning(UserWarning):
-    """A `.MEAS` that could not be computed on a run (its value is NaN)."""
+    """A `.MEAS` (its value is NaN) or `.FOUR` that could not be computed on a run."""
 
 
 def _warn_failed_measures(r: Result) -> None:
@@ -197,6 +197,11 @@ def _warn_failed_measures(r: Result) -> None:
             if m.error is not None:
                 warnings.warn(
                     f"measure '{m.name}'{where} failed: {m.error}", MeasureWarning, stacklevel=3
+                )
+        for f in run.fourier.values():
+            if f.error is not None:
+                warnings.warn(
+                    f".FOUR of {f.signal}{where} failed: {f.error}", MeasureWarning, stacklevel=3
                 )
 
 

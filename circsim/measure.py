@@ -449,10 +449,18 @@ def fourier_all(specs: Sequence[FourierSpec], time: np.ndarray, lookup: Lookup) 
             try:
                 out.append(fourier(data.x, data.values(q), spec.freq, spec.harmonics, q.text))
             except (MeasureError, KeyError) as exc:
-                nan = np.full(spec.harmonics + 1, np.nan)
-                msg = str(exc.args[0] if exc.args else exc)
-                out.append(Fourier(q.text, spec.freq, nan, nan, nan, nan, nan, math.nan, 0, msg))
+                out.append(_failed(spec, q, str(exc.args[0] if exc.args else exc)))
     return out
+
+
+def _failed(spec: FourierSpec, q: Quantity, why: str) -> Fourier:
+    nan = np.full(spec.harmonics + 1, np.nan)
+    return Fourier(q.text, spec.freq, nan, nan, nan, nan, nan, math.nan, 0, why)
+
+
+def fourier_failed(specs: Sequence[FourierSpec], why: str) -> dict[str, Fourier]:
+    """The `.FOUR` signals of a transient that did not run, each failed saying why."""
+    return {q.text: _failed(s, q, why) for s in specs for q in s.quantities}
 
 
 def fourier(

@@ -169,6 +169,12 @@ def _report_measures(result, args) -> None:
             if m.error is not None:
                 where = f" (run {i + 1})" if result.runs else ""
                 sys.stderr.write(f"circsim: warning: measure '{m.name}'{where} failed: {m.error}\n")
+        for f in r.fourier.values():
+            if f.error is not None:
+                where = f" (run {i + 1})" if result.runs else ""
+                sys.stderr.write(
+                    f"circsim: warning: .FOUR of {f.signal}{where} failed: {f.error}\n"
+                )
     if result.measured or any(r.measured for r in runs):
         if result.runs:
             print(M.format_measure_table(runs, result.meta.get("stepped", [])))

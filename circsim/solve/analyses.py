@@ -143,6 +143,12 @@ def run_analyses(
     top.analyses = {name: results[name] for name in order if name in results}
     if circuit.measures:
         _gather_measures(circuit, top, results)
+    if circuit.fouriers and "tran" not in results:
+        from circsim.measure import fourier_failed
+
+        failed = top.meta.get("analysis_errors", {})
+        why = "the .TRAN failed" if "tran" in failed else "the deck has no .TRAN analysis"
+        top.fourier = fourier_failed(circuit.fouriers, why)
     return top
 
 

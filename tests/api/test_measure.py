@@ -194,10 +194,13 @@ def test_fourier_of_a_sine_and_its_phase():
     assert f.thd == pytest.approx(100 * 0.3 / 2.0, rel=1e-4)
 
 
-def test_fourier_needs_a_whole_period():
-    deck = DECK.format(cards=".four 100 v(in)")
-    r = api.simulate(deck)
+def test_fourier_needs_a_whole_period_and_a_transient():
+    with pytest.warns(api.MeasureWarning, match="v\\(in\\) failed.*shorter than one period"):
+        r = api.simulate(DECK.format(cards=".four 100 v(in)"))
     assert "shorter than one period" in r.fourier["v(in)"].error
+    deck = "dc only\nV1 a 0 1\nR1 a 0 1\n.dc V1 0 1 0.5\n.four 1k v(a)\n.end\n"
+    with pytest.warns(api.MeasureWarning, match="no .TRAN analysis"):
+        assert math.isnan(api.simulate(deck).fourier["v(a)"].thd)
 
 
 def test_cli_prints_measures_and_writes_json(tmp_path, capsys):
