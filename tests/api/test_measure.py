@@ -233,3 +233,32 @@ def test_cli_under_step_prints_one_row_per_run(tmp_path, capsys):
         ({"a": 1.0}, {"m": 3.0}),
         ({"a": 2.0}, {"m": 6.0}),
     ]
+
+
+def test_an_ac_result_plugs_in():
+    """.AC is not simulated yet; measure.py already takes a frequency scale and complex
+    signals (VDB, VP, VM forms). An RC low-pass H = 1/(1 + jωRC) on a dense log grid."""
+    from circsim.measure import measure_all
+
+    deck = """ac measures
+V1 in 0 AC 1
+R1 in out 1k
+C1 out 0 1u
+.tran 1m 1m
+.meas ac f3db WHEN VDB(out)=-3.010299956639812
+.meas ac ph FIND VP(out) AT=159.15494309189535
+.meas ac mag FIND VM(out) WHEN VP(out)=-45
+.meas ac re FIND V(out) AT=159.15494309189535
+.meas ac low MAX VM(out) FROM=1 TO=10
+.end
+"""
+    c = api.load(deck)
+    f = np.logspace(0, 5, 20001)
+    h = 1.0 / (1.0 + 2j * np.pi * f * 1e-3)
+    got = {m.name: m.value for m in measure_all(c.measures, "ac", f, {"V(out)": h}.__getitem__)}
+    fc = 1 / (2 * np.pi * 1e-3)
+    assert got["f3db"] == pytest.approx(fc, rel=1e-4)
+    assert got["ph"] == pytest.approx(-45.0, abs=1e-3)
+    assert got["mag"] == pytest.approx(1 / math.sqrt(2), rel=1e-6)
+    assert got["re"] == pytest.approx(0.5, rel=1e-6)  # V(x) of a complex signal: its real part
+    assert got["low"] == pytest.approx(abs(h[0]), rel=1e-12)
