@@ -262,3 +262,20 @@ C1 out 0 1u
     assert got["mag"] == pytest.approx(1 / math.sqrt(2), rel=1e-6)
     assert got["re"] == pytest.approx(0.5, rel=1e-6)  # V(x) of a complex signal: its real part
     assert got["low"] == pytest.approx(abs(h[0]), rel=1e-12)
+
+
+def test_step_variants_built_on_the_fast_path_keep_their_measures():
+    deck = """s
+.param r=1k
+V1 in 0 PWL(0 0 1m 1)
+R1 in out {r}
+R2 out 0 1k
+.tran 10u 1m
+.step param r list 1k 3k
+.meas tran t WHEN v(out)=0.2
+.end
+"""
+    r = api.simulate(deck)
+    # v(out) = v(in)/(1 + r/1k) = 0.2 when v(in) = 0.4 (r = 1k) or 0.8 (r = 3k)
+    assert [x.measures["t"] for x in r.runs] == pytest.approx([0.4e-3, 0.8e-3])
+    assert [x.stats["variant_note"] for x in r.runs] == ["", ""]  # not elaborated in full
