@@ -54,7 +54,7 @@ class _Reader:
         if m:  # ngspice par('expr')
             text = m.group(1)
         m = _AC_FORM.match(text)
-        if m:
+        if m and _one_group(m.group(3)):
             part, text = m.group(2).lower(), m.group(1) + m.group(3)
         from circsim.elaborate.expressions import parse_text
 
@@ -124,6 +124,16 @@ class _Reader:
         if "val" not in o:
             raise self.err(f"{what} needs VAL= (or AT=)", fields[0].pos if fields else None)
         return Condition(q, o["val"], None, **_edge(o), td=o.get("td"))
+
+
+def _one_group(text: str) -> bool:
+    """`(…)` whose first parenthesis closes at its end (not `(a)*v(b)`)."""
+    depth = 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth == 0:
+            return i == len(text) - 1
+    return False
 
 
 def _edge(o: dict) -> dict:

@@ -279,3 +279,12 @@ R2 out 0 1k
     # v(out) = v(in)/(1 + r/1k) = 0.2 when v(in) = 0.4 (r = 1k) or 0.8 (r = 3k)
     assert [x.measures["t"] for x in r.runs] == pytest.approx([0.4e-3, 0.8e-3])
     assert [x.stats["variant_note"] for x in r.runs] == ["", ""]  # not elaborated in full
+
+
+def test_ac_forms_are_whole_calls_only():
+    c = api.load(DECK.format(cards=".meas ac a FIND VM(out) AT=1"))
+    assert c.measures[0].quantity.part == "m" and c.measures[0].quantity.text == "VM(out)"
+    # inside an expression VM() is no signal form: an error naming it, not a magnitude
+    for card in (".meas ac b FIND vm(out)*v(in) AT=1", ".meas ac b FIND {vm(out)*2} AT=1"):
+        with pytest.raises(NetlistError, match="vm"):
+            api.load(DECK.format(cards=card))
