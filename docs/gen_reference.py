@@ -75,7 +75,9 @@ FUNCTION_DOCS = {
     "max": "largest argument",
     "limit": "LIMIT(x, lo, hi): x clamped to [lo, hi] (PSPICE)",
     "if": "IF(c, a, b): a when c is non-zero, else b",
-    "table": "TABLE(x, x1, y1, x2, y2, …): linear interpolation, clamped at the ends",
+    "table": "TABLE(x, x1, y1, x2, y2, …): linear interpolation, clamped at the ends; x "
+    "must not decrease, equal x points are a jump (the last holds at the point); points "
+    "that move (with time or signals) must ascend strictly, else the value is NaN",
 }
 INTERNAL_FUNCTIONS = {"table_slope", "sqrt_deriv"}
 

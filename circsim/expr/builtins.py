@@ -127,14 +127,14 @@ def table_slope(x: float, xs: Sequence[float], ys: Sequence[float]) -> float:
 
 
 def split_table(args: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """(xs, ys) from the flat x1,y1,x2,y2,... list; ascending x required."""
+    """(xs, ys) from the flat x1,y1,x2,y2,... list; x must not decrease. Equal x points
+    are a jump: at the point itself the last of them holds (right-continuous, as a PWL
+    source's equal time points), and no segment divides by their zero width."""
     xs = tuple(args[0::2])
     ys = tuple(args[1::2])
     for a, b in zip(xs, xs[1:], strict=False):
-        if not b > a:
-            raise ElaborationError(
-                f"table() x points must be strictly ascending, got {a:g} then {b:g}"
-            )
+        if not b >= a:
+            raise ElaborationError(f"table() x points must not decrease, got {a:g} then {b:g}")
     return xs, ys
 
 

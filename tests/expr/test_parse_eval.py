@@ -255,7 +255,7 @@ def test_deep_nesting_is_a_syntax_error() -> None:
         ("10 ** 400", "overflow"),
         ("asin(2)", "outside [-1, 1]"),
         ("mod(1, 0)", "mod by zero"),
-        ("table(1, 0, 0, 0, 1)", "ascending"),
+        ("table(1, 0, 0, -1, 1)", "must not decrease"),
     ],
 )
 def test_domain_errors(text: str, words: str) -> None:
@@ -277,3 +277,18 @@ def test_evaluate_unresolved() -> None:
         evaluate(parse_expr("V(a)"))
     with pytest.raises(UnresolvedNameError, match="unknown function 'foo'"):
         evaluate(parse_expr("foo(1)"))
+
+
+def test_table_equal_points_are_a_jump() -> None:
+    """Equal x points (a PWL source's jump): right-continuous, the last of them holds at
+    the point itself, and the same in the evaluator and both compiled backends."""
+    from circsim.expr import compile_expr
+
+    e = parse_expr("table(x, 0, 0, 1, 0, 1, 5, 1, 2, 2, 3)")
+    want = {0.5: 0.0, 1.0: 2.0, 1.5: 2.5, 0.999: 0.0, 2.0: 3.0}
+    for x, v in want.items():
+        assert evaluate(e, {"x": x}) == v
+    tree = parse_expr("table(time, 0, 0, 1, 0, 1, 5, 1, 2, 2, 3)")
+    for backend in ("python", "numpy"):
+        fn = compile_expr(tree, [], backend=backend)
+        assert [float(fn.value(x, ())) for x in want] == list(want.values()), backend

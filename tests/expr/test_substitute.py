@@ -137,9 +137,9 @@ def test_constant_condition_picks_branch_and_if_folds() -> None:
     assert out == Signal("v", ("a",))
 
 
-def test_table_points_must_ascend() -> None:
+def test_table_points_must_not_decrease() -> None:
     pos = SourcePos("d.cir", 1, 1, "")
-    with pytest.raises(ElaborationError, match="ascending"):
+    with pytest.raises(ElaborationError, match="must not decrease"):
         substitute(parse_expr("table(V(a), 0, 0, x, 1)", pos), {"x": -1.0}, pos=pos)
 
 
