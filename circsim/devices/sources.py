@@ -15,13 +15,14 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from circsim import circuit as C
-from circsim.devices.base import Device, SignalMap, TvValues
+from circsim.devices.base import CompiledInputs, Device, SignalMap, TvValues
 from circsim.devices.waveforms import SourceFunction, compile_waveform
+from circsim.expr.nodes import Const
 from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
 
 _WAVEFORMS = (
-    "PULSE(v1 v2 td tr tf pw per)",
+    "PULSE(v1 v2 td tr tf pw per [ncycles])",
     "SIN(vo va freq td theta phase)",
     "EXP(v1 v2 td1 tau1 td2 tau2)",
     "SFFM(vo va fc mdi fs)",
@@ -34,6 +35,11 @@ _PRINT = "circsim.netlist.printer:source_card"
 
 
 class _Independent(Device):
+    """The value of a source is its waveform's tree (circsim.devices.waveforms), compiled
+    once: this is the only place the Python engine evaluates it, and codegen's `_source`
+    writes the C of the same tree. What the run adds around it (the rig's `external`
+    value, the DC value of `.OP`/`.DC`, source stepping) is the same for every waveform."""
+
     time_varying = True
     independent_source = True
     emitter = "_source"
@@ -43,6 +49,11 @@ class _Independent(Device):
         self.fn: SourceFunction = compile_waveform(
             element.waveform, element.dc, tstep, tstop, element.pos
         )
+        self.wave = self.fn.expr()
+        # a DC source compiles nothing (a netlist of DC sources imports no code generator)
+        self.ci = None
+        if not isinstance(self.wave, Const):
+            self.ci = CompiledInputs(self.wave, None, self.pos)
         self.dc_value = element.dc if element.waveform is None or element.dc_given else None
         self.external: Callable[[], float | None] | None = None
         self.dc_mode = False  # .OP / .DC: the DC value (when given), not the waveform at t
@@ -58,10 +69,15 @@ class _Independent(Device):
                 return v
         if self.dc_mode and self.dc_value is not None:
             return self.dc_value
-        return self.fn.value(t)
+        if self.ci is None:
+            return self.wave.value
+        return self.ci.value(t, ())
 
     def next_breakpoint(self, t: float) -> float:
         return self.fn.next_breakpoint(t)
+
+    def expressions(self) -> list:
+        return []  # its corners are the waveform's declared breakpoints, not the tree's
 
 
 @register(

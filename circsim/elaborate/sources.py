@@ -22,7 +22,7 @@ from circsim.netlist.deck import Brace, Card, Field, Group, KeyValue, Quoted, Wo
 from circsim.numbers import parse_number
 
 WAVEFORMS = ("pulse", "sin", "sine", "exp", "sffm", "pwl")
-MAX_ARGS = {"pulse": 7, "sin": 6, "exp": 6, "sffm": 5}
+MAX_ARGS = {"pulse": 8, "sin": 6, "exp": 6, "sffm": 5}
 MAX_PWL_FILE_BYTES = 50_000_000
 
 

@@ -17,7 +17,6 @@ from pathlib import Path
 
 from circsim import registry
 from circsim.devices import sources
-from circsim.devices import waveforms as wf
 from circsim.errors import KernelUnsupported
 from circsim.mna import GROUND_INDEX
 from circsim.solve.transient import FLOW_COEFF, OPENING_STEP, RESTART_STEP
@@ -129,12 +128,6 @@ class Source:
         self.prm.append(float(v))
         return f"c->prm[{len(self.prm) - 1}]"
 
-    def block(self, n: int, values) -> int:
-        off = len(self.prm)
-        self.prm.extend(float(v) for v in values)
-        assert len(self.prm) - off == n
-        return off
-
     def mem(self, init) -> str:
         self.dmem_init.append(init)
         return f"c->dmem[{len(self.dmem_init) - 1}]"
@@ -214,31 +207,14 @@ class Source:
             raise KernelUnsupported(f"{d.name} ({type(d).__name__})")
         getattr(self, name)(d)
 
-    def _waveform(self, fn) -> str:
-        if isinstance(fn, wf.Constant):
-            return self.p(fn.v)
-        if isinstance(fn, wf.Pulse):
-            off = self.block(7, (fn.v1, fn.v2, fn.td, fn.tr, fn.tf, fn.pw, fn.per))
-            return f"wf_pulse(c->prm + {off}, t)"
-        if isinstance(fn, wf.Sine):
-            off = self.block(6, (fn.vo, fn.va, fn.f, fn.td, fn.theta, fn.phase))
-            return f"wf_sine(c->prm + {off}, t)"
-        if isinstance(fn, wf.Exponential):
-            off = self.block(6, (fn.v1, fn.v2, fn.td1, fn.tau1, fn.td2, fn.tau2))
-            return f"wf_exp(c->prm + {off}, t)"
-        if isinstance(fn, wf.Sffm):
-            off = self.block(5, (fn.vo, fn.va, fn.fc, fn.mdi, fn.fs))
-            return f"wf_sffm(c->prm + {off}, t)"
-        if isinstance(fn, wf.PiecewiseLinear):
-            n = len(fn.ts)
-            rep = 0.0 if fn.repeat is None else float(fn.repeat)
-            head = (fn.delay, fn.period, rep, fn.r0, fn.t_end, float(n))
-            off = self.block(6 + 2 * n, (*head, *fn.ts, *fn.vs))
-            return f"wf_pwl(c->prm + {off}, t)"
-        raise KernelUnsupported(f"source function {type(fn).__name__}")
-
     def _source(self, d) -> None:
-        code = self._waveform(d.fn)
+        """An independent source: the C of its waveform's tree (the tree the Python engine
+        compiles), written into its right-hand-side slots once per time point."""
+        if d.ci is None:  # a DC source: its value is a parameter
+            code = self.p(d.wave.value)
+        else:
+            lines, code, _ = self.expr(d.ci, False)
+            self.update += ["{", *lines]
         if d.external is not None:
             # driven from outside (the rig's measured inputs): the runner writes the value
             # of d.external() before every step; "no value" (flag 0) means the waveform
@@ -249,8 +225,10 @@ class Source:
         if isinstance(d, sources.VoltageSource):
             self.update.append(f"c->tvb[{d.slot}] = {code};")
         else:
-            self.update.append(f"{{ const double _v = {code};")
-            self.update.append(f"c->tvb[{d.slots[0]}] = -_v; c->tvb[{d.slots[1]}] = _v; }}")
+            self.update.append(f"{{ const double _i = {code};")
+            self.update.append(f"c->tvb[{d.slots[0]}] = -_i; c->tvb[{d.slots[1]}] = _i; }}")
+        if d.ci is not None:
+            self.update.append("}")
 
     def _equations(self, d) -> None:
         """An EquationDevice (circsim.devices.equations): the C of its contribution trees,

@@ -2,8 +2,9 @@
  *
  * Pasted, with the Ctx declaration, in front of every circuit's device library (the code
  * circsim/fast/codegen.py writes): the expression built-ins (circsim.expr.builtins, the
- * same rules) and the source functions (circsim.devices.waveforms, the same rules). The
- * step loop (engine.c) never calls these: it is compiled once, without them.
+ * same rules), which the source functions use too (their values are expression trees of
+ * time, circsim.devices.waveforms). The step loop (engine.c) never calls these: it is
+ * compiled once, without them.
  */
 #ifndef M_PI
 #define M_PI 3.14159265358979323846 /* math.pi */
@@ -52,58 +53,6 @@ static double cs_table_slope(double x, const double *p, i64 n) {
     i64 k = cs_bisect_right(xs, n, x) - 1;
     if (k < 0 || k >= n - 1) return NAN;
     return (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k]);
-}
-
-/* ---- source functions (circsim.devices.waveforms, the same rules) -------------------- */
-/* PULSE: p = v1 v2 td tr tf pw per */
-static double wf_pulse(const double *p, double t) {
-    double v1 = p[0], v2 = p[1], td = p[2], tr = p[3], tf = p[4], pw = p[5], per = p[6];
-    double tau;
-    if (t < td) return v1;
-    if (isinf(per) || per <= 0) tau = t - td;
-    else { double k = floor((t - td) / per); tau = t - (td + k * per); }
-    if (tau < tr) return v1 + (v2 - v1) * tau / tr;
-    if (tau < tr + pw) return v2;
-    if (tau < tr + pw + tf) return v2 + (v1 - v2) * (tau - tr - pw) / tf;
-    return v1;
-}
-/* SIN: p = vo va f td theta phase(rad) */
-static double wf_sine(const double *p, double t) {
-    if (t < p[3]) return p[0] + p[1] * sin(p[5]);
-    double tau = t - p[3];
-    return p[0] + p[1] * exp(-p[4] * tau) * sin(2 * M_PI * p[2] * tau + p[5]);
-}
-/* EXP: p = v1 v2 td1 tau1 td2 tau2 */
-static double wf_exp(const double *p, double t) {
-    double v = p[0];
-    if (t > p[2]) v += (p[1] - p[0]) * (1 - exp(-(t - p[2]) / p[3]));
-    if (t > p[4]) v += (p[0] - p[1]) * (1 - exp(-(t - p[4]) / p[5]));
-    return v;
-}
-/* SFFM: p = vo va fc mdi fs */
-static double wf_sffm(const double *p, double t) {
-    double w = 2 * M_PI;
-    return p[0] + p[1] * sin(w * p[2] * t + p[3] * sin(w * p[4] * t));
-}
-/* PWL: p = delay period repeat(−1: forever, 0: none) r0 t_end n, then n times, n values */
-static double wf_pwl(const double *p, double t) {
-    double delay = p[0], period = p[1], repeat = p[2], r0 = p[3], t_end = p[4];
-    i64 n = (i64)p[5];
-    const double *ts = p + 6, *vs = p + 6 + n;
-    double tt = t - delay, local = tt;
-    if (period > 0 && tt > t_end) {
-        double k = floor((tt - r0) / period);
-        if (repeat > 0 && k > repeat) k = repeat;
-        local = tt - k * period;
-        if (local > t_end) local = t_end;
-        if (local == r0) return vs[n - 1];
-    }
-    if (local <= ts[0]) return vs[0];
-    if (local >= ts[n - 1]) return vs[n - 1];
-    i64 i = cs_bisect_right(ts, n, local);
-    double t0 = ts[i - 1], t1 = ts[i];
-    if (t1 == t0) return vs[i];
-    return vs[i - 1] + (vs[i] - vs[i - 1]) * (local - t0) / (t1 - t0);
 }
 
 /* circsim.devices.diode: pnjlim, ShockleyDiode.current and .charge_of */

@@ -13,7 +13,6 @@ import time
 import numpy as np
 
 from circsim import circuit as C
-from circsim.devices import sources
 from circsim.errors import NotSupportedError, UnresolvedNameError
 from circsim.results.waveforms import Result
 from circsim.solve.dcop import operating_point
@@ -43,15 +42,14 @@ def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=()) -> Result:
     outer = sweeps[1] if len(sweeps) > 1 else (None, np.array([np.nan]))
     runs = []
     iterations = 0
-    saved = {d: d.fn for d, _ in sweeps}
+    # the swept value is the source's DC value, which the bias point takes (dc_values)
+    saved = {d: d.dc_value for d, _ in sweeps}
     try:
         for ov in outer[1]:
             if outer[0] is not None:
-                outer[0].fn = sources.compile_waveform(None, float(ov), 0.0, 0.0)
                 outer[0].dc_value = float(ov)
             rows = []
             for v in inner_vals:
-                inner_src.fn = sources.compile_waveform(None, float(v), 0.0, 0.0)
                 inner_src.dc_value = float(v)
                 x, st = operating_point(system, asm, 0.0, hold_ic=True, dc_values=True)
                 iterations += st["op_iterations"]
@@ -69,9 +67,8 @@ def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=()) -> Result:
                 r.params = {outer[0].name: float(ov)}
             runs.append(r)
     finally:
-        for d, fn in saved.items():
-            d.fn = fn
-            d.dc_value = d.element.dc
+        for d, dc_value in saved.items():
+            d.dc_value = dc_value
     for s in sinks:
         s.start(out.names, out.units)
         for r in runs:
