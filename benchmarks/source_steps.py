@@ -1,7 +1,8 @@
 """Kernel cost per accepted step of source-driven circuits (issue 12's waveform change).
 
 Runs each case several times in this process (compiled kernels warm) and prints the median
-of the transient's wall time divided by its accepted steps, in µs. The cases: an RC driven by
+and the smallest of the transient's wall time divided by its accepted steps, in µs (on a
+loaded machine the smallest is the steadier of the two). The cases: an RC driven by
 each source function (PULSE, PWL with a repeat, SIN), the 100-segment ladder and the shipped
 cardiovascular netlists. Run it once per code tree, alternating, to compare two trees:
 
@@ -31,7 +32,7 @@ NETLISTS = [
 ]
 
 
-def per_step_us(source, repeat: int) -> tuple[float, int]:
+def per_step_us(source, repeat: int) -> tuple[float, float, int]:
     from circsim import api
 
     times, steps = [], 0
@@ -39,7 +40,7 @@ def per_step_us(source, repeat: int) -> tuple[float, int]:
         r = api.simulate(source)
         steps = r.stats["steps"]
         times.append(r.stats["wall_time_s"] / steps * 1e6)
-    return statistics.median(times[1:]), steps
+    return statistics.median(times[1:]), min(times[1:]), steps
 
 
 def main() -> None:
@@ -49,8 +50,8 @@ def main() -> None:
     cases = [(k, RC.format(wave=w)) for k, w in WAVES.items()]
     cases += [(Path(p).stem, ROOT / p) for p in NETLISTS]
     for name, src in cases:
-        us, steps = per_step_us(src, args.repeat)
-        print(f"{name:24s} {steps:7d} steps {us:8.3f} us/step", flush=True)
+        med, low, steps = per_step_us(src, args.repeat)
+        print(f"{name:20s} {steps:7d} steps  median {med:8.3f}  min {low:8.3f} us/step", flush=True)
 
 
 if __name__ == "__main__":
