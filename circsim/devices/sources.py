@@ -16,8 +16,8 @@ from collections.abc import Callable
 
 from circsim import circuit as C
 from circsim.devices.base import CompiledInputs, Device, SignalMap, TvValues
-from circsim.devices.waveforms import SourceFunction, compile_waveform
-from circsim.expr.nodes import Const
+from circsim.devices.waveforms import Constant, SourceFunction, compile_waveform
+from circsim.expr.nodes import Const, Expr
 from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
 
@@ -34,6 +34,27 @@ _BUILD = "circsim.elaborate.sources:build_source"
 _PRINT = "circsim.netlist.printer:source_card"
 
 
+# waveform -> (function, tree, compiled tree); a .STEP variant or a re-run of the same
+# source finds them here: a PWL of many points costs ~15 µs a point to build and compile
+_COMPILED: dict[tuple, tuple[SourceFunction, Expr, CompiledInputs | None]] = {}
+
+
+def _compiled(element, tstep: float, tstop: float):
+    wf = element.waveform
+    if wf is None:  # a DC source compiles nothing
+        return Constant(element.dc), Const(float(element.dc)), None
+    key = (wf.kind, wf.args, wf.points, wf.repeat, wf.repeat_from, wf.delay, tstep, tstop)
+    hit = _COMPILED.get(key)
+    if hit is None:
+        fn = compile_waveform(wf, element.dc, tstep, tstop, element.pos)
+        wave = fn.expr()
+        ci = None if isinstance(wave, Const) else CompiledInputs(wave, None, element.pos)
+        if len(_COMPILED) >= 256:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        hit = _COMPILED[key] = (fn, wave, ci)
+    return hit
+
+
 class _Independent(Device):
     """The value of a source is its waveform's tree (circsim.devices.waveforms), compiled
     once: this is the only place the Python engine evaluates it, and codegen's `_source`
@@ -46,14 +67,7 @@ class _Independent(Device):
 
     def __init__(self, element, tstep: float = 0.0, tstop: float = 0.0):
         super().__init__(element)
-        self.fn: SourceFunction = compile_waveform(
-            element.waveform, element.dc, tstep, tstop, element.pos
-        )
-        self.wave = self.fn.expr()
-        # a DC source compiles nothing (a netlist of DC sources imports no code generator)
-        self.ci = None
-        if not isinstance(self.wave, Const):
-            self.ci = CompiledInputs(self.wave, None, self.pos)
+        self.fn, self.wave, self.ci = _compiled(element, tstep, tstop)
         self.dc_value = element.dc if element.waveform is None or element.dc_given else None
         self.external: Callable[[], float | None] | None = None
         self.dc_mode = False  # .OP / .DC: the DC value (when given), not the waveform at t

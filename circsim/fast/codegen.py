@@ -83,6 +83,10 @@ def ctx_struct() -> str:
     return f"typedef struct Ctx {{\n{body}\n}} Ctx;"
 
 
+# a source's waveform tree -> (prm offset, C lines, value, its constants): see _source
+_SOURCE_C: dict = {}
+
+
 def _x(i: int, x: str = "x") -> str:
     return "0.0" if i == GROUND_INDEX else f"{x}[{i}]"
 
@@ -213,7 +217,18 @@ class Source:
         if d.ci is None:  # a DC source: its value is a parameter
             code = self.p(d.wave.value)
         else:
-            lines, code, _ = self.expr(d.ci, False)
+            # the same tree at the same place in prm writes the same C: a .STEP variant
+            # reuses it instead of generating a PWL of many points again
+            hit = _SOURCE_C.get(d.wave)
+            if hit is not None and hit[0] == len(self.prm):
+                _, lines, code, values = hit
+                self.prm.extend(values)
+            else:
+                base = len(self.prm)
+                lines, code, _ = self.expr(d.ci, False)
+                if len(_SOURCE_C) >= 256:
+                    _SOURCE_C.pop(next(iter(_SOURCE_C)))
+                _SOURCE_C[d.wave] = (base, lines, code, self.prm[base:])
             self.update += ["{", *lines]
         if d.external is not None:
             # driven from outside (the rig's measured inputs): the runner writes the value

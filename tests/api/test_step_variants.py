@@ -45,6 +45,17 @@ C1 a 0 1u
 .END
 """
 
+SOURCE = """stepped waveforms: the trees differ in their constants only (one kernel)
+.PARAM A=1
+V1 a 0 PULSE(0 {A} 1m 0.2m 0.3m 2m 5m)
+I1 0 b PWL(0 0 1m {A*1m} 1m {-A*1m} 3m 0) r=1m
+R1 a b 1k
+C1 b 0 1u
+.TRAN 0.1m 12m
+.STEP PARAM A LIST 1 0.5 2
+.END
+"""
+
 MODEL = """stepped model parameter: the full path
 .PARAM ISX=1n
 V1 in 0 SIN(0 1 50)
@@ -140,7 +151,7 @@ def test_only_the_cards_the_parameter_reaches_are_rebuilt():
     assert plan.rebuilt_names == ["r1", "b1", "c1"]
 
 
-@pytest.mark.parametrize("text", [RC, STRUCT])
+@pytest.mark.parametrize("text", [RC, STRUCT, SOURCE])
 def test_resistor_and_structure_change_run_correctly(text):
     r = api.simulate(text)
     ref = _separately(text)
@@ -184,3 +195,16 @@ def test_sweep_runs_share_one_plan_and_equal_simulate(tmp_path):
     a = api.simulate_variant(str(path), {}, {"tstop": 0.2})
     assert "reaches .TRAN" in a.stats["variant_note"]
     _same(a, api.simulate(str(path), TSTOP=0.2))
+
+
+def test_stepped_waveforms_share_one_device_library():
+    """The numbers of a PULSE and a PWL live in prm: every value gives the same C."""
+    from circsim.fast import codegen
+    from circsim.solve.system import System
+
+    deck = SOURCE.replace(".STEP PARAM A LIST 1 0.5 2\n", "")
+    texts = set()
+    for a in (1.0, 0.5, 2.0, 3.7):
+        system = System(api.load(deck, {"a": a}))
+        texts.add(codegen.generate(system).device_source())
+    assert len(texts) == 1
