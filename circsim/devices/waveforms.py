@@ -77,10 +77,7 @@ def _call(f: str, *args: Expr) -> Call:
 
 
 class SourceFunction:
-    """A function of time: its value tree and its breakpoints; `constant` ones never
-    change."""
-
-    constant = False
+    """A function of time: its value tree and its breakpoints."""
 
     def expr(self) -> Expr:  # pragma: no cover - interface
         raise NotImplementedError
@@ -90,8 +87,6 @@ class SourceFunction:
 
 
 class Constant(SourceFunction):
-    constant = True
-
     def __init__(self, v: float):
         self.v = float(v)
 
