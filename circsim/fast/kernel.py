@@ -84,14 +84,22 @@ def make_transient(
     return tr
 
 
+# what this module and plans.py call in the core (a cached core without one is rebuilt)
+CORE_SYMBOLS = ("ck_run", "ck_sp_valid", "ck_sp_factor", "ck_sp_solve")
+
+
 def load_libraries(src: codegen.Source):
     """((core, device functions), "") or (None, why not). The core is the same library for
     every circuit; the device library is the circuit's own, small, so that a new circuit
     structure costs a short compile."""
-    core, reason = build.load(codegen.core_source(), "the simulation core")
+    core, reason = build.load(codegen.core_source(), "the simulation core", CORE_SYMBOLS)
     if core is None:
         return None, reason
-    devices, reason = build.load(src.device_source(), "this circuit's device code")
+    devices, reason = build.load(
+        src.device_source(),
+        "this circuit's device code",
+        tuple(f"cs_{name}" for name in codegen.DEVICE_FUNCTIONS),
+    )
     if devices is None:
         return None, reason
     return (core, devices), ""

@@ -15,11 +15,12 @@ from pathlib import Path
 _libs: dict[str, ctypes.CDLL | None] = {}
 
 
-def _load(name: str, setup) -> ctypes.CDLL | None:
+def _load(name: str, setup, symbols: tuple[str, ...]) -> ctypes.CDLL | None:
     if name not in _libs:
         from circsim.fast import build
 
-        lib, _ = build.load((Path(__file__).parent / name).read_text(), f"the helper {name}")
+        text = (Path(__file__).parent / name).read_text()
+        lib, _ = build.load(text, f"the helper {name}", symbols)
         if lib is not None:
             setup(lib)
         _libs[name] = lib
@@ -45,8 +46,10 @@ def _setup_numfmt(lib: ctypes.CDLL) -> None:
 
 
 def library() -> ctypes.CDLL | None:
-    return _load("native.c", _setup_native)
+    return _load("native.c", _setup_native, ("slew_rows",))
 
 
 def numfmt() -> ctypes.CDLL | None:
-    return _load("numfmt.c", _setup_numfmt)
+    return _load(
+        "numfmt.c", _setup_numfmt, ("csv_cell_max", "csv_slack", "csv_pow10_min", "csv_rows")
+    )

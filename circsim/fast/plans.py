@@ -9,9 +9,9 @@ two or three static pivot orders, and the kernel's LU refuses the one in use whe
 longer suits (sparse.c). So a `PlanSet` keeps every plan of a pattern and role (bias point
 or transient) and, when a plan is refused, tries the others on the current values, most
 recently successful first, before it asks SuperLU for a new one; the set is kept on disk
-next to the compiled kernels (bounded, written atomically, checksummed, and every plan
-checked against the pattern by sparse.c's `sp_valid` when loaded: a bad file is ignored and
-replaced). A kept plan
+next to the compiled kernels (bounded, written atomically and 0600, checksummed, read only
+when the user owns it and no one else can write it, and every plan checked against the
+pattern by sparse.c's `sp_valid` when loaded: a bad file is ignored and replaced). A kept plan
 can only cost time, never accuracy. `NativeSparseSolver` is LinearSolver's interface on
 that LU, for the Python bias point of a compiled run. No circuit knowledge; the only I/O is
 the cache.
@@ -82,7 +82,10 @@ def load_plans(key: str, valid: Checker) -> list[np.ndarray]:
     A raw little-endian int64 file: FILE_MAGIC, FILE_VERSION, count, each plan's length,
     the plans, a blake2b digest of all that (np.load would cost ~0.3 ms a file)."""
     try:
-        raw = _path(key).read_bytes()
+        raw = build._read_private(_path(key))
+    except ValueError as exc:  # another user's file, or one others can write: not ours
+        build.warn(f"sparse plans {_path(key)} not used: {exc}")
+        return []
     except OSError:
         return []
     if len(raw) % 8 or len(raw) < 32:
@@ -120,8 +123,10 @@ def save_plans(key: str, plans: list[np.ndarray], valid: Checker) -> None:
     directory = build.cache_dir()
     tmp = directory / f"plans-{key}.{os.getpid()}.tmp"
     try:
-        directory.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(words.astype("<i8").tobytes())
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_BINARY", 0), 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(words.astype("<i8").tobytes())
         os.replace(tmp, _path(key))
     except OSError:
         try:
