@@ -258,6 +258,9 @@ class Circuit:
     annotations: list[tuple[str, str]] = field(default_factory=list)
     warnings: list[Diagnostic] = field(default_factory=list)
     source: str = ""
+    # the netlist files read (the top one, then every .INCLUDE/.LIB), so that a run can
+    # refuse to write over one of them
+    files: list[str] = field(default_factory=list)
 
     def nodes(self) -> list[str]:
         """Every node name in order of first appearance, ground excluded."""

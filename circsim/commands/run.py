@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from circsim.commands.check import parse_overrides
-from circsim.errors import CircsimError, SimulationError, UsageError
+from circsim.errors import CircsimError, UsageError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     for w in circuit.warnings:
         sys.stderr.write(w.format() + "\n")
     out_path, fmt = _format_of(args)
+    _refuse_overwrites(args, circuit, out_path)
     if args.verbose:
         _print_verbose(circuit)
     progress = None if args.quiet else _progress(args.progress)
@@ -126,8 +127,13 @@ def run(args: argparse.Namespace) -> int:
                 system=system,
                 record=bool(args.plot or args.compare),
             )
-        except SimulationError as exc:
-            exc.message += f"\n  (the points computed before the failure are in {out_path})"
+        except CircsimError as exc:
+            partial = getattr(sinks[0], "partial", None)
+            if partial is not None:
+                exc.message += (
+                    f"\n  (the points computed before the failure are in {partial};"
+                    f" {out_path} was left as it was)"
+                )
             raise
         finally:
             if progress is not None:
@@ -148,6 +154,35 @@ def run(args: argparse.Namespace) -> int:
     if args.compare:
         return _compare(result, args)
     return 0
+
+
+def _refuse_overwrites(args, circuit, out_path: Path) -> None:
+    """A UsageError, before anything is written, when an output of this run is one of its
+    inputs or another of its outputs (`-o x.cir` used to overwrite the netlist, and
+    `-o a.csv --commands a.csv` to interleave two writers in one file)."""
+    inputs = [("the netlist", args.file)]
+    inputs += [("a netlist file it reads", f) for f in circuit.files[1:]]
+    inputs += [("the --map file", args.map), ("the --compare reference", args.compare)]
+    outputs = [("the waveform output", str(out_path)), ("the --commands output", args.commands)]
+    if args.plot:
+        outputs.append(("the --plot-out file", args.plot_out))
+    outputs = [(role, f) for role, f in outputs if f]
+    for i, (role, out) in enumerate(outputs):
+        for other_role, other in [*(x for x in inputs if x[1]), *outputs[:i]]:
+            if _same_file(out, other):
+                raise UsageError(
+                    f"{role} {out} is {other_role} ({other}): refusing to write over it; "
+                    "give each output a file of its own"
+                )
+
+
+def _same_file(a: str, b: str) -> bool:
+    import os
+
+    try:
+        return os.path.samefile(a, b)  # hard links and other spellings included
+    except OSError:  # one of them does not exist yet
+        return os.path.realpath(a) == os.path.realpath(b)
 
 
 def _rig_sinks(args, circuit, system):

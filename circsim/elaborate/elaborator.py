@@ -215,6 +215,7 @@ class Elaborator:
         exp = expand(self.deck, self.errors)
         self.warnings.extend(exp.warnings)
         self.circuit.annotations = [(a.key, a.rest) for a in exp.annotations]
+        self.circuit.files = [self.deck.path, *exp.files]
         top = collect(exp.cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)

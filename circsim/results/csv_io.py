@@ -19,13 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from circsim.results.floattext import RowWriter
-from circsim.results.readers.base import (
-    ReadError,
-    decode_text,
-    error_at,
-    open_for_writing,
-    to_float,
-)
+from circsim.results.outfile import OutputFile
+from circsim.results.readers.base import ReadError, decode_text, error_at, to_float
 from circsim.results.waveforms import Result
 
 FLUSH_SECONDS = 0.2
@@ -55,7 +50,7 @@ def _columns(r: Result, names: list[str]) -> np.ndarray:
 def write_csv(result: Result, path: str | Path) -> None:
     """Write `result` as circsim CSV; stepped results (`runs`) in long format."""
     path = Path(path)
-    with open_for_writing(path, "wb") as f:
+    with OutputFile(path) as f:  # in place only when complete
         rows = RowWriter(f)
         if not result.runs:
             f.write(_header_line(["time", *result.names]).encode())
@@ -77,9 +72,10 @@ class CsvSink:
     """A Sink writing circsim CSV as the points arrive.
 
     Rows reach the file every `FLUSH_SECONDS` or `FLUSH_ROWS` rows (points from `emit` are
-    gathered into blocks until then, so that they are formatted together), so after a crash
-    or a failed run the file holds a valid CSV of the points so far. A failed `finish` adds
-    nothing to the data; the CLI reports the failure.
+    gathered into blocks until then, so that they are formatted together). The file is an
+    `OutputFile`: it replaces `path` when the run finishes "ok"; a failed run (a full disk
+    included) leaves `path` as it was and keeps a valid CSV of the points so far as
+    `self.partial` (out.partial.csv); the CLI reports the failure and that name.
     """
 
     def __init__(self, path: str | Path):
@@ -92,9 +88,10 @@ class CsvSink:
         self._fill = 0
         self.status: str | None = None
         self.rows = 0
+        self.partial: Path | None = None
 
     def start(self, names: list[str], units: list[str]) -> None:
-        self._f = open_for_writing(self.path, "wb")
+        self._f = OutputFile(self.path)
         self._rows = RowWriter(self._f)
         self._f.write(_header_line(["time", *names]).encode())
         self._f.flush()
@@ -142,12 +139,18 @@ class CsvSink:
 
     def finish(self, status: str) -> None:
         self.status = status
-        if self._f is not None:
-            try:
-                self._write_gathered()
-            finally:
-                self._f.close()
-                self._f = None
+        if self._f is None:
+            return
+        f, self._f = self._f, None
+        try:
+            self._write_gathered()
+        except BaseException:
+            self.partial = f.keep_partial()
+            raise
+        if status == "ok":
+            f.commit()
+        else:
+            self.partial = f.keep_partial()
 
 
 def read_csv(path: str | Path) -> Result:

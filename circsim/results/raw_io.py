@@ -4,8 +4,9 @@
 the layout ngspice writes and reads: names lower-cased ngspice-style (`V(out)` -> `v(out)`,
 `I(Vs1)` -> `vs1#branch`), values `%.15e` in ASCII, point-major little-endian float64 in
 binary. `RawSink` is the incremental Sink: points go to a temporary file as they come, and
-`finish` (also a failed one) assembles the header with the right point count and renames
-the file into place atomically. Reading raw files is `circsim.results.readers.raw`.
+`finish` assembles the header with the right point count and renames the file into place
+atomically, or, after a failed run, beside it as `out.partial.raw` (the older `out.raw`
+stays as it was; circsim.results.outfile). Reading raw files is `circsim.results.readers.raw`.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from circsim.results.outfile import OutputFile, partial_name
 from circsim.results.readers.base import OutputError, open_for_writing
 from circsim.results.waveforms import Result
 
@@ -103,7 +105,7 @@ def _write_plot(f, r: Result, binary: bool) -> None:
 def write_raw(result: Result, path: str | Path, binary: bool = False) -> None:
     """Write `result` as a SPICE3 rawfile; stepped results as one plot per run."""
     runs = result.runs or [result]
-    with open_for_writing(path, "wb") as f:
+    with OutputFile(path, text=False) as f:  # in place only when complete
         for r in runs:
             if not r.title:
                 r = Result(time=r.time, signals=r.signals, title=result.title, units=r.units)
@@ -115,7 +117,9 @@ class RawSink:
 
     The header needs the point count, which is known only at the end, so the points are kept
     as float64 in a temporary file next to the target and the raw file is assembled and
-    renamed into place at `finish`, a failed finish included (the points so far are kept).
+    renamed into place at `finish`; after a failed run it is renamed to
+    `partial_name(path)` instead (`self.partial`: the points so far are kept, the older
+    target is not touched). A write the system refuses (a full disk) is an OutputError.
     """
 
     CHUNK_POINTS = 20000
@@ -130,6 +134,7 @@ class RawSink:
         self.status: str | None = None
         self._tmp = None
         self._tmp_path: str | None = None
+        self.partial: Path | None = None
 
     def start(self, names: list[str], units: list[str]) -> None:
         self.names = list(names)
@@ -147,23 +152,34 @@ class RawSink:
         row = np.empty(len(self.names) + 1, dtype="<f8")
         row[0] = t
         row[1:] = values
-        self._tmp.write(row.tobytes())
+        self._write(row.tobytes())
         self.points += 1
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self._tmp.write(data)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
 
     def emit_block(self, rows: np.ndarray) -> None:
         """Many points at once (rows [t, values…]), as the compiled engine hands them out."""
         if self._tmp is None:
             raise RuntimeError("RawSink.emit_block before start")
-        self._tmp.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+        self._write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
         self.points += len(rows)
 
     def finish(self, status: str) -> None:
         self.status = status
         if self._tmp is None:
             return
-        self._tmp.close()
-        self._tmp = None
+        tmp, self._tmp = self._tmp, None
+        try:
+            tmp.close()
+        except OSError:
+            pass  # points the system refused are lost; whole rows before them are kept
         nvar = len(self.names) + 1
+        self.points = min(self.points, os.path.getsize(self._tmp_path) // (8 * nvar))
+        target = self.path if status == "ok" else partial_name(self.path)
         out_path = f"{self.path}.{os.getpid()}.part"
         try:
             with open(out_path, "wb") as out, open(self._tmp_path, "rb") as src:
@@ -175,17 +191,21 @@ class RawSink:
                 index = 0
                 # at most CHUNK_POINTS points and about 8 MB per read, however wide the rows
                 points = max(1, min(self.CHUNK_POINTS, (8 << 20) // (8 * nvar)))
-                while True:
-                    chunk = src.read(8 * nvar * points)
+                left = 8 * nvar * self.points  # whole rows only
+                while left:
+                    chunk = src.read(min(left, 8 * nvar * points))
                     if not chunk:
                         break
+                    left -= len(chunk)
                     if self.binary:
                         out.write(chunk)
                     else:
                         block = np.frombuffer(chunk, dtype="<f8").reshape(-1, nvar)
                         out.write(_ascii_points(block, index).encode("ascii"))
                         index += block.shape[0]
-            os.replace(out_path, self.path)
+            os.replace(out_path, target)
+            if target != self.path:
+                self.partial = target
         except OSError as exc:
             if os.path.exists(out_path):
                 os.unlink(out_path)

@@ -302,8 +302,15 @@ class Transient:
     def run(self) -> TranStats:
         wall0 = _time.perf_counter()
         status = "ok"
-        for s in self.sinks:
-            s.start(self.out.names, self.out.units)
+        started = []
+        try:
+            for s in self.sinks:
+                s.start(self.out.names, self.out.units)
+                started.append(s)
+        except BaseException as exc:  # e.g. a second output cannot be opened
+            for s in started:  # the first must not be left half-made (or destroy an old file)
+                s.finish(str(exc) or type(exc).__name__)
+            raise
         try:
             self._run()
         except BaseException as exc:

@@ -68,18 +68,36 @@ def test_csv_long_format_for_stepped_runs(tmp_path):
 
 def test_csv_sink_writes_rows_as_they_come_and_survives_failure(tmp_path):
     p = tmp_path / "live.csv"
+    p.write_text("an older run's output\n")
     sink = CsvSink(p)
     sink.start(["V(out)", "I(V1)"], ["V", "A"])
     for k in range(5000):  # more than FLUSH_ROWS: some rows must already be on disk
         sink.emit(k * 1e-6, np.array([k * 0.5, -k * 1e-3]))
-    on_disk = p.read_text().splitlines()
+    on_disk = sink._f.tmp.read_text().splitlines()  # beside the target, not over it
+    assert sink._f.tmp.parent == tmp_path
     assert on_disk[0] == "time,V(out),I(V1)"
     assert len(on_disk) > 1000  # flushed before finish
+    assert p.read_text() == "an older run's output\n"
     sink.finish("Newton failed at t=0.005")
-    back = read_csv(p)  # still a valid CSV, all rows kept, nothing appended
+    assert p.read_text() == "an older run's output\n"  # a failed run destroys nothing
+    assert sink.partial == tmp_path / "live.partial.csv"
+    back = read_csv(sink.partial)  # a valid CSV, all rows kept, nothing appended
     assert back.time.size == 5000
     assert back["v(out)"][-1] == 4999 * 0.5
-    assert p.read_text().splitlines()[-1].startswith(repr(4999e-6))
+    assert sink.partial.read_text().splitlines()[-1].startswith(repr(4999e-6))
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["live.csv", "live.partial.csv"]
+
+
+def test_csv_sink_replaces_the_target_only_when_the_run_succeeds(tmp_path):
+    p = tmp_path / "live.csv"
+    p.write_text("an older run's output\n")
+    sink = CsvSink(p)
+    sink.start(["V(out)"], ["V"])
+    sink.emit(0.0, np.array([1.0]))
+    assert p.read_text() == "an older run's output\n"
+    sink.finish("ok")
+    assert read_csv(p)["V(out)"].tolist() == [1.0]
+    assert sink.partial is None and [f.name for f in tmp_path.iterdir()] == ["live.csv"]
 
 
 def test_csv_reader_reports_file_and_line(tmp_path):
@@ -145,7 +163,10 @@ def test_raw_sink_assembles_atomically(tmp_path, binary, status, monkeypatch):
         sink.emit(k * 1e-6, np.array([np.sin(k * 1e-3), k * 1e-9]))
     assert not p.exists()  # nothing at the target until finish
     sink.finish(status)
-    assert sorted(x.name for x in tmp_path.iterdir()) == ["live.raw"]  # no temp left
+    if status != "ok":  # a failed run's points are kept beside the target
+        p = tmp_path / "live.partial.raw"
+        assert sink.partial == p
+    assert sorted(x.name for x in tmp_path.iterdir()) == [p.name]  # no temp left
     back = read_raw(p)
     assert back.time.size == n
     assert f"No. Points: {n}\n".encode() in p.read_bytes()[:400]
@@ -193,7 +214,9 @@ def test_ngspice_reads_our_failed_sink_rawfile(tmp_path):
     for k in range(7):
         sink.emit(k * 0.1, np.array([k * 2.0]))
     sink.finish("Newton failed")
-    header, data = _ngspice_dump(tmp_path, "part.raw", "v(out)")
+    assert sink.partial == tmp_path / "part.partial.raw"
+    assert not (tmp_path / "part.raw").exists()
+    header, data = _ngspice_dump(tmp_path, "part.partial.raw", "v(out)")
     assert data.shape == (7, 2)
     np.testing.assert_allclose(data[:, 1], np.arange(7) * 2.0)
 
@@ -224,10 +247,11 @@ def test_csv_sink_flushes_on_time_too(tmp_path, monkeypatch):
     sink = CsvSink(p)
     sink.start(["V(a)"], ["V"])
     sink.emit(0.0, np.array([1.0]))
-    assert len(p.read_text().splitlines()) == 1  # buffered: a fast run is not slowed down
+    live = sink._f.tmp  # the file being written, renamed to p at the end
+    assert len(live.read_text().splitlines()) == 1  # buffered: a fast run is not slowed down
     clock[0] += 0.25  # a slow run: the row reaches the disk after ~0.2 s
     sink.emit(1.0, np.array([2.0]))
-    assert len(p.read_text().splitlines()) == 3
+    assert len(live.read_text().splitlines()) == 3
     sink.finish("ok")
 
 
