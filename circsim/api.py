@@ -9,8 +9,10 @@ file, line and column. This module wires stages together; it implements none of 
 
 from __future__ import annotations
 
+import gc
 import os
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 from circsim import circuit as C
@@ -29,11 +31,27 @@ def parse(source: str | os.PathLike):
     return _parse(read_netlist(path), path)
 
 
+@contextmanager
+def _front_end():
+    """The cyclic garbage collector paused while a netlist becomes a circuit: the front
+    end makes millions of long-lived objects and no cycles worth collecting, and the
+    collector's passes over them cost ~30 % of a 50,000-element netlist's front end
+    (benchmarks/frontend_scale.py)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def load(source: str | os.PathLike, overrides: Mapping[str, float] | None = None) -> C.Circuit:
     """Parse and elaborate a netlist into a flat `Circuit`."""
     from circsim.elaborate import load as _load
 
-    return _load(source, overrides)
+    with _front_end():
+        return _load(source, overrides)
 
 
 def check(source: str | os.PathLike, **params: float) -> C.Circuit:
@@ -52,7 +70,8 @@ def compile_circuit(circuit: C.Circuit):
     from circsim.solve.options import Options
     from circsim.solve.system import System
 
-    return System(circuit, Options.from_circuit(circuit.options, circuit.option_pos))
+    with _front_end():
+        return System(circuit, Options.from_circuit(circuit.options, circuit.option_pos))
 
 
 def run_circuit(

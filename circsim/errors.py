@@ -92,6 +92,11 @@ class ElaborationError(NetlistError):
     """The cards are well formed but do not make a valid circuit (duplicates, cycles, ...)."""
 
 
+class NonFiniteValueError(ElaborationError):
+    """A value that evaluates to no finite number ({0/0}, {log(0)}, {exp(1000)}); the
+    elaborator puts the element's name in front."""
+
+
 class NotSupportedError(NetlistError):
     """A feature that is recognised but not implemented yet; always says so plainly."""
 

@@ -1,8 +1,9 @@
 """`circsim check FILE [--param NAME=VALUE]...`: parse and elaborate, print a summary.
 
-Prints the title, node count, element counts by kind and the analyses to stdout, warnings
-to stderr, and returns 0; netlist errors are raised for `cli.py` to print (exit 1), bad
-`--param` syntax is a UsageError (exit 2). It must not simulate.
+Elaborates and compiles (circsim.api.compile_circuit: the options' domains, the topology
+checks), then prints the title, node count, element counts by kind and the analyses to
+stdout, warnings to stderr, and returns 0; netlist errors are raised for `cli.py` to print
+(exit 1), bad `--param` syntax is a UsageError (exit 2). It must not simulate.
 """
 
 from __future__ import annotations
@@ -85,11 +86,16 @@ def summary(circuit) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from circsim.elaborate import load
+    from circsim import api
 
     overrides = parse_overrides(args.param)
-    circuit = load(Path(args.file), overrides)
+    circuit = api.load(Path(args.file), overrides)
     for w in circuit.warnings:
+        sys.stderr.write(w.format() + "\n")
+    # the compile stage's checks too (option domains, loops of voltage sources, unknown
+    # output names): what `check` accepts, `run` must not reject before simulating
+    system = api.compile_circuit(circuit)
+    for w in system.warnings:
         sys.stderr.write(w.format() + "\n")
     sys.stdout.write(summary(circuit) + "\n")
     return 0

@@ -47,6 +47,7 @@ from circsim.errors import (
     MultipleErrors,
     NetlistError,
     NetlistSyntaxError,
+    NonFiniteValueError,
     NotSupportedError,
     SourcePos,
     UnresolvedNameError,
@@ -354,7 +355,11 @@ class Elaborator:
                 f"{' '.join(x.upper() for x in letters())} (or a directive starting with '.')",
                 card.pos,
             )
-        el = build(card, scope, self)
+        try:
+            el = build(card, scope, self)
+        except NonFiniteValueError as exc:
+            exc.message = f"{scope.element(card.name)}: {exc.message}"
+            raise
         self.add(el)
 
     def add(self, el: Element) -> None:

@@ -122,6 +122,7 @@ def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
             scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
         )
     value = _scale(_value(card, sp, "c", "capacitance", ctx, scope), m)
+    _not_negative(card, value, "capacitance")
     return Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
 
 
@@ -134,7 +135,15 @@ def build_l(card: Card, scope: Scope, ctx: Context) -> Element:
     _extra(card, sum(sp.after.values(), []), "field")
     value = _value(card, sp, "l", "inductance", ctx, scope)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
+    _not_negative(card, value, "inductance")
     return Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+
+
+def _not_negative(card: Card, value: Any, what: str) -> None:
+    # a negative constant C or L has no physical reading here (a compliance or an inertance)
+    # and makes the transient unstable; an expression is the model's own business
+    if isinstance(value, float) and value < 0:
+        raise NetlistError(f"{card.name}: {what} is negative ({value:g})", card.pos)
 
 
 def _multiplier(card: Card, sp: Split, scope: Scope) -> float:

@@ -118,7 +118,29 @@ def field_value(f: Field, scope: Scope, what: str):
         raise NetlistSyntaxError(f"expected {what} (a number or {{expression}})", f.pos)
     text, pos = got
     out = fold(resolve(parse_text(text, pos), scope, pos))
-    return _finite(out, f, what) if isinstance(out, float) else out
+    if isinstance(out, float):
+        return _finite(out, f, what)
+    _constant_is_finite(out, text, pos, what)
+    return out
+
+
+def _constant_is_finite(e, text: str, pos: SourcePos | None, what: str) -> None:
+    """A NonFiniteValueError when `e` reads no name and no signal (the folder leaves such a
+    tree unfolded only when its value is not a finite number) and has no finite value."""
+    from circsim.errors import ElaborationError, NonFiniteValueError
+    from circsim.expr import evaluate, free_names, signals_of
+
+    if free_names(e) or signals_of(e):
+        return
+    try:
+        v = evaluate(e, {}, pos)
+    except ElaborationError as exc:
+        why = exc.message
+    else:
+        if math.isfinite(v) or math.isnan(v):  # NaN: a failed parameter, already reported
+            return
+        why = f"it is {v}"
+    raise NonFiniteValueError(f"{what} {{{text}}} has no finite value: {why}", pos)
 
 
 def _finite(v: float, f: Field, what: str) -> float:

@@ -82,7 +82,7 @@ def _resolve_path(name: str, including: str) -> Path:
 
 def _load(card: Card, name: str, including: str, errors: list[CircsimError]) -> Deck | None:
     path = _resolve_path(name, including)
-    if not path.is_file():
+    if not path.exists():  # a directory or a FIFO exists: read_netlist says what it is
         where = path.parent if str(path.parent) not in ("", ".") else Path.cwd()
         errors.append(
             UnresolvedNameError(f"include file not found: {name} (looked in {where})", card.pos)
@@ -91,6 +91,8 @@ def _load(card: Card, name: str, including: str, errors: list[CircsimError]) -> 
     try:
         return parse(read_netlist(path), str(path), title=False)
     except CircsimError as exc:
+        if exc.pos is None:
+            exc.pos = card.pos  # at the .INCLUDE card
         errors.append(exc)
         return None
 

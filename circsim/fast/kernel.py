@@ -20,6 +20,7 @@ import numpy as np
 from circsim.errors import KernelUnsupported, NotSupportedError, SimulationError
 from circsim.fast import build, codegen
 from circsim.results.sinks import emit_rows
+from circsim.solve.system import OVERFLOW, overflowed
 from circsim.solve.transient import CAUSE, Transient
 
 CHUNK = 4096
@@ -359,7 +360,16 @@ class CompiledTransient(Transient):
                 self.t = ctx.t
                 rows = ctx.chunk_rows
                 if rows:
-                    emit_rows(self.sinks, out[:rows])
+                    block = out[:rows]
+                    if overflowed(block):  # the rows before the first bad one, then stop
+                        bad = ~(np.isfinite(block) & (np.abs(block) <= OVERFLOW)).all(axis=1)
+                        j = int(np.flatnonzero(bad)[0])
+                        if j:
+                            emit_rows(self.sinks, block[:j])
+                        raise self.sys.overflow_error(
+                            float(block[j, 0]), self.out.names, block[j, 1:], self.slot_arrays()
+                        )
+                    emit_rows(self.sinks, block)
                 stats.causes.extend(causes[: ctx.chunk_steps].tobytes())
                 if self.progress is not None and ctx.chunk_steps:
                     self.progress(ctx.t, tstop, ctx.steps)
@@ -403,11 +413,24 @@ class CompiledTransient(Transient):
         stats.factorizations = getattr(stats, "factorizations_kernel", 0) + stats.factorizations
         return stats
 
+    def slot_arrays(self) -> dict[str, np.ndarray]:
+        k = self._keep  # the kernel's own slot arrays (Ctx fields)
+        return {
+            "tv_g": k["tvg"],
+            "tv_b": k["tvb"],
+            "tv_s": k["tvs"],
+            "nl_g": k["nlg"],
+            "nl_rhs": k["nlrhs"],
+            "nl_q": k["nlq"],
+            "nl_s": k["nls"],
+        }
+
     def _error(self, ctx: Ctx, status: int) -> SimulationError:
         x = self._keep["x"]
         if status == -1:
             return SimulationError(
-                f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s){self._culprit(x)}"
+                f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s)"
+                f"{self._culprit(x)}{self._stamp_note()}"
             )
         if status == -2:
             worst = int(ctx.err_idx)
@@ -415,6 +438,7 @@ class CompiledTransient(Transient):
             return SimulationError(
                 f"Newton failed at t={ctx.err_t:.9g} s: no convergence even with "
                 f"h={ctx.err_h:.3g} s; largest update at {where}{self._device_near(worst)}"
+                f"{self._stamp_note()}"
             )
         hit = self._keep["ev_hit"]
         names = ", ".join(d.name for d, h in zip(self.sys.event_devices, hit, strict=False) if h)
@@ -426,5 +450,11 @@ class CompiledTransient(Transient):
         if status == -4:
             return SimulationError(
                 f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
+            )
+        who = self.sys.nonfinite_stamp(self.slot_arrays())
+        if who is not None:
+            return SimulationError(
+                f"at t={ctx.err_t:.9g} s, {who}: a device value overflowed or has no value "
+                "(check its element value and expressions)"
             )
         return self.asm.solver._singular(self._keep["J"].copy())

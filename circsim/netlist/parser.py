@@ -16,7 +16,9 @@ interpret cards: no element letters, no values, no directives beyond the block m
 from __future__ import annotations
 
 import bisect
+import os
 import re
+import stat
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -136,14 +138,30 @@ def read_netlist(path: str | Path) -> str:
     """Read a netlist file as text, with the size and binary checks; missing file named."""
     p = Path(path)
     try:
-        size = p.stat().st_size
-        if size > MAX_BYTES:
+        # opened without blocking (a FIFO with no writer would wait forever) and checked on
+        # the open file: only a regular file has a size to trust (/dev/zero never ends)
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+        with os.fdopen(fd, "rb") as f:
+            st = os.fstat(f.fileno())
+            if stat.S_ISDIR(st.st_mode):
+                raise IsADirectoryError
+            if not stat.S_ISREG(st.st_mode):
+                raise NetlistError(
+                    f"not a netlist file (not a regular file: a pipe, device or socket): {p}"
+                )
+            size = st.st_size
+            if size > MAX_BYTES:
+                raise NetlistError(
+                    f"{p}: netlist is too large ({size / 1e6:.0f} MB; the limit is "
+                    f"{MAX_BYTES / 1e6:.0f} MB)",
+                    SourcePos(str(p), 1, 1),
+                )
+            data = f.read(MAX_BYTES + 1)  # bounded even if the file grows meanwhile
+        if len(data) > MAX_BYTES:
             raise NetlistError(
-                f"{p}: netlist is too large ({size / 1e6:.0f} MB; the limit is "
-                f"{MAX_BYTES / 1e6:.0f} MB)",
+                f"{p}: netlist is too large (the limit is {MAX_BYTES / 1e6:.0f} MB)",
                 SourcePos(str(p), 1, 1),
             )
-        data = p.read_bytes()
     except FileNotFoundError:
         raise NetlistError(f"netlist file not found: {p}") from None
     except IsADirectoryError:

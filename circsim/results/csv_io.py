@@ -149,8 +149,10 @@ class CsvSink:
             raise
         if status == "ok":
             f.commit()
-        else:
+        elif self.rows:
             self.partial = f.keep_partial()
+        else:  # failed before its first point (the bias point): nothing worth keeping
+            f.discard()
 
 
 def read_csv(path: str | Path) -> Result:

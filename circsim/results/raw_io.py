@@ -179,6 +179,9 @@ class RawSink:
             pass  # points the system refused are lost; whole rows before them are kept
         nvar = len(self.names) + 1
         self.points = min(self.points, os.path.getsize(self._tmp_path) // (8 * nvar))
+        if status != "ok" and not self.points:  # failed before its first point
+            os.unlink(self._tmp_path)
+            return
         target = self.path if status == "ok" else partial_name(self.path)
         out_path = f"{self.path}.{os.getpid()}.part"
         try:

@@ -15,7 +15,7 @@ import numpy as np
 
 from circsim.errors import SimulationError
 from circsim.solve.newton import Assembler, NewtonResult
-from circsim.solve.system import System
+from circsim.solve.system import System, overflowed
 
 G_HOLD = 1e10
 
@@ -100,6 +100,9 @@ def operating_point(
         for d in system.source_devices:
             d.dc_mode = False
         asm.extra_diag = asm.extra_pos = asm.extra_vals = asm.extra_rhs = None
+    if overflowed(x):  # a "converged" point of 1e295 A is an overflow, not a bias point
+        names = [system.ix.describe(i) for i in range(n)]
+        raise system.overflow_error(t, names, x, asm.slot_arrays())
     return x, stats
 
 

@@ -12,6 +12,7 @@ small systems, SuperLU for large ones). It knows nothing about step control or e
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,8 @@ class LinearSolver:
         self._data: np.ndarray | None = None
         self._lu = None
         self.factorizations = 0
+        # the engine's slot arrays by SLOT_GROUPS name, for naming a non-finite stamp
+        self.stamps: Callable[[], dict[str, np.ndarray]] | None = None
         lay = self.layout
         self._dense_pos = None  # where each CSC entry lands in a dense n·n array
         if lay.sparse and lay.n <= DENSE_SOLVE_MAX:
@@ -92,8 +95,16 @@ class LinearSolver:
         return x
 
     def _singular(self, data: np.ndarray) -> SimulationError:
-        """Name the unknowns that make the matrix singular (zero rows/columns, or the
-        smallest pivots of a rank-revealing QR)."""
+        """Name the device whose stamp is not finite (`stamps`: its slot arrays, set by
+        the engine), else the unknowns that make the matrix singular (zero rows/columns,
+        or the smallest pivots of a rank-revealing QR)."""
+        if self.stamps is not None:
+            who = self.system.nonfinite_stamp(self.stamps())
+            if who is not None:
+                return SimulationError(
+                    f"{who}: a device value overflowed or has no value (check its "
+                    "element value and expressions)"
+                )
         n = self.layout.n
         J = self.layout.to_matrix(data)
         J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
@@ -140,12 +151,25 @@ class Assembler:
             abstol=system.options.abstol,
         )
         self.solver = LinearSolver(system)
+        self.solver.stamps = self.slot_arrays
         self.extra_diag: np.ndarray | None = None  # (n,) conductances to ground (gmin, shunts)
         self.extra_pos: np.ndarray | None = None  # other temporary entries (IC holds)
         self.extra_vals: np.ndarray | None = None
         self.extra_rhs: np.ndarray | None = None
         self.diag_pos = self._diag_positions()
         self.atol = np.where(system.is_node, system.options.vntol, system.options.abstol)
+
+    def slot_arrays(self) -> dict[str, np.ndarray]:
+        tv, nl = self.tv, self.nl
+        return {
+            "tv_g": tv.g,
+            "tv_b": tv.b,
+            "tv_s": tv.s,
+            "nl_g": nl.g,
+            "nl_rhs": nl.rhs,
+            "nl_q": nl.q,
+            "nl_s": nl.s,
+        }
 
     def _diag_positions(self) -> np.ndarray:
         lay = self.lay

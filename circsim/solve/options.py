@@ -7,6 +7,7 @@ holds values; nothing here reads files or runs analyses.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -20,6 +21,24 @@ _METHODS = {
     "euler": "euler",
     "be": "euler",
     "backward_euler": "euler",
+}
+
+# The domain of every numeric option (name: (lowest, whether the lowest is allowed, what to
+# say)); a value outside it, or one that is not finite, is an error at its card, in
+# `circsim check` as in `run` (GMIN=-1 used to run and give wrong voltages).
+_DOMAINS: dict[str, tuple[float, bool, str]] = {
+    "reltol": (0.0, False, "a positive number"),
+    "abstol": (0.0, False, "a positive number"),
+    "vntol": (0.0, False, "a positive number"),
+    "chgtol": (0.0, False, "a positive number"),
+    "trtol": (0.0, False, "a positive number"),
+    "gmin": (0.0, True, "zero or a positive number"),
+    "itl1": (1.0, True, "a whole number of at least 1"),
+    "itl4": (1.0, True, "a whole number of at least 1"),
+    "maxord": (1.0, True, "a whole number of at least 1"),
+    "max_flips": (1.0, True, "a whole number of at least 1"),
+    "sparse_threshold": (0.0, True, "a whole number of at least 0"),
+    "interp": (0.0, True, "0 or 1"),
 }
 
 
@@ -85,11 +104,19 @@ class Options:
                 kw["engine"] = v
             elif k in known:
                 try:
-                    kw[k] = type(getattr(cls, k))(float(value))
+                    number = float(value)
                 except (TypeError, ValueError):
                     raise ElaborationError(
                         f".OPTIONS {key.upper()}={value}: expected a number", at(k)
                     ) from None
+                lowest, inclusive, what = _DOMAINS.get(k, (-math.inf, True, "a number"))
+                inside = number >= lowest if inclusive else number > lowest
+                whole = what.startswith(("a whole", "0 or"))
+                if not math.isfinite(number) or not inside or (whole and number != int(number)):
+                    raise ElaborationError(
+                        f".OPTIONS {key.upper()}={value}: expected {what}", at(k)
+                    )
+                kw[k] = type(getattr(cls, k))(number)
             else:
                 extra[k] = value
         if kw.get("method") == "euler":

@@ -10,6 +10,7 @@ of x. It never runs an analysis and never writes files.
 
 from __future__ import annotations
 
+import bisect
 import re
 from dataclasses import dataclass
 
@@ -18,7 +19,7 @@ import numpy as np
 from circsim import circuit as C
 from circsim import registry
 from circsim.devices.base import Device, SignalMap
-from circsim.errors import Diagnostic, ElaborationError, UnresolvedNameError
+from circsim.errors import Diagnostic, ElaborationError, SimulationError, UnresolvedNameError
 from circsim.mna import GROUND_INDEX, Layout, Stamps, Unknowns
 from circsim.solve.options import Options
 
@@ -31,6 +32,43 @@ class OutputSpec:
     idx: np.ndarray
     coef: np.ndarray
     unit: str
+
+
+# |value| beyond which a result or a stamp counts as an overflow: no quantity a circuit
+# of finite element values reaches, and the product of two such values is already inf
+# (1e200² > 1.8e308), so float64 arithmetic has stopped meaning anything there
+OVERFLOW = 1e200
+
+
+def overflowed(values: np.ndarray) -> bool:
+    """Whether any value is not finite or beyond ±OVERFLOW (one numpy pass)."""
+    return not float(np.abs(values).max(initial=0.0)) <= OVERFLOW  # NaN fails the test
+
+
+# the slot groups whose values devices write at run time, as each engine names its
+# arrays' keys (Assembler: tv/nl fields; the kernel: Ctx fields), and what a value is
+SLOT_GROUPS = {
+    "tv_g": "matrix entry (updated each step)",
+    "tv_b": "source value (updated each step)",
+    "tv_s": "charge coefficient (updated each step)",
+    "nl_g": "Jacobian entry (updated each Newton iteration)",
+    "nl_rhs": "right-hand side (updated each Newton iteration)",
+    "nl_q": "charge (updated each Newton iteration)",
+    "nl_s": "charge derivative (updated each Newton iteration)",
+}
+
+
+def _slot_counts(st: Stamps) -> tuple[int, ...]:
+    """How many slots each group of SLOT_GROUPS holds so far (same order)."""
+    return (
+        len(st.tv_g),
+        len(st.tv_b_rows),
+        len(st.tv_s),
+        len(st.nl_g),
+        len(st.nl_rhs_rows),
+        len(st.nl_q_states),
+        len(st.nl_s),
+    )
 
 
 class _NoBreakpoints:
@@ -66,10 +104,15 @@ class System:
                 linear_currents[d.name] = lc
         self.smap = SignalMap(ix, linear_currents)
         st = self.st = Stamps(ix)
+        # where each device's slots start in every group, so that a non-finite slot value
+        # at run time names its device (nonfinite_stamp)
+        self._slot_marks: list[tuple[tuple[int, ...], str]] = []
         for d in self.devices:
+            self._slot_marks.append((_slot_counts(st), d.name))
             d.setup(st, ix, self.smap)
         by_name = {d.name: d for d in self.devices}
         for d in self.devices:
+            self._slot_marks.append((_slot_counts(st), d.name))
             d.link(st, by_name)
         self.n = ix.size
         self.layout = Layout(st, sparse=self.n >= self.options.sparse_threshold)
@@ -87,6 +130,39 @@ class System:
         self.is_node = np.zeros(self.n, dtype=bool)
         self.is_node[: len(ix.nodes)] = True
         self.dc_shunt_nodes = self._check_topology()
+
+    # ---- run-time diagnostics ---------------------------------------------------------
+    def nonfinite_stamp(self, slots: dict[str, np.ndarray]) -> str | None:
+        """The first device whose per-step or per-iteration slot value in `slots` (arrays
+        by SLOT_GROUPS name, either engine's) is not finite, else the first whose value is
+        beyond ±OVERFLOW, as "<device>: its <what> is <value>"; None when there is none."""
+        for test in (lambda a: ~np.isfinite(a), lambda a: np.abs(a) > OVERFLOW):
+            for g, (name, what) in enumerate(SLOT_GROUPS.items()):
+                a = slots.get(name)
+                if a is None or not len(a):
+                    continue
+                bad = np.flatnonzero(test(a))
+                if not bad.size:
+                    continue
+                k = int(bad[0])
+                starts = [m[0][g] for m in self._slot_marks]
+                at = max(0, bisect.bisect_right(starts, k) - 1)
+                return f"{self._slot_marks[at][1]}: its {what} is {float(a[k]):.6g}"
+        return None
+
+    def overflow_error(
+        self, t: float, names: list[str], values: np.ndarray, slots: dict[str, np.ndarray]
+    ) -> SimulationError:
+        """The error for a result `values` (named `names`) beyond ±OVERFLOW or not finite
+        (see overflowed), naming the signal and, when one is, the device's stamp."""
+        values = np.asarray(values, dtype=float)
+        j = int(np.flatnonzero(~(np.isfinite(values) & (np.abs(values) <= OVERFLOW)))[0])
+        who = self.nonfinite_stamp(slots)
+        return SimulationError(
+            f"the solution overflowed at t={t:.9g} s: {names[j]} = {values[j]:.6g} (beyond "
+            f"±{OVERFLOW:g}){'; ' + who if who else ''}; check the element values and "
+            "expressions (a result this large is never a simulation)"
+        )
 
     # ---- topology ---------------------------------------------------------------------
     def _check_topology(self) -> list[int]:

@@ -27,7 +27,7 @@ from circsim import circuit as C
 from circsim.errors import SimulationError
 from circsim.solve.dcop import operating_point
 from circsim.solve.newton import Assembler
-from circsim.solve.system import OutputSpec, System
+from circsim.solve.system import OutputSpec, System, overflowed
 
 CAUSES = ("start", "lte", "tmax", "breakpoint", "event", "newton", "stop", "restart", "grow")
 CAUSE = {name: i for i, name in enumerate(CAUSES)}
@@ -329,6 +329,8 @@ class Transient:
         if t < self.tran.tstart:
             return
         vals = self.out(x)
+        if overflowed(vals):  # never written: an overflow is an error, not a result
+            raise self.sys.overflow_error(t, self.out.names, vals, self.slot_arrays())
         for s in self.sinks:
             s.emit(t, vals)
 
@@ -405,6 +407,7 @@ class Transient:
             if h < self.hmin:
                 raise SimulationError(
                     f"timestep too small at t={t:.9g} s (h={h:.3g} s){self._culprit(x)}"
+                    f"{self._stamp_note()}"
                 )
             t_new = next_bp if hit_bp else t + h
             h = t_new - t
@@ -613,6 +616,15 @@ class Transient:
         if best_theta is None:
             return None
         return best_theta, best
+
+    def slot_arrays(self) -> dict[str, np.ndarray]:
+        """The devices' run-time slot values, by circsim.solve.system.SLOT_GROUPS name."""
+        return self.asm.slot_arrays()
+
+    def _stamp_note(self) -> str:
+        """ "; <device>: its … is inf" when a device wrote a non-finite value, else ""."""
+        who = self.sys.nonfinite_stamp(self.slot_arrays())
+        return f"; {who}" if who else ""
 
     def _culprit(self, x: np.ndarray) -> str:
         if self.sys.event_devices:

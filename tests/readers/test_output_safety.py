@@ -40,7 +40,7 @@ min = 0
 max = 10
 """
 
-# fails at t ≈ 0.14 s (the source's current overflows), after ~140 accepted points
+# fails at t ≈ 0.09 s (the source's current overflows: a result beyond 1e200), after ~90 points
 FAILS = """fails midway
 V1 in 0 1
 R1 in a 1k
@@ -119,7 +119,7 @@ def test_a_failed_run_keeps_the_old_output_and_its_points_beside_it(tmp_path, ca
     assert f"the points computed before the failure are in {partial}" in err
     assert out.read_text() == OLD
     got = read_csv(partial)
-    assert 0.1 < got.time[-1] < 0.2 and np.all(np.diff(got.time) > 0)
+    assert 0.05 < got.time[-1] < 0.2 and np.all(np.diff(got.time) > 0)
     assert _files(tmp_path) == ["f.cir", "f.csv", "f.partial.csv"]
     # the same netlist run to success replaces the output, and only then
     net.write_text(RC)
@@ -138,7 +138,7 @@ def test_a_failed_run_keeps_a_raw_partial_too(tmp_path, capsys, fmt):
     assert out.read_text() == OLD
     from circsim.results.raw_io import read_raw
 
-    assert 0.1 < read_raw(tmp_path / "f.partial.raw").time[-1] < 0.2
+    assert 0.05 < read_raw(tmp_path / "f.partial.raw").time[-1] < 0.2
 
 
 class _Full:
