@@ -429,8 +429,7 @@ class CompiledTransient(Transient):
         x = self._keep["x"]
         if status == -1:
             return SimulationError(
-                f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s)"
-                f"{self._culprit(x)}{self._stamp_note()}"
+                f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s){self._culprit(x)}"
             )
         if status == -2:
             worst = int(ctx.err_idx)
@@ -438,7 +437,6 @@ class CompiledTransient(Transient):
             return SimulationError(
                 f"Newton failed at t={ctx.err_t:.9g} s: no convergence even with "
                 f"h={ctx.err_h:.3g} s; largest update at {where}{self._device_near(worst)}"
-                f"{self._stamp_note()}"
             )
         hit = self._keep["ev_hit"]
         names = ", ".join(d.name for d, h in zip(self.sys.event_devices, hit, strict=False) if h)

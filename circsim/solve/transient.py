@@ -407,7 +407,6 @@ class Transient:
             if h < self.hmin:
                 raise SimulationError(
                     f"timestep too small at t={t:.9g} s (h={h:.3g} s){self._culprit(x)}"
-                    f"{self._stamp_note()}"
                 )
             t_new = next_bp if hit_bp else t + h
             h = t_new - t
@@ -620,11 +619,6 @@ class Transient:
     def slot_arrays(self) -> dict[str, np.ndarray]:
         """The devices' run-time slot values, by circsim.solve.system.SLOT_GROUPS name."""
         return self.asm.slot_arrays()
-
-    def _stamp_note(self) -> str:
-        """ "; <device>: its … is inf" when a device wrote a non-finite value, else ""."""
-        who = self.sys.nonfinite_stamp(self.slot_arrays())
-        return f"; {who}" if who else ""
 
     def _culprit(self, x: np.ndarray) -> str:
         if self.sys.event_devices:

@@ -1,6 +1,6 @@
 """`circsim run` as the issue specifies it: a one-line summary on stderr, `--stats` with the
 step counts and why each step was taken, and on failure the waveforms up to the failure
-kept in the output file and said so (exit 1, no traceback).
+kept beside the output file (out.partial.csv) and said so (exit 1, no traceback).
 """
 
 from __future__ import annotations
@@ -59,7 +59,10 @@ def test_summary_line_and_stats(tmp_path) -> None:
 def test_failure_keeps_the_waveforms_so_far(tmp_path) -> None:
     proc, out = run(tmp_path, FAILS_AT_HALF_MS)
     assert proc.returncode == 1, proc.stderr
-    assert str(out) in proc.stderr and "before the failure" in proc.stderr, proc.stderr
-    r = read(out)
+    # beside the output, which a failed run leaves as it was (docs/security.md)
+    partial = out.with_name("out.partial.csv")
+    assert str(partial) in proc.stderr and "before the failure" in proc.stderr, proc.stderr
+    assert not out.exists()
+    r = read(partial)
     assert 4.9e-4 < r.time[-1] < 5.1e-4, r.time[-1]  # up to the failure at t = 0.5 ms
     assert len(r.time) > 10
