@@ -238,15 +238,19 @@ class Elaborator:
             big = max(
                 (c for c in top.elements if c.name[0] == "x"),
                 key=lambda c: _x_size(top, c, memo),
+                default=None,
             )
-            self.errors.append(
-                ElaborationError(
+            if big is None:  # a flat netlist (this used to be "max() arg is an empty sequence")
+                where = top.elements[MAX_ELEMENTS].pos if len(top.elements) > MAX_ELEMENTS else None
+                why = f"the netlist has {size} elements; the limit is {MAX_ELEMENTS}"
+            else:
+                where = big.pos
+                why = (
                     f"the flattened circuit would have more than {MAX_ELEMENTS} elements "
                     f"({big.name} alone expands to {_x_size(top, big, memo)}; subcircuits "
-                    "instantiating each other many times?)",
-                    big.pos,
+                    "instantiating each other many times?)"
                 )
-            )
+            self.errors.append(ElaborationError(why, where))
             raise MultipleErrors(self.errors) if len(self.errors) > 1 else self.errors[0]
         try:
             self.instantiate(top, scope, 0, [])

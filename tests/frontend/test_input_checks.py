@@ -169,3 +169,36 @@ def test_an_include_that_is_a_fifo_is_refused(tmp_path, capsys):
     text = BASE.format(extra=".INCLUDE parts.inc")
     rc = main(["check", str(_write(tmp_path, text))])
     assert rc == 1 and "not a regular file" in capsys.readouterr().err
+
+
+def _flat(n: int) -> str:
+    """V1 then n-1 elements of an RC ladder, node names in base 36 (500,000 fit 10 MB)."""
+    import numpy as np
+
+    lines, k = ["flat", "V1 1 0 1"], 1
+    while len(lines) - 1 < n:
+        a, b = np.base_repr(k, 36).lower(), np.base_repr(k + 1, 36).lower()
+        lines.append(f"R{a} {a} {b} 1")
+        if len(lines) - 1 < n:
+            lines.append(f"C{a} {b} 0 1u")
+        k += 1
+    return "\n".join([*lines, ".TRAN 1u 10u", ".END"]) + "\n"
+
+
+def test_a_flat_netlist_over_the_element_limit_is_a_clean_error(tmp_path, capsys, monkeypatch):
+    import circsim.elaborate.elaborator as elab
+
+    monkeypatch.setattr(elab, "MAX_ELEMENTS", 40)  # the same code path as 500,001 elements
+    rc = main(["check", str(_write(tmp_path, _flat(41)))])
+    err = capsys.readouterr().err
+    assert rc == 1 and "the netlist has 41 elements; the limit is 40" in err, err
+    assert "internal error" not in err  # was "max() arg is an empty sequence"
+
+
+def test_a_flat_500000_element_netlist_checks(tmp_path, capsys):
+    from circsim.elaborate.elaborator import MAX_ELEMENTS
+
+    assert MAX_ELEMENTS >= 500_000
+    path = _write(tmp_path, _flat(500_000))
+    assert main(["check", str(path)]) == 0, capsys.readouterr().err
+    assert "elements: 500000" in capsys.readouterr().out
