@@ -159,7 +159,8 @@ def compiler() -> list[str] | None:
     cmd: list[str] | None = None
     env = os.environ.get("CC")
     if env and shutil.which(env.split()[0]):
-        cmd = env.split()
+        # the absolute path: the compiler runs in a temporary directory (see _compile)
+        cmd = [shutil.which(env.split()[0]), *env.split()[1:]]
     else:
         for name in ("cc", "gcc", "clang"):
             path = shutil.which(name)
