@@ -47,6 +47,7 @@ from circsim.errors import (
     MultipleErrors,
     NetlistError,
     NetlistSyntaxError,
+    NonFiniteValueError,
     NotSupportedError,
     SourcePos,
     UnresolvedNameError,
@@ -215,6 +216,7 @@ class Elaborator:
         exp = expand(self.deck, self.errors)
         self.warnings.extend(exp.warnings)
         self.circuit.annotations = [(a.key, a.rest) for a in exp.annotations]
+        self.circuit.files = [self.deck.path, *exp.files]
         top = collect(exp.cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)
@@ -236,15 +238,19 @@ class Elaborator:
             big = max(
                 (c for c in top.elements if c.name[0] == "x"),
                 key=lambda c: _x_size(top, c, memo),
+                default=None,
             )
-            self.errors.append(
-                ElaborationError(
+            if big is None:  # a flat netlist (this used to be "max() arg is an empty sequence")
+                where = top.elements[MAX_ELEMENTS].pos if len(top.elements) > MAX_ELEMENTS else None
+                why = f"the netlist has {size} elements; the limit is {MAX_ELEMENTS}"
+            else:
+                where = big.pos
+                why = (
                     f"the flattened circuit would have more than {MAX_ELEMENTS} elements "
                     f"({big.name} alone expands to {_x_size(top, big, memo)}; subcircuits "
-                    "instantiating each other many times?)",
-                    big.pos,
+                    "instantiating each other many times?)"
                 )
-            )
+            self.errors.append(ElaborationError(why, where))
             raise MultipleErrors(self.errors) if len(self.errors) > 1 else self.errors[0]
         try:
             self.instantiate(top, scope, 0, [])
@@ -357,7 +363,11 @@ class Elaborator:
                 f"{' '.join(x.upper() for x in letters())} (or a directive starting with '.')",
                 card.pos,
             )
-        el = build(card, scope, self)
+        try:
+            el = build(card, scope, self)
+        except NonFiniteValueError as exc:
+            exc.message = f"{scope.element(card.name)}: {exc.message}"
+            raise
         self.add(el)
 
     def add(self, el: Element) -> None:

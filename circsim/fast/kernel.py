@@ -20,6 +20,7 @@ import numpy as np
 from circsim.errors import KernelUnsupported, NotSupportedError, SimulationError
 from circsim.fast import build, codegen
 from circsim.results.sinks import emit_rows
+from circsim.solve.system import OVERFLOW, overflowed
 from circsim.solve.transient import CAUSE, Transient
 
 CHUNK = 4096
@@ -84,14 +85,22 @@ def make_transient(
     return tr
 
 
+# what this module and plans.py call in the core (a cached core without one is rebuilt)
+CORE_SYMBOLS = ("ck_run", "ck_sp_valid", "ck_sp_factor", "ck_sp_solve")
+
+
 def load_libraries(src: codegen.Source):
     """((core, device functions), "") or (None, why not). The core is the same library for
     every circuit; the device library is the circuit's own, small, so that a new circuit
     structure costs a short compile."""
-    core, reason = build.load(codegen.core_source(), "the simulation core")
+    core, reason = build.load(codegen.core_source(), "the simulation core", CORE_SYMBOLS)
     if core is None:
         return None, reason
-    devices, reason = build.load(src.device_source(), "this circuit's device code")
+    devices, reason = build.load(
+        src.device_source(),
+        "this circuit's device code",
+        tuple(f"cs_{name}" for name in codegen.DEVICE_FUNCTIONS),
+    )
     if devices is None:
         return None, reason
     return (core, devices), ""
@@ -351,7 +360,16 @@ class CompiledTransient(Transient):
                 self.t = ctx.t
                 rows = ctx.chunk_rows
                 if rows:
-                    emit_rows(self.sinks, out[:rows])
+                    block = out[:rows]
+                    if overflowed(block):  # the rows before the first bad one, then stop
+                        bad = ~(np.isfinite(block) & (np.abs(block) <= OVERFLOW)).all(axis=1)
+                        j = int(np.flatnonzero(bad)[0])
+                        if j:
+                            emit_rows(self.sinks, block[:j])
+                        raise self.sys.overflow_error(
+                            float(block[j, 0]), self.out.names, block[j, 1:], self.slot_arrays()
+                        )
+                    emit_rows(self.sinks, block)
                 stats.causes.extend(causes[: ctx.chunk_steps].tobytes())
                 if self.progress is not None and ctx.chunk_steps:
                     self.progress(ctx.t, tstop, ctx.steps)
@@ -395,6 +413,18 @@ class CompiledTransient(Transient):
         stats.factorizations = getattr(stats, "factorizations_kernel", 0) + stats.factorizations
         return stats
 
+    def slot_arrays(self) -> dict[str, np.ndarray]:
+        k = self._keep  # the kernel's own slot arrays (Ctx fields)
+        return {
+            "tv_g": k["tvg"],
+            "tv_b": k["tvb"],
+            "tv_s": k["tvs"],
+            "nl_g": k["nlg"],
+            "nl_rhs": k["nlrhs"],
+            "nl_q": k["nlq"],
+            "nl_s": k["nls"],
+        }
+
     def _error(self, ctx: Ctx, status: int) -> SimulationError:
         x = self._keep["x"]
         if status == -1:
@@ -418,5 +448,11 @@ class CompiledTransient(Transient):
         if status == -4:
             return SimulationError(
                 f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
+            )
+        who = self.sys.nonfinite_stamp(self.slot_arrays())
+        if who is not None:
+            return SimulationError(
+                f"at t={ctx.err_t:.9g} s, {who}: a device value overflowed or has no value "
+                "(check its element value and expressions)"
             )
         return self.asm.solver._singular(self._keep["J"].copy())

@@ -27,7 +27,7 @@ from circsim import circuit as C
 from circsim.errors import SimulationError
 from circsim.solve.dcop import operating_point
 from circsim.solve.newton import Assembler
-from circsim.solve.system import OutputSpec, System
+from circsim.solve.system import OutputSpec, System, overflowed
 
 CAUSES = ("start", "lte", "tmax", "breakpoint", "event", "newton", "stop", "restart", "grow")
 CAUSE = {name: i for i, name in enumerate(CAUSES)}
@@ -302,8 +302,15 @@ class Transient:
     def run(self) -> TranStats:
         wall0 = _time.perf_counter()
         status = "ok"
-        for s in self.sinks:
-            s.start(self.out.names, self.out.units)
+        started = []
+        try:
+            for s in self.sinks:
+                s.start(self.out.names, self.out.units)
+                started.append(s)
+        except BaseException as exc:  # e.g. a second output cannot be opened
+            for s in started:  # the first must not be left half-made (or destroy an old file)
+                s.finish(str(exc) or type(exc).__name__)
+            raise
         try:
             self._run()
         except BaseException as exc:
@@ -322,6 +329,8 @@ class Transient:
         if t < self.tran.tstart:
             return
         vals = self.out(x)
+        if overflowed(vals):  # never written: an overflow is an error, not a result
+            raise self.sys.overflow_error(t, self.out.names, vals, self.slot_arrays())
         for s in self.sinks:
             s.emit(t, vals)
 
@@ -606,6 +615,10 @@ class Transient:
         if best_theta is None:
             return None
         return best_theta, best
+
+    def slot_arrays(self) -> dict[str, np.ndarray]:
+        """The devices' run-time slot values, by circsim.solve.system.SLOT_GROUPS name."""
+        return self.asm.slot_arrays()
 
     def _culprit(self, x: np.ndarray) -> str:
         if self.sys.event_devices:
