@@ -146,6 +146,8 @@ class SignalMap:
 
     def functional(self, sig, pos=None) -> tuple[list[int], list[float]]:
         kind, args = sig.kind, sig.args
+        if kind == "gmin":  # circsim.devices.equations.GMIN: a value of the run, no column
+            return [], []
         if kind == "v":
             idx, coef = [], []
             for a, c in zip(args, (1.0, -1.0), strict=False):

@@ -27,17 +27,20 @@ import math
 import numpy as np
 
 from circsim import circuit as C
-from circsim.devices.base import (
-    VT_300K,
-    Device,
-    NlBranchCurrent,
-    NlCharge,
-    NlValues,
-    SignalMap,
-    TvValues,
+from circsim.devices.base import VT_300K, Device, SignalMap, TvValues
+from circsim.devices.equations import (
+    GMIN,
+    NEW,
+    OLD,
+    Charge,
+    EquationDevice,
+    Flow,
+    Limited,
+    V,
 )
 from circsim.errors import ElaborationError, UnresolvedNameError
-from circsim.mna import GROUND_INDEX, Stamps, Unknowns
+from circsim.expr.nodes import Binary, Call, Const, Expr, Signal, Ternary, Unary
+from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
 
 IDEAL_KEYS = ("ron", "roff", "vfwd", "ideal")
@@ -82,16 +85,23 @@ def make_diode(element, env) -> Device:
     return ShockleyDiode(element, env.temp)
 
 
-def pnjlim(vnew: float, vold: float, vt: float, vcrit: float) -> tuple[float, bool]:
-    """SPICE's junction voltage limiting: step at most logarithmically above vcrit."""
-    if vnew > vcrit and abs(vnew - vold) > 2 * vt:
-        if vold > 0:
-            arg = 1 + (vnew - vold) / vt
-            vnew = vold + vt * math.log(arg) if arg > 0 else vcrit
-        else:
-            vnew = vt * math.log(vnew / vt)
-        return vnew, True
-    return vnew, False
+def pnjlim(vnew: Expr, vold: Expr, vt: float, vcrit: float) -> tuple[Expr, Expr]:
+    """SPICE's junction voltage limiting, as trees: (the limited value, the condition under
+    which it acts). Above vcrit a step of more than 2·vt grows logarithmically."""
+    vt_, step = Const(vt), Binary("-", vnew, vold)
+    acts = Binary(
+        "&&",
+        Binary(">", vnew, Const(vcrit)),
+        Binary(">", Call("abs", (step,)), Const(2 * vt)),
+    )
+    arg = Binary("+", Const(1.0), Binary("/", step, vt_))
+    from_old = Binary("+", vold, Binary("*", vt_, Call("log", (arg,))))
+    limited = Ternary(
+        Binary(">", vold, Const(0.0)),
+        Ternary(Binary(">", arg, Const(0.0)), from_old, Const(vcrit)),
+        Binary("*", vt_, Call("log", (Binary("/", vnew, vt_),))),
+    )
+    return Ternary(acts, limited, vnew), acts
 
 
 @register(
@@ -117,9 +127,12 @@ def pnjlim(vnew: float, vold: float, vt: float, vcrit: float) -> tuple[float, bo
     make=make_diode,
     printer="circsim.netlist.printer:diode_card",
 )
-class ShockleyDiode(Device):
+class ShockleyDiode(EquationDevice):
+    """Described once (circsim.devices.equations): the current and the charge as trees of
+    the junction voltage, which pnjlim limits (`limited_inputs`); both engines' code, the
+    Jacobian and the device convergence test come from them."""
+
     nonlinear = True
-    emitter = "_shockley"
     has_flow = True
 
     def __init__(self, element, temp: float = 27.0):
@@ -163,98 +176,113 @@ class ShockleyDiode(Device):
 
     def allocate(self, ix: Unknowns) -> None:
         super().allocate(ix)
-        a, c = self.idx
-        self.anode_int = a
+        self.anode_int = self.idx[0]
+        self.junction = self.element.nodes[0]  # the junction's anode node, by name
         if self.rs > 0:
-            self.anode_int = ix.add_node(f"{self.name}#internal")
-            ix.internal.add(f"{self.name}#internal")
+            self.junction = f"{self.name}#internal"
+            self.anode_int = ix.add_node(self.junction)
+            ix.internal.add(self.junction)
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def vd(self) -> Signal:
+        """The junction voltage (after RS)."""
+        return V(self.junction, self.element.nodes[1])
+
+    def current(self, v: Expr) -> Expr:
+        """The junction current at v, with GMIN in parallel (the header's three regions;
+        beyond exp's range forward, continued linearly)."""
+        is_, vte = Const(self.is_), Const(self.vte)
+        with_gmin = lambda i: Binary("+", i, Binary("*", GMIN, v))  # noqa: E731
+        u = Binary("/", v, vte)
+        big = Binary(
+            "*",
+            is_,
+            Binary(
+                "-",
+                Binary(
+                    "*",
+                    Const(math.exp(700.0)),
+                    Binary("-", Binary("+", Const(1.0), u), Const(700.0)),
+                ),
+                Const(1.0),
+            ),
+        )
+        normal = Binary("*", is_, Binary("-", Call("exp", (u,)), Const(1.0)))
+        forward = Ternary(Binary(">", u, Const(700.0)), with_gmin(big), with_gmin(normal))
+        arg = Binary("/", Const(3 * self.vte), Binary("*", v, Const(math.e)))
+        reverse = Binary(
+            "*", Unary("-", is_), Binary("+", Const(1.0), Binary("**", arg, Const(3.0)))
+        )
+        reverse = with_gmin(reverse)
+        if not math.isinf(self.xbv):
+            over = Binary("/", Unary("-", Binary("+", Const(self.xbv), v)), vte)
+            down = Binary("*", Unary("-", is_), Call("exp", (Call("min", (over, Const(700.0))),)))
+            reverse = Ternary(Binary(">=", v, Const(-self.xbv)), reverse, with_gmin(down))
+        return Ternary(Binary(">=", v, Const(-3 * self.vte)), forward, reverse)
+
+    def charge(self, v: Expr, i: Expr) -> Expr:
+        """TT·i plus the depletion charge (linear in the capacitance beyond FC·VJ)."""
+        q = Binary("*", Const(self.tt), i)
+        if self.cjo <= 0:
+            return q
+        cjo, vj, m, fc = self.cjo, self.vj, self.m, self.fc
+        arg = Binary("-", Const(1.0), Binary("/", v, Const(vj)))
+        below = Binary(
+            "*",
+            Const(cjo * vj / (1 - m)),
+            Binary("-", Const(1.0), Binary("**", arg, Const(1 - m))),
+        )
+        f1 = vj / (1 - m) * (1 - (1 - fc) ** (1 - m))
+        f2 = (1 - fc) ** (1 + m)
+        f3 = 1 - fc * (1 + m)
+        square = Binary("-", Binary("**", v, Const(2.0)), Const((fc * vj) ** 2))
+        above = Binary(
+            "*",
+            Const(cjo),
+            Binary(
+                "+",
+                Const(f1),
+                Binary(
+                    "/",
+                    Binary(
+                        "+",
+                        Binary("*", Const(f3), Binary("-", v, Const(fc * vj))),
+                        Binary("*", Const(m / (2 * vj)), square),
+                    ),
+                    Const(f2),
+                ),
+            ),
+        )
+        return Binary("+", q, Ternary(Binary("<", v, Const(fc * vj)), below, above))
+
+    def contributions(self) -> list[Flow | Charge]:
         a, c = self.idx
-        ai = self.anode_int
+        ai, v = self.anode_int, self.vd()
+        out: list[Flow | Charge] = []
         if self.rs > 0:
-            st.add_conductance(a, ai, 1.0 / self.rs)
-        cols = [ai, c]
-        self.cur = NlBranchCurrent(st, [(ai, 1.0), (c, -1.0)], cols)
-        self.charge = None
-        if self.cjo > 0 or self.tt > 0:
-            self.charge = NlCharge(st, self.name, [(ai, 1.0), (c, -1.0)], cols)
-        self.vd_old = 0.0
-        self.last_lin: tuple[float, float, float] | None = None  # (vd, id, gd) of the last load
-
-    def init_newton(self, x: np.ndarray) -> None:
-        self.vd_old = self._vd(x)
-
-    def _vd(self, x: np.ndarray) -> float:
-        va = x[self.anode_int] if self.anode_int != GROUND_INDEX else 0.0
-        vc = x[self.idx[1]] if self.idx[1] != GROUND_INDEX else 0.0
-        return va - vc
-
-    def current(self, vd: float, gmin: float) -> tuple[float, float]:
-        vte, is_ = self.vte, self.is_
-        if vd >= -3 * vte:
-            u = vd / vte
-            if u > 700.0:  # beyond exp's range: continue linearly, value and slope agreeing
-                e = math.exp(700.0)
-                return is_ * (e * (1 + u - 700.0) - 1) + gmin * vd, is_ * e / vte + gmin
-            e = math.exp(u)
-            return is_ * (e - 1) + gmin * vd, is_ * e / vte + gmin
-        if vd >= -self.xbv:
-            arg = 3 * vte / (vd * math.e)
-            arg = arg**3
-            return -is_ * (1 + arg) + gmin * vd, is_ * 3 * arg / vd + gmin
-        e = math.exp(min(-(self.xbv + vd) / vte, 700.0))
-        return -is_ * e + gmin * vd, is_ * e / vte + gmin
-
-    def flow(self, x: np.ndarray, gmin: float) -> float | None:
-        return self.current(self._vd(x), gmin)[0]
-
-    def charge_of(self, vd: float, id_: float, gd: float) -> tuple[float, float]:
-        q, cap = self.tt * id_, self.tt * gd
-        if self.cjo > 0:
-            vj, m, fc = self.vj, self.m, self.fc
-            if vd < fc * vj:
-                arg = 1 - vd / vj
-                q += self.cjo * vj / (1 - m) * (1 - arg ** (1 - m))
-                cap += self.cjo * arg ** (-m)
-            else:
-                f1 = vj / (1 - m) * (1 - (1 - fc) ** (1 - m))
-                f2 = (1 - fc) ** (1 + m)
-                f3 = 1 - fc * (1 + m)
-                q += self.cjo * (
-                    f1 + (f3 * (vd - fc * vj) + m / (2 * vj) * (vd**2 - (fc * vj) ** 2)) / f2
+            out.append(
+                Flow(
+                    [(a, 1.0), (ai, -1.0)],
+                    Binary("/", V(self.element.nodes[0], self.junction), Const(self.rs)),
                 )
-                cap += self.cjo / f2 * (f3 + m * vd / vj)
-        return q, cap
+            )
+        i = self.current(v)
+        out.append(Flow([(ai, 1.0), (c, -1.0)], i, judged=True))
+        if self.cjo > 0 or self.tt > 0:
+            out.append(Charge([(ai, 1.0), (c, -1.0)], self.charge(v, i)))
+        return out
 
-    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
-        vd = self._vd(x)
-        xbv = self.xbv
-        if vd < min(0.0, -xbv + 10 * self.vte):
-            # in breakdown the reverse junction is limited like a forward one (SPICE)
-            vt_lim, limited = pnjlim(-(vd + xbv), -(self.vd_old + xbv), self.vte, self.vcrit)
-            vd_lim = -(vt_lim + xbv)
-        else:
-            vd_lim, limited = pnjlim(vd, self.vd_old, self.vte, self.vcrit)
-        if limited:
-            nl.limited = True
-        self.vd_old = vd_lim
-        id_, gd = self.current(vd_lim, nl.gmin)
-        # SPICE's device convergence test: the last linearisation must predict the current
-        # at this point (node-voltage tolerances alone accept a steep junction too early)
-        if self.last_lin is not None and not limited:
-            v0, i0, g0 = self.last_lin
-            predicted = i0 + g0 * (vd_lim - v0)
-            if abs(predicted - id_) > nl.reltol * max(abs(predicted), abs(id_)) + nl.abstol:
-                nl.limited = True
-        self.last_lin = (vd_lim, id_, gd)
-        # Linearised at the limited voltage: i(x) ≈ id + gd·(vd(x) − vd_lim).
-        di = (gd, -gd)
-        i_at_x = id_ + gd * (vd - vd_lim)
-        self.cur.write(nl, x, i_at_x, di)
-        if self.charge is not None:
-            q, cap = self.charge_of(vd_lim, id_, gd)
-            self.charge.write(nl, q + cap * (vd - vd_lim), (cap, -cap))
+    def limited_inputs(self) -> list[Limited]:
+        """pnjlim on the junction voltage; in breakdown, on the reverse junction (SPICE)."""
+        vte, vcrit = self.vte, self.vcrit
+        value, acts = pnjlim(NEW, OLD, vte, vcrit)
+        if not math.isinf(self.xbv):
+            xbv = Const(self.xbv)
+            flipped = lambda e: Unary("-", Binary("+", e, xbv))  # noqa: E731
+            r_value, r_acts = pnjlim(flipped(NEW), flipped(OLD), vte, vcrit)
+            reverse = Binary("<", NEW, Const(min(0.0, -self.xbv + 10 * vte)))
+            value = Ternary(reverse, Unary("-", Binary("+", r_value, xbv)), value)
+            acts = Ternary(reverse, r_acts, acts)
+        return [Limited(self.vd(), value, acts)]
 
 
 class IdealDiode(Device):

@@ -23,6 +23,12 @@ kernel's code generator writes the C of the same trees (`circsim.fast.codegen`, 
 step must vanish at x = 0 (q = C(t)·v, not C(t)·v + q0(t)): the state-slot groups hold
 coefficients of x only; a charge with an offset is handled per iteration. This module
 does no I/O and knows no integration method.
+
+Two declarations serve the junctions: `GMIN`, an input that is the run's GMIN (stepped by
+the bias point), and `Limited`, an input limited every Newton iteration (SPICE's pnjlim of
+a junction voltage): contributions over it are linearised at the limited value, and the
+device convergence test (the last linearisation must predict the present current) belongs
+to it, for every flow that reads it.
 """
 
 from __future__ import annotations
@@ -100,11 +106,33 @@ def _zero_at_origin(e: Expr) -> bool:
 @dataclass
 class Flow:
     """F[r] += sign·f(x, t) for every (r, sign) in rows. `dynamic`: a d/dt-like term that
-    vanishes at DC (CAPMODE=NGSPICE's −v·dC/dt)."""
+    vanishes at DC (CAPMODE=NGSPICE's −v·dC/dt). `judged`: the valve current the step
+    control judges (`Device.flow`, at x, unlimited; not a function of time)."""
 
     rows: Rows
     f: Expr
     dynamic: bool = False
+    judged: bool = False
+
+
+# The run's GMIN as an input of a contribution: no column of x, its value the Newton
+# solve's (the bias point steps it), in both engines.
+GMIN = Signal("gmin", ())
+# The two inputs of a limiting rule: the signal's new value and the limited value of the
+# iteration before (at the start of a solve, the signal at the start point).
+NEW = Signal("limit", ("new",))
+OLD = Signal("limit", ("old",))
+
+
+@dataclass
+class Limited:
+    """`signal`, limited every Newton iteration: contributions read `value`(NEW, OLD) in
+    its place and are linearised there; a nonzero `flag`(NEW, OLD) says the limiting acted
+    (the iteration is not converged). Both are trees over NEW and OLD only."""
+
+    signal: Signal
+    value: Expr
+    flag: Expr
 
 
 @dataclass
@@ -125,17 +153,25 @@ class _Term:
         self.ci = ci
         self.is_flow = isinstance(c, Flow)
         self.signs = [s for _, s in c.rows]
+        self.lims: list[tuple[int, _Limit]] = []  # (input index, its limit)
+        self.gmin_k: int | None = None  # the input that is GMIN
+        self.special = False  # read limited or GMIN inputs: see Equations._linearised
+        self.last = None  # (inputs, value, gradient) of the last linearisation
 
 
 class Equations:
     """The contributions of one device, set up into stamps and slots, evaluated by the
     Python engine. `owner` names the device (states, error messages)."""
 
-    def __init__(self, owner: str, contributions: list[Flow | Charge], pos=None):
+    def __init__(
+        self, owner: str, contributions: list[Flow | Charge], pos=None, limits: tuple = ()
+    ):
         self.owner = owner
         self.contributions = contributions
         self.pos = pos
         self.terms: list[_Term] = []
+        self.limits: list[Limited] = list(limits)
+        self.lims: list[_Limit] = []
 
     def state(self, n: int = 0) -> int:
         """The state index of the device's n-th charge (coupling, initial charges)."""
@@ -153,6 +189,9 @@ class Equations:
         return [t.ci.expr for t in self.terms if t.ci is not None]
 
     def setup(self, st: Stamps, smap, extra_cols=()) -> None:
+        if self.limits:
+            self.lims = [_Limit(lim, smap.functional(lim.signal, self.pos)) for lim in self.limits]
+        by_signal = {lim.decl.signal: lim for lim in self.lims}
         for c in self.contributions:
             expr = c.f if isinstance(c, Flow) else c.q
             lin = linear_form(expr)
@@ -163,7 +202,12 @@ class Equations:
                 continue
             ci = CompiledInputs(expr, smap, self.pos, extra_cols=extra_cols)
             term = _Term(c, "nl", ci)
-            affine = ci.is_affine and (isinstance(c, Flow) or _zero_at_origin(expr))
+            term.lims = [(k, by_signal[s]) for k, s in enumerate(ci.signals) if s in by_signal]
+            term.gmin_k = ci.signals.index(GMIN) if GMIN in ci.signals else None
+            term.special = bool(term.lims) or term.gmin_k is not None
+            # a limited or GMIN input is linearised every iteration, whatever the tree
+            affine = not term.special and ci.is_affine
+            affine = affine and (isinstance(c, Flow) or _zero_at_origin(expr))
             if affine and ci.time_dependent:
                 term.regime = "tv"
             elif affine and not ci.time_dependent:  # constant after all (parameters)
@@ -224,14 +268,94 @@ class Equations:
                 tv.s[term.s0 : term.s1] = g
 
     def load(self, x, t: float, nl: NlValues) -> None:
+        for lim in self.lims:
+            lim.limit(x, nl)
         for term in self.terms:
             if term.regime != "nl":
                 continue
-            v, dv = term.ci.value_and_dx(t, x)
+            if term.special:
+                v, dv = self._linearised(term, x, t, nl)
+            else:
+                v, dv = term.ci.value_and_dx(t, x)
             if term.is_flow:
                 term.cur.write(nl, x, v, dv)
             else:
                 term.charge.write(nl, v, dv)
+
+    @staticmethod
+    def _linearised(term: _Term, x, t: float, nl: NlValues) -> tuple[float, list[float]]:
+        """A contribution over limited (or GMIN) inputs: evaluated at the limited values
+        and continued linearly to x, f(u_lim) + f'·(u(x) − u_lim); for a flow, SPICE's
+        device convergence test against the linearisation of the iteration before."""
+        ci = term.ci
+        u = ci.inputs(x)
+        ux = list(u)
+        for k, lim in term.lims:
+            u[k] = lim.old
+        if term.gmin_k is not None:
+            u[term.gmin_k] = nl.gmin
+        v, g = ci.fn.value_and_grad(t, u)
+        v, g = float(v), [float(gk) for gk in g]
+        v_at_x = v
+        for k, _ in term.lims:
+            v_at_x += g[k] * (ux[k] - u[k])
+        if term.is_flow and term.lims:
+            acted = False
+            for _, lim in term.lims:
+                acted = acted or lim.acted
+            last = term.last
+            if last is not None and not acted:
+                u0, v0, g0 = last
+                pred = v0
+                for k in range(len(u)):
+                    pred += g0[k] * (u[k] - u0[k])
+                if abs(pred - v) > nl.reltol * max(abs(pred), abs(v)) + nl.abstol:
+                    nl.limited = True
+            term.last = (u, v, g)
+        return v_at_x, ci._to_cols(g)
+
+    def init_newton(self, x) -> None:
+        for lim in self.lims:
+            lim.old = lim.signal_value(x)
+
+    def flow(self, x, gmin: float) -> float | None:
+        """The judged flow's current at x (unlimited), or None without one."""
+        for term in self.terms:
+            if term.is_flow and term.c.judged:
+                ci = term.ci
+                u = ci.inputs(x)
+                if term.gmin_k is not None:
+                    u[term.gmin_k] = gmin
+                return float(ci.fn.value(0.0, u))
+        return None
+
+
+class _Limit:
+    """A `Limited` declaration after setup: its signal's functional, the compiled rule and
+    the Newton memory (the limited value of the iteration before, whether it acted)."""
+
+    def __init__(self, decl: Limited, functional: tuple[list[int], list[float]]):
+        from circsim.expr import compile_expr
+
+        self.decl = decl
+        self.terms = list(zip(*functional, strict=True))
+        self.value = compile_expr(decl.value, (NEW, OLD))
+        self.flag = compile_expr(decl.flag, (NEW, OLD))
+        self.old = 0.0
+        self.acted = False
+
+    def signal_value(self, x) -> float:
+        v = 0.0
+        for i, c in self.terms:
+            v += c * x[i]
+        return v
+
+    def limit(self, x, nl: NlValues) -> None:
+        u = (self.signal_value(x), self.old)
+        self.acted = self.flag.value(0.0, u) != 0.0
+        if self.acted:
+            nl.limited = True
+        self.old = float(self.value.value(0.0, u))
 
 
 def V(a: str, b: str = "0") -> Signal:  # SPICE's spelling
@@ -254,11 +378,21 @@ class EquationDevice(Device):
     def contributions(self) -> list[Flow | Charge]:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def limited_inputs(self) -> list[Limited]:
+        """The inputs its contributions read limited (a junction voltage), at setup."""
+        return []
+
     def setup(self, st: Stamps, ix, smap=None) -> None:
-        self.eq = Equations(self.name, self.contributions(), self.pos)
+        self.eq = Equations(self.name, self.contributions(), self.pos, self.limited_inputs())
         self.eq.setup(st, smap)
         self.time_varying = self.eq.time_varying
         self.nonlinear = self.eq.nonlinear
+
+    def init_newton(self, x) -> None:
+        self.eq.init_newton(x)
+
+    def flow(self, x, gmin: float) -> float | None:
+        return self.eq.flow(x, gmin)
 
     def update(self, t: float, tv: TvValues) -> None:
         self.eq.update(t, tv)

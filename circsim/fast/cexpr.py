@@ -136,3 +136,34 @@ def c_function_body(
     gen.plan(roots)
     outs = [gen.value(r) for r in roots]
     return gen.c_lines(), outs
+
+
+def c_branch_body(
+    roots: Sequence[Expr], inputs: Sequence[Signal], param: Callable[[float], str], temp: float
+) -> tuple[list[str], list[str]]:
+    """As `c_function_body`, but the roots that are conditionals on one condition are
+    evaluated in an `if`/`else`, each arm with its own common subexpressions, so a
+    piecewise device law (a junction's regions, with its derivatives) computes only the
+    region it is in; `c_function_body` hoists what the value and its derivatives share
+    out of the conditional and computes every region. The same values, operation for
+    operation, as the Python backend's conditional expressions."""
+    from circsim.expr.nodes import Ternary
+
+    outs = [f"_o{k}" for k in range(len(roots))]
+    lines = [f"double {', '.join(outs)};"]
+
+    def emit(rs: list[Expr], names: list[str]) -> list[str]:
+        cond = next((r.cond for r in rs if isinstance(r, Ternary)), None)
+        if cond is None:
+            body, codes = c_function_body(rs, inputs, param, temp)
+            return [*body, *(f"{n} = {c};" for n, c in zip(names, codes, strict=True))]
+        gen = CGen(inputs, param, temp)
+        gen.plan([cond])
+        test = gen.cond(cond)
+        arms = []
+        for side in ("a", "b"):
+            arm = [getattr(r, side) if isinstance(r, Ternary) and r.cond == cond else r for r in rs]
+            arms.append(emit(arm, names))
+        return ["{", *gen.c_lines(), f"if ({test}) {{", *arms[0], "} else {", *arms[1], "}", "}"]
+
+    return lines + emit(list(roots), outs), outs

@@ -140,24 +140,34 @@ class Source:
         return f"c->dmem[{len(self.dmem_init) - 1}]"
 
     # ---- expressions over a device's CompiledInputs ----------------------------------
+    def functional(self, terms) -> str:
+        """C of Σ coef·x[i] (a signal's value), as CompiledInputs.inputs sums it."""
+        code = "0.0"
+        for i, coef in terms:
+            code = f"{code} + {self.p(coef)} * {_x(i)}"
+        return code
+
     def expr(
-        self, ci, with_grad: bool, zero_inputs: bool = False
+        self, ci, with_grad: bool, zero_inputs: bool = False, inputs: dict | None = None
     ) -> tuple[list[str], str, list[str]]:
-        """Statements, the value's C name and the gradient over ci.cols (C names)."""
-        from circsim.fast.cexpr import c_function_body  # the expression engine, when needed
+        """Statements, the value's C name and the gradient over ci.cols (C names);
+        `inputs` gives the C of some inputs (k → code) instead of their signal at x, and
+        then the conditionals are evaluated by region (cexpr.c_branch_body)."""
+        from circsim.fast.cexpr import c_branch_body, c_function_body  # when needed
 
         fn = ci.fn
         roots = [fn.expr, *fn.grads] if with_grad else [fn.expr]
-        lines, outs = c_function_body(roots, fn.inputs, self.p, self.temp)
+        body = c_function_body if inputs is None else c_branch_body
+        lines, outs = body(roots, fn.inputs, self.p, self.temp)
         pre = []
         for k, terms in enumerate(ci.terms):
+            if inputs is not None and k in inputs:
+                pre.append(f"const double u{k} = {inputs[k]};")
+                continue
             if zero_inputs:
                 pre.append(f"const double u{k} = 0.0;")
                 continue
-            code = "0.0"
-            for i, coef in terms:
-                code = f"{code} + {self.p(coef)} * {_x(i)}"
-            pre.append(f"const double u{k} = {code};")
+            pre.append(f"const double u{k} = {self.functional(terms)};")
         lines = pre + lines + [f"const double _v = {outs[0]};"]
         dx = []
         if with_grad:
@@ -256,7 +266,12 @@ class Source:
         """An EquationDevice (circsim.devices.equations): the C of its contribution trees,
         writing the slots that its Python update/load write, in the same order."""
         nonlinear = False
+        lims = {id(lim): self._limit(lim) for lim in d.eq.lims}
         for term in d.eq.terms:
+            if term.regime == "nl" and term.special:
+                nonlinear = True
+                self.load += self._linearised(term, lims)
+                continue
             if term.regime == "tv":
                 lines, val, dx = self.expr(term.ci, True, zero_inputs=True)
                 out = ["{", *lines]
@@ -277,6 +292,78 @@ class Source:
                 self.load += ["{", *lines, *write, "}"]
         if nonlinear:
             self.n_nl += 1
+        judged = [t for t in d.eq.terms if t.is_flow and t.c.judged]
+        if judged:  # Device.flow: the current at x, unlimited
+            term = judged[0]
+            gmin = {} if term.gmin_k is None else {term.gmin_k: "c->gmin"}
+            lines, val, _ = self.expr(term.ci, False, inputs=gmin)
+            self.fl_value[id(d)] = " ".join([*lines, f"*v = {val}; return 1;"])
+
+    def _limit(self, lim) -> tuple[str, str]:
+        """A limited input (equations._Limit): its memory (the limited value, whether the
+        rule acted) and the C that limits it each iteration, as `_Limit.limit` does."""
+        from circsim.devices.equations import NEW, OLD
+        from circsim.fast.cexpr import c_function_body
+
+        old = self.mem(lambda lim=lim: lim.old)
+        acted = self.mem(lambda lim=lim: 1.0 if lim.acted else 0.0)
+        signal = self.functional(lim.terms)
+        self.init.append(f"{old} = {signal};")
+        lines, (value, flag) = c_function_body(
+            [lim.decl.value, lim.decl.flag], (NEW, OLD), self.p, self.temp
+        )
+        self.load += [
+            "{",
+            f"const double u0 = {signal}, u1 = {old};",
+            *lines,
+            f"const double _l = {value};",
+            f"{acted} = ({flag}) != 0.0 ? 1.0 : 0.0;",
+            f"if ({acted} != 0.0) *limited = 1;",
+            f"{old} = _l;",
+            "}",
+        ]
+        return old, acted
+
+    def _linearised(self, term, lims) -> list[str]:
+        """Equations._linearised: the contribution at the limited inputs, continued
+        linearly to x, and a flow's device convergence test."""
+        ci = term.ci
+        inputs = {k: lims[id(lim)][0] for k, lim in term.lims}
+        if term.gmin_k is not None:
+            inputs[term.gmin_k] = "c->gmin"
+        lines, val, dx = self.expr(ci, True, inputs=inputs)
+        n = len(ci.signals)
+        out = ["{", *lines, f"double _vx = {val};"]
+        for k, _ in term.lims:
+            out.append(f"_vx += _g{k} * (({self.functional(ci.terms[k])}) - u{k});")
+        if term.is_flow and term.lims:
+            has = self.mem(lambda term=term: 0.0 if term.last is None else 1.0)
+            cells = [
+                self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[0][j])
+                for j in range(n)
+            ]
+            v0 = self.mem(lambda term=term: 0.0 if term.last is None else term.last[1])
+            g0 = [
+                self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[2][j])
+                for j in range(n)
+            ]
+            acted = " || ".join(f"{lims[id(lim)][1]} != 0.0" for _, lim in term.lims)
+            pred = "".join(f" + {g0[j]} * (u{j} - {cells[j]})" for j in range(n))
+            out += [
+                f"if ({has} != 0.0 && !({acted})) {{",
+                f"  const double _p = {v0}{pred};",
+                f"  const double _ap = fabs(_p), _av = fabs({val});",
+                f"  if (fabs(_p - {val}) > c->reltol * (_av > _ap ? _av : _ap) + c->abstol)"
+                " *limited = 1;",
+                "}",
+                f"{has} = 1.0; {v0} = {val};",
+                *(f"{cells[j]} = u{j}; {g0[j]} = _g{j};" for j in range(n)),
+            ]
+        if term.is_flow:
+            out += self._write_current(term.cur, "_vx", dx)
+        else:
+            out += self._write_charge(term.charge, "_vx", dx)
+        return [*out, "}"]
 
     def _ideal(self, d) -> None:
         on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
@@ -374,53 +461,6 @@ class Source:
         for j, coef in zip(d.ctrl_pos, d.ctrl_coef, strict=True):
             out.append(f"{di[j]} += _didr * _dr * {float(coef)!r};")
         self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
-
-    def _shockley(self, d) -> None:
-        self.n_nl += 1
-        vd_old = self.mem(lambda d=d: d.vd_old)
-        has = self.mem(lambda d=d: 0.0 if d.last_lin is None else 1.0)
-        l0 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[0])
-        l1 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[1])
-        l2 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[2])
-        p = self.p
-        is_, vte, vcrit, xbv = p(d.is_), p(d.vte), p(d.vcrit), p(d.xbv)
-        ai, cn = d.anode_int, d.idx[1]
-        vd = f"({_x(ai)} - {_x(cn)})"
-        self.init.append(f"{vd_old} = {vd};")
-        self.fl_value[id(d)] = (
-            f"double _gd; shockley_current({vd}, c->gmin, {is_}, {vte}, {xbv}, v, &_gd); return 1;"
-        )
-        cur = d.cur
-        lines = [
-            "{",
-            f"const double vd = {vd};",
-            "double vd_lim; int lim;",
-            f"if (vd < cs_min(0.0, -{xbv} + 10 * {vte})) {{",
-            f"  double vt_lim = pnjlim(-(vd + {xbv}), -({vd_old} + {xbv}), {vte}, {vcrit}, &lim);",
-            f"  vd_lim = -(vt_lim + {xbv});",
-            f"}} else vd_lim = pnjlim(vd, {vd_old}, {vte}, {vcrit}, &lim);",
-            "if (lim) *limited = 1;",
-            f"{vd_old} = vd_lim;",
-            "double id, gd;",
-            f"shockley_current(vd_lim, c->gmin, {is_}, {vte}, {xbv}, &id, &gd);",
-            f"if ({has} != 0.0 && !lim) {{",
-            f"  const double pred = {l1} + {l2} * (vd_lim - {l0});",
-            "  const double ap = fabs(pred), ai = fabs(id);",
-            "  if (fabs(pred - id) > c->reltol * (ai > ap ? ai : ap) + c->abstol) *limited = 1;",
-            "}",
-            f"{has} = 1.0; {l0} = vd_lim; {l1} = id; {l2} = gd;",
-            "const double i_at_x = id + gd * (vd - vd_lim);",
-            "const double dg0 = gd, dg1 = -gd;",
-            *self._write_current(cur, "i_at_x", ["dg0", "dg1"]),
-        ]
-        if d.charge is not None:
-            tt, cjo, vj, m, fc = p(d.tt), p(d.cjo), p(d.vj), p(d.m), p(d.fc)
-            lines += [
-                "double q, cap;",
-                f"shockley_charge(vd_lim, id, gd, {tt}, {cjo}, {vj}, {m}, {fc}, &q, &cap);",
-                *self._write_charge(d.charge, "q + cap * (vd - vd_lim)", ["cap", "-cap"]),
-            ]
-        self.load += [*lines, "}"]
 
     # ---- the whole source ---------------------------------------------------------------
     def device_source(self) -> str:

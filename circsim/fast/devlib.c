@@ -106,67 +106,6 @@ static double wf_pwl(const double *p, double t) {
     return vs[i - 1] + (vs[i] - vs[i - 1]) * (local - t0) / (t1 - t0);
 }
 
-/* circsim.devices.diode: pnjlim, ShockleyDiode.current and .charge_of */
-static double pnjlim(double vnew, double vold, double vt, double vcrit, int *lim) {
-    if (vnew > vcrit && fabs(vnew - vold) > 2 * vt) {
-        if (vold > 0) {
-            double arg = 1 + (vnew - vold) / vt;
-            vnew = arg > 0 ? vold + vt * log(arg) : vcrit;
-        } else
-            vnew = vt * log(vnew / vt);
-        *lim = 1;
-        return vnew;
-    }
-    *lim = 0;
-    return vnew;
-}
-static void shockley_current(double vd, double gmin, double is, double vte, double xbv,
-                             double *id, double *gd) {
-    if (vd >= -3 * vte) {
-        double u = vd / vte;
-        if (u > 700.0) {
-            double e = exp(700.0);
-            *id = is * (e * (1 + u - 700.0) - 1) + gmin * vd;
-            *gd = is * e / vte + gmin;
-            return;
-        }
-        double e = exp(u);
-        *id = is * (e - 1) + gmin * vd;
-        *gd = is * e / vte + gmin;
-        return;
-    }
-    if (vd >= -xbv) {
-        double arg = 3 * vte / (vd * M_E);
-        arg = pow(arg, 3.0);
-        *id = -is * (1 + arg) + gmin * vd;
-        *gd = is * 3 * arg / vd + gmin;
-        return;
-    }
-    double a = -(xbv + vd) / vte;
-    double e = exp(a < 700.0 ? a : 700.0);
-    *id = -is * e + gmin * vd;
-    *gd = is * e / vte + gmin;
-}
-static void shockley_charge(double vd, double id, double gd, double tt, double cjo, double vj,
-                            double m, double fc, double *q, double *cap) {
-    *q = tt * id;
-    *cap = tt * gd;
-    if (cjo > 0) {
-        if (vd < fc * vj) {
-            double arg = 1 - vd / vj;
-            *q += cjo * vj / (1 - m) * (1 - pow(arg, 1 - m));
-            *cap += cjo * pow(arg, -m);
-        } else {
-            double f1 = vj / (1 - m) * (1 - pow(1 - fc, 1 - m));
-            double f2 = pow(1 - fc, 1 + m);
-            double f3 = 1 - fc * (1 + m);
-            double sq = pow(vd, 2.0) - pow(fc * vj, 2.0);
-            *q += cjo * (f1 + (f3 * (vd - fc * vj) + m / (2 * vj) * sq) / f2);
-            *cap += cjo / f2 * (f3 + m * vd / vj);
-        }
-    }
-}
-
 /* table() whose points are not constants: x1,y1,x2,y2,... interleaved, n pairs (the
  * compiled-Python rules of circsim.expr.compile._py_table_dyn: NaN unless the x points
  * ascend strictly, then builtins.table_value / table_slope) */
