@@ -24,23 +24,24 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from circsim import circuit as C
-from circsim.devices.base import VT_300K, Device, SignalMap, TvValues
+from circsim.devices.base import VT_300K, Device
 from circsim.devices.equations import (
     GMIN,
     NEW,
     OLD,
+    STATE,
     Charge,
     EquationDevice,
+    Event,
     Flow,
+    I,
     Limited,
     V,
 )
 from circsim.errors import ElaborationError, UnresolvedNameError
 from circsim.expr.nodes import Binary, Call, Const, Expr, Signal, Ternary, Unary
-from circsim.mna import Stamps, Unknowns
+from circsim.mna import Unknowns
 from circsim.registry import Param, Signature, register
 
 IDEAL_KEYS = ("ron", "roff", "vfwd", "ideal")
@@ -285,13 +286,13 @@ class ShockleyDiode(EquationDevice):
         return [Limited(self.vd(), value, acts)]
 
 
-class IdealDiode(Device):
-    """The ideal valve: a second device of the D kind (see make_diode)."""
+class IdealDiode(EquationDevice):
+    """The ideal valve: a second device of the D kind (see make_diode). Described once
+    (circsim.devices.equations): its branch law per state and its switching, as trees over
+    STATE; both engines' stamps and event functions come from them."""
 
-    time_varying = True
     has_events = True
     needs_branch = True  # conducts DC: when on; the operating point decides its state
-    emitter = "_ideal"
     has_flow = True
 
     def __init__(self, element):
@@ -303,50 +304,35 @@ class IdealDiode(Device):
         self.vfwd = float(p.get("vfwd", 0.0))
         if self.ron < 0:
             raise ElaborationError(f"diode {self.name}: RON must not be negative", self.pos)
-        self.on = False
-        self.i_scale = 0.0
-        self._stamped: bool | None = None
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+    def contributions(self) -> list[Flow | Charge]:
         a, c = self.idx
-        br = self.branch
-        st.add_branch_kcl(a, c, br)
-        self.slots = [st.tv_g_slot(br, a), st.tv_g_slot(br, c), st.tv_g_slot(br, br)]
-        self.b_slot = st.tv_b_slot(br)
+        anode, cathode = self.element.nodes[:2]
+        i, vd = I(self.name), V(anode, cathode)
+        ron, goff, vfwd = Const(self.ron), Const(self.goff), Const(self.vfwd)
+        # on: vd − RON·i = Vfwd·(1 − RON·Goff); off: Goff·vd − i = 0
+        on = Binary(
+            "-",
+            Binary("-", vd, Binary("*", ron, i)),
+            Binary("*", vfwd, Binary("-", Const(1.0), Binary("*", ron, goff))),
+        )
+        off = Binary("-", Binary("*", goff, vd), i)
+        return [
+            Flow([(a, 1.0), (c, -1.0)], i, judged=True),
+            Flow([(self.branch, 1.0)], Ternary(STATE, on, off)),
+        ]
 
-    def update(self, t: float, tv: TvValues) -> None:
-        if self._stamped == self.on:
-            return  # the slots still hold this state's stamp
-        self._stamped = self.on
-        if self.on:
-            # vd − RON·i = Vfwd − RON·Goff·Vfwd
-            tv.g[self.slots] = (1.0, -1.0, -self.ron)
-            tv.b[self.b_slot] = self.vfwd * (1.0 - self.ron * self.goff)
-        else:
-            # Goff·vd − i = 0
-            tv.g[self.slots] = (self.goff, -self.goff, -1.0)
-            tv.b[self.b_slot] = 0.0
-
-    def vd(self, x: np.ndarray) -> float:
-        a, c = self.idx
-        return (x[a] if a >= 0 else 0.0) - (x[c] if c >= 0 else 0.0)
-
-    def flow(self, x: np.ndarray, gmin: float) -> float | None:
-        return float(x[self.branch]) if self.on else None
-
-    def switching(self, x: np.ndarray) -> float:
-        """Positive when the present state is wrong (the valve should flip)."""
-        if self.on:
-            return -(x[self.branch] - self.goff * self.vfwd)
-        return self.vd(x) - self.vfwd
-
-    def tolerance(self, x: np.ndarray, reltol: float, vntol: float, abstol: float) -> float:
-        if self.on:
-            self.i_scale = max(self.i_scale, abs(x[self.branch]))
-            return 1e-3 * reltol * self.i_scale + abstol
-        a, c = self.idx
-        scale = max(abs(x[a]) if a >= 0 else 0.0, abs(x[c]) if c >= 0 else 0.0)
-        return 1e-3 * reltol * scale + vntol
-
-    def flip(self) -> None:
-        self.on = not self.on
+    def event(self) -> Event:
+        """Open while the forward voltage exceeds Vfwd, shut when its current reverses;
+        the tolerance follows the peak current while open, the node voltages while shut."""
+        anode, cathode = self.element.nodes[:2]
+        i = I(self.name)
+        closing = Unary("-", Binary("-", i, Binary("*", Const(self.goff), Const(self.vfwd))))
+        opening = Binary("-", V(anode, cathode), Const(self.vfwd))
+        nodes = Call("max", (Call("abs", (V(anode),)), Call("abs", (V(cathode),))))
+        return Event(
+            switching=Ternary(STATE, closing, opening),
+            scale=Ternary(STATE, Call("abs", (i,)), nodes),
+            current=STATE,
+            peak=STATE,
+        )

@@ -43,7 +43,10 @@ from circsim.devices.base import (
     NlValues,
     TvValues,
 )
-from circsim.expr.nodes import Binary, Const, Expr, Signal, Unary
+from circsim.errors import NotSupportedError
+from circsim.expr.analysis import signals_of
+from circsim.expr.nodes import Binary, Const, Expr, Signal, Unary, children
+from circsim.expr.simplify import rebuild
 from circsim.mna import Stamps
 
 Rows = list[tuple[int, float]]
@@ -124,6 +127,38 @@ NEW = Signal("limit", ("new",))
 OLD = Signal("limit", ("old",))
 
 
+# The discrete state of an event device, read by trees like a signal: 1 on (a valve open,
+# a switch closed), 0 off. Setup substitutes each state, so within a state a contribution
+# is a tree of signals and time only (a linear one: stamped per step, never per iteration).
+STATE = Signal("state", ())
+
+
+@dataclass
+class Event:
+    """How the discrete state flips, as trees over signals and STATE: `switching` is
+    positive when the present state is wrong (the step control locates its sign change on
+    a step and the state flips there); the location tolerance is 1e-3·RELTOL·scale + ABSTOL
+    when `current` is nonzero, + VNTOL otherwise, `scale` (≥ 0) the largest seen so far
+    while `peak` is nonzero. `initial`: the state at the start."""
+
+    switching: Expr
+    scale: Expr
+    current: Expr
+    peak: Expr
+    initial: bool = False
+
+
+def at_state(e: Expr, state: int) -> Expr:
+    """e with STATE replaced by the number of a state, folded (a `STATE ? on : off` picks
+    its arm)."""
+    if e == STATE:
+        return Const(float(state))
+    kids = children(e)
+    if not kids:
+        return e
+    return rebuild(e, tuple(at_state(k, state) for k in kids))
+
+
 @dataclass
 class Limited:
     """`signal`, limited every Newton iteration: contributions read `value`(NEW, OLD) in
@@ -164,7 +199,12 @@ class Equations:
     Python engine. `owner` names the device (states, error messages)."""
 
     def __init__(
-        self, owner: str, contributions: list[Flow | Charge], pos=None, limits: tuple = ()
+        self,
+        owner: str,
+        contributions: list[Flow | Charge],
+        pos=None,
+        limits: tuple = (),
+        event: Event | None = None,
     ):
         self.owner = owner
         self.contributions = contributions
@@ -172,6 +212,10 @@ class Equations:
         self.terms: list[_Term] = []
         self.limits: list[Limited] = list(limits)
         self.lims: list[_Limit] = []
+        self.event = event
+        self.discrete = int(event.initial) if event is not None else 0  # 1 on, 0 off
+        self.peak = 0.0  # the largest tolerance scale seen while `peak`
+        self.judged_linear = None  # a constant judged flow: (c0, [(col, g), …])
 
     def state(self, n: int = 0) -> int:
         """The state index of the device's n-th charge (coupling, initial charges)."""
@@ -179,7 +223,7 @@ class Equations:
 
     @property
     def time_varying(self) -> bool:
-        return any(t.regime == "tv" for t in self.terms)
+        return any(t.regime in ("tv", "state") for t in self.terms)
 
     @property
     def nonlinear(self) -> bool:
@@ -192,7 +236,12 @@ class Equations:
         if self.limits:
             self.lims = [_Limit(lim, smap.functional(lim.signal, self.pos)) for lim in self.limits]
         by_signal = {lim.decl.signal: lim for lim in self.lims}
+        if self.event is not None:
+            self._setup_event(smap)
         for c in self.contributions:
+            if self.event is not None and STATE in signals_of(c.f if isinstance(c, Flow) else c.q):
+                self.terms.append(self._state_term(st, smap, c))
+                continue
             expr = c.f if isinstance(c, Flow) else c.q
             lin = linear_form(expr)
             if lin is not None and not (isinstance(c, Charge) and lin[0] != 0.0):
@@ -231,6 +280,51 @@ class Equations:
                     term.k = term.charge.k
             self.terms.append(term)
 
+    def _state_term(self, st: Stamps, smap, c) -> _Term:
+        """A flow over STATE: linear within each state, its stamp per step from the tree
+        of the present state, over the columns of both."""
+        if not isinstance(c, Flow):
+            raise NotSupportedError(
+                f"not supported yet: a charge of a discrete state ({self.owner})"
+            )
+        term = _Term(c, "state", None)
+        term.per_state = []
+        cols: list[int] = []
+        for state in (1, 0):
+            ci = CompiledInputs(at_state(c.f, state), smap, self.pos)
+            if not ci.is_affine:
+                raise NotSupportedError(
+                    f"not supported yet: a contribution nonlinear within a state ({self.owner})"
+                )
+            cols += [col for col in ci.cols if col not in cols]
+            term.per_state.append(ci)
+        term.per_state.reverse()  # indexed by the state
+        term.cols = cols
+        term.where = [[cols.index(col) for col in ci.cols] for ci in term.per_state]
+        g = [st.tv_g_slot(r, col) for r, _ in c.rows for col in cols]
+        b = [st.tv_b_slot(r) for r, _ in c.rows]
+        term.g0, term.g1 = (g[0], g[-1] + 1) if g else (0, 0)
+        term.b0, term.b1 = b[0], b[-1] + 1
+        term.stamped = None  # the state whose constant stamp the slots hold
+        return term
+
+    def _setup_event(self, smap) -> None:
+        ev = self.event
+        self.switching_ci, self.scale, self.current, self.peaked = [], [], [], []
+        for state in (0, 1):
+            for tree, into in ((ev.switching, self.switching_ci), (ev.scale, self.scale)):
+                ci = CompiledInputs(at_state(tree, state), smap, self.pos)
+                if ci.time_dependent:
+                    raise NotSupportedError(
+                        f"not supported yet: a switching function of time ({self.owner})"
+                    )
+                into.append(ci)
+            for tree, into in ((ev.current, self.current), (ev.peak, self.peaked)):
+                flag = at_state(tree, state)
+                if not isinstance(flag, Const):
+                    raise ValueError(f"{self.owner}: an event flag must be a number per state")
+                into.append(flag.value != 0.0)
+
     def _constant(self, st: Stamps, smap, c, lin, ci: CompiledInputs | None = None) -> int | None:
         """Stamps a constant linear contribution; a charge's state index, or None."""
         c0, coefs = lin
@@ -241,6 +335,8 @@ class Equations:
             for sig, coef in coefs:
                 idx, sc = smap.functional(sig, self.pos)
                 cols += [(i, coef * s) for i, s in zip(idx, sc, strict=True)]
+        if isinstance(c, Flow) and c.judged:  # Device.flow reads it: c0 + Σ g·x
+            self.judged_linear = (c0, cols)
         if isinstance(c, Flow):
             for r, sign in c.rows:
                 for col, g in cols:
@@ -255,6 +351,9 @@ class Equations:
     # ---- run time (the Python engine) -------------------------------------------------
     def update(self, t: float, tv: TvValues) -> None:
         for term in self.terms:
+            if term.regime == "state":
+                self._stamp_state(term, t, tv)
+                continue
             if term.regime != "tv":
                 continue
             c0, g = term.ci.affine(t)
@@ -281,6 +380,42 @@ class Equations:
                 term.cur.write(nl, x, v, dv)
             else:
                 term.charge.write(nl, v, dv)
+
+    def _stamp_state(self, term: _Term, t: float, tv: TvValues) -> None:
+        """The present state's stamp (written again only when the state changed, unless
+        its tree is a function of time)."""
+        ci = term.per_state[self.discrete]
+        if term.stamped == self.discrete and not ci.time_dependent:
+            return  # the slots still hold this state's stamp
+        term.stamped = self.discrete
+        c0, g = ci.affine(t)
+        full = [0.0] * len(term.cols)
+        for j, gj in zip(term.where[self.discrete], g, strict=True):
+            full[j] = gj
+        if term.g1 > term.g0:
+            tv.g[term.g0 : term.g1] = [s * d for s in term.signs for d in full]
+        tv.b[term.b0 : term.b1] = [-s * c0 for s in term.signs]
+
+    def restamp(self) -> None:
+        """Forget which state the slots hold (another engine wrote them)."""
+        for term in self.terms:
+            if term.regime == "state":
+                term.stamped = None
+
+    # ---- the discrete state (Event) ---------------------------------------------------
+    def switching(self, x) -> float:
+        return self.switching_ci[self.discrete].value(0.0, x)
+
+    def tolerance(self, x, reltol: float, vntol: float, abstol: float) -> float:
+        s = self.scale[self.discrete].value(0.0, x)
+        if self.peaked[self.discrete]:
+            if s > self.peak:
+                self.peak = s
+            s = self.peak
+        return 1e-3 * reltol * s + (abstol if self.current[self.discrete] else vntol)
+
+    def flip(self) -> None:
+        self.discrete = 1 - self.discrete
 
     @staticmethod
     def _linearised(term: _Term, x, t: float, nl: NlValues) -> tuple[float, list[float]]:
@@ -319,7 +454,16 @@ class Equations:
             lim.old = lim.signal_value(x)
 
     def flow(self, x, gmin: float) -> float | None:
-        """The judged flow's current at x (unlimited), or None without one."""
+        """The judged flow's current at x (unlimited), or None without one (or while the
+        discrete state is off: a shut valve carries none)."""
+        if self.event is not None and self.discrete == 0:
+            return None
+        if self.judged_linear is not None:
+            c0, cols = self.judged_linear
+            v = c0
+            for col, g in cols:
+                v += g * x[col]
+            return float(v)
         for term in self.terms:
             if term.is_flow and term.c.judged:
                 ci = term.ci
@@ -382,8 +526,14 @@ class EquationDevice(Device):
         """The inputs its contributions read limited (a junction voltage), at setup."""
         return []
 
+    def event(self) -> Event | None:
+        """Its discrete state's switching (with `has_events`), at setup."""
+        return None
+
     def setup(self, st: Stamps, ix, smap=None) -> None:
-        self.eq = Equations(self.name, self.contributions(), self.pos, self.limited_inputs())
+        self.eq = Equations(
+            self.name, self.contributions(), self.pos, self.limited_inputs(), self.event()
+        )
         self.eq.setup(st, smap)
         self.time_varying = self.eq.time_varying
         self.nonlinear = self.eq.nonlinear
@@ -393,6 +543,20 @@ class EquationDevice(Device):
 
     def flow(self, x, gmin: float) -> float | None:
         return self.eq.flow(x, gmin)
+
+    # the discrete state, for the step control (has_events)
+    @property
+    def on(self) -> bool:
+        return self.eq.discrete == 1
+
+    def switching(self, x) -> float:
+        return self.eq.switching(x)
+
+    def tolerance(self, x, reltol: float, vntol: float, abstol: float) -> float:
+        return self.eq.tolerance(x, reltol, vntol, abstol)
+
+    def flip(self) -> None:
+        self.eq.flip()
 
     def update(self, t: float, tv: TvValues) -> None:
         self.eq.update(t, tv)

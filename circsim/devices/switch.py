@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from circsim import circuit as C
-from circsim.devices.base import Device, NlBranchCurrent, NlValues, SignalMap, TvValues
+from circsim.devices.base import Device, SignalMap
 from circsim.devices.controlled import _control_branch
+from circsim.devices.equations import STATE, Charge, EquationDevice, Event, Flow, I, Rows, V
 from circsim.errors import ElaborationError
-from circsim.mna import GROUND_INDEX, Stamps, Unknowns
+from circsim.expr.nodes import Binary, Call, Const, Expr, Signal, Ternary
+from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
 
 _SW_ON_OFF = (
@@ -70,30 +70,31 @@ def make_switch(el, env=None) -> Device:
     raise ElaborationError(f"switch {el.name}: model type {kind.upper()} is not a switch", el.pos)
 
 
-class _SwitchBase(Device):
+class _SwitchBase(EquationDevice):
     def __init__(self, el):
         super().__init__(el)
         self.current_controlled = el.control is not None
         self.p = {k.lower(): v for k, v in (el.model.params if el.model else {}).items()}
 
-    def setup_control(self, ix: Unknowns) -> None:
-        if self.current_controlled:
-            self.ctrl_cols = [_control_branch(ix, self.element.control, self.name, self.pos)]
-            self.ctrl_coef = np.array([1.0])
-        else:
-            cp, cn = self.idx[2], self.idx[3]
-            cols, coef = [], []
-            for i, c in ((cp, 1.0), (cn, -1.0)):
-                if i != GROUND_INDEX:
-                    cols.append(i)
-                    coef.append(c)
-            self.ctrl_cols, self.ctrl_coef = cols, np.asarray(coef)
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        if self.current_controlled:  # the controlling source must be a branch
+            _control_branch(ix, self.element.control, self.name, self.pos)
+        self.settings()
+        super().setup(st, ix, smap)
 
-    def control(self, x) -> float:
-        v = 0.0
-        for i, c in zip(self.ctrl_cols, self.ctrl_coef, strict=True):
-            v += c * x[i]
-        return float(v)
+    def settings(self) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def control(self) -> Signal:
+        """The controlling voltage V(nc+, nc−) or current I(vname)."""
+        if self.current_controlled:
+            return I(self.element.control)
+        return V(*self.element.nodes[2:4])
+
+    def between(self) -> tuple[Rows, Signal]:
+        """The switched rows (n+ → n−) and the voltage across them."""
+        a, b = self.idx[0], self.idx[1]
+        return [(a, 1.0), (b, -1.0)], V(*self.element.nodes[:2])
 
 
 def switch_letter(el: C.Switch) -> str:
@@ -130,12 +131,12 @@ def switch_letter(el: C.Switch) -> str:
     letter_of=switch_letter,
 )
 class HystereticSwitch(_SwitchBase):
-    time_varying = True
-    has_events = True
-    emitter = "_sw"
+    """ngspice's SW/CSW, described once (circsim.devices.equations): a conductance per
+    state and the switching function with its hysteresis, as trees over STATE."""
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
-        self.setup_control(ix)
+    has_events = True
+
+    def settings(self) -> None:
         p = self.p
         cc = self.current_controlled
         self.vt = p.get("it" if cc else "vt", 0.0)
@@ -144,35 +145,34 @@ class HystereticSwitch(_SwitchBase):
         if ron <= 0 or roff <= 0:
             raise ElaborationError(f"switch {self.name}: RON and ROFF must be positive", self.pos)
         self.gon, self.goff = 1.0 / ron, 1.0 / roff
-        self.on = bool(self.element.initial_on)
-        a, b = self.idx[0], self.idx[1]
-        self.slots = [st.tv_g_slot(r, c) for r in (a, b) for c in (a, b)]
 
-    def update(self, t: float, tv: TvValues) -> None:
-        g = self.gon if self.on else self.goff
-        tv.g[self.slots] = (g, -g, -g, g)
+    def contributions(self) -> list[Flow | Charge]:
+        rows, v = self.between()
+        g = Ternary(STATE, Const(self.gon), Const(self.goff))
+        return [Flow(rows, Binary("*", g, v))]
 
-    def switching(self, x: np.ndarray) -> float:
-        c = self.control(x)
-        return (self.vt - self.vh) - c if self.on else c - (self.vt + self.vh)
-
-    def tolerance(self, x, reltol, vntol, abstol) -> float:
-        return reltol * 1e-3 * max(abs(self.vt), abs(self.control(x))) + (
-            abstol if self.current_controlled else vntol
+    def event(self) -> Event:
+        """On above VT+VH, off below VT−VH; the tolerance relative to the control."""
+        ctrl, vt, vh = self.control(), Const(self.vt), Const(self.vh)
+        turn_off = Binary("-", Binary("-", vt, vh), ctrl)
+        turn_on = Binary("-", ctrl, Binary("+", vt, vh))
+        scale = Call("max", (Call("abs", (vt,)), Call("abs", (ctrl,))))
+        return Event(
+            switching=Ternary(STATE, turn_off, turn_on),
+            scale=scale,
+            current=Const(1.0 if self.current_controlled else 0.0),
+            peak=Const(0.0),
+            initial=bool(self.element.initial_on),
         )
-
-    def flip(self) -> None:
-        self.on = not self.on
 
 
 class SmoothSwitch(_SwitchBase):
-    """PSPICE's smooth switch: a second device of the S/W kind (see make_switch)."""
+    """PSPICE's smooth switch: a second device of the S/W kind (see make_switch),
+    described once as its current through R(control), a tree."""
 
     nonlinear = True
-    emitter = "_vswitch"
 
-    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
-        self.setup_control(ix)
+    def settings(self) -> None:
         p = self.p
         cc = self.current_controlled
         self.ron = p.get("ron", 1.0)
@@ -185,41 +185,26 @@ class SmoothSwitch(_SwitchBase):
             raise ElaborationError(
                 f"switch {self.name}: the on and off controls are equal", self.pos
             )
-        a, b = self.idx[0], self.idx[1]
-        self.cols = [c for c in (a, b) if c != GROUND_INDEX]
-        self.n_ab = len(self.cols)
-        for c in self.ctrl_cols:
-            if c not in self.cols:
-                self.cols.append(c)
-        self.ctrl_pos = [self.cols.index(c) for c in self.ctrl_cols]
-        self.cur = NlBranchCurrent(st, [(a, 1.0), (b, -1.0)], self.cols)
 
-    def resistance(self, xc: float) -> tuple[float, float]:
-        """R and dR/dx at control value xc."""
+    def resistance(self, xc: Expr) -> Expr:
+        """R at control xc (the header's law; RON and ROFF beyond the controls)."""
         on, off = self.xon, self.xoff
         lm = math.log(math.sqrt(self.ron * self.roff))
         lr = math.log(self.ron / self.roff)
-        xm, xd = (on + off) / 2, on - off
-        u = (xc - xm) / xd
-        if u >= 0.5:
-            return self.ron, 0.0
-        if u <= -0.5:
-            return self.roff, 0.0
-        r = math.exp(lm + 1.5 * lr * u - 2 * lr * u**3)
-        return r, r * (1.5 * lr - 6 * lr * u * u) / xd
+        u = Binary("/", Binary("-", xc, Const((on + off) / 2)), Const(on - off))
+        law = Call(
+            "exp",
+            (
+                Binary(
+                    "-",
+                    Binary("+", Const(lm), Binary("*", Const(1.5 * lr), u)),
+                    Binary("*", Const(2 * lr), Binary("**", u, Const(3.0))),
+                ),
+            ),
+        )
+        inner = Ternary(Binary("<=", u, Const(-0.5)), Const(self.roff), law)
+        return Ternary(Binary(">=", u, Const(0.5)), Const(self.ron), inner)
 
-    def load(self, x: np.ndarray, t: float, nl: NlValues) -> None:
-        a, b = self.idx[0], self.idx[1]
-        v = (x[a] if a >= 0 else 0.0) - (x[b] if b >= 0 else 0.0)
-        r, dr = self.resistance(self.control(x))
-        i = v / r
-        di = [0.0] * len(self.cols)
-        k = 0
-        for node, sign in ((a, 1.0), (b, -1.0)):
-            if node != GROUND_INDEX:
-                di[self.cols.index(node)] += sign / r
-                k += 1
-        didr = -v / (r * r)
-        for j, coef in zip(self.ctrl_pos, self.ctrl_coef, strict=True):
-            di[j] += didr * dr * coef
-        self.cur.write(nl, x, i, di)
+    def contributions(self) -> list[Flow | Charge]:
+        rows, v = self.between()
+        return [Flow(rows, Binary("/", v, self.resistance(self.control())))]

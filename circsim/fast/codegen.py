@@ -99,12 +99,6 @@ def _signed_slots(array: str, first: int, signs, values: list[str]) -> list[str]
     return out
 
 
-def _conductance(slots, g: str) -> str:
-    """The four tv_g slots (aa, ab, ba, bb) of a conductance `g` between two nodes."""
-    aa, ab, ba, bb = slots
-    return f"c->tvg[{aa}] = {g}; c->tvg[{ab}] = -{g}; c->tvg[{ba}] = -{g}; c->tvg[{bb}] = {g};"
-
-
 class Source:
     """Collects the generated code, the parameter values and the device memory layout."""
 
@@ -267,7 +261,11 @@ class Source:
         writing the slots that its Python update/load write, in the same order."""
         nonlinear = False
         lims = {id(lim): self._limit(lim) for lim in d.eq.lims}
+        state = self._event(d) if d.eq.event is not None else None
         for term in d.eq.terms:
+            if term.regime == "state":
+                self.update.append(self._state_stamp(term, state))
+                continue
             if term.regime == "nl" and term.special:
                 nonlinear = True
                 self.load += self._linearised(term, lims)
@@ -295,9 +293,72 @@ class Source:
         judged = [t for t in d.eq.terms if t.is_flow and t.c.judged]
         if judged:  # Device.flow: the current at x, unlimited
             term = judged[0]
-            gmin = {} if term.gmin_k is None else {term.gmin_k: "c->gmin"}
-            lines, val, _ = self.expr(term.ci, False, inputs=gmin)
-            self.fl_value[id(d)] = " ".join([*lines, f"*v = {val}; return 1;"])
+            shut = "" if state is None else f"if ({state} == 0.0) return 0; "
+            if d.eq.judged_linear is not None:
+                c0, cols = d.eq.judged_linear
+                val = (
+                    self.functional(cols)
+                    if c0 == 0.0
+                    else f"{self.p(c0)} + " + self.functional(cols)
+                )
+                self.fl_value[id(d)] = f"{shut}*v = {val}; return 1;"
+            else:
+                gmin = {} if term.gmin_k is None else {term.gmin_k: "c->gmin"}
+                lines, val, _ = self.expr(term.ci, False, inputs=gmin)
+                self.fl_value[id(d)] = shut + " ".join([*lines, f"*v = {val}; return 1;"])
+
+    def _event(self, d) -> str:
+        """The discrete state of an Equations device: its memory (the state, the peak of
+        the tolerance scale) and the ev_* functions (Equations.switching, .tolerance,
+        .flip, the state), synced back into the Python device after a run."""
+        eq = d.eq
+        state = self.mem(lambda eq=eq: float(eq.discrete))
+        peak = self.mem(lambda eq=eq: eq.peak)
+        k_state, k_peak = int(state[8:-1]), int(peak[8:-1])
+
+        def sync(dmem, eq=eq, k_state=k_state, k_peak=k_peak):
+            eq.discrete = int(dmem[k_state] != 0.0)
+            eq.peak = float(dmem[k_peak])
+            eq.restamp()
+
+        self.dmem_sync.append(sync)
+
+        def per_state(code) -> str:
+            return f"if ({state} != 0.0) {{ {code(1)} }} {{ {code(0)} }}"
+
+        def switching(k: int) -> str:
+            lines, val, _ = self.expr(eq.switching_ci[k], False)
+            return " ".join([*lines, f"return {val};"])
+
+        def tolerance(k: int) -> str:
+            lines, val, _ = self.expr(eq.scale[k], False)
+            out = [*lines, f"double _s = {val};"]
+            if eq.peaked[k]:
+                out.append(f"if (_s > {peak}) {peak} = _s; _s = {peak};")
+            atol = "c->abstol" if eq.current[k] else "c->vntol"
+            return " ".join([*out, f"return 1e-3 * c->reltol * _s + {atol};"])
+
+        self.ev_switch.append(per_state(switching))
+        self.ev_tol.append(per_state(tolerance))
+        self.ev_flip.append(f"{state} = {state} != 0.0 ? 0.0 : 1.0;")
+        self.ev_on.append(f"return {state} != 0.0;")
+        return state
+
+    def _state_stamp(self, term, state: str) -> str:
+        """Equations._stamp_state: the present state's coefficients into the slots, over
+        the columns of both states (every time point: a few stores)."""
+
+        def stamp(k: int) -> str:
+            lines, val, dx = self.expr(term.per_state[k], True, zero_inputs=True)
+            full = ["0.0"] * len(term.cols)
+            for j, code in zip(term.where[k], dx, strict=True):
+                full[j] = code
+            out = [*lines, *_signed_slots("c->tvg", term.g0, term.signs, full)]
+            for r, sgn in enumerate(term.signs):
+                out.append(f"c->tvb[{term.b0 + r}] = {-float(sgn)!r} * {val};")
+            return " ".join(out)
+
+        return f"if ({state} != 0.0) {{ {stamp(1)} }} else {{ {stamp(0)} }}"
 
     def _limit(self, lim) -> tuple[str, str]:
         """A limited input (equations._Limit): its memory (the limited value, whether the
@@ -364,103 +425,6 @@ class Source:
         else:
             out += self._write_charge(term.charge, "_vx", dx)
         return [*out, "}"]
-
-    def _ideal(self, d) -> None:
-        on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
-        scale = self.mem(lambda d=d: d.i_scale)
-        k_on, k_scale = int(on[8:-1]), int(scale[8:-1])
-
-        def sync(dmem, d=d, k_on=k_on, k_scale=k_scale):
-            d.on = bool(dmem[k_on])
-            d.i_scale = float(dmem[k_scale])
-            d._stamped = None
-
-        self.dmem_sync.append(sync)
-        ron, goff, vfwd = self.p(d.ron), self.p(d.goff), self.p(d.vfwd)
-        s0, s1, s2 = d.slots
-        self.update.append(
-            f"if ({on} != 0.0) {{ c->tvg[{s0}] = 1.0; c->tvg[{s1}] = -1.0; "
-            f"c->tvg[{s2}] = -{ron}; c->tvb[{d.b_slot}] = {vfwd} * (1.0 - {ron} * {goff}); }} "
-            f"else {{ c->tvg[{s0}] = {goff}; c->tvg[{s1}] = -{goff}; c->tvg[{s2}] = -1.0; "
-            f"c->tvb[{d.b_slot}] = 0.0; }}"
-        )
-        a, k = d.idx
-        br = d.branch
-        self.ev_switch.append(
-            f"return {on} != 0.0 ? -(x[{br}] - {goff} * {vfwd}) : ({_x(a)} - {_x(k)}) - {vfwd};"
-        )
-        ax = f"fabs({_x(a)})" if a >= 0 else "0.0"
-        kx = f"fabs({_x(k)})" if k >= 0 else "0.0"
-        self.ev_tol.append(
-            f"if ({on} != 0.0) {{ const double _a = fabs(x[{br}]); "
-            f"if (_a > {scale}) {scale} = _a; return 1e-3 * c->reltol * {scale} + c->abstol; }} "
-            f"{{ const double _a = {ax}, _b = {kx}; "
-            f"return 1e-3 * c->reltol * (_b > _a ? _b : _a) + c->vntol; }}"
-        )
-        self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
-        self.ev_on.append(f"return {on} != 0.0;")
-        self.fl_value[id(d)] = f"if ({on} == 0.0) return 0; *v = x[{br}]; return 1;"
-
-    def _control(self, d) -> str:
-        """_SwitchBase.control: the controlling voltage or current."""
-        code = "0.0"
-        for i, coef in zip(d.ctrl_cols, d.ctrl_coef, strict=True):
-            code = f"{code} + {float(coef)!r} * x[{i}]"
-        return f"({code})"
-
-    def _sw(self, d) -> None:
-        """HystereticSwitch: two conductances, flipped by event location."""
-        on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
-        k_on = int(on[8:-1])
-
-        def sync(dmem, d=d, k_on=k_on):
-            d.on = bool(dmem[k_on])
-
-        self.dmem_sync.append(sync)
-        gon, goff, vt, vh = self.p(d.gon), self.p(d.goff), self.p(d.vt), self.p(d.vh)
-        self.update.append(
-            f"{{ const double _g = {on} != 0.0 ? {gon} : {goff}; {_conductance(d.slots, '_g')} }}"
-        )
-        ctrl = self._control(d)
-        self.ev_switch.append(
-            f"const double _c = {ctrl}; "
-            f"return {on} != 0.0 ? ({vt} - {vh}) - _c : _c - ({vt} + {vh});"
-        )
-        atol = "c->abstol" if d.current_controlled else "c->vntol"
-        self.ev_tol.append(
-            f"const double _a = fabs({vt}), _b = fabs({ctrl}); "
-            f"return c->reltol * 1e-3 * (_b > _a ? _b : _a) + {atol};"
-        )
-        self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
-        self.ev_on.append(f"return {on} != 0.0;")
-
-    def _vswitch(self, d) -> None:
-        """SmoothSwitch: PSPICE's resistance between the on and off controls."""
-        self.n_nl += 1
-        ron, roff, xon, xoff = self.p(d.ron), self.p(d.roff), self.p(d.xon), self.p(d.xoff)
-        a, b = d.idx[0], d.idx[1]
-        out = [
-            "{",
-            f"const double _lm = log(sqrt({ron} * {roff})), _lr = log({ron} / {roff});",
-            f"const double _xm = ({xon} + {xoff}) / 2, _xd = {xon} - {xoff};",
-            f"const double _u = ({self._control(d)} - _xm) / _xd;",
-            "double _r, _dr;",
-            f"if (_u >= 0.5) {{ _r = {ron}; _dr = 0.0; }}",
-            f"else if (_u <= -0.5) {{ _r = {roff}; _dr = 0.0; }}",
-            "else { _r = exp(_lm + 1.5 * _lr * _u - 2 * _lr * pow(_u, 3.0));",
-            "       _dr = _r * (1.5 * _lr - 6 * _lr * _u * _u) / _xd; }",
-            f"const double _vab = {_x(a)} - {_x(b)};",
-            "const double _i = _vab / _r;",
-        ]
-        di = [f"_di{j}" for j in range(len(d.cols))]
-        out += [f"double {v} = 0.0;" for v in di]
-        for node, sign in ((a, 1.0), (b, -1.0)):
-            if node != GROUND_INDEX:
-                out.append(f"{di[d.cols.index(node)]} += {sign!r} / _r;")
-        out.append("const double _didr = -_vab / (_r * _r);")
-        for j, coef in zip(d.ctrl_pos, d.ctrl_coef, strict=True):
-            out.append(f"{di[j]} += _didr * _dr * {float(coef)!r};")
-        self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
 
     # ---- the whole source ---------------------------------------------------------------
     def device_source(self) -> str:

@@ -89,7 +89,7 @@ def test_every_emitter_is_a_code_generator_method():
             named.add(name)
     emitters = {n for n, _ in inspect.getmembers(Source, inspect.isfunction)}
     # Source's device emitters are exactly the declared ones (helpers are not devices).
-    assert {"_source", "_ideal", "_equations"} <= named
+    assert {"_source", "_equations"} <= named
     assert named <= emitters
 
 
