@@ -28,7 +28,10 @@ Two declarations serve the junctions: `GMIN`, an input that is the run's GMIN (s
 the bias point), and `Limited`, an input limited every Newton iteration (SPICE's pnjlim of
 a junction voltage): contributions over it are linearised at the limited value, and the
 device convergence test (the last linearisation must predict the present current) belongs
-to it, for every flow that reads it.
+to it, for every flow that reads it. The event devices (ideal valve, SW switch) read a
+discrete `STATE`: their contributions are substituted per state (linear within each) and
+their `Event` gives the switching function and its tolerance as trees; the engines locate
+the sign change, this module only evaluates.
 """
 
 from __future__ import annotations
@@ -424,16 +427,17 @@ class Equations:
         device convergence test against the linearisation of the iteration before."""
         ci = term.ci
         u = ci.inputs(x)
-        ux = list(u)
+        moved = []  # (k, u_k(x)) of the limited inputs
         for k, lim in term.lims:
+            moved.append((k, u[k]))
             u[k] = lim.old
         if term.gmin_k is not None:
             u[term.gmin_k] = nl.gmin
         v, g = ci.fn.value_and_grad(t, u)
-        v, g = float(v), [float(gk) for gk in g]
+        v = float(v)
         v_at_x = v
-        for k, _ in term.lims:
-            v_at_x += g[k] * (ux[k] - u[k])
+        for k, uk in moved:
+            v_at_x += g[k] * (uk - u[k])
         if term.is_flow and term.lims:
             acted = False
             for _, lim in term.lims:
