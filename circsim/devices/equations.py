@@ -447,7 +447,8 @@ class Equations:
                 u0, v0, g0 = last
                 pred = v0
                 for k in range(len(u)):
-                    pred += g0[k] * (u[k] - u0[k])
+                    if k != term.gmin_k:  # GMIN is fixed within a solve
+                        pred += g0[k] * (u[k] - u0[k])
                 if abs(pred - v) > nl.reltol * max(abs(pred), abs(v)) + nl.abstol:
                     nl.limited = True
             term.last = (u, v, g)

@@ -394,22 +394,23 @@ class Source:
             inputs[term.gmin_k] = "c->gmin"
         lines, val, dx = self.expr(ci, True, inputs=inputs)
         n = len(ci.signals)
+        predicted = [j for j in range(n) if j != term.gmin_k]  # GMIN: fixed within a solve
         out = ["{", *lines, f"double _vx = {val};"]
         for k, _ in term.lims:
             out.append(f"_vx += _g{k} * (({self.functional(ci.terms[k])}) - u{k});")
         if term.is_flow and term.lims:
             has = self.mem(lambda term=term: 0.0 if term.last is None else 1.0)
-            cells = [
-                self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[0][j])
-                for j in range(n)
-            ]
+            cells = {
+                j: self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[0][j])
+                for j in predicted
+            }
             v0 = self.mem(lambda term=term: 0.0 if term.last is None else term.last[1])
-            g0 = [
-                self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[2][j])
-                for j in range(n)
-            ]
+            g0 = {
+                j: self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[2][j])
+                for j in predicted
+            }
             acted = " || ".join(f"{lims[id(lim)][1]} != 0.0" for _, lim in term.lims)
-            pred = "".join(f" + {g0[j]} * (u{j} - {cells[j]})" for j in range(n))
+            pred = "".join(f" + {g0[j]} * (u{j} - {cells[j]})" for j in predicted)
             out += [
                 f"if ({has} != 0.0 && !({acted})) {{",
                 f"  const double _p = {v0}{pred};",
@@ -418,7 +419,7 @@ class Source:
                 " *limited = 1;",
                 "}",
                 f"{has} = 1.0; {v0} = {val};",
-                *(f"{cells[j]} = u{j}; {g0[j]} = _g{j};" for j in range(n)),
+                *(f"{cells[j]} = u{j}; {g0[j]} = _g{j};" for j in predicted),
             ]
         if term.is_flow:
             out += self._write_current(term.cur, "_vx", dx)
