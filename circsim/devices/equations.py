@@ -309,6 +309,7 @@ class Equations:
         term.g0, term.g1 = (g[0], g[-1] + 1) if g else (0, 0)
         term.b0, term.b1 = b[0], b[-1] + 1
         term.stamped = None  # the state whose constant stamp the slots hold
+        term.stamped_in = None  # the TvValues holding it
         return term
 
     def _setup_event(self, smap) -> None:
@@ -388,9 +389,10 @@ class Equations:
         """The present state's stamp (written again only when the state changed, unless
         its tree is a function of time)."""
         ci = term.per_state[self.discrete]
-        if term.stamped == self.discrete and not ci.time_dependent:
-            return  # the slots still hold this state's stamp
-        term.stamped = self.discrete
+        if term.stamped == self.discrete and term.stamped_in is tv and not ci.time_dependent:
+            return  # these slots still hold this state's stamp
+        # (a later Assembler of the same System has slots of its own, empty at first)
+        term.stamped, term.stamped_in = self.discrete, tv
         c0, g = ci.affine(t)
         full = [0.0] * len(term.cols)
         for j, gj in zip(term.where[self.discrete], g, strict=True):

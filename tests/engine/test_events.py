@@ -60,3 +60,32 @@ Rm m 0 1e6
     v = np.sin(2 * np.pi * np.asarray(r.time) + np.pi / 6)
     on = v > 1e-6
     assert np.max(np.abs(i[on] - v[on] / (1 + 2e-3))) < 1e-3
+
+
+STATE_STAMPS = """ideal valve and hysteretic switch, stamped once per state
+V1 a 0 1
+D1 a b dv
+R1 b 0 1k
+S1 b 0 a 0 smod ON
+.model dv d(ron=1 vfwd=0.5)
+.model smod sw(vt=0.5 ron=10)
+.TRAN 1u 1m
+.END
+"""
+
+
+def test_a_second_assembler_of_the_system_gets_the_state_stamps() -> None:
+    """The Python engine writes a state's stamp only when the state changes; an Assembler
+    made later for the same System (a second analysis, the reference integrator) has slots
+    of its own and must get the stamps too."""
+    from residual import system_of
+
+    from circsim.solve.newton import Assembler
+
+    system = system_of(STATE_STAMPS)
+    first, second = Assembler(system), Assembler(system)
+    first.update_time(0.0)
+    second.update_time(0.0)
+    assert np.any(first.tv.g != 0.0)
+    assert np.array_equal(first.tv.g, second.tv.g)
+    assert np.array_equal(first.tv.b, second.tv.b)
