@@ -102,12 +102,6 @@ def _signed_slots(array: str, first: int, signs, values: list[str]) -> list[str]
     return out
 
 
-def _conductance(slots, g: str) -> str:
-    """The four tv_g slots (aa, ab, ba, bb) of a conductance `g` between two nodes."""
-    aa, ab, ba, bb = slots
-    return f"c->tvg[{aa}] = {g}; c->tvg[{ab}] = -{g}; c->tvg[{ba}] = -{g}; c->tvg[{bb}] = {g};"
-
-
 class Source:
     """Collects the generated code, the parameter values and the device memory layout."""
 
@@ -137,24 +131,34 @@ class Source:
         return f"c->dmem[{len(self.dmem_init) - 1}]"
 
     # ---- expressions over a device's CompiledInputs ----------------------------------
+    def functional(self, terms) -> str:
+        """C of Σ coef·x[i] (a signal's value), as CompiledInputs.inputs sums it."""
+        code = "0.0"
+        for i, coef in terms:
+            code = f"{code} + {self.p(coef)} * {_x(i)}"
+        return code
+
     def expr(
-        self, ci, with_grad: bool, zero_inputs: bool = False
+        self, ci, with_grad: bool, zero_inputs: bool = False, inputs: dict | None = None
     ) -> tuple[list[str], str, list[str]]:
-        """Statements, the value's C name and the gradient over ci.cols (C names)."""
-        from circsim.fast.cexpr import c_function_body  # the expression engine, when needed
+        """Statements, the value's C name and the gradient over ci.cols (C names);
+        `inputs` gives the C of some inputs (k → code) instead of their signal at x, and
+        then the conditionals are evaluated by region (cexpr.c_branch_body)."""
+        from circsim.fast.cexpr import c_branch_body, c_function_body  # when needed
 
         fn = ci.fn
         roots = [fn.expr, *fn.grads] if with_grad else [fn.expr]
-        lines, outs = c_function_body(roots, fn.inputs, self.p, self.temp)
+        body = c_function_body if inputs is None else c_branch_body
+        lines, outs = body(roots, fn.inputs, self.p, self.temp)
         pre = []
         for k, terms in enumerate(ci.terms):
+            if inputs is not None and k in inputs:
+                pre.append(f"const double u{k} = {inputs[k]};")
+                continue
             if zero_inputs:
                 pre.append(f"const double u{k} = 0.0;")
                 continue
-            code = "0.0"
-            for i, coef in terms:
-                code = f"{code} + {self.p(coef)} * {_x(i)}"
-            pre.append(f"const double u{k} = {code};")
+            pre.append(f"const double u{k} = {self.functional(terms)};")
         lines = pre + lines + [f"const double _v = {outs[0]};"]
         dx = []
         if with_grad:
@@ -249,7 +253,16 @@ class Source:
         """An EquationDevice (circsim.devices.equations): the C of its contribution trees,
         writing the slots that its Python update/load write, in the same order."""
         nonlinear = False
+        lims = {id(lim): self._limit(lim) for lim in d.eq.lims}
+        state = self._event(d) if d.eq.event is not None else None
         for term in d.eq.terms:
+            if term.regime == "state":
+                self.update.append(self._state_stamp(term, state))
+                continue
+            if term.regime == "nl" and term.special:
+                nonlinear = True
+                self.load += self._linearised(term, lims)
+                continue
             if term.regime == "tv":
                 lines, val, dx = self.expr(term.ci, True, zero_inputs=True)
                 out = ["{", *lines]
@@ -270,150 +283,142 @@ class Source:
                 self.load += ["{", *lines, *write, "}"]
         if nonlinear:
             self.n_nl += 1
+        judged = [t for t in d.eq.terms if t.is_flow and t.c.judged]
+        if judged:  # Device.flow: the current at x, unlimited
+            term = judged[0]
+            shut = "" if state is None else f"if ({state} == 0.0) return 0; "
+            if d.eq.judged_linear is not None:
+                c0, cols = d.eq.judged_linear
+                val = (
+                    self.functional(cols)
+                    if c0 == 0.0
+                    else f"{self.p(c0)} + " + self.functional(cols)
+                )
+                self.fl_value[id(d)] = f"{shut}*v = {val}; return 1;"
+            else:
+                gmin = {} if term.gmin_k is None else {term.gmin_k: "c->gmin"}
+                lines, val, _ = self.expr(term.ci, False, inputs=gmin)
+                self.fl_value[id(d)] = shut + " ".join([*lines, f"*v = {val}; return 1;"])
 
-    def _ideal(self, d) -> None:
-        on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
-        scale = self.mem(lambda d=d: d.i_scale)
-        k_on, k_scale = int(on[8:-1]), int(scale[8:-1])
+    def _event(self, d) -> str:
+        """The discrete state of an Equations device: its memory (the state, the peak of
+        the tolerance scale) and the ev_* functions (Equations.switching, .tolerance,
+        .flip, the state), synced back into the Python device after a run."""
+        eq = d.eq
+        state = self.mem(lambda eq=eq: float(eq.discrete))
+        peak = self.mem(lambda eq=eq: eq.peak)
+        k_state, k_peak = int(state[8:-1]), int(peak[8:-1])
 
-        def sync(dmem, d=d, k_on=k_on, k_scale=k_scale):
-            d.on = bool(dmem[k_on])
-            d.i_scale = float(dmem[k_scale])
-            d._stamped = None
-
-        self.dmem_sync.append(sync)
-        ron, goff, vfwd = self.p(d.ron), self.p(d.goff), self.p(d.vfwd)
-        s0, s1, s2 = d.slots
-        self.update.append(
-            f"if ({on} != 0.0) {{ c->tvg[{s0}] = 1.0; c->tvg[{s1}] = -1.0; "
-            f"c->tvg[{s2}] = -{ron}; c->tvb[{d.b_slot}] = {vfwd} * (1.0 - {ron} * {goff}); }} "
-            f"else {{ c->tvg[{s0}] = {goff}; c->tvg[{s1}] = -{goff}; c->tvg[{s2}] = -1.0; "
-            f"c->tvb[{d.b_slot}] = 0.0; }}"
-        )
-        a, k = d.idx
-        br = d.branch
-        self.ev_switch.append(
-            f"return {on} != 0.0 ? -(x[{br}] - {goff} * {vfwd}) : ({_x(a)} - {_x(k)}) - {vfwd};"
-        )
-        ax = f"fabs({_x(a)})" if a >= 0 else "0.0"
-        kx = f"fabs({_x(k)})" if k >= 0 else "0.0"
-        self.ev_tol.append(
-            f"if ({on} != 0.0) {{ const double _a = fabs(x[{br}]); "
-            f"if (_a > {scale}) {scale} = _a; return 1e-3 * c->reltol * {scale} + c->abstol; }} "
-            f"{{ const double _a = {ax}, _b = {kx}; "
-            f"return 1e-3 * c->reltol * (_b > _a ? _b : _a) + c->vntol; }}"
-        )
-        self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
-        self.ev_on.append(f"return {on} != 0.0;")
-        self.fl_value[id(d)] = f"if ({on} == 0.0) return 0; *v = x[{br}]; return 1;"
-
-    def _control(self, d) -> str:
-        """_SwitchBase.control: the controlling voltage or current."""
-        code = "0.0"
-        for i, coef in zip(d.ctrl_cols, d.ctrl_coef, strict=True):
-            code = f"{code} + {float(coef)!r} * x[{i}]"
-        return f"({code})"
-
-    def _sw(self, d) -> None:
-        """HystereticSwitch: two conductances, flipped by event location."""
-        on = self.mem(lambda d=d: 1.0 if d.on else 0.0)
-        k_on = int(on[8:-1])
-
-        def sync(dmem, d=d, k_on=k_on):
-            d.on = bool(dmem[k_on])
+        def sync(dmem, eq=eq, k_state=k_state, k_peak=k_peak):
+            eq.discrete = int(dmem[k_state] != 0.0)
+            eq.peak = float(dmem[k_peak])
+            eq.restamp()
 
         self.dmem_sync.append(sync)
-        gon, goff, vt, vh = self.p(d.gon), self.p(d.goff), self.p(d.vt), self.p(d.vh)
-        self.update.append(
-            f"{{ const double _g = {on} != 0.0 ? {gon} : {goff}; {_conductance(d.slots, '_g')} }}"
-        )
-        ctrl = self._control(d)
-        self.ev_switch.append(
-            f"const double _c = {ctrl}; "
-            f"return {on} != 0.0 ? ({vt} - {vh}) - _c : _c - ({vt} + {vh});"
-        )
-        atol = "c->abstol" if d.current_controlled else "c->vntol"
-        self.ev_tol.append(
-            f"const double _a = fabs({vt}), _b = fabs({ctrl}); "
-            f"return c->reltol * 1e-3 * (_b > _a ? _b : _a) + {atol};"
-        )
-        self.ev_flip.append(f"{on} = {on} != 0.0 ? 0.0 : 1.0;")
-        self.ev_on.append(f"return {on} != 0.0;")
 
-    def _vswitch(self, d) -> None:
-        """SmoothSwitch: PSPICE's resistance between the on and off controls."""
-        self.n_nl += 1
-        ron, roff, xon, xoff = self.p(d.ron), self.p(d.roff), self.p(d.xon), self.p(d.xoff)
-        a, b = d.idx[0], d.idx[1]
-        out = [
-            "{",
-            f"const double _lm = log(sqrt({ron} * {roff})), _lr = log({ron} / {roff});",
-            f"const double _xm = ({xon} + {xoff}) / 2, _xd = {xon} - {xoff};",
-            f"const double _u = ({self._control(d)} - _xm) / _xd;",
-            "double _r, _dr;",
-            f"if (_u >= 0.5) {{ _r = {ron}; _dr = 0.0; }}",
-            f"else if (_u <= -0.5) {{ _r = {roff}; _dr = 0.0; }}",
-            "else { _r = exp(_lm + 1.5 * _lr * _u - 2 * _lr * pow(_u, 3.0));",
-            "       _dr = _r * (1.5 * _lr - 6 * _lr * _u * _u) / _xd; }",
-            f"const double _vab = {_x(a)} - {_x(b)};",
-            "const double _i = _vab / _r;",
-        ]
-        di = [f"_di{j}" for j in range(len(d.cols))]
-        out += [f"double {v} = 0.0;" for v in di]
-        for node, sign in ((a, 1.0), (b, -1.0)):
-            if node != GROUND_INDEX:
-                out.append(f"{di[d.cols.index(node)]} += {sign!r} / _r;")
-        out.append("const double _didr = -_vab / (_r * _r);")
-        for j, coef in zip(d.ctrl_pos, d.ctrl_coef, strict=True):
-            out.append(f"{di[j]} += _didr * _dr * {float(coef)!r};")
-        self.load += [*out, *self._write_current(d.cur, "_i", di), "}"]
+        def per_state(code) -> str:
+            return f"if ({state} != 0.0) {{ {code(1)} }} {{ {code(0)} }}"
 
-    def _shockley(self, d) -> None:
-        self.n_nl += 1
-        vd_old = self.mem(lambda d=d: d.vd_old)
-        has = self.mem(lambda d=d: 0.0 if d.last_lin is None else 1.0)
-        l0 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[0])
-        l1 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[1])
-        l2 = self.mem(lambda d=d: 0.0 if d.last_lin is None else d.last_lin[2])
-        p = self.p
-        is_, vte, vcrit, xbv = p(d.is_), p(d.vte), p(d.vcrit), p(d.xbv)
-        ai, cn = d.anode_int, d.idx[1]
-        vd = f"({_x(ai)} - {_x(cn)})"
-        self.init.append(f"{vd_old} = {vd};")
-        self.fl_value[id(d)] = (
-            f"double _gd; shockley_current({vd}, c->gmin, {is_}, {vte}, {xbv}, v, &_gd); return 1;"
+        def switching(k: int) -> str:
+            lines, val, _ = self.expr(eq.switching_ci[k], False)
+            return " ".join([*lines, f"return {val};"])
+
+        def tolerance(k: int) -> str:
+            lines, val, _ = self.expr(eq.scale[k], False)
+            out = [*lines, f"double _s = {val};"]
+            if eq.peaked[k]:
+                out.append(f"if (_s > {peak}) {peak} = _s; _s = {peak};")
+            atol = "c->abstol" if eq.current[k] else "c->vntol"
+            return " ".join([*out, f"return 1e-3 * c->reltol * _s + {atol};"])
+
+        self.ev_switch.append(per_state(switching))
+        self.ev_tol.append(per_state(tolerance))
+        self.ev_flip.append(f"{state} = {state} != 0.0 ? 0.0 : 1.0;")
+        self.ev_on.append(f"return {state} != 0.0;")
+        return state
+
+    def _state_stamp(self, term, state: str) -> str:
+        """Equations._stamp_state: the present state's coefficients into the slots, over
+        the columns of both states (every time point: a few stores)."""
+
+        def stamp(k: int) -> str:
+            lines, val, dx = self.expr(term.per_state[k], True, zero_inputs=True)
+            full = ["0.0"] * len(term.cols)
+            for j, code in zip(term.where[k], dx, strict=True):
+                full[j] = code
+            out = [*lines, *_signed_slots("c->tvg", term.g0, term.signs, full)]
+            for r, sgn in enumerate(term.signs):
+                out.append(f"c->tvb[{term.b0 + r}] = {-float(sgn)!r} * {val};")
+            return " ".join(out)
+
+        return f"if ({state} != 0.0) {{ {stamp(1)} }} else {{ {stamp(0)} }}"
+
+    def _limit(self, lim) -> tuple[str, str]:
+        """A limited input (equations._Limit): its memory (the limited value, whether the
+        rule acted) and the C that limits it each iteration, as `_Limit.limit` does."""
+        from circsim.devices.equations import NEW, OLD
+        from circsim.fast.cexpr import c_function_body
+
+        old = self.mem(lambda lim=lim: lim.old)
+        acted = self.mem(lambda lim=lim: 1.0 if lim.acted else 0.0)
+        signal = self.functional(lim.terms)
+        self.init.append(f"{old} = {signal};")
+        lines, (value, flag) = c_function_body(
+            [lim.decl.value, lim.decl.flag], (NEW, OLD), self.p, self.temp
         )
-        cur = d.cur
-        lines = [
+        self.load += [
             "{",
-            f"const double vd = {vd};",
-            "double vd_lim; int lim;",
-            f"if (vd < cs_min(0.0, -{xbv} + 10 * {vte})) {{",
-            f"  double vt_lim = pnjlim(-(vd + {xbv}), -({vd_old} + {xbv}), {vte}, {vcrit}, &lim);",
-            f"  vd_lim = -(vt_lim + {xbv});",
-            f"}} else vd_lim = pnjlim(vd, {vd_old}, {vte}, {vcrit}, &lim);",
-            "if (lim) *limited = 1;",
-            f"{vd_old} = vd_lim;",
-            "double id, gd;",
-            f"shockley_current(vd_lim, c->gmin, {is_}, {vte}, {xbv}, &id, &gd);",
-            f"if ({has} != 0.0 && !lim) {{",
-            f"  const double pred = {l1} + {l2} * (vd_lim - {l0});",
-            "  const double ap = fabs(pred), ai = fabs(id);",
-            "  if (fabs(pred - id) > c->reltol * (ai > ap ? ai : ap) + c->abstol) *limited = 1;",
+            f"const double u0 = {signal}, u1 = {old};",
+            *lines,
+            f"const double _l = {value};",
+            f"{acted} = ({flag}) != 0.0 ? 1.0 : 0.0;",
+            f"if ({acted} != 0.0) *limited = 1;",
+            f"{old} = _l;",
             "}",
-            f"{has} = 1.0; {l0} = vd_lim; {l1} = id; {l2} = gd;",
-            "const double i_at_x = id + gd * (vd - vd_lim);",
-            "const double dg0 = gd, dg1 = -gd;",
-            *self._write_current(cur, "i_at_x", ["dg0", "dg1"]),
         ]
-        if d.charge is not None:
-            tt, cjo, vj, m, fc = p(d.tt), p(d.cjo), p(d.vj), p(d.m), p(d.fc)
-            lines += [
-                "double q, cap;",
-                f"shockley_charge(vd_lim, id, gd, {tt}, {cjo}, {vj}, {m}, {fc}, &q, &cap);",
-                *self._write_charge(d.charge, "q + cap * (vd - vd_lim)", ["cap", "-cap"]),
+        return old, acted
+
+    def _linearised(self, term, lims) -> list[str]:
+        """Equations._linearised: the contribution at the limited inputs, continued
+        linearly to x, and a flow's device convergence test."""
+        ci = term.ci
+        inputs = {k: lims[id(lim)][0] for k, lim in term.lims}
+        if term.gmin_k is not None:
+            inputs[term.gmin_k] = "c->gmin"
+        lines, val, dx = self.expr(ci, True, inputs=inputs)
+        n = len(ci.signals)
+        predicted = [j for j in range(n) if j != term.gmin_k]  # GMIN: fixed within a solve
+        out = ["{", *lines, f"double _vx = {val};"]
+        for k, _ in term.lims:
+            out.append(f"_vx += _g{k} * (({self.functional(ci.terms[k])}) - u{k});")
+        if term.is_flow and term.lims:
+            has = self.mem(lambda term=term: 0.0 if term.last is None else 1.0)
+            cells = {
+                j: self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[0][j])
+                for j in predicted
+            }
+            v0 = self.mem(lambda term=term: 0.0 if term.last is None else term.last[1])
+            g0 = {
+                j: self.mem(lambda term=term, j=j: 0.0 if term.last is None else term.last[2][j])
+                for j in predicted
+            }
+            acted = " || ".join(f"{lims[id(lim)][1]} != 0.0" for _, lim in term.lims)
+            pred = "".join(f" + {g0[j]} * (u{j} - {cells[j]})" for j in predicted)
+            out += [
+                f"if ({has} != 0.0 && !({acted})) {{",
+                f"  const double _p = {v0}{pred};",
+                f"  const double _ap = fabs(_p), _av = fabs({val});",
+                f"  if (fabs(_p - {val}) > c->reltol * (_av > _ap ? _av : _ap) + c->abstol)"
+                " *limited = 1;",
+                "}",
+                f"{has} = 1.0; {v0} = {val};",
+                *(f"{cells[j]} = u{j}; {g0[j]} = _g{j};" for j in predicted),
             ]
-        self.load += [*lines, "}"]
+        if term.is_flow:
+            out += self._write_current(term.cur, "_vx", dx)
+        else:
+            out += self._write_charge(term.charge, "_vx", dx)
+        return [*out, "}"]
 
     # ---- the whole source ---------------------------------------------------------------
     def device_source(self) -> str:
