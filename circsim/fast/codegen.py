@@ -32,11 +32,11 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx sparse size n_nl n_fl n_kept plan_changes"
+    "factorizations worst err_idx sparse size n_nl n_fl n_kept plan_changes dc dc_values"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
-    "next_bp err_t err_h"
+    "next_bp err_t err_h source_scale"
 ).split()
 FLOAT_ARRAYS = (
     "JG JS b_const tvs_sign nls_sign p_signs s_v atol o_c1 o_c2 prm dmem bp x xprev xnew xit "
@@ -124,6 +124,7 @@ class Source:
         self.fl_code: list[str] = []  # the same in system.flow_devices' order
         self.n_nl = 0
         self.externals: list = []  # (source device, dmem flag index, dmem value index)
+        self.dc_params: dict[int, tuple[int, int]] = {}  # id(source) -> prm (has DC, DC)
 
     def p(self, v: float) -> str:
         self.prm.append(float(v))
@@ -239,6 +240,12 @@ class Source:
 
     def _source(self, d) -> None:
         code = self._waveform(d.fn)
+        # the bias point of .OP/.DC (c->dc_values) takes the DC value where one is given
+        # (_Independent.value); a .DC sweep writes its values into these two parameters
+        has_dc = self.p(0.0 if d.dc_value is None else 1.0)
+        dc = self.p(0.0 if d.dc_value is None else d.dc_value)
+        self.dc_params[id(d)] = (int(has_dc[7:-1]), int(dc[7:-1]))
+        code = f"(c->dc_values && {has_dc} != 0.0 ? {dc} : {code})"
         if d.external is not None:
             # driven from outside (the rig's measured inputs): the runner writes the value
             # of d.external() before every step; "no value" (flag 0) means the waveform
@@ -246,6 +253,7 @@ class Source:
             value = self.mem(lambda: 0.0)
             self.externals.append((d, int(flag[8:-1]), int(value[8:-1])))
             code = f"({flag} != 0.0 ? {value} : {code})"
+        code = f"c->source_scale * {code}"  # source stepping scales every source
         if isinstance(d, sources.VoltageSource):
             self.update.append(f"c->tvb[{d.slot}] = {code};")
         else:
@@ -260,7 +268,10 @@ class Source:
             if term.regime == "tv":
                 lines, val, dx = self.expr(term.ci, True, zero_inputs=True)
                 out = ["{", *lines]
-                if term.is_flow:  # (a dynamic flow is as any: the kernel has no DC step)
+                if term.is_flow:
+                    if term.c.dynamic:  # a d/dt-like flow is off in the bias point
+                        dx = [f"(c->dc ? 0.0 : {v})" for v in dx]
+                        val = f"(c->dc ? 0.0 : {val})"
                     out += _signed_slots("c->tvg", term.g0, term.signs, dx)
                     for r, s in enumerate(term.signs):
                         out.append(f"c->tvb[{term.b0 + r}] = {-float(s)!r} * {val};")

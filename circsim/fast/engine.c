@@ -182,14 +182,38 @@ static int linear_solve(Ctx *c, double *x) {
     return 0;
 }
 
+/* The bias point's temporary entries (Assembler.extra_*): conductances to ground on the
+ * diagonal (gmin shunts and stepping), then the holds of .IC/.NODESET/IC= (positions in
+ * the pattern, values, and their right-hand side). NULL in the transient. */
+typedef struct {
+    const double *diag;     /* n conductances, or NULL */
+    const i64 *diag_pos;    /* n positions of the diagonal (-1: not in the pattern) */
+    i64 n_hold;
+    const i64 *hold_pos;
+    const double *hold_vals;
+    const double *hold_rhs; /* n, or NULL when there is no hold */
+} Extra;
+
+static void add_extra(Ctx *c, const Extra *e) {
+    double *J = c->J0;
+    if (e->diag)
+        for (i64 i = 0; i < c->n; i++)
+            if (e->diag_pos[i] >= 0) J[e->diag_pos[i]] += e->diag[i];
+    for (i64 k = 0; k < e->n_hold; k++) J[e->hold_pos[k]] += e->hold_vals[k];
+    if (e->hold_rhs)
+        for (i64 i = 0; i < c->n; i++) c->rhs0[i] += e->hold_rhs[i];
+}
+
 /* Newton from x0 (see Assembler.newton); the result in c->xnew. Returns 1 converged,
- * 0 not converged (c->worst set), ER_SINGULAR. */
-static int newton(Ctx *c, const double *x0, double t, double alpha, const double *beta,
-                  i64 max_iter, i64 min_iter, const double *x_ref, i64 *iters) {
+ * 0 not converged (c->worst set), ER_SINGULAR. `extra`: the bias point's entries. */
+static int newton_x(Ctx *c, const double *x0, double t, double alpha, const double *beta,
+                    i64 max_iter, i64 min_iter, const double *x_ref, i64 *iters,
+                    const Extra *extra) {
     i64 n = c->n, nn = c->size;
     c->have_x_load = 0;
     base_matrix(c, alpha);
     base_rhs(c, beta);
+    if (extra) add_extra(c, extra);
     if (c->n_nl == 0) {
         *iters = 1;
         int r = linear_solve(c, c->xnew);
@@ -265,6 +289,174 @@ static int newton(Ctx *c, const double *x0, double t, double alpha, const double
     memcpy(c->xnew, x, sizeof(double) * n);
     *iters = max_iter;
     return 0;
+}
+
+static int newton(Ctx *c, const double *x0, double t, double alpha, const double *beta,
+                  i64 max_iter, i64 min_iter, const double *x_ref, i64 *iters) {
+    return newton_x(c, x0, t, alpha, beta, max_iter, min_iter, x_ref, iters, NULL);
+}
+
+/* ---- the bias point (circsim/solve/dcop.py, the same steps) ------------------------- */
+enum { ER_OP_NEWTON = -6, ER_OP_VALVES = -7 };
+enum { OP_NEWTON = 0, OP_GMIN = 1, OP_SOURCE = 2 };
+
+/* What one bias point is given (operating_point's arguments and System facts). */
+typedef struct {
+    double t;
+    i64 itl1;
+    const double *shunt;   /* n: GMIN on the nodes without a DC path, 0 elsewhere */
+    const double *is_node; /* n: 1.0 for node voltages */
+    const double *gsteps;  /* the gmin-stepping conductances, largest first (dcop.gmin_steps) */
+    i64 n_gsteps;
+    double *work;          /* 3n scratch */
+    i64 *stats;            /* [0] Newton iterations (added to), [1] method (OP_*) */
+} Op;
+
+/* _robust_newton: Newton, then gmin stepping, then source stepping, from x (which holds
+ * the solution on success). 1, ER_SINGULAR or ER_OP_NEWTON (c->worst: the unknown). */
+static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
+    i64 n = c->n, it = 0;
+    double t = o->t;
+    c->source_scale = 1.0;
+    c->dev_update(c, t);
+    e->diag = o->shunt;
+    int r = newton_x(c, x, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
+    o->stats[0] += it;
+    if (r < 0) return r;
+    if (r == 1) { memcpy(x, c->xnew, sizeof(double) * n); return 1; }
+    /* gmin stepping: a large conductance to ground on every node, relaxed decade by decade */
+    o->stats[1] = OP_GMIN;
+    double *xg = o->work, *diag = o->work + n;
+    memcpy(xg, x, sizeof(double) * n);
+    int ok = 1;
+    for (i64 k = 0; k < o->n_gsteps; k++) {
+        double g = o->gsteps[k];
+        for (i64 i = 0; i < n; i++) diag[i] = o->shunt[i] + g * o->is_node[i];
+        e->diag = diag;
+        r = newton_x(c, xg, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
+        o->stats[0] += it;
+        if (r < 0) return r;
+        if (r == 0) { ok = 0; break; }
+        memcpy(xg, c->xnew, sizeof(double) * n);
+    }
+    if (ok) {
+        e->diag = o->shunt;
+        r = newton_x(c, xg, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
+        o->stats[0] += it;
+        if (r < 0) return r;
+        if (r == 1) { memcpy(x, c->xnew, sizeof(double) * n); return 1; }
+    }
+    /* source stepping: ramp every independent source from 0 to its value */
+    o->stats[1] = OP_SOURCE;
+    e->diag = o->shunt;
+    double *xs = o->work + 2 * n;
+    for (i64 i = 0; i < n; i++) xs[i] = 0.0;
+    double scale = 0.0, step = 0.1;
+    while (scale < 1.0) {
+        double trial = scale + step < 1.0 ? scale + step : 1.0;
+        c->source_scale = trial;
+        c->dev_update(c, t);
+        r = newton_x(c, xs, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
+        o->stats[0] += it;
+        if (r < 0) return r;
+        if (r == 1) {
+            memcpy(xs, c->xnew, sizeof(double) * n);
+            scale = trial;
+            step = step * 2 < 0.25 ? step * 2 : 0.25;
+        } else {
+            step /= 4;
+            if (step < 1e-6) { c->source_scale = 1.0; return ER_OP_NEWTON; }
+        }
+    }
+    c->source_scale = 1.0;
+    c->dev_update(c, t);
+    memcpy(x, xs, sizeof(double) * n);
+    return 1;
+}
+
+/* _solve_with: the bias point with one set of holds; ideal valves and switches flipped one
+ * at a time (the one furthest beyond its tolerance) until every state agrees. */
+static int solve_with(Ctx *c, double *x, const Op *o, Extra *e) {
+    i64 max_rounds = 4 * c->n_ev + 4;
+    for (i64 round = 0; round < max_rounds; round++) {
+        int r = robust_newton(c, x, o, e);
+        if (r < 0) return r;
+        if (!c->n_ev) return 1;
+        i64 worst = -1;
+        double worst_s = 0.0;
+        for (i64 k = 0; k < c->n_ev; k++) {
+            double s = c->ev_switching(c, k, x);
+            double tol = c->ev_tolerance(c, k, x);
+            double m = tol > 1e-300 ? tol : 1e-300;
+            if (s > tol && s / m > worst_s) { worst = k; worst_s = s / m; }
+        }
+        if (worst < 0) return 1;
+        c->ev_flip(c, worst);
+    }
+    return ER_OP_VALVES;
+}
+
+/* operating_point: x (n, in: ignored, out: the solution) at time t. `dc_values`: sources
+ * at their DC values (.OP, .DC); `first_*`: the .NODESET solve's holds, n_first < 0 when
+ * there is none; `hold_*`: the final solve's. The devices' d/dt terms are off (c->dc). */
+CS_EXPORT int ck_op(Ctx *c, double t, i64 itl1, i64 dc_values, const double *shunt,
+                    const double *is_node, const double *gsteps, i64 n_gsteps,
+                    const i64 *diag_pos, i64 n_first, const i64 *first_pos,
+                    const double *first_vals, const double *first_rhs, i64 n_hold,
+                    const i64 *hold_pos, const double *hold_vals, const double *hold_rhs,
+                    double *x, double *work, i64 *stats) {
+    Op o = {t, itl1, shunt, is_node, gsteps, n_gsteps, work, stats};
+    Extra e = {shunt, diag_pos, 0, NULL, NULL, NULL};
+    c->dc = 1;
+    c->dc_values = dc_values;
+    for (i64 i = 0; i < c->n; i++) x[i] = 0.0;
+    int r = 1;
+    if (n_first >= 0) {
+        e.n_hold = n_first; e.hold_pos = first_pos; e.hold_vals = first_vals;
+        e.hold_rhs = n_first ? first_rhs : NULL;
+        r = solve_with(c, x, &o, &e);
+    }
+    if (r == 1) {
+        e.n_hold = n_hold; e.hold_pos = hold_pos; e.hold_vals = hold_vals;
+        e.hold_rhs = n_hold ? hold_rhs : NULL;
+        r = solve_with(c, x, &o, &e);
+    }
+    c->dc = 0;
+    c->dc_values = 0;
+    c->source_scale = 1.0;
+    return r == 1 ? 0 : r;
+}
+
+/* The states q at x after the devices' update at t (Transient._start: asm.update_time(t),
+ * asm.states(x, None): nonlinear charges as last loaded). */
+CS_EXPORT void ck_states(Ctx *c, double t, const double *x, double *q) {
+    c->dev_update(c, t);
+    states(c, x, NULL, q);
+}
+
+/* The linearisation at (x, t) for the small-signal analysis: G = dF/dx and C = P·dq/dx
+ * (the charges' Jacobian mapped to their rows), in the pattern's layout (dense n·n or the
+ * CSC data), so that (G + jωC)·x = b. Loads at x itself: no junction limiting. */
+CS_EXPORT void ck_linearise(Ctx *c, const double *x, double t, double *G, double *Cq) {
+    i64 nn = c->size;
+    c->dev_update(c, t);
+    base_matrix(c, 0.0);
+    memcpy(G, c->J0, sizeof(double) * nn);
+    memcpy(Cq, c->JS, sizeof(double) * nn);
+    for (i64 k = 0; k < c->n_tvs_exp; k++) {
+        i64 p = c->tvs_pos[k];
+        if (p >= 0) Cq[p] += c->tvs_sign[k] * c->tvs[c->tvs_slot[k]];
+    }
+    if (c->n_nl) {
+        int limited = 0;
+        c->dev_init_newton(c, x);
+        c->dev_load(c, x, t, &limited);
+        for (i64 k = 0; k < c->n_nlg; k++) { i64 p = c->nlg_pos[k]; if (p >= 0) G[p] += c->nlg[k]; }
+        for (i64 k = 0; k < c->n_nls_exp; k++) {
+            i64 p = c->nls_pos[k];
+            if (p >= 0) Cq[p] += c->nls_sign[k] * c->nls[c->nls_slot[k]];
+        }
+    }
 }
 
 /* ---- truncation error (Transient._lte_step_scalar) ---------------------------------- */

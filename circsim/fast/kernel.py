@@ -53,35 +53,57 @@ def requested_engine(system) -> str:
     return engine
 
 
+def compiled(system) -> tuple[tuple | None, str, object]:
+    """((libraries, source), "", None) for the engine asked for, or (None, why not, the
+    netlist position of the cause); raises under ENGINE=C when the kernel cannot run."""
+    engine = requested_engine(system)
+    if engine == "python":
+        return None, "ENGINE=PYTHON", None
+    reason, pos = "", None
+    try:
+        src = codegen.generate(system)
+    except KernelUnsupported as exc:
+        reason, pos = f"the kernel does not handle {exc}", exc.pos
+    except NotSupportedError as exc:
+        reason = f"the kernel does not handle {getattr(exc, 'message', exc)}"
+        pos = exc.pos
+    if not reason:
+        libs, reason = load_libraries(src)
+        if libs is not None:
+            return (libs, src), "", None
+    if engine == "c":
+        raise NotSupportedError(f"not supported yet: the compiled engine: {reason}", pos)
+    return None, reason, pos
+
+
 def make_transient(
     system, tran, sinks=(), outputs=None, progress=None, poll=None, chunk: int = CHUNK
 ) -> Transient:
     """The transient of the engine asked for (see the module docstring). `chunk` bounds
     the accepted steps the kernel takes between two hand-overs to the sinks (a live stream
     wants small ones, so that a stop request is seen within a fraction of a second)."""
-    engine = requested_engine(system)
-    reason = "ENGINE=PYTHON"
-    if engine != "python":
-        reason, pos = "", None
-        try:
-            src = codegen.generate(system)
-        except KernelUnsupported as exc:
-            reason, pos = f"the kernel does not handle {exc}", exc.pos
-        except NotSupportedError as exc:
-            reason = f"the kernel does not handle {getattr(exc, 'message', exc)}"
-            pos = exc.pos
-        if not reason:
-            libs, reason = load_libraries(src)
-            if libs is not None:
-                tr = CompiledTransient(system, tran, sinks, outputs, progress, poll, libs, src)
-                tr.chunk = max(1, min(int(chunk), CHUNK))
-                return tr
-        if engine == "c":
-            raise NotSupportedError(f"not supported yet: the compiled engine: {reason}", pos)
+    found, reason, _ = compiled(system)
+    if found is not None:
+        tr = CompiledTransient(system, tran, sinks, outputs, progress, poll, *found)
+        tr.chunk = max(1, min(int(chunk), CHUNK))
+        return tr
     tr = Transient(system, tran, sinks, outputs, progress=progress, poll=poll)
     tr.stats.engine = "python"
     tr.stats.engine_note = reason
     return tr
+
+
+def make_bias(system):
+    """The bias point of .OP and .DC on the engine asked for: a `Kernel`, or the Python
+    reference (circsim.solve.dcop.PythonBias) with the reason in `engine_note`."""
+    found, reason, _ = compiled(system)
+    if found is not None:
+        return Kernel(system, *found)
+    from circsim.solve.dcop import PythonBias
+
+    bias = PythonBias(system)
+    bias.engine_note = reason
+    return bias
 
 
 def load_libraries(src: codegen.Source):
@@ -97,26 +119,40 @@ def load_libraries(src: codegen.Source):
     return (core, devices), ""
 
 
-class CompiledTransient(Transient):
-    """`Transient` whose step loop is the kernel's."""
+_OP_METHODS = ("newton", "gmin stepping", "source stepping")
 
-    def __init__(self, system, tran, sinks, outputs, progress, poll, libs, src):
-        super().__init__(system, tran, sinks, outputs, progress=progress, poll=poll)
-        lib, self.devlib = libs
-        self.lib = lib
+
+class Kernel:
+    """A compiled system's kernel context (Ctx) and what runs on it without a step loop:
+    the bias point of .OP, .DC and the transient (`op`, engine.c's ck_op: the algorithm
+    of circsim.solve.dcop), the states at a point, the linearisation for .AC. The
+    transient's own fields (outputs, step limits, valve-current history) are set by
+    `CompiledTransient`; every other field is bound here, once."""
+
+    engine = "c"
+    engine_note = ""
+
+    def __init__(self, system, libs, src, out=None):
+        self.sys = system
+        self.lib, self.devlib = libs
         self.src = src
-        self.stats.engine = "c"
-        self.chunk = CHUNK
-        self.replans = 0  # plans taken into use by the kernel (the first included)
-        self.plans = None
-        if system.layout.sparse:  # the bias point on the same LU (no scipy import)
-            from circsim.fast.plans import NativeSparseSolver, PlanSet
-
-            self.asm.solver = NativeSparseSolver(system, lib, self.asm.solver)
-            self.plans = PlanSet(system.layout, "tran", lib)
+        lib = self.lib
         self._callback_error: BaseException | None = None
-        lib.ck_run.restype = ctypes.c_int
-        lib.ck_run.argtypes = [ctypes.POINTER(Ctx), ctypes.c_void_p, ctypes.c_int64]
+        self.replans = 0  # plans taken into use by the kernel (the first included)
+        self.plan_sets: dict = {}
+        self._role: str | None = None
+        self.ctx = self._context(out)
+        for name, (restype, args) in _SIGNATURES.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = restype, args
+        self.devlib.cs_fl_value.restype = ctypes.c_int
+        self.devlib.cs_fl_value.argtypes = [
+            ctypes.POINTER(Ctx),
+            ctypes.c_int64,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+        ]
+        self._op_fixed = None
 
     # ---- the context -------------------------------------------------------------------
     def _bind(self, ctx: Ctx, name: str, array: np.ndarray) -> None:
@@ -128,8 +164,9 @@ class CompiledTransient(Transient):
         self._keep[name] = a
         setattr(ctx, name, a.ctypes.data)
 
-    def _context(self) -> Ctx:
-        sys_, lay, st, opts, src = self.sys, self.sys.layout, self.sys.st, self.opts, self.src
+    def _context(self, out) -> Ctx:
+        sys_, src = self.sys, self.src
+        lay, st, opts = sys_.layout, sys_.st, sys_.options
         n, ns = sys_.n, lay.n_states
         ctx = Ctx()
         self._keep: dict[str, np.ndarray] = {}
@@ -153,7 +190,7 @@ class CompiledTransient(Transient):
             "n_s": len(lay.s_k),
             "n_ev": len(sys_.event_devices),
             "n_fl": len(sys_.flow_devices),
-            "nout": len(self.out.names),
+            "nout": 0 if out is None else len(out.names),
             "method": {"trap": 0, "gear": 1, "euler": 2}[opts.method],
             "maxord": opts.maxord,
             "itl4": opts.itl4,
@@ -170,11 +207,7 @@ class CompiledTransient(Transient):
             "chgtol": opts.chgtol,
             "trtol": opts.trtol,
             "gmin": opts.gmin,
-            "tmax": self.tmax,
-            "hmin": self.hmin,
-            "event_hmin": self.event_hmin,
-            "tstop": self.tran.tstop,
-            "tstart": self.tran.tstart,
+            "source_scale": 1.0,
         }
         for k, v in floats.items():
             setattr(ctx, k, float(v))
@@ -203,11 +236,12 @@ class CompiledTransient(Transient):
         b("nls_c", lay.nls_c)
         b("nls_qslot", lay.nls_qslot)
         b("nlq_states", lay.nl_q_states)
-        b("atol", self.asm.atol)
-        b("o_i1", self.out.i1)
-        b("o_i2", self.out.i2)
-        b("o_c1", self.out.c1)
-        b("o_c2", self.out.c2)
+        b("atol", np.where(sys_.is_node, opts.vntol, opts.abstol))
+        if out is not None:
+            b("o_i1", out.i1)
+            b("o_i2", out.i2)
+            b("o_c1", out.c1)
+            b("o_c2", out.c2)
         b("prm", np.asarray(src.prm, dtype=float))
         b("dmem", np.asarray([f() for f in src.dmem_init], dtype=float))
         for name, size in (
@@ -242,7 +276,7 @@ class CompiledTransient(Transient):
             ("sp_work", n),
         ):
             b(name, np.zeros(size))
-        # the sparse plan is made on the first transient matrix (sparse.py), by callback
+        # sparse plans are made on the first matrix of each role (sparse.py), by callback
         self._replan_fn = _CT["fn"](lambda: self._replan(ctx))
         ctx.replan = self._replan_fn
         ctx.n_nl = src.n_nl
@@ -253,22 +287,37 @@ class CompiledTransient(Transient):
 
         b("sp_kept", np.zeros(2 * MAX_PLANS, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
-        # the valve-current history starts from the Python side's (Transient._init_flows)
-        b("fl_hist", np.asarray(self.f_hist, dtype=float))
-        b("fl_scale", np.asarray(self.f_scale, dtype=float))
-        b("fl_new", np.zeros(len(self.flows)))
-        b("fl_valid", np.asarray(self.f_valid, dtype=np.int64))
-        b("fl_act", np.zeros(len(self.flows), dtype=np.int64))
-        b("fl_of_ev", [self.f_index.get(id(d), -1) for d in sys_.event_devices])
         b("causes", np.zeros(CHUNK, dtype=np.uint8))
         return ctx
+
+    # ---- sparse plans: one set per role (bias point "dc", transient "tran") ------------
+    def use_plans(self, role: str) -> None:
+        """Factor with the plans of `role` from now on (a no-op for the dense LU)."""
+        if not self.sys.layout.sparse or role == self._role:
+            return
+        self.plan_set(role)
+        self._role = role
+        ctx = self.ctx
+        ctx.sp_plan = ctx.sp_lu = 0  # factor() tries the kept plans first
+        ctx.lu_valid = 0
+        self._publish_plans(ctx)
+
+    def plan_set(self, role: str):
+        """The PlanSet of `role` (made on first use; None for the dense LU)."""
+        if not self.sys.layout.sparse:
+            return None
+        if role not in self.plan_sets:
+            from circsim.fast.plans import PlanSet
+
+            self.plan_sets[role] = PlanSet(self.sys.layout, role, self.lib)
+        return self.plan_sets[role]
 
     def _replan(self, ctx: Ctx) -> int:
         """A new plan for the values in J (called from C when the plan in use and every
         other kept plan refuse them: never raises). Each order a run needs is made once:
         the kernel switches between the kept plans itself (engine.c's factor)."""
         try:
-            plans = self.plans
+            plans = self.plan_sets[self._role]
             plans.reorder(self._keep["sp_kept"][: 2 * ctx.n_kept : 2])
             found = plans.factor(self._keep["J"], fresh=True)
             if found is None:
@@ -288,11 +337,265 @@ class CompiledTransient(Transient):
 
     def _publish_plans(self, ctx: Ctx) -> None:
         """Hand the kept plans to the kernel (addresses: PlanSet holds the arrays)."""
-        entries = self.plans.entries()
+        entries = self.plan_sets[self._role].entries()
         kept = self._keep["sp_kept"]
         for k, (_, _, plan_at, lu_at) in enumerate(entries):
             kept[2 * k], kept[2 * k + 1] = plan_at, lu_at
         ctx.n_kept = len(entries)
+
+    def plan_stats(self) -> dict | None:
+        """The transient's plans made (SuperLU calls) and taken into use, and the bias
+        point's plans made (its own role: its matrix holds and shunts)."""
+        tran, dc = self.plan_sets.get("tran"), self.plan_sets.get("dc")
+        if tran is None and dc is None:
+            return None
+        out = {"sparse_plans_made_bias": dc.made if dc is not None else 0}
+        if tran is not None:
+            out["sparse_plans_made"] = tran.made
+            out["sparse_plan_changes"] = tran.changes + self.ctx.plan_changes
+        return out
+
+    # ---- the bias point ----------------------------------------------------------------
+    def write_externals(self) -> None:
+        """The rig's measured inputs into the device memory (read as the Python engine
+        reads `external()` at every time point)."""
+        dmem = self._keep["dmem"]
+        for d, flag, value in self.src.externals:
+            v = d.external()
+            dmem[flag], dmem[value] = (0.0, 0.0) if v is None else (1.0, float(v))
+
+    def sync_devices(self) -> None:
+        """Device state the kernel changed (valve and switch states) back into the Python
+        devices, where the rest of circsim reads it."""
+        dmem = self._keep["dmem"]
+        for sync in self.src.dmem_sync:
+            sync(dmem)
+
+    def _fixed(self) -> list:
+        """The bias point's arguments that do not change between calls."""
+        if self._op_fixed is None:
+            from circsim.solve.dcop import gmin_steps
+            from circsim.solve.newton import diagonal_positions
+
+            sys_, opts = self.sys, self.sys.options
+            n = sys_.n
+            shunt = np.zeros(n)
+            shunt[sys_.dc_shunt_nodes] = opts.gmin
+            arrays = {
+                "shunt": shunt,
+                "is_node": sys_.is_node.astype(float),
+                "gsteps": np.asarray(gmin_steps(opts.gmin), dtype=float),
+                "diag": np.asarray(diagonal_positions(sys_.layout), dtype=np.int64),
+                "x": np.zeros(n),
+                "work": np.zeros(3 * max(n, 1)),
+                "stats": np.zeros(2, dtype=np.int64),
+            }
+            self._op_arrays = arrays
+            self._holds: dict = {}
+            self._op_fixed = arrays
+        return self._op_fixed
+
+    def _hold_args(self, hold_ic: bool, nodeset: bool, uic: bool) -> tuple:
+        key = (hold_ic, nodeset, uic)
+        if key not in self._holds:
+            from circsim.solve.dcop import _holds
+
+            pos, vals, rhs = _holds(self.sys, hold_ic, nodeset, uic)
+            arrays = (
+                np.ascontiguousarray(pos, dtype=np.int64),
+                np.ascontiguousarray(vals, dtype=float),
+                np.ascontiguousarray(rhs, dtype=float),
+            )
+            self._holds[key] = (len(pos), arrays, tuple(a.ctypes.data for a in arrays))
+        return self._holds[key]
+
+    def op(
+        self, t: float = 0.0, hold_ic: bool = True, uic: bool = False, dc_values: bool = False
+    ) -> tuple[np.ndarray, dict]:
+        """circsim.solve.dcop.operating_point on the kernel: (x, stats), or the same
+        SimulationError as the Python engine's."""
+        a = self._fixed()
+        sys_ = self.sys
+        self.use_plans("dc")
+        self.write_externals()
+        first = sys_.circuit.nodeset and not uic
+        none = (-1, None, (0, 0, 0))
+        n0, _, (p0, v0, r0) = self._hold_args(hold_ic, True, uic) if first else none
+        n1, _, (p1, v1, r1) = self._hold_args(hold_ic, False, uic)
+        stats = a["stats"]
+        stats[:] = 0
+        ctx = self.ctx
+        r = self.lib.ck_op(
+            ctypes.byref(ctx),
+            float(t),
+            int(sys_.options.itl1),
+            int(bool(dc_values)),
+            a["shunt"].ctypes.data,
+            a["is_node"].ctypes.data,
+            a["gsteps"].ctypes.data,
+            len(a["gsteps"]),
+            a["diag"].ctypes.data,
+            n0,
+            p0,
+            v0,
+            r0,
+            n1,
+            p1,
+            v1,
+            r1,
+            a["x"].ctypes.data,
+            a["work"].ctypes.data,
+            stats.ctypes.data,
+        )
+        self.sync_devices()
+        if self._callback_error is not None:
+            exc, self._callback_error = self._callback_error, None
+            raise exc
+        if r != 0:
+            raise self._op_error(r)
+        return a["x"].copy(), {"op_iterations": int(stats[0]), "op_method": _OP_METHODS[stats[1]]}
+
+    def _op_error(self, code: int) -> SimulationError:
+        sys_ = self.sys
+        if code == -6:
+            worst = int(self.ctx.worst)
+            where = sys_.ix.describe(worst) if worst >= 0 else "unknown"
+            return SimulationError(
+                "operating point: Newton failed, also with gmin and source stepping "
+                f"(largest update at {where})"
+            )
+        if code == -7:
+            names = ", ".join(d.name for d in sys_.event_devices)
+            return SimulationError(f"operating point: the valve states do not settle ({names})")
+        return self.singular()
+
+    def singular(self) -> SimulationError:
+        """The singular-matrix error of the matrix in J, naming the unknowns (newton.py)."""
+        from circsim.solve.newton import LinearSolver
+
+        return LinearSolver(self.sys)._singular(self._keep["J"].copy())
+
+    def set_dc(self, device, value: float | None) -> None:
+        """A source's DC value for the bias point (.DC sweeps); None: the netlist's."""
+        k_has, k_dc = self.src.dc_params[id(device)]
+        prm = self._keep["prm"]
+        if value is None:
+            prm[k_has], prm[k_dc] = self.src.prm[k_has], self.src.prm[k_dc]
+        else:
+            prm[k_has], prm[k_dc] = 1.0, float(value)
+
+    def states(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The charge states at x after the devices' update at t (nonlinear charges as
+        last loaded), as `Assembler.update_time(t)` then `Assembler.states(x, None)`."""
+        x = np.ascontiguousarray(x, dtype=float)
+        q = np.zeros(max(1, self.sys.layout.n_states))
+        self.lib.ck_states(ctypes.byref(self.ctx), float(t), x.ctypes.data, q.ctypes.data)
+        return q[: self.sys.layout.n_states]
+
+    def flow(self, k: int, x: np.ndarray) -> float | None:
+        """Valve k's current at x (`Device.flow` of system.flow_devices[k]), or None."""
+        x = np.ascontiguousarray(x, dtype=float)
+        v = ctypes.c_double(0.0)
+        act = self.devlib.cs_fl_value(ctypes.byref(self.ctx), k, x.ctypes.data, ctypes.byref(v))
+        return v.value if act else None
+
+    def linearise(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(G, C) in the layout's data form at (x, t): G = dF/dx, C = P·dq/dx (engine.c's
+        ck_linearise); `linearise` below makes matrices of them."""
+        size = self.sys.layout.size
+        x = np.ascontiguousarray(x, dtype=float)
+        G, Cq = np.zeros(max(1, size)), np.zeros(max(1, size))
+        self.lib.ck_linearise(
+            ctypes.byref(self.ctx), x.ctypes.data, float(t), G.ctypes.data, Cq.ctypes.data
+        )
+        return G[:size], Cq[:size]
+
+
+_P = ctypes.c_void_p
+_I64 = ctypes.c_int64
+_SIGNATURES = {  # engine.c's entry points: (return type, argument types)
+    "ck_op": (
+        ctypes.c_int,
+        [ctypes.POINTER(Ctx), ctypes.c_double, _I64, _I64, _P, _P, _P, _I64, _P]
+        + [_I64, _P, _P, _P] * 2
+        + [_P, _P, _P],
+    ),
+    "ck_states": (None, [ctypes.POINTER(Ctx), ctypes.c_double, _P, _P]),
+    "ck_linearise": (None, [ctypes.POINTER(Ctx), _P, ctypes.c_double, _P, _P]),
+    "ck_run": (ctypes.c_int, [ctypes.POINTER(Ctx), _P, _I64]),
+}
+
+
+def linearise(system, x, t: float = 0.0):
+    """The small-signal linearisation of a compiled system at (x, t) from the kernel:
+    (G, C) with G = dF/dx and C = dQ/dx mapped to the rows (P·dq/dx), so that the AC
+    solution at angular frequency ω solves (G + jωC)·x = b. Dense numpy arrays below the
+    sparse threshold, scipy.sparse CSC matrices from there (Layout.to_matrix). Needs the
+    kernel (raises NotSupportedError when it cannot be built)."""
+    found, reason, pos = compiled(system)
+    if found is None:
+        why = f"not supported yet: linearisation without the kernel: {reason}"
+        raise NotSupportedError(why, pos)
+    k = Kernel(system, *found)
+    G, Cq = k.linearise(np.asarray(x, dtype=float), t)
+    lay = system.layout
+    return lay.to_matrix(G), lay.to_matrix(Cq)
+
+
+class CompiledTransient(Transient):
+    """`Transient` whose bias point and step loop are the kernel's."""
+
+    def __init__(self, system, tran, sinks, outputs, progress, poll, libs, src):
+        super().__init__(system, tran, sinks, outputs, progress=progress, poll=poll)
+        self.kernel = Kernel(system, libs, src, self.out)
+        self.lib, self.devlib, self.src = self.kernel.lib, self.kernel.devlib, src
+        self.stats.engine = "c"
+        self.chunk = CHUNK
+
+    # what the benchmarks read of a run (benchmarks/dense_sparse.py, why_replan.py)
+    @property
+    def plans(self):
+        return self.kernel.plan_set("tran")
+
+    @property
+    def replans(self) -> int:
+        return self.kernel.replans
+
+    @property
+    def _keep(self) -> dict:
+        return self.kernel._keep
+
+    # ---- before the first step: on the kernel -----------------------------------------
+    def _operating_point(self, t: float, hold_ic: bool, uic: bool = False):
+        return self.kernel.op(t, hold_ic=hold_ic, uic=uic)
+
+    def _states_at(self, t: float, x: np.ndarray) -> np.ndarray:
+        return self.kernel.states(t, x)
+
+    def _flow_at(self, k: int, d, x: np.ndarray) -> float | None:
+        return self.kernel.flow(k, x)
+
+    def _bind_transient(self) -> Ctx:
+        """The transient's own fields: step limits, output map (bound at construction),
+        the valve-current history from the start point (Transient._init_flows)."""
+        k = self.kernel
+        ctx = k.ctx
+        for name, v in (
+            ("tmax", self.tmax),
+            ("hmin", self.hmin),
+            ("event_hmin", self.event_hmin),
+            ("tstop", self.tran.tstop),
+            ("tstart", self.tran.tstart),
+        ):
+            setattr(ctx, name, float(v))
+        b = k._bind
+        b(ctx, "fl_hist", np.asarray(self.f_hist, dtype=float))
+        b(ctx, "fl_scale", np.asarray(self.f_scale, dtype=float))
+        b(ctx, "fl_new", np.zeros(len(self.flows)))
+        b(ctx, "fl_valid", np.asarray(self.f_valid, dtype=np.int64))
+        b(ctx, "fl_act", np.zeros(len(self.flows), dtype=np.int64))
+        b(ctx, "fl_of_ev", [self.f_index.get(id(d), -1) for d in self.sys.event_devices])
+        return ctx
 
     def _refill_breakpoints(self, ctx: Ctx, after: float, first: float | None = None) -> None:
         tstop = self.tran.tstop
@@ -307,7 +610,7 @@ class CompiledTransient(Transient):
                 final = True
                 break
             b = self._next_breakpoint(b)
-        self._bind(ctx, "bp", np.asarray(bps))
+        self.kernel._bind(ctx, "bp", np.asarray(bps))
         ctx.n_bp = len(bps)
         ctx.bp_i = 0
         ctx.bp_final = int(final)
@@ -316,8 +619,10 @@ class CompiledTransient(Transient):
     def _run(self) -> None:
         stats, tstop = self.stats, self.tran.tstop
         x, q, h, h_saved, next_bp = self._start()
-        ctx = self._context()
-        k = self._keep
+        kern = self.kernel
+        ctx = self._bind_transient()
+        kern.use_plans("tran")  # the plans on disk, read before the loop, not in it
+        k = kern._keep
         k["x"][:] = x
         k["hist_q"][: len(q)] = q
         ctx.nhist = 1
@@ -325,8 +630,6 @@ class CompiledTransient(Transient):
         ctx.order = 1
         ctx.cause = CAUSE["start"]
         self._refill_breakpoints(ctx, 0.0, first=next_bp)
-        if self.plans is not None:  # the plans on disk, read before the loop, not in it
-            self._publish_plans(ctx)
         ctx.bp_i = 1  # next_bp is the first entry
         # chunks of at most ~8 MB of points: a circuit with thousands of outputs would
         # otherwise hold 4096 of its rows (100 MB for the 1000-segment ladder)
@@ -337,16 +640,14 @@ class CompiledTransient(Transient):
         capacity = self.chunk if self.progress is None else min(self.chunk, PROGRESS_CHUNK)
         capacity = min(capacity, rows_max)
         externals = self.src.externals
-        dmem = k["dmem"]
         # rig inputs: polled after every accepted step (a change is a breakpoint), and the
         # measured values written into the kernel before every step, as the Python engine
         # reads them at every time point
         ctx.pause_each_step = int(self.poll is not None or bool(externals))
         try:
             while True:
-                for d, flag, value in externals:
-                    v = d.external()
-                    dmem[flag], dmem[value] = (0.0, 0.0) if v is None else (1.0, float(v))
+                if externals:
+                    kern.write_externals()
                 status = self.lib.ck_run(ctypes.byref(ctx), out.ctypes.data, capacity)
                 self.t = ctx.t
                 rows = ctx.chunk_rows
@@ -366,8 +667,8 @@ class CompiledTransient(Transient):
                     continue
                 if status == 1:
                     continue
-                if self._callback_error is not None:
-                    raise self._callback_error
+                if kern._callback_error is not None:
+                    raise kern._callback_error
                 raise self._error(ctx, status)
         finally:
             self._collect(ctx)
@@ -381,14 +682,10 @@ class CompiledTransient(Transient):
         st.flips = ctx.flips
         st.newton_iterations = ctx.newton_iterations
         st.factorizations_kernel = ctx.factorizations
-        if self.plans is not None:
-            st.sparse_plans = {
-                "sparse_plans_made": self.plans.made,
-                "sparse_plan_changes": self.plans.changes + ctx.plan_changes,
-            }
-        dmem = self._keep["dmem"]
-        for sync in self.src.dmem_sync:
-            sync(dmem)
+        plans = self.kernel.plan_stats()
+        if plans is not None:
+            st.sparse_plans = plans
+        self.kernel.sync_devices()
 
     def run(self):
         stats = super().run()
@@ -396,7 +693,7 @@ class CompiledTransient(Transient):
         return stats
 
     def _error(self, ctx: Ctx, status: int) -> SimulationError:
-        x = self._keep["x"]
+        x = self.kernel._keep["x"]
         if status == -1:
             return SimulationError(
                 f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s){self._culprit(x)}"
@@ -408,7 +705,7 @@ class CompiledTransient(Transient):
                 f"Newton failed at t={ctx.err_t:.9g} s: no convergence even with "
                 f"h={ctx.err_h:.3g} s; largest update at {where}{self._device_near(worst)}"
             )
-        hit = self._keep["ev_hit"]
+        hit = self.kernel._keep["ev_hit"]
         names = ", ".join(d.name for d, h in zip(self.sys.event_devices, hit, strict=False) if h)
         if status == -3:
             return SimulationError(
@@ -419,4 +716,4 @@ class CompiledTransient(Transient):
             return SimulationError(
                 f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
             )
-        return self.asm.solver._singular(self._keep["J"].copy())
+        return self.kernel.singular()

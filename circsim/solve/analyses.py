@@ -50,23 +50,23 @@ def run_tran(
 
 
 def run_dc(dc: C.DCSweep, system, sinks: Sequence = (), outputs=None, *_, **__) -> Result:
-    """`.DC`: the bias point at each value of the swept source(s)."""
+    """`.DC`: the bias point at each value of the swept source(s) (on the kernel)."""
+    from circsim.fast.kernel import make_bias
     from circsim.solve.dcsweep import dc_sweep
 
-    r = dc_sweep(system, dc, outputs, sinks)
+    r = dc_sweep(system, dc, outputs, sinks, make_bias(system))
     r.meta["annotations"] = list(system.circuit.annotations)
     return r
 
 
 def run_op(op: C.Op, system, sinks: Sequence = (), outputs=None, *_, **__) -> Result:
-    """`.OP`: the bias point, as a one-point Result."""
-    from circsim.solve.dcop import operating_point
-    from circsim.solve.newton import Assembler
+    """`.OP`: the bias point, as a one-point Result (on the kernel, as `.TRAN`)."""
+    from circsim.fast.kernel import make_bias
     from circsim.solve.transient import OutputMap
 
     t0 = time.perf_counter()
-    asm = Assembler(system)
-    x, st = operating_point(system, asm, 0.0, hold_ic=True, dc_values=True)
+    bias = make_bias(system)  # the kernel, or the engine ENGINE= asks for
+    x, st = bias.op(0.0, hold_ic=True, dc_values=True)
     out = OutputMap(system.outputs(outputs), system.n)
     vals = out(x)
     for s in sinks:
@@ -81,7 +81,12 @@ def run_op(op: C.Op, system, sinks: Sequence = (), outputs=None, *_, **__) -> Re
         units=dict(zip(out.names, out.units, strict=True)),
         meta={"annotations": list(system.circuit.annotations)},
     )
-    r.stats = {**st, "wall_time_s": time.perf_counter() - t0}
+    r.stats = {
+        **st,
+        "engine": bias.engine,
+        "engine_note": bias.engine_note,
+        "wall_time_s": time.perf_counter() - t0,
+    }
     return r
 
 

@@ -7,6 +7,10 @@ for a first solve only, then released. Ideal valves start off and are flipped on
 time until every valve's state agrees with its voltage or current. Nodes without a DC path
 to ground get a GMIN shunt here (the compile step warned about them). This module does
 not step time or write anything.
+
+This is the reference engine's bias point (ENGINE=PYTHON); the product runs the same
+steps in the compiled kernel (circsim/fast/engine.c's ck_op, through
+circsim.fast.kernel.Kernel.op), which takes its holds and gmin steps from here.
 """
 
 from __future__ import annotations
@@ -67,6 +71,40 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
                 vals.append(G_HOLD)
                 rhs[br] += G_HOLD * (el.ic or 0.0)
     return np.asarray(pos, dtype=np.int64), np.asarray(vals, dtype=float), rhs
+
+
+def gmin_steps(gmin: float) -> np.ndarray:
+    """The conductances of gmin stepping, largest first: 1e-2, 1e-3, … down to ~10·GMIN."""
+    return 10.0 ** np.arange(-2, np.log10(gmin) - 0.5, -1.0)
+
+
+class PythonBias:
+    """The bias point of .OP and .DC on the Python engine (the interface of
+    circsim.fast.kernel.Kernel: `op`, `set_dc`)."""
+
+    engine = "python"
+    engine_note = ""
+
+    def __init__(self, system: System):
+        from circsim.devices.waveforms import compile_waveform
+
+        self.sys = system
+        self.asm = Assembler(system)
+        self._compile = compile_waveform
+        self._saved: dict = {}
+
+    def op(self, t: float = 0.0, hold_ic: bool = True, uic: bool = False, dc_values=False):
+        return operating_point(self.sys, self.asm, t, hold_ic=hold_ic, uic=uic, dc_values=dc_values)
+
+    def set_dc(self, device, value: float | None) -> None:
+        """A source's DC value (a .DC sweep's point); None: the netlist's again."""
+        if value is None:
+            if device in self._saved:
+                device.fn, device.dc_value = self._saved.pop(device)
+            return
+        self._saved.setdefault(device, (device.fn, device.dc_value))
+        device.fn = self._compile(None, float(value), 0.0, 0.0)
+        device.dc_value = float(value)
 
 
 def operating_point(
@@ -141,7 +179,7 @@ def _robust_newton(system, asm, x0, t, shunt, stats) -> NewtonResult:
     x = x0
     is_node = system.is_node.astype(float)
     ok = True
-    for g in 10.0 ** np.arange(-2, np.log10(opts.gmin) - 0.5, -1.0):
+    for g in gmin_steps(opts.gmin):
         asm.extra_diag = shunt + g * is_node
         r = asm.newton(x, t, 0.0, None, opts.itl1)
         stats["op_iterations"] += r.iterations

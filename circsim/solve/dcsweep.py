@@ -13,11 +13,9 @@ import time
 import numpy as np
 
 from circsim import circuit as C
-from circsim.devices import sources
 from circsim.errors import NotSupportedError, UnresolvedNameError
 from circsim.results.waveforms import Result
-from circsim.solve.dcop import operating_point
-from circsim.solve.newton import Assembler
+from circsim.solve.dcop import PythonBias
 from circsim.solve.system import System
 
 
@@ -32,28 +30,28 @@ def _source(system: System, name: str, pos):
     raise UnresolvedNameError(f".DC: no source named '{name}' in the circuit", pos)
 
 
-def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=()) -> Result:
+def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=(), bias=None) -> Result:
+    """The sweep on `bias` (circsim.fast.kernel.Kernel, or the Python engine's
+    circsim.solve.dcop.PythonBias when None)."""
     from circsim.solve.transient import OutputMap
 
     t0 = time.perf_counter()
-    asm = Assembler(system)
+    if bias is None:
+        bias = PythonBias(system)
     out = OutputMap(system.outputs(outputs), system.n)
     sweeps = [(_source(system, name, dc.pos), np.asarray(vals, float)) for name, vals in dc.sweeps]
     inner_src, inner_vals = sweeps[0]
     outer = sweeps[1] if len(sweeps) > 1 else (None, np.array([np.nan]))
     runs = []
     iterations = 0
-    saved = {d: d.fn for d, _ in sweeps}
     try:
         for ov in outer[1]:
             if outer[0] is not None:
-                outer[0].fn = sources.compile_waveform(None, float(ov), 0.0, 0.0)
-                outer[0].dc_value = float(ov)
+                bias.set_dc(outer[0], float(ov))
             rows = []
             for v in inner_vals:
-                inner_src.fn = sources.compile_waveform(None, float(v), 0.0, 0.0)
-                inner_src.dc_value = float(v)
-                x, st = operating_point(system, asm, 0.0, hold_ic=True, dc_values=True)
+                bias.set_dc(inner_src, float(v))
+                x, st = bias.op(0.0, hold_ic=True, dc_values=True)
                 iterations += st["op_iterations"]
                 rows.append(out(x))
             data = np.vstack(rows)
@@ -69,9 +67,8 @@ def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=()) -> Result:
                 r.params = {outer[0].name: float(ov)}
             runs.append(r)
     finally:
-        for d, fn in saved.items():
-            d.fn = fn
-            d.dc_value = d.element.dc
+        for d, _ in sweeps:
+            bias.set_dc(d, None)
     for s in sinks:
         s.start(out.names, out.units)
         for r in runs:
@@ -92,6 +89,8 @@ def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=()) -> Result:
     first.stats = {
         "points": sum(len(r.time) for r in runs),
         "op_iterations": iterations,
+        "engine": bias.engine,
+        "engine_note": bias.engine_note,
         "wall_time_s": time.perf_counter() - t0,
     }
     return first

@@ -123,6 +123,22 @@ class LinearSolver:
         )
 
 
+def diagonal_positions(lay) -> np.ndarray:
+    """Where each diagonal entry (i, i) of the Jacobian lives in the layout's data
+    (-1 where the pattern has none)."""
+    n = lay.n
+    if not lay.sparse:
+        return np.arange(n) * n + np.arange(n)
+    pos = np.full(n, -1, dtype=np.int64)
+    for c in range(n):
+        lo, hi = lay.csc_indptr[c], lay.csc_indptr[c + 1]
+        rows = lay.csc_rows[lo:hi]
+        hit = np.where(rows == c)[0]
+        if len(hit):
+            pos[c] = lo + hit[0]
+    return pos
+
+
 class Assembler:
     """Holds the per-step and per-iteration slot arrays and assembles J and rhs."""
 
@@ -148,18 +164,7 @@ class Assembler:
         self.atol = np.where(system.is_node, system.options.vntol, system.options.abstol)
 
     def _diag_positions(self) -> np.ndarray:
-        lay = self.lay
-        n = lay.n
-        if not lay.sparse:
-            return np.arange(n) * n + np.arange(n)
-        pos = np.full(n, -1, dtype=np.int64)
-        for c in range(n):
-            lo, hi = lay.csc_indptr[c], lay.csc_indptr[c + 1]
-            rows = lay.csc_rows[lo:hi]
-            hit = np.where(rows == c)[0]
-            if len(hit):
-                pos[c] = lo + hit[0]
-        return pos
+        return diagonal_positions(self.lay)
 
     def update_time(self, t: float, source_scale: float = 1.0) -> None:
         self.tv.source_scale = source_scale

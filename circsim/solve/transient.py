@@ -236,16 +236,27 @@ class Transient:
             # The consistent start: capacitors and inductors held at their initial values,
             # the rest (algebraic nodes, source currents, valve states) solved for.
             try:
-                x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True, uic=True)
+                x, st = self._operating_point(0.0, hold_ic=True, uic=True)
                 self.stats.op = {**st, "op_method": "uic"}
             except SimulationError:
                 x = np.zeros(sys_.n)
                 self.stats.op = {"op_method": "uic (no consistent start)"}
             self._set_exact_initial_values(x)
             return x
-        x, st = operating_point(sys_, self.asm, 0.0, hold_ic=True)
+        x, st = self._operating_point(0.0, hold_ic=True)
         self.stats.op = st
         return x
+
+    # the device evaluations before the first step (the compiled engine has its own)
+    def _operating_point(self, t: float, hold_ic: bool, uic: bool = False):
+        return operating_point(self.sys, self.asm, t, hold_ic=hold_ic, uic=uic)
+
+    def _states_at(self, t: float, x: np.ndarray) -> np.ndarray:
+        self.asm.update_time(t)
+        return self.asm.states(x, None)
+
+    def _flow_at(self, k: int, d, x: np.ndarray) -> float | None:
+        return d.flow(x, self.opts.gmin)
 
     def _set_exact_initial_values(self, x: np.ndarray) -> None:
         """.IC node values, grounded capacitors' IC= and inductors' IC= exactly in x (the
@@ -333,8 +344,7 @@ class Transient:
         tstop = tran.tstop
         self.t = 0.0
         x = self.initial_state()
-        self.asm.update_time(0.0)
-        q = self.asm.states(x, None)
+        q = self._states_at(0.0, x)
         if tran.uic or tran.skipbp:
             self._uic_capacitor_states(q)
         self._emit(0.0, x)
@@ -355,14 +365,13 @@ class Transient:
         of those there are (f_valid, 0..2: an ideal valve's phase starts after its flip) and
         the largest current it has carried at an accepted point (f_scale)."""
         flows = self.flows = self.sys.flow_devices
-        gmin = self.opts.gmin
         self.f_hist = [0.0] * (2 * len(flows))
         self.f_valid = [0] * len(flows)
         self.f_scale = [0.0] * len(flows)
         self.f_new: list[float | None] = [None] * len(flows)
         self.f_index = {id(d): k for k, d in enumerate(flows)}
         for k, d in enumerate(flows):
-            v = d.flow(x, gmin)
+            v = self._flow_at(k, d, x)
             if v is not None:
                 self.f_hist[2 * k] = v
                 self.f_valid[k] = 1

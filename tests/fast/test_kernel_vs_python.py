@@ -213,12 +213,22 @@ def _run_lu(path, engine: str, threshold: int, **params):
             os.environ["CIRCSIM_ENGINE"] = old
 
 
+# The bias point is the kernel's own (engine.c's ck_op) and the Python engine's LU is
+# LAPACK's, not the kernel's dgetf2: they round differently, which shows where the bias
+# point's matrix is ill-conditioned. The LVAD decks start with UIC, so their bias point
+# holds every compliance with 1e10 S beside the pump's internal nodes (condition ~3e20):
+# the two bias points differ by ~1e-5 relative there (well inside Newton's RELTOL), and
+# the transients by NRMS 7.8e-8, max 4.3e-6 (V(x_pump.n6) of lvad; lvad_ramp 2.0e-7 and
+# 1.1e-5; measured 2026-12-18; lvad with the Python bias point in the kernel's run: 5e-11).
+ILL_CONDITIONED_START = {"lvad": 1e-6, "lvad_ramp": 1e-6}
+
+
 @pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
 def test_library_netlists_agree(path):
     """On the dense LU the kernel does the Python engine's operations in their order."""
     ref = _run_lu(path, "python", 100000, TSTOP=3)
     res = _run_lu(path, "c", 100000, TSTOP=3)
-    _agree(ref, res)
+    _agree(ref, res, ILL_CONDITIONED_START.get(path.stem, 1e-8))
     # the same work, not just the same answer
     assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.01)
 
