@@ -103,7 +103,7 @@ static int factor(Ctx *c, const double *A) {
     return sp_factor(c->sp_plan, A, c->sp_lu) == 0 ? 0 : -1;
 }
 
-/* the sparse LU for Python's bias point (circsim.fast.kernel.NativeSparseSolver) */
+/* the sparse LU for Python (circsim.fast.plans.PlanSet checks and factors plans) */
 CS_EXPORT int ck_sp_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(plan, a, lu); }
 CS_EXPORT int ck_sp_valid(const i64 *plan, i64 len, i64 n, const i64 *aptr, const i64 *rows,
                           i64 *work) {
@@ -199,7 +199,8 @@ static void add_extra(Ctx *c, const Extra *e) {
     if (e->diag)
         for (i64 i = 0; i < c->n; i++)
             if (e->diag_pos[i] >= 0) J[e->diag_pos[i]] += e->diag[i];
-    for (i64 k = 0; k < e->n_hold; k++) J[e->hold_pos[k]] += e->hold_vals[k];
+    for (i64 k = 0; k < e->n_hold; k++)
+        if (e->hold_pos[k] >= 0) J[e->hold_pos[k]] += e->hold_vals[k];
     if (e->hold_rhs)
         for (i64 i = 0; i < c->n; i++) c->rhs0[i] += e->hold_rhs[i];
 }

@@ -153,6 +153,8 @@ class Kernel:
             ctypes.c_void_p,
         ]
         self._op_fixed = None
+        self._op_calls: dict = {}
+        self._ctx_ref = ctypes.byref(self.ctx)
 
     # ---- the context -------------------------------------------------------------------
     def _bind(self, ctx: Ctx, name: str, array: np.ndarray) -> None:
@@ -409,45 +411,42 @@ class Kernel:
             self._holds[key] = (len(pos), arrays, tuple(a.ctypes.data for a in arrays))
         return self._holds[key]
 
+    def _op_args(self, hold_ic: bool, uic: bool, dc_values: bool) -> tuple:
+        """ck_op's arguments after the context and t, as plain numbers and addresses (made
+        once per kind of bias point: a .DC sweep calls the kernel once a point)."""
+        key = (hold_ic, uic, dc_values)
+        args = self._op_calls.get(key)
+        if args is None:
+            a = self._fixed()
+            sys_ = self.sys
+            first = sys_.circuit.nodeset and not uic
+            n0, _, (p0, v0, r0) = (
+                self._hold_args(hold_ic, True, uic) if first else (-1, None, (0, 0, 0))
+            )
+            n1, _, (p1, v1, r1) = self._hold_args(hold_ic, False, uic)
+            at = {k: v.ctypes.data for k, v in a.items()}
+            args = (int(sys_.options.itl1), int(bool(dc_values)), at["shunt"], at["is_node"])
+            args += (at["gsteps"], len(a["gsteps"]), at["diag"], n0, p0, v0, r0, n1, p1, v1, r1)
+            args += (at["x"], at["work"], at["stats"])
+            self._op_calls[key] = args
+        return args
+
     def op(
         self, t: float = 0.0, hold_ic: bool = True, uic: bool = False, dc_values: bool = False
     ) -> tuple[np.ndarray, dict]:
         """circsim.solve.dcop.operating_point on the kernel: (x, stats), or the same
         SimulationError as the Python engine's."""
-        a = self._fixed()
-        sys_ = self.sys
-        self.use_plans("dc")
-        self.write_externals()
-        first = sys_.circuit.nodeset and not uic
-        none = (-1, None, (0, 0, 0))
-        n0, _, (p0, v0, r0) = self._hold_args(hold_ic, True, uic) if first else none
-        n1, _, (p1, v1, r1) = self._hold_args(hold_ic, False, uic)
+        args = self._op_args(hold_ic, uic, dc_values)
+        a = self._op_fixed
+        if self._role != "dc":
+            self.use_plans("dc")
+        if self.src.externals:
+            self.write_externals()
         stats = a["stats"]
         stats[:] = 0
-        ctx = self.ctx
-        r = self.lib.ck_op(
-            ctypes.byref(ctx),
-            float(t),
-            int(sys_.options.itl1),
-            int(bool(dc_values)),
-            a["shunt"].ctypes.data,
-            a["is_node"].ctypes.data,
-            a["gsteps"].ctypes.data,
-            len(a["gsteps"]),
-            a["diag"].ctypes.data,
-            n0,
-            p0,
-            v0,
-            r0,
-            n1,
-            p1,
-            v1,
-            r1,
-            a["x"].ctypes.data,
-            a["work"].ctypes.data,
-            stats.ctypes.data,
-        )
-        self.sync_devices()
+        r = self.lib.ck_op(self._ctx_ref, float(t), *args)
+        if self.src.dmem_sync:
+            self.sync_devices()
         if self._callback_error is not None:
             exc, self._callback_error = self._callback_error, None
             raise exc

@@ -1,5 +1,4 @@
-"""Sparse LU plans kept within a run and between runs, and the kernel's sparse LU for the
-bias point.
+"""Sparse LU plans kept within a run and between runs.
 
 Making a plan (circsim.fast.sparse.make_plan) needs SuperLU's orderings: ~1–2 ms, and
 importing scipy.sparse costs a quarter of a second, more than the whole run of a
@@ -12,9 +11,7 @@ recently successful first, before it asks SuperLU for a new one; the set is kept
 next to the compiled kernels (bounded, written atomically, checksummed, and every plan
 checked against the pattern by sparse.c's `sp_valid` when loaded: a bad file is ignored and
 replaced). A kept plan
-can only cost time, never accuracy. `NativeSparseSolver` is LinearSolver's interface on
-that LU, for the Python bias point of a compiled run. No circuit knowledge; the only I/O is
-the cache.
+can only cost time, never accuracy. No circuit knowledge; the only I/O is the cache.
 """
 
 from __future__ import annotations
@@ -207,49 +204,3 @@ class PlanSet:
             return None  # a fresh order on these very values refuses them: singular
         self.changes += 1
         return plan, entry[1]
-
-
-class NativeSparseSolver:
-    """newton.LinearSolver's interface on the kernel's sparse LU (for the bias point)."""
-
-    def __init__(self, system, lib, fallback):
-        self.layout = system.layout
-        self.system = system
-        self.fallback = fallback  # the LinearSolver: its diagnostics name the unknowns
-        self.factorizations = 0
-        self.plans = PlanSet(system.layout, "dc", lib)
-        self.lib = lib
-        self._plan: np.ndarray | None = None
-        self._lu: np.ndarray | None = None
-        self._data: np.ndarray | None = None
-        self._work = np.zeros(system.n)
-        lib.ck_sp_solve.restype = None
-        lib.ck_sp_solve.argtypes = [ctypes.c_void_p] * 4
-
-    def _factor(self, data: np.ndarray) -> bool:
-        if self._plan is not None and self.plans.factors(self._plan, self._lu, data):
-            return True
-        found = self.plans.factor(data, refused=self._plan)
-        if found is None:
-            return False
-        self._plan, self._lu = found
-        return True
-
-    def solve(self, data, rhs, changed: bool = False, check: bool = True) -> np.ndarray:
-        data = np.ascontiguousarray(data, dtype=float)
-        same = not changed and self._data is not None and np.array_equal(data, self._data)
-        if not same:
-            if not self._factor(data):
-                raise self.fallback._singular(data)
-            self._data = data.copy()
-            self.factorizations += 1
-        x = np.array(rhs, dtype=float)
-        self.lib.ck_sp_solve(
-            self._plan.ctypes.data, self._lu.ctypes.data, x.ctypes.data, self._work.ctypes.data
-        )
-        if check and not np.isfinite(x).all():
-            raise self.fallback._singular(data)
-        return x
-
-    def _singular(self, data):
-        return self.fallback._singular(data)

@@ -41,7 +41,10 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
             node_vals.setdefault(k, v)
     for node, v in node_vals.items():
         i = system.ix.node_index.get(node.lower())
-        if i is None:
+        # a node whose sparse pattern has no diagonal (its voltage set by an E or V source)
+        # is not held: the hold would have nowhere to go (np.add.at at -1 once added it to
+        # an unrelated entry, and the kernel must not write outside the matrix)
+        if i is None or lay.position(i, i) < 0:
             continue
         pos.append(lay.position(i, i))
         vals.append(G_HOLD)
@@ -67,6 +70,8 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
                     rhs[b] -= G_HOLD * ic
             elif d.initial_condition == "current" and (el.ic is not None or uic):
                 br = d.branch
+                if lay.position(br, br) < 0:
+                    continue
                 pos.append(lay.position(br, br))
                 vals.append(G_HOLD)
                 rhs[br] += G_HOLD * (el.ic or 0.0)

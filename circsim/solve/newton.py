@@ -130,12 +130,10 @@ def diagonal_positions(lay) -> np.ndarray:
     if not lay.sparse:
         return np.arange(n) * n + np.arange(n)
     pos = np.full(n, -1, dtype=np.int64)
-    for c in range(n):
-        lo, hi = lay.csc_indptr[c], lay.csc_indptr[c + 1]
-        rows = lay.csc_rows[lo:hi]
-        hit = np.where(rows == c)[0]
-        if len(hit):
-            pos[c] = lo + hit[0]
+    indptr = np.asarray(lay.csc_indptr, dtype=np.int64)
+    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    hit = np.flatnonzero(np.asarray(lay.csc_rows, dtype=np.int64) == cols)
+    pos[cols[hit]] = hit  # (a pattern holds each entry once)
     return pos
 
 

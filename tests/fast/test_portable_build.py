@@ -58,7 +58,15 @@ def _zig(tmp_path, target: str, name: str, text: str, link: bool):
 
 
 ENTRY_POINTS = {
-    "core": ["ck_run", "ck_sp_factor", "ck_sp_solve", "ck_sp_valid"],
+    "core": [
+        "ck_run",
+        "ck_op",
+        "ck_states",
+        "ck_linearise",
+        "ck_sp_factor",
+        "ck_sp_solve",
+        "ck_sp_valid",
+    ],
     "devices": [f"cs_{f}" for f in codegen.DEVICE_FUNCTIONS],
     "native": ["slew_rows"],
     "numfmt": ["csv_rows", "csv_cell_max", "csv_slack", "csv_pow10_min"],
