@@ -9,10 +9,11 @@ per tree (alternating before/after, so that neither always runs second) that imp
 tree's circsim, warms up once (the kernel compiled and cached, the modules imported) and
 then times N in-process runs of `circsim.simulate` on the deck text: `run` is the whole
 call (elaborate, compile, analysis), `analysis` the runner's own `wall_time_s` (for the
-short transient: the bias point's share is not separable, so `run` is the number). ngspice
-runs `ngspice -b` on the same deck (process wall time, its start-up included; circsim's
-whole CLI process is timed beside it). Medians over the repetitions, then over the
-children. Measuring only: nothing asserts a timing.
+short transient: the whole transient, bias point included), with its minimum beside the
+median, since a loaded machine adds 5-10 ms spikes to a millisecond run. ngspice runs
+`ngspice -b` on the same deck (process wall time, its start-up included; circsim's whole
+CLI process is timed beside it). Medians over the repetitions, then over the children.
+Measuring only: nothing asserts a timing.
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ for _ in range(n):
     ana.append(r.stats.get("wall_time_s", float("nan")))
     engine = r.stats.get("engine")
 print(json.dumps({"run": statistics.median(run), "analysis": statistics.median(ana),
-                  "engine": engine}))
+                  "analysis_min": min(ana), "engine": engine}))
 """
 
 
@@ -84,7 +85,7 @@ def child(tree: Path, text: str, n: int) -> dict:
         capture_output=True,
         text=True,
         check=True,
-        cwd=ROOT,
+        cwd=tree,  # `python -c` puts the working directory first on sys.path
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -125,8 +126,11 @@ def main() -> None:
         trees = {"before": args.before.resolve(), "after": ROOT}
     work = Path(tempfile.mkdtemp(prefix="bias-bench-"))
     shutil.copytree(ROOT / "netlists" / "lib", work / "lib")
-    print("| case | tree | engine | run (ms) | analysis (ms) | CLI process (ms) | ngspice (ms) |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| case | tree | engine | run (ms) | analysis (ms) | analysis min (ms) "
+        "| CLI process (ms) | ngspice (ms) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for name, text in CASES.items():
         path = work / f"{name}.cir"
         path.write_text(text)
@@ -144,9 +148,13 @@ def main() -> None:
         for t in trees:
             run = statistics.median(r["run"] for r in res[t]) * 1e3
             ana = statistics.median(r["analysis"] for r in res[t]) * 1e3
+            ana_min = min(r["analysis_min"] for r in res[t]) * 1e3
             proc = statistics.median(cli[t]) * 1e3
             eng = res[t][-1]["engine"]
-            print(f"| {name} | {t} | {eng} | {run:.2f} | {ana:.2f} | {proc:.0f} | {ng_ms:.0f} |")
+            print(
+                f"| {name} | {t} | {eng} | {run:.2f} | {ana:.2f} | {ana_min:.2f} | {proc:.0f} "
+                f"| {ng_ms:.0f} |"
+            )
 
 
 if __name__ == "__main__":
