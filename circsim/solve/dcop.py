@@ -7,6 +7,10 @@ for a first solve only, then released. Ideal valves start off and are flipped on
 time until every valve's state agrees with its voltage or current. Nodes without a DC path
 to ground get a GMIN shunt here (the compile step warned about them). This module does
 not step time or write anything.
+
+This is the reference engine's bias point (ENGINE=PYTHON); the product runs the same
+steps in the compiled kernel (circsim/fast/engine.c's ck_op, through
+circsim.fast.kernel.Kernel.op), which takes its holds and gmin steps from here.
 """
 
 from __future__ import annotations
@@ -37,7 +41,10 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
             node_vals.setdefault(k, v)
     for node, v in node_vals.items():
         i = system.ix.node_index.get(node.lower())
-        if i is None:
+        # a node whose sparse pattern has no diagonal (its voltage set by an E or V source)
+        # is not held: the hold would have nowhere to go (np.add.at at -1 once added it to
+        # an unrelated entry, and the kernel must not write outside the matrix)
+        if i is None or lay.position(i, i) < 0:
             continue
         pos.append(lay.position(i, i))
         vals.append(G_HOLD)
@@ -63,10 +70,43 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
                     rhs[b] -= G_HOLD * ic
             elif d.initial_condition == "current" and (el.ic is not None or uic):
                 br = d.branch
+                if lay.position(br, br) < 0:
+                    continue
                 pos.append(lay.position(br, br))
                 vals.append(G_HOLD)
                 rhs[br] += G_HOLD * (el.ic or 0.0)
     return np.asarray(pos, dtype=np.int64), np.asarray(vals, dtype=float), rhs
+
+
+def gmin_steps(gmin: float) -> np.ndarray:
+    """The conductances of gmin stepping, largest first: 1e-2, 1e-3, … down to ~10·GMIN."""
+    return 10.0 ** np.arange(-2, np.log10(gmin) - 0.5, -1.0)
+
+
+class PythonBias:
+    """The bias point of .OP and .DC on the Python engine (the interface of
+    circsim.fast.kernel.Kernel: `op`, `set_dc`)."""
+
+    engine = "python"
+    engine_note = ""
+
+    def __init__(self, system: System):
+        self.sys = system
+        self.asm = Assembler(system)
+        self._saved: dict = {}
+
+    def op(self, t: float = 0.0, hold_ic: bool = True, uic: bool = False, dc_values=False):
+        return operating_point(self.sys, self.asm, t, hold_ic=hold_ic, uic=uic, dc_values=dc_values)
+
+    def set_dc(self, device, value: float | None) -> None:
+        """A source's DC value (a .DC sweep's point); None: the netlist's again."""
+        if value is None:
+            if device in self._saved:
+                device.dc_value = self._saved.pop(device)
+            return
+        # the bias point takes a source's DC value (dc_values), so only that changes
+        self._saved.setdefault(device, device.dc_value)
+        device.dc_value = float(value)
 
 
 def operating_point(
@@ -144,7 +184,7 @@ def _robust_newton(system, asm, x0, t, shunt, stats) -> NewtonResult:
     x = x0
     is_node = system.is_node.astype(float)
     ok = True
-    for g in 10.0 ** np.arange(-2, np.log10(opts.gmin) - 0.5, -1.0):
+    for g in gmin_steps(opts.gmin):
         asm.extra_diag = shunt + g * is_node
         r = asm.newton(x, t, 0.0, None, opts.itl1)
         stats["op_iterations"] += r.iterations
