@@ -1,8 +1,11 @@
 """SPICE numbers: engineering suffixes and ignored trailing letters.
 
 Used by the netlist parser and the expression parser alike, so both read `10uF`, `2.2k`,
-`1MEG`, `5Vdc` and `25MIL` the same way. `M` is milli and `MEG` mega; `1F` is one femto.
-This module only converts text to floats; it knows nothing of cards or expressions.
+`1MEG`, `5Vdc` and `25MIL` the same way. `M` is milli and `MEG` mega; `1F` is one femto;
+`A` is no scale (`5A` is 5 amperes, as in ngspice 39 and PSPICE: no atto). The table is
+checked against ngspice itself by tests/ngspice/test_numbers.py and documented in
+docs/language.md. This module only converts text to floats; it knows nothing of cards or
+expressions.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ SCALE = {
     "n": Decimal("1e-9"),
     "p": Decimal("1e-12"),
     "f": Decimal("1e-15"),
-    "a": Decimal("1e-18"),
 }
 
 # A mantissa, then optional letters; the scale is the longest suffix that matches the
