@@ -113,7 +113,7 @@ UNSUPPORTED: dict[str, str] = {
     "t": "transmission lines (T)",
     "o": "lossy transmission lines (O)",
     "u": "uniform RC lines / digital primitives (U)",
-    "a": "XSPICE code models (A)",
+    "a": "XSPICE code model",
     "n": "digital input/output models (N)",
     "p": "coupled multiconductor lines (P)",
     "y": "ngspice Y elements",

@@ -24,6 +24,22 @@ DATA = Path(__file__).parent / "data"
 BAD = [
     ("unknown-letter", "t\n9R1 a 0 1\n", NetlistSyntaxError, 2, 1, "unknown element '9r1'"),
     ("bjt", "t\nQ1 c b e qmod\n", NotSupportedError, 2, 1, "not supported yet: bipolar"),
+    (
+        "xspice",
+        "t\n.model amod gain(gain=2)\nV1 a 0 1\n A1 a b amod\n",
+        NotSupportedError,
+        4,
+        2,
+        "not supported yet: XSPICE code model (a1)",
+    ),
+    (
+        "xspice-in-subckt",
+        "t\n.subckt s a b\nR1 a b 1\nA1 [a] [b] amod\n.model amod gain\n.ends\nX1 n m s\n",
+        NotSupportedError,
+        4,
+        1,
+        "not supported yet: XSPICE code model (a1)",
+    ),
     ("missing-node", "t\nR1 a\n", NetlistSyntaxError, 2, 5, "expected 2 nodes"),
     ("missing-value", "t\nR1 a b\n", NetlistSyntaxError, 2, 7, "expected a resistance"),
     ("missing-cap", "t\nC1 a b IC=1\n", NetlistSyntaxError, 2, None, "capacitance"),
