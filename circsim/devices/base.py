@@ -115,6 +115,12 @@ class Device:
         ci = getattr(self, "ci", None)
         return [ci.expr] if ci is not None else []
 
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        """What is wrong with the device's own value at (x, t), said for an error message
+        after a failure (a behavioural R, C or L at 0 or non-finite), or None. Only called
+        once a solve has failed, so it may be slow."""
+        return None
+
     def init_newton(self, x: np.ndarray) -> None:
         """Reset per-solve memory (junction voltage limiting starts from x)."""
 

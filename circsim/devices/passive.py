@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 from circsim import circuit as C
-from circsim.devices.base import Device, SignalMap
+from circsim.devices.base import CompiledInputs, Device, SignalMap
 from circsim.devices.equations import Charge, EquationDevice, Flow, I, V, linear_form
 from circsim.errors import ElaborationError, NotSupportedError
 from circsim.expr.nodes import Binary, Const, Expr, Unary
@@ -37,6 +37,22 @@ _M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float))
+
+
+def _value_fault(dev: Device, what: str, x, t: float, smap: SignalMap) -> str | None:
+    """"the resistance of r1 is 0 at t=… s" when the behavioural value of an R, C or L is
+    0 or not finite at (x, t) (an infinite conductance, or a row of the matrix lost or
+    poisoned). Evaluated only after a failed solve, never in the step loop."""
+    value = dev.element.value
+    if value is None or _is_number(value):
+        return None
+    try:
+        v = CompiledInputs(value, smap, dev.pos).value(t, x)
+    except (ArithmeticError, ValueError):
+        v = math.nan
+    if v != 0.0 and math.isfinite(v):
+        return None
+    return f"the {what} of {dev.name} is {v:g} at t={t:.9g} s"
 
 
 @register(
@@ -89,6 +105,9 @@ class Resistor(EquationDevice):
                 idx.append(k)
                 coef.append(g * c)
         return idx, coef
+
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        return _value_fault(self, "resistance", x, t, smap)
 
 
 @register(
@@ -162,6 +181,9 @@ class Capacitor(EquationDevice):
             return None
         return self.eq.state(), compile_expr(el.value, []).value(0.0, ()) * ic
 
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        return _value_fault(self, "capacitance", x, t, smap)
+
 
 @register(
     C.Inductor,
@@ -205,6 +227,9 @@ class Inductor(EquationDevice):
     @property
     def k(self) -> int:
         return self.eq.state()
+
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        return _value_fault(self, "inductance", x, t, smap)
 
 
 @register(

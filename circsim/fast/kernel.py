@@ -398,16 +398,18 @@ class CompiledTransient(Transient):
     def _error(self, ctx: Ctx, status: int) -> SimulationError:
         x = self._keep["x"]
         if status == -1:
-            return SimulationError(
+            err = SimulationError(
                 f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s){self._culprit(x)}"
             )
+            return self.sys.value_fault(x, ctx.err_t, err) or err
         if status == -2:
             worst = int(ctx.err_idx)
             where = self.sys.ix.describe(worst) if worst >= 0 else "unknown"
-            return SimulationError(
+            err = SimulationError(
                 f"Newton failed at t={ctx.err_t:.9g} s: no convergence even with "
                 f"h={ctx.err_h:.3g} s; largest update at {where}{self._device_near(worst)}"
             )
+            return self.sys.value_fault(x, ctx.err_t, err) or err
         hit = self._keep["ev_hit"]
         names = ", ".join(d.name for d, h in zip(self.sys.event_devices, hit, strict=False) if h)
         if status == -3:
@@ -419,4 +421,5 @@ class CompiledTransient(Transient):
             return SimulationError(
                 f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
             )
-        return self.asm.solver._singular(self._keep["J"].copy())
+        err = self.asm.solver._singular(self._keep["J"].copy())
+        return self.sys.value_fault(x, ctx.err_t, err) or err

@@ -172,9 +172,10 @@ def _robust_newton(system, asm, x0, t, shunt, stats) -> NewtonResult:
             step /= 4
             if step < 1e-6:
                 where = system.ix.describe(r.worst) if r.worst >= 0 else "unknown"
-                raise SimulationError(
+                err = SimulationError(
                     "operating point: Newton failed, also with gmin and source stepping "
                     f"(largest update at {where})"
                 )
+                raise system.value_fault(r.x, t, err) or err
     asm.update_time(t, 1.0)
     return NewtonResult(x, True, 0)

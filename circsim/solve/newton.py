@@ -262,7 +262,10 @@ class Assembler:
         J0 = self.base_matrix(alpha)
         rhs0 = self.base_rhs(alpha, beta)
         if not sys_.nl_devices:
-            x = self.solver.solve(J0, rhs0)
+            try:
+                x = self.solver.solve(J0, rhs0)
+            except SimulationError as exc:
+                raise sys_.value_fault(x0, t, exc) or exc from None
             return NewtonResult(x, True, 1)
         x = x0.copy()
         for d in sys_.nl_devices:
@@ -274,7 +277,10 @@ class Assembler:
         worst = -1
         for it in range(1, max_iter + 1):
             J, rhs = self._with_nonlinear(x, t, alpha, J0, rhs0, has_q)
-            x_new = self.solver.solve(J, rhs, changed=True, check=False)
+            try:
+                x_new = self.solver.solve(J, rhs, changed=True, check=False)
+            except SimulationError as exc:
+                raise sys_.value_fault(x, t, exc) or exc from None
             if not math.isfinite(float(x_new.sum())):  # overflow: cut the step
                 return NewtonResult(x, False, it, int(np.argmin(np.isfinite(x_new))))
             dx = np.abs(x_new - x)

@@ -18,7 +18,7 @@ import numpy as np
 from circsim import circuit as C
 from circsim import registry
 from circsim.devices.base import Device, SignalMap
-from circsim.errors import Diagnostic, ElaborationError, UnresolvedNameError
+from circsim.errors import Diagnostic, ElaborationError, SimulationError, UnresolvedNameError
 from circsim.mna import GROUND_INDEX, Layout, Stamps, Unknowns
 from circsim.solve.options import Options
 
@@ -87,6 +87,24 @@ class System:
         self.is_node = np.zeros(self.n, dtype=bool)
         self.is_node[: len(ix.nodes)] = True
         self.dc_shunt_nodes = self._check_topology()
+
+    def value_fault(
+        self, x, t: float, exc: SimulationError | None = None
+    ) -> SimulationError | None:
+        """After a failed solve at (x, t): an error naming the devices whose own value is
+        the cause (a behavioural R, C or L at 0 or non-finite), with `exc` (what the solver
+        saw) as its detail, or None when no device value is at fault."""
+        faults = [(d, f) for d in self.devices if (f := d.value_fault(x, t, self.smap))]
+        if not faults:
+            return None
+        text = "; ".join(f for _, f in faults[:3])
+        more = f" (and {len(faults) - 3} more)" if len(faults) > 3 else ""
+        detail = f" ({exc.message})" if exc is not None else ""
+        return SimulationError(
+            f"{text}{more}: a resistance, capacitance or inductance given by an expression "
+            f"must stay nonzero and finite{detail}",
+            faults[0][0].pos,
+        )
 
     # ---- topology ---------------------------------------------------------------------
     def _check_topology(self) -> list[int]:

@@ -334,9 +334,14 @@ class Transient:
         self.t = 0.0
         x = self.initial_state()
         self.asm.update_time(0.0)
-        q = self.asm.states(x, None)
+        with np.errstate(invalid="ignore", over="ignore"):  # said below, with the element
+            q = self.asm.states(x, None)
         if tran.uic or tran.skipbp:
             self._uic_capacitor_states(q)
+        if not np.all(np.isfinite(q)):
+            # a charge that starts infinite poisons every later step's right-hand side
+            err = SimulationError("a charge or flux is not finite at t=0")
+            raise self.sys.value_fault(x, 0.0, err) or err
         self._emit(0.0, x)
         self.stats.causes.append(CAUSE["start"])
         # ngspice's start: min(TSTOP/100, TSTEP)/10, cut as after any breakpoint, then /10
@@ -396,9 +401,10 @@ class Transient:
             elif t + 2 * h > next_bp:
                 h = 0.5 * (next_bp - t)
             if h < self.hmin:
-                raise SimulationError(
+                err = SimulationError(
                     f"timestep too small at t={t:.9g} s (h={h:.3g} s){self._culprit(x)}"
                 )
+                raise sys_.value_fault(x, t, err) or err
             t_new = next_bp if hit_bp else t + h
             h = t_new - t
             asm.update_time(t_new)
@@ -419,10 +425,11 @@ class Transient:
                 cause = CAUSE["newton"]
                 if h < self.hmin:
                     where = sys_.ix.describe(res.worst) if res.worst >= 0 else "unknown"
-                    raise SimulationError(
+                    err = SimulationError(
                         f"Newton failed at t={t_new:.9g} s: no convergence even with "
                         f"h={h * 8:.3g} s; largest update at {where}{self._device_near(res.worst)}"
                     )
+                    raise sys_.value_fault(res.x, t_new, err) or err
                 continue
             x_new = res.x
             # ---- valve events ----------------------------------------------------------

@@ -109,3 +109,52 @@ def test_unsupported_function_names_the_card(tmp_path, card, what) -> None:
     assert proc.returncode == 1, proc.stderr
     assert "not supported yet" in proc.stderr and what in proc.stderr.lower()
     assert "bad.cir:4:" in proc.stderr and card in proc.stderr, proc.stderr
+
+
+# A behavioural R, C or L whose value reaches 0 or goes non-finite: the error names the
+# element, its card and the time, in the bias point and mid-run (under both engines).
+VALUE_FAULTS = {
+    "R zero at t=0": ("V1 a 0 1\nR1 a 0 {time}\n", "the resistance of r1 is 0 at t=0 s", 3),
+    "R zero at the guess": (
+        "V1 a 0 PWL(0 1 1 -1)\nR1 a 0 {V(a)}\n",
+        "the resistance of r1 is 0 at t=0 s",
+        3,
+    ),
+    "R nan mid-run": (
+        "V1 a 0 SIN(0 1 1)\nR1 a b {sqrt(0.5-time)}\nR2 b 0 1\n",
+        "the resistance of r1 is nan at t=0.5",
+        3,
+    ),
+    "L nan mid-run": (
+        "V1 a 0 SIN(0 1 1)\nL1 a b {sqrt(0.3-time)}\nR2 b 0 1\n",
+        "the inductance of l1 is nan at t=0.3",
+        3,
+    ),
+    "C inf at t=0": (
+        "V1 a 0 SIN(0 1 1)\nR1 a b 1\nC1 b 0 {1/time}\n",
+        "the capacitance of c1 is inf at t=0 s",
+        4,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(VALUE_FAULTS))
+def test_behavioural_value_at_zero_or_not_finite_names_element_and_time(case) -> None:
+    from circsim.api import simulate
+    from circsim.errors import SimulationError
+
+    body, words, line = VALUE_FAULTS[case]
+    with pytest.raises(SimulationError) as err:
+        simulate(f"value fault\n{body}.TRAN 1m 1\n.END\n")
+    assert words in err.value.message, err.value.message
+    assert "must stay nonzero and finite" in err.value.message
+    assert err.value.pos is not None and err.value.pos.line == line
+
+
+def test_behavioural_value_fault_through_the_cli(tmp_path) -> None:
+    proc = circsim_run(
+        tmp_path, "t\nV1 a 0 SIN(0 1 1)\nR1 a b 1\nC1 b 0 {1/time}\n.TRAN 1m 1\n.END\n"
+    )
+    assert proc.returncode == 1
+    assert ":4:1: error: the capacitance of c1 is inf at t=0 s" in proc.stderr, proc.stderr
+    assert "Warning" not in proc.stderr, proc.stderr  # no numpy noise before the message
