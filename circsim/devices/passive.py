@@ -33,6 +33,11 @@ _TC = (
     Param("tc", "1/°C", 0.0, "TC=tc1[,tc2] (PSPICE/Capture form)"),
 )
 _M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
+# LTspice's parasitics of L and C: elaborated into extra elements (circsim.elaborate.elements)
+_RSER = Param("rser", "Ω", 0.0, "LTspice: series resistance (a resistor and an internal node)")
+_RPAR = Param("rpar", "Ω", None, "LTspice: parallel resistance (a resistor across the element)")
+_CPAR = Param("cpar", "F", 0.0, "LTspice: parallel capacitance (a capacitor across)")
+_LSER = Param("lser", "H", 0.0, "LTspice: series inductance (an inductor and an internal node)")
 
 
 def _is_number(v) -> bool:
@@ -124,6 +129,10 @@ class Resistor(EquationDevice):
             Param("ic", "V", None, "initial voltage"),
             _M,
             *_TC,
+            _RSER,
+            _LSER,
+            _RPAR,
+            _CPAR,
         ),
         doc="Capacitor, linear, behavioural (q = C(.)·v) or in charge form.",
         build="circsim.elaborate.elements:build_c",
@@ -198,6 +207,9 @@ class Capacitor(EquationDevice):
             Param("ic", "A", None, "initial current"),
             _M,
             *_TC,
+            _RSER,
+            _RPAR,
+            _CPAR,
         ),
         doc="Inductor; an expression makes it behavioural (flux = L·i).",
         build="circsim.elaborate.elements:build_l",

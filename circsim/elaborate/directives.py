@@ -61,11 +61,12 @@ def tran(card: Card, scope: Scope) -> Tran:
             raise NetlistSyntaxError(f"unexpected {describe(f)} in .TRAN", f.pos)
         else:
             nums.append((field_number(f, scope, ".TRAN time"), f))
-    if len(nums) < 2:
+    if not nums:
         raise NetlistSyntaxError(
-            ".TRAN needs tstep tstop [tstart [tmax]] [UIC|SKIPBP]",
-            nums[0][1].pos if nums else card.end_pos,
+            ".TRAN needs [tstep] tstop [tstart [tmax]] [UIC|SKIPBP]", card.end_pos
         )
+    if len(nums) == 1:  # LTspice's `.tran Tstop`: no print step, as `.tran 0 Tstop`
+        nums.insert(0, (0.0, nums[0][1]))
     if len(nums) > 4:
         raise NetlistSyntaxError("unexpected field after tmax in .TRAN", nums[4][1].pos)
     tstep, tstop = nums[0][0], nums[1][0]

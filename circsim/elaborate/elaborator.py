@@ -354,7 +354,11 @@ class Elaborator:
                 card.pos,
             )
         el = build(card, scope, self)
-        self.add(el)
+        if isinstance(el, list):  # a card that elaborates into several (LTspice's Rser=)
+            for e in el:
+                self.add(e)
+        else:
+            self.add(el)
 
     def add(self, el: Element) -> None:
         if len(self.circuit.elements) >= MAX_ELEMENTS:

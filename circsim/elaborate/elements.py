@@ -101,10 +101,52 @@ def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
     )
 
 
-def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
+def _parasitics(
+    card: Card, sp: Split, scope: Scope, nodes: tuple[str, ...], series: tuple[str, ...]
+) -> tuple[tuple[str, str], list[Element]]:
+    """LTspice's `Rser= Lser= Rpar= Cpar=` on an L or C as elements of their own: the
+    series ones (in `series` order) between an internal node `<name>#ser` (`#ser2` for the
+    second) and n−, the parallel ones across n+ n−. Returns the main element's nodes and
+    the extra elements (named `<name>#rser`, `#lser`, `#rpar`, `#cpar`); a zero series or
+    parallel-C value adds nothing, as in LTspice."""
+    name = scope.element(card.name)
+    vals = {}
+    for key in ("rser", "lser", "rpar", "cpar"):
+        if key in sp.keywords:
+            v = field_number(sp.keywords[key].value, scope, key.upper())
+            if v < 0 or (key == "rpar" and v == 0):
+                raise NetlistError(
+                    f"{card.name}: {key.upper()}= must be "
+                    + ("positive" if key == "rpar" else "zero or positive"),
+                    sp.keywords[key].value.pos,
+                )
+            vals[key] = v
+    extra: list[Element] = []
+    a, b = nodes
+    chain = [k for k in series if vals.get(k)]
+    # n+ -[main]- #ser -[first]- #ser2 -[second]- n-
+    stops = [f"{name}#ser{'' if i == 0 else i + 1}" for i in range(len(chain))] + [b]
+    for i, key in enumerate(chain):
+        cls = Resistor if key == "rser" else Inductor
+        extra.append(cls(f"{name}#{key}", (stops[i], stops[i + 1]), value=vals[key], pos=card.pos))
+    main_b = stops[0]
+    if "rpar" in vals:
+        extra.append(Resistor(f"{name}#rpar", (a, b), value=vals["rpar"], pos=card.pos))
+    if vals.get("cpar"):
+        extra.append(Capacitor(f"{name}#cpar", (a, b), value=vals["cpar"], pos=card.pos))
+    return (a, main_b), extra
+
+
+def _with(main: Element, extra: list[Element]) -> Element | list[Element]:
+    return [main, *extra] if extra else main
+
+
+def build_c(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    nodes, extra = _parasitics(
+        card, sp, scope, tuple(scope.node(w.text) for w in sp.nodes), ("rser", "lser")
+    )
     ic = _ic(sp, scope, "initial voltage")
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
@@ -118,23 +160,28 @@ def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
 
         charge = to_expr(field_value(sp.keywords["q"].value, scope, "charge expression"))
         charge = _scale(charge, m)
-        return Capacitor(
+        main = Capacitor(
             scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
         )
+        return _with(main, extra)
     value = _scale(_value(card, sp, "c", "capacitance", ctx, scope), m)
-    return Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    main = Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    return _with(main, extra)
 
 
-def build_l(card: Card, scope: Scope, ctx: Context) -> Element:
+def build_l(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    nodes, extra = _parasitics(
+        card, sp, scope, tuple(scope.node(w.text) for w in sp.nodes), ("rser",)
+    )
     ic = _ic(sp, scope, "initial current")
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
     value = _value(card, sp, "l", "inductance", ctx, scope)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
-    return Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    main = Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    return _with(main, extra)
 
 
 def _multiplier(card: Card, sp: Split, scope: Scope) -> float:

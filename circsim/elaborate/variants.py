@@ -49,12 +49,16 @@ class _Recording(Elaborator):
     def __init__(self, deck, overrides):
         super().__init__(deck, overrides)
         self.built: list[tuple[Card, int]] = []
+        self.several: list[Card] = []  # top-level cards that became more than one element
 
     def element(self, card, body, scope, depth, chain):
         i = len(self.circuit.elements)
         super().element(card, body, scope, depth, chain)
-        if depth == 0 and card.name[0] != "x" and len(self.circuit.elements) == i + 1:
-            self.built.append((card, i))
+        if depth == 0 and card.name[0] != "x":
+            if len(self.circuit.elements) == i + 1:
+                self.built.append((card, i))
+            else:
+                self.several.append(card)
 
 
 class VariantPlan:
@@ -113,6 +117,9 @@ class VariantPlan:
         for card in top.elements:
             if card.name[0] == "x" and (p := uses(card)):
                 return f"'{p}' reaches the subcircuit instance {card.name.upper()}"
+        for card in self._elab.several:
+            if p := uses(card):
+                return f"'{p}' reaches {card.name.upper()}, which elaborates into several elements"
         stack = list(top.subckts.values())
         while stack:
             body = stack.pop()

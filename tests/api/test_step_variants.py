@@ -66,6 +66,16 @@ C1 out 0 1u
 .END
 """
 
+PARASITIC = """a stepped LTspice Rser= (one card, several elements)
+.PARAM RS=1
+V1 in 0 PULSE(0 1 0 1m 1m 5m 10m)
+R1 in out 1k
+C1 out 0 1u Rser={RS}
+.TRAN 0.1m 20m
+.STEP PARAM RS LIST 1 100
+.END
+"""
+
 FUNC = """a stepped parameter reached through a .FUNC and a dependent .PARAM
 .PARAM AMP=1 G={2*AMP}
 .FUNC GAIN(x) {G*x}
@@ -149,7 +159,14 @@ def test_resistor_and_structure_change_run_correctly(text):
     assert r.stats["variants_rebuilt"] == 3
 
 
-@pytest.mark.parametrize(("text", "why"), [(MODEL, "reaches .MODEL dx"), (TSTOP, "reaches .TRAN")])
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        (MODEL, "reaches .MODEL dx"),
+        (TSTOP, "reaches .TRAN"),
+        (PARASITIC, "reaches C1, which elaborates into several elements"),
+    ],
+)
 def test_full_path_when_the_parameter_reaches_a_model_or_directive(text, why):
     r = api.simulate(text)
     assert why in r.stats["variant_note"]

@@ -106,7 +106,7 @@ BAD = [
         "not supported yet: LAPLACE",
     ),
     ("gaasfet", "t\nB1 d g s gmod\n", NotSupportedError, 2, 1, "GaAsFET"),
-    ("tran-short", "t\nR1 a 0 1\n.tran 1m\n", NetlistSyntaxError, 3, 7, "tstop"),
+    ("tran-short", "t\nR1 a 0 1\n.tran UIC\n", NetlistSyntaxError, 3, 10, "tstop"),
     ("tran-negative", "t\nR1 a 0 1\n.tran 1m -1\n", NetlistError, 3, 10, "tstop"),
     ("f-control", "t\nF1 a 0 Vnone 2\nR1 a 0 1\n", UnresolvedNameError, 2, 1, "'vnone'"),
     # a capacitor's current is no unknown and no functional of them (R, L, V... are)

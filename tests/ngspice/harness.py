@@ -176,7 +176,35 @@ def _tvcap(text: str) -> str:
     return "\n".join(out)
 
 
+_PARASITIC = re.compile(r"\s+(rser|lser|rpar|cpar)\s*=\s*(\S+)", re.IGNORECASE)
+
+
+def _parasitics(text: str) -> str:
+    """LTspice's `Rser= Lser= Rpar= Cpar=` on L and C cards (ngspice refuses them) ->
+    the equivalent circuit written out: the element, then Rser, then Lser in series to
+    n- through nodes `<name>_s1`, `<name>_s2`; Rpar and Cpar across n+ n-."""
+    lines = text.splitlines()
+    out = lines[:1]  # the title
+    for line in lines[1:]:
+        found = dict((k.lower(), v) for k, v in _PARASITIC.findall(line))
+        if not found or line.strip()[:1].lower() not in ("l", "c"):
+            out.append(line)
+            continue
+        name, p, n, *rest = _PARASITIC.sub("", line).split()
+        series = [(k, found[k]) for k in ("rser", "lser") if k in found and _num(found[k]) != 0]
+        ends = [f"{name}_s{i + 1}" for i in range(len(series))] + [n]
+        out.append(" ".join([name, p, ends[0], *rest]))
+        for i, (k, v) in enumerate(series):
+            out.append(f"{k[0]}{k}_{name} {ends[i]} {ends[i + 1]} {v}")
+        if "rpar" in found:
+            out.append(f"rpar_{name} {p} {n} {found['rpar']}")
+        if "cpar" in found and _num(found["cpar"]) != 0:
+            out.append(f"cpar_{name} {p} {n} {found['cpar']}")
+    return "\n".join(out)
+
+
 TRANSLATIONS = {
+    "parasitics": _parasitics,
     "tvcap": _tvcap,
     "limit": _limit,
     "pwr": _pwr,

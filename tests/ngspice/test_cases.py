@@ -38,6 +38,9 @@ def test_translations() -> None:
     assert h._table(line) == "BETAB t 0 V=pwl(min(max(V(d),-1),0.9), -1,-0.4, 0.9,0.7)"
     assert h._tran0(".TRAN 0 10m") == ".TRAN 1e-05 10m"
     assert h._tc("R1 a b 1k TC=0,0") == "R1 a b 1k"
+    assert h._parasitics("title\nL1 a b 1m Rser=2 Cpar=1n") == (
+        "title\nL1 a L1_s1 1m\nrrser_L1 L1_s1 b 2\ncpar_L1 a b 1n"
+    )
 
 
 def test_capmode_oracle_discriminates(tmp_path) -> None:
