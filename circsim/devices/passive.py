@@ -45,9 +45,9 @@ def _is_number(v) -> bool:
 
 
 def _value_fault(dev: Device, what: str, x, t: float, smap: SignalMap) -> str | None:
-    """"the resistance of r1 is 0 at t=… s" when the behavioural value of an R, C or L is
-    0 or not finite at (x, t) (an infinite conductance, or a row of the matrix lost or
-    poisoned). Evaluated only after a failed solve, never in the step loop."""
+    """The text "the resistance of r1 is 0 at t=… s" when the behavioural value of an R,
+    C or L is 0 or not finite at (x, t) (an infinite conductance, or a row of the matrix
+    lost or poisoned). Evaluated only after a failed solve, never in the step loop."""
     value = dev.element.value
     if value is None or _is_number(value):
         return None
