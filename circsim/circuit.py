@@ -61,6 +61,12 @@ class Waveform:
     delay: float = 0.0
 
 
+# A 0 V source `<element>#i` in series with an element whose current an output asks for
+# but which has no current unknown (a B I= source, a switch, a capacitor…): elaboration
+# adds it (circsim.elaborate.elaborator) and `I(<element>)` reads its branch.
+SENSE_SUFFIX = "#i"
+
+
 @dataclass
 class Element:
     """Base of all elements: hierarchical lower-case name, node names, where it came from."""

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from circsim.circuit import SENSE_SUFFIX
 from circsim.errors import CircsimError, SourcePos, UnresolvedNameError
 from circsim.mna import GROUND_INDEX, Stamps, Unknowns
 
@@ -169,6 +170,8 @@ class SignalMap:
                 br = self.ix.branch_index.get(key)
                 if br is not None:
                     break
+        if br is None:
+            br = self.ix.branch_index.get(name + SENSE_SUFFIX)
         if br is None:
             raise UnresolvedNameError(
                 f"I({name}): no voltage source, inductor or resistor named '{name}' "

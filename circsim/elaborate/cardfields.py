@@ -28,10 +28,20 @@ def take_nodes(card: Card, n: int, names: str) -> tuple[list[Word], list[Field]]
     """The first `n` fields as node words, and the rest."""
     fields = list(card.fields)
     nodes: list[Word] = []
-    for i in range(min(n, len(fields))):
+    i = 0
+    while i < min(n, len(fields)):
         f = fields[i]
         if isinstance(f, Group) and f.head is not None and f.spaced:
             fields[i : i + 1] = f.split_head()  # `0 (a, b)`: a node, then a group
+            continue
+        if (
+            isinstance(f, Group)
+            and f.head is None
+            and f.items
+            and all(isinstance(it, Word) for it in f.items)
+        ):
+            fields[i : i + 1] = f.items  # ngspice's `(a b)` node pair: the nodes
+        i += 1
     for i in range(n):
         if i >= len(fields) or isinstance(fields[i], KeyValue):
             got = len(nodes)

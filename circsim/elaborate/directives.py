@@ -202,6 +202,7 @@ def options(card: Card, scope: Scope, circuit: Circuit) -> None:
             circuit.options[key] = field_number(v, scope, f"option {key.upper()}")
         elif isinstance(f, Word):
             circuit.options[f.lower] = True
+            circuit.option_pos[f.lower] = f.pos
         else:
             raise NetlistSyntaxError(f"unexpected {describe(f)} in .OPTIONS", f.pos)
 
@@ -248,7 +249,8 @@ def initial(
 
 
 def outputs(card: Card, scope: Scope) -> tuple[list[tuple[str, SourcePos]] | None, list[str]]:
-    """Signals a `.PROBE`/`.PRINT`/`.SAVE` asks for, or None for "all".
+    """Signals a `.PROBE`/`.PRINT`/`.SAVE` asks for, or None for "all"; ngspice's `allv`
+    and `alli` come back as the markers "ALLV" and "ALLI".
 
     Returns (signals with positions, texts of fields that are not signals circsim writes:
     PSPICE W()/D()/NOISE(), ngspice @dev[param], VM()/VP() ...)."""
@@ -264,6 +266,9 @@ def outputs(card: Card, scope: Scope) -> tuple[list[tuple[str, SourcePos]] | Non
     for f in fields:
         if isinstance(f, Word) and f.lower in ("all", "*"):
             everything = True
+            continue
+        if isinstance(f, Word) and f.lower in ("allv", "alli"):  # ngspice
+            sigs.append((f.lower.upper(), f.pos))  # expanded once the circuit is flat
             continue
         if isinstance(f, Group) and f.lower in ("v", "i"):
             items = list(f.items)

@@ -12,15 +12,18 @@ the steps; it must not parse text or know element syntax itself.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 from pathlib import Path
 
 from circsim.circuit import (
     CCVS,
+    SENSE_SUFFIX,
     VCVS,
     BehavioralSource,
     Circuit,
+    Coupling,
     Element,
     Inductor,
     Model,
@@ -60,8 +63,28 @@ MAX_FUNC_NODES = 200_000
 
 
 # Elements whose current I(name) is an unknown or a linear functional of the unknowns:
-# what F, H and W can be controlled by (the engine resolves the signal and names any
-# that still cannot be read, such as a behavioural resistor's).
+def _has_current(el: Element) -> bool:
+    """A two-terminal current `I(name)` means something (ngspice's `alli`)."""
+    return (
+        len(el.nodes) >= 2 and not isinstance(el, Coupling) and not el.name.endswith(SENSE_SUFFIX)
+    )
+
+
+def _needs_sense(el: Element) -> bool:
+    """Its current is not an unknown or a fixed functional of them (circsim.devices.base
+    SignalMap): a sense source must carry it. V, L, E, H, B V= and a constant resistor
+    carry their own."""
+    if isinstance(el, VoltageSource | Inductor | VCVS | CCVS):
+        return False
+    if isinstance(el, BehavioralSource):
+        return el.kind != "v"
+    if isinstance(el, Resistor):
+        return not isinstance(el.value, float | int)
+    return _has_current(el)
+
+
+# what carries its own current unknown (or a fixed functional of them); any other element
+# with terminals that F, H, W or an I() signal reads gets a sense source (`_sense`).
 _CURRENT_CARRIERS = (VoltageSource, Inductor, VCVS, CCVS, BehavioralSource, Resistor)
 
 
@@ -476,6 +499,10 @@ class Elaborator:
                 raise
             except NetlistError as exc:
                 self._add_error(exc)
+        if c.options:
+            from circsim.solve.options import checked_options
+
+            c.options = checked_options(c.options, c.option_pos, self.warn)
         if temps:
             c.temp = temps[0][0]
             if len(temps) > 1:
@@ -507,6 +534,7 @@ class Elaborator:
 
     def check(self) -> None:
         c = self.circuit
+        self._to_sense: list[Element] = []  # elements whose current a signal or output reads
         by_name: dict[str, Element] = {}
         for el in c.elements:
             other = by_name.get(el.name)
@@ -529,12 +557,13 @@ class Elaborator:
                             f"{el.name}: controlling source '{control}' does not exist", el.pos
                         )
                     )
+                elif _needs_sense(src):
+                    self._to_sense.append(src)
                 elif not isinstance(src, _CURRENT_CARRIERS):
                     self._add_error(
                         ElaborationError(
                             f"{el.name}: controlling element '{control}' carries no current "
-                            "a signal can name (expected a V, E, H or B source, an inductor "
-                            "or a resistor)",
+                            "(a coupling K has no terminals)",
                             el.pos,
                         )
                     )
@@ -548,18 +577,10 @@ class Elaborator:
                 if e is not None and not isinstance(e, float | int):
                     self._check_signals(el, e, by_name)
         nodes = set(c.nodes()) | {"0"}
-        for s, pos in getattr(self, "_probes", []):
-            inner = s[2:-1].split(",")
-            if s[0] == "V":
-                bad = [n for n in inner if n not in nodes]
-                if bad:
-                    self._add_error(
-                        UnresolvedNameError(f"{s}: no node named '{bad[0]}' in the circuit", pos)
-                    )
-            elif inner[0] not in by_name and not self._prefixless(inner[0], by_name):
-                self._add_error(
-                    UnresolvedNameError(f"{s}: no element named '{inner[0]}' in the circuit", pos)
-                )
+        if c.outputs is not None:
+            self._resolve_outputs(c, nodes, by_name)
+        for el in self._to_sense:
+            self._sense(el)
         for table, what in ((c.ic, ".IC"), (c.nodeset, ".NODESET")):
             for node in [n for n in table if n not in nodes]:
                 self.warn(
@@ -568,6 +589,54 @@ class Elaborator:
                 del table[node]
         if not c.elements and not self.errors:
             self.warn("the netlist has no elements", None)
+
+    def _resolve_outputs(self, c: Circuit, nodes: set[str], by_name: dict[str, Element]) -> None:
+        """The requested outputs, checked against the flat circuit: `allv`/`alli` expanded,
+        a name that is not in the circuit dropped with a warning (an output card never
+        stops a run, as in ngspice), and a 0 V sense source put in series with every
+        element whose current is asked for but has no current unknown."""
+        pos_of = dict(reversed(getattr(self, "_probes", [])))
+        out: dict[str, None] = {}
+        for s in c.outputs:
+            if s == "ALLV":
+                out.update((f"V({n})", None) for n in c.nodes() if not n.endswith(SENSE_SUFFIX))
+            elif s == "ALLI":
+                out.update((f"I({e.name})", None) for e in c.elements if _has_current(e))
+            else:
+                out[s] = None
+        kept = []
+        for s in out:
+            inner = s[2:-1].split(",")
+            if s[0] == "V":
+                bad = [n for n in inner if n not in nodes]
+                if bad:
+                    self.warn(
+                        f"{s}: no node named '{bad[0]}' in the circuit; not written", pos_of.get(s)
+                    )
+                    continue
+            elif inner[0] not in by_name and not self._prefixless(inner[0], by_name):
+                self.warn(
+                    f"{s}: no element named '{inner[0]}' in the circuit; not written", pos_of.get(s)
+                )
+                continue
+            elif inner[0] in by_name and not _has_current(by_name[inner[0]]):
+                self.warn(f"{s}: {inner[0]} carries no current; not written", pos_of.get(s))
+                continue
+            elif inner[0] in by_name and _needs_sense(by_name[inner[0]]):
+                self._to_sense.append(by_name[inner[0]])
+            kept.append(s)
+        c.outputs = kept
+
+    def _sense(self, el: Element) -> None:
+        """A 0 V source `<name>#i` from n+ to a new node `<name>#i`, where the element now
+        starts: I(<name>) is its branch current (circsim.circuit.SENSE_SUFFIX)."""
+        c = self.circuit
+        name = el.name + SENSE_SUFFIX
+        if any(e.name == name for e in c.elements):
+            return
+        i = next(k for k, e in enumerate(c.elements) if e is el)
+        c.elements[i] = dataclasses.replace(el, nodes=(name, *el.nodes[1:]))
+        c.elements.append(VoltageSource(name, (el.nodes[0], name), pos=el.pos))
 
     def _prefixless(self, name: str, by_name: Mapping[str, Element]) -> bool:
         return any(n.split("_", 1)[-1] == name for n in by_name if "_" in n)
@@ -591,6 +660,8 @@ class Elaborator:
                     target = by_name.get(n)
                     if n in self._failed:
                         continue
+                    if target is not None and _needs_sense(target):
+                        self._to_sense.append(target)
                     if target is None and not self._prefixless(n, by_name):
                         self._add_error(
                             UnresolvedNameError(

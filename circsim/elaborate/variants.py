@@ -174,7 +174,10 @@ class VariantPlan:
         elab.warnings = []
         try:
             for card, i in self.rebuilt:
-                c.elements[i] = builder(card.name[0])(card, scope, elab)
+                el = builder(card.name[0])(card, scope, elab)
+                if el.nodes != self.base.elements[i].nodes:  # moved behind a sense source
+                    el = dataclasses.replace(el, nodes=self.base.elements[i].nodes)
+                c.elements[i] = el
             warned = elab.warnings
         finally:
             elab.warnings = saved

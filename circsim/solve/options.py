@@ -1,8 +1,9 @@
 """Simulator options: SPICE's tolerances and method choices, from `.OPTIONS` and defaults.
 
 A frozen value built once per run from `Circuit.options` (lower-case keys); unknown keys are
-kept in `extra` so `-v` can print them. Defaults are ngspice's (cktntask.c). This module only
-holds values; nothing here reads files or runs analyses.
+kept in `extra`. Elaboration checks them once (`checked_options`): an unknown option or a
+bad value is a warning and is ignored, as in ngspice. Defaults are ngspice's (cktntask.c).
+This module only holds values; nothing here reads files or runs analyses.
 """
 
 from __future__ import annotations
@@ -98,3 +99,21 @@ class Options:
             kw["maxord"] = 2
         kw["maxord"] = max(1, min(int(kw.get("maxord", 2)), 2))
         return cls(**kw, extra=extra)
+
+
+def checked_options(options: dict[str, Any], pos: dict, warn) -> dict[str, Any]:
+    """The options without those whose value is bad; each bad value and each option circsim
+    does not use is said through `warn(message, pos)` and ignored, as ngspice goes on."""
+    good: dict[str, Any] = {}
+    for key, value in options.items():
+        try:
+            extra = Options.from_circuit({key: value}, pos).extra
+        except ElaborationError as exc:
+            warn(f"{exc.message}; ignored", exc.pos)
+            continue
+        if extra:
+            v = f"{value:g}" if isinstance(value, float) else value
+            shown = key.upper() if value is True else f"{key.upper()}={v}"
+            warn(f".OPTIONS {shown} is not an option circsim uses; ignored", pos.get(key))
+        good[key] = value
+    return good

@@ -77,3 +77,99 @@ def test_bad_parasitics_are_errors_at_the_value(bad) -> None:
     with pytest.raises(NetlistError) as err:
         load(f"p\nL1 a 0 1m {bad}\n")
     assert err.value.pos.line == 2 and err.value.pos.col == 12 + len(bad.split("=")[0])  # the value
+
+
+SAVE = """save forms
+V1 in 0 SIN(0 1 50)
+R1 in a 1k
+B1 b 0 I={V(a)*1m}
+R2 b 0 {1k*(1 + 0.1*time)}
+C1 a 0 1u
+L1 a c 1m
+K1 L1 L2 0.5
+L2 c 0 1m
+"""
+
+
+def test_save_allv_alli_expand_on_the_flat_circuit() -> None:
+    c = load(SAVE + ".save allv\n.save alli\n")
+    assert c.outputs[:3] == ["V(in)", "V(a)", "V(b)"] and "V(c)" in c.outputs
+    currents = [s for s in c.outputs if s.startswith("I(")]
+    assert currents == ["I(v1)", "I(r1)", "I(b1)", "I(r2)", "I(c1)", "I(l1)", "I(l2)"]
+    # B1 (I=), the behavioural R2 and C1 have no current unknown: a 0 V source carries it
+    sensed = sorted(e.name for e in c.elements if e.name.endswith("#i"))
+    assert sensed == ["b1#i", "c1#i", "r2#i"]
+    assert c.element("b1").nodes == ("b1#i", "0") and c.element("b1#i").nodes == ("b", "b1#i")
+    assert "V(b1#i)" not in c.outputs  # allv is the circuit's own nodes
+
+
+def test_unknown_outputs_warn_and_the_run_goes_on() -> None:
+    c = load(SAVE + ".save v(a) v(nosuch) i(nosuch) i(k1) @r1[i]\n.tran 1m 10m\n")
+    assert c.outputs == ["V(a)"]
+    text = "\n".join(w.message for w in c.warnings)
+    assert "V(nosuch): no node named 'nosuch'" in text
+    assert "I(nosuch): no element named 'nosuch'" in text
+    assert "I(k1): k1 carries no current" in text and "'@r1[i]'" in text
+    r = simulate(SAVE + ".save v(a) v(nosuch)\n.tran 1m 10m\n")
+    assert list(r.signals) == ["V(a)"]
+
+
+def test_a_sensed_current_under_step_keeps_its_sense_source() -> None:
+    deck = SAVE + ".param rv=1k\n.save i(r2) v(b)\n.tran 1m 10m\n.step param rv list 1k 2k\n"
+    r = simulate(deck.replace("{1k*(1 + 0.1*time)}", "{rv*(1 + 0.1*time)}"))
+    assert r.stats["variants_rebuilt"] == 2
+    for run, rv in zip(r.runs, (1e3, 2e3), strict=True):  # I(r2) = V(b)/R2(t), per variant
+        expect = np.asarray(run["V(b)"]) / (rv * (1 + 0.1 * run.time))
+        np.testing.assert_allclose(run["I(r2)"], expect, rtol=1e-9, atol=1e-15)
+
+
+def test_f_h_and_expressions_read_the_current_of_any_element() -> None:
+    """F controlled by a B I= source and by a capacitor, an I() of a behavioural R in an
+    expression: each gets a sense source, and the values are the closed forms."""
+    deck = """controls
+V1 in 0 SIN(0 1 50)
+B1 a 0 I={2m*V(in)}
+R1 a 0 1k
+F1 f 0 B1 3
+RF f 0 1
+C1 in c 1u
+RC c 0 10
+H1 h 0 C1 100
+RH h 0 1
+R2 in d {1k*(1 + time)}
+RD d 0 1
+B2 g 0 V={1000*I(R2)}
+RG g 0 1
+.tran 0.05m 20m
+"""
+    r = simulate(deck + ".save v(in) v(f) v(h) v(g) i(c1) i(b1) v(d)\n")
+    vin = np.asarray(r["V(in)"])
+    np.testing.assert_allclose(r["I(b1)"], 2e-3 * vin, rtol=1e-9, atol=1e-15)
+    # F: current 3·I(B1) from f through F1 to ground, so V(f) = -3·I(B1)·1 ohm
+    np.testing.assert_allclose(r["V(f)"], -3 * 2e-3 * vin, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(r["V(h)"], 100 * np.asarray(r["I(c1)"]), rtol=1e-9, atol=1e-12)
+    i_r2 = (vin - np.asarray(r["V(d)"])) / (1e3 * (1 + r.time))
+    np.testing.assert_allclose(r["V(g)"], 1000 * i_r2, rtol=1e-6, atol=1e-9)
+
+
+def test_parenthesised_node_pairs() -> None:
+    c = load("p\nE1 (a 0) (c d) 10\nG1 (b 0) (c d) 1m\nR1 (x y) 1k\nD1 (x 0) dm\n.model dm d\n")
+    e1, g1, r1, d1 = c.elements
+    assert e1.nodes == ("a", "0", "c", "d") and e1.gain == 10
+    assert g1.nodes == ("b", "0", "c", "d") and g1.gain == 1e-3
+    assert r1.nodes == ("x", "y") and d1.nodes == ("x", "0")
+
+
+def test_unknown_options_and_bad_values_warn_and_are_ignored() -> None:
+    deck = RC + ".options foo=3 nopage method=bogus reltol=abc abstol=1e-10 interp\n.tran 1m 5m\n"
+    c = load(deck)
+    msgs = {w.message: w.pos for w in c.warnings}
+    assert msgs[".OPTIONS FOO=3 is not an option circsim uses; ignored"].col == 14
+    assert msgs[".OPTIONS NOPAGE is not an option circsim uses; ignored"].col == 16
+    assert ".OPTIONS METHOD=bogus: expected TRAP, GEAR or EULER; ignored" in msgs
+    assert ".OPTIONS RELTOL=abc: expected a number; ignored" in msgs
+    assert len(msgs) == 4  # abstol and interp are used
+    assert "method" not in c.options and "reltol" not in c.options
+    assert c.options["abstol"] == 1e-10 and c.options["interp"] is True
+    r = simulate(deck)  # runs with the defaults for what was ignored
+    assert r.time[-1] == pytest.approx(5e-3)

@@ -110,7 +110,14 @@ BAD = [
     ("tran-negative", "t\nR1 a 0 1\n.tran 1m -1\n", NetlistError, 3, 10, "tstop"),
     ("f-control", "t\nF1 a 0 Vnone 2\nR1 a 0 1\n", UnresolvedNameError, 2, 1, "'vnone'"),
     # a capacitor's current is no unknown and no functional of them (R, L, V... are)
-    ("f-control-kind", "t\nF1 a 0 C1 2\nC1 a 0 1\n", ElaborationError, 2, 1, "no current"),
+    (
+        "f-control-kind",
+        "t\nL1 a 0 1\nL2 b 0 1\nK1 L1 L2 0.5\nF1 a 0 K1 2\n",
+        ElaborationError,
+        5,
+        1,
+        "no current",
+    ),
     ("k-missing", "t\nL1 a 0 1\nK1 L1 L2 0.5\n", UnresolvedNameError, 3, 1, "'l2'"),
     ("k-range", "t\nL1 a 0 1\nL2 b 0 1\nK1 L1 L2 1.5\n", NetlistError, 4, 10, "(0, 1]"),
     ("pwl-order", "t\nV1 a 0 PWL(0 0 2 1 1 0)\n", NetlistError, 2, 20, "before"),
@@ -124,7 +131,6 @@ BAD = [
         None,
         "ENDREPEAT",
     ),
-    ("probe-node", "t\nR1 a 0 1\n.probe V(zz)\n", UnresolvedNameError, 3, 8, "'zz'"),
     ("expr-node", "t\nE1 a 0 VALUE={V(nowhere)}\n", UnresolvedNameError, 2, 1, "nowhere"),
     ("expr-branch", "t\nG1 a 0 VALUE={I(vx)}\nR1 a 0 1\n", UnresolvedNameError, 2, 1, "vx"),
     ("table-odd", "t\nE1 a 0 TABLE {V(a)} = (0,0) (1)\n", NetlistSyntaxError, 2, None, "pairs"),
