@@ -31,6 +31,7 @@ from circsim.circuit import (
     Resistor,
     VoltageSource,
 )
+from circsim.elaborate import conditionals as cond
 from circsim.elaborate import directives as dirs
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
@@ -199,6 +200,7 @@ class Elaborator:
         # reported again.
         self._failed: set[str] = set()
         self._ic_pos: dict[str, SourcePos] = {}
+        self._conditions: list[Card] = []  # the .if/.elseif cards (their parameters)
 
     # --- Context protocol for the builders ------------------------------------------------
 
@@ -238,18 +240,13 @@ class Elaborator:
         exp = expand(self.deck, self.errors)
         self.warnings.extend(exp.warnings)
         self.circuit.annotations = [(a.key, a.rest) for a in exp.annotations]
-        top = collect(exp.cards, self.errors, self.warnings)
+        cards = exp.cards
+        if cond.has_conditionals(cards):
+            cards = self._conditionals(cards)
+        top = collect(cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)
-        defs = []
-        for card in top.params:
-            try:
-                defs.extend(param_defs(card, self.warnings))
-            except NetlistError as exc:
-                self.errors.append(exc)
-        overrides = check_overrides(self.overrides, defs)
-        funcs = self.funcs_of(top, {})
-        values = resolve_params(defs, {}, funcs, self.errors, overrides)
+        defs, values, funcs = self._global_params(top, self.errors)
         self.circuit.params = {d.name: values[d.name] for d in defs if d.name in values}
         scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
         self._global_scope = scope
@@ -283,6 +280,34 @@ class Elaborator:
                 raise self.errors[0]
             raise MultipleErrors(self.errors)
         return self.circuit
+
+    def _global_params(self, top: Body, errors: list[CircsimError]):
+        """(definitions, values, functions) of the top level's `.param`/`.func`."""
+        defs = []
+        for card in top.params:
+            try:
+                defs.extend(param_defs(card, self.warnings if errors is self.errors else []))
+            except NetlistError as exc:
+                errors.append(exc)
+        overrides = check_overrides(self.overrides, defs)
+        funcs = self.funcs_of(top, {})
+        return defs, resolve_params(defs, {}, funcs, errors, overrides), funcs
+
+    def _conditionals(self, cards: list[Card]) -> list[Card]:
+        """`.if` blocks resolved with the parameters defined outside them (the problems
+        of those cards are reported by the real pass over the chosen cards)."""
+        self._conditions = [c for c in cards if c.name in (".if", ".elseif")]
+        pre = collect(cond.outside(cards), [], [])
+        saved, self.errors = self.errors, []
+        try:
+            _, values, funcs = self._global_params(pre, [])
+        except CircsimError:  # said again by the real pass
+            values, funcs = {}, {}
+        finally:
+            self.errors = saved
+            self._funcs.pop(id(pre), None)  # a temporary body: no cache entry by its id
+        scope = Scope(params=values, funcs=funcs, body=pre)
+        return cond.select(cards, scope, self.errors)
 
     def _add_error(self, exc: CircsimError) -> None:
         self.errors.append(exc)

@@ -117,6 +117,9 @@ class VariantPlan:
         for card in top.elements:
             if card.name[0] == "x" and (p := uses(card)):
                 return f"'{p}' reaches the subcircuit instance {card.name.upper()}"
+        for card in self._elab._conditions:
+            if p := uses(card):
+                return f"'{p}' reaches {card.name.upper()} ({card.pos})"
         for card in self._elab.several:
             if p := uses(card):
                 return f"'{p}' reaches {card.name.upper()}, which elaborates into several elements"

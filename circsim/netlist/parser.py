@@ -280,8 +280,9 @@ def _card(path: str, segments: list[_Segment]) -> Card:
     if not fields:
         raise NetlistSyntaxError("empty card", posmap(0))
     head = fields[0]
-    if isinstance(head, Group) and head.head is not None and head.spaced:
-        # `E1 (a b) (c d) 10`: the name, then a parenthesised node pair (ngspice)
+    if isinstance(head, Group) and head.head is not None and (head.spaced or head.head[0] == "."):
+        # `E1 (a b) (c d) 10`: the name, then a parenthesised node pair (ngspice);
+        # `.if(a == 1)`: the directive, then its condition
         head, group = head.split_head()
         fields = (head, group, *fields[1:])
     if isinstance(head, KeyValue) and isinstance(head.key, Word):

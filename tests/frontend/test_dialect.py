@@ -173,3 +173,59 @@ def test_unknown_options_and_bad_values_warn_and_are_ignored() -> None:
     assert c.options["abstol"] == 1e-10 and c.options["interp"] is True
     r = simulate(deck)  # runs with the defaults for what was ignored
     assert r.time[-1] == pytest.approx(5e-3)
+
+
+IF = """if blocks
+.param mode=2
+V1 in 0 SIN(0 1 50)
+.if (mode == 1)
+R1 in out 1k
+.elseif (mode == 2)
+R1 in out 2k
+.else
+R1 in out 3k
+* a branch not taken is not read: Q1 would be refused
+Q1 c b e qmod
+.endif
+R2 out 0 1k
+"""
+
+
+@pytest.mark.parametrize(("mode", "r1"), [(1, 1e3), (2, 2e3), (7, None)])
+def test_if_blocks_choose_by_parameters(mode, r1) -> None:
+    if r1 is None:
+        with pytest.raises(NetlistError, match="bipolar"):
+            load(IF, {"mode": mode})
+        return
+    c = load(IF, {"mode": mode})
+    assert [(e.name, e.value) for e in c.elements if e.name.startswith("r")] == [
+        ("r1", r1),
+        ("r2", 1e3),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("text", "words", "line"),
+    [
+        ("t\n.else\nR1 a 0 1\n", ".ELSE without .IF", 2),
+        ("t\nR1 a 0 1\n.endif\n", ".ENDIF without .IF", 3),
+        ("t\n.if (1)\nR1 a 0 1\n", ".IF without .ENDIF", 2),
+        ("t\n.if (1)\n.else\n.elseif (1)\n.endif\nR1 a 0 1\n", ".ELSEIF after .ELSE", 4),
+        ("t\n.if (time > 1)\n.endif\nR1 a 0 1\n", "expression of parameters", 2),
+        ("t\n.if (nosuch)\n.endif\nR1 a 0 1\n", "nosuch", 2),
+    ],
+)
+def test_bad_if_blocks_are_errors_at_their_card(text, words, line) -> None:
+    with pytest.raises(NetlistError) as err:
+        load(text)
+    errs = getattr(err.value, "errors", [err.value])
+    hit = [e for e in errs if words in e.message]
+    assert hit and hit[0].pos.line == line, [e.message for e in errs]
+
+
+def test_a_stepped_parameter_in_an_if_condition_elaborates_each_variant() -> None:
+    r = simulate(IF.replace("Q1 c b e qmod\n", "") + ".tran 1m 20m\n.step param mode list 1 2\n")
+    assert "reaches .IF" in r.stats["variant_note"] or "reaches .ELSEIF" in r.stats["variant_note"]
+    a, b = (np.asarray(run["V(out)"]) for run in r.runs)
+    assert abs(a).max() == pytest.approx(0.5, rel=2e-2)  # 1k/(1k+1k)
+    assert abs(b).max() == pytest.approx(1 / 3, rel=2e-2)  # 1k/(2k+1k)

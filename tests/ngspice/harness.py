@@ -302,7 +302,7 @@ def ngspice_deck(text: str, signals: list[str], translations=(), tmax=None) -> s
     body = []
     for line in lines:
         low = line.strip().lower()
-        if low.startswith(".end") and not low.startswith(".ends"):
+        if low.split()[:1] == [".end"]:  # not .ends/.endif/.endc
             break
         if low.startswith(".options") and "capmode" in low:
             continue  # a circsim-only option
