@@ -82,14 +82,103 @@ def _value(card: Card, sp: Split, key: str, what: str, ctx: Context, scope: Scop
     return field_value(pos[0], scope, what)
 
 
+# ngspice's resistor length when the card gives none (measured with ngspice 39: RSH=100,
+# DEFW=2u and no L give 500 ohm)
+_R_LENGTH = 10e-6
+
+
+def _r_model_word(sp: Split, scope: Scope) -> Word | None:
+    """The positional word that names a .MODEL visible here, if any."""
+    body = scope.body
+    for f in sp.positional:
+        if (
+            isinstance(f, Word)
+            and f.value is None
+            and f.lower not in scope.params
+            and body is not None
+            and body.find_model(f.lower) is not None
+        ):
+            return f
+    return None
+
+
+def _r_with_model(card: Card, sp: Split, scope: Scope, ctx: Context, word: Word) -> Any:
+    """The resistance of `R … model …`: ngspice's R model (the value if given, else
+    RSH·(L − 2·SHORT)/(W − 2·NARROW), else its R=) or PSPICE's RES model (the value times
+    R=). The model's TC1/TC2 are the element's unless it gives its own."""
+    model = ctx.model(word, "r", scope)
+    rest = [f for f in sp.positional if f is not word]
+    _extra(card, rest[1:], "field after the value")
+    value = field_value(rest[0], scope, "resistance") if rest else None
+    if "r" in sp.keywords:
+        if value is not None:
+            raise NetlistSyntaxError(
+                f"{card.name}: both a positional resistance and R= given", rest[0].pos
+            )
+        value = field_value(sp.keywords["r"].value, scope, "resistance")
+    p = model.params
+    geometric = model.kind == "r" and value is None and p.get("rsh", 0.0) != 0.0
+    for key in ("l", "w"):
+        if key in sp.keywords and not geometric:
+            ctx.warn(
+                f"{card.name}: {key.upper()}= is used only with an R model's RSH and no "
+                "value; ignored",
+                sp.keywords[key].pos,
+            )
+    if model.kind == "res":
+        if value is None:
+            raise NetlistSyntaxError(f"{card.name}: expected a resistance value", card.end_pos)
+        return _scale(value, p.get("r", 1.0))
+    if value is not None:
+        return value
+    if geometric:
+        length = _kw_number(sp, "l", scope, _R_LENGTH)
+        width = _kw_number(sp, "w", scope, p.get("defw", 10e-6))
+        eff_l = length - 2 * p.get("short", 0.0)
+        eff_w = width - 2 * p.get("narrow", 0.0)
+        if not (eff_l > 0 and eff_w > 0):
+            raise NetlistError(
+                f"{card.name}: the effective length ({eff_l:g} m) and width ({eff_w:g} m) "
+                f"of model {model.name} must be positive",
+                card.pos,
+            )
+        return p["rsh"] * eff_l / eff_w
+    if "r" in p:
+        return float(p["r"])
+    raise NetlistSyntaxError(
+        f"{card.name}: expected a resistance value (model {model.name} has neither RSH nor R)",
+        card.end_pos,
+    )
+
+
+def _kw_number(sp: Split, key: str, scope: Scope, default: float) -> float:
+    if key not in sp.keywords:
+        return default
+    return field_number(sp.keywords[key].value, scope, key.upper())
+
+
 def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    value = _value(card, sp, "r", "resistance", ctx, scope)
+    word = _r_model_word(sp, scope)
+    if word is not None:
+        value = _r_with_model(card, sp, scope, ctx, word)
+        model_tc = ctx.model(word, "r", scope).params
+    else:
+        for key in ("l", "w"):
+            if key in sp.keywords:
+                ctx.warn(
+                    f"{card.name}: {key.upper()}= is used only with an R model; ignored",
+                    sp.keywords[key].pos,
+                )
+        value = _value(card, sp, "r", "resistance", ctx, scope)
+        model_tc = {}
     if isinstance(value, float) and value == 0.0:
         raise NetlistError(f"{card.name}: resistance is zero", card.pos)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
     tc1, tc2 = _tc(card, sp, scope)
+    if not any(k in sp.keywords for k in ("tc", "tc1", "tc2")):
+        tc1, tc2 = model_tc.get("tc1", 0.0), model_tc.get("tc2", 0.0)
     _extra(card, sum(sp.after.values(), []), "field")
     return Resistor(
         scope.element(card.name),

@@ -103,6 +103,8 @@ def test_the_table_covers_every_model_type_and_parameter_mapping():
         "csw": set(HYSTERETIC_I),
         "vswitch": set(SMOOTH),
         "iswitch": set(SMOOTH_I),
+        "r": {"rsh", "defw", "narrow", "short", "r", "tc1", "tc2"},
+        "res": {"r", "tc1", "tc2"},
     }
     for kind, params in MODEL_PARAMS.items():
         assert [p.name for p in params] == list(dict.fromkeys(p.name for p in params)), kind
@@ -191,3 +193,30 @@ def test_the_devices_read_exactly_the_tables_names():
     smooth = _names_read(switch, ("SmoothSwitch",))
     assert smooth == {p.name for k in ("vswitch", "iswitch") for p in MODEL_PARAMS[k]}
     assert "CJ0" in next(p.doc for p in MODEL_PARAMS["d"] if p.name == "cjo")
+
+
+def test_the_resistor_elaboration_reads_exactly_the_tables_names():
+    """The R/RES model parameters are read where the value is computed (elaboration):
+    every `p.get("x")`, `p["x"]` and `model_tc.get("x")` there names a table entry, and
+    every entry is read."""
+    from circsim.elaborate import elements
+
+    read_names = set()
+    for fn in (elements._r_with_model, elements.build_r):
+        for node in ast.walk(ast.parse(inspect.getsource(fn))):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "get"
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id in ("p", "model_tc")
+            ):
+                read_names.add(node.args[0].value)
+            if (
+                isinstance(node, ast.Subscript)
+                and isinstance(node.value, ast.Name)
+                and node.value.id == "p"
+            ):
+                read_names.add(node.slice.value)
+    table = {p.name for k in ("r", "res") for p in MODEL_PARAMS[k]}
+    assert read_names == table
