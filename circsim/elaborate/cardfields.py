@@ -28,20 +28,10 @@ def take_nodes(card: Card, n: int, names: str) -> tuple[list[Word], list[Field]]
     """The first `n` fields as node words, and the rest."""
     fields = list(card.fields)
     nodes: list[Word] = []
-    i = 0
-    while i < min(n, len(fields)):
-        f = fields[i]
-        if isinstance(f, Group) and f.head is not None and f.spaced:
-            fields[i : i + 1] = f.split_head()  # `0 (a, b)`: a node, then a group
-            continue
-        if (
-            isinstance(f, Group)
-            and f.head is None
-            and f.items
-            and all(isinstance(it, Word) for it in f.items)
-        ):
-            fields[i : i + 1] = f.items  # ngspice's `(a b)` node pair: the nodes
-        i += 1
+    for i in range(min(n, len(fields))):
+        if isinstance(fields[i], Group):  # rare: only then the slower pass
+            fields = _ungroup(fields, n)
+            break
     for i in range(n):
         if i >= len(fields) or isinstance(fields[i], KeyValue):
             got = len(nodes)
@@ -54,6 +44,26 @@ def take_nodes(card: Card, n: int, names: str) -> tuple[list[Word], list[Field]]
             raise NetlistSyntaxError(f"{card.name}: expected a node name here", f.pos)
         nodes.append(f)
     return nodes, fields[n:]
+
+
+def _ungroup(fields: list[Field], n: int) -> list[Field]:
+    """Groups among the first `n` fields: `0 (a, b)` is a node, then a group; ngspice's
+    `(a b)` node pair is the nodes themselves."""
+    i = 0
+    while i < min(n, len(fields)):
+        f = fields[i]
+        if isinstance(f, Group) and f.head is not None and f.spaced:
+            fields[i : i + 1] = f.split_head()
+            continue
+        if (
+            isinstance(f, Group)
+            and f.head is None
+            and f.items
+            and all(isinstance(it, Word) for it in f.items)
+        ):
+            fields[i : i + 1] = f.items
+        i += 1
+    return fields
 
 
 def split(card: Card, n: int, names: str, flags: tuple[str, ...] = ()) -> Split:

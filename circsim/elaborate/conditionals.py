@@ -23,7 +23,10 @@ MARKERS = (".if", ".elseif", ".else", ".endif")
 
 
 def has_conditionals(cards: list[Card]) -> bool:
-    return any(c.name in MARKERS for c in cards)
+    for c in cards:  # a plain loop: this runs over every card of every netlist
+        if c.name in MARKERS:
+            return True
+    return False
 
 
 def outside(cards: list[Card]) -> list[Card]:

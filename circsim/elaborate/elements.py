@@ -30,6 +30,8 @@ class Context(Protocol):
 
 def _check_keywords(card: Card, sp: Split, ctx: Context) -> None:
     """Keywords the card's signature does not list are ignored with a warning."""
+    if not sp.keywords:  # most cards: no signature lookup
+        return
     allowed = {p.name for p in signature(card.name[0]).keywords}
     for key, kv in sp.keywords.items():
         if key not in allowed:
@@ -91,12 +93,13 @@ def _r_model_word(sp: Split, scope: Scope) -> Word | None:
     """The positional word that names a .MODEL visible here, if any."""
     body = scope.body
     for f in sp.positional:
+        # a word that starts with a letter is never a number (no parse needed)
         if (
             isinstance(f, Word)
-            and f.value is None
-            and f.lower not in scope.params
+            and f.text[0].isalpha()
             and body is not None
             and body.find_model(f.lower) is not None
+            and f.lower not in scope.params
         ):
             return f
     return None
@@ -160,25 +163,31 @@ def _kw_number(sp: Split, key: str, scope: Scope, default: float) -> float:
 def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    word = _r_model_word(sp, scope)
+    pos = sp.positional
+    word = None
+    # the usual `R a b 1k` needs no model lookup (the front end's speed is per card)
+    if len(pos) != 1 or (isinstance(pos[0], Word) and pos[0].text[0] > "9"):  # a letter
+        word = _r_model_word(sp, scope)
+    model_tc: dict[str, float] = {}
     if word is not None:
         value = _r_with_model(card, sp, scope, ctx, word)
         model_tc = ctx.model(word, "r", scope).params
     else:
-        for key in ("l", "w"):
-            if key in sp.keywords:
-                ctx.warn(
-                    f"{card.name}: {key.upper()}= is used only with an R model; ignored",
-                    sp.keywords[key].pos,
-                )
+        if sp.keywords:
+            for key in ("l", "w"):
+                if key in sp.keywords:
+                    ctx.warn(
+                        f"{card.name}: {key.upper()}= is used only with an R model; ignored",
+                        sp.keywords[key].pos,
+                    )
         value = _value(card, sp, "r", "resistance", ctx, scope)
-        model_tc = {}
     if isinstance(value, float) and value == 0.0:
         raise NetlistError(f"{card.name}: resistance is zero", card.pos)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
     tc1, tc2 = _tc(card, sp, scope)
-    if not any(k in sp.keywords for k in ("tc", "tc1", "tc2")):
-        tc1, tc2 = model_tc.get("tc1", 0.0), model_tc.get("tc2", 0.0)
+    if model_tc and "tc" not in sp.keywords and "tc1" not in sp.keywords:
+        if "tc2" not in sp.keywords:
+            tc1, tc2 = model_tc.get("tc1", 0.0), model_tc.get("tc2", 0.0)
     _extra(card, sum(sp.after.values(), []), "field")
     return Resistor(
         scope.element(card.name),
@@ -226,16 +235,13 @@ def _parasitics(
     return (a, main_b), extra
 
 
-def _with(main: Element, extra: list[Element]) -> Element | list[Element]:
-    return [main, *extra] if extra else main
-
-
 def build_c(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    nodes, extra = _parasitics(
-        card, sp, scope, tuple(scope.node(w.text) for w in sp.nodes), ("rser", "lser")
-    )
+    nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    extra: list[Element] = []
+    if sp.keywords:
+        nodes, extra = _parasitics(card, sp, scope, nodes, ("rser", "lser"))
     ic = _ic(sp, scope, "initial voltage")
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
@@ -252,25 +258,26 @@ def build_c(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
         main = Capacitor(
             scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
         )
-        return _with(main, extra)
+        return [main, *extra] if extra else main
     value = _scale(_value(card, sp, "c", "capacitance", ctx, scope), m)
     main = Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
-    return _with(main, extra)
+    return [main, *extra] if extra else main
 
 
 def build_l(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    nodes, extra = _parasitics(
-        card, sp, scope, tuple(scope.node(w.text) for w in sp.nodes), ("rser",)
-    )
+    nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    extra: list[Element] = []
+    if sp.keywords:
+        nodes, extra = _parasitics(card, sp, scope, nodes, ("rser",))
     ic = _ic(sp, scope, "initial current")
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
     value = _value(card, sp, "l", "inductance", ctx, scope)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
     main = Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
-    return _with(main, extra)
+    return [main, *extra] if extra else main
 
 
 def _multiplier(card: Card, sp: Split, scope: Scope) -> float:
