@@ -17,6 +17,7 @@ I/O or knows the integration method.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from circsim import circuit as C
@@ -33,6 +34,7 @@ _TC = (
     Param("tc", "1/°C", 0.0, "TC=tc1[,tc2] (PSPICE/Capture form)"),
 )
 _M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
+TNOM = 27.0  # °C: the temperature element values and TC1/TC2 refer to (SPICE's default)
 # LTspice's parasitics of L and C: elaborated into extra elements (circsim.elaborate.elements)
 _RSER = Param("rser", "Ω", 0.0, "LTspice: series resistance (a resistor and an internal node)")
 _RPAR = Param("rpar", "Ω", None, "LTspice: parallel resistance (a resistor across the element)")
@@ -108,6 +110,24 @@ class Resistor(EquationDevice):
     """R n+ n− value; a zero resistance becomes a 0 V branch (SPICE refuses R=0).
 
     i = V(n+,n−)/R from n+ to n−; R = 0: a branch current I(R) with V(n+,n−) = 0."""
+
+    @classmethod
+    def from_element(cls, element, env) -> Resistor:
+        """At a `.TEMP` other than TNOM (27 °C) the value is R·(1 + TC1·ΔT + TC2·ΔT²), as
+        SPICE does; the circuit's element keeps the nominal value."""
+        dt = env.temp - TNOM
+        if dt and (element.tc1 or element.tc2):
+            f = 1.0 + element.tc1 * dt + element.tc2 * dt * dt
+            if not f > 0:
+                raise ElaborationError(
+                    f"{element.name}: TC1/TC2 make the resistance {f:g} times its value at "
+                    f"{env.temp:g} °C (it must stay positive)",
+                    element.pos,
+                )
+            v = element.value
+            scaled = v * f if _is_number(v) else Binary("*", v, Const(f))
+            element = dataclasses.replace(element, value=scaled)
+        return cls(element)
 
     @property
     def needs_branch(self) -> bool:

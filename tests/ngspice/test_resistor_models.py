@@ -70,3 +70,35 @@ def test_pspice_res_model_multiplies_and_gives_tc() -> None:
     r1, r2 = c.elements
     assert (r1.value, r1.tc1) == (1500.0, 0.01)
     assert (r2.value, r2.tc1) == (3000.0, 0.5)  # the card's own TC wins
+
+
+TEMP_DECK = """resistors at .TEMP 60
+V0 n0 0 1
+R0 n0 0 1k TC1=0.01 TC2=1e-4
+V1 n1 0 1
+R1 n1 0 2k TC=-2e-3
+V2 n2 0 1
+R2 n2 0 rt L=10u W=1u
+V3 n3 0 1
+R3 n3 0 500
+.model rt R(RSH=100 TC1=3e-3)
+.temp 60
+"""
+
+
+def test_resistor_temperature_coefficients_match_ngspice(tmp_path) -> None:
+    exe = h.require_ngspice()
+    out = tmp_path / "t.raw"
+    vecs = " ".join(f"i(v{k})" for k in range(4))
+    cir = tmp_path / "t.cir"
+    cir.write_text(TEMP_DECK + f".control\nop\nwrite {out} {vecs}\n.endc\n.end\n")
+    proc = subprocess.run([exe, "-b", str(cir)], capture_output=True, text=True, timeout=60)
+    assert out.exists(), proc.stdout + proc.stderr
+    ref = read(out)
+    ours = simulate(TEMP_DECK + ".op\n.end\n")
+    got = [float(np.asarray(ours[f"I(v{k})"])[0]) for k in range(4)]
+    want = [float(np.asarray(ref[f"I(v{k})"])[0]) for k in range(4)]
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    # and the closed form: R(60) = R(27)·(1 + TC1·33 + TC2·33²)
+    assert -1 / got[0] == pytest.approx(1e3 * (1 + 0.33 + 1e-4 * 33**2), rel=1e-12)
+    assert -1 / got[3] == pytest.approx(500, rel=1e-12)
