@@ -318,8 +318,12 @@ def test_engine_option_and_its_errors(monkeypatch):
     forced = text.replace(".OPTIONS METHOD=EULER", ".OPTIONS METHOD=EULER ENGINE=PYTHON")
     assert circsim.simulate(forced).stats["engine"] == "python"
     bad = text.replace(".OPTIONS METHOD=EULER", ".OPTIONS ENGINE=FORTRAN")
-    with pytest.raises(circsim.errors.ElaborationError, match="(?i)ENGINE=FORTRAN: expected AUTO"):
-        circsim.simulate(bad)
+    # a bad option value is a warning and is ignored (as ngspice goes on): the default runs
+    from circsim.elaborate import load
+
+    said = [w.message for w in load(bad).warnings]
+    assert any("ENGINE=fortran: expected AUTO" in m and "ignored" in m for m in said), said
+    assert circsim.simulate(bad).stats["engine"] == "c"
     monkeypatch.setenv("CIRCSIM_ENGINE", "fortran")
     with pytest.raises(circsim.errors.SimulationError, match="CIRCSIM_ENGINE=fortran"):
         circsim.simulate(text)
