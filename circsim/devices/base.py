@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from circsim.circuit import SENSE_SUFFIX
 from circsim.errors import CircsimError, SourcePos, UnresolvedNameError
 from circsim.mna import GROUND_INDEX, Stamps, Unknowns
 
@@ -115,6 +116,12 @@ class Device:
         ci = getattr(self, "ci", None)
         return [ci.expr] if ci is not None else []
 
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        """What is wrong with the device's own value at (x, t), said for an error message
+        after a failure (a behavioural R, C or L at 0 or non-finite), or None. Only called
+        once a solve has failed, so it may be slow."""
+        return None
+
     def init_newton(self, x: np.ndarray) -> None:
         """Reset per-solve memory (junction voltage limiting starts from x)."""
 
@@ -165,6 +172,8 @@ class SignalMap:
                 br = self.ix.branch_index.get(key)
                 if br is not None:
                     break
+        if br is None:
+            br = self.ix.branch_index.get(name + SENSE_SUFFIX)
         if br is None:
             raise UnresolvedNameError(
                 f"I({name}): no voltage source, inductor or resistor named '{name}' "

@@ -17,10 +17,11 @@ I/O or knows the integration method.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from circsim import circuit as C
-from circsim.devices.base import Device, SignalMap
+from circsim.devices.base import CompiledInputs, Device, SignalMap
 from circsim.devices.equations import Charge, EquationDevice, Flow, I, V, linear_form
 from circsim.errors import ElaborationError, NotSupportedError
 from circsim.expr.nodes import Binary, Const, Expr, Unary
@@ -33,10 +34,32 @@ _TC = (
     Param("tc", "1/°C", 0.0, "TC=tc1[,tc2] (PSPICE/Capture form)"),
 )
 _M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
+TNOM = 27.0  # °C: the temperature element values and TC1/TC2 refer to (SPICE's default)
+# LTspice's parasitics of L and C: elaborated into extra elements (circsim.elaborate.elements)
+_RSER = Param("rser", "Ω", 0.0, "LTspice: series resistance (a resistor and an internal node)")
+_RPAR = Param("rpar", "Ω", None, "LTspice: parallel resistance (a resistor across the element)")
+_CPAR = Param("cpar", "F", 0.0, "LTspice: parallel capacitance (a capacitor across)")
+_LSER = Param("lser", "H", 0.0, "LTspice: series inductance (an inductor and an internal node)")
 
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float))
+
+
+def _value_fault(dev: Device, what: str, x, t: float, smap: SignalMap) -> str | None:
+    """The text "the resistance of r1 is 0 at t=… s" when the behavioural value of an R,
+    C or L is 0 or not finite at (x, t) (an infinite conductance, or a row of the matrix
+    lost or poisoned). Evaluated only after a failed solve, never in the step loop."""
+    value = dev.element.value
+    if value is None or _is_number(value):
+        return None
+    try:
+        v = CompiledInputs(value, smap, dev.pos).value(t, x)
+    except (ArithmeticError, ValueError):
+        v = math.nan
+    if v != 0.0 and math.isfinite(v):
+        return None
+    return f"the {what} of {dev.name} is {v:g} at t={t:.9g} s"
 
 
 @register(
@@ -45,19 +68,66 @@ def _is_number(v) -> bool:
         "r",
         "resistor",
         2,
-        ("R n+ n- value [TC=tc1[,tc2]]", "R n+ n- R={expr}", "R n+ n- {expr of time/V()/I()}"),
+        (
+            "R n+ n- value [TC=tc1[,tc2]]",
+            "R n+ n- R={expr}",
+            "R n+ n- {expr of time/V()/I()}",
+            "R n+ n- [value] rmodel [L=l] [W=w] (ngspice R model)",
+            "R n+ n- resmodel value (PSPICE RES model)",
+        ),
         positional=(Param("value", "Ω", None, "resistance, or an expression (behavioural)"),),
-        keywords=(Param("r", "Ω", None, "resistance (keyword form)"), _M, *_TC),
+        keywords=(
+            Param("r", "Ω", None, "resistance (keyword form)"),
+            Param("l", "m", None, "length, with an R model's RSH (default 10 µm)"),
+            Param("w", "m", None, "width, with an R model's RSH (default the model's DEFW)"),
+            _M,
+            *_TC,
+        ),
         doc="Linear resistor; an expression of time or signals makes it behavioural.",
+        models=("r", "res"),
         build="circsim.elaborate.elements:build_r",
         example="R1 a b 2.5 tc1=0.001 tc2=0.0",
     ),
+    models={
+        "r": (
+            Param("rsh", "Ω", 0.0, "sheet resistance: R = RSH·(L − 2·SHORT)/(W − 2·NARROW)"),
+            Param("defw", "m", 10e-6, "default width W"),
+            Param("narrow", "m", 0.0, "narrowing of the width on each side"),
+            Param("short", "m", 0.0, "shortening of the length at each end"),
+            Param("r", "Ω", None, "resistance when the card gives no value and RSH is 0"),
+            Param("tc1", "1/°C", 0.0, "first-order temperature coefficient"),
+            Param("tc2", "1/°C²", 0.0, "second-order temperature coefficient"),
+        ),
+        "res": (
+            Param("r", "", 1.0, "PSPICE: multiplier of the card's value"),
+            Param("tc1", "1/°C", 0.0, "first-order temperature coefficient"),
+            Param("tc2", "1/°C²", 0.0, "second-order temperature coefficient"),
+        ),
+    },
     printer="circsim.netlist.printer:resistor_card",
 )
 class Resistor(EquationDevice):
     """R n+ n− value; a zero resistance becomes a 0 V branch (SPICE refuses R=0).
 
     i = V(n+,n−)/R from n+ to n−; R = 0: a branch current I(R) with V(n+,n−) = 0."""
+
+    @classmethod
+    def from_element(cls, element, env) -> Resistor:
+        """At a `.TEMP` other than TNOM (27 °C) the value is R·(1 + TC1·ΔT + TC2·ΔT²), as
+        SPICE does; the circuit's element keeps the nominal value."""
+        dt = env.temp - TNOM
+        if dt and (element.tc1 or element.tc2):
+            f = 1.0 + element.tc1 * dt + element.tc2 * dt * dt
+            if not f > 0:
+                raise ElaborationError(
+                    f"{element.name}: TC1/TC2 make the resistance {f:g} times its value at "
+                    f"{env.temp:g} °C (it must stay positive)",
+                    element.pos,
+                )
+            v = element.value
+            scaled = v * f if _is_number(v) else Binary("*", v, Const(f))
+            element = dataclasses.replace(element, value=scaled)
+        return cls(element)
 
     @property
     def needs_branch(self) -> bool:
@@ -90,6 +160,9 @@ class Resistor(EquationDevice):
                 coef.append(g * c)
         return idx, coef
 
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        return _value_fault(self, "resistance", x, t, smap)
+
 
 @register(
     C.Capacitor,
@@ -105,6 +178,10 @@ class Resistor(EquationDevice):
             Param("ic", "V", None, "initial voltage"),
             _M,
             *_TC,
+            _RSER,
+            _LSER,
+            _RPAR,
+            _CPAR,
         ),
         doc="Capacitor, linear, behavioural (q = C(.)·v) or in charge form.",
         build="circsim.elaborate.elements:build_c",
@@ -162,6 +239,9 @@ class Capacitor(EquationDevice):
             return None
         return self.eq.state(), compile_expr(el.value, []).value(0.0, ()) * ic
 
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        return _value_fault(self, "capacitance", x, t, smap)
+
 
 @register(
     C.Inductor,
@@ -176,6 +256,9 @@ class Capacitor(EquationDevice):
             Param("ic", "A", None, "initial current"),
             _M,
             *_TC,
+            _RSER,
+            _RPAR,
+            _CPAR,
         ),
         doc="Inductor; an expression makes it behavioural (flux = L·i).",
         build="circsim.elaborate.elements:build_l",
@@ -205,6 +288,9 @@ class Inductor(EquationDevice):
     @property
     def k(self) -> int:
         return self.eq.state()
+
+    def value_fault(self, x, t: float, smap: SignalMap) -> str | None:
+        return _value_fault(self, "inductance", x, t, smap)
 
 
 @register(

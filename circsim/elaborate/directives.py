@@ -58,11 +58,12 @@ def tran(card: Card, scope: Scope) -> Tran:
             raise NetlistSyntaxError(f"unexpected {describe(f)} in .TRAN", f.pos)
         else:
             nums.append((field_number(f, scope, ".TRAN time"), f))
-    if len(nums) < 2:
+    if not nums:
         raise NetlistSyntaxError(
-            ".TRAN needs tstep tstop [tstart [tmax]] [UIC|SKIPBP]",
-            nums[0][1].pos if nums else card.end_pos,
+            ".TRAN needs [tstep] tstop [tstart [tmax]] [UIC|SKIPBP]", card.end_pos
         )
+    if len(nums) == 1:  # LTspice's `.tran Tstop`: no print step, as `.tran 0 Tstop`
+        nums.insert(0, (0.0, nums[0][1]))
     if len(nums) > 4:
         raise NetlistSyntaxError("unexpected field after tmax in .TRAN", nums[4][1].pos)
     tstep, tstop = nums[0][0], nums[1][0]
@@ -198,6 +199,7 @@ def options(card: Card, scope: Scope, circuit: Circuit) -> None:
             circuit.options[key] = field_number(v, scope, f"option {key.upper()}")
         elif isinstance(f, Word):
             circuit.options[f.lower] = True
+            circuit.option_pos[f.lower] = f.pos
         else:
             raise NetlistSyntaxError(f"unexpected {describe(f)} in .OPTIONS", f.pos)
 
@@ -244,7 +246,8 @@ def initial(
 
 
 def outputs(card: Card, scope: Scope) -> tuple[list[tuple[str, SourcePos]] | None, list[str]]:
-    """Signals a `.PROBE`/`.PRINT`/`.SAVE` asks for, or None for "all".
+    """Signals a `.PROBE`/`.PRINT`/`.SAVE` asks for, or None for "all"; ngspice's `allv`
+    and `alli` come back as the markers "ALLV" and "ALLI".
 
     Returns (signals with positions, texts of fields that are not signals circsim writes:
     PSPICE W()/D()/NOISE(), ngspice @dev[param], VM()/VP() ...)."""
@@ -260,6 +263,9 @@ def outputs(card: Card, scope: Scope) -> tuple[list[tuple[str, SourcePos]] | Non
     for f in fields:
         if isinstance(f, Word) and f.lower in ("all", "*"):
             everything = True
+            continue
+        if isinstance(f, Word) and f.lower in ("allv", "alli"):  # ngspice
+            sigs.append((f.lower.upper(), f.pos))  # expanded once the circuit is flat
             continue
         if isinstance(f, Group) and f.lower in ("v", "i"):
             items = list(f.items)

@@ -12,15 +12,18 @@ the steps; it must not parse text or know element syntax itself.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 from pathlib import Path
 
 from circsim.circuit import (
     CCVS,
+    SENSE_SUFFIX,
     VCVS,
     BehavioralSource,
     Circuit,
+    Coupling,
     Element,
     Inductor,
     Model,
@@ -28,6 +31,7 @@ from circsim.circuit import (
     Resistor,
     VoltageSource,
 )
+from circsim.elaborate import conditionals as cond
 from circsim.elaborate import directives as dirs
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
@@ -61,8 +65,28 @@ MAX_FUNC_NODES = 200_000
 
 
 # Elements whose current I(name) is an unknown or a linear functional of the unknowns:
-# what F, H and W can be controlled by (the engine resolves the signal and names any
-# that still cannot be read, such as a behavioural resistor's).
+def _has_current(el: Element) -> bool:
+    """A two-terminal current `I(name)` means something (ngspice's `alli`)."""
+    return (
+        len(el.nodes) >= 2 and not isinstance(el, Coupling) and not el.name.endswith(SENSE_SUFFIX)
+    )
+
+
+def _needs_sense(el: Element) -> bool:
+    """Its current is not an unknown or a fixed functional of them (circsim.devices.base
+    SignalMap): a sense source must carry it. V, L, E, H, B V= and a constant resistor
+    carry their own."""
+    if isinstance(el, VoltageSource | Inductor | VCVS | CCVS):
+        return False
+    if isinstance(el, BehavioralSource):
+        return el.kind != "v"
+    if isinstance(el, Resistor):
+        return not isinstance(el.value, float | int)
+    return _has_current(el)
+
+
+# what carries its own current unknown (or a fixed functional of them); any other element
+# with terminals that F, H, W or an I() signal reads gets a sense source (`_sense`).
 _CURRENT_CARRIERS = (VoltageSource, Inductor, VCVS, CCVS, BehavioralSource, Resistor)
 
 
@@ -177,6 +201,7 @@ class Elaborator:
         # reported again.
         self._failed: set[str] = set()
         self._ic_pos: dict[str, SourcePos] = {}
+        self._conditions: list[Card] = []  # the .if/.elseif cards (their parameters)
 
     # --- Context protocol for the builders ------------------------------------------------
 
@@ -217,18 +242,13 @@ class Elaborator:
         self.warnings.extend(exp.warnings)
         self.circuit.annotations = [(a.key, a.rest) for a in exp.annotations]
         self.circuit.files = [self.deck.path, *exp.files]
-        top = collect(exp.cards, self.errors, self.warnings)
+        cards = exp.cards
+        if cond.has_conditionals(cards):
+            cards = self._conditionals(cards)
+        top = collect(cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)
-        defs = []
-        for card in top.params:
-            try:
-                defs.extend(param_defs(card, self.warnings))
-            except NetlistError as exc:
-                self.errors.append(exc)
-        overrides = check_overrides(self.overrides, defs)
-        funcs = self.funcs_of(top, {})
-        values = resolve_params(defs, {}, funcs, self.errors, overrides)
+        defs, values, funcs = self._global_params(top, self.errors)
         self.circuit.params = {d.name: values[d.name] for d in defs if d.name in values}
         scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
         self._global_scope = scope
@@ -261,8 +281,8 @@ class Elaborator:
         except _Fatal as fatal:
             self.errors.append(fatal.error)
         self.circuit.warnings = self.warnings
-        if self.errors and overrides:  # the values the user changed may be the cause
-            given = ", ".join(f"{k}={v:g}" for k, v in overrides.items())
+        if self.errors and self.overrides:  # the values the user changed may be the cause
+            given = ", ".join(f"{k.lower()}={float(v):g}" for k, v in self.overrides.items())
             for exc in self.errors:
                 exc.add_note(f"with the parameter overrides {given}")
         if self.errors:
@@ -270,6 +290,34 @@ class Elaborator:
                 raise self.errors[0]
             raise MultipleErrors(self.errors)
         return self.circuit
+
+    def _global_params(self, top: Body, errors: list[CircsimError]):
+        """(definitions, values, functions) of the top level's `.param`/`.func`."""
+        defs = []
+        for card in top.params:
+            try:
+                defs.extend(param_defs(card, self.warnings if errors is self.errors else []))
+            except NetlistError as exc:
+                errors.append(exc)
+        overrides = check_overrides(self.overrides, defs)
+        funcs = self.funcs_of(top, {})
+        return defs, resolve_params(defs, {}, funcs, errors, overrides), funcs
+
+    def _conditionals(self, cards: list[Card]) -> list[Card]:
+        """`.if` blocks resolved with the parameters defined outside them (the problems
+        of those cards are reported by the real pass over the chosen cards)."""
+        self._conditions = [c for c in cards if c.name in (".if", ".elseif")]
+        pre = collect(cond.outside(cards), [], [])
+        saved, self.errors = self.errors, []
+        try:
+            _, values, funcs = self._global_params(pre, [])
+        except CircsimError:  # said again by the real pass
+            values, funcs = {}, {}
+        finally:
+            self.errors = saved
+            self._funcs.pop(id(pre), None)  # a temporary body: no cache entry by its id
+        scope = Scope(params=values, funcs=funcs, body=pre)
+        return cond.select(cards, scope, self.errors)
 
     def _add_error(self, exc: CircsimError) -> None:
         self.errors.append(exc)
@@ -368,7 +416,11 @@ class Elaborator:
         except NonFiniteValueError as exc:
             exc.message = f"{scope.element(card.name)}: {exc.message}"
             raise
-        self.add(el)
+        if isinstance(el, list):  # a card that elaborates into several (LTspice's Rser=)
+            for e in el:
+                self.add(e)
+        else:
+            self.add(el)
 
     def add(self, el: Element) -> None:
         if len(self.circuit.elements) >= MAX_ELEMENTS:
@@ -510,6 +562,10 @@ class Elaborator:
             from circsim.elaborate import meascards
 
             c.measures = meascards.default_analysis(c.measures, c.analyses)
+        if c.options:
+            from circsim.solve.options import checked_options
+
+            c.options = checked_options(c.options, c.option_pos, self.warn)
         if temps:
             c.temp = temps[0][0]
             if len(temps) > 1:
@@ -541,6 +597,7 @@ class Elaborator:
 
     def check(self) -> None:
         c = self.circuit
+        self._to_sense: list[Element] = []  # elements whose current a signal or output reads
         by_name: dict[str, Element] = {}
         for el in c.elements:
             other = by_name.get(el.name)
@@ -563,12 +620,13 @@ class Elaborator:
                             f"{el.name}: controlling source '{control}' does not exist", el.pos
                         )
                     )
+                elif _needs_sense(src):
+                    self._to_sense.append(src)
                 elif not isinstance(src, _CURRENT_CARRIERS):
                     self._add_error(
                         ElaborationError(
                             f"{el.name}: controlling element '{control}' carries no current "
-                            "a signal can name (expected a V, E, H or B source, an inductor "
-                            "or a resistor)",
+                            "(a coupling K has no terminals)",
                             el.pos,
                         )
                     )
@@ -582,18 +640,10 @@ class Elaborator:
                 if e is not None and not isinstance(e, float | int):
                     self._check_signals(el, e, by_name)
         nodes = set(c.nodes()) | {"0"}
-        for s, pos in getattr(self, "_probes", []):
-            inner = s[2:-1].split(",")
-            if s[0] == "V":
-                bad = [n for n in inner if n not in nodes]
-                if bad:
-                    self._add_error(
-                        UnresolvedNameError(f"{s}: no node named '{bad[0]}' in the circuit", pos)
-                    )
-            elif inner[0] not in by_name and not self._prefixless(inner[0], by_name):
-                self._add_error(
-                    UnresolvedNameError(f"{s}: no element named '{inner[0]}' in the circuit", pos)
-                )
+        if c.outputs is not None:
+            self._resolve_outputs(c, nodes, by_name)
+        for el in self._to_sense:
+            self._sense(el)
         self._check_measures(by_name)
         for table, what in ((c.ic, ".IC"), (c.nodeset, ".NODESET")):
             for node in [n for n in table if n not in nodes]:
@@ -626,6 +676,54 @@ class Elaborator:
                         UnresolvedNameError(f"{signal_label(s)}: {what} in the circuit", card.pos)
                     )
 
+    def _resolve_outputs(self, c: Circuit, nodes: set[str], by_name: dict[str, Element]) -> None:
+        """The requested outputs, checked against the flat circuit: `allv`/`alli` expanded,
+        a name that is not in the circuit dropped with a warning (an output card never
+        stops a run, as in ngspice), and a 0 V sense source put in series with every
+        element whose current is asked for but has no current unknown."""
+        pos_of = dict(reversed(getattr(self, "_probes", [])))
+        out: dict[str, None] = {}
+        for s in c.outputs:
+            if s == "ALLV":
+                out.update((f"V({n})", None) for n in c.nodes() if not n.endswith(SENSE_SUFFIX))
+            elif s == "ALLI":
+                out.update((f"I({e.name})", None) for e in c.elements if _has_current(e))
+            else:
+                out[s] = None
+        kept = []
+        for s in out:
+            inner = s[2:-1].split(",")
+            if s[0] == "V":
+                bad = [n for n in inner if n not in nodes]
+                if bad:
+                    self.warn(
+                        f"{s}: no node named '{bad[0]}' in the circuit; not written", pos_of.get(s)
+                    )
+                    continue
+            elif inner[0] not in by_name and not self._prefixless(inner[0], by_name):
+                self.warn(
+                    f"{s}: no element named '{inner[0]}' in the circuit; not written", pos_of.get(s)
+                )
+                continue
+            elif inner[0] in by_name and not _has_current(by_name[inner[0]]):
+                self.warn(f"{s}: {inner[0]} carries no current; not written", pos_of.get(s))
+                continue
+            elif inner[0] in by_name and _needs_sense(by_name[inner[0]]):
+                self._to_sense.append(by_name[inner[0]])
+            kept.append(s)
+        c.outputs = kept
+
+    def _sense(self, el: Element) -> None:
+        """A 0 V source `<name>#i` from n+ to a new node `<name>#i`, where the element now
+        starts: I(<name>) is its branch current (circsim.circuit.SENSE_SUFFIX)."""
+        c = self.circuit
+        name = el.name + SENSE_SUFFIX
+        if any(e.name == name for e in c.elements):
+            return
+        i = next(k for k, e in enumerate(c.elements) if e is el)
+        c.elements[i] = dataclasses.replace(el, nodes=(name, *el.nodes[1:]))
+        c.elements.append(VoltageSource(name, (el.nodes[0], name), pos=el.pos))
+
     def _prefixless(self, name: str, by_name: Mapping[str, Element]) -> bool:
         return any(n.split("_", 1)[-1] == name for n in by_name if "_" in n)
 
@@ -648,6 +746,8 @@ class Elaborator:
                     target = by_name.get(n)
                     if n in self._failed:
                         continue
+                    if target is not None and _needs_sense(target):
+                        self._to_sense.append(target)
                     if target is None and not self._prefixless(n, by_name):
                         self._add_error(
                             UnresolvedNameError(

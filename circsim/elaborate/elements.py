@@ -30,6 +30,8 @@ class Context(Protocol):
 
 def _check_keywords(card: Card, sp: Split, ctx: Context) -> None:
     """Keywords the card's signature does not list are ignored with a warning."""
+    if not sp.keywords:  # most cards: no signature lookup
+        return
     allowed = {p.name for p in signature(card.name[0]).keywords}
     for key, kv in sp.keywords.items():
         if key not in allowed:
@@ -82,14 +84,110 @@ def _value(card: Card, sp: Split, key: str, what: str, ctx: Context, scope: Scop
     return field_value(pos[0], scope, what)
 
 
+# ngspice's resistor length when the card gives none (measured with ngspice 39: RSH=100,
+# DEFW=2u and no L give 500 ohm)
+_R_LENGTH = 10e-6
+
+
+def _r_model_word(sp: Split, scope: Scope) -> Word | None:
+    """The positional word that names a .MODEL visible here, if any."""
+    body = scope.body
+    for f in sp.positional:
+        # a word that starts with a letter is never a number (no parse needed)
+        if (
+            isinstance(f, Word)
+            and f.text[0].isalpha()
+            and body is not None
+            and body.find_model(f.lower) is not None
+            and f.lower not in scope.params
+        ):
+            return f
+    return None
+
+
+def _r_with_model(card: Card, sp: Split, scope: Scope, ctx: Context, word: Word) -> Any:
+    """The resistance of `R … model …`: ngspice's R model (the value if given, else
+    RSH·(L − 2·SHORT)/(W − 2·NARROW), else its R=) or PSPICE's RES model (the value times
+    R=). The model's TC1/TC2 are the element's unless it gives its own."""
+    model = ctx.model(word, "r", scope)
+    rest = [f for f in sp.positional if f is not word]
+    _extra(card, rest[1:], "field after the value")
+    value = field_value(rest[0], scope, "resistance") if rest else None
+    if "r" in sp.keywords:
+        if value is not None:
+            raise NetlistSyntaxError(
+                f"{card.name}: both a positional resistance and R= given", rest[0].pos
+            )
+        value = field_value(sp.keywords["r"].value, scope, "resistance")
+    p = model.params
+    geometric = model.kind == "r" and value is None and p.get("rsh", 0.0) != 0.0
+    for key in ("l", "w"):
+        if key in sp.keywords and not geometric:
+            ctx.warn(
+                f"{card.name}: {key.upper()}= is used only with an R model's RSH and no "
+                "value; ignored",
+                sp.keywords[key].pos,
+            )
+    if model.kind == "res":
+        if value is None:
+            raise NetlistSyntaxError(f"{card.name}: expected a resistance value", card.end_pos)
+        return _scale(value, p.get("r", 1.0))
+    if value is not None:
+        return value
+    if geometric:
+        length = _kw_number(sp, "l", scope, _R_LENGTH)
+        width = _kw_number(sp, "w", scope, p.get("defw", 10e-6))
+        eff_l = length - 2 * p.get("short", 0.0)
+        eff_w = width - 2 * p.get("narrow", 0.0)
+        if not (eff_l > 0 and eff_w > 0):
+            raise NetlistError(
+                f"{card.name}: the effective length ({eff_l:g} m) and width ({eff_w:g} m) "
+                f"of model {model.name} must be positive",
+                card.pos,
+            )
+        return p["rsh"] * eff_l / eff_w
+    if "r" in p:
+        return float(p["r"])
+    raise NetlistSyntaxError(
+        f"{card.name}: expected a resistance value (model {model.name} has neither RSH nor R)",
+        card.end_pos,
+    )
+
+
+def _kw_number(sp: Split, key: str, scope: Scope, default: float) -> float:
+    if key not in sp.keywords:
+        return default
+    return field_number(sp.keywords[key].value, scope, key.upper())
+
+
 def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
-    value = _value(card, sp, "r", "resistance", ctx, scope)
+    pos = sp.positional
+    word = None
+    # the usual `R a b 1k` needs no model lookup (the front end's speed is per card)
+    if len(pos) != 1 or (isinstance(pos[0], Word) and pos[0].text[0] > "9"):  # a letter
+        word = _r_model_word(sp, scope)
+    model_tc: dict[str, float] = {}
+    if word is not None:
+        value = _r_with_model(card, sp, scope, ctx, word)
+        model_tc = ctx.model(word, "r", scope).params
+    else:
+        if sp.keywords:
+            for key in ("l", "w"):
+                if key in sp.keywords:
+                    ctx.warn(
+                        f"{card.name}: {key.upper()}= is used only with an R model; ignored",
+                        sp.keywords[key].pos,
+                    )
+        value = _value(card, sp, "r", "resistance", ctx, scope)
     if isinstance(value, float) and value == 0.0:
         raise NetlistError(f"{card.name}: resistance is zero", card.pos)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
     tc1, tc2 = _tc(card, sp, scope)
+    if model_tc and "tc" not in sp.keywords and "tc1" not in sp.keywords:
+        if "tc2" not in sp.keywords:
+            tc1, tc2 = model_tc.get("tc1", 0.0), model_tc.get("tc2", 0.0)
     _extra(card, sum(sp.after.values(), []), "field")
     return Resistor(
         scope.element(card.name),
@@ -101,10 +199,49 @@ def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
     )
 
 
-def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
+def _parasitics(
+    card: Card, sp: Split, scope: Scope, nodes: tuple[str, ...], series: tuple[str, ...]
+) -> tuple[tuple[str, str], list[Element]]:
+    """LTspice's `Rser= Lser= Rpar= Cpar=` on an L or C as elements of their own: the
+    series ones (in `series` order) between an internal node `<name>#ser` (`#ser2` for the
+    second) and n−, the parallel ones across n+ n−. Returns the main element's nodes and
+    the extra elements (named `<name>#rser`, `#lser`, `#rpar`, `#cpar`); a zero series or
+    parallel-C value adds nothing, as in LTspice."""
+    name = scope.element(card.name)
+    vals = {}
+    for key in ("rser", "lser", "rpar", "cpar"):
+        if key in sp.keywords:
+            v = field_number(sp.keywords[key].value, scope, key.upper())
+            if v < 0 or (key == "rpar" and v == 0):
+                raise NetlistError(
+                    f"{card.name}: {key.upper()}= must be "
+                    + ("positive" if key == "rpar" else "zero or positive"),
+                    sp.keywords[key].value.pos,
+                )
+            vals[key] = v
+    extra: list[Element] = []
+    a, b = nodes
+    chain = [k for k in series if vals.get(k)]
+    # n+ -[main]- #ser -[first]- #ser2 -[second]- n-
+    stops = [f"{name}#ser{'' if i == 0 else i + 1}" for i in range(len(chain))] + [b]
+    for i, key in enumerate(chain):
+        cls = Resistor if key == "rser" else Inductor
+        extra.append(cls(f"{name}#{key}", (stops[i], stops[i + 1]), value=vals[key], pos=card.pos))
+    main_b = stops[0]
+    if "rpar" in vals:
+        extra.append(Resistor(f"{name}#rpar", (a, b), value=vals["rpar"], pos=card.pos))
+    if vals.get("cpar"):
+        extra.append(Capacitor(f"{name}#cpar", (a, b), value=vals["cpar"], pos=card.pos))
+    return (a, main_b), extra
+
+
+def build_c(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
     nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    extra: list[Element] = []
+    if sp.keywords:
+        nodes, extra = _parasitics(card, sp, scope, nodes, ("rser", "lser"))
     ic = _ic(sp, scope, "initial voltage")
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
@@ -118,25 +255,31 @@ def build_c(card: Card, scope: Scope, ctx: Context) -> Element:
 
         charge = to_expr(field_value(sp.keywords["q"].value, scope, "charge expression"))
         charge = _scale(charge, m)
-        return Capacitor(
+        main = Capacitor(
             scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
         )
+        return [main, *extra] if extra else main
     value = _scale(_value(card, sp, "c", "capacitance", ctx, scope), m)
     _not_negative(card, value, "capacitance")
-    return Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    main = Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    return [main, *extra] if extra else main
 
 
-def build_l(card: Card, scope: Scope, ctx: Context) -> Element:
+def build_l(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     sp = split(card, 2, "n+ n-")
     _check_keywords(card, sp, ctx)
     nodes = tuple(scope.node(w.text) for w in sp.nodes)
+    extra: list[Element] = []
+    if sp.keywords:
+        nodes, extra = _parasitics(card, sp, scope, nodes, ("rser",))
     ic = _ic(sp, scope, "initial current")
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
     value = _value(card, sp, "l", "inductance", ctx, scope)
     value = _scale(value, 1.0 / _multiplier(card, sp, scope))
     _not_negative(card, value, "inductance")
-    return Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    main = Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
+    return [main, *extra] if extra else main
 
 
 def _not_negative(card: Card, value: Any, what: str) -> None:

@@ -79,8 +79,9 @@ def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
 
 
 def gmin_steps(gmin: float) -> np.ndarray:
-    """The conductances of gmin stepping, largest first: 1e-2, 1e-3, … down to ~10·GMIN."""
-    return 10.0 ** np.arange(-2, np.log10(gmin) - 0.5, -1.0)
+    """The conductances of gmin stepping, largest first: 1e-2, 1e-3, … down to ~10·GMIN
+    (to 1e-11 for GMIN=0, which is allowed: the last solve is at GMIN itself)."""
+    return 10.0 ** np.arange(-2, np.log10(max(gmin, 1e-12)) - 0.5, -1.0)
 
 
 class PythonBias:
@@ -215,9 +216,10 @@ def _robust_newton(system, asm, x0, t, shunt, stats) -> NewtonResult:
             step /= 4
             if step < 1e-6:
                 where = system.ix.describe(r.worst) if r.worst >= 0 else "unknown"
-                raise SimulationError(
+                err = SimulationError(
                     "operating point: Newton failed, also with gmin and source stepping "
                     f"(largest update at {where})"
                 )
+                raise system.value_fault(r.x, t, err) or err
     asm.update_time(t, 1.0)
     return NewtonResult(x, True, 0)

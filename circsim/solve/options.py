@@ -1,8 +1,9 @@
 """Simulator options: SPICE's tolerances and method choices, from `.OPTIONS` and defaults.
 
 A frozen value built once per run from `Circuit.options` (lower-case keys); unknown keys are
-kept in `extra` so `-v` can print them. Defaults are ngspice's (cktntask.c). This module only
-holds values; nothing here reads files or runs analyses.
+kept in `extra`. Elaboration checks them once (`checked_options`): an unknown option or a
+bad value is a warning and is ignored, as in ngspice. Defaults are ngspice's (cktntask.c).
+This module only holds values; nothing here reads files or runs analyses.
 """
 
 from __future__ import annotations
@@ -125,3 +126,19 @@ class Options:
             kw["maxord"] = 2
         kw["maxord"] = max(1, min(int(kw.get("maxord", 2)), 2))
         return cls(**kw, extra=extra)
+
+
+def checked_options(options: dict[str, Any], pos: dict, warn) -> dict[str, Any]:
+    """The options; each option circsim does not use is said through `warn(message, pos)`
+    and ignored, as ngspice goes on. A bad value of an option circsim uses (METHOD=nosuch,
+    RELTOL=-1) is an ElaborationError naming the card: a run must not go on with a
+    tolerance it was not given (issue 17: `check` refuses what `run` would)."""
+    good: dict[str, Any] = {}
+    for key, value in options.items():
+        extra = Options.from_circuit({key: value}, pos).extra
+        if extra:
+            v = f"{value:g}" if isinstance(value, float) else value
+            shown = key.upper() if value is True else f"{key.upper()}={v}"
+            warn(f".OPTIONS {shown} is not an option circsim uses; ignored", pos.get(key))
+        good[key] = value
+    return good

@@ -164,6 +164,24 @@ class System:
             "expressions (a result this large is never a simulation)"
         )
 
+    def value_fault(
+        self, x, t: float, exc: SimulationError | None = None
+    ) -> SimulationError | None:
+        """After a failed solve at (x, t): an error naming the devices whose own value is
+        the cause (a behavioural R, C or L at 0 or non-finite), with `exc` (what the solver
+        saw) as its detail, or None when no device value is at fault."""
+        faults = [(d, f) for d in self.devices if (f := d.value_fault(x, t, self.smap))]
+        if not faults:
+            return None
+        text = "; ".join(f for _, f in faults[:3])
+        more = f" (and {len(faults) - 3} more)" if len(faults) > 3 else ""
+        detail = f" ({exc.message})" if exc is not None else ""
+        return SimulationError(
+            f"{text}{more}: a resistance, capacitance or inductance given by an expression "
+            f"must stay nonzero and finite{detail}",
+            faults[0][0].pos,
+        )
+
     # ---- topology ---------------------------------------------------------------------
     def _check_topology(self) -> list[int]:
         """Name loops of voltage sources/inductors; return nodes with no DC path to ground

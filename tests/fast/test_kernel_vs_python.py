@@ -328,6 +328,7 @@ def test_engine_option_and_its_errors(monkeypatch):
     forced = text.replace(".OPTIONS METHOD=EULER", ".OPTIONS METHOD=EULER ENGINE=PYTHON")
     assert circsim.simulate(forced).stats["engine"] == "python"
     bad = text.replace(".OPTIONS METHOD=EULER", ".OPTIONS ENGINE=FORTRAN")
+    # a bad value of an option circsim uses is an error naming the card (issue 17)
     with pytest.raises(circsim.errors.ElaborationError, match="(?i)ENGINE=FORTRAN: expected AUTO"):
         circsim.simulate(bad)
     monkeypatch.setenv("CIRCSIM_ENGINE", "fortran")

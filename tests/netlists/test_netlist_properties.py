@@ -224,10 +224,10 @@ def circuits(draw):
         elements=els,
         analyses=analyses,
         options=draw(
-            st.dictionaries(
-                st.sampled_from(["reltol", "abstol", "itl4", "gmin"]), positive, max_size=3
-            )
+            st.dictionaries(st.sampled_from(["reltol", "abstol", "gmin"]), positive, max_size=2)
         )
+        # an iteration count is a whole number (a fraction is refused, issue 17)
+        | draw(st.sampled_from([{}, {"itl4": float(draw(st.integers(1, 500)))}]))
         | draw(st.sampled_from([{}, {"method": "gear"}, {"noecho": True}])),
         ic={
             n: draw(anyfloat)
