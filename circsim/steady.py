@@ -1,0 +1,405 @@
+"""Periodic steady state by shooting: the beat map x(T) − x(0) = 0 solved in a few beats.
+
+The state is what a transient starts from: every capacitor's voltage and every inductor's
+current (the valve states and algebraic nodes follow from them in the UIC start). One beat
+is one UIC transient of length T from a state (the netlist's own `.TRAN` options, TMAX
+fixed to the netlist's so that a beat takes the steps a long run takes), its state read
+back from the run's last point. The fixed point is found by Anderson-accelerated shooting
+(a multisecant quasi-Newton method: the monodromy matrix is estimated from the differences
+of the beats already simulated, so every simulated beat serves both as an iterate and as a
+sensitivity; an affine combination of beats keeps every linear invariant — a closed loop's
+blood volume — exactly, where a Newton step on a finite-difference monodromy would have to
+be constrained, and costs one beat per state and iteration), with a damped Newton step on
+a finite-difference monodromy as the other method. When shooting fails, plain beats
+continue from the best state found; when they fail too, the error lists the residual per
+state. This module runs the pipeline through `circsim.api` and does no I/O.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from circsim import circuit as C
+from circsim.errors import NotSupportedError, SimulationError, UsageError
+from circsim.results.waveforms import Result
+
+TOLERANCE = 1e-6  # cycle-to-cycle change, relative to each state's peak over the beat
+MAX_SHOOTING_BEATS = 30
+FALLBACK_BEATS = 200
+HEMO_BEATS = 3
+METHODS = ("anderson", "newton")
+_SCALE_FLOOR = 1e-9  # a state that stays at zero all beat: an absolute tolerance instead
+
+
+@dataclass
+class State:
+    """One shooting unknown: the element it initialises and the signal that reads it."""
+
+    element: str
+    signal: str
+    kind: str  # "voltage" (a capacitor) or "current" (an inductor)
+
+
+@dataclass
+class SteadyState:
+    """The outcome of `steady_state`: the steady beat and how it was reached."""
+
+    result: Result  # the steady beat, [0, T]
+    states: list[State]
+    x0: np.ndarray  # the state at the beat's start (on the limit cycle)
+    period_s: float
+    shooting_iterations: int
+    beats_of_work: int
+    residual: float  # max relative cycle-to-cycle change of the last beat
+    method: str
+    hemo: Any = None  # circsim.hemo.HemoReport of the steady beat, when the netlist has roles
+    history: list[float] = field(default_factory=list)  # residual of every evaluated beat
+    note: str = ""
+
+    def ic_lines(self) -> str:
+        """`.IC`-style lines (one `.IC V(...)` per capacitor node pair, inductor currents as
+        IC= cannot be set from outside, so they are written as a comment for reference)."""
+        return ic_text(self.states, self.x0, self.period_s)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.hemo is not None:
+            out.update(self.hemo.to_dict())
+        out.update(
+            period_s=self.period_s,
+            shooting_iterations=self.shooting_iterations,
+            beats_of_work=self.beats_of_work,
+            residual=self.residual,
+            method=self.method,
+        )
+        if self.note:
+            out["note"] = self.note
+        return out
+
+
+def state_variables(circuit: C.Circuit) -> list[State]:
+    """The transient's state, in element order: capacitor voltages, inductor currents."""
+    out = []
+    for e in circuit.elements:
+        if isinstance(e, C.Capacitor):
+            a, b = e.nodes[:2]
+            out.append(State(e.name, f"V({a})" if b == "0" else f"V({a},{b})", "voltage"))
+        elif isinstance(e, C.Inductor):
+            out.append(State(e.name, f"I({e.name})", "current"))
+    return out
+
+
+class BeatMap:
+    """x(0) -> x(T): one UIC transient of one period per call, counted in `beats`."""
+
+    def __init__(self, circuit: C.Circuit, period: float):
+        from circsim.solve.transient import tmax_rule
+
+        tran = circuit.tran
+        if tran is None:
+            raise UsageError("steady state needs a .TRAN analysis (its options and TSTEP)")
+        if circuit.steps:
+            raise NotSupportedError("not supported yet: steady state of a .STEP netlist")
+        self.circuit = circuit
+        self.period = float(period)
+        self.states = state_variables(circuit)
+        if not self.states:
+            raise UsageError("the circuit has no capacitor or inductor: no state to make periodic")
+        self.tmax = tmax_rule(tran)
+        self.tran = tran
+        self.beats = 0
+        self.signals = [s.signal for s in self.states]
+        self._index = {s.element: k for k, s in enumerate(self.states)}
+
+    def _tran(self, beats: int) -> C.Tran:
+        return C.Tran(
+            tstep=self.tran.tstep,
+            tstop=beats * self.period,
+            tmax=self.tmax,
+            uic=True,
+            pos=self.tran.pos,
+        )
+
+    def _circuit(self, x: np.ndarray | None, beats: int) -> C.Circuit:
+        """The netlist started from state x (None: its own start), only its transient."""
+        elements = self.circuit.elements
+        if x is not None:
+            elements = [
+                dataclasses.replace(e, ic=float(x[self._index[e.name]]))
+                if e.name in self._index
+                else e
+                for e in elements
+            ]
+            tran, ic = self._tran(beats), {}
+        else:  # the netlist's own start (bias point or UIC), for `beats` periods
+            tran = dataclasses.replace(self._tran(beats), uic=self.tran.uic)
+            ic = self.circuit.ic
+        return dataclasses.replace(self.circuit, elements=elements, analyses=[tran], ic=ic)
+
+    def run(
+        self,
+        x: np.ndarray | None,
+        beats: int = 1,
+        outputs: list[str] | None = None,
+        default_outputs: bool = False,
+    ) -> Result:
+        """`beats` periods from x; the state signals only, unless `outputs` are named or
+        `default_outputs` asks for the netlist's own (every node and branch)."""
+        from circsim import api
+
+        c = self._circuit(x, beats)
+        self.beats += beats
+        if outputs is None and not default_outputs:
+            outputs = self.signals
+        return api.run_circuit(c, outputs=outputs)
+
+    def read(self, r: Result, t: float | None = None) -> np.ndarray:
+        """The state at time t of a run (its last point by default)."""
+        if t is None:
+            return np.array([float(r[s][-1]) for s in self.signals])
+        return np.array([float(np.interp(t, r.time, r[s])) for s in self.signals])
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.read(self.run(x))
+
+
+def _period(circuit: C.Circuit, period: float | str | None) -> float:
+    if isinstance(period, str):
+        if period.strip().lower() == "auto":
+            raise NotSupportedError(
+                "not supported yet: autonomous period (--period auto); give --period T"
+            )
+        try:
+            period = float(period)
+        except ValueError:
+            raise UsageError(f"--period: expected seconds or 'auto', got {period!r}") from None
+    if period is None:
+        hr = circuit.params.get("hr")
+        if hr is None:
+            raise UsageError("no period: give --period T (seconds) or a .PARAM HR (bpm)")
+        period = 60.0 / float(hr)
+    if not period > 0:
+        raise UsageError(f"the period must be positive, got {period:g} s")
+    return float(period)
+
+
+def steady_state(
+    source: str | os.PathLike | C.Circuit,
+    period: float | str | None = None,
+    *,
+    tol: float = TOLERANCE,
+    method: str = "anderson",
+    max_beats: int = MAX_SHOOTING_BEATS,
+    fallback_beats: int = FALLBACK_BEATS,
+    x0: Mapping[str, float] | None = None,
+    **params: float,
+) -> SteadyState:
+    """The periodic steady state of a netlist driven with period `period` (seconds; default
+    60/HR from its `.PARAM HR`).
+
+    Shooting (`method` "anderson", the default, or "newton" with a finite-difference
+    monodromy) from the netlist's own start (or from `x0`, {element name: value}) until the
+    cycle-to-cycle change of every state, relative to its peak over the beat, is below
+    `tol`, within `max_beats` simulated beats; then up to `fallback_beats` plain beats
+    from the best state found. Raises `SimulationError` with the residual per state when
+    neither converges. `params` override `.PARAM`s as in `circsim.simulate`."""
+    if method not in METHODS:
+        raise UsageError(f"unknown steady-state method {method!r}; known: {', '.join(METHODS)}")
+    if isinstance(source, C.Circuit):
+        circuit = source
+    else:
+        from circsim import api
+
+        circuit = api.load(source, params or None)
+    T = _period(circuit, period)
+    beat = BeatMap(circuit, T)
+    # the first beat from the netlist's own start gives the start and each state's scale
+    first = beat.run(None)
+    start = beat.read(first, 0.0)
+    if x0:
+        start = start.copy()
+        for name, v in x0.items():
+            k = beat._index.get(name.lower())
+            if k is None:
+                raise UsageError(f"x0: no capacitor or inductor named {name!r}")
+            start[k] = float(v)
+        first = beat.run(start)
+    scale = np.maximum(np.array([np.max(np.abs(first[s])) for s in beat.signals]), _SCALE_FLOOR)
+    g0 = beat.read(first)
+    solver = _anderson if method == "anderson" else _newton
+    best, g_best, history, iterations, why = solver(beat, start, g0, scale, tol, max_beats)
+    method_used, note = method, ""
+    if why:  # shooting failed: plain beats from the best state found
+        note = f"shooting did not converge ({why}); plain beats from its best state"
+        best, g_best, ok = _plain(beat, g_best, scale, tol, fallback_beats, history)
+        method_used = "plain beats"
+        if not ok:
+            raise SimulationError(_failure(beat, best, g_best, scale, tol, note))
+    # on from the end of the last beat shot (on the cycle already): the beats that follow
+    # give the steady beat, its own residual, and the hemodynamics
+    best = g_best
+    steady, report = _steady_beat(beat, best, circuit)
+    g_check = beat.read(steady, T)
+    residual = float(np.max(np.abs(g_check - best) / scale))
+    history.append(residual)
+    return SteadyState(
+        result=_first_beat(steady, T),
+        states=beat.states,
+        x0=best,
+        period_s=T,
+        shooting_iterations=iterations,
+        beats_of_work=beat.beats,
+        residual=residual,
+        method=method_used,
+        hemo=report,
+        history=history,
+        note=note,
+    )
+
+
+def _anderson(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
+    """Type-II Anderson mixing on the scaled residual f = (g − x)/scale, full memory.
+    Returns (x, g(x), residual history, iterations, why it failed or "")."""
+    xs, gs, fs = [x / scale], [g / scale], [(g - x) / scale]
+    res = [float(np.max(np.abs(fs[0])))]
+    history = list(res)
+    iterations = 0
+    while True:
+        best = int(np.argmin(res))
+        if res[-1] < tol:
+            return xs[-1] * scale, gs[-1] * scale, history, iterations, ""
+        if beat.beats >= max_beats:
+            why = f"{beat.beats} beats, residual {res[best]:.3g}"
+            return xs[best] * scale, gs[best] * scale, history, iterations, why
+        if res[-1] > 10 * res[best]:
+            # a bad secant step: forget the secants, go on from the best beat
+            xs, gs, fs, res = [xs[best]], [gs[best]], [fs[best]], [res[best]]
+        iterations += 1
+        m = len(fs) - 1
+        if m == 0:
+            y = gs[-1]
+        else:
+            dF = np.column_stack([fs[j + 1] - fs[j] for j in range(m)])
+            dG = np.column_stack([gs[j + 1] - gs[j] for j in range(m)])
+            gamma = np.linalg.lstsq(dF, fs[-1], rcond=1e-12)[0]
+            y = gs[-1] - dG @ gamma
+        gy = beat(y * scale) / scale
+        xs.append(y)
+        gs.append(gy)
+        fs.append(gy - y)
+        res.append(float(np.max(np.abs(fs[-1]))))
+        history.append(res[-1])
+
+
+def _newton(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
+    """Newton on f(x) = g(x) − x with the monodromy by forward differences (one beat per
+    state), its step by least squares (the singular direction of a conserved quantity
+    left alone) and halved while it does not reduce the residual."""
+    import scipy.linalg
+
+    n = len(x)
+    y, gy = x / scale, g / scale
+    f = gy - y
+    history = [float(np.max(np.abs(f)))]
+    iterations = 0
+    while history[-1] >= tol:
+        if beat.beats + n + 1 > max_beats:
+            return (
+                y * scale,
+                gy * scale,
+                history,
+                iterations,
+                (f"{beat.beats} beats, residual {history[-1]:.3g}"),
+            )
+        iterations += 1
+        h = 1e-6 * np.maximum(np.abs(y), 1.0)
+        M = np.empty((n, n))
+        for i in range(n):
+            e = y.copy()
+            e[i] += h[i]
+            M[:, i] = (beat(e * scale) / scale - gy) / h[i]
+        J = M - np.eye(n)
+        step = scipy.linalg.lstsq(J, -f, cond=1e-8)[0]
+        lam = 1.0
+        while True:
+            yn = y + lam * step
+            gn = beat(yn * scale) / scale
+            fn = gn - yn
+            if np.max(np.abs(fn)) < history[-1] or lam < 1 / 16 or beat.beats >= max_beats:
+                break
+            lam /= 2
+        y, gy, f = yn, gn, fn
+        history.append(float(np.max(np.abs(f))))
+    return y * scale, gy * scale, history, iterations, ""
+
+
+def _plain(beat: BeatMap, x: np.ndarray, scale, tol, beats: int, history: list[float]):
+    """Plain beats from x: (x, g(x), converged)."""
+    g = x
+    for _ in range(max(1, beats)):
+        x = g
+        g = beat(x)
+        history.append(float(np.max(np.abs(g - x) / scale)))
+        if history[-1] < tol:
+            return x, g, True
+    return x, g, False
+
+
+def _failure(beat: BeatMap, x, g, scale, tol, note) -> str:
+    rel = (g - x) / scale
+    order = np.argsort(-np.abs(rel))
+    lines = [
+        f"steady state not converged: cycle-to-cycle change {np.max(np.abs(rel)):.3g} "
+        f"(tolerance {tol:g}) after {beat.beats} beats; {note}",
+        "  residual per state (relative to its peak over the beat):",
+    ]
+    for k in order:
+        s = beat.states[k]
+        lines.append(f"    {s.signal:<28s} {rel[k]: .3e}  (start {x[k]:.6g}, end {g[k]:.6g})")
+    return "\n".join(lines)
+
+
+def _steady_beat(beat: BeatMap, x: np.ndarray, circuit: C.Circuit):
+    """HEMO_BEATS beats from the steady state with the netlist's outputs (plus the
+    states): the first is the steady beat; the hemodynamics are those of the last complete
+    beat, away from the UIC start (whose first steps differ from a continued run's and
+    move a metric read at the beat's onset, the EDP, by ~1e-3)."""
+    from circsim.hemo import analyze, roles_from_annotations
+
+    roles = roles_from_annotations(circuit.annotations, circuit.source or "<netlist>")
+    outputs = None
+    if circuit.outputs is not None:
+        outputs = list(dict.fromkeys([*circuit.outputs, *beat.signals]))
+    r = beat.run(x, HEMO_BEATS if roles else 1, outputs=outputs, default_outputs=outputs is None)
+    report = analyze(r, roles, beats=1) if roles else None
+    return r, report
+
+
+def _first_beat(r: Result, T: float) -> Result:
+    """The run's points in [0, T] as their own Result (the second beat only served hemo)."""
+    t = np.asarray(r.time)
+    end = int(np.searchsorted(t, T * (1 + 1e-12), side="right"))
+    return dataclasses.replace(
+        r,
+        time=t[:end],
+        signals={k: np.asarray(v)[:end] for k, v in r.signals.items()},
+        analyses={},
+    )
+
+
+def ic_text(states: list[State], x: np.ndarray, period: float) -> str:
+    """The state as lines a netlist can `.INCLUDE`: `.IC V(node)=value` per grounded
+    capacitor node, and a `.PARAM`-free comment for what `.IC` cannot set."""
+    lines = [f"* periodic steady state (period {period:.9g} s), written by circsim steady"]
+    for s, v in zip(states, x, strict=True):
+        lines.append(f"* {s.element}: {s.signal} = {v:.12g}")
+    for s, v in zip(states, x, strict=True):
+        if s.kind == "voltage" and "," not in s.signal:
+            lines.append(f".IC {s.signal}={v:.12g}")
+    return "\n".join(lines) + "\n"
