@@ -12,7 +12,15 @@ __version__ = "0.1.0"
 
 _API = ("simulate", "parse", "load", "check", "read", "run_circuit", "compile_circuit")
 
-__all__ = ["CircsimError", "NetlistError", "Result", "SimulationError", "__version__", *_API]
+__all__ = [
+    "CircsimError",
+    "NetlistError",
+    "Result",
+    "SimulationError",
+    "__version__",
+    "steady_state",
+    *_API,
+]
 
 
 def __getattr__(name: str):
@@ -21,6 +29,10 @@ def __getattr__(name: str):
         from circsim import api
 
         return getattr(api, name)
+    if name == "steady_state":
+        from circsim.steady import steady_state
+
+        return steady_state
     if name == "Result":
         from circsim.results.waveforms import Result
 

@@ -1,4 +1,4 @@
-"""Command-line wiring: `circsim run|check|compare|hemo|plot|stream|sweep`.
+"""Command-line wiring: `circsim run|check|compare|hemo|plot|stream|sweep|steady`.
 
 Each subcommand lives in `circsim/commands/<name>.py` with `configure(parser)` and
 `run(args) -> int`, imported only when that subcommand is used, so start-up stays cheap.
@@ -30,6 +30,7 @@ COMMANDS = {
     "plot": "plot signals of a result file",
     "stream": "stream rig commands over UDP while simulating",
     "sweep": "run a parameter grid or sample and tabulate the results",
+    "steady": "periodic steady state by shooting: the steady beat in a few beats",
 }
 
 

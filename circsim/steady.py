@@ -61,11 +61,11 @@ class SteadyState:
     hemo: Any = None  # circsim.hemo.HemoReport of the steady beat, when the netlist has roles
     history: list[float] = field(default_factory=list)  # residual of every evaluated beat
     note: str = ""
+    own_ic: tuple[str, ...] = ()  # elements with an IC= of their own in the netlist
 
     def ic_lines(self) -> str:
-        """`.IC`-style lines (one `.IC V(...)` per capacitor node pair, inductor currents as
-        IC= cannot be set from outside, so they are written as a comment for reference)."""
-        return ic_text(self.states, self.x0, self.period_s)
+        """The state at the beat's start as `.IC` lines (see `ic_text`)."""
+        return ic_text(self.states, self.x0, self.period_s, self.own_ic)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -260,6 +260,11 @@ def steady_state(
         hemo=report,
         history=history,
         note=note,
+        own_ic=tuple(
+            e.name
+            for e in circuit.elements
+            if isinstance(e, (C.Capacitor, C.Inductor)) and e.ic is not None
+        ),
     )
 
 
@@ -318,7 +323,9 @@ def _newton(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
                 (f"{beat.beats} beats, residual {history[-1]:.3g}"),
             )
         iterations += 1
-        h = 1e-6 * np.maximum(np.abs(y), 1.0)
+        # scaled states are O(1): a step well above the beat map's noise (its step
+        # sequence moves with the start: 1e-6 gave a monodromy 1e-3 off on a linear RC)
+        h = 1e-4 * np.maximum(np.abs(y), 1.0)
         M = np.empty((n, n))
         for i in range(n):
             e = y.copy()
@@ -393,12 +400,20 @@ def _first_beat(r: Result, T: float) -> Result:
     )
 
 
-def ic_text(states: list[State], x: np.ndarray, period: float) -> str:
+def ic_text(states: list[State], x: np.ndarray, period: float, own_ic=()) -> str:
     """The state as lines a netlist can `.INCLUDE`: `.IC V(node)=value` per grounded
-    capacitor node, and a `.PARAM`-free comment for what `.IC` cannot set."""
+    capacitor node. `.IC` sets node voltages only, and an element's own IC= wins over it
+    under UIC, so inductor currents and the elements in `own_ic` are listed as comments
+    (their IC= values are to be set in the netlist)."""
+    own = set(own_ic)
     lines = [f"* periodic steady state (period {period:.9g} s), written by circsim steady"]
     for s, v in zip(states, x, strict=True):
-        lines.append(f"* {s.element}: {s.signal} = {v:.12g}")
+        why = ""
+        if s.kind == "current" or "," in s.signal:
+            why = "  (not settable by .IC: set IC= on the element)"
+        elif s.element in own:
+            why = "  (the element's own IC= wins over .IC: set it there)"
+        lines.append(f"* {s.element}: {s.signal} = {v:.12g}{why}")
     for s, v in zip(states, x, strict=True):
         if s.kind == "voltage" and "," not in s.signal:
             lines.append(f".IC {s.signal}={v:.12g}")
