@@ -55,7 +55,8 @@ class SteadyState:
     x0: np.ndarray  # the state at the beat's start (on the limit cycle)
     period_s: float
     shooting_iterations: int
-    beats_of_work: int
+    beats_of_work: int  # every simulated beat: iterates, sensitivities, the output beats
+    beats_to_converge: int  # beats spent until the change first fell below the tolerance
     residual: float  # max relative cycle-to-cycle change of the last beat
     method: str
     hemo: Any = None  # circsim.hemo.HemoReport of the steady beat, when the netlist has roles
@@ -75,6 +76,7 @@ class SteadyState:
             period_s=self.period_s,
             shooting_iterations=self.shooting_iterations,
             beats_of_work=self.beats_of_work,
+            beats_to_converge=self.beats_to_converge,
             residual=self.residual,
             method=self.method,
         )
@@ -241,6 +243,7 @@ def steady_state(
         method_used = "plain beats"
         if not ok:
             raise SimulationError(_failure(beat, best, g_best, scale, tol, note))
+    beats_to_converge = beat.beats
     # on from the end of the last beat shot (on the cycle already): the beats that follow
     # give the steady beat, its own residual, and the hemodynamics
     best = g_best
@@ -255,6 +258,7 @@ def steady_state(
         period_s=T,
         shooting_iterations=iterations,
         beats_of_work=beat.beats,
+        beats_to_converge=beats_to_converge,
         residual=residual,
         method=method_used,
         hemo=report,

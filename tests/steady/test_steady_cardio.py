@@ -1,0 +1,58 @@
+"""Shooting on closed-loop cardiovascular netlists against a long plain run of the same
+netlist from the same start: the cycle is reached in at most 10 beats where plain beats
+need more than 40, and the hemodynamics of the steady beat are the long run's.
+
+The long run's own beats are the reference: a metric read at an instant (the EDP, at the
+valve closure) moves from beat to beat of a converged run by up to ~1 % when the period is
+not a multiple of the time grid (HR 90: consecutive beats take different steps), so the
+steady value must lie within the spread of the long run's last beats, widened by 1e-4."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from circsim import api
+from circsim.hemo import analyze, roles_from_annotations
+from circsim.steady import BeatMap, steady_state
+
+NETLISTS = Path(__file__).resolve().parents[2] / "netlists"
+CASES = [("cardiovascular.cir", {"hr": 90.0}, 130), ("smith2004.cir", {}, 90)]
+
+
+@pytest.mark.parametrize("name,params,long_beats", CASES)
+def test_steady_matches_long_plain_run(name, params, long_beats):
+    path = str(NETLISTS / name)
+    s = steady_state(path, **params)
+    assert s.residual < 1e-6
+    assert s.beats_to_converge <= 10, s.history
+
+    c = api.load(path, params or None)
+    beat = BeatMap(c, s.period_s)
+    r = api.run_circuit(beat._circuit(None, long_beats), outputs=None)
+    # the states at the beat boundaries of the one continuous run
+    t = np.asarray(r.time)
+    ends = np.array(
+        [[np.interp(k * s.period_s, t, r[sig]) for sig in beat.signals] for k in range(41)]
+    )
+    scale = np.max(np.abs(ends), axis=0)
+    change_40 = np.max(np.abs(ends[40] - ends[39]) / scale)
+    assert change_40 > 1e-6, "plain beats got there in 40: not the case this test is for"
+
+    report = analyze(r, roles_from_annotations(c.annotations, path), beats=4)
+    checked = 0
+    for key in report.beats[0].metrics:
+        values = [b.metrics[key] for b in report.beats]
+        mine = s.hemo.metrics.get(key)
+        if key == "cycle_to_cycle_change" or mine is None or None in values:
+            continue
+        if max(abs(v) for v in values) < 1e-6:  # a closed valve's numerical dribble
+            continue
+        lo, hi = min(values), max(values)
+        slack = 1e-4 * max(abs(lo), abs(hi))
+        assert lo - slack <= mine <= hi + slack, (key, mine, values)
+        checked += 1
+    assert checked >= 10
+    # the steady state's own start against the long run's last beat boundary
+    last = np.array([np.interp((long_beats - 1) * s.period_s, t, r[q]) for q in beat.signals])
+    assert np.max(np.abs(s.x0 - last) / scale) < 1e-4
