@@ -380,7 +380,9 @@ def _steady_beat(beat: BeatMap, x: np.ndarray, circuit: C.Circuit):
     """HEMO_BEATS beats from the steady state with the netlist's outputs (plus the
     states): the first is the steady beat; the hemodynamics are those of the last complete
     beat, away from the UIC start (whose first steps differ from a continued run's and
-    move a metric read at the beat's onset, the EDP, by ~1e-3)."""
+    move a metric read at the beat's onset, the EDP, by ~1e-3; a record joined from the
+    last beat shot and two fresh beats moved it by up to 1e-2: the restart between them,
+    not the record's edge, is what matters)."""
     from circsim.hemo import analyze, roles_from_annotations
 
     roles = roles_from_annotations(circuit.annotations, circuit.source or "<netlist>")
