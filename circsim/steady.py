@@ -170,6 +170,41 @@ class BeatMap:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.read(self.run(x))
 
+    def many(self, starts: list[np.ndarray]) -> list[np.ndarray]:
+        """x(T) of several starts: serially, or over `CIRCSIM_WORKERS` forked workers when
+        that is set (circsim.parallel's rules then: no fork with other threads running,
+        serial for fewer than four). Serial by default: on the shared 2-core machine a pool
+        of 2 took 2.8 s for the Newton method on circulation.cir at HR 90 against 1.8–2.2 s
+        serially (43 beats of ~40 ms; 2026-12-18), the same beats either way."""
+        from circsim import parallel
+
+        workers = parallel.workers_for(len(starts)) if os.environ.get("CIRCSIM_WORKERS") else 1
+        if workers <= 1:
+            return [self(x) for x in starts]
+        import multiprocessing as mp
+
+        _JOB["beat"] = self
+        try:
+            with mp.get_context("fork").Pool(workers) as pool:
+                ends = pool.map(_one_beat, starts)
+        finally:
+            _JOB.clear()
+        self.beats += len(starts)  # the workers counted in their own copies
+        for e in ends:
+            if isinstance(e, BaseException):
+                raise e
+        return ends
+
+
+_JOB: dict = {}  # the beat map, set in the parent before forking
+
+
+def _one_beat(x: np.ndarray):
+    try:
+        return _JOB["beat"](x)
+    except Exception as exc:  # noqa: BLE001 - raised in the parent
+        return exc
+
 
 def _period(circuit: C.Circuit, period: float | str | None) -> float:
     if isinstance(period, str):
@@ -330,11 +365,12 @@ def _newton(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
         # scaled states are O(1): a step well above the beat map's noise (its step
         # sequence moves with the start: 1e-6 gave a monodromy 1e-3 off on a linear RC)
         h = 1e-4 * np.maximum(np.abs(y), 1.0)
-        M = np.empty((n, n))
+        starts = []
         for i in range(n):
             e = y.copy()
             e[i] += h[i]
-            M[:, i] = (beat(e * scale) / scale - gy) / h[i]
+            starts.append(e * scale)
+        M = (np.column_stack(beat.many(starts)) / scale[:, None] - gy[:, None]) / h
         J = M - np.eye(n)
         step = scipy.linalg.lstsq(J, -f, cond=1e-8)[0]
         lam = 1.0

@@ -56,3 +56,18 @@ def test_steady_matches_long_plain_run(name, params, long_beats):
     # the steady state's own start against the long run's last beat boundary
     last = np.array([np.interp((long_beats - 1) * s.period_s, t, r[q]) for q in beat.signals])
     assert np.max(np.abs(s.x0 - last) / scale) < 1e-4
+
+
+def test_newton_in_parallel_is_the_serial_result(monkeypatch):
+    """The finite-difference monodromy over two forked workers: the same beats, so the
+    same state (to 1e-9: across processes a sparse plan may pivot otherwise, design.md)
+    and the same count of beats (the workers' are added)."""
+    path = str(NETLISTS / "cardiovascular.cir")
+    monkeypatch.setenv("CIRCSIM_WORKERS", "1")
+    serial = steady_state(path, method="newton")
+    monkeypatch.setenv("CIRCSIM_WORKERS", "2")
+    parallel = steady_state(path, method="newton")
+    assert serial.residual < 1e-6
+    assert serial.beats_of_work == parallel.beats_of_work
+    assert serial.beats_of_work > 8 + 1  # at least one monodromy of 8 states
+    np.testing.assert_allclose(serial.x0, parallel.x0, rtol=1e-9)
