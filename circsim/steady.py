@@ -8,9 +8,8 @@ back from the run's last point. The fixed point is found by Anderson-accelerated
 (a multisecant quasi-Newton method: the monodromy matrix is estimated from the differences
 of the beats already simulated, so every simulated beat serves both as an iterate and as a
 sensitivity; an affine combination of beats keeps every linear invariant — a closed loop's
-blood volume — exactly, where a Newton step on a finite-difference monodromy would have to
-be constrained, and costs one beat per state and iteration), with a damped Newton step on
-a finite-difference monodromy as the other method. When shooting fails, plain beats
+blood volume — exactly), with a damped least-squares Newton step on a finite-difference
+monodromy (one beat per state and iteration) as the other method. When shooting fails, plain beats
 continue from the best state found; when they fail too, the error lists the residual per
 state. This module runs the pipeline through `circsim.api` and does no I/O.
 """
@@ -57,7 +56,7 @@ class SteadyState:
     shooting_iterations: int
     beats_of_work: int  # every simulated beat: iterates, sensitivities, the output beats
     beats_to_converge: int  # beats spent until the change first fell below the tolerance
-    residual: float  # max relative cycle-to-cycle change of the last beat
+    residual: float  # max relative cycle-to-cycle change of the steady beat
     method: str
     hemo: Any = None  # circsim.hemo.HemoReport of the steady beat, when the netlist has roles
     history: list[float] = field(default_factory=list)  # residual of every evaluated beat
@@ -249,6 +248,8 @@ def steady_state(
     if method not in METHODS:
         raise UsageError(f"unknown steady-state method {method!r}; known: {', '.join(METHODS)}")
     if isinstance(source, C.Circuit):
+        if params:
+            raise UsageError("steady_state: .PARAM overrides apply to a netlist, not a Circuit")
         circuit = source
     else:
         from circsim import api
@@ -274,6 +275,8 @@ def steady_state(
     method_used, note = method, ""
     if why:  # shooting failed: plain beats from the best state found
         note = f"shooting did not converge ({why}); plain beats from its best state"
+        if fallback_beats < 1:
+            raise SimulationError(_failure(beat, best, g_best, scale, tol, "no plain beats"))
         best, g_best, ok = _plain(beat, g_best, scale, tol, fallback_beats, history)
         method_used = "plain beats"
         if not ok:
@@ -286,6 +289,10 @@ def steady_state(
     g_check = beat.read(steady, T)
     residual = float(np.max(np.abs(g_check - best) / scale))
     history.append(residual)
+    if residual >= tol:  # the beat after the converged one changed more: say so
+        note = (note + "; " if note else "") + (
+            f"the steady beat's own cycle-to-cycle change is {residual:.3g}, above {tol:g}"
+        )
     return SteadyState(
         result=_first_beat(steady, T),
         states=beat.states,
@@ -389,7 +396,7 @@ def _newton(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
 def _plain(beat: BeatMap, x: np.ndarray, scale, tol, beats: int, history: list[float]):
     """Plain beats from x: (x, g(x), converged)."""
     g = x
-    for _ in range(max(1, beats)):
+    for _ in range(beats):
         x = g
         g = beat(x)
         history.append(float(np.max(np.abs(g - x) / scale)))

@@ -97,3 +97,10 @@ def test_period_errors(rc):
         steady_state(rc)  # no .PARAM HR to take it from
     with pytest.raises(UsageError, match="positive"):
         steady_state(rc, -1.0)
+
+
+def test_start_from_a_given_state(rc):
+    s = steady_state(rc, T, x0={"C1": 0.95})
+    assert s.x0[0] == pytest.approx(closed_form_start(), rel=1e-5)
+    with pytest.raises(UsageError, match="no capacitor or inductor named"):
+        steady_state(rc, T, x0={"R1": 1.0})
