@@ -44,6 +44,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", help="rig output node map (TOML)")
     parser.add_argument("--commands", help="rig command file (.csv or .tdms); needs --map")
     parser.add_argument(
+        "--record",
+        metavar="FILE.tdms",
+        help="record commands, model signals and events (TDMS); needs --map",
+    )
+    parser.add_argument(
         "--one-beat",
         action="store_true",
         help="write the command file as one periodic beat (needs --commands)",
@@ -85,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.param)
     if args.commands and not args.map:
         raise UsageError("--commands needs --map")
+    if args.record and not args.map:
+        raise UsageError("--record needs --map")
     if args.one_beat and not args.commands:
         raise UsageError("--one-beat needs --commands")
     circuit = api.load(args.file, overrides or None)
@@ -164,6 +171,8 @@ def _rig_sinks(args, circuit, system):
         system,
         one_beat=args.one_beat,
         beat_period_s=args.beat_period,
+        record_path=args.record,
+        netlist=args.file,
     )
 
 

@@ -52,6 +52,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--commands", metavar="OUT", help="also log every sent sample (.csv/.tdms)")
     parser.add_argument(
+        "--record",
+        metavar="FILE.tdms",
+        help="record commands, measured inputs, model signals and events (TDMS)",
+    )
+    parser.add_argument(
         "--no-park",
         action="store_true",
         help="at the normal end, do not ramp to the safe values",
@@ -119,7 +124,12 @@ def run(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         record=args.commands,
         park=not args.no_park,
+        recording=args.record,
+        netlist=args.model,
     )
+    if server is not None and args.record:
+        server.on_packet = stream.measured
+        server.on_drop = lambda why: stream.event("input_dropped", why)
     sink = CommandSink(nm, stream)
 
     def on_signal(signum, frame):

@@ -127,15 +127,26 @@ def command_sinks(
     *,
     one_beat: bool = False,
     beat_period_s: float | None = None,
+    record_path: str | None = None,
+    netlist: str | None = None,
 ) -> tuple[list, list[str] | None]:
-    """For `circsim run --map MAP [--commands OUT] [--one-beat]`: the validated map's
-    command sink (none without --commands: the map is only checked) and the output list
+    """For `circsim run --map MAP [--commands OUT] [--one-beat] [--record REC.tdms]`: the
+    validated map's command sinks (none without --commands or --record: the map is only
+    checked) and the output list
     the engine must emit so that every channel's signal is there."""
     nm = prepare_map(map_path, system)
     outputs = outputs_with(nm.required_signals(), circuit.outputs, system)
-    if not commands_path:
-        return [], outputs
-    sink = file_command_sink(
-        nm, commands_path, one_beat=one_beat, beat_period_s=beat_period_s, circuit=circuit
-    )
-    return [sink], outputs
+    sinks = []
+    if commands_path:
+        sinks.append(
+            file_command_sink(
+                nm, commands_path, one_beat=one_beat, beat_period_s=beat_period_s, circuit=circuit
+            )
+        )
+    if record_path:
+        from circsim.rig.recording import Recording, RecordingWriter
+        from circsim.rig.sinks import CommandSink
+
+        # its own sink: a one-beat table's writer keeps everything, the recording nothing
+        sinks.append(CommandSink(nm, RecordingWriter(Recording(record_path), netlist=netlist)))
+    return sinks, outputs

@@ -133,6 +133,10 @@ class InputServer:
         self.failed: str | None = None
         self._seq = SequenceWindow()
         self._warned: set[str] = set()
+        # observers (a recording): on_packet(seq, t, values) per accepted packet, as
+        # received; on_drop(why) per dropped packet. Called from the receiver thread.
+        self.on_packet = None
+        self.on_drop = None
         self.sock, _ = udp_socket(host, port, bind=True)
         self.address = self.sock.getsockname()[:2]
         timeouts = [inp.timeout_s for inp in nodemap.inputs] or [0.1]
@@ -202,6 +206,8 @@ class InputServer:
 
     def _bad(self, why: str) -> None:
         self.bad_packets += 1
+        if self.on_drop is not None:
+            self.on_drop(why)
         if why not in self._warned:  # once per kind of problem, not once per packet
             self._warned.add(why)
             log.warning("rig inputs: dropped a packet: %s", why)
@@ -252,7 +258,12 @@ class InputServer:
             log.warning(
                 "rig inputs: resynchronised to a new sequence at %d (a restarted sender?)", seq
             )
-        self.lost_packets += self._seq.commit(seq, verdict)
+        lost = self._seq.commit(seq, verdict)
+        self.lost_packets += lost
+        if lost and self.on_drop is not None:
+            self.on_drop(f"{lost} packet(s) lost before sequence number {seq}")
+        if self.on_packet is not None:
+            self.on_packet(seq, _t, vals)
         with self._lock:
             for st, v, ok in zip(self._states, vals, good, strict=True):
                 if not ok:

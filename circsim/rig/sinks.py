@@ -59,6 +59,8 @@ class CommandSink:
         self.stopped: str | None = None  # why the output was stopped, if it was
         self.finished = False
         self._stop_request: str | None = None
+        self._record_signals = None
+        self._event = None
 
     @property
     def alarms(self) -> int:
@@ -71,6 +73,11 @@ class CommandSink:
     def start(self, names: Sequence[str], units: Sequence[str]) -> None:
         self.picker = SignalPicker(self.nodemap, names)
         self._cols = np.array(self.picker.columns, dtype=int)
+        # a recording writer also takes the model signals the channels read, by name
+        self._record_signals = getattr(self.writer, "write_signals", None)
+        self._event = getattr(self.writer, "event", None)
+        if self._record_signals is not None:
+            self.writer.signal_names = [names[i] for i in self.picker.columns]
         self.writer.open(self.nodemap)
 
     def request_stop(self, reason: str) -> None:
@@ -120,6 +127,8 @@ class CommandSink:
                 f"{self.nodemap.alarm_count}) at t = {t:.6g} s"
             )
             log.error("rig alarm: %s; ramping to safe values", reason)
+            if self._event is not None:
+                self._event("alarm_stop", reason, self.k_next - 1)
             self._safe_stop(reason)
             raise RigStopped(f"rig output stopped: {reason}")
 
@@ -151,7 +160,18 @@ class CommandSink:
         out = self.cond.process(self.picker.signals(tk, rows), self.nodemap.alarm_count)
         if len(out) < len(tk):  # the alarm limit was reached inside this block
             tk = tk[: len(out)]
+            rows = rows[: len(out)]
+        if self._record_signals is not None:
+            self._record_signals(k0, tk, rows)
         if self.cond.alarms > before:
+            if self._event is not None:
+                self._event(
+                    "alarm",
+                    f"{self.cond.alarms - before} non-finite command sample(s) held in "
+                    f"t = {tk[0]:.6g}..{tk[-1]:.6g} s ({self.cond.alarms} of "
+                    f"{self.nodemap.alarm_count} allowed)",
+                    k0,
+                )
             log.warning(
                 "rig: non-finite command value(s) in t = %.6g..%.6g s held at the last good "
                 "value (%d of %d allowed)",
@@ -175,6 +195,8 @@ class CommandSink:
         if self.stopped is not None:
             return
         self.stopped = reason
+        if self._event is not None:
+            self._event("safe_stop", reason, self.k_next)
         own = getattr(self.writer, "safe_stop", None)
         if own is not None:
             own(reason)

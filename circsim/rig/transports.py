@@ -170,6 +170,8 @@ class UdpCommandStream:
         record: str | None = None,
         park: bool = True,
         prefill_s: float | None = None,
+        recording: str | None = None,
+        netlist: str | None = None,
     ):
         if packet not in ("binary", "csv"):
             raise UsageError(f"--packet must be binary or csv, not {packet!r}")
@@ -181,6 +183,12 @@ class UdpCommandStream:
         self.record = None if record is None else os.fspath(record)
         self.park = park
         self.prefill_s = prefill_s
+        self.recording = None if recording is None else os.fspath(recording)
+        self.netlist = netlist
+        self.signal_names: list[str] = []  # set by CommandSink.start when recording
+        # rows for the recording from other threads (measured inputs, their drops), sent
+        # to the sender by the engine's thread, the pipe's only writer
+        self._side: collections.deque = collections.deque()
         self.report = StreamReport(realtime=realtime)
         self._proc = None
         self._chunk: list[tuple[int, float, np.ndarray]] = []
@@ -218,6 +226,19 @@ class UdpCommandStream:
                 raise UsageError(
                     f"cannot write command file {self.record}: {exc.strerror}"
                 ) from None
+        if self.recording is not None:
+            from circsim.rig.recording import Recording
+            from circsim.rig.writers import _nptdms
+
+            Recording(self.recording)  # a wrong extension fails here, not in the child
+            _nptdms()
+            try:
+                with open(self.recording, "ab"):
+                    pass
+            except OSError as exc:
+                raise UsageError(
+                    f"cannot write recording {self.recording}: {exc.strerror}"
+                ) from None
         from circsim.parallel import _forkable
 
         # fork (a few ms) when nothing but daemon threads runs here; a threaded parent
@@ -239,6 +260,10 @@ class UdpCommandStream:
             "park": self.park,
             "prefill_s": self.prefill_s,
             "parent_pid": os.getpid(),
+            "recording": self.recording,
+            "netlist": self.netlist,
+            "signals": list(self.signal_names),
+            "t0": time.perf_counter(),
         }
         self._proc = ctx.Process(
             target=_sender_main,
@@ -333,6 +358,30 @@ class UdpCommandStream:
         self._written += len(t)
         self._after_write(float(t[-1]))
 
+    # --- what the recording gets besides the commands (no-ops without --record) -----------
+
+    def write_signals(self, k0: int, t: np.ndarray, rows: np.ndarray) -> None:
+        """The model signals of samples k0, k0+1, … (CommandSink, before their commands)."""
+        if self.recording is None or self._proc is None:
+            return
+        self._flush()  # keep the pipe in sample order
+        self._send(("signals", k0, np.asarray(t, float), np.array(rows, float)))
+
+    def event(self, kind: str, text: str, index: int = -1) -> None:
+        if self.recording is not None:
+            self._side.append(("event", time.perf_counter(), kind, text, index))
+
+    def measured(self, seq: int, t: float, values) -> None:
+        """An accepted measured-input packet (the input server's thread)."""
+        if self.recording is not None:
+            self._side.append(("measured", seq, time.perf_counter(), t, np.array(values)))
+
+    def _send(self, msg) -> None:
+        try:
+            self._data_w.send(msg)
+        except (BrokenPipeError, OSError):
+            pass  # the sender is gone; close() reports why
+
     def _after_write(self, t: float) -> None:
         self._model_t = t
         now = time.perf_counter()
@@ -344,6 +393,8 @@ class UdpCommandStream:
             while self._written - self._sent.value > self._lead:
                 if self.stopped or self._stop_reason or self._sender_died():
                     break
+                if self._side:
+                    self._flush()
                 time.sleep(0.001)  # a dead sender is seen within ~1 ms here
             self._blocked_s += time.perf_counter() - t0
             self._raise_if_stopped()
@@ -354,10 +405,9 @@ class UdpCommandStream:
             ts = np.array([c[1] for c in self._chunk])
             vs = np.vstack([c[2] for c in self._chunk])
             self._chunk = []
-            try:
-                self._data_w.send(("data", ks, ts, vs))
-            except (BrokenPipeError, OSError):
-                pass  # the sender is gone; close() reports why
+            self._send(("data", ks, ts, vs))
+        while self._side:
+            self._send(self._side.popleft())
         self._t_flush = time.perf_counter()
 
     def request_stop(self, reason: str) -> None:
@@ -473,9 +523,10 @@ class _Inbox:
     never blocks on the pipe. The parent is `lost` when the pipe ends without "end" (it is
     the only writer) or when this process has been re-parented (it died)."""
 
-    def __init__(self, conn, parent_pid: int):
+    def __init__(self, conn, parent_pid: int, recording=None):
         self.conn = conn
         self.parent_pid = parent_pid
+        self.recording = recording
         self.items: collections.deque = collections.deque()
         self.done = False
         self.status = "ok"
@@ -499,6 +550,9 @@ class _Inbox:
                     self._lost = True
                     self.cv.notify()
                 return
+            if msg[0] in ("signals", "event", "measured"):
+                self._record(msg)
+                continue
             with self.cv:
                 if msg[0] == "data":
                     _, ks, ts, vs = msg
@@ -508,6 +562,19 @@ class _Inbox:
                 self.cv.notify()
             if msg[0] == "end":
                 return
+
+    def _record(self, msg) -> None:
+        rec = self.recording
+        if rec is None:
+            return
+        if msg[0] == "signals":
+            rec.model(msg[1], msg[2], msg[3])
+        elif msg[0] == "event":
+            _, host, kind, text, index = msg
+            rec.event(kind, text, index, rec.host_time(host))
+        else:
+            _, seq, host, t, values = msg
+            rec.measured(seq, rec.host_time(host), t, values)
 
     def get(self, until: float | None, stop_flag):
         """The next sample, None at the end, "stop" on a stop request, "late" after `until`."""
@@ -556,6 +623,7 @@ def _sender_main(
     _realtime_priority()
     result: dict = {}
     record = None
+    recording = None
     sock = None
     try:
         nm: NodeMap = cfg["nodemap"]
@@ -567,8 +635,13 @@ def _sender_main(
 
             record = file_writer(cfg["record"])
             record.open(nm)
-        inbox = _Inbox(data_r, cfg["parent_pid"])
-        loop = _Pacer(nm, sock, cfg, inbox, record, sent, stop_flag, stop_text)
+        if cfg["recording"]:
+            from circsim.rig.recording import Recording
+
+            recording = Recording(cfg["recording"])
+            recording.open(nm, cfg["signals"], netlist=cfg["netlist"], mode="stream", t0=cfg["t0"])
+        inbox = _Inbox(data_r, cfg["parent_pid"], recording)
+        loop = _Pacer(nm, sock, cfg, inbox, record, sent, stop_flag, stop_text, recording)
         rep = loop.run()
         if inbox.lost:  # nobody else will say it
             _say(f"rig stream: STOPPED SAFELY: {rep.stopped}; {rep.packets} packets sent")
@@ -589,6 +662,12 @@ def _sender_main(
                 record.close("ok" if not stopped else f"stopped: {stopped}")
             except BaseException as exc:
                 result.setdefault("error", f"command log: {exc}")
+        if recording is not None:
+            rep = result.get("report")
+            why = rep.stopped if rep is not None else result.get("error")
+            recording.close("ok" if not why else f"stopped: {why}")
+            if recording.failed and not result.get("error") and not (rep and rep.stopped):
+                result["error"] = recording.failed  # the end of the recording is missing
         if sock is not None:
             sock.close()
         try:
@@ -611,8 +690,9 @@ def _say(text: str) -> None:
 class _Pacer:
     """The sender loop: absolute deadlines, lateness statistics, the safe ramp."""
 
-    def __init__(self, nm, sock, cfg, inbox, record, sent, stop_flag, stop_text):
+    def __init__(self, nm, sock, cfg, inbox, record, sent, stop_flag, stop_text, recording=None):
         self.nm, self.sock, self.inbox, self.record = nm, sock, inbox, record
+        self.recording = recording
         self.addr = cfg["addr"]
         self.pack = pack_binary if cfg["packet"] == "binary" else pack_csv
         self.realtime, self.park, self.prefill_s = cfg["realtime"], cfg["park"], cfg["prefill_s"]
@@ -643,6 +723,7 @@ class _Pacer:
         k_last = -1
         reason: str | None = None
         batch: list = []
+        late_count, late_worst, late_told = 0, 0.0, time.perf_counter()
         while True:
             deadline = None if wall0 is None else wall0 + i / rate
             if self.realtime:
@@ -686,6 +767,24 @@ class _Pacer:
             i += 1
             self.sent.value = i
             last, k_last = values, k
+            rec = self.recording
+            if rec is not None:
+                lateness = now - deadline if self.realtime else math.nan
+                rec.command_row(k, now - rec.t0, t, lateness, values)
+                if self.realtime and lateness > 1.0 / rate:
+                    late_count += 1
+                    late_worst = max(late_worst, lateness)
+                if late_count and now - late_told > rec.flush_s:
+                    rec.event(
+                        "late",
+                        f"{late_count} packet(s) left more than one sample period late "
+                        f"(worst {1e3 * late_worst:.3f} ms)",
+                        k,
+                    )
+                    late_count, late_worst, late_told = 0, 0.0, now
+                if rec.failed:
+                    reason = f"{rec.failed}; the stream stops safely (nothing more is recorded)"
+                    break
             if self.realtime:
                 late.append(now - deadline)
                 sent_at.append(now)
@@ -702,6 +801,9 @@ class _Pacer:
             rows = Conditioner(nm.channels, rate).ramp_to_safe(nm.safe_ramp_s, start=last)
             if wall0 is None:
                 wall0 = time.perf_counter()
+            rec = self.recording
+            if rec is not None:
+                rec.event("safe_ramp", reason or "park at the normal end", k_last + 1)
             for m in range(rows.shape[0]):
                 k = k_last + 1 + m
                 if self.realtime:
@@ -712,6 +814,10 @@ class _Pacer:
                 self.sock.sendto(self.pack(i, k / rate, rows[m]), self.addr)
                 if self.record is not None:
                     self.record.write(k, k / rate, rows[m])
+                if rec is not None:
+                    now = time.perf_counter()
+                    lateness = now - (wall0 + i / rate) if self.realtime else math.nan
+                    rec.command_row(k, now - rec.t0, k / rate, lateness, rows[m])
                 i += 1
                 self.sent.value = i  # the writer is stopped: this counts only for the report
         rep.packets = i
@@ -728,4 +834,6 @@ class _Pacer:
         rep.stopped = reason
         if aborted:
             rep.stopped = f"aborted ({self.stop_text.value.decode('utf-8', 'replace')})"
+        if self.recording is not None and rep.stopped:
+            self.recording.event("stopped", rep.stopped, k_last)
         return rep

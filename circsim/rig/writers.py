@@ -64,6 +64,28 @@ def _nptdms():
     return nptdms
 
 
+def channel_properties(ch, rate_hz: float) -> dict:
+    """A command channel's TDMS properties (command files and recordings alike): unit,
+    LabVIEW's waveform timing and the map's limits."""
+    p = {
+        "unit_string": ch.unit,
+        "wf_increment": 1.0 / rate_hz,
+        "wf_start_offset": 0.0,
+        "wf_xname": "Time",
+        "wf_xunit_string": "s",
+        "signal": ch.signal,
+        "min": ch.min,
+        "max": ch.max,
+    }
+    if ch.slew is not None:
+        p["slew"] = ch.slew
+    if ch.safe is not None:
+        p["safe"] = ch.safe
+    if ch.description:
+        p["description"] = ch.description
+    return p
+
+
 class TdmsCommandWriter:
     """A TDMS file: group `commands`, a `time` channel and one channel per map channel, with
     unit_string, wf_increment (1/rate_hz), wf_start_offset and the map's limits as properties.
@@ -95,25 +117,6 @@ class TdmsCommandWriter:
         if len(self._t) >= self.chunk:
             self._flush()
 
-    def _props(self, ch) -> dict:
-        p = {
-            "unit_string": ch.unit,
-            "wf_increment": 1.0 / self.nodemap.rate_hz,
-            "wf_start_offset": 0.0,
-            "wf_xname": "Time",
-            "wf_xunit_string": "s",
-            "signal": ch.signal,
-            "min": ch.min,
-            "max": ch.max,
-        }
-        if ch.slew is not None:
-            p["slew"] = ch.slew
-        if ch.safe is not None:
-            p["safe"] = ch.safe
-        if ch.description:
-            p["description"] = ch.description
-        return p
-
     def _flush(self) -> None:
         nptdms = _nptdms()
         if not self._t and not self._first:
@@ -131,7 +134,7 @@ class TdmsCommandWriter:
         time_props = {"unit_string": "s"} if self._first else {}
         objs.append(nptdms.ChannelObject(self.group, "time", np.array(self._t, float), time_props))
         for j, ch in enumerate(self.nodemap.channels):
-            props = self._props(ch) if self._first else {}
+            props = channel_properties(ch, self.nodemap.rate_hz) if self._first else {}
             objs.append(nptdms.ChannelObject(self.group, ch.name, data[:, j].copy(), props))
         self._writer.write_segment(objs)
         self._first = False

@@ -2,10 +2,11 @@
 
 The format is detected from the content (the extension only breaks ties): SPICE3/ngspice
 and LTspice rawfiles, PSPICE CSDF and `.out` listings, circsim CSV (including the long
-format of stepped runs), and column tables (PSPICE Probe exports, LTspice text exports,
-ngspice `wrdata`, Xyce `.prn`/CSV). Every problem is a `ReadError` with the file and, where
-it helps, the line; no input makes a reader raise anything else. This module only dispatches;
-each format family lives in its own module.
+format of stepped runs), column tables (PSPICE Probe exports, LTspice text exports, ngspice
+`wrdata`, Xyce `.prn`/CSV) and circsim's TDMS (rig recordings, command files). Every
+problem is a `ReadError` with the file and, where it helps, the line; no input makes a
+reader raise anything else. This module only dispatches; each format family lives in its
+own module.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from circsim.results.waveforms import Result
 __all__ = ["FORMATS", "ReadError", "detect", "read"]
 
 FORMATS = {
+    "tdms": "TDMS: circsim rig recordings (--record) and command files",
     "raw": "SPICE3/ngspice/LTspice rawfile (ASCII or binary)",
     "csdf": "PSPICE CSDF (.csd, .PROBE/CSDF)",
     "pspice-out": "PSPICE .out listing (.PRINT TRAN tables)",
@@ -42,6 +44,10 @@ def detect(data: bytes, path: str = "") -> str:
 
     if looks_like_raw(data[:4000]):
         return "raw"
+    from circsim.results.readers.tdms import looks_like_tdms
+
+    if looks_like_tdms(data):
+        return "tdms"
     text = decode_text(data[:200000])
     stripped = text.lstrip("\ufeff \t\r\n")
     from circsim.results.readers.pspice import looks_like_csdf, looks_like_out
@@ -121,6 +127,10 @@ def _dispatch(kind: str, data: bytes, path: str) -> Result:
         from circsim.results.readers.raw import read_raw
 
         return read_raw(path, data)
+    if kind == "tdms":
+        from circsim.results.readers.tdms import read_tdms
+
+        return read_tdms(path, data)
     text = decode_text(data)
     if kind == "csdf":
         from circsim.results.readers.pspice import parse_csdf
