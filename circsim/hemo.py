@@ -153,6 +153,13 @@ def _analyze_one(result: Any, roles: dict[str, str], beats: int | None) -> HemoR
     if np.any(np.diff(t) < 0):
         raise UsageError("the time axis is not monotonic (a stepped file read as one run?)")
     sig = {role: _signal(result, name) for role, name in roles.items() if name}
+    # a rig recording has signals only where they exist (a model signal not on the safe
+    # ramp, a measured one after its first packet): analyse the span where all of them do
+    ok = np.logical_and.reduce([np.isfinite(y) for y in sig.values()]) if sig else None
+    if ok is not None and ok.any() and not ok.all():
+        lo, hi = np.flatnonzero(ok)[[0, -1]]
+        t = t[lo : hi + 1]
+        sig = {role: y[lo : hi + 1] for role, y in sig.items()}
     onsets, source = detect_beats(t, sig)
     report.beat_source = source
     n_complete = max(len(onsets) - 1, 0)

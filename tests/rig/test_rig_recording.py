@@ -374,3 +374,32 @@ def test_long_unpaced_recorded_stream_memory_stays_flat(tmp_path):
     growth_mb = (np.median(rss[-q:]) - np.median(rss[q : 2 * q])) / 1024
     print(f"RSS growth {growth_mb:.2f} MB over {len(rss)} samples")
     assert growth_mb < 8, (growth_mb, rss[:: max(1, len(rss) // 20)])
+
+
+def test_hemo_of_a_parked_stream_recording_equals_the_run(tmp_path):
+    # the stream's park ramp has commands but no model samples (NaN in the reader): hemo
+    # analyses the span the model made, and gets the run's own numbers
+    from circsim.hemo import analyze
+
+    cv = str(ROOT / "netlists" / "cardiovascular.cir")
+    mp = str(ROOT / "netlists" / "rig.toml")
+    assert cli_main(["run", cv, "-q", "-o", str(tmp_path / "cv.csv"), "--map", mp]) == 0
+    rec = tmp_path / "s.tdms"
+    proc = subprocess.run(
+        [sys.executable, "-m", "circsim.cli", "stream", cv, "--map", mp, "--udp", "127.0.0.1:9"]
+        + ["--as-fast-as-possible", "--record", str(rec)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    r = circsim.read(rec)
+    assert np.isnan(r["V(ao)"][-1]) and r.meta["events"][-2]["kind"] == "safe_ramp"
+    roles = {"lv_volume": "V(vol)", "aortic_pressure": "V(ao)", "aortic_flow": "I(v_ao)"}
+    got = analyze(r, roles).metrics
+    want = analyze(circsim.read(tmp_path / "cv.csv"), roles).metrics
+    assert got["beats_analyzed"] == want["beats_analyzed"] >= 2
+    # the recording is on the 1 kHz command grid, the run's file on the solver's points
+    for key in ("heart_rate_bpm", "stroke_volume_ml", "aortic_systolic_mmhg", "aortic_mean_mmhg"):
+        assert got[key] == pytest.approx(want[key], rel=2e-3), key
