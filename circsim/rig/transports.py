@@ -687,6 +687,39 @@ def _say(text: str) -> None:
         pass
 
 
+class LatenessLog:
+    """Every packet's lateness, in bounded memory over any session (8 hours at 1 kHz are
+    29 million packets): the mean and the max are exact; the samples the p99 and the drift
+    are taken from are every packet's up to `capacity`, then every 2nd, 4th, … packet's
+    (evenly spaced over the whole session, halved in place when full)."""
+
+    def __init__(self, capacity: int = 1 << 20):
+        self.buf = np.empty(capacity)
+        self.kept = 0
+        self.stride = 1
+        self.n = 0
+        self.total = 0.0
+        self.worst = -math.inf
+
+    def add(self, x: float) -> None:
+        if self.n % self.stride == 0:
+            if self.kept == len(self.buf):
+                half = self.buf[::2].copy()
+                self.kept = len(half)
+                self.buf[: self.kept] = half
+                self.stride *= 2
+            if self.n % self.stride == 0:
+                self.buf[self.kept] = x
+                self.kept += 1
+        self.n += 1
+        self.total += x
+        if x > self.worst:
+            self.worst = x
+
+    def samples(self) -> np.ndarray:
+        return self.buf[: self.kept]
+
+
 class _Pacer:
     """The sender loop: absolute deadlines, lateness statistics, the safe ramp."""
 
@@ -707,8 +740,8 @@ class _Pacer:
         nm, inbox = self.nm, self.inbox
         rate = nm.rate_hz
         rep = StreamReport(realtime=self.realtime, target_hz=rate)
-        late: list[float] = []
-        sent_at: list[float] = []
+        late = LatenessLog()
+        first_sent = last_sent = None
         t_start = time.perf_counter()
         if self.realtime:
             want = round((nm.lead_s if self.prefill_s is None else self.prefill_s) * rate)
@@ -786,8 +819,9 @@ class _Pacer:
                     reason = f"{rec.failed}; the stream stops safely (nothing more is recorded)"
                     break
             if self.realtime:
-                late.append(now - deadline)
-                sent_at.append(now)
+                late.add(now - deadline)
+                first_sent = now if first_sent is None else first_sent
+                last_sent = now
                 if now - deadline > nm.late_limit_s:
                     reason = (
                         f"packet {i - 1} left {1e3 * (now - deadline):.1f} ms after its "
@@ -822,15 +856,15 @@ class _Pacer:
                 self.sent.value = i  # the writer is stopped: this counts only for the report
         rep.packets = i
         rep.wall_s = time.perf_counter() - (t_first if t_first is not None else t_start)
-        if late:
-            arr = np.array(late)
-            rep.late_mean_s = float(arr.mean())
+        if late.n:
+            arr = late.samples()
+            rep.late_mean_s = late.total / late.n
             rep.late_p99_s = float(np.percentile(arr, 99))
-            rep.late_max_s = float(arr.max())
+            rep.late_max_s = late.worst
             tenth = max(1, len(arr) // 10)
             rep.drift_s = float(np.median(arr[-tenth:]) - np.median(arr[:tenth]))
-        if len(sent_at) > 1:
-            rep.rate_hz = (len(sent_at) - 1) / (sent_at[-1] - sent_at[0])
+        if late.n > 1 and last_sent > first_sent:
+            rep.rate_hz = (late.n - 1) / (last_sent - first_sent)
         rep.stopped = reason
         if aborted:
             rep.stopped = f"aborted ({self.stop_text.value.decode('utf-8', 'replace')})"

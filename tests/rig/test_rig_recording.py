@@ -403,3 +403,23 @@ def test_hemo_of_a_parked_stream_recording_equals_the_run(tmp_path):
     # the recording is on the 1 kHz command grid, the run's file on the solver's points
     for key in ("heart_rate_bpm", "stroke_volume_ml", "aortic_systolic_mmhg", "aortic_mean_mmhg"):
         assert got[key] == pytest.approx(want[key], rel=2e-3), key
+
+
+def test_lateness_log_is_bounded_and_exact_where_it_can_be():
+    # the paced sender's lateness statistics over an 8-hour session: fixed memory
+    from circsim.rig.transports import LatenessLog
+
+    rng = np.random.default_rng(3)
+    x = rng.exponential(1e-4, 100_000)
+    small = LatenessLog(capacity=1 << 17)  # holds them all: the statistics of all
+    big = LatenessLog(capacity=1000)
+    for v in x:
+        small.add(v)
+        big.add(v)
+    np.testing.assert_array_equal(small.samples(), x)
+    assert big.buf.size == 1000 and big.kept <= 1000
+    np.testing.assert_array_equal(big.samples(), x[:: big.stride][: big.kept])
+    assert big.kept * big.stride >= len(x) - big.stride  # it covers the whole session
+    assert big.n == len(x) and big.worst == x.max()
+    assert big.total / big.n == pytest.approx(x.mean(), rel=1e-12)
+    assert np.percentile(big.samples(), 99) == pytest.approx(np.percentile(x, 99), rel=0.1)
