@@ -1,4 +1,4 @@
-"""Command-line wiring: `circsim run|check|compare|hemo|plot|stream|sweep`.
+"""Command-line wiring: `circsim run|check|compare|hemo|plot|stream|rig-sim|sweep`.
 
 Each subcommand lives in `circsim/commands/<name>.py` with `configure(parser)` and
 `run(args) -> int`, imported only when that subcommand is used, so start-up stays cheap.
@@ -29,6 +29,7 @@ COMMANDS = {
     "hemo": "hemodynamic metrics of a cardiovascular run",
     "plot": "plot signals of a result file",
     "stream": "stream rig commands over UDP while simulating",
+    "rig-sim": "a virtual rig: first-order actuators answering stream packets",
     "sweep": "run a parameter grid or sample and tabulate the results",
 }
 
@@ -57,11 +58,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_module(name: str) -> str:
+    """The module implementing a subcommand (`rig-sim` → circsim.commands.rig_sim)."""
+    return f"circsim.commands.{name.replace('-', '_')}"
+
+
 def _load(name: str):
+    module = command_module(name)
     try:
-        return importlib.import_module(f"circsim.commands.{name}")
+        return importlib.import_module(module)
     except ModuleNotFoundError as exc:
-        if exc.name == f"circsim.commands.{name}":
+        if exc.name == module:
             return None
         raise
 

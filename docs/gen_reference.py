@@ -401,12 +401,12 @@ def _arg_row(action) -> str:
 def cli_section() -> str:
     import importlib
 
-    from circsim.cli import COMMANDS
+    from circsim.cli import COMMANDS, command_module
 
     out = [BEGIN, ""]
     for name, summary in COMMANDS.items():
         try:
-            module = importlib.import_module(f"circsim.commands.{name}")
+            module = importlib.import_module(command_module(name))
         except ModuleNotFoundError:
             out += [f"### circsim {name}", "", f"{summary}. *Not available yet.*", ""]
             continue

@@ -468,7 +468,9 @@ class UdpCommandStream:
         result = None
         # wait in slices so the main thread still runs signal handlers (a second Ctrl-C)
         while result is None:
-            if self._res_r.poll(0.1):
+            if self._side:  # measured packets and events of the ramp, for the recording
+                self._flush()
+            if self._res_r.poll(0.02 if self.recording else 0.1):
                 try:
                     result = self._res_r.recv()
                 except EOFError:  # it died without a report
@@ -560,8 +562,8 @@ class _Inbox:
                 else:
                     self.done, self.status = True, msg[1]
                 self.cv.notify()
-            if msg[0] == "end":
-                return
+            if msg[0] == "end" and self.recording is None:
+                return  # (a recording still takes measured packets and events: the ramp's)
 
     def _record(self, msg) -> None:
         rec = self.recording
