@@ -103,10 +103,10 @@ def test_run_record_holds_model_commands_and_events(tmp_path, capsys):
 
 def test_record_needs_map_and_tdms(tmp_path, capsys):
     cir, mp = _sine_files(tmp_path)
-    assert cli_main(["run", cir, "-q", "--record", str(tmp_path / "r.tdms")]) != 0
+    run = ["run", cir, "-q", "-o", str(tmp_path / "w.csv")]
+    assert cli_main([*run, "--record", str(tmp_path / "r.tdms")]) != 0
     assert "--record needs --map" in capsys.readouterr().err
-    rc = cli_main(["run", cir, "-q", "--map", mp, "--record", str(tmp_path / "r.csv")])
-    assert rc != 0
+    assert cli_main([*run, "--map", mp, "--record", str(tmp_path / "r.csv")]) != 0
     assert "must end in .tdms" in capsys.readouterr().err
 
 
@@ -114,7 +114,12 @@ def test_every_cut_after_the_first_segment_still_reads(tmp_path, capsys):
     # what kill -9 can leave: the file cut anywhere after its first segment
     cir, mp = _sine_files(tmp_path, dur=2)
     rec = tmp_path / "r.tdms"
-    assert cli_main(["run", cir, "-q", "--map", mp, "--record", str(rec)]) == 0
+    assert (
+        cli_main(
+            ["run", cir, "-q", "-o", str(tmp_path / "w.csv"), "--map", mp, "--record", str(rec)]
+        )
+        == 0
+    )
     data = rec.read_bytes()
     first = struct.unpack_from("<Q", data, 12)[0] + 28  # lead-in: next segment offset
     full = circsim.read(rec)
