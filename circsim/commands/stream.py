@@ -70,17 +70,36 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _logging() -> None:
+def _logging():
+    """The rig's messages on stderr for this command; returns the undo (an in-process
+    caller, e.g. a test, must not keep a handler on a stderr that may be closed later)."""
     log = logging.getLogger("circsim.rig")
-    if not log.handlers:
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter("circsim: %(message)s"))
-        log.addHandler(h)
-        log.setLevel(logging.INFO)
-        log.propagate = False
+    if log.handlers:
+        return lambda: None
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("circsim: %(message)s"))
+    saved = (log.level, log.propagate)
+    log.addHandler(h)
+    log.setLevel(logging.INFO)
+    log.propagate = False
+
+    def undo() -> None:
+        log.removeHandler(h)
+        log.setLevel(saved[0])
+        log.propagate = saved[1]
+
+    return undo
 
 
 def run(args: argparse.Namespace) -> int:
+    undo = _logging()
+    try:
+        return _run(args)
+    finally:
+        undo()
+
+
+def _run(args: argparse.Namespace) -> int:
     from circsim import api
     from circsim.commands.check import parse_overrides
     from circsim.fast.kernel import make_transient
@@ -88,7 +107,6 @@ def run(args: argparse.Namespace) -> int:
     from circsim.rig.sinks import CommandSink, RigStopped
     from circsim.rig.transports import UdpCommandStream, parse_hostport, udp_socket
 
-    _logging()
     host, port = parse_hostport(args.udp, "--udp")
     udp_socket(host, port)[0].close()  # a host that does not resolve fails before any output
     listen = parse_hostport(args.listen, "--listen") if args.listen else None
