@@ -468,7 +468,8 @@ class Kernel:
             exc, self._callback_error = self._callback_error, None
             raise exc
         if r != 0:
-            raise self._op_error(r)
+            err = self._op_error(r)  # a device value at fault (R = 0) says so first
+            raise self.sys.value_fault(a["x"], t, err) or err
         return a["x"].copy(), {"op_iterations": int(stats[0]), "op_method": _OP_METHODS[stats[1]]}
 
     def _op_error(self, code: int) -> SimulationError:
@@ -761,11 +762,15 @@ class CompiledTransient(Transient):
             return SimulationError(
                 f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
             )
+        fault = self.sys.value_fault(x, ctx.err_t)  # a behavioural R, C or L at 0 or NaN
         who = self.sys.nonfinite_stamp(self.slot_arrays())
         if who is not None:
-            return SimulationError(
+            err = SimulationError(
                 f"at t={ctx.err_t:.9g} s, {who}: a device value overflowed or has no value "
                 "(check its element value and expressions)"
             )
-        err = self.kernel.singular()
-        return self.sys.value_fault(x, ctx.err_t, err) or err
+        else:
+            err = self.kernel.singular()
+        if fault is not None:
+            return self.sys.value_fault(x, ctx.err_t, err)
+        return err
