@@ -19,13 +19,13 @@ from circsim.numbers import parse_number
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="netlist file (.cir, .net, .sp ...)")
-    parser.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="override a global .PARAM (repeatable); VALUE may use suffixes (2.2k)",
-    )
+    add_param_flag(parser, "override a global .PARAM (repeatable); VALUE may use suffixes (2.2k)")
+
+
+def add_param_flag(parser: argparse.ArgumentParser, help: str) -> None:
+    """`--param NAME=VALUE` (repeatable), the one spelling every command shares; read it
+    with `parse_overrides`."""
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help=help)
 
 
 def parse_overrides(items: list[str]) -> dict[str, float]:

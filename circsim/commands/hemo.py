@@ -17,6 +17,7 @@ import re
 import sys
 from pathlib import Path
 
+from circsim.commands.check import add_param_flag
 from circsim.errors import NotSupportedError, UsageError
 
 NETLIST_EXT = {".cir", ".net", ".sp", ".spi", ".spice", ".ckt", ".inp"}
@@ -80,13 +81,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="for a waveform INPUT: the netlist it came from, whose `* circsim: role` lines "
         "give the roles (the role flags still override them)",
     )
-    parser.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="override a .PARAM of a netlist INPUT (repeatable), e.g. RPM=12000",
-    )
+    add_param_flag(parser, "override a .PARAM of a netlist INPUT (repeatable), e.g. RPM=12000")
     from circsim.hemo import ROLES
 
     for role in ROLES:

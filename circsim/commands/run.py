@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from circsim.commands.check import parse_overrides
+from circsim.commands.check import add_param_flag, parse_overrides
 from circsim.errors import CircsimError, UsageError
 
 
@@ -23,13 +23,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--format", choices=("csv", "raw", "rawbin"), help="output format (default from -o)"
     )
-    parser.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="override a .PARAM for this run (repeatable)",
-    )
+    add_param_flag(parser, "override a .PARAM for this run (repeatable)")
     parser.add_argument("--stats", action="store_true", help="print step statistics")
     parser.add_argument(
         "-v",

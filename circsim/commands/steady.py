@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from circsim.commands.check import add_param_flag
 from circsim.errors import UsageError
 
 
@@ -32,13 +33,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "-o", "--output", help="write the steady beat (.csv, or .raw; default: no file)"
     )
     parser.add_argument("--format", choices=("csv", "raw", "rawbin"), help="format of -o")
-    parser.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="override a .PARAM (repeatable)",
-    )
+    add_param_flag(parser, "override a .PARAM (repeatable)")
     parser.add_argument(
         "--json", action="store_true", help="print the metrics and the shooting's cost as JSON"
     )

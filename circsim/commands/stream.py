@@ -16,6 +16,7 @@ import logging
 import signal
 import sys
 
+from circsim.commands.check import add_param_flag
 from circsim.errors import UsageError
 
 
@@ -61,13 +62,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="at the normal end, do not ramp to the safe values",
     )
-    parser.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="override a .PARAM (repeatable)",
-    )
+    add_param_flag(parser, "override a .PARAM (repeatable)")
 
 
 def _logging():

@@ -14,6 +14,7 @@ import argparse
 import sys
 import time
 
+from circsim.commands.check import add_param_flag
 from circsim.errors import UnknownParameterError, UsageError
 from circsim.numbers import parse_number
 
@@ -86,13 +87,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="keep the runs already ok in TABLE and run only the others",
     )
-    parser.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="a fixed .PARAM override for every run (repeatable)",
-    )
+    add_param_flag(parser, "a fixed .PARAM override for every run (repeatable)")
 
 
 def _name(spec: str, flag: str) -> tuple[str, str]:
