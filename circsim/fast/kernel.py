@@ -762,7 +762,6 @@ class CompiledTransient(Transient):
             return SimulationError(
                 f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
             )
-        fault = self.sys.value_fault(x, ctx.err_t)  # a behavioural R, C or L at 0 or NaN
         who = self.sys.nonfinite_stamp(self.slot_arrays())
         if who is not None:
             err = SimulationError(
@@ -771,6 +770,5 @@ class CompiledTransient(Transient):
             )
         else:
             err = self.kernel.singular()
-        if fault is not None:
-            return self.sys.value_fault(x, ctx.err_t, err)
-        return err
+        # a behavioural R, C or L at 0 or NaN is named first, with err as its detail
+        return self.sys.value_fault(x, ctx.err_t, err) or err
