@@ -1,12 +1,15 @@
-"""circsim's own CSV waveform files: the writer and the incremental sink.
+"""circsim's own CSV waveform files: the writer, the incremental sink, and the reader.
 
 The engine hands accepted points to `CsvSink` (a `Sink`), which writes the header
 `time,V(node),...` and one row per point at full precision (every number as `repr(float)`,
 formatted by `circsim.results.floattext`, in C when it can), flushing often enough that a
-run that fails keeps every row written so far. `write_csv` writes a finished `Result`;
-stepped results go in long format `run,<params...>,time,<signals...>`;
-`circsim.results.readers.circsim_csv` reads both shapes back. This module does no
-simulation, reads nothing and makes no Result (so Result.to_csv may import it: no cycle).
+run that fails keeps every row written so far. `write_csv` writes a finished `Result`, its
+first column chosen by the analysis (`scale_name`): `time` for a transient, the swept
+source's name for a `.DC` (`v1`), none for an `.OP` (one row of values). Stepped results
+(`.STEP`, and a nested `.DC`: one run per outer value) go in long format
+`run,<params...>,<scale>,<signals...>`. `circsim.results.readers.circsim_csv` reads every
+shape back. This module does no simulation, reads nothing and imports no Result (so
+Result.to_csv may import it: no cycle).
 """
 
 from __future__ import annotations
@@ -36,6 +39,42 @@ def _header_line(cells: list[str]) -> str:
     return buf.getvalue()
 
 
+def scale_name(r: Result) -> str | None:
+    """The first column of an analysis's CSV: `time` (a transient, and anything read that
+    is not known to be otherwise), the swept source of a `.DC` (as the Result's
+    `meta["sweep"]` names it), nothing for an `.OP`."""
+    if r.analysis == "op":
+        return None
+    if r.analysis == "dc":
+        return str(r.meta.get("sweep") or "sweep")
+    return "time"
+
+
+def flat_runs(result: Result) -> list[Result]:
+    """The runs of a long-format table: a stepped result's variants, each nested `.DC`'s
+    outer values in turn (its runs), with the parameters of both."""
+    out = []
+    for r in result.runs or [result]:
+        if r.runs and r is not result:
+            out += [_with_params(x, {**r.params, **x.params}) for x in r.runs]
+        else:
+            out.append(r)
+    return out
+
+
+def _with_params(r: Result, params: dict[str, float]) -> Result:
+    # type(r): the writers make no Result of their own class (Result imports them)
+    return type(r)(
+        time=r.time,
+        signals=r.signals,
+        title=r.title,
+        analysis=r.analysis,
+        units=r.units,
+        params=params,
+        meta=r.meta,
+    )
+
+
 def _signal_names(runs: list[Result]) -> list[str]:
     names = list(runs[0].names)
     for r in runs[1:]:
@@ -44,30 +83,40 @@ def _signal_names(runs: list[Result]) -> list[str]:
     return names
 
 
-def _columns(r: Result, names: list[str]) -> np.ndarray:
-    cols = [np.asarray(r.time, float)] + [np.asarray(r.signals[n], float) for n in names]
-    return np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
+def _columns(r: Result, names: list[str], scale: bool = True) -> np.ndarray:
+    cols = [np.asarray(r.signals[n], float) for n in names]
+    if scale:
+        cols.insert(0, np.asarray(r.time, float))
+    n = len(r.time)
+    return np.column_stack(cols) if n and cols else np.zeros((n, len(cols)))
 
 
 def write_csv(result: Result, path: str | Path) -> None:
-    """Write `result` as circsim CSV; stepped results (`runs`) in long format."""
+    """Write `result` as circsim CSV (its first column by `scale_name`); stepped results
+    and nested `.DC` sweeps (`runs`) in long format."""
+    if result.analysis == "ac" or any(np.iscomplexobj(v) for v in result.signals.values()):
+        from circsim.errors import NotSupportedError
+
+        raise NotSupportedError("not supported yet: writing an AC (complex) result as CSV")
     path = Path(path)
+    scale = scale_name(result)
+    first = [scale] if scale else []
     with OutputFile(path) as f:  # in place only when complete
         rows = RowWriter(f)
         if not result.runs:
-            f.write(_header_line(["time", *result.names]).encode())
-            rows.write(_columns(result, result.names))
+            f.write(_header_line([*first, *result.names]).encode())
+            rows.write(_columns(result, result.names, bool(scale)))
             return
-        runs = result.runs
+        runs = flat_runs(result)
         names = _signal_names(runs)
         params: list[str] = []
         for r in runs:
             params += [p for p in r.params if p not in params]
-        f.write(_header_line(["run", *params, "time", *names]).encode())
+        f.write(_header_line(["run", *params, *first, *names]).encode())
         for i, r in enumerate(runs, start=1):
             pvals = [float(r.params.get(p, np.nan)) for p in params]
             prefix = ",".join([str(i), *(repr(v) for v in pvals)]) + ","
-            rows.write(_columns(r, names), prefix)
+            rows.write(_columns(r, names, bool(scale)), prefix)
 
 
 class CsvSink:
