@@ -42,7 +42,7 @@ def main() -> None:
         os.environ["CIRCSIM_CACHE_DIR"] = os.path.join(
             tempfile.gettempdir(), "circsim-profile-kernels"
         )
-        from circsim.fast import build
+        from circsim.native import build
 
         build.FLAGS = [*build.FLAGS, "-g", "-fno-inline"]
     import handwritten_ratio as hr

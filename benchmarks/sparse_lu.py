@@ -6,14 +6,15 @@ For the 100- and 1000-segment ladders of benchmarks/cases/generated/ (303 and 30
 unknowns), at alpha = 2/h for h = 1 ms: the time of make_plan (once per run), of one
 sp_factor + sp_solve pair (the kernel's cost per Newton iteration, timed in a C loop so that
 ctypes is not in it; factor and solve also alone), and of scipy's splu + solve on the same
-matrix (what the Python engine does per refactorisation). Prints a table; asserts nothing,
-writes nothing.
+matrix (what the Python assembly of tests/reference does per refactorisation). Prints a
+table; asserts nothing, writes nothing.
 """
 
 from __future__ import annotations
 
 import argparse
 import ctypes
+import sys
 import time
 from importlib import resources
 from pathlib import Path
@@ -21,9 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from circsim.api import compile_circuit, load
-from circsim.fast import build
 from circsim.fast.sparse import make_plan
-from circsim.solve.newton import Assembler
+from circsim.native import build
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference.assembler import Assembler  # noqa: E402 - the tests' Python assembly
 
 CASES = Path(__file__).parent / "cases" / "generated"
 LOOPS = """

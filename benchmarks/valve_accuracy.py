@@ -14,7 +14,6 @@ short run; this is the measurement over several beats.
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import sys
 import tempfile
@@ -74,18 +73,10 @@ def deck(case: str, tmp: Path, options: str = "", tmax: float | None = None) -> 
     return path
 
 
-def run(path: Path, tstop: float, outputs: list[str] | None = None, engine: str = ""):
-    old = os.environ.pop("CIRCSIM_ENGINE", None)
-    if engine:
-        os.environ["CIRCSIM_ENGINE"] = engine
-    try:
-        t0 = time.perf_counter()
-        res = api.simulate(path, outputs=outputs, TSTOP=tstop)
-        return res, time.perf_counter() - t0
-    finally:
-        os.environ.pop("CIRCSIM_ENGINE", None)
-        if old is not None:
-            os.environ["CIRCSIM_ENGINE"] = old
+def run(path: Path, tstop: float, outputs: list[str] | None = None):
+    t0 = time.perf_counter()
+    res = api.simulate(path, outputs=outputs, TSTOP=tstop)
+    return res, time.perf_counter() - t0
 
 
 def reference(case: str, tmp: Path, tstop: float, sigs: list[str], cache: str, tmax: float):
@@ -98,7 +89,7 @@ def reference(case: str, tmp: Path, tstop: float, sigs: list[str], cache: str, t
             res = Result(time=z["time"], signals={n: z[n] for n in sigs})
             res.stats = {"steps": int(z["steps"])}
             return res, 0.0
-    res, wall = run(deck(case, tmp, f"RELTOL={REF_RELTOL:g}", tmax), tstop, sigs, "c")
+    res, wall = run(deck(case, tmp, f"RELTOL={REF_RELTOL:g}", tmax), tstop, sigs)
     if cache:
         Path(cache).mkdir(parents=True, exist_ok=True)
         np.savez(f, time=res.time, steps=res.stats["steps"], **{n: res[n] for n in sigs})
@@ -110,7 +101,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tstop", type=float, default=2.4, help="simulated time (s)")
     ap.add_argument("--cases", nargs="*", default=list(CASES))
     ap.add_argument("--check", action="store_true", help="also a reference at TMAX/2")
-    ap.add_argument("--engine", default="", help="engine of the default run (c, python)")
     ap.add_argument("--ref-cache", default="", help="directory caching the tight runs")
     ap.add_argument("--baseline", type=str, default="", help="case=steps,... of before")
     args = ap.parse_args(argv)
@@ -120,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         for case in args.cases:
             sigs = CASES[case][2]
             ref, wr = reference(case, tmp, args.tstop, sigs, args.ref_cache, REF_TMAX)
-            cand, wc = run(deck(case, tmp), args.tstop, sigs, args.engine)
+            cand, wc = run(deck(case, tmp), args.tstop, sigs)
             rep = compare(ref, cand, signals=sigs)
             st = cand.stats
             ratio = ""

@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from circsim.api import compile_circuit, load  # noqa: E402
-from circsim.fast import build  # noqa: E402
-from circsim.fast.kernel import make_transient  # noqa: E402
+from circsim.fast.transient import make_transient  # noqa: E402
+from circsim.native import build  # noqa: E402
 
 DEFAULT = [
     ROOT / "netlists" / "cardiovascular.cir",

@@ -93,13 +93,13 @@ def main(argv: list[str] | None = None) -> int:
     if module is None:
         sys.stderr.write(f"circsim: error: not supported yet: the '{args.command}' command\n")
         return 2
-    import circsim.fast
+    import circsim.native
 
-    circsim.fast.announce = None if getattr(args, "quiet", False) else _say
+    circsim.native.announce = None if getattr(args, "quiet", False) else _say
     try:
         return _run(module, args)
     finally:
-        circsim.fast.announce = None
+        circsim.native.announce = None
 
 
 def _run(module, args) -> int:

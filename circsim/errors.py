@@ -160,7 +160,7 @@ class MultipleErrors(NetlistError):
 class KernelUnsupported(Exception):
     """Internal, never shown as such: the circuit needs something the compiled kernel's code
     generator does not implement (circsim.fast); `pos` is the card of the element that
-    needs it, when known. ENGINE=AUTO then runs the Python engine, ENGINE=C reports it."""
+    needs it, when known. circsim.fast.kernel.compiled makes it a NotSupportedError."""
 
     pos = None
 

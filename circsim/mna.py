@@ -357,6 +357,19 @@ class Layout:
         hit = np.where(self.csc_rows[lo:hi] == r)[0]
         return int(lo + hit[0]) if len(hit) else -1
 
+    def diagonal_positions(self) -> np.ndarray:
+        """Where each diagonal entry (i, i) lives in the data (-1 where the pattern has
+        none): the bias point's shunts and gmin steps go there."""
+        n = self.n
+        if not self.sparse:
+            return np.arange(n) * n + np.arange(n)
+        pos = np.full(n, -1, dtype=np.int64)
+        indptr = np.asarray(self.csc_indptr, dtype=np.int64)
+        cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+        hit = np.flatnonzero(np.asarray(self.csc_rows, dtype=np.int64) == cols)
+        pos[cols[hit]] = hit  # (a pattern holds each entry once)
+        return pos
+
     def to_matrix(self, data: np.ndarray):
         """The Jacobian pattern's values as a dense (n, n) array or a CSC matrix."""
         if self.sparse:

@@ -98,7 +98,7 @@ class BeatMap:
     """x(0) -> x(T): one UIC transient of one period per call, counted in `beats`."""
 
     def __init__(self, circuit: C.Circuit, period: float):
-        from circsim.solve.transient import tmax_rule
+        from circsim.fast.stepping import tmax_rule
 
         tran = circuit.tran
         if tran is None:

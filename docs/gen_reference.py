@@ -97,9 +97,6 @@ OPTION_DOCS = {
     "capmode": "CHARGE: q = C(·)·v, i = dq/dt; NGSPICE: i = C(t)·dv/dt (see semantics.md)",
     "max_flips": "valve/switch flips allowed at one time point before a chattering error",
     "sparse_threshold": "number of unknowns from which the sparse solver is used",
-    "engine": "transient engine: AUTO (the compiled kernel when it handles the circuit and a "
-    "C compiler is there, else Python), C (the kernel or an error) or PYTHON (the reference); "
-    "the environment variable CIRCSIM_ENGINE overrides it",
     "interp": "`.OPTIONS INTERP` (ngspice's): the transient output (files, the returned "
     "result) only at TSTART + k·TSTEP, interpolated linearly between the accepted steps, and "
     "TSTOP; the simulation itself is unchanged (see language.md)",
@@ -324,7 +321,10 @@ def options_section() -> list[str]:
     out = ["## .OPTIONS", ""]
     out.append(
         "`.OPTIONS NAME=value ...`; defaults are ngspice's. Unknown options are kept and "
-        "printed by `circsim run -v` but have no effect."
+        "printed by `circsim run -v` but have no effect. `ENGINE=` (from when circsim had a "
+        "second, Python engine) is still read: AUTO and C are the compiled kernel, the one "
+        "engine; PYTHON is a warning that the Python engine was removed and the kernel runs "
+        "(the environment variable `CIRCSIM_ENGINE` likewise)."
     )
     out.append("")
     out.append("| option | default | meaning |")

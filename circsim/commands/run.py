@@ -340,7 +340,7 @@ def _print_verbose(circuit) -> None:
     )
     tran = circuit.tran
     if tran is not None:
-        from circsim.solve.transient import tmax_rule
+        from circsim.fast.stepping import tmax_rule
 
         err.write(
             f"tran: tstep={tran.tstep:g} tstop={tran.tstop:g} tmax={tmax_rule(tran):g}"

@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from circsim import api
     from circsim.commands.check import parse_overrides
-    from circsim.fast.kernel import make_transient
+    from circsim.fast.transient import make_transient
     from circsim.rig.cli_support import attach_inputs, prepare_map
     from circsim.rig.sinks import CommandSink, RigStopped
     from circsim.rig.transports import UdpCommandStream, parse_hostport, udp_socket

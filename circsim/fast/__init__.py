@@ -1,16 +1,12 @@
-"""The compiled transient engine: the step loop of circsim.solve.transient in C.
+"""circsim's engine: every analysis's device evaluations and the transient's step loop in C.
 
 Two libraries make a run: the core (engine.c with sparse.c: the step loop, Newton, LU,
-truncation error, events), the same for every circuit and compiled once per machine and
-compiler, and the circuit's device library, which `codegen` writes per netlist structure
-(devlib.c's helpers plus the generated device functions) and which the core calls through
-function pointers. `build` compiles and caches both, `kernel` runs them behind the
-`Transient` interface and chooses between them and the Python engine (`make_transient`).
-The Python engine is the reference: the kernel performs the same operations in the same
-order, and the engine tests run on both.
+truncation error, events, the bias point), the same for every circuit and compiled once
+per machine and compiler, and the circuit's device library, which `codegen` writes per
+netlist structure (devlib.c's helpers plus the generated device functions) and which the
+core calls through function pointers. circsim.native.build compiles and caches both,
+`kernel` binds a system to them (`Kernel`: bias point, states, linearisation), `transient`
+drives the step loop, `stepping` and `holds` hold the step-control and bias-point facts. There is no
+second engine: the independent reference integrator the kernel is tested against lives in
+tests/reference.
 """
-
-# Told, with a sentence, before a library is compiled (the CLI writes it to stderr unless
-# -q): a first run of a new circuit takes a noticeable moment, which should not pass in
-# silence. The API leaves it None.
-announce = None

@@ -2,12 +2,12 @@
 
 Given a compiled `System`, writes the device functions the core (engine.c) calls through
 Ctx (`dev_update` once per time point, `dev_init_newton` and `dev_load` per Newton solve and
-iteration, `ev_*` for the ideal valves) by translating each device's Python `update`/`load`/
-`switching` into C, operation for operation, with every value (element values, model
-parameters, expression constants, source arguments) in a parameter array: the source
-depends on the netlist's structure only, so variants of a `.STEP` share a library. A device
-the kernel does not know raises `KernelUnsupported`, and the caller runs the Python engine
-instead. No compiling, no I/O.
+iteration, `ev_*` for the ideal valves) from each device's description (its contribution
+trees, or a source's waveform tree), with every value (element values, model parameters,
+expression constants, source arguments) in a parameter array: the source depends on the
+netlist's structure only, so variants of a `.STEP` share a library. A device the kernel
+does not know raises `KernelUnsupported`, which the caller reports as not supported yet.
+No compiling, no I/O.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from pathlib import Path
 from circsim import registry
 from circsim.devices import sources
 from circsim.errors import KernelUnsupported
+from circsim.fast.stepping import FLOW_COEFF, OPENING_STEP, RESTART_STEP
 from circsim.mna import GROUND_INDEX
-from circsim.solve.transient import FLOW_COEFF, OPENING_STEP, RESTART_STEP
 
 # (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
 _I = "i64"
@@ -217,8 +217,9 @@ class Source:
         getattr(self, name)(d)
 
     def _source(self, d) -> None:
-        """An independent source: the C of its waveform's tree (the tree the Python engine
-        compiles), written into its right-hand-side slots once per time point."""
+        """An independent source: the C of its waveform's tree (the tree the device
+        compiles to Python for the reference), written into its right-hand-side slots once
+        per time point."""
         if d.ci is None:  # a DC source: its value is a parameter
             code = self.p(d.wave.value)
         else:
@@ -479,7 +480,7 @@ def _read(name: str) -> str:
 def core_source() -> str:
     """The core: engine.c with the Ctx declaration and sparse.c, the same for every
     circuit (compiled once per machine and compiler, read once a process)."""
-    # the step-control constants that solve/transient.py defines, once for both engines
+    # the step-control constants, defined once in circsim.fast.stepping
     consts = (
         f"#define OPENING_STEP {OPENING_STEP!r}\n#define RESTART_STEP {RESTART_STEP!r}\n"
         f"#define FLOW_COEFF {FLOW_COEFF!r}\n"
@@ -506,7 +507,7 @@ def generate(system) -> Source:
     n_ev = len(src.ev_switch)
     if n_ev != len(system.event_devices) or len(src.ev_on) != n_ev:
         raise KernelUnsupported("an event device the kernel does not know")
-    # flow k of the kernel is system.flow_devices[k], as in the Python engine
+    # flow k of the kernel is system.flow_devices[k], as System orders them
     missing = [d.name for d in system.flow_devices if id(d) not in src.fl_value]
     if missing:
         raise KernelUnsupported(f"the current of {', '.join(missing)}")

@@ -1,13 +1,14 @@
-"""The compiled transient: the Python `Transient` with its loop run by the C kernel.
+"""The kernel of a compiled system: its context (Ctx) and what runs on it.
 
-Everything before the first step stays in Python (bias point, UIC start, initial states,
-the first step size), everything after it too (sinks, progress, error messages); the loop
-itself (`ck_run` in engine.c) runs in C and hands back chunks of accepted points, and asks
-for the next breakpoints from the Python devices when its list runs out. `make_transient`
-chooses the engine: `.OPTIONS ENGINE=C|PYTHON|AUTO` or the environment variable
-`CIRCSIM_ENGINE` (which wins); AUTO takes the kernel when a C compiler is there and every
-device is one the kernel knows, and says which engine ran and why in the run's stats.
-No file I/O besides the kernel cache (circsim.fast.build).
+`compiled(system)` generates the circuit's device code (circsim.fast.codegen) and loads the
+core and the device library (circsim.native.build), or fails loudly: a circuit the kernel
+cannot run is "not supported yet", a machine where the libraries cannot be built says why.
+`Kernel` binds a system's arrays into a Ctx once and runs on it what needs no step loop:
+the bias point of .OP, .DC and the transient (engine.c's ck_op), the states at a point, a
+valve's current, the linearisation for .AC. The transient's loop is driven by
+circsim.fast.transient. There is one engine: `.OPTIONS ENGINE=` and `CIRCSIM_ENGINE` only
+say so (the Python engine was removed; its reference lives in tests/reference). No file I/O
+besides the kernel cache.
 """
 
 from __future__ import annotations
@@ -18,16 +19,11 @@ import os
 import numpy as np
 
 from circsim.errors import KernelUnsupported, NotSupportedError, SimulationError
-from circsim.fast import build, codegen
-from circsim.results.sinks import emit_rows
-from circsim.solve.system import OVERFLOW, overflowed
-from circsim.solve.transient import CAUSE, Transient
+from circsim.fast import codegen, holds
+from circsim.fast.stepping import ENGINES
+from circsim.native import build
 
-CHUNK = 4096
-CHUNK_BYTES = 8 << 20
-PROGRESS_CHUNK = 512  # steps between progress reports (a bar wants a few updates a second)
-BP_CHUNK = 1024
-_ENGINES = ("auto", "c", "python")
+CHUNK = 4096  # accepted steps a ck_run call hands back at most (its causes buffer)
 
 _CT = {
     "i64": ctypes.c_int64,
@@ -46,52 +42,39 @@ class Ctx(ctypes.Structure):
     _fields_ = [(name, _CT[t]) for name, t in codegen.FIELDS]
 
 
-def requested_engine(system) -> str:
-    value = os.environ.get("CIRCSIM_ENGINE") or system.options.engine
-    engine = str(value).strip().lower()
-    if engine not in _ENGINES:
-        raise SimulationError(f"CIRCSIM_ENGINE={value}: expected AUTO, C or PYTHON")
-    return engine
-
-
-def compiled(system) -> tuple[tuple | None, str, object]:
-    """((libraries, source), "", None) for the engine asked for, or (None, why not, the
-    netlist position of the cause); raises under ENGINE=C when the kernel cannot run."""
-    engine = requested_engine(system)
+def check_engine_choice() -> None:
+    """CIRCSIM_ENGINE, from when there were two engines: AUTO and C are the kernel, PYTHON
+    is said to be gone (once a process, on stderr) and the kernel runs, anything else is
+    an error."""
+    value = os.environ.get("CIRCSIM_ENGINE")
+    if not value:
+        return
+    engine = value.strip().lower()
+    if engine not in ENGINES:
+        raise SimulationError(f"CIRCSIM_ENGINE={value}: expected AUTO or C")
     if engine == "python":
-        return None, "ENGINE=PYTHON", None
-    reason, pos = "", None
+        build.warn(
+            f"CIRCSIM_ENGINE={value}: the Python engine was removed; the compiled kernel runs"
+        )
+
+
+def compiled(system) -> tuple[tuple, codegen.Source]:
+    """(libraries, source) of the system's kernel. A circuit the code generator cannot
+    translate is NotSupportedError at the card of the element that needs it; libraries
+    that cannot be built (no compiler, a failed compile) are a SimulationError saying why."""
+    check_engine_choice()
     try:
         src = codegen.generate(system)
     except KernelUnsupported as exc:
-        reason, pos = f"the kernel does not handle {exc}", exc.pos
+        why = f"not supported yet: the compiled kernel does not handle {exc}"
+        raise NotSupportedError(why, exc.pos) from None
     except NotSupportedError as exc:
-        reason = f"the kernel does not handle {getattr(exc, 'message', exc)}"
-        pos = exc.pos
-    if not reason:
-        libs, reason = load_libraries(src)
-        if libs is not None:
-            return (libs, src), "", None
-    if engine == "c":
-        raise NotSupportedError(f"not supported yet: the compiled engine: {reason}", pos)
-    return None, reason, pos
-
-
-def make_transient(
-    system, tran, sinks=(), outputs=None, progress=None, poll=None, chunk: int = CHUNK
-) -> Transient:
-    """The transient of the engine asked for (see the module docstring). `chunk` bounds
-    the accepted steps the kernel takes between two hand-overs to the sinks (a live stream
-    wants small ones, so that a stop request is seen within a fraction of a second)."""
-    found, reason, _ = compiled(system)
-    if found is not None:
-        tr = CompiledTransient(system, tran, sinks, outputs, progress, poll, *found)
-        tr.chunk = max(1, min(int(chunk), CHUNK))
-        return tr
-    tr = Transient(system, tran, sinks, outputs, progress=progress, poll=poll)
-    tr.stats.engine = "python"
-    tr.stats.engine_note = reason
-    return tr
+        why = f"not supported yet: the compiled kernel does not handle {exc.message}"
+        raise NotSupportedError(why, exc.pos) from None
+    libs, reason = load_libraries(src)
+    if libs is None:
+        raise SimulationError(f"the compiled kernel cannot be built: {reason}")
+    return libs, src
 
 
 # what this module and plans.py call in the core (a cached core without one is rebuilt)
@@ -106,17 +89,9 @@ CORE_SYMBOLS = (
 )
 
 
-def make_bias(system):
-    """The bias point of .OP and .DC on the engine asked for: a `Kernel`, or the Python
-    reference (circsim.solve.dcop.PythonBias) with the reason in `engine_note`."""
-    found, reason, _ = compiled(system)
-    if found is not None:
-        return Kernel(system, *found)
-    from circsim.solve.dcop import PythonBias
-
-    bias = PythonBias(system)
-    bias.engine_note = reason
-    return bias
+def make_bias(system) -> Kernel:
+    """The bias point of .OP and .DC: the system's Kernel (`op`, `set_dc`)."""
+    return Kernel(system, *compiled(system))
 
 
 def load_libraries(src: codegen.Source):
@@ -141,13 +116,12 @@ _OP_METHODS = ("newton", "gmin stepping", "source stepping")
 
 class Kernel:
     """A compiled system's kernel context (Ctx) and what runs on it without a step loop:
-    the bias point of .OP, .DC and the transient (`op`, engine.c's ck_op: the algorithm
-    of circsim.solve.dcop), the states at a point, the linearisation for .AC. The
-    transient's own fields (outputs, step limits, valve-current history) are set by
-    `CompiledTransient`; every other field is bound here, once."""
+    the bias point of .OP, .DC and the transient (`op`, engine.c's ck_op: Newton, gmin
+    and source stepping with the holds of circsim.fast.holds), the states at a point, the
+    linearisation for .AC. The transient's own fields (outputs, step limits, valve-current
+    history) are set by circsim.fast.transient; every other field is bound here, once."""
 
     engine = "c"
-    engine_note = ""
 
     def __init__(self, system, libs, src, out=None):
         self.sys = system
@@ -376,8 +350,7 @@ class Kernel:
 
     # ---- the bias point ----------------------------------------------------------------
     def write_externals(self) -> None:
-        """The rig's measured inputs into the device memory (read as the Python engine
-        reads `external()` at every time point)."""
+        """The rig's measured inputs (each source's `external()`) into the device memory."""
         dmem = self._keep["dmem"]
         for d, flag, value in self.src.externals:
             v = d.external()
@@ -393,9 +366,6 @@ class Kernel:
     def _fixed(self) -> list:
         """The bias point's arguments that do not change between calls."""
         if self._op_fixed is None:
-            from circsim.solve.dcop import gmin_steps
-            from circsim.solve.newton import diagonal_positions
-
             sys_, opts = self.sys, self.sys.options
             n = sys_.n
             shunt = np.zeros(n)
@@ -403,8 +373,8 @@ class Kernel:
             arrays = {
                 "shunt": shunt,
                 "is_node": sys_.is_node.astype(float),
-                "gsteps": np.asarray(gmin_steps(opts.gmin), dtype=float),
-                "diag": np.asarray(diagonal_positions(sys_.layout), dtype=np.int64),
+                "gsteps": np.asarray(holds.gmin_steps(opts.gmin), dtype=float),
+                "diag": np.asarray(sys_.layout.diagonal_positions(), dtype=np.int64),
                 "x": np.zeros(n),
                 "work": np.zeros(3 * max(n, 1)),
                 "stats": np.zeros(2, dtype=np.int64),
@@ -417,9 +387,7 @@ class Kernel:
     def _hold_args(self, hold_ic: bool, nodeset: bool, uic: bool) -> tuple:
         key = (hold_ic, nodeset, uic)
         if key not in self._holds:
-            from circsim.solve.dcop import _holds
-
-            pos, vals, rhs = _holds(self.sys, hold_ic, nodeset, uic)
+            pos, vals, rhs = holds.hold_entries(self.sys, hold_ic, nodeset, uic)
             arrays = (
                 np.ascontiguousarray(pos, dtype=np.int64),
                 np.ascontiguousarray(vals, dtype=float),
@@ -451,8 +419,11 @@ class Kernel:
     def op(
         self, t: float = 0.0, hold_ic: bool = True, uic: bool = False, dc_values: bool = False
     ) -> tuple[np.ndarray, dict]:
-        """circsim.solve.dcop.operating_point on the kernel: (x, stats), or the same
-        SimulationError as the Python engine's."""
+        """The bias point at t: (x, stats), or a SimulationError saying why not. With
+        `uic` the capacitor voltages and inductor currents are held at their initial
+        values (the consistent start of a UIC transient); `dc_values`: sources take their
+        DC value where one is given (`.OP`, `.DC`, as SPICE's MODEDCOP), otherwise their
+        waveform's value at t (a transient's bias point)."""
         args = self._op_args(hold_ic, uic, dc_values)
         a = self._op_fixed
         if self._role != "dc":
@@ -487,12 +458,9 @@ class Kernel:
         return self.singular()
 
     def singular(self) -> SimulationError:
-        """The singular-matrix error of the matrix in J, naming the unknowns (newton.py)."""
-        from circsim.solve.newton import LinearSolver
-
-        solver = LinearSolver(self.sys)
-        solver.stamps = self.slot_arrays  # a device whose stamp is not finite is named
-        return solver._singular(self._keep["J"].copy())
+        """The singular-matrix error of the matrix in J, naming the unknowns (or the
+        device whose stamp is not finite)."""
+        return self.sys.singular_error(self._keep["J"].copy(), self.slot_arrays())
 
     def slot_arrays(self) -> dict[str, np.ndarray]:
         """The kernel's own slot arrays (Ctx fields) by SLOT_GROUPS name."""
@@ -518,7 +486,7 @@ class Kernel:
 
     def states(self, t: float, x: np.ndarray) -> np.ndarray:
         """The charge states at x after the devices' update at t (nonlinear charges as
-        last loaded), as `Assembler.update_time(t)` then `Assembler.states(x, None)`."""
+        last loaded)."""
         x = np.ascontiguousarray(x, dtype=float)
         q = np.zeros(max(1, self.sys.layout.n_states))
         self.lib.ck_states(ctypes.byref(self.ctx), float(t), x.ctypes.data, q.ctypes.data)
@@ -562,213 +530,9 @@ def linearise(system, x, t: float = 0.0):
     """The small-signal linearisation of a compiled system at (x, t) from the kernel:
     (G, C) with G = dF/dx and C = dQ/dx mapped to the rows (P·dq/dx), so that the AC
     solution at angular frequency ω solves (G + jωC)·x = b. Dense numpy arrays below the
-    sparse threshold, scipy.sparse CSC matrices from there (Layout.to_matrix). Needs the
-    kernel (raises NotSupportedError when it cannot be built)."""
-    found, reason, pos = compiled(system)
-    if found is None:
-        why = f"not supported yet: linearisation without the kernel: {reason}"
-        raise NotSupportedError(why, pos)
-    k = Kernel(system, *found)
+    sparse threshold, scipy.sparse CSC matrices from there (Layout.to_matrix). Fails as
+    `compiled` does when the kernel cannot run the circuit."""
+    k = Kernel(system, *compiled(system))
     G, Cq = k.linearise(np.asarray(x, dtype=float), t)
     lay = system.layout
     return lay.to_matrix(G), lay.to_matrix(Cq)
-
-
-class CompiledTransient(Transient):
-    """`Transient` whose bias point and step loop are the kernel's."""
-
-    def __init__(self, system, tran, sinks, outputs, progress, poll, libs, src):
-        super().__init__(system, tran, sinks, outputs, progress=progress, poll=poll)
-        self.kernel = Kernel(system, libs, src, self.out)
-        self.lib, self.devlib, self.src = self.kernel.lib, self.kernel.devlib, src
-        self.stats.engine = "c"
-        self.chunk = CHUNK
-
-    # what the benchmarks read of a run (benchmarks/dense_sparse.py, why_replan.py)
-    @property
-    def plans(self):
-        return self.kernel.plan_set("tran")
-
-    @property
-    def replans(self) -> int:
-        return self.kernel.replans
-
-    @property
-    def _keep(self) -> dict:
-        return self.kernel._keep
-
-    # ---- before the first step: on the kernel -----------------------------------------
-    def _operating_point(self, t: float, hold_ic: bool, uic: bool = False):
-        return self.kernel.op(t, hold_ic=hold_ic, uic=uic)
-
-    def _states_at(self, t: float, x: np.ndarray) -> np.ndarray:
-        return self.kernel.states(t, x)
-
-    def _flow_at(self, k: int, d, x: np.ndarray) -> float | None:
-        return self.kernel.flow(k, x)
-
-    def _bind_transient(self) -> Ctx:
-        """The transient's own fields: step limits, output map (bound at construction),
-        the valve-current history from the start point (Transient._init_flows)."""
-        k = self.kernel
-        ctx = k.ctx
-        for name, v in (
-            ("tmax", self.tmax),
-            ("hmin", self.hmin),
-            ("event_hmin", self.event_hmin),
-            ("tstop", self.tran.tstop),
-            ("tstart", self.tran.tstart),
-        ):
-            setattr(ctx, name, float(v))
-        b = k._bind
-        b(ctx, "fl_hist", np.asarray(self.f_hist, dtype=float))
-        b(ctx, "fl_scale", np.asarray(self.f_scale, dtype=float))
-        b(ctx, "fl_new", np.zeros(len(self.flows)))
-        b(ctx, "fl_valid", np.asarray(self.f_valid, dtype=np.int64))
-        b(ctx, "fl_act", np.zeros(len(self.flows), dtype=np.int64))
-        b(ctx, "fl_of_ev", [self.f_index.get(id(d), -1) for d in self.sys.event_devices])
-        return ctx
-
-    def _refill_breakpoints(self, ctx: Ctx, after: float, first: float | None = None) -> None:
-        tstop = self.tran.tstop
-        bps: list[float] = []
-        b = first if first is not None else self._next_breakpoint(after)
-        final = False
-        while len(bps) < BP_CHUNK:
-            if bps and b <= bps[-1]:  # a device that repeats a corner: the list ends here
-                b = tstop
-            bps.append(b)
-            if b >= tstop:
-                final = True
-                break
-            b = self._next_breakpoint(b)
-        self.kernel._bind(ctx, "bp", np.asarray(bps))
-        ctx.n_bp = len(bps)
-        ctx.bp_i = 0
-        ctx.bp_final = int(final)
-
-    # ---- the run ---------------------------------------------------------------------
-    def _run(self) -> None:
-        stats, tstop = self.stats, self.tran.tstop
-        x, q, h, h_saved, next_bp = self._start()
-        kern = self.kernel
-        ctx = self._bind_transient()
-        kern.use_plans("tran")  # the plans on disk, read before the loop, not in it
-        k = kern._keep
-        k["x"][:] = x
-        k["hist_q"][: len(q)] = q
-        ctx.nhist = 1
-        ctx.t, ctx.h, ctx.h_saved, ctx.next_bp = 0.0, h, h_saved, next_bp
-        ctx.order = 1
-        ctx.cause = CAUSE["start"]
-        self._refill_breakpoints(ctx, 0.0, first=next_bp)
-        ctx.bp_i = 1  # next_bp is the first entry
-        # chunks of at most ~8 MB of points: a circuit with thousands of outputs would
-        # otherwise hold 4096 of its rows (100 MB for the 1000-segment ladder)
-        width = 1 + len(self.out.names)
-        rows_max = max(16, min(CHUNK, CHUNK_BYTES // (8 * width)))
-        out = np.zeros((rows_max, width))
-        causes = k["causes"]
-        capacity = self.chunk if self.progress is None else min(self.chunk, PROGRESS_CHUNK)
-        capacity = min(capacity, rows_max)
-        externals = self.src.externals
-        # rig inputs: polled after every accepted step (a change is a breakpoint), and the
-        # measured values written into the kernel before every step, as the Python engine
-        # reads them at every time point
-        ctx.pause_each_step = int(self.poll is not None or bool(externals))
-        try:
-            while True:
-                if externals:
-                    kern.write_externals()
-                status = self.lib.ck_run(ctypes.byref(ctx), out.ctypes.data, capacity)
-                self.t = ctx.t
-                rows = ctx.chunk_rows
-                if rows:
-                    block = out[:rows]
-                    if overflowed(block):  # the rows before the first bad one, then stop
-                        bad = ~(np.isfinite(block) & (np.abs(block) <= OVERFLOW)).all(axis=1)
-                        j = int(np.flatnonzero(bad)[0])
-                        if j:
-                            emit_rows(self.sinks, block[:j])
-                        raise self.sys.overflow_error(
-                            float(block[j, 0]), self.out.names, block[j, 1:], self.slot_arrays()
-                        )
-                    emit_rows(self.sinks, block)
-                stats.causes.extend(causes[: ctx.chunk_steps].tobytes())
-                if self.progress is not None and ctx.chunk_steps:
-                    self.progress(ctx.t, tstop, ctx.steps)
-                if status == 0:
-                    break
-                if status == 3:
-                    self._refill_breakpoints(ctx, ctx.t)
-                    continue
-                if status == 2:  # paused after an accepted step
-                    if self.poll is not None and self.poll(ctx.t):
-                        ctx.external_change = 1
-                    continue
-                if status == 1:
-                    continue
-                if kern._callback_error is not None:
-                    raise kern._callback_error
-                raise self._error(ctx, status)
-        finally:
-            self._collect(ctx)
-
-    def _collect(self, ctx: Ctx) -> None:
-        st = self.stats
-        st.steps = ctx.steps
-        st.rejected_lte = ctx.rejected_lte
-        st.rejected_newton = ctx.rejected_newton
-        st.event_retries = ctx.event_retries
-        st.flips = ctx.flips
-        st.newton_iterations = ctx.newton_iterations
-        st.factorizations_kernel = ctx.factorizations
-        plans = self.kernel.plan_stats()
-        if plans is not None:
-            st.sparse_plans = plans
-        self.kernel.sync_devices()
-
-    def run(self):
-        stats = super().run()
-        stats.factorizations = getattr(stats, "factorizations_kernel", 0) + stats.factorizations
-        return stats
-
-    def slot_arrays(self) -> dict[str, np.ndarray]:
-        return self.kernel.slot_arrays()
-
-    def _error(self, ctx: Ctx, status: int) -> SimulationError:
-        x = self.kernel._keep["x"]
-        if status == -1:
-            err = SimulationError(
-                f"timestep too small at t={ctx.err_t:.9g} s (h={ctx.err_h:.3g} s){self._culprit(x)}"
-            )
-            return self.sys.value_fault(x, ctx.err_t, err) or err
-        if status == -2:
-            worst = int(ctx.err_idx)
-            where = self.sys.ix.describe(worst) if worst >= 0 else "unknown"
-            err = SimulationError(
-                f"Newton failed at t={ctx.err_t:.9g} s: no convergence even with "
-                f"h={ctx.err_h:.3g} s; largest update at {where}{self._device_near(worst)}"
-            )
-            return self.sys.value_fault(x, ctx.err_t, err) or err
-        hit = self.kernel._keep["ev_hit"]
-        names = ", ".join(d.name for d, h in zip(self.sys.event_devices, hit, strict=False) if h)
-        if status == -3:
-            return SimulationError(
-                f"valve chattering at t={ctx.err_t:.9g} s: {names} flipped state more than "
-                f"{self.opts.max_flips} times at one time point"
-            )
-        if status == -4:
-            return SimulationError(
-                f"cannot locate the switching of {names} near t={ctx.err_t:.9g} s (200 tries)"
-            )
-        who = self.sys.nonfinite_stamp(self.slot_arrays())
-        if who is not None:
-            err = SimulationError(
-                f"at t={ctx.err_t:.9g} s, {who}: a device value overflowed or has no value "
-                "(check its element value and expressions)"
-            )
-        else:
-            err = self.kernel.singular()
-        # a behavioural R, C or L at 0 or NaN is named first, with err as its detail
-        return self.sys.value_fault(x, ctx.err_t, err) or err

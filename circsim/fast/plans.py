@@ -21,8 +21,8 @@ import os
 
 import numpy as np
 
-from circsim.fast import build
 from circsim.fast.sparse import HEADER
+from circsim.native import build
 
 try:  # blake2 is built in; hashlib would load OpenSSL (start-up time)
     from _blake2 import blake2b

@@ -37,7 +37,7 @@ def make_plan(
     """(plan, length of the lu array) for the n×n CSC pattern, ordered on the values `data`.
 
     Raises SingularSample when SuperLU cannot factor `data` (the caller reports a singular
-    matrix, as the Python engine does)."""
+    matrix, naming its unknowns: System.singular_error)."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 

@@ -1,7 +1,7 @@
 """Float64 rows as CSV text, every number spelled exactly as Python's `repr(float)`.
 
 The CSV writers (`circsim.results.csv_io`) hand blocks of rows here. `RowWriter` formats
-them with the compiled formatter (circsim/fast/numfmt.c, through `circsim.fast.native`)
+them with the compiled formatter (circsim/native/numfmt.c, through `circsim.native.helpers`)
 into a bounded buffer and writes it, piece by piece, to a binary file; without a C compiler
 (and for small blocks until the formatter is loaded) `rows_text` does the same in Python
 (`repr`). Both give the same bytes: repr is the
@@ -51,7 +51,7 @@ def native():
     """(the numfmt library, its table, the bytes a number may take, the bytes it may write
     past its end), or None."""
     if "native" not in _state:
-        from circsim.fast.native import numfmt
+        from circsim.native.helpers import numfmt
 
         lib = numfmt()
         if lib is None or lib.csv_pow10_min() != POW10_MIN:

@@ -273,11 +273,11 @@ class Conditioner:
 
 
 def _native_slew(cond: Conditioner, tgt: np.ndarray, ok_rows: np.ndarray, first: int, last):
-    """The slew loop of Conditioner.process in C (circsim.fast.native) for runs of finite
+    """The slew loop of Conditioner.process in C (circsim.native.helpers) for runs of finite
     rows, the odd non-finite row in Python; the new `last`, or None without a compiler."""
     if tgt.shape[0] - first < 8:
         return None  # a few rows: not worth the call
-    from circsim.fast.native import library
+    from circsim.native.helpers import library
 
     lib = library()
     if lib is None:

@@ -34,9 +34,9 @@ def run_tran(
     poll=None,
     record: bool = True,
 ) -> Result:
-    """`.TRAN`: the compiled kernel (or the engine ENGINE= asks for). With `record=False`
-    the waveforms stay with the sinks (bounded memory for long runs)."""
-    from circsim.fast.kernel import make_transient
+    """`.TRAN` on the compiled kernel. With `record=False` the waveforms stay with the
+    sinks (bounded memory for long runs)."""
+    from circsim.fast.transient import make_transient
 
     rec = RecordingSink()
     outs = [*([rec] if record else []), *sinks]
@@ -65,10 +65,10 @@ def run_dc(dc: C.DCSweep, system, sinks: Sequence = (), outputs=None, *_, **__) 
 def run_op(op: C.Op, system, sinks: Sequence = (), outputs=None, *_, **__) -> Result:
     """`.OP`: the bias point, as a one-point Result (on the kernel, as `.TRAN`)."""
     from circsim.fast.kernel import make_bias
-    from circsim.solve.transient import OutputMap
+    from circsim.fast.stepping import OutputMap
 
     t0 = time.perf_counter()
-    bias = make_bias(system)  # the kernel, or the engine ENGINE= asks for
+    bias = make_bias(system)
     x, st = bias.op(0.0, hold_ic=True, dc_values=True)
     out = OutputMap(system.outputs(outputs), system.n)
     vals = out(x)
@@ -87,7 +87,6 @@ def run_op(op: C.Op, system, sinks: Sequence = (), outputs=None, *_, **__) -> Re
     r.stats = {
         **st,
         "engine": bias.engine,
-        "engine_note": bias.engine_note,
         "wall_time_s": time.perf_counter() - t0,
     }
     return r

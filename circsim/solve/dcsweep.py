@@ -14,8 +14,8 @@ import numpy as np
 
 from circsim import circuit as C
 from circsim.errors import NotSupportedError, UnresolvedNameError
+from circsim.fast.stepping import OutputMap
 from circsim.results.waveforms import Result
-from circsim.solve.dcop import PythonBias
 from circsim.solve.system import System
 
 
@@ -30,14 +30,10 @@ def _source(system: System, name: str, pos):
     raise UnresolvedNameError(f".DC: no source named '{name}' in the circuit", pos)
 
 
-def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=(), bias=None) -> Result:
-    """The sweep on `bias` (circsim.fast.kernel.Kernel, or the Python engine's
-    circsim.solve.dcop.PythonBias when None)."""
-    from circsim.solve.transient import OutputMap
-
+def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks, bias) -> Result:
+    """The sweep on `bias`, the system's circsim.fast.kernel.Kernel (or anything with its
+    `op` and `set_dc`: the tests' reference bias point)."""
     t0 = time.perf_counter()
-    if bias is None:
-        bias = PythonBias(system)
     out = OutputMap(system.outputs(outputs), system.n)
     sweeps = [(_source(system, name, dc.pos), np.asarray(vals, float)) for name, vals in dc.sweeps]
     inner_src, inner_vals = sweeps[0]
@@ -90,7 +86,6 @@ def dc_sweep(system: System, dc: C.DCSweep, outputs, sinks=(), bias=None) -> Res
         "points": sum(len(r.time) for r in runs),
         "op_iterations": iterations,
         "engine": bias.engine,
-        "engine_note": bias.engine_note,
         "wall_time_s": time.perf_counter() - t0,
     }
     return first

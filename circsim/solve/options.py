@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from circsim.errors import ElaborationError
+from circsim.fast.stepping import ENGINES
 
 _METHODS = {
     "trap": "trap",
@@ -61,11 +62,9 @@ class Options:
     # closed-loop LV of benchmarks/cases) and every larger one run faster in the kernel on
     # its sparse LU, once a run keeps its pivot plans (benchmarks/dense_sparse.py,
     # 2026-12-18, RESULTS.md): whole transient 1.48-4.03x (n = 14-36; 1.03-3.98x on a
-    # structure's first run), per step 1.76-4.11x; a 3-unknown RC is 0.57x (1 ms). Costs:
-    # the Python engine is 2.1-2.4x slower on SuperLU than on LAPACK at these sizes, and the
-    # first run of a structure imports scipy (0.25 s) for its plans.
+    # structure's first run), per step 1.76-4.11x; a 3-unknown RC is 0.57x (1 ms). Cost:
+    # the first run of a structure imports scipy (0.25 s) for its plans.
     sparse_threshold: int = 14
-    engine: str = "auto"  # transient engine: auto, c (circsim.fast) or python
     interp: bool = False  # output at TSTART + k*TSTEP only (circsim.results.resample)
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -96,13 +95,9 @@ class Options:
                         f".OPTIONS CAPMODE={value}: expected CHARGE or NGSPICE", at(k)
                     )
                 kw["capmode"] = v
-            elif k == "engine":
-                v = str(value).lower()
-                if v not in ("auto", "c", "python"):
-                    raise ElaborationError(
-                        f".OPTIONS ENGINE={value}: expected AUTO, C or PYTHON", at(k)
-                    )
-                kw["engine"] = v
+            elif k == "engine":  # from when there were two engines: see checked_options
+                if str(value).lower() not in ENGINES:
+                    raise ElaborationError(f".OPTIONS ENGINE={value}: expected AUTO or C", at(k))
             elif k in known:
                 try:
                     number = float(value)
@@ -140,5 +135,10 @@ def checked_options(options: dict[str, Any], pos: dict, warn) -> dict[str, Any]:
             v = f"{value:g}" if isinstance(value, float) else value
             shown = key.upper() if value is True else f"{key.upper()}={v}"
             warn(f".OPTIONS {shown} is not an option circsim uses; ignored", pos.get(key))
+        elif key.lower() == "engine" and str(value).lower() == "python":
+            warn(
+                f".OPTIONS ENGINE={value}: the Python engine was removed; the compiled kernel runs",
+                pos.get(key),
+            )
         good[key] = value
     return good

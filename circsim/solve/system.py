@@ -20,6 +20,7 @@ from circsim import circuit as C
 from circsim import registry
 from circsim.devices.base import Device, SignalMap
 from circsim.errors import Diagnostic, ElaborationError, SimulationError, UnresolvedNameError
+from circsim.fast.stepping import OVERFLOW
 from circsim.mna import GROUND_INDEX, Layout, Stamps, Unknowns
 from circsim.solve.options import Options
 
@@ -32,17 +33,6 @@ class OutputSpec:
     idx: np.ndarray
     coef: np.ndarray
     unit: str
-
-
-# |value| beyond which a result or a stamp counts as an overflow: no quantity a circuit
-# of finite element values reaches, and the product of two such values is already inf
-# (1e200² > 1.8e308), so float64 arithmetic has stopped meaning anything there
-OVERFLOW = 1e200
-
-
-def overflowed(values: np.ndarray) -> bool:
-    """Whether any value is not finite or beyond ±OVERFLOW (one numpy pass)."""
-    return not float(np.abs(values).max(initial=0.0)) <= OVERFLOW  # NaN fails the test
 
 
 # the slot groups whose values devices write at run time, as each engine names its
@@ -180,6 +170,47 @@ class System:
             f"{text}{more}: a resistance, capacitance or inductance given by an expression "
             f"must stay nonzero and finite{detail}",
             faults[0][0].pos,
+        )
+
+    def singular_error(
+        self, data: np.ndarray, slots: dict[str, np.ndarray] | None
+    ) -> SimulationError:
+        """The error for a Jacobian (`data`, in the layout's form) that would not factor:
+        the device whose stamp in `slots` is not finite, else the unknowns that make the
+        matrix singular (zero rows/columns, or the smallest pivots of a rank-revealing QR)."""
+        if slots is not None:
+            who = self.nonfinite_stamp(slots)
+            if who is not None:
+                return SimulationError(
+                    f"{who}: a device value overflowed or has no value (check its "
+                    "element value and expressions)"
+                )
+        n = self.layout.n
+        J = self.layout.to_matrix(data)
+        J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
+        if not np.all(np.isfinite(J)):
+            bad = sorted({self.ix.describe(int(i)) for i in np.where(~np.isfinite(J))[0]})
+            return SimulationError(
+                "the circuit matrix has non-finite entries in the rows of "
+                + ", ".join(bad[:10])
+                + " (a device value overflowed: check element values and expressions)"
+            )
+        names = []
+        zero_rows = np.where(~np.any(J != 0, axis=1))[0]
+        zero_cols = np.where(~np.any(J != 0, axis=0))[0]
+        for i in list(zero_rows) + list(zero_cols):
+            names.append(self.ix.describe(int(i)))
+        if not names and n <= 4000:
+            import scipy.linalg as sla
+
+            _, r, piv = sla.qr(J, pivoting=True, mode="economic")
+            d = np.abs(np.diag(r))
+            tol = max(d.max(), 1e-300) * 1e-13
+            names = [self.ix.describe(int(piv[k])) for k in np.where(d <= tol)[0]]
+        where = ", ".join(dict.fromkeys(names)) or "unknown location"
+        return SimulationError(
+            f"singular matrix: the circuit equations do not determine {where} (a floating "
+            "node, a loop of voltage sources or inductors, or a cut-set of current sources)"
         )
 
     # ---- topology ---------------------------------------------------------------------

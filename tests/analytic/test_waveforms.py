@@ -1,7 +1,7 @@
-"""Source functions against their closed forms, in both engines (tests/engines.py).
+"""Source functions against their closed forms, on the kernel.
 
-A source's value is an expression tree of time (circsim.devices.waveforms) that the Python
-engine compiles and the kernel translates to C; its corners are declared beside it. Each
+A source's value is an expression tree of time (circsim.devices.waveforms) that the kernel
+translates to C (and the reference compiles to Python); its corners are declared beside it. Each
 case drives a resistor with the source and checks V(a) at every accepted point against the
 formula of the SPICE manuals written out here with numpy, that every corner inside the run
 is an accepted time point, and, for PULSE's LTspice Ncycles and PWL's jumps and repeats,

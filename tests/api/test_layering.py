@@ -1,11 +1,13 @@
-"""circsim's modules import each other without cycles, lazy imports included.
+"""circsim's modules import each other without cycles.
 
 A cycle means two layers that cannot be read, tested or changed apart. The graph is made
-from the source (every `import circsim…` and `from circsim… import …`, also inside
-functions: a lazy import still ties two modules together; not those under `if
-TYPE_CHECKING:`, which never run). The cycles that remain are
-listed in KNOWN with the reason; the test fails on a new one, and on a listed one that is
-gone (so that the list stays true).
+from the source: every `import circsim…` and `from circsim… import …`, those a module runs
+when it is imported (at module level, also under `if`/`try`) and, separately, the lazy ones
+inside functions (a lazy import still ties two modules together). Imports under `if
+TYPE_CHECKING:` are annotations, never run, and do not count. Module-level imports must
+form no cycle, between modules or between subpackages; a lazy import may close one only at
+a seam listed in SEAMS with its reason (none today), and a listed seam that no longer
+closes a cycle fails too, so that the list stays true.
 """
 
 import ast
@@ -13,17 +15,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2] / "circsim"
 
-# frozenset of modules in the cycle -> why it is still there
-KNOWN = {
-    # subpackages (test_subpackages_are_layered)
-    frozenset({"circsim.fast", "circsim.results", "circsim.solve"}): (
-        "the CSV writer's C formatter is loaded by circsim.fast.native, beside the kernel that "
-        "runs solve's Transient (fast.kernel subclasses it; solve.analyses asks fast.kernel "
-        "for the engine), and solve.dcsweep returns a Result: build.py and native.py belong "
-        "in a base package below all three, and the engine choice goes once the Python "
-        "transient leaves the product (issue 12)"
-    ),
-}
+# frozenset of modules in a cycle that a lazy import closes -> why it is allowed
+SEAMS: dict[frozenset[str], str] = {}
 
 
 def _modules() -> dict[str, Path]:
@@ -35,22 +28,36 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _walk(tree: ast.AST):
-    """ast.walk without the bodies of `if TYPE_CHECKING:` (annotations, never run)."""
-    todo = [tree]
+def _type_checking(node: ast.AST) -> bool:
+    test = getattr(node, "test", None)
+    return isinstance(node, ast.If) and (
+        (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+        or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+    )
+
+
+def _imports(tree: ast.Module):
+    """(import node, lazy) for every import that can run: lazy when inside a function."""
+    todo = [(n, False) for n in tree.body]
     while todo:
-        node = todo.pop()
-        yield node
-        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
-            todo.extend(node.orelse)
+        node, lazy = todo.pop()
+        if _type_checking(node):
+            todo.extend((n, lazy) for n in node.orelse)
             continue
-        todo.extend(ast.iter_child_nodes(node))
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            yield node, lazy
+            continue
+        inner = lazy or isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+        todo.extend((child, inner) for child in ast.iter_child_nodes(node))
 
 
-def _graph(mods: dict[str, Path]) -> dict[str, set[str]]:
+def _graph(mods: dict[str, Path], lazy: bool) -> dict[str, set[str]]:
+    """Module -> the circsim modules it imports (with `lazy`, also inside functions)."""
     graph: dict[str, set[str]] = {m: set() for m in mods}
     for name, path in mods.items():
-        for node in _walk(ast.parse(path.read_text())):
+        for node, is_lazy in _imports(ast.parse(path.read_text())):
+            if is_lazy and not lazy:
+                continue
             targets = []
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 targets = [f"{node.module}.{a.name}" for a in node.names] + [node.module]
@@ -112,25 +119,34 @@ def _cycles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
     return found
 
 
-def test_no_new_import_cycles():
-    cycles = set(_cycles(_graph(_modules())))
-    new = [sorted(c) for c in cycles if c not in KNOWN]
-    assert not new, f"import cycles: {new}"
-
-
-def test_the_known_cycles_are_still_there():
-    cycles = set(_cycles(_graph(_modules()))) | set(_cycles(_packages(_graph(_modules()))))
-    gone = [sorted(c) for c in KNOWN if c not in cycles]
-    assert not gone, f"no longer cycles, remove them from KNOWN: {gone}"
+def test_module_level_imports_form_no_cycle():
+    graph = _graph(_modules(), lazy=False)
+    assert not _cycles(graph), [sorted(c) for c in _cycles(graph)]
 
 
 def test_subpackages_are_layered():
     """solve/ and devices/ (and every other pair of subpackages) do not import each other
-    both ways: what both need (stamps, unknowns, layout) is the base layer circsim.mna."""
-    new = [sorted(c) for c in _cycles(_packages(_graph(_modules()))) if c not in KNOWN]
+    both ways, lazily or not: what both need is a base layer below them (circsim.mna under
+    solve and devices; fast/stepping.py and fast/holds.py under solve; circsim.native under
+    fast, results and rig)."""
+    cycles = _cycles(_packages(_graph(_modules(), lazy=True)))
+    new = [sorted(c) for c in cycles if c not in SEAMS]
     assert not new, f"subpackages importing each other: {new}"
 
 
-def test_the_finder_sees_a_cycle():
+def test_lazy_imports_close_cycles_only_at_documented_seams():
+    cycles = set(_cycles(_graph(_modules(), lazy=True)))
+    new = [sorted(c) for c in cycles if c not in SEAMS]
+    assert not new, f"import cycles: {new}"
+    gone = [sorted(c) for c in SEAMS if c not in cycles]
+    assert not gone, f"no longer cycles, remove them from SEAMS: {gone}"
+
+
+def test_the_finder_sees_a_cycle_and_skips_annotations():
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _cycles(graph) == [frozenset({"a", "b", "c"})]
+    tree = ast.parse(
+        "import x\nif TYPE_CHECKING:\n    import y\nelse:\n    import w\ndef f():\n    import z\n"
+    )
+    found = {(n.names[0].name, lazy) for n, lazy in _imports(tree)}
+    assert found == {("x", False), ("w", False), ("z", True)}

@@ -55,7 +55,7 @@ _cache: dict = {}
 
 
 def run(**params):
-    key = (os.environ.get("CIRCSIM_ENGINE"), *sorted(params.items()))
+    key = tuple(sorted(params.items()))
     if key not in _cache:
         _cache[key] = api.simulate(NETLIST, **params)
     return _cache[key]
@@ -174,9 +174,7 @@ def test_blood_volume_is_about_five_litres_and_conserved():
 
 
 @pytest.mark.slow
-def test_blood_volume_is_conserved_over_100_beats(both_engines):
-    if both_engines == "python":
-        pytest.skip("100 beats run on the compiled kernel; the Python engine runs 10 above")
+def test_blood_volume_is_conserved_over_100_beats():
     p = from_netlist(NETLIST)
     res = api.simulate(NETLIST, TSTOP=100 * 60.0 / p.hr)
     vol = blood_volume(res, p)[1:]
@@ -187,8 +185,7 @@ def test_blood_volume_is_conserved_over_100_beats(both_engines):
 
 def test_runs_from_the_readme_command_line(tmp_path):
     out = tmp_path / "circ.csv"
-    # as a user types it: the default engine
-    env = {k: v for k, v in os.environ.items() if k != "CIRCSIM_ENGINE"}
+    env = dict(os.environ)  # as a user types it
     env["PYTHONPATH"] = str(ROOT)
     r = subprocess.run(
         [sys.executable, "-m", "circsim.cli", "run", "netlists/circulation.cir", "-o", str(out)],

@@ -4,8 +4,7 @@ against circulation.cir, each scenario against the independent scipy reproductio
 (circulation-reference.md sections 4-6, Fresiello 2016 for exercise): the HeartMate 3 in
 systolic failure, the HeartMate II ramp test step by step, right-heart failure as the
 speed rises, haemorrhage with and without the baroreflex (direction, size, the volume
-bled), exercise, and the single-ventricle pathologies' directions. Long runs go on the
-compiled kernel only; the Python engine runs the short comparisons."""
+bled), exercise, and the single-ventricle pathologies' directions."""
 
 from __future__ import annotations
 
@@ -26,9 +25,7 @@ _cache: dict = {}
 
 
 def run(name: str, **params):
-    import os
-
-    key = (name, os.environ.get("CIRCSIM_ENGINE"), tuple(sorted(params.items())))
+    key = (name, tuple(sorted(params.items())))
     if key not in _cache:
         _cache[key] = api.simulate(NETLISTS / f"{name}.cir", **params)
     return _cache[key]
@@ -42,11 +39,6 @@ def roles(name: str) -> dict[str, str]:
 def hemo(name: str, res=None, beats=None, window=None, **params) -> dict:
     res = res if res is not None else run(name, **params)
     return analyze(res, roles(name), beats=beats, window=window).metrics
-
-
-def kernel_only(engine: str) -> None:
-    if engine == "python":
-        pytest.skip("a long run: on the compiled kernel; the Python engine runs the short ones")
 
 
 def compare(res, ref, signals, t_end, nrmse_max, err_max):
@@ -124,8 +116,7 @@ def test_lvad_hm3_matches_the_reproduction():
     assert np.interp(0.25, res.time, res["V(w)"]) == pytest.approx(7400.0)
 
 
-def test_lvad_hm3_unloads_the_failing_ventricle(both_engines):
-    kernel_only(both_engines)
+def test_lvad_hm3_unloads_the_failing_ventricle():
     lvad = hemo("lvad_hm3")  # the second half: 8 beats, one period of pulse and beat
     # the same heart without the pump, settled from the netlist's start
     hf = hemo("lvad_hm3", RPM=0, TSTOP=45.0, beats=8)
@@ -148,8 +139,7 @@ def test_lvad_hm3_unloads_the_failing_ventricle(both_engines):
     assert lvad["pulsatility_index"] > 0.5
 
 
-def test_lvad_hm3_is_periodic_and_conserves_blood(both_engines):
-    kernel_only(both_engines)
+def test_lvad_hm3_is_periodic_and_conserves_blood():
     res = run("lvad_hm3")
     q = S.scenario_params(NETLISTS / "lvad_hm3.cir")
     vol = blood_volume(res, q)[1:]
@@ -164,8 +154,7 @@ def test_lvad_hm3_is_periodic_and_conserves_blood(both_engines):
 
 
 @pytest.mark.slow
-def test_lvad_hm3_conserves_blood_over_100_beats(both_engines):
-    kernel_only(both_engines)
+def test_lvad_hm3_conserves_blood_over_100_beats():
     res = api.simulate(NETLISTS / "lvad_hm3.cir", TSTOP=100 * 0.75)
     vol = blood_volume(res, S.scenario_params(NETLISTS / "lvad_hm3.cir"))[1:]
     assert np.ptp(vol) < 1e-6 * vol[0]
@@ -190,8 +179,7 @@ def ramp_steps() -> list[dict]:
     return out
 
 
-def test_ramp_test_steps_read_the_aortic_valve_and_the_lv_size(both_engines):
-    kernel_only(both_engines)
+def test_ramp_test_steps_read_the_aortic_valve_and_the_lv_size():
     steps = ramp_steps()
     assert [round(s["rpm"]) for s in steps] == RAMP_STEPS
     for s in steps:
@@ -233,8 +221,7 @@ def rvf_steps(**params) -> list[dict]:
     return out
 
 
-def test_rv_failure_cvp_and_rv_size_as_speed_rises(both_engines):
-    kernel_only(both_engines)
+def test_rv_failure_cvp_and_rv_size_as_speed_rises():
     rvf = rvf_steps()
     lvf = rvf_steps(K_ERV=1.0)  # the failing LV alone, from the same start
     # the failing RV: higher CVP and a larger RV at every speed
@@ -272,8 +259,7 @@ def bleed_of(q: dict):
     return (lambda t: float(np.interp(t, tp, qp))), tuple(tp[1:])
 
 
-def test_haemorrhage_with_the_reflex_matches_the_reproduction(both_engines):
-    kernel_only(both_engines)
+def test_haemorrhage_with_the_reflex_matches_the_reproduction():
     path = NETLISTS / "hemorrhage.cir"
     q = S.scenario_params(path, **HEM_SHORT)
     sc = S.from_netlist(path, **HEM_SHORT)
@@ -307,8 +293,7 @@ def change(ph, key, phase):
     return ph[phase][key] / ph["base"][key] - 1.0
 
 
-def test_haemorrhage_response_has_the_published_direction_and_size(both_engines):
-    kernel_only(both_engines)
+def test_haemorrhage_response_has_the_published_direction_and_size():
     rfx, none = hem_phases(), hem_phases(REFLEX=0)
     for phase in ("10%", "20%"):
         # MAP falls, and the reflex restores part of it (Ursino's loop [R]: -10 % against
@@ -367,8 +352,7 @@ def test_exercise_matches_the_reproduction():
     compare(res, ref, signals, t_end, 1e-3, 5e-3)
 
 
-def test_exercise_against_fresiello(both_engines):
-    kernel_only(both_engines)
+def test_exercise_against_fresiello():
     ex = hemo("exercise", beats=8)
     rest = hemo("circulation_pathologies", beats=8)
     assert ex["heart_rate_bpm"] == pytest.approx(134.0, rel=1e-3)
@@ -386,8 +370,7 @@ def test_exercise_against_fresiello(both_engines):
 # ---------------------------------------------------------------- pathologies
 
 
-def test_pathologies_move_the_full_circulation_as_on_the_single_ventricle(both_engines):
-    kernel_only(both_engines)
+def test_pathologies_move_the_full_circulation_as_on_the_single_ventricle():
     m = {k: hemo("circulation_pathologies", beats=8, PATHOLOGY=k) for k in range(6)}
     n = m[0]
     # aortic stenosis: LV peak pressure, EDV and stroke work up, SV down

@@ -36,12 +36,9 @@ _cache: dict = {}
 
 
 def step_run(tmp_path):
-    import os
-
-    key = os.environ.get("CIRCSIM_ENGINE")
-    if key not in _cache:
-        _cache[key] = api.simulate(netlist(tmp_path, 92.0, 120.0, 1.0, 150.0))
-    return _cache[key]
+    if "run" not in _cache:
+        _cache["run"] = api.simulate(netlist(tmp_path, 92.0, 120.0, 1.0, 150.0))
+    return _cache["run"]
 
 
 def reference(kind: str):

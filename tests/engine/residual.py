@@ -14,9 +14,9 @@ J must be the exact derivative of G.
 from __future__ import annotations
 
 import numpy as np
+from reference.assembler import Assembler
 
 from circsim.api import compile_circuit, load
-from circsim.solve.newton import Assembler
 
 
 def system_of(deck: str):

@@ -112,7 +112,7 @@ def test_unsupported_function_names_the_card(tmp_path, card, what) -> None:
 
 
 # A behavioural R, C or L whose value reaches 0 or goes non-finite: the error names the
-# element, its card and the time, in the bias point and mid-run (under both engines).
+# element, its card and the time, in the bias point and mid-run.
 VALUE_FAULTS = {
     "R zero at t=0": ("V1 a 0 1\nR1 a 0 {time}\n", "the resistance of r1 is 0 at t=0 s", 3),
     "R zero at the guess": (

@@ -75,12 +75,11 @@ S1 b 0 a 0 smod ON
 
 
 def test_a_second_assembler_of_the_system_gets_the_state_stamps() -> None:
-    """The Python engine writes a state's stamp only when the state changes; an Assembler
+    """A device's Python update writes a state's stamp only when the state changes; an Assembler
     made later for the same System (a second analysis, the reference integrator) has slots
     of its own and must get the stamps too."""
+    from reference.assembler import Assembler
     from residual import system_of
-
-    from circsim.solve.newton import Assembler
 
     system = system_of(STATE_STAMPS)
     first, second = Assembler(system), Assembler(system)

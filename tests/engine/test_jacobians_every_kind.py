@@ -10,10 +10,10 @@ sources) go deeper where the equations bend.
 
 import numpy as np
 import pytest
+from reference.assembler import Assembler
 from residual import assert_jacobian, system_of
 
 from circsim import registry
-from circsim.solve.newton import Assembler
 
 KINDS = [k for k in registry.letters() if k != "x"]
 

@@ -11,7 +11,6 @@ benchmarks/valve_accuracy.py measures the same over more beats.
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
@@ -19,7 +18,6 @@ import pytest
 
 from circsim import api
 from circsim.compare import compare
-from circsim.fast import build
 
 ROOT = Path(__file__).resolve().parents[2]
 LIB = ROOT / "netlists" / "lib" / "cardio.lib"
@@ -51,18 +49,10 @@ def _deck(tmp: Path, case: str, tight: bool) -> Path:
 
 
 def _reference(tmp: Path, case: str):
-    """The tight run, once per case (the same for both engines: the compiled kernel when
-    there is a compiler, as the reference's 500 000 steps take minutes in Python)."""
+    """The tight run, once per case (on the kernel: its 500 000 steps would take the
+    Python reference integrator minutes)."""
     if case not in _REFERENCES:
-        old = os.environ.get("CIRCSIM_ENGINE")
-        os.environ["CIRCSIM_ENGINE"] = "c" if build.compiler() else "python"
-        try:
-            _REFERENCES[case] = api.simulate(_deck(tmp, case, True), outputs=FLOWS, TSTOP=TSTOP)
-        finally:
-            if old is None:
-                os.environ.pop("CIRCSIM_ENGINE", None)
-            else:
-                os.environ["CIRCSIM_ENGINE"] = old
+        _REFERENCES[case] = api.simulate(_deck(tmp, case, True), outputs=FLOWS, TSTOP=TSTOP)
     return _REFERENCES[case]
 
 

@@ -1,11 +1,12 @@
-"""The kernel's bias point (engine.c's ck_op) against the Python engine's (solve/dcop.py).
+"""The kernel's bias point (engine.c's ck_op) against the reference's (reference/bias.py).
 
 Every circuit tests/fast compiles (the device cases, the shipped netlists, the sparse
-ladders, the random networks) has its bias point solved by both engines on systems of
-their own, as the transient starts (holds of .IC/IC=, UIC) and as `.OP` takes it (sources
-at their DC values). The two must agree to Newton's tolerance (RELTOL·|x| plus VNTOL or
-ABSTOL: both are converged iterates of the same equations, rounded by different LUs), take
-the same path (plain Newton, gmin stepping, source stepping) and leave the ideal valves and
+ladders, the random networks) has its bias point solved by the kernel and by the same
+algorithm in Python on the devices' Python loads, on systems of their own, as the
+transient starts (holds of .IC/IC=, UIC) and as `.OP` takes it (sources at their DC
+values). The two must agree to Newton's tolerance (RELTOL·|x| plus VNTOL or ABSTOL: both
+are converged iterates of the same equations, rounded by different LUs), take the same
+path (plain Newton, gmin stepping, source stepping) and leave the ideal valves and
 switches in the same states. Circuits that need gmin and source stepping (a short ITL1),
 .NODESET, .IC holds and the failures are checked too, failures by their message.
 """
@@ -15,17 +16,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from decks import CASES, NETLISTS, ladder
+from reference.bias import PythonBias
 
 from circsim.api import compile_circuit, load
 from circsim.errors import SimulationError
-from circsim.fast import build
+from circsim.fast.holds import G_HOLD, hold_entries
 from circsim.fast.kernel import Kernel, compiled
-from circsim.solve.dcop import G_HOLD, PythonBias
+from circsim.native import build
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ngspice"))
 
-from test_kernel_vs_python import CASES, NETLISTS, _ladder  # noqa: E402
 from test_random_nonlinear import nonlinear_deck  # noqa: E402
 from test_random_valves import valve_deck  # noqa: E402
 
@@ -34,7 +35,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 CASES_DIR = Path(__file__).resolve().parents[1] / "ngspice" / "cases"
-SPARSE_NONLINEAR = _ladder(50).replace(
+SPARSE_NONLINEAR = ladder(50).replace(
     ".TRAN",
     "D1 n25 d1 DM\nRd d1 0 20\nB1 0 n40 I={1m*tanh(V(n10))}\n.MODEL DM D(IS=1n N=1.5)\n.TRAN",
 )
@@ -42,7 +43,7 @@ SPARSE_NONLINEAR = _ladder(50).replace(
 DECKS = {
     **{f"case_{k}": v for k, v in CASES.items()},
     **{f"netlist_{p.stem}": p for p in NETLISTS},
-    "ladder_60": _ladder(60),
+    "ladder_60": ladder(60),
     "sparse_nonlinear": SPARSE_NONLINEAR,
     **{f"random_shockley_{s}": nonlinear_deck(s)[0] for s in (11, 12)},
     **{f"random_valves_{s}": valve_deck(s)[0] for s in (11, 12)},
@@ -78,7 +79,7 @@ def _uic(deck) -> bool:
 
 
 def _both(deck, **how):
-    """(x, stats, valve states) from the Python engine and from the kernel."""
+    """(x, stats, valve states) from the Python reference and from the kernel."""
     out = []
     for make in (PythonBias, _kernel):
         system, _ = _system(deck)
@@ -88,9 +89,7 @@ def _both(deck, **how):
 
 
 def _kernel(system):
-    found, why, _ = compiled(system)
-    assert found is not None, why
-    return Kernel(system, *found)
+    return Kernel(system, *compiled(system))
 
 
 def _assert_close(py, ker, uic=True):
@@ -101,7 +100,7 @@ def _assert_close(py, ker, uic=True):
     if any(uic or d.element.ic is not None for d in held):
         # UIC holds every inductor's current with G_HOLD on its branch row, so a node
         # between held inductors in series (the LVAD pump's) is fixed only by G_HOLD times
-        # the rounding of the common current: both engines get that noise, differently
+        # the rounding of the common current: both solves get that noise, differently
         atol = atol + G_HOLD * 8 * np.finfo(float).eps * np.abs(xp[~system.is_node]).max()
     tol = opts.reltol * np.maximum(np.abs(xp), np.abs(xc)) + atol
     bad = np.abs(xp - xc) > tol
@@ -173,20 +172,35 @@ def test_failures_say_the_same(deck):
     assert "operating point" in errors[0] or "singular" in errors[0]
 
 
+def _device_classes():
+    from circsim import registry
+    from circsim.devices.base import Device
+
+    registry._load()  # every device module
+    todo, seen = [Device], []
+    while todo:
+        cls = todo.pop()
+        seen.append(cls)
+        todo.extend(cls.__subclasses__())
+    return seen
+
+
 def test_the_product_path_loads_no_python_device(monkeypatch):
-    """.OP, .DC and the transient's start under ENGINE=AUTO evaluate no Python device
-    (the Python engine's update/load would be called through the Assembler)."""
+    """.OP, .DC and the transient evaluate no device in Python: every device's Python
+    `update`, `load`, `switching` and `flow` (the reference's) refuse to run."""
     import circsim
-    from circsim.solve import newton
 
     def refuse(*args, **kwargs):
         raise AssertionError("a Python device evaluation on the product path")
 
-    monkeypatch.setenv("CIRCSIM_ENGINE", "auto")
-    monkeypatch.setattr(newton.Assembler, "update_time", refuse)
-    monkeypatch.setattr(newton.Assembler, "newton", refuse)
-    deck = CASES["shockley"].replace(".TRAN 10u 4m", ".OP\n.DC V1 -1 1 0.1\n.TRAN 10u 1m")
+    for cls in _device_classes():
+        for name in ("update", "load", "switching", "flow"):
+            if name in vars(cls):
+                monkeypatch.setattr(cls, name, refuse)
+    deck = CASES["valves"].replace(".TRAN 50u 60m", ".OP\n.DC V1 -1 1 0.1\n.TRAN 50u 20m")
+    assert deck != CASES["valves"]
     r = circsim.simulate(deck)
+    assert r.stats["valve_flips"] > 0
     assert r.stats["engine"] == "c"
     assert r.analyses["op"].stats["engine"] == "c"
     assert r.analyses["dc"].stats["engine"] == "c"
@@ -194,12 +208,9 @@ def test_the_product_path_loads_no_python_device(monkeypatch):
 
 def test_holds_stay_inside_the_matrix():
     """A held node without a diagonal in the sparse pattern is not held (the kernel wrote
-    outside the matrix there, and the Python engine's np.add.at added it to the last
-    entry)."""
-    from circsim.solve.dcop import _holds
-
+    outside the matrix there, and a Python np.add.at added it to the last entry)."""
     system, circuit = _system(DECKS["ic_on_e_driven_node"])
     assert system.layout.sparse and circuit.ic
     for nodeset in (False, True):
-        pos, _, _ = _holds(system, True, nodeset, uic=True)
+        pos, _, _ = hold_entries(system, True, nodeset, uic=True)
         assert len(pos) and (pos >= 0).all()

@@ -1,5 +1,5 @@
 """The kernel cache is code that runs as the user: it must be private and verified
-(circsim/fast/build.py, plans.py; docs/security.md).
+(circsim/native/build.py, plans.py; docs/security.md).
 
 Each case runs `circsim run` in a child process on a cache prepared for it, since a bad
 library used to kill its process (SIGBUS) and the cache directory is chosen once a process.
@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from circsim.fast import build, codegen
+from circsim.fast import codegen
+from circsim.native import build
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -120,7 +121,7 @@ def test_cache_directories_are_made_private_whatever_the_umask(tmp_path):
         net.write_text(RC)
         env = {**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_CACHE_DIR": str(cache)}
         proc = subprocess.run(
-            [sys.executable, "-c", "from circsim.fast import build; build.cache_dir()"],
+            [sys.executable, "-c", "from circsim.native import build; build.cache_dir()"],
             env=env,
             capture_output=True,
             text=True,

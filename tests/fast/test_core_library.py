@@ -12,7 +12,8 @@ import pytest
 import circsim
 from circsim.api import compile_circuit, load
 from circsim.cli import main
-from circsim.fast import build, codegen
+from circsim.fast import codegen
+from circsim.native import build
 
 pytestmark = pytest.mark.skipif(
     build.compiler() is None, reason="no C compiler: the compiled kernel cannot be built"

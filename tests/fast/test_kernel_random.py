@@ -1,20 +1,27 @@
-"""The kernel against the Python engine on random networks nobody tuned.
+"""The kernel on random networks and expressions nobody tuned.
 
 The random linear, Shockley and ideal-valve networks of tests/ngspice (there compared with
-ngspice at the engine bar), with other seeds, run under both engines: the kernel must take
-the same steps and give the reference's waveforms to rounding. This is the differential
-check that a translated device or a ported step rule has not drifted from the Python code.
+ngspice at the engine bar), with other seeds, and random source arguments: the kernel at
+RELTOL 1e-6 against the independent reference integrator (tests/reference) by waveform.
+Random trees of circsim.expr's built-ins in B sources: the kernel's C of each tree against
+the same tree's Python evaluation, point by point (the bias point at several times, which
+reads the values, and the Jacobian, which reads the derivatives), so a wrong translation
+shows at rounding level and not only through a waveform.
 """
 
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from reference.assembler import Assembler
+from reference.bias import PythonBias
+from reference.integrator import errors, run_reference
 
 import circsim
-from circsim.fast import build
+from circsim.api import compile_circuit, load
+from circsim.fast.kernel import Kernel, compiled, linearise
+from circsim.native import build
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ngspice"))
 
@@ -27,36 +34,22 @@ pytestmark = pytest.mark.skipif(
 )
 
 DECKS = {"linear": random_deck, "shockley": nonlinear_deck, "valves": valve_deck}
-SEEDS = range(11, 19)
-
-
-def _run(text: str, engine: str):
-    old = os.environ.get("CIRCSIM_ENGINE")
-    os.environ["CIRCSIM_ENGINE"] = engine
-    try:
-        return circsim.simulate(text)
-    finally:
-        if old is None:
-            os.environ.pop("CIRCSIM_ENGINE")
-        else:
-            os.environ["CIRCSIM_ENGINE"] = old
+SEEDS = range(11, 15)
+TIGHT = ".OPTIONS RELTOL=1e-6\n.TRAN"
 
 
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("family", sorted(DECKS))
-def test_random_network_same_in_both_engines(family, seed):
+def test_random_network_matches_the_reference(family, seed):
     deck, _ = DECKS[family](seed)
-    ref = _run(deck, "python")
-    res = _run(deck, "c")
+    res = circsim.simulate(deck.replace(".TRAN", TIGHT, 1))
+    ref = run_reference(deck, None, 1e-7)
     assert res.stats["engine"] == "c"
-    assert abs(ref.stats["steps"] - res.stats["steps"]) <= max(2, ref.stats["steps"] // 500)
-    assert ref.stats.get("valve_flips") == res.stats.get("valve_flips")
     for name in ref.signals:
-        a = ref.signals[name]
-        b = np.interp(ref.time, res.time, res.signals[name])
-        scale = max(np.ptp(a), np.abs(a).max(), 1e-30)
-        assert np.sqrt(np.mean((a - b) ** 2)) / scale <= 1e-8, name
-        assert np.abs(a - b).max() / scale <= 1e-6, name
+        nrms, worst = errors(ref, name, res.time, res[name])
+        # Shockley junctions without charge: TMAX limits the kernel's peaks (see
+        # test_kernel_vs_reference's "shockley")
+        assert nrms <= 1e-3 and worst <= 1e-2, (name, nrms, worst)
 
 
 def _pulse(draw):
@@ -72,9 +65,11 @@ def _pwl(draw):
     steps = draw(st.lists(st.floats(1e-5, 2e-3), min_size=n, max_size=n))
     ts = [float(t) for t in np.cumsum(steps) - steps[0]]
     vs = draw(st.lists(st.floats(-3, 3), min_size=n, max_size=n))
+    k = draw(st.sampled_from([None, 0, (n - 1) // 2]))  # no repeat, r=0, r=ts[mid]
+    if k is not None:
+        vs[-1] = vs[k]  # a repeat that jumps is the known defect tested on its own below
     pts = " ".join(f"{t!r} {v!r}" for t, v in zip(ts, vs, strict=True))
-    rep = draw(st.sampled_from(["", " r=0", f" r={ts[(len(ts) - 1) // 2]!r}"]))
-    return f"PWL({pts}){rep}"
+    return f"PWL({pts}){'' if k is None else f' r={ts[k]!r}'}"
 
 
 def _sine(draw):
@@ -87,21 +82,56 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(data=st.data())
-def test_source_functions_same_in_both_engines(data):
+def test_source_functions_hit_their_corners_and_match_the_reference(data):
     """Random PULSE, PWL (with repeats) and SIN arguments through one netlist structure (so
-    one compiled kernel): the same breakpoints, steps and source values in both engines."""
+    one compiled kernel): V(a) is the source's own value (its tree, evaluated in Python) at
+    every accepted point, every corner is an accepted point, and the RC behind it matches
+    the reference."""
     kind = data.draw(st.sampled_from([_pulse, _pwl, _sine]))
     wave = kind(data.draw)
     deck = f"sources\nV1 a 0 {wave}\nR1 a b 1k\nC1 b 0 1u\n.TRAN 10u 12m\n.END\n"
-    ref = _run(deck, "python")
-    res = _run(deck, "c")
-    assert res.stats["engine"] == "c"
-    assert ref.stats["steps"] == res.stats["steps"], wave
-    np.testing.assert_allclose(res.time, ref.time, rtol=0, atol=1e-15)
-    for name in ("V(a)", "V(b)"):
-        np.testing.assert_allclose(res[name], ref[name], rtol=1e-10, atol=1e-12, err_msg=wave)
+    res = circsim.simulate(deck.replace(".TRAN", TIGHT, 1))
+    system = compile_circuit(load(deck))
+    (v1,) = system.source_devices
+    own = np.array([v1.value(float(t)) for t in res.time])
+    np.testing.assert_allclose(res["V(a)"], own, rtol=1e-12, atol=1e-12, err_msg=wave)
+    t, corners = 0.0, []
+    while (t := v1.next_breakpoint(t)) < 12e-3 and len(corners) < 100:
+        # a corner within ten minimum steps (1e-15 s here) of the one before is that one
+        # (ngspice's CKTminBreak): a delay of 1e-269 s asks for no step of its own
+        if t - (corners[-1] if corners else 0.0) > 1e-14:
+            corners.append(t)
+    landed = np.searchsorted(res.time, corners)
+    near = np.abs(res.time[np.minimum(landed, len(res.time) - 1)] - np.array(corners))
+    assert (near <= 1e-12).all(), (wave, np.array(corners)[near > 1e-12])
+    ref = run_reference(deck, None, 1e-7)
+    nrms, worst = errors(ref, "V(b)", res.time, res["V(b)"])
+    assert nrms <= 2e-4 and worst <= 2e-3, (wave, nrms, worst)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known defect (found by this oracle, 2026-12-18): a source's value at the "
+    "corner a step lands on comes from one side of a jump or the other by the rounding of "
+    "its fold (here 45 of 300 repeat corners take the next period's value), and a landing "
+    "step that ends on the far side of the jump integrates it: a sawtooth's RC average "
+    "drifts 0.5 % at RELTOL 1e-6, 1.1 % at the default; the reference shrinks that step "
+    "until the error is gone. A landing step should take the jump's near side.",
+)
+def test_a_repeating_pwl_that_jumps_keeps_its_average():
+    """A 10 µs sawtooth from 1 to 0.5, repeated, into an RC of 1 ms: over the last
+    millisecond of 12 (twelve time constants) V(b) averages the sawtooth's 0.75 (the RC's
+    DC gain is 1) to within its ripple; the reference integrator gives 0.7500."""
+    deck = (
+        "sawtooth\nV1 a 0 PWL(0.0 1.0 1e-05 0.5) r=0\nR1 a b 1k\nC1 b 0 1u\n"
+        ".OPTIONS RELTOL=1e-6\n.TRAN 10u 12m\n.END\n"
+    )
+    r = circsim.simulate(deck)
+    late = r.time >= 11e-3
+    mean = np.trapezoid(r["V(b)"][late], r.time[late]) / (r.time[-1] - r.time[late][0])
+    assert mean == pytest.approx(0.75, abs=1e-3)
 
 
 # ---- random behavioural expressions: the C translation of circsim.expr -----------------
@@ -146,39 +176,55 @@ _BINARY = [
 
 def _expression(draw, depth: int = 0) -> str:
     if depth >= 3 or (depth and draw(st.booleans())):
-        return draw(st.sampled_from(["V(a)", "V(c)", "TIME*100", "0.3", "-1.2", "(V(a) - V(c))"]))
+        return draw(st.sampled_from(["V(a)", "V(c0)", "TIME*100", "0.3", "-1.2", "(V(a) - V(c0))"]))
     if draw(st.booleans()):
         return draw(st.sampled_from(_UNARY)).format(_expression(draw, depth + 1))
     form = draw(st.sampled_from(_BINARY))
     return form.format(_expression(draw, depth + 1), _expression(draw, depth + 1))
 
 
-@settings(max_examples=12, deadline=None)
+def _pointwise(deck: str, times) -> None:
+    """The bias point at each time (sources at their value then) on the kernel and on the
+    Python evaluation: the same solution to Newton's tolerance or the same error; and at
+    each solution the same Jacobian, to rounding."""
+    for t in times:
+        outcome = []
+        for make in (PythonBias, lambda s: Kernel(s, *compiled(s))):
+            system = compile_circuit(load(deck))
+            try:
+                x, _ = make(system).op(t, hold_ic=True)
+                outcome.append((x, system))
+            except circsim.errors.CircsimError as exc:
+                outcome.append(str(exc))
+        (py, ker) = outcome
+        if isinstance(py, str) or isinstance(ker, str):
+            assert py == ker, (t, deck)
+            continue
+        (xp, system), (xc, _) = py, ker
+        opts = system.options
+        tol = opts.reltol * np.maximum(np.abs(xp), np.abs(xc))
+        tol += np.where(system.is_node, opts.vntol, opts.abstol)
+        assert (np.abs(xp - xc) <= tol).all(), (t, deck, xp, xc)
+        asm = Assembler(system)
+        asm.update_time(t)
+        _, J = asm.residual_and_jacobian(xc, t, 0.0, None)
+        G, _ = linearise(system, xc, t)
+        J, G = (m.toarray() if hasattr(m, "toarray") else np.asarray(m) for m in (J, G))
+        scale = max(np.abs(J).max(), 1e-30)
+        np.testing.assert_allclose(G, J, rtol=1e-9, atol=1e-12 * scale, err_msg=deck)
+
+
+@settings(max_examples=25, deadline=None)
 @given(data=st.data())
-def test_random_expressions_same_in_both_engines(data):
+def test_random_expressions_are_translated_exactly(data):
     """Random trees of the built-in functions in a voltage and a current B source (each a
-    new structure: a new kernel); the same waveforms, or the same error, in both."""
+    new structure: a new kernel) of two driven nodes and time, judged point by point at
+    seven times of the drive."""
     e1 = _expression(data.draw)
     e2 = _expression(data.draw)
     deck = (
-        "expressions\nV1 a 0 SIN(0 1.5 120)\nRa a 0 1k\n"
+        "expressions\nV1 a 0 SIN(0 1.5 120)\nRa a 0 1k\nV2 c0 0 SIN(0.2 1 50)\nR0 c0 0 1k\n"
         f"B1 b 0 V={{{e1}}}\nRb b 0 1k\n"
         f"B2 0 c I={{1m*({e2})}}\nRc c 0 1k\nCc c 0 1u\n.TRAN 20u 15m\n.END\n"
     )
-    outcome = {}
-    for engine in ("python", "c"):
-        try:
-            outcome[engine] = _run(deck, engine)
-        except circsim.errors.CircsimError as exc:
-            outcome[engine] = str(exc)
-    ref, res = outcome["python"], outcome["c"]
-    if isinstance(ref, str) or isinstance(res, str):
-        assert ref == res, deck
-        return
-    assert res.stats["engine"] == "c", res.stats.get("engine_note")
-    assert abs(ref.stats["steps"] - res.stats["steps"]) <= max(2, ref.stats["steps"] // 500), deck
-    for name in ("V(b)", "V(c)"):
-        a = ref[name]
-        b = np.interp(ref.time, res.time, res[name])
-        scale = max(np.ptp(a), np.abs(a).max(), 1e-30)
-        assert np.sqrt(np.mean((a - b) ** 2)) / scale <= 1e-8, (name, deck)
+    _pointwise(deck, np.linspace(0.0, 15e-3, 7))

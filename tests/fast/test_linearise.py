@@ -1,8 +1,8 @@
 """The kernel's small-signal linearisation (circsim.fast.kernel.linearise) for `.AC`.
 
 G must be the Jacobian of the DC residual F(x, t) and C that of the charges mapped to
-their rows, P·q(x): both are checked against central finite differences of the Python
-engine's residual and states (tests' oracle: the reference engine, loaded at each
+their rows, P·q(x): both are checked against central finite differences of the residual
+and states from the devices' Python loads (tests/reference/assembler.py, loaded at each
 perturbed x) on an RC, an RLC, a diode with junction and transit-time charge, a nonlinear
 B source with a nonlinear capacitor, and a time-varying E. An RC low-pass then gives the
 closed form: (G + jωC)·x = b with a unit source in V1's branch row yields 1/(1 + jωRC).
@@ -10,11 +10,11 @@ closed form: (G + jωC)·x = b with a unit source in V1's branch row yields 1/(1
 
 import numpy as np
 import pytest
+from reference.assembler import Assembler
 
 from circsim.api import compile_circuit, load
-from circsim.fast import build
 from circsim.fast.kernel import linearise, make_bias
-from circsim.solve.newton import Assembler
+from circsim.native import build
 
 pytestmark = pytest.mark.skipif(
     build.compiler() is None, reason="no C compiler: the compiled kernel cannot be built"
@@ -40,7 +40,7 @@ def _system(deck):
 
 
 def _residual_and_charges(system, x, t):
-    """F(x, t) (the residual without d/dt) and P·q(x), from the Python engine at x."""
+    """F(x, t) (the residual without d/dt) and P·q(x), from the Python loads at x."""
     asm = Assembler(system)
     asm.update_time(t)
     f, _ = asm.residual_and_jacobian(x, t, 0.0, None)

@@ -18,7 +18,8 @@ import pytest
 
 import circsim
 from circsim.api import compile_circuit, load
-from circsim.fast import build, codegen, plans
+from circsim.fast import codegen, plans
+from circsim.native import build
 
 ROOT = Path(__file__).resolve().parents[2]
 LV = ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from circsim.api import compile_circuit, load
-from circsim.fast import build, codegen
+from circsim.fast import codegen
+from circsim.native import build
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("ziglang") is None, reason="the ziglang package is not installed"
@@ -34,12 +35,12 @@ C1 b 0 1
 
 def _sources() -> dict[str, str]:
     devices = codegen.generate(compile_circuit(load(NETLIST))).device_source()
-    here = Path(codegen.__file__).parent
+    helpers = Path(build.__file__).parent  # native.c and numfmt.c beside build.py
     return {
         "core": build.PRELUDE + codegen.core_source(),
         "devices": build.PRELUDE + devices,
-        "native": build.PRELUDE + (here / "native.c").read_text(),
-        "numfmt": build.PRELUDE + (here / "numfmt.c").read_text(),
+        "native": build.PRELUDE + (helpers / "native.c").read_text(),
+        "numfmt": build.PRELUDE + (helpers / "numfmt.c").read_text(),
     }
 
 

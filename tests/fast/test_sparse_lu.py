@@ -22,8 +22,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.linalg import spsolve
 
-from circsim.fast import build
 from circsim.fast.sparse import SingularSample, make_plan
+from circsim.native import build
 
 WRAPPERS = """
 int t_factor(const i64 *plan, const double *a, double *lu) { return sp_factor(plan, a, lu); }
@@ -303,8 +303,9 @@ def ladder_deck(n: int) -> str:
 
 @pytest.fixture(scope="module")
 def ladder():
+    from reference.assembler import Assembler
+
     from circsim.api import compile_circuit, load
-    from circsim.solve.newton import Assembler
 
     system = compile_circuit(load(ladder_deck(100)))
     assert system.layout.sparse

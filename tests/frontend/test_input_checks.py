@@ -3,9 +3,9 @@
 `circsim check` used to accept what `run` then rejected (option domains, loops of voltage
 sources) or ran to a wrong answer (GMIN=-1, negative C or L, {log(0)}), and a diode with
 N=0.01 across a source returned I = -3.2e295 A with exit 0. Oracles: the exit status and
-the message (the card's file:line, the element's name), under both engines where a run
-is involved; a FIFO or /dev/zero as the netlist must be refused, not read forever (in a
-child process with a timeout, so a regression cannot hang the suite).
+the message (the card's file:line, the element's name); a FIFO or /dev/zero as the
+netlist must be refused, not read forever (in a child process with a timeout, so a
+regression cannot hang the suite).
 """
 
 from __future__ import annotations
@@ -108,12 +108,7 @@ def test_a_non_finite_value_in_a_subcircuit_names_the_instance_element(tmp_path,
     assert rc == 1 and "in.cir:3:" in err and "x1.r1: resistance" in err, err
 
 
-ENGINES = ["c", "python"]
-
-
-@pytest.mark.parametrize("engine", ENGINES)
-def test_a_diode_whose_current_overflows_is_an_error(tmp_path, capsys, monkeypatch, engine):
-    monkeypatch.setenv("CIRCSIM_ENGINE", engine)
+def test_a_diode_whose_current_overflows_is_an_error(tmp_path, capsys):
     text = "t\nV1 a 0 1\nD1 a 0 dd\n.model dd D(N=0.01)\n.TRAN 1m 10m\n.END\n"
     rc = main(["run", str(_write(tmp_path, text)), "-q", "-o", str(tmp_path / "o.csv")])
     err = capsys.readouterr().err
@@ -122,9 +117,7 @@ def test_a_diode_whose_current_overflows_is_an_error(tmp_path, capsys, monkeypat
     assert not (tmp_path / "o.csv").exists()
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_a_source_that_overflows_at_run_time_is_named(tmp_path, capsys, monkeypatch, engine):
-    monkeypatch.setenv("CIRCSIM_ENGINE", engine)
+def test_a_source_that_overflows_at_run_time_is_named(tmp_path, capsys):
     text = "t\nR1 a 0 1\nB1 a 0 I={exp(1e5*time)}\n.TRAN 1u 10m\n.END\n"
     rc = main(["run", str(_write(tmp_path, text)), "-q", "-o", str(tmp_path / "o.csv")])
     err = capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""CSV number text: the compiled formatter (circsim/fast/numfmt.c) against Python's repr.
+"""CSV number text: the compiled formatter (circsim/native/numfmt.c) against Python's repr.
 
 repr(float) is the definition of the CSV number format; `floattext.rows_text` is that
 definition in Python, and the C path must give the same bytes for every double: random bit
@@ -151,7 +151,8 @@ def test_portable_multiply_matches(tmp_path):
     """numfmt.c's 128-bit product without __int128 (other compilers) gives the same text."""
     from pathlib import Path
 
-    from circsim.fast import build, native
+    from circsim.native import build
+    from circsim.native import helpers as native
 
     src = (Path(native.__file__).parent / "numfmt.c").read_text()
     lib, why = build.load("#define NUMFMT_NO_INT128 1\n" + src)

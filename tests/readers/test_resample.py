@@ -2,8 +2,8 @@
 
 The oracle is np.interp of the accepted points at the grid times (a straight line between
 the two points around each grid time), and the grid itself: TSTART + k·TSTEP as products,
-TSTOP last. Points arrive as the engines hand them out: one by one (Python engine) or in
-blocks of any size (the kernel), which must give the same rows.
+TSTOP last. Points arrive one by one (the bias point) or in blocks of any size (the
+kernel's chunks), which must give the same rows.
 """
 
 from __future__ import annotations

@@ -5,10 +5,10 @@ trapezoidal rule with local error control by step doubling (one step of h agains
 h/2; Richardson's estimate |x_h − x_h/2| / 3 against a mixed tolerance on every unknown),
 a backward-Euler start at t = 0, at every source corner and after every valve flip, and
 valve events located by bisection of the step on the switching function. It shares with
-the product only the circuit's equations (the compiled System: stamps and device loads,
-through `circsim.solve.newton.Assembler`) and the bias point; no LTE formula, step rule,
-predictor or event secant of the product is used. It is slow (Python, three solves a
-step): tests run it on short spans.
+the product only the circuit's equations (the compiled System: stamps and the devices'
+Python loads, through assembler.py) and the bias point's algorithm (bias.py, in Python);
+no LTE formula, step rule, predictor or event secant of the product, and none of its C,
+is used. It is slow (Python, three solves a step): tests run it on short spans.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from reference.assembler import Assembler
+from reference.bias import operating_point
 
 from circsim import api
-from circsim.solve.dcop import operating_point
-from circsim.solve.newton import Assembler
-from circsim.solve.transient import OutputMap
+from circsim.fast.stepping import OutputMap
 
 
 @dataclass
@@ -30,6 +30,8 @@ class Reference:
     signals: dict[str, np.ndarray]
     steps: int
     flips: int
+    marks: np.ndarray  # the times of the valve flips and source corners (where signals jump)
+    h_max: float
 
     def __getitem__(self, name: str) -> np.ndarray:
         for k, v in self.signals.items():
@@ -92,9 +94,18 @@ def run_reference(
     tran = circuit.tran
     st = _Stepper(system, rtol, atol_v, atol_i)
     out = OutputMap(system.outputs(outputs if outputs is not None else circuit.outputs), system.n)
-    x, _ = operating_point(system, st.asm, 0.0, hold_ic=True)
+    uic = bool(tran.uic or tran.skipbp)
+    x, _ = operating_point(system, st.asm, 0.0, hold_ic=True, uic=uic)
+    if uic:
+        _initial_values(system, x)
     st.asm.update_time(0.0)
     q = st.asm.states(x, None)
+    if uic:  # a capacitor's IC= is its voltage, whatever its nodes' start values
+        for d in system.devices:
+            if d.initial_condition == "voltage" and d.element.ic is not None:
+                kq = d.uic_charge(d.element.ic)
+                if kq is not None:
+                    q[kq[0]] = kq[1]
     qdot = np.zeros_like(q)
     t, t_stop = 0.0, tran.tstop
     h_max = h_max or (tran.tstop / 50 if tran.tstep <= 0 else min(tran.tstep, tran.tstop / 50))
@@ -102,14 +113,20 @@ def run_reference(
     times, rows = [t], [out(x)]
     euler = True  # backward Euler after every discontinuity
     steps = flips = 0
+    marks = []
 
     def corner_after(t: float) -> float:
-        bp = min(t_stop, system.expr_breakpoints.next_breakpoint(t))
-        for d in system.devices:
-            bp = min(bp, d.next_breakpoint(t))
-        return bp
+        # a corner a rounding error after t (a switch solved from mod(time, T)) is t's own
+        while True:
+            bp = min(t_stop, system.expr_breakpoints.next_breakpoint(t))
+            for d in system.devices:
+                bp = min(bp, d.next_breakpoint(t))
+            if bp - t > 1e-12 * t_stop or bp >= t_stop:
+                return bp
+            t = bp
 
     corner = corner_after(0.0)
+    rejected = math.inf  # the error of the step rejected last at this point
     while t < t_stop * (1 - 1e-14):
         h = min(h, h_max, corner - t)
         full = st.solve(x, q, qdot, t, h, euler)
@@ -121,9 +138,20 @@ def run_reference(
                 raise RuntimeError(f"reference: Newton fails at t={t:g}")
             continue
         err = st.error(full[0], two[0])
-        if err > 1.0 and h > 1e-14 * t_stop:
-            h *= max(0.2, 0.9 * err ** (-1 / 3))
-            continue
+        floor = h <= 1e-14 * t_stop
+        if err > 1.0 and not floor:
+            if err < rejected:  # a smaller step helped: truncation error
+                h *= max(0.2, 0.9 * err ** (-1 / 3))
+                rejected = err
+                continue
+            if not euler:
+                # it did not: the trapezoidal rule's undamped alternation of a current
+                # after a kink (which no step size removes), damped by backward Euler
+                euler, rejected = True, math.inf
+                continue
+            # not even then: rounding (a current into capacitors, a node between
+            # inductors: their noise grows as 1/h), so the step is as good as it gets
+        rejected = math.inf
         x_new, q_new, qdot_new = two
         if st.wrong_valves(x_new):
             # bisect to the last instant every valve's state is still right, step there,
@@ -147,6 +175,7 @@ def run_reference(
             for d in wrong:
                 d.flip()
                 flips += 1
+            marks.append(t)
             if flips > 1000 * (steps + 1):
                 raise RuntimeError(f"reference: valves chatter at t={t:g}")
             euler = True
@@ -160,8 +189,16 @@ def run_reference(
         euler = False
         if t >= corner * (1 - 1e-14):
             euler = True
+            marks.append(t)
             corner = corner_after(t)
             h = min(h, (corner - t) / 10) if corner > t else h
+        elif err > 1.0 and floor:
+            # taken at the smallest step and still wrong: a jump no step resolves
+            # (exercise.cir at t = 0.0198 s), so a corner: restart from it and grow (the
+            # step stayed at the smallest for ever before)
+            euler = True
+            marks.append(t)
+            h *= 10
         elif err < 0.5:
             h *= min(2.0, 0.9 * max(err, 1e-10) ** (-1 / 3))
     data = np.asarray(rows)
@@ -170,13 +207,62 @@ def run_reference(
         signals={n: data[:, j] for j, n in enumerate(out.names)},
         steps=steps,
         flips=flips,
+        marks=np.asarray(marks),
+        h_max=h_max,
     )
 
 
-def nrms_max(ref_t, ref_y, t, y) -> tuple[float, float]:
-    """RMS and largest difference of y(t) against ref_y on the reference's grid, divided
-    by the reference's range (the project's comparison: a common grid, never a mean)."""
-    yi = np.interp(ref_t, t, y)
-    span = float(np.ptp(ref_y)) or 1.0
-    d = yi - ref_y
-    return math.sqrt(float(np.mean(d * d))) / span, float(np.max(np.abs(d))) / span
+def _initial_values(system, x: np.ndarray) -> None:
+    """UIC: .IC node values, grounded capacitors' IC= and inductors' IC= exactly in x."""
+    for node, v in system.circuit.ic.items():
+        i = system.ix.node_index.get(node.lower())
+        if i is not None:
+            x[i] = v
+    for d in system.devices:
+        ic = getattr(d.element, "ic", None)
+        if d.initial_condition is None or ic is None:
+            continue
+        if d.initial_condition == "voltage":
+            a, b = d.idx
+            if b < 0 <= a:
+                x[a] = ic
+            elif a < 0 <= b:
+                x[b] = -ic
+        elif d.initial_condition == "current":
+            x[d.branch] = ic
+
+
+def errors(
+    ref: Reference, name: str, t: np.ndarray, y: np.ndarray, window: float | None = None
+) -> tuple[float, float]:
+    """Normalised RMS and largest difference of the waveform y(t) against the reference's
+    signal `name`, both read as the piecewise-linear curves a user sees: on the union of
+    the two grids over their common span (the difference of two such curves is largest at
+    a point of it), the RMS weighted by time (a cluster of points near an event does not
+    count more than its duration), divided by the reference's range, or by 1 % of its
+    largest value for a signal that varies less (a slow state over a short span).
+    Points within `window` (default 0.2 of the reference's largest step) of a valve flip
+    or a source corner are left out: there a signal jumps, and two correct runs draw the
+    jump between different points."""
+    rt, ry = ref.time, ref[name]
+    lo, hi = max(rt[0], t[0]), min(rt[-1], t[-1])
+    g = np.union1d(rt, t)
+    g = g[(g >= lo) & (g <= hi)]
+    d = np.interp(g, t, y) - np.interp(g, rt, ry)
+    w = np.zeros_like(g)  # trapezoid weights
+    if len(g) > 1:
+        dt = np.diff(g)
+        w[:-1] += dt / 2
+        w[1:] += dt / 2
+    if window is None:
+        window = 0.2 * ref.h_max
+    if len(ref.marks) and window > 0:
+        k = np.clip(np.searchsorted(ref.marks, g), 1, len(ref.marks)) - 1
+        near = np.abs(g - ref.marks[k]) < window
+        k2 = np.minimum(k + 1, len(ref.marks) - 1)
+        near |= np.abs(g - ref.marks[k2]) < window
+        w[near] = 0.0
+        d = np.where(near, 0.0, d)
+    scale = max(float(np.ptp(ry)), 0.01 * float(np.abs(ry).max()), 1e-30)
+    rms = math.sqrt(float(np.sum(w * d * d)) / max(float(np.sum(w)), 1e-300))
+    return rms / scale, float(np.max(np.abs(d))) / scale

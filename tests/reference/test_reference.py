@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from integrator import nrms_max, run_reference
+from reference.integrator import errors, run_reference
 
 import circsim
 
@@ -114,5 +114,5 @@ def test_the_product_at_tight_tolerances_matches_the_reference(name, tmp_path):
     else:
         r = circsim.simulate(_tight(deck), **params)
     for s in signals:
-        nrms, worst = nrms_max(ref.time, ref[s], r.time, r[s])
+        nrms, worst = errors(ref, s, r.time, r[s])
         assert nrms < 1e-3 and worst < 1e-2, (s, nrms, worst)

@@ -1,5 +1,5 @@
-"""The alarm limit (`alarm_count`) is exact in every path: the Python engine, the compiled
-kernel (which hands the sink blocks of many steps), `run --commands` and `stream`.
+"""The alarm limit (`alarm_count`) is exact in every path: the compiled kernel (which hands
+the sink blocks of many steps), `run --commands` and `stream`.
 
 Issue 17: under the compiled engine a run stopped after 1,501 alarms (its whole run was one
 block) and a stream after 59. The oracle is the closed form of the netlist: a source that is
@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from circsim.cli import main as cli_main
 from circsim.rig.channels import Conditioner
@@ -44,11 +43,9 @@ safe = 0
 """
 
 
-@pytest.mark.parametrize("engine", ["python", "c"])
-def test_run_stops_at_exactly_alarm_count(tmp_path, capsys, monkeypatch, engine):
+def test_run_stops_at_exactly_alarm_count(tmp_path, capsys):
     # before the fix the compiled engine handed the sink one block of the whole run and
     # it counted 1,501 alarms before it stopped
-    monkeypatch.setenv("CIRCSIM_ENGINE", engine)
     (tmp_path / "sq.cir").write_text(SQRT)
     (tmp_path / "sq.toml").write_text(SQRT_MAP)
     out = tmp_path / "c.csv"
@@ -68,8 +65,7 @@ def test_run_stops_at_exactly_alarm_count(tmp_path, capsys, monkeypatch, engine)
     assert d[-1, 1] == 0.0 and np.all(np.diff(d[504:, 1]) < 0)  # the ramp to safe
 
 
-@pytest.mark.parametrize("engine", ["python", "c"])
-def test_stream_stops_at_exactly_alarm_count(tmp_path, engine):
+def test_stream_stops_at_exactly_alarm_count(tmp_path):
     # before the fix the compiled engine's stream stopped after 59 (its chunk of steps)
     (tmp_path / "sq.cir").write_text(SQRT)
     (tmp_path / "sq.toml").write_text(SQRT_MAP)
@@ -79,7 +75,7 @@ def test_stream_stops_at_exactly_alarm_count(tmp_path, engine):
         capture_output=True,
         text=True,
         timeout=120,
-        env={**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_ENGINE": engine},
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert proc.returncode == 1, proc.stderr
     assert "3 non-finite command samples (alarm_count = 3)" in proc.stderr, proc.stderr

@@ -42,7 +42,7 @@ def _csv(path):
 
 
 def test_shipped_map_on_cardiovascular_follows_the_semantics(tmp_path):
-    from circsim.solve.transient import Transient
+    from circsim.fast.transient import make_transient
 
     circuit = api.load(CARDIO)
     system = api.compile_circuit(circuit)
@@ -51,9 +51,8 @@ def test_shipped_map_on_cardiovascular_follows_the_semantics(tmp_path):
     tran = dataclasses.replace(circuit.tran, tstop=1.6)
     rec = RecordingSink()
     out = tmp_path / "cmd.csv"
-    Transient(
-        system, tran, [rec, CommandSink(nm, CsvCommandWriter(str(out)))], nm.required_signals()
-    ).run()
+    sinks = [rec, CommandSink(nm, CsvCommandWriter(str(out)))]
+    make_transient(system, tran, sinks, nm.required_signals()).run()
     header, d = _csv(out)
     assert header == ["time", *nm.names]
     assert d.shape[0] == 1601

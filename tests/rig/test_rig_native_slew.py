@@ -1,4 +1,4 @@
-"""The slew limiter's compiled loop (circsim.fast.native) against its numpy loop.
+"""The slew limiter's compiled loop (circsim.native.helpers) against its numpy loop.
 
 Conditioner.process runs the slew in C when a compiler is there; the numpy loop is the
 reference. Random targets with NaN/inf rows, limits that bite, channels with and without a
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from circsim.fast import native
+from circsim.native import helpers as native
 from circsim.rig import channels
 from circsim.rig.channels import Conditioner
 from circsim.rig.nodemap import Channel

@@ -1,14 +1,12 @@
 """Shooting on an RC driven by a periodic square wave: its periodic solution is known in
 closed form, and plain beats need ~70 of them to get there (the decay per beat is
 exp(-T/tau) = exp(-0.2)). Also the failure (the residual per state) and the recovery by
-plain beats, the finite-difference Newton method, and the `.IC` file. Under both engines
-(tests/engines.py): the beat map is whichever engine runs the transient."""
+plain beats, the finite-difference Newton method, and the `.IC` file."""
 
 import math
 
 import numpy as np
 import pytest
-from engines import both_engines  # noqa: F401 - an autouse fixture: both engines
 
 from circsim import simulate
 from circsim.errors import SimulationError, UsageError

@@ -1,97 +1,31 @@
-"""The DC operating point: Newton, then gmin stepping, then source stepping.
+"""The reference bias point in Python: Newton, then gmin stepping, then source stepping.
 
-Capacitors are open and inductors short (no d/dt terms). `.IC` node voltages and `IC=` on
-capacitors and inductors are *held* during the bias point (PSPICE semantics): a 1e10 S
-Norton hold forces each value, as ngspice does for `.NODESET`. `.NODESET` values are held
-for a first solve only, then released. Ideal valves start off and are flipped one at a
-time until every valve's state agrees with its voltage or current. Nodes without a DC path
-to ground get a GMIN shunt here (the compile step warned about them). This module does
-not step time or write anything.
-
-This is the reference engine's bias point (ENGINE=PYTHON); the product runs the same
-steps in the compiled kernel (circsim/fast/engine.c's ck_op, through
-circsim.fast.kernel.Kernel.op), which takes its holds and gmin steps from here.
+The product's bias point runs in the compiled kernel (engine.c's ck_op); this is the same
+algorithm on the tests' Python assembler (assembler.py), which the reference integrator
+starts from and tests/fast/test_bias_point.py holds the kernel's to. The holds and gmin
+steps are the product's (circsim.fast.holds), so they are defined once. Capacitors are
+open and inductors short; ideal valves start off and are flipped one at a time until every
+valve's state agrees with its voltage or current; nodes without a DC path to ground get a
+GMIN shunt.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from reference.assembler import Assembler, NewtonResult
 
 from circsim.errors import SimulationError
-from circsim.solve.newton import Assembler, NewtonResult
-from circsim.solve.system import System, overflowed
-
-G_HOLD = 1e10
-
-
-def _holds(system: System, include_ic: bool, nodeset: bool, uic: bool = False):
-    """Temporary entries (positions, values) and rhs holding .IC/.NODESET/IC= values.
-    With `uic`, every capacitor is held at its IC= (else at the difference of its nodes'
-    .IC values, 0 for nodes without one) and every inductor at its IC current: the
-    consistent t=0 point of a UIC transient."""
-    lay = system.layout
-    n = system.n
-    pos, vals = [], []
-    rhs = np.zeros(n)
-    node_vals = {}
-    if include_ic:
-        node_vals.update(system.circuit.ic)
-    if nodeset:
-        for k, v in system.circuit.nodeset.items():
-            node_vals.setdefault(k, v)
-    for node, v in node_vals.items():
-        i = system.ix.node_index.get(node.lower())
-        # a node whose sparse pattern has no diagonal (its voltage set by an E or V source)
-        # is not held: the hold would have nowhere to go (np.add.at at -1 once added it to
-        # an unrelated entry, and the kernel must not write outside the matrix)
-        if i is None or lay.position(i, i) < 0:
-            continue
-        pos.append(lay.position(i, i))
-        vals.append(G_HOLD)
-        rhs[i] += G_HOLD * v
-    ic_node = {k.lower(): v for k, v in system.circuit.ic.items()}
-    if include_ic:
-        for d in system.devices:
-            el = d.element
-            if d.initial_condition == "voltage" and (el.ic is not None or uic):
-                a, b = d.idx
-                if el.ic is not None:
-                    ic = el.ic
-                else:  # UIC without IC=: the .IC node values, 0 where none is given
-                    ic = ic_node.get(el.nodes[0], 0.0) - ic_node.get(el.nodes[1], 0.0)
-                for r, c, g in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
-                    p = lay.position(r, c)
-                    if p >= 0:
-                        pos.append(p)
-                        vals.append(g * G_HOLD)
-                if a >= 0:
-                    rhs[a] += G_HOLD * ic
-                if b >= 0:
-                    rhs[b] -= G_HOLD * ic
-            elif d.initial_condition == "current" and (el.ic is not None or uic):
-                br = d.branch
-                if lay.position(br, br) < 0:
-                    continue
-                pos.append(lay.position(br, br))
-                vals.append(G_HOLD)
-                rhs[br] += G_HOLD * (el.ic or 0.0)
-    return np.asarray(pos, dtype=np.int64), np.asarray(vals, dtype=float), rhs
-
-
-def gmin_steps(gmin: float) -> np.ndarray:
-    """The conductances of gmin stepping, largest first: 1e-2, 1e-3, … down to ~10·GMIN
-    (to 1e-11 for GMIN=0, which is allowed: the last solve is at GMIN itself)."""
-    return 10.0 ** np.arange(-2, np.log10(max(gmin, 1e-12)) - 0.5, -1.0)
+from circsim.fast.holds import gmin_steps, hold_entries
+from circsim.fast.stepping import overflowed
 
 
 class PythonBias:
-    """The bias point of .OP and .DC on the Python engine (the interface of
+    """The bias point of .OP and .DC in Python (the interface of
     circsim.fast.kernel.Kernel: `op`, `set_dc`)."""
 
     engine = "python"
-    engine_note = ""
 
-    def __init__(self, system: System):
+    def __init__(self, system):
         self.sys = system
         self.asm = Assembler(system)
         self._saved: dict = {}
@@ -111,7 +45,7 @@ class PythonBias:
 
 
 def operating_point(
-    system: System,
+    system,
     asm: Assembler,
     t: float = 0.0,
     hold_ic: bool = True,
@@ -148,7 +82,7 @@ def operating_point(
 
 
 def _solve_with(system, asm, x, t, shunt, hold_ic, nodeset, stats, uic=False) -> np.ndarray:
-    pos, vals, rhs = _holds(system, hold_ic, nodeset, uic)
+    pos, vals, rhs = hold_entries(system, hold_ic, nodeset, uic)
     asm.extra_pos, asm.extra_vals = (pos, vals) if len(pos) else (None, None)
     asm.extra_rhs = rhs if len(pos) else None
     events = system.event_devices

@@ -1,12 +1,14 @@
-"""Newton–Raphson on the discretised MNA equations, with assembly and linear solves.
+"""Assembly, linear solves and Newton in Python, on a compiled System: for the reference.
 
-At one time point the integrator turns `P·dq/dt` into `P·(alpha·q + beta)`; this module
-assembles `J = dF/dx + alpha·P·dq/dx` from the stamp groups, forms the companion right-hand
-side and iterates `J·x_new = rhs` until SPICE's convergence test holds:
-`|Δx| ≤ reltol·max(|x_new|, |x_old|) + (vntol for voltages, abstol for currents)`, with no
-junction limiting in the last iteration. A step whose devices are all linear needs one
-solve. Factorisations are reused while the matrix values do not change (dense LAPACK for
-small systems, SuperLU for large ones). It knows nothing about step control or events.
+Not the product's (the compiled kernel assembles and solves in C): the tests' independent
+reference integrator (integrator.py) and bias point (bias.py) solve with it, and the
+Jacobian tests evaluate residuals with it. At one time point the integrator turns
+`P·dq/dt` into `P·(alpha·q + beta)`; this module assembles `J = dF/dx + alpha·P·dq/dx`
+from the stamp groups (the devices' own Python `update`/`load`, generated from the same
+device description as the kernel's C), forms the companion right-hand side and iterates
+`J·x_new = rhs` until SPICE's convergence test holds: `|Δx| ≤ reltol·max(|x_new|, |x_old|)
++ (vntol for voltages, abstol for currents)`, with no junction limiting in the last
+iteration. Factorisations are reused while the matrix values do not change.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ import numpy as np
 from circsim.devices.base import NlValues, TvValues
 from circsim.errors import SimulationError
 from circsim.mna import bincount
-from circsim.solve.system import System
 
 
 @dataclass
@@ -31,17 +32,16 @@ class NewtonResult:
     worst: int = -1  # unknown with the largest last update
 
 
-# Up to this many unknowns the Python engine solves a sparse layout densely (LAPACK on the
-# scattered matrix): the kernel's sparse LU starts at 14 unknowns (circsim.solve.options),
-# where SuperLU's per-call cost made the Python engine 2.1–2.4× slower and cost scipy's
-# import (measured 2026-12-18 on the shipped 14–36-unknown netlists).
+# Up to this many unknowns a sparse layout is solved densely (LAPACK on the scattered
+# matrix): SuperLU's per-call cost made the Python solve 2.1–2.4× slower on the shipped
+# 14–36-unknown netlists (measured 2026-12-18).
 DENSE_SOLVE_MAX = 200
 
 
 class LinearSolver:
     """Solves J·x = rhs, refactoring only when J's values change."""
 
-    def __init__(self, system: System):
+    def __init__(self, system):
         self.layout = system.layout
         self.system = system
         self._data: np.ndarray | None = None
@@ -95,63 +95,14 @@ class LinearSolver:
         return x
 
     def _singular(self, data: np.ndarray) -> SimulationError:
-        """Name the device whose stamp is not finite (`stamps`: its slot arrays, set by
-        the engine), else the unknowns that make the matrix singular (zero rows/columns,
-        or the smallest pivots of a rank-revealing QR)."""
-        if self.stamps is not None:
-            who = self.system.nonfinite_stamp(self.stamps())
-            if who is not None:
-                return SimulationError(
-                    f"{who}: a device value overflowed or has no value (check its "
-                    "element value and expressions)"
-                )
-        n = self.layout.n
-        J = self.layout.to_matrix(data)
-        J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
-        if not np.all(np.isfinite(J)):
-            bad = sorted({self.system.ix.describe(int(i)) for i in np.where(~np.isfinite(J))[0]})
-            return SimulationError(
-                "the circuit matrix has non-finite entries in the rows of "
-                + ", ".join(bad[:10])
-                + " (a device value overflowed: check element values and expressions)"
-            )
-        names = []
-        zero_rows = np.where(~np.any(J != 0, axis=1))[0]
-        zero_cols = np.where(~np.any(J != 0, axis=0))[0]
-        for i in list(zero_rows) + list(zero_cols):
-            names.append(self.system.ix.describe(int(i)))
-        if not names and n <= 4000:
-            import scipy.linalg as sla
-
-            _, r, piv = sla.qr(J, pivoting=True, mode="economic")
-            d = np.abs(np.diag(r))
-            tol = max(d.max(), 1e-300) * 1e-13
-            names = [self.system.ix.describe(int(piv[k])) for k in np.where(d <= tol)[0]]
-        where = ", ".join(dict.fromkeys(names)) or "unknown location"
-        return SimulationError(
-            f"singular matrix: the circuit equations do not determine {where} (a floating "
-            "node, a loop of voltage sources or inductors, or a cut-set of current sources)"
-        )
-
-
-def diagonal_positions(lay) -> np.ndarray:
-    """Where each diagonal entry (i, i) of the Jacobian lives in the layout's data
-    (-1 where the pattern has none)."""
-    n = lay.n
-    if not lay.sparse:
-        return np.arange(n) * n + np.arange(n)
-    pos = np.full(n, -1, dtype=np.int64)
-    indptr = np.asarray(lay.csc_indptr, dtype=np.int64)
-    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
-    hit = np.flatnonzero(np.asarray(lay.csc_rows, dtype=np.int64) == cols)
-    pos[cols[hit]] = hit  # (a pattern holds each entry once)
-    return pos
+        stamps = self.stamps() if self.stamps is not None else None
+        return self.system.singular_error(data, stamps)
 
 
 class Assembler:
     """Holds the per-step and per-iteration slot arrays and assembles J and rhs."""
 
-    def __init__(self, system: System):
+    def __init__(self, system):
         self.sys = system
         lay = self.lay = system.layout
         self.tv = TvValues(np.zeros(lay.n_tv_g), np.zeros(lay.n_tv_b), np.zeros(lay.n_tv_s))
@@ -170,7 +121,7 @@ class Assembler:
         self.extra_pos: np.ndarray | None = None  # other temporary entries (IC holds)
         self.extra_vals: np.ndarray | None = None
         self.extra_rhs: np.ndarray | None = None
-        self.diag_pos = self._diag_positions()
+        self.diag_pos = lay.diagonal_positions()
         self.atol = np.where(system.is_node, system.options.vntol, system.options.abstol)
 
     def slot_arrays(self) -> dict[str, np.ndarray]:
@@ -184,9 +135,6 @@ class Assembler:
             "nl_q": nl.q,
             "nl_s": nl.s,
         }
-
-    def _diag_positions(self) -> np.ndarray:
-        return diagonal_positions(self.lay)
 
     def update_time(self, t: float, source_scale: float = 1.0) -> None:
         self.tv.source_scale = source_scale

@@ -12,7 +12,8 @@ place with the BLAKE2 digest of its bytes recorded beside it; a cached library i
 when it is a regular file the user owns, writable by no one else, whose bytes match that
 digest, and it is rebuilt (said on stderr) when they do not or when it lacks a symbol the
 caller needs. No compiler, or a failed compile, returns None with the reason; the caller
-then runs the Python engine. This module knows nothing about circuits.
+says so (circsim.fast.kernel.compiled: an error, there is no other engine). This module
+knows nothing about circuits.
 """
 
 from __future__ import annotations
@@ -283,11 +284,11 @@ def _compile(
     import subprocess
     import tempfile
 
-    import circsim.fast
+    import circsim.native
 
     directory = path.parent
-    if circsim.fast.announce is not None:
-        circsim.fast.announce(f"compiling {what} (once; cached in {directory})")
+    if circsim.native.announce is not None:
+        circsim.native.announce(f"compiling {what} (once; cached in {directory})")
     try:
         status, why = _private_dir(directory)  # a test or a user may have removed it
         if status:

@@ -1,6 +1,6 @@
 """Small compiled helpers for loops numpy cannot vectorise, or None.
 
-`library()` compiles native.c once (circsim.fast.build: the system C compiler, cached) and
+`library()` compiles native.c once (circsim.native.build: the system C compiler, cached) and
 returns the ctypes library with its signatures set, or None when there is no compiler;
 `numfmt()` does the same for numfmt.c (float64 rows as CSV text, used by
 circsim.results.floattext). The callers keep their numpy/Python loop for the None case, so
@@ -17,7 +17,7 @@ _libs: dict[str, ctypes.CDLL | None] = {}
 
 def _load(name: str, setup, symbols: tuple[str, ...]) -> ctypes.CDLL | None:
     if name not in _libs:
-        from circsim.fast import build
+        from circsim.native import build
 
         text = (Path(__file__).parent / name).read_text()
         lib, _ = build.load(text, f"the helper {name}", symbols)
