@@ -285,13 +285,17 @@ def outputs(
     in order: `VDB(out)` is ("VDB(out)", "V(out)", pos), a plain `V(out)` (None, "V(out)",
     pos), and the texts of fields that are not signals
     circsim writes: PSPICE W()/D()/NOISE(), ngspice @dev[param] ...). A form's signal is
-    among the signals too (it is what the analyses compute)."""
+    among the signals too (it is what the analyses compute). A `.PRINT`/`.PLOT` of another
+    analysis (`.PRINT TRAN V(2)`) asks for no AC form: as in ngspice and PSPICE, it does not
+    choose the AC output's columns (its signals are still saved)."""
     sigs: list[tuple[str, SourcePos]] = []
     forms: list[tuple[str | None, str, SourcePos]] = []
     skipped: list[str] = []
     fields = list(card.fields)
+    other_analysis = False
     if card.name in (".print", ".plot") and fields and isinstance(fields[0], Word):
         if fields[0].lower in ("tran", "dc", "ac", "op", "noise"):
+            other_analysis = fields[0].lower != "ac"
             fields = fields[1:]
     if not fields:
         return None, forms, skipped
@@ -338,6 +342,8 @@ def outputs(
             forms.append((None, sigs[-1][0], f.pos))
             continue
         skipped.append(card.raw(f.start, f.end))
+    if other_analysis:
+        forms = []
     if everything:
         return None, forms, skipped
     return sigs, forms, skipped

@@ -74,6 +74,21 @@ def test_print_ac_forms_choose_the_columns(tmp_path):
     assert not np.iscomplexobj(back["IM(v1)"])
 
 
+def test_a_print_of_another_analysis_does_not_choose_the_ac_columns(tmp_path):
+    """ngspice's tests/general/rc.cir pattern: `.PLOT TRAN V(out)` beside `.PLOT AC VDB(out)`.
+    The transient's card saves V(out) and I(V1) but asks for no AC form, so the AC CSV has
+    VDB(out), not VM(out)/VP(out) as well; I(V1), saved for the transient, keeps its
+    magnitude and phase."""
+    cards = ".TRAN 1u 10u\n.PLOT TRAN V(out) I(V1)\n.PLOT AC VDB(out)"
+    r = api.simulate(RC.format(cards=cards)).analyses["ac"]
+    out = tmp_path / "ac.csv"
+    r.to_csv(out)
+    assert _header(out) == ["frequency", "VDB(out)", "IM(v1)", "IP(v1)"]
+    with_ac = api.simulate(RC.format(cards=".PRINT AC V(out) I(V1)\n.PLOT AC VDB(out)"))
+    with_ac.to_csv(out)
+    assert _header(out) == ["frequency", "VM(out)", "VP(out)", "IM(v1)", "IP(v1)", "VDB(out)"]
+
+
 def test_a_measured_signal_gets_its_magnitude_and_phase_beside_the_asked_forms(tmp_path):
     r = api.simulate(RC.format(cards=".PRINT AC VDB(out)\n.MEAS AC x FIND VM(in) AT=10"))
     out = tmp_path / "m.csv"
