@@ -67,6 +67,45 @@ R2 x 0 1k
         # (SI 2019): the bias point's diode current is 3e-6 apart, and so is gd
         1e-5,
     ),
+    "transformer": (
+        """coupled coils (K), an F and an H stage, values written with units
+V1 in 0 AC 1V
+R1 in p 50ohm
+L1 p 0 1mH
+L2 s 0 4mH
+K1 L1 L2 0.95
+R2 s 0 1kohm
+C2 s 0 100nF
+F1 0 f V1 2
+R3 f 0 10
+H1 h 0 V1 100
+R4 h 0 1k
+.ac dec 20 10Hz 1MegHz
+.end
+""",
+        ["v(s)", "v(f)", "v(h)", "i(v1)", "i(l2)"],
+        1e-9,
+    ),
+    "opamp_subckt": (
+        """an inverting amplifier around a one-pole op-amp subcircuit, AC magnitude a parameter
+.param gain=1e5 rin=10k
+.subckt opamp inp inn out
+E1 x 0 inp inn {gain}
+R1 x y 1k
+C1 y 0 1.59u
+E2 out 0 y 0 1
+.ends
+V1 in 0 DC 0 AC {1/2} 0
+R1 in n {rin}
+R2 n out 100k
+C2 n out 10p
+X1 0 n out opamp
+.ac oct 10 1 10Meg
+.end
+""",
+        ["v(out)", "v(n)", "v(x1.y)"],
+        1e-9,
+    ),
     "source_forms": (
         """every way of writing AC on a source, PSPICE's and ngspice's
 V1 n1 0 AC 1 0
