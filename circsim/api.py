@@ -1,7 +1,7 @@
 """The Python API: `simulate`, `parse`, `check`, `read` — the pipeline in one call each.
 
 `simulate(path_or_text, **params)` parses, elaborates, compiles and runs a netlist's
-analyses (`.TRAN`, `.OP`, `.DC`, with `.STEP` variants as `Result.runs`) and returns a
+analyses (`.TRAN`, `.AC`, `.OP`, `.DC`, with `.STEP` variants as `Result.runs`) and returns a
 `Result` (with `.MEAS` results in `measures`, a failed one NaN and a `MeasureWarning`).
 Extra sinks (the CSV writer, the rig's command sinks) can be passed so that the
 command line and scripts share one code path. Errors are `circsim.errors` exceptions with
@@ -70,7 +70,8 @@ def read(path: str | os.PathLike, plot: str | int | None = None) -> Result:
     """Read any waveform file circsim writes or reads (CSV, raw, PSPICE/LTspice exports).
     A file of several analyses (a raw file with several plots) gives its first transient,
     else its first analysis, all of them in `r.analyses`; `plot` chooses another: by name
-    (`"op"`, `"dc"`, `"tran"`, `"tran2"`), a raw file's plot name or position."""
+    (`"op"`, `"dc"`, `"tran"`, `"ac"`, `"tran2"`), a raw file's plot name or position. An AC
+    file gives complex signals over `r.frequency`."""
     from circsim.results.readers import read as _read
 
     return _read(os.fspath(path), plot=plot)
@@ -227,9 +228,10 @@ def simulate(
 
     Returns a `circsim.Result`: `r.time`, `r["V(ao)"]` (case-insensitive, `V(a,b)` is a
     difference), `r.stats` (steps, Newton iterations, engine, wall time), `r.analyses`
-    (every analysis of the deck by name: `"op"`, `"dc"`, `"tran"`; `r` itself is the
-    last); under `.STEP`, `r.runs` holds one Result per variant and `r.to_dataframe()`
-    gives them all in long format.
+    (every analysis of the deck by name, in deck order: `"op"`, `"dc"`, `"tran"`, `"ac"`,
+    `"tran2"`, …; `r` itself is the last one); an AC Result has `r.frequency` and complex
+    signals (`r["VDB(ao)"]`, `r["VP(ao)"]` their parts); under `.STEP`, `r.runs` holds
+    one Result per variant and `r.to_dataframe()` gives them all in long format.
 
     Raises `circsim.NetlistError` (file, line and column) for a netlist that cannot be
     read and `circsim.SimulationError` for a run that fails.

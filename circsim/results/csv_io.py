@@ -5,11 +5,13 @@ The engine hands accepted points to `CsvSink` (a `Sink`), which writes the heade
 formatted by `circsim.results.floattext`, in C when it can), flushing often enough that a
 run that fails keeps every row written so far. `write_csv` writes a finished `Result`, its
 first column chosen by the analysis (`scale_name`): `time` for a transient, the swept
-source's name for a `.DC` (`v1`), none for an `.OP` (one row of values). Stepped results
-(`.STEP`, and a nested `.DC`: one run per outer value) go in long format
-`run,<params...>,<scale>,<signals...>`. `circsim.results.readers.circsim_csv` reads every
-shape back. This module does no simulation, reads nothing and imports no Result (so
-Result.to_csv may import it: no cycle).
+source's name for a `.DC` (`v1`), none for an `.OP` (one row of values), `frequency` for an
+`.AC`, whose columns are parts of its complex signals, `VM(node),VP(node),...`
+(`ac_columns`; the CsvSink takes an AC Result whole, `result`). Stepped results (`.STEP`,
+and a nested `.DC`: one run per outer value) go in long format
+`run,<params...>,<scale>,<signals...>`. `circsim.results.readers.circsim_csv` reads every shape
+back, an AC file's magnitude/phase pairs as complex signals. This module does no simulation,
+reads nothing and imports no Result (so Result.to_csv may import it: no cycle).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from circsim.acparts import ac_form, ac_label
 from circsim.results.floattext import RowWriter
 from circsim.results.outfile import OutputFile
 
@@ -42,11 +45,13 @@ def _header_line(cells: list[str]) -> str:
 def scale_name(r: Result) -> str | None:
     """The first column of an analysis's CSV: `time` (a transient, and anything read that
     is not known to be otherwise), the swept source of a `.DC` (as the Result's
-    `meta["sweep"]` names it), nothing for an `.OP`."""
+    `meta["sweep"]` names it), nothing for an `.OP`, `frequency` for an `.AC`."""
     if r.analysis == "op":
         return None
     if r.analysis == "dc":
         return str(r.meta.get("sweep") or "sweep")
+    if r.analysis == "ac":
+        return "frequency"
     return "time"
 
 
@@ -83,8 +88,29 @@ def _signal_names(runs: list[Result]) -> list[str]:
     return names
 
 
+def ac_columns(r: Result) -> list[str]:
+    """The columns of an AC Result's CSV: the forms `.PRINT AC`/`.PROBE` asked for
+    (`meta["ac_columns"]`), then magnitude and phase (`VM(x)`, `VP(x)` in degrees) of
+    every other complex signal (all of them when none was asked for, and the signals a
+    `.MEAS` added); a real signal (one read back on its own) keeps its name."""
+    asked = [c for c in r.meta.get("ac_columns") or () if c in r]
+    covered = {r.key(ac_form(c)[0]) for c in asked if ac_form(c) and ac_form(c)[0] in r}
+    cols = list(asked)
+    for n, y in r.signals.items():
+        if n in covered:
+            continue
+        cols += [ac_label(n, "m"), ac_label(n, "p")] if np.iscomplexobj(y) else [n]
+    return cols
+
+
+def _names(r: Result) -> list[str]:
+    return ac_columns(r) if r.analysis == "ac" else r.names
+
+
 def _columns(r: Result, names: list[str], scale: bool = True) -> np.ndarray:
-    cols = [np.asarray(r.signals[n], float) for n in names]
+    # an AC Result's columns are parts of its complex signals: r[...] finds them
+    get = r.__getitem__ if r.analysis == "ac" else r.signals.__getitem__
+    cols = [np.asarray(get(n), float) for n in names]
     if scale:
         cols.insert(0, np.asarray(r.time, float))
     n = len(r.time)
@@ -92,23 +118,23 @@ def _columns(r: Result, names: list[str], scale: bool = True) -> np.ndarray:
 
 
 def write_csv(result: Result, path: str | Path) -> None:
-    """Write `result` as circsim CSV (its first column by `scale_name`); stepped results
-    and nested `.DC` sweeps (`runs`) in long format."""
-    if result.analysis == "ac" or any(np.iscomplexobj(v) for v in result.signals.values()):
-        from circsim.errors import NotSupportedError
-
-        raise NotSupportedError("not supported yet: writing an AC (complex) result as CSV")
+    """Write `result` as circsim CSV (its first column by `scale_name`, an AC Result's
+    columns by `ac_columns`); stepped results and nested `.DC` sweeps (`runs`) in long
+    format."""
     path = Path(path)
     scale = scale_name(result)
     first = [scale] if scale else []
     with OutputFile(path) as f:  # in place only when complete
         rows = RowWriter(f)
         if not result.runs:
-            f.write(_header_line([*first, *result.names]).encode())
-            rows.write(_columns(result, result.names, bool(scale)))
+            names = _names(result)
+            f.write(_header_line([*first, *names]).encode())
+            rows.write(_columns(result, names, bool(scale)))
             return
         runs = flat_runs(result)
         names = _signal_names(runs)
+        if result.analysis == "ac":
+            names = _names(runs[0])
         params: list[str] = []
         for r in runs:
             params += [p for p in r.params if p not in params]
@@ -140,6 +166,11 @@ class CsvSink:
         self.status: str | None = None
         self.rows = 0
         self.partial: Path | None = None
+
+    def result(self, r: Result) -> None:
+        """A whole analysis at once (`.AC`, whose complex points do not stream as rows)."""
+        write_csv(r, self.path)
+        self.status = "ok"
 
     def start(self, names: list[str], units: list[str]) -> None:
         self._f = OutputFile(self.path)

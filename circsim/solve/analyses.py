@@ -1,9 +1,9 @@
 """The analyses as one protocol: each analysis card runs a compiled System into sinks.
 
-`RUNNERS` maps each analysis class of `circsim.circuit` (`Op`, `DCSweep`, `Tran`) to its
-runner, `run(analysis, system, sinks, outputs, progress, poll, record) -> Result`, and
-`run_analyses` runs a circuit's analyses in deck order through it. Adding an analysis
-(`.AC`) is one runner and one entry here. Every accepted point of a runner goes to the
+`RUNNERS` maps each analysis class of `circsim.circuit` (`Op`, `DCSweep`, `Tran`, `Ac`) to
+its runner, `run(analysis, system, sinks, outputs, progress, poll, record) -> Result`, and
+`run_analyses` runs a circuit's analyses in deck order through it. Adding an analysis is
+one runner and one entry here. Every accepted point of a runner goes to the
 sinks it is given; runners do no file I/O themselves and know nothing of the command line.
 After each analysis its `.MEAS`/`.FOUR` cards are evaluated (circsim.measure) on its accepted
 points, into the Result; the signals they read are added to the outputs.
@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from circsim import circuit as C
-from circsim.errors import CircsimError, NetlistError
+from circsim.errors import CircsimError, NetlistError, NotSupportedError
 from circsim.results.sinks import AcceptedRecorder, RecordingSink
 from circsim.results.waveforms import Result, analysis_names
 
@@ -92,12 +92,34 @@ def run_op(op: C.Op, system, sinks: Sequence = (), outputs=None, *_, **__) -> Re
     return r
 
 
-RUNNERS: dict[type, Callable[..., Result]] = {C.Op: run_op, C.DCSweep: run_dc, C.Tran: run_tran}
-NAMES = {C.Op: "op", C.DCSweep: "dc", C.Tran: "tran"}
+def run_ac(ac: C.Ac, system, sinks: Sequence = (), outputs=None, *_, **__) -> Result:
+    """`.AC`: the small-signal response at the bias point (circsim.solve.acsweep). Its
+    complex points do not stream as rows: the Result goes whole to each sink's `result`."""
+    from circsim.fast.kernel import make_bias
+    from circsim.solve.acsweep import ac_sweep
+
+    takes = [s for s in sinks if hasattr(s, "result")]
+    if len(takes) < len(sinks):
+        names = ", ".join(sorted({type(s).__name__ for s in sinks if s not in takes}))
+        raise NotSupportedError(f"not supported yet: .AC output to {names}", ac.pos)
+    r = ac_sweep(system, ac, outputs, make_bias(system))
+    for s in takes:
+        s.result(r)
+    return r
+
+
+RUNNERS: dict[type, Callable[..., Result]] = {
+    C.Op: run_op,
+    C.DCSweep: run_dc,
+    C.Tran: run_tran,
+    C.Ac: run_ac,
+}
+NAMES = {C.Op: "op", C.DCSweep: "dc", C.Tran: "tran", C.Ac: "ac"}
 
 # Which analysis the caller's own `sinks` (the API's, the rig's command sinks) receive, and
 # which one runs on the System the caller compiled: the transient, else the DC sweep, else
-# the operating point. The files `circsim run` writes get every analysis (`files`).
+# the operating point, else (a deck of .AC only) the last. The files `circsim run` writes
+# get every analysis (`files`); an .AC's are written whole when it is done.
 _PRIMARY = (C.Tran, C.DCSweep, C.Op)
 
 
@@ -140,7 +162,7 @@ def run_analyses(
     message; the command line reports it), and raised when the last analysis failed."""
     analyses = list(circuit.analyses)
     if not analyses:
-        raise NetlistError("the netlist has no analysis to run: add .TRAN, .OP or .DC", None)
+        raise NetlistError("the netlist has no analysis to run: add .TRAN, .AC, .OP or .DC", None)
     keys = analysis_keys(analyses)
     primary = next(
         (i for kind in _PRIMARY for i, a in enumerate(analyses) if isinstance(a, kind)),
@@ -262,8 +284,6 @@ def _gather_measures(circuit: C.Circuit, top: Result, results: dict[str, Result]
             measured += not_measured(circuit.measures, name, f"the .{name.upper()} failed")
         else:
             why = f"the deck has no .{name.upper()} analysis"
-            if name == "ac":
-                why += " (.AC is not simulated yet)"
             measured += not_measured(circuit.measures, name, why)
     top.measured = measured
     top.measures = {m.name: m.value for m in measured}

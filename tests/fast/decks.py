@@ -1,6 +1,7 @@
 """The decks tests/fast runs the kernel on: one per device family and method, the shipped
 netlists, and RLC ladders of any size (sparse from 14 unknowns)."""
 
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -141,9 +142,12 @@ R3 d 0 1k
 """,
 }
 
-NETLISTS = sorted((ROOT / "netlists").glob("*.cir")) + [
-    ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"
-]
+# the shipped transient models (netlists/windkessel_impedance.cir is an .AC example)
+NETLISTS = [
+    p
+    for p in sorted((ROOT / "netlists").glob("*.cir"))
+    if re.search(r"(?im)^\.tran\b", p.read_text())
+] + [ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"]
 
 
 def ladder(segments: int) -> str:

@@ -6,7 +6,7 @@ files are held to each other: the same plots and vectors, an `.OP` and a `.DC` t
 relative, a transient on ngspice's time points within 1e-2 of the signal's range (NRMS;
 both at the deck's tolerances). `alter`, `option`, `alterparam` with `reset` and `run` are
 judged by what they change in the files. Commands circsim does not carry out warn with
-file:line:col; `ac` and loops fail loudly.
+file:line:col; loops fail loudly.
 """
 
 from __future__ import annotations
@@ -153,7 +153,6 @@ def test_commands_circsim_does_not_carry_out(tmp_path, capsys):
     assert f"{net}:10:1: warning: .control: 'plot' is not carried out by circsim; ignored" in err
     assert circsim.read(tmp_path / "d.csv").analysis == "tran"  # `run`: the .tran
     for bad, what in (
-        ("ac dec 10 1 1k", "not supported yet: 'ac' in a .control block"),
         ("foreach r 1k 2k\nop\nend", "not supported yet: 'foreach' in a .control block"),
         ("alter C1 capacitance = 2u\nalter I2 acmag = 1", "not supported yet: alter of i2's"),
         ("alter R9 = 1k", "alter: no element named 'r9'"),
@@ -172,3 +171,27 @@ def test_a_block_that_runs_nothing_leaves_the_deck_s_analyses(tmp_path):
     c = circsim.check(BODY + ".tran 1m 2m\n.control\nop\n.endc\n.end\n")
     assert [type(a).__name__ for a in c.analyses] == ["Op"]
     assert any(".TRAN is not run: the .control block runs its own" in w.message for w in c.warnings)
+
+
+def test_ac_in_a_control_block_runs_the_ac_analysis_as_ngspice_does(tmp_path, capsys):
+    """`ac …` in `.control` runs an .AC: its `write` (a complex raw plot) and `wrdata`
+    (frequency, real and imaginary part per vector) match ngspice's files."""
+    text = (
+        BODY.replace("DC 2 PULSE", "DC 2 AC 1 PULSE")
+        + ".control\nset filetype=ascii\nac dec 5 1 10k\nwrite ac.raw v(b) v(a)\n"
+        + "set wr_vecnames\nwrdata ac.txt v(b) v(a)\n.endc\n.end\n"
+    )
+    ng, cs, _ = _both(tmp_path, text, capsys)
+    ref, ours = circsim.read(ng / "ac.raw"), circsim.read(cs / "ac.raw")
+    assert ours.analysis == ref.analysis == "ac" and ours.meta["plotname"] == "AC Analysis"
+    np.testing.assert_allclose(ours.time, ref.time, rtol=1e-12)
+    for n in ("v(b)", "v(a)"):
+        assert np.iscomplexobj(ours[n])
+        np.testing.assert_allclose(ours[n], ref[n], rtol=1e-9, atol=1e-15)
+    ng_lines = (ng / "ac.txt").read_text().splitlines()
+    cs_lines = (cs / "ac.txt").read_text().splitlines()
+    assert cs_lines[0] == ng_lines[0]  # frequency v(b) v(b) frequency v(a) v(a)
+    np.testing.assert_allclose(
+        np.loadtxt(cs_lines[1:]), np.loadtxt(ng_lines[1:]), rtol=1e-9, atol=1e-15
+    )
+    assert circsim.read(cs / "deck.csv").analysis == "ac"  # circsim's own output

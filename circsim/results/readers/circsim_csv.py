@@ -1,6 +1,7 @@
 """circsim's own CSV waveform files read back, every shape circsim.results.csv_io writes:
-a transient (`time,<signals...>`), a `.DC` (the swept source first), an `.OP` (signals only)
-and the long format of stepped results (`run,<params...>,<scale>,<signals...>`). Errors
+a transient (`time,<signals...>`), a `.DC` (the swept source first), an `.OP` (signals only),
+an `.AC` (`frequency`, magnitude/phase pairs read back as complex signals) and the long
+format of stepped results (`run,<params...>,<scale>,<signals...>`). Errors
 name the file, line and cell (circsim.results.readers.base); nothing here writes.
 """
 
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from circsim.acparts import ac_form
 from circsim.results.readers.base import ReadError, decode_text, error_at, to_float
 from circsim.results.waveforms import Result
 
@@ -45,6 +47,11 @@ _SIGNAL = re.compile(r"^([VvIi]\(.+\)|[\w.:$]+#branch)$")
 _BARE = re.compile(r"^[A-Za-z_][\w.$#:+-]*$")
 
 
+def _is_signal(cell: str) -> bool:
+    # a part of an AC signal (`VM(out)`, circsim.acparts) is a signal column too
+    return bool(_SIGNAL.match(cell)) or ac_form(cell) is not None
+
+
 def looks_like_header(line: str) -> bool:
     """True for the header of a circsim CSV that does not start with `time`: a `.DC`'s
     (`v1,V(b),…`), an `.OP`'s (`V(a),V(b),…`) or a long format (`run,…`)."""
@@ -57,12 +64,12 @@ def looks_like_header(line: str) -> bool:
         if "time" in cells:
             return True
     bare = 0
-    while bare < len(cells) and _BARE.match(cells[bare]) and not _SIGNAL.match(cells[bare]):
+    while bare < len(cells) and _BARE.match(cells[bare]) and not _is_signal(cells[bare]):
         bare += 1
     if bare > 1 and line.split(",", 1)[0] != "run":
         return False
     rest = cells[bare:]
-    return bool(rest) and all(_SIGNAL.match(c) for c in rest)
+    return bool(rest) and all(_is_signal(c) for c in rest)
 
 
 def _layout(header: list[str], path: str, line: str) -> tuple[bool, int, int | None]:
@@ -72,7 +79,7 @@ def _layout(header: list[str], path: str, line: str) -> tuple[bool, int, int | N
     long_format = bool(low) and low[0] == "run"
     start = 1 if long_format else 0
     first_signal = start
-    while first_signal < len(header) and not _SIGNAL.match(header[first_signal]):
+    while first_signal < len(header) and not _is_signal(header[first_signal]):
         first_signal += 1
     for named in ("time", "frequency"):
         if named in low[start:first_signal]:
@@ -95,6 +102,33 @@ def _analysis_of(scale: str | None) -> str:
     if scale is None:
         return "op"
     return {"time": "tran", "frequency": "ac"}.get(scale.lower(), "dc")
+
+
+def _complex_signals(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """An AC CSV's columns back to complex signals: `VM(x)`/`VDB(x)` with `VP(x)`, or
+    `VR(x)` with `VI(x)`, become `V(x)` (at the place of its first column); a column
+    without its pair stays a real signal of its own name."""
+    parts: dict[str, dict[str, np.ndarray]] = {}
+    for name, y in signals.items():
+        form = ac_form(name)
+        if form is not None:
+            parts.setdefault(form[0], {})[form[1]] = y
+    out: dict[str, np.ndarray] = {}
+    for name, y in signals.items():
+        form = ac_form(name)
+        p = parts.get(form[0], {}) if form else {}
+        if "r" in p and "i" in p and form[1] in "ri":
+            out.setdefault(form[0], p["r"] + 1j * p["i"])
+        elif "p" in p and ("m" in p or "db" in p) and form[1] in ("m", "db", "p"):
+            mag = p["m"] if "m" in p else 10.0 ** (p["db"] / 20.0)
+            out.setdefault(form[0], mag * np.exp(1j * np.radians(p["p"])))
+        else:
+            out[name] = y
+    return out
+
+
+def _signals_of(scale: str | None, signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return _complex_signals(signals) if _analysis_of(scale) == "ac" else signals
 
 
 def parse_csv_text(text: str, path: str) -> Result:
@@ -120,7 +154,9 @@ def parse_csv_text(text: str, path: str) -> Result:
         scale = header[it] if it is not None else None
         return Result(
             time=arr[:, it].copy() if it is not None else np.zeros(arr.shape[0]),
-            signals={h: arr[:, i].copy() for i, h in enumerate(header) if i != it},
+            signals=_signals_of(
+                scale, {h: arr[:, i].copy() for i, h in enumerate(header) if i != it}
+            ),
             analysis=_analysis_of(scale),
             meta=_csv_meta(path, scale),
         )
@@ -141,7 +177,9 @@ def parse_csv_text(text: str, path: str) -> Result:
         runs.append(
             Result(
                 time=block[:, it].copy() if it is not None else np.zeros(len(block)),
-                signals={s: block[:, first_signal + j].copy() for j, s in enumerate(snames)},
+                signals=_signals_of(
+                    scale, {s: block[:, first_signal + j].copy() for j, s in enumerate(snames)}
+                ),
                 params={header[j]: float(block[0, j]) for j in pcols},
                 analysis=_analysis_of(scale),
                 meta={"run": int(block[0, 0])},
