@@ -138,8 +138,7 @@ def run_reference(
                 raise RuntimeError(f"reference: Newton fails at t={t:g}")
             continue
         err = st.error(full[0], two[0])
-        floor = h <= 1e-14 * t_stop
-        if err > 1.0 and not floor:
+        if err > 1.0 and h > 1e-14 * t_stop:
             if err < rejected:  # a smaller step helped: truncation error
                 h *= max(0.2, 0.9 * err ** (-1 / 3))
                 rejected = err
@@ -192,10 +191,10 @@ def run_reference(
             marks.append(t)
             corner = corner_after(t)
             h = min(h, (corner - t) / 10) if corner > t else h
-        elif err > 1.0 and floor:
-            # taken at the smallest step and still wrong: a jump no step resolves
-            # (exercise.cir at t = 0.0198 s), so a corner: restart from it and grow (the
-            # step stayed at the smallest for ever before)
+        elif err > 1.0:
+            # taken still wrong (at the smallest step, or where a smaller one did not
+            # help): a jump no step resolves (exercise.cir at t = 0.0198 s), so a corner:
+            # restart from it and grow (the step stayed where it was for ever before)
             euler = True
             marks.append(t)
             h *= 10
