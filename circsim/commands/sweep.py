@@ -94,6 +94,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="keep the runs already ok in TABLE and run only the others",
     )
     add_param_flag(parser, "a fixed .PARAM override for every run (repeatable)")
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no notes, progress or summary (errors only)"
+    )
 
 
 def _name(spec: str, flag: str) -> tuple[str, str]:
@@ -164,7 +167,7 @@ def points(args: argparse.Namespace) -> list[dict[str, float]]:
     if args.n is None:
         raise UsageError("--sample needs --n N (the number of points)")
     method = args.method or "sobol"
-    if method == "sobol" and args.n > 0 and args.n & (args.n - 1):
+    if method == "sobol" and args.n > 0 and args.n & (args.n - 1) and not args.quiet:
         sys.stderr.write(
             f"circsim sweep: note: --n {args.n} is not a power of 2; Sobol points are best "
             "balanced for 2^m points\n"
@@ -222,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
     except UnknownParameterError as exc:
         raise exc.name_as(_flag_of(args, exc.names[0])) from None
     client = dask_client(args.dask) if args.dask else None
-    progress = _Progress(len(runs))
+    progress = _Progress(len(runs), enabled=not args.quiet)
     try:
         summary = sw.sweep(job, runs, args.output, args.workers, client, args.resume, progress)
     finally:
@@ -232,14 +235,15 @@ def run(args: argparse.Namespace) -> int:
     parts = [f"{summary.ok} ok", f"{summary.failed} failed"]
     if summary.skipped:
         parts.append(f"{summary.skipped} already done")
-    sys.stderr.write(
-        f"circsim sweep: {summary.planned} runs ({', '.join(parts)}) -> {summary.path} "
-        f"in {summary.wall_time_s:.1f} s\n"
-    )
-    if summary.failed:
+    if not args.quiet:
         sys.stderr.write(
-            "circsim sweep: failed runs have status 'error' and their message in the table; "
-            "--resume runs them again\n"
+            f"circsim sweep: {summary.planned} runs ({', '.join(parts)}) -> {summary.path} "
+            f"in {summary.wall_time_s:.1f} s\n"
+        )
+    if summary.failed:  # a problem, so said even with -q (as run -q reports a failure)
+        sys.stderr.write(
+            f"circsim sweep: {summary.failed} failed run(s) have status 'error' and their "
+            "message in the table; --resume runs them again\n"
         )
     return 0
 
@@ -247,9 +251,9 @@ def run(args: argparse.Namespace) -> int:
 class _Progress:
     """A one-line counter on a terminal's stderr, at most a few updates a second."""
 
-    def __init__(self, total: int):
+    def __init__(self, total: int, enabled: bool = True):
         self.total = total
-        self.tty = sys.stderr.isatty()
+        self.tty = enabled and sys.stderr.isatty()
         self.last = 0.0
 
     def __call__(self, row, summary) -> None:

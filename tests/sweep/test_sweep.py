@@ -99,6 +99,26 @@ def test_bad_output_extension_and_missing_model(tmp_path, capsys):
     assert rc == 2 and "no such file" in err
 
 
+def test_quiet_says_only_what_failed(tmp_path, capsys, monkeypatch):
+    # -q as run -q: no note, progress or summary, on a terminal too; a failed run is still said
+    net = rc_netlist(tmp_path)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    loud, quiet = tmp_path / "loud.csv", tmp_path / "quiet.csv"
+    rc, err = _run(capsys, net, "--grid", "R=0:2k:3", "-o", loud)
+    assert rc == 0 and "3 runs (2 ok, 1 failed)" in err and "\rcircsim sweep: " in err, err
+    rc, err = _run(capsys, net, "--grid", "R=0:2k:3", "-o", quiet, "-q")
+    assert rc == 0
+    assert err == (
+        "circsim sweep: 1 failed run(s) have status 'error' and their message in the table; "
+        "--resume runs them again\n"
+    )
+    assert without_wall_time(read_table(quiet)) == without_wall_time(read_table(loud))
+    rc, err = _run(capsys, net, "--sample", "R=500:2k", "--n", "3", "-o", quiet, "-q")
+    assert (rc, err) == (0, "")  # not even the note that 3 is not a power of 2
+    rc, err = _run(capsys, net, "--sample", "R=500:2k", "--n", "3", "-o", loud)
+    assert "not a power of 2" in err
+
+
 def test_stepped_netlist_is_refused(tmp_path, capsys):
     net = tmp_path / "step.cir"
     net.write_text(
