@@ -106,10 +106,10 @@ def _run(args: argparse.Namespace) -> int:
     from circsim.fast.kernel import make_transient
     from circsim.rig.cli_support import attach_inputs, prepare_map
     from circsim.rig.sinks import CommandSink, RigStopped
-    from circsim.rig.transports import UdpCommandStream, parse_hostport, udp_socket
+    from circsim.rig.transports import UdpCommandStream, parse_hostport, resolve_udp
 
     host, port = parse_hostport(args.udp, "--udp")
-    udp_socket(host, port)[0].close()  # a host that does not resolve fails before any output
+    addr = resolve_udp(host, port)[1]  # once, and a host that does not resolve fails first
     listen = parse_hostport(args.listen, "--listen") if args.listen else None
     view_at = None
     if args.view:
@@ -182,6 +182,7 @@ def _run(args: argparse.Namespace) -> int:
         send_log=view is not None,
         params=circuit.params,
         overrides=parse_overrides(args.param),
+        addr=addr,
     )
     if server is not None and args.record:
         server.on_packet = stream.measured

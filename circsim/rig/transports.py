@@ -98,12 +98,19 @@ def parse_hostport(text: str, what: str = "--udp", any_port: bool = False) -> tu
     return host, int(port)
 
 
-def udp_socket(host: str, port: int, bind: bool = False) -> tuple[socket.socket, tuple]:
+def resolve_udp(host: str, port: int) -> tuple[socket.AddressFamily, tuple]:
+    """(family, socket address) of a UDP `host:port`; UsageError when it does not resolve.
+    A name lookup can take seconds (DNS), so a caller resolves once and passes it on."""
     try:
         info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
     except socket.gaierror as exc:
         raise UsageError(f"cannot resolve {host}:{port}: {exc.strerror}") from None
     family, _, _, _, addr = info[0]
+    return family, addr
+
+
+def udp_socket(host: str, port: int, bind: bool = False) -> tuple[socket.socket, tuple]:
+    family, addr = resolve_udp(host, port)
     sock = socket.socket(family, socket.SOCK_DGRAM)
     if bind:
         try:
@@ -198,12 +205,16 @@ class UdpCommandStream:
         send_log: bool = False,
         params: dict[str, float] | None = None,
         overrides: dict[str, float] | None = None,
+        addr: tuple | None = None,
     ):
+        """`addr`: `host:port` as `resolve_udp` gave it, when the caller resolved it already
+        (else `open` resolves it)."""
         if packet not in ("binary", "csv"):
             raise UsageError(f"--packet must be binary or csv, not {packet!r}")
         if record is not None and not isinstance(record, str | os.PathLike):
             raise UsageError("record must be a file path (.csv or .tdms)")
         self.host, self.port = host, port
+        self.addr = addr
         self.packet = packet
         self.realtime = realtime
         self.record = None if record is None else os.fspath(record)
@@ -244,7 +255,8 @@ class UdpCommandStream:
             raise UsageError("a packet carries at most 65535 channels")
         if HEADER.size + 8 * n > MAX_UDP_PAYLOAD:
             log.warning("rig: %d channels make %d-byte packets (IP fragmentation)", n, 20 + 8 * n)
-        _, self.addr = udp_socket(self.host, self.port)  # resolve now: errors before the run
+        if self.addr is None:  # resolve now: errors before the run
+            self.addr = resolve_udp(self.host, self.port)[1]
         if self.record is not None:
             from circsim.rig.writers import file_writer
 

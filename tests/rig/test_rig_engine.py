@@ -290,3 +290,28 @@ def test_stream_to_a_host_that_does_not_resolve_says_so_before_anything_else(cap
     err = capsys.readouterr().err
     assert code == 2 and "cannot resolve nosuchhost.invalid:5000" in err
     assert "streaming" not in err and "packets" not in err
+
+
+def test_stream_resolves_its_udp_host_once(capsys, monkeypatch):
+    # a name lookup can take seconds: the command checks the host before it starts and
+    # hands the address to the stream, which does not look it up again
+    import socket
+
+    root = Path(__file__).resolve().parents[2] / "netlists"
+    looked_up = []
+    real = socket.getaddrinfo
+
+    def getaddrinfo(host, *args, **kwargs):
+        looked_up.append(host)
+        return real(host, *args, **kwargs)
+
+    monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)
+    code = cli_main(
+        [
+            "stream", str(root / "cardiovascular.cir"), "--map", str(root / "rig.toml"),
+            "--udp", "localhost:9", "--duration", "0.05", "--as-fast-as-possible",
+        ]
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "streaming" in err and looked_up.count("localhost") == 1, looked_up
