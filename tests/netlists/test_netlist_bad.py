@@ -305,8 +305,16 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert main(["check", str(path), "--param", "a=xyz"]) == 2
     # a netlist file that cannot be read is a usage error (docs/cli.md: exit 2), for
     # every command that reads one
-    for command in ("check", "run"):
-        assert main([command, str(tmp_path / "missing.cir")]) == 2
+    missing = str(tmp_path / "missing.cir")
+    for argv in (
+        ["check", missing],
+        ["run", missing],
+        ["steady", missing],
+        ["hemo", missing],
+        ["sweep", missing, "--grid", "a=1:2:2", "-o", str(tmp_path / "t.csv")],
+        ["stream", missing, "--map", str(tmp_path / "m.toml"), "--udp", "127.0.0.1:9"],
+    ):
+        assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert "missing.cir" in err and "Traceback" not in err
     assert main(["run", str(tmp_path)]) == 2
