@@ -113,7 +113,12 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if progress is not None:
                 progress.close()
-        written = write_stepped(result, out_path, fmt)
+        bars: list = []
+        try:
+            written = write_stepped(result, out_path, fmt, _write_progress(args, bars))
+        finally:
+            for bar in bars:
+                bar.close()
     else:
         system = api.compile_circuit(circuit)
         for w in system.warnings:
@@ -355,14 +360,23 @@ def _print_verbose(circuit) -> None:
 
 
 class _Progress:
-    """Progress on stderr via tqdm (a base dependency; silently absent if uninstalled)."""
+    """A progress bar on stderr via tqdm (a base dependency; silently absent if uninstalled):
+    from the first update when forced (--progress), else once the work has taken a second.
+    Called as the transient's progress (t, tstop, steps); `show` for other work."""
 
-    def __init__(self, force: bool):
+    def __init__(self, force: bool, desc: str = "tran", unit: str = "s"):
         self.force = force
+        self.desc, self.unit = desc, unit
         self.bar = None
         self.t0 = None
 
     def __call__(self, t: float, tstop: float, steps: int) -> None:
+        import time
+
+        rate = steps / max(time.perf_counter() - (self.t0 or time.perf_counter()), 1e-9)
+        self.show(t, tstop, f"{steps} steps, {rate:.0f} steps/s")
+
+    def show(self, n: float, total: float, postfix: str | None = None) -> None:
         import time
 
         now = time.perf_counter()
@@ -378,21 +392,23 @@ class _Progress:
             except ImportError:
                 self.bar = False
                 return
+            # seconds of model time as numbers (5.6/8 s); counts scaled (1.2M/3.4M rows)
+            count = "{n:.4g}/{total:.4g}" if self.unit == "s" else "{n_fmt}/{total_fmt}"
             self.bar = tqdm(
-                total=tstop,
-                unit="s",
+                total=total,
+                unit=self.unit,
                 unit_scale=True,
                 file=sys.stderr,
-                desc="tran",
+                desc=self.desc,
                 dynamic_ncols=True,
                 mininterval=0.25,
-                bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} s "
+                bar_format="{desc} {percentage:3.0f}%|{bar}| " + count + f" {self.unit} "
                 "[{elapsed}<{remaining}{postfix}]",  # tqdm puts ", " before a postfix
             )
         if self.bar:
-            self.bar.n = t
-            rate = steps / max(now - self.t0, 1e-9)
-            self.bar.set_postfix_str(f"{steps} steps, {rate:.0f} steps/s", refresh=False)
+            self.bar.n = n
+            if postfix is not None:
+                self.bar.set_postfix_str(postfix, refresh=False)
             self.bar.update(0)
 
     def close(self) -> None:
@@ -400,10 +416,27 @@ class _Progress:
             self.bar.close()
 
 
-def _progress(force: bool):
+def _progress(force: bool, desc: str = "tran", unit: str = "s") -> _Progress | None:
     if force or sys.stderr.isatty():
-        return _Progress(force)
+        return _Progress(force, desc, unit)
     return None
+
+
+def _write_progress(args, bars: list):
+    """The CSV writer's progress for each file of a run written when it is done (a
+    `.STEP`'s long table: 200 MB take seconds), as the transient's bar: on a terminal or
+    with --progress, not with -q. The bars are collected in `bars` to be closed."""
+    if args.quiet:
+        return None
+
+    def for_file(path: Path):
+        bar = _progress(args.progress, f"writing {path.name}", "rows")
+        if bar is None:
+            return None
+        bars.append(bar)
+        return bar.show
+
+    return for_file
 
 
 def _plot(result, args) -> None:

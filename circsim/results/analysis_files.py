@@ -16,6 +16,7 @@ the AnalysisOutputs of circsim.solve.analyses.run_analyses.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from circsim import circuit as C
@@ -86,16 +87,19 @@ class AnalysisFiles:
             (self.partials if key in self._failed else self.written)[key] = path
 
 
-def write_stepped(result: Result, out: Path, fmt: str) -> dict[str, Path]:
+def write_stepped(
+    result: Result, out: Path, fmt: str, progress: Callable[[Path], Callable] | None = None
+) -> dict[str, Path]:
     """The files of a `.STEP` run, once every variant is done: each analysis's runs in
-    long format (CSV, a `run` column) or one plot per run and analysis (raw)."""
+    long format (CSV, a `run` column) or one plot per run and analysis (raw).
+    `progress(path)` gives the CSV writer's `progress` for that file (csv_io.write_csv)."""
     analyses = result.analyses or {result.analysis: result}
     paths = output_paths(out, fmt, list(analyses))
     if fmt == "csv":
         from circsim.results.csv_io import write_csv
 
         for key, r in analyses.items():
-            write_csv(r, paths[key])
+            write_csv(r, paths[key], None if progress is None else progress(paths[key]))
     else:
         from circsim.results.raw_io import write_raw
 

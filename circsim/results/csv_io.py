@@ -17,6 +17,7 @@ import csv
 import io
 import re
 import time as _time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -88,9 +89,12 @@ def _columns(r: Result, names: list[str], scale: bool = True) -> np.ndarray:
     return np.column_stack(cols) if n and cols else np.zeros((n, len(cols)))
 
 
-def write_csv(result: Result, path: str | Path) -> None:
+def write_csv(
+    result: Result, path: str | Path, progress: Callable[[int, int], None] | None = None
+) -> None:
     """Write `result` as circsim CSV (its first column by `scale_name`); stepped results
-    and nested `.DC` sweeps (`runs`) in long format."""
+    and nested `.DC` sweeps (`runs`) in long format. `progress(rows_written, rows_total)`
+    is told as the rows go out (a big file takes seconds)."""
     if result.analysis == "ac" or any(np.iscomplexobj(v) for v in result.signals.values()):
         from circsim.errors import NotSupportedError
 
@@ -98,13 +102,20 @@ def write_csv(result: Result, path: str | Path) -> None:
     path = Path(path)
     scale = scale_name(result)
     first = [scale] if scale else []
+    runs = flat_runs(result) if result.runs else [result]
+    total, done = sum(len(r.time) for r in runs), 0
+
+    def written(k: int) -> None:
+        nonlocal done
+        done += k
+        progress(done, total)
+
     with OutputFile(path) as f:  # in place only when complete
-        rows = RowWriter(f)
+        rows = RowWriter(f, None if progress is None else written)
         if not result.runs:
             f.write(_header_line([*first, *result.names]).encode())
             rows.write(_columns(result, result.names, bool(scale)))
             return
-        runs = flat_runs(result)
         names = _signal_names(runs)
         params: list[str] = []
         for r in runs:

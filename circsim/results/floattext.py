@@ -12,6 +12,7 @@ opens files or knows what the columns mean.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import BinaryIO
 
 import numpy as np
@@ -90,9 +91,11 @@ class RowWriter:
     BUFFER_BYTES (one row at least), reusing one buffer, so memory stays bounded for any
     block. One per output file (the buffer is not shared between threads)."""
 
-    def __init__(self, f: BinaryIO):
+    def __init__(self, f: BinaryIO, on_rows: Callable[[int], None] | None = None):
+        """`on_rows(k)`: told after each piece that k more rows are written (progress)."""
         self.f = f
         self._buf: np.ndarray | None = None
+        self.on_rows = on_rows
 
     def write(self, block: np.ndarray, prefix: str = "") -> None:
         block = np.ascontiguousarray(block, dtype=np.float64)
@@ -106,6 +109,8 @@ class RowWriter:
             step = max(1, BUFFER_BYTES // (25 * max(ncols, 1)))
             for r0 in range(0, nrows, step):
                 self.f.write(rows_text(block[r0 : r0 + step], prefix).encode())
+                if self.on_rows is not None:
+                    self.on_rows(min(step, nrows - r0))
             return
         lib, table, cell, slack = nat
         pre = prefix.encode()
@@ -119,3 +124,5 @@ class RowWriter:
             r1 = min(nrows, r0 + step)
             n = lib.csv_rows(data, r0, r1, ncols, pre, len(pre), tab, out)
             self.f.write(view[:n])
+            if self.on_rows is not None:
+                self.on_rows(r1 - r0)

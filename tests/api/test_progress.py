@@ -1,14 +1,17 @@
-"""Progress on stderr for `circsim run`: forced with --progress even when stderr is not a
-terminal, absent by default when it is not, and silenced by -q. The bar is tqdm's (the
-`progress` extra); without tqdm these tests skip."""
+"""Progress on stderr for `circsim run`, of the transient and of a stepped run's CSV written
+when every variant is done: forced with --progress even when stderr is not a terminal,
+absent by default when it is not, and silenced by -q; the CSV writer tells its progress in
+rows. The bar is tqdm's (a base dependency); without tqdm these tests skip."""
 
 from __future__ import annotations
+
+import re
 
 import pytest
 
 from circsim.cli import main
 
-pytest.importorskip("tqdm", reason="tqdm (the progress extra) is not installed")
+pytest.importorskip("tqdm", reason="tqdm (a base dependency) is not installed")
 
 RC = """RC with many steps
 V1 in 0 SIN(0 1 50)
@@ -45,3 +48,55 @@ def test_no_progress_when_stderr_is_not_a_terminal(netlist, capsys):
 def test_quiet_silences_progress_and_summary(netlist, capsys):
     assert main(["run", str(netlist), "--progress", "-q"]) == 0
     assert capsys.readouterr().err == ""
+
+
+STEPPED = """RC stepped, written when every run is done
+.PARAM R=1k
+V1 in 0 SIN(0 1 50)
+R1 in out {R}
+C1 out 0 1u
+.TRAN 10u 0.02 0 10u
+.STEP PARAM R LIST 1k 2k 3k
+.END
+"""
+
+
+def test_a_stepped_csv_shows_its_writing(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.cir").write_text(STEPPED)
+    assert main(["run", "s.cir", "-o", "s.csv", "--progress"]) == 0
+    err = capsys.readouterr().err
+    rows = sum(1 for _ in open(tmp_path / "s.csv")) - 1  # the header
+    assert rows > 3 * 2000
+    # the bar counts the file's rows, to the last one
+    shown = re.findall(r"writing s\.csv +(\d+)%\|[^|]*\| (\S+)/(\S+) rows", err)
+    assert shown and shown[-1][0] == "100" and shown[-1][1] == shown[-1][2], err
+    assert main(["run", "s.cir", "-o", "q.csv"]) == 0  # not a terminal: no bar
+    assert "writing" not in capsys.readouterr().err
+    assert main(["run", "s.cir", "-o", "q.csv", "--progress", "-q"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_the_csv_writer_tells_every_row_it_writes(tmp_path, monkeypatch):
+    import numpy as np
+
+    from circsim.results import floattext
+    from circsim.results.csv_io import write_csv
+    from circsim.results.waveforms import Result
+
+    monkeypatch.setattr(floattext, "BUFFER_BYTES", 4096)  # many pieces
+    t = np.linspace(0.0, 1.0, 5001)
+    runs = [
+        Result(time=t[: 5001 - k], signals={"V(a)": np.sin(t[: 5001 - k]) * (k + 1)},
+               analysis="tran", params={"R": float(k)})
+        for k in range(3)
+    ]  # fmt: skip
+    stepped = Result(time=t, signals=runs[0].signals, analysis="tran", runs=runs)
+    for result, total in ((runs[0], 5001), (stepped, 5001 + 5000 + 4999)):
+        calls: list[tuple[int, int]] = []
+        write_csv(result, tmp_path / "p.csv", lambda done, n, told=calls: told.append((done, n)))
+        write_csv(result, tmp_path / "plain.csv")
+        assert (tmp_path / "p.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
+        assert len(calls) > 3 and {n for _, n in calls} == {total}
+        done = [d for d, _ in calls]
+        assert done == sorted(set(done)) and done[-1] == total
