@@ -18,14 +18,23 @@ expression's value in a real run: the suite checks it, and
     python docs/snippets.py --update
 
 rewrites every such number from a run of the snippets (the numbers cannot drift: a change
-that moves one fails the suite until this is run). This module runs code; it does not
-judge waveforms.
+that moves one fails the suite until this is run). What a block prints is shown, checked
+and rewritten the same way: a plain fenced block right after it, marked
+
+    <!-- docs-test: output -->
+
+holds lines of the block's output (stdout and stderr of a shell block, stdout of a Python
+block), in order, not necessarily all of them; `...` in a shown line stands for any text,
+and every number in it must be the one printed. Prose beside a snippet quotes no number
+of its run: the number goes in such a block, or beside an expression. This module runs
+code; it does not judge waveforms.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import os
 import re
 import subprocess
@@ -40,6 +49,9 @@ SHARED = ("netlists", "examples")  # what snippets read, seen from the scratch d
 
 _FENCE = re.compile(r"^```(\w*)\s*$")
 _SKIP = re.compile(r"^<!--\s*docs-test:\s*skip:\s*(.+?)\s*-->\s*$")
+_OUTPUT = re.compile(r"^<!--\s*docs-test:\s*output\s*-->\s*$")
+# a number as a program prints it: 42, -0.67, 1.07e-08, 5.130e-06
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 # `expr   # 8239` or `expr  # 97.4`: a value shown beside its expression
 _SHOWN = re.compile(r"^(?P<code>[^#\n]*\S)(?P<gap>\s+#\s*)(?P<value>-?\d+(?:\.\d+)?)\s*$")
 _NOT_RUN = re.compile(r"^\s*(pip\s+install\b.*|pytest(\s.*)?|python\s+-m\s+pytest\b.*)$")
@@ -52,6 +64,8 @@ class Block:
     lang: str
     code: str
     skip: str | None
+    output: str | None = None  # the shown output (docs-test: output), if any
+    output_line: int = 0  # of its first line (1-based)
 
     @property
     def where(self) -> str:
@@ -66,7 +80,7 @@ def blocks(page: Path, langs: tuple[str, ...] = ("sh", "python")) -> list[Block]
     """The fenced blocks of `page` in the given languages, in order."""
     out: list[Block] = []
     lines = page.read_text(encoding="utf-8").splitlines()
-    i = 0
+    i, last = 0, None
     while i < len(lines):
         m = _FENCE.match(lines[i])
         if not m:
@@ -77,11 +91,81 @@ def blocks(page: Path, langs: tuple[str, ...] = ("sh", "python")) -> list[Block]
         while j < len(lines) and not lines[j].startswith("```"):
             j += 1
         skip = _SKIP.match(lines[i - 1]) if i else None
-        if lang in langs:
+        if i and _OUTPUT.match(lines[i - 1]):
+            if lang or last is None or last.output is not None:
+                raise ValueError(
+                    f"{_name(page)}:{i}: docs-test: output marks a plain fenced block "
+                    "after a shell or Python block"
+                )
+            last.output, last.output_line = "\n".join(lines[start:j]) + "\n", start + 1
+        else:
             code = "\n".join(lines[start:j]) + "\n"
-            out.append(Block(page, start + 1, lang, code, skip.group(1) if skip else None))
+            last = Block(page, start + 1, lang, code, skip.group(1) if skip else None)
+            if lang in langs:
+                out.append(last)
         i = j + 1
     return out
+
+
+def _shown_pattern(line: str) -> tuple[re.Pattern, list[str]]:
+    """A shown output line as a pattern over a printed line (numbers captured, `...` any
+    text, runs of spaces as printed), and the numbers it shows."""
+    parts, numbers = [], []
+    for k, piece in enumerate(line.rstrip().split("...")):
+        if k:
+            parts.append(".*?")
+        last = 0
+        for m in _NUMBER.finditer(piece):
+            parts.append(re.escape(piece[last : m.start()]))
+            parts.append(f"({_NUMBER.pattern})")
+            numbers.append(m.group())
+            last = m.end()
+        parts.append(re.escape(piece[last:]))
+    return re.compile("".join(parts) + r"\s*"), numbers
+
+
+def check_output(block: Block, printed: str) -> list[tuple[int, str]]:
+    """Compare the block's shown output with what it printed. Returns (line offset, the
+    shown line with the printed numbers) for each shown line whose numbers differ; a shown
+    line that matches no printed line (in order) is an AssertionError."""
+    if block.output is None:
+        return []
+    lines, at, changed = printed.splitlines(), 0, []
+    for k, shown in enumerate(block.output.splitlines()):
+        if not shown.strip() or shown.strip() == "...":
+            continue
+        pattern, numbers = _shown_pattern(shown)
+        for i in range(at, len(lines)):
+            m = pattern.fullmatch(lines[i])
+            if m:
+                break
+        else:
+            raise AssertionError(
+                f"{_name(block.page)}:{block.output_line + k}: the shown output line\n  "
+                f"{shown}\nis not in what {block.where} printed (after the lines before "
+                f"it):\n{printed[-3000:]}"
+            )
+        at = i + 1
+        if list(m.groups()) != numbers:
+            # the shown line's own text (its `...` kept), with the printed numbers
+            changed.append((k, _with_numbers(shown, list(m.groups()))))
+    return changed
+
+
+def _with_numbers(line: str, numbers: list[str]) -> str:
+    """`line` with its numbers, in order, replaced by `numbers`."""
+    printed = iter(numbers)
+    return _NUMBER.sub(lambda _: next(printed), line)
+
+
+def _fail_drift(block: Block, changed: list[tuple[int, str]]) -> None:
+    if changed:
+        k, new = changed[0]
+        raise AssertionError(
+            f"{_name(block.page)}:{block.output_line + k}: shown\n  "
+            f"{block.output.splitlines()[k]}\na run prints\n  {new}\n"
+            "(python docs/snippets.py --update rewrites the docs' numbers)"
+        )
 
 
 @contextlib.contextmanager
@@ -103,8 +187,9 @@ def shell_commands(code: str) -> str:
     return "\n".join(kept) + "\n"
 
 
-def run_shell(block: Block, cwd: Path) -> None:
-    """Run a shell block (`set -e`: the first failing command fails it)."""
+def run_shell(block: Block, cwd: Path, update: bool = False) -> list[tuple[int, str]]:
+    """Run a shell block (`set -e`: the first failing command fails it) and check its shown
+    output (`check_output`'s changes returned; unless `update`, a change fails)."""
     script = (
         "set -euo pipefail\n"
         f'circsim() {{ "{sys.executable}" -m circsim "$@"; }}\n' + shell_commands(block.code)
@@ -112,14 +197,25 @@ def run_shell(block: Block, cwd: Path) -> None:
     env = {**os.environ, "MPLBACKEND": "Agg"}
     env.pop("DISPLAY", None)
     env.pop("WAYLAND_DISPLAY", None)
+    env["COLUMNS"] = "100"  # argparse's and tqdm's widths: as on a reader's terminal
     done = subprocess.run(
-        ["bash", "-c", script], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
+        ["bash", "-c", script],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,  # in the order a reader sees them
+        text=True,
+        timeout=600,
     )
     if done.returncode:
         raise AssertionError(
             f"{block.where}: the shell block failed (exit {done.returncode})\n"
-            f"{shell_commands(block.code)}\n--- stderr ---\n{done.stderr[-3000:]}"
+            f"{shell_commands(block.code)}\n--- output ---\n{done.stdout[-3000:]}"
         )
+    changed = check_output(block, done.stdout)
+    if not update:
+        _fail_drift(block, changed)
+    return changed
 
 
 def _same(shown: str, value) -> bool:
@@ -141,10 +237,11 @@ def _format_like(shown: str, value) -> str:
 
 def run_python(
     page_blocks: list[Block], cwd: Path, update: bool = False
-) -> list[tuple[Block, int, str, float]]:
+) -> tuple[list[tuple[Block, int, str, float]], list[tuple[Block, list[tuple[int, str]]]]]:
     """Run a page's Python blocks in one namespace in `cwd`. Returns each shown number as
-    (block, line offset, shown, value of its expression); unless `update`, a shown number
-    the run does not give is an AssertionError."""
+    (block, line offset, shown, value of its expression), and each block's shown-output
+    changes (`check_output`); unless `update`, a shown number or output line the run does
+    not give is an AssertionError."""
     try:
         import matplotlib
 
@@ -153,14 +250,20 @@ def run_python(
         pass
     namespace: dict = {"__name__": "__docs__"}
     shown: list[tuple[Block, int, str, float]] = []
+    outputs: list[tuple[Block, list[tuple[int, str]]]] = []
     old = Path.cwd()
     os.chdir(cwd)
     try:
         for block in (b for b in page_blocks if not b.skip):
+            printed = io.StringIO()
             try:
-                shown += _run_block(block, namespace)
+                with contextlib.redirect_stdout(printed):
+                    shown += _run_block(block, namespace)
             except Exception as exc:
                 raise AssertionError(f"{block.where}: the Python block failed: {exc!r}") from exc
+            outputs.append((block, check_output(block, printed.getvalue())))
+            if not update:
+                _fail_drift(block, outputs[-1][1])
     finally:
         os.chdir(old)
     for block, k, text, value in shown:
@@ -170,7 +273,7 @@ def run_python(
                 f"`{_SHOWN.match(block.code.splitlines()[k]).group('code').strip()}`, a run "
                 f"gives {value} (python docs/snippets.py --update rewrites the docs' numbers)"
             )
-    return shown
+    return shown, outputs
 
 
 def _run_block(block: Block, namespace: dict) -> list[tuple[Block, int, str, float]]:
@@ -191,12 +294,17 @@ def _run_block(block: Block, namespace: dict) -> list[tuple[Block, int, str, flo
 
 
 def update_page(page: Path) -> int:
-    """Rewrite the shown numbers of `page` from a run; returns how many changed."""
-    page_blocks = [b for b in blocks(page, ("python",)) if not b.skip]
-    if not page_blocks:
-        return 0
-    with scratch() as cwd:
-        results = run_python(page_blocks, cwd, update=True)
+    """Rewrite the shown numbers and output lines of `page` from a run; returns how many
+    lines changed."""
+    python = [b for b in blocks(page, ("python",)) if not b.skip]
+    shell = [b for b in blocks(page, ("sh",)) if not b.skip]
+    results, outputs = [], []
+    if python:
+        with scratch() as cwd:
+            results, outputs = run_python(python, cwd, update=True)
+    if any(b.output is not None for b in shell):
+        with scratch() as cwd:
+            outputs += [(b, run_shell(b, cwd, update=True)) for b in shell]
     lines = page.read_text(encoding="utf-8").splitlines(keepends=True)
     changed = 0
     for block, k, shown, actual in results:
@@ -205,6 +313,10 @@ def update_page(page: Path) -> int:
         new = _format_like(shown, actual)
         if m and new != shown:
             lines[i] = f"{m.group('code')}{m.group('gap')}{new}\n"
+            changed += 1
+    for block, changes in outputs:
+        for k, new in changes:
+            lines[block.output_line - 1 + k] = new + "\n"
             changed += 1
     if changed:
         page.write_text("".join(lines), encoding="utf-8")

@@ -1,7 +1,8 @@
 """Every shell and Python snippet of README.md and docs/*.md runs (docs/snippets.py says
 how: a scratch directory, one namespace per page, `<!-- docs-test: skip: why -->` for the
 few that cannot run here), and every number shown beside a Python expression is what a run
-gives. One test per page and language: a page's blocks build on each other."""
+gives, and every shown output (`<!-- docs-test: output -->`) is what the block prints. One
+test per page and language: a page's blocks build on each other."""
 
 from __future__ import annotations
 
@@ -59,3 +60,37 @@ def test_the_collector_sees_the_pages_and_reads_skip_reasons(tmp_path):
     wrong = snippets.Block(ROOT / "README.md", 1, "python", "y = 4\ny  # 5\n", None)
     with pytest.raises(AssertionError, match="shown 5 beside `y`, a run gives 4"):
         snippets.run_python([wrong], tmp_path)
+
+
+def test_a_shown_output_is_what_the_block_prints(tmp_path):
+    page = tmp_path / "p.md"
+    page.write_text(
+        "```sh\necho 'tran: 8 s in 8239 steps, 0.27 s'; echo noise\necho 'CO  5.232  L/min'\n"
+        "```\n\n"
+        "<!-- docs-test: output -->\n```\ntran: 8 s in 8239 steps, ... s\n"
+        "CO  5.232  L/min\n```\n"
+        "```python\nprint('beats', 4)\n```\n<!-- docs-test: output -->\n```\nbeats 4\n```\n"
+    )
+    sh, py = snippets.blocks(page)
+    assert sh.output == "tran: 8 s in 8239 steps, ... s\nCO  5.232  L/min\n"
+    assert (sh.output_line, py.output) == (8, "beats 4\n")
+    assert snippets.run_shell(sh, tmp_path) == []  # `...` hides the wall time
+    snippets.run_python([py], tmp_path)
+    # a number that drifts fails, naming the shown line and the printed one; --update's
+    # replacement keeps the shown line's text
+    drift = snippets.Block(page, 1, "sh", "echo 'tran: 8 s in 8240 steps, 0.3 s'\n", None)
+    drift.output, drift.output_line = sh.output.splitlines()[0] + "\n", 8
+    with pytest.raises(AssertionError, match=r"p.md:8: shown\n  tran: 8 s in 8239 steps"):
+        snippets.run_shell(drift, tmp_path)
+    assert snippets.run_shell(drift, tmp_path, update=True) == [
+        (0, "tran: 8 s in 8240 steps, ... s")
+    ]
+    # a line that is not printed at all (or not in order) fails too
+    gone = snippets.Block(page, 1, "python", "print('CO 5.2')\nprint('beats 4')\n", None)
+    gone.output, gone.output_line = "beats 4\nCO 5.2\n", 6
+    with pytest.raises(AssertionError, match="p.md:7: the shown output line\n  CO 5.2"):
+        snippets.run_python([gone], tmp_path)
+    stray = tmp_path / "stray.md"
+    stray.write_text("text\n<!-- docs-test: output -->\n```\nx\n```\n")
+    with pytest.raises(ValueError, match="stray.md:2: docs-test: output marks"):
+        snippets.blocks(stray)
