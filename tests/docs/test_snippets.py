@@ -94,3 +94,18 @@ def test_a_shown_output_is_what_the_block_prints(tmp_path):
     stray.write_text("text\n<!-- docs-test: output -->\n```\nx\n```\n")
     with pytest.raises(ValueError, match="stray.md:2: docs-test: output marks"):
         snippets.blocks(stray)
+
+
+def test_update_rewrites_shown_numbers_and_outputs(tmp_path):
+    page = tmp_path / "p.md"
+    page.write_text(
+        "```sh\necho 'steps 8240, 0.3 s'\n```\n<!-- docs-test: output -->\n```\n"
+        "steps 8239, ... s\n```\n```python\nx = 6\nx  # 5\nprint(x + 1)\n```\n"
+        "<!-- docs-test: output -->\n```\n5\n```\n"
+    )
+    assert snippets.update_page(page) == 3
+    assert page.read_text() == (
+        "```sh\necho 'steps 8240, 0.3 s'\n```\n<!-- docs-test: output -->\n```\n"
+        "steps 8240, ... s\n```\n```python\nx = 6\nx  # 6\nprint(x + 1)\n```\n"
+        "<!-- docs-test: output -->\n```\n7\n```\n"
+    )
