@@ -14,14 +14,19 @@ import gc
 import os
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from circsim import circuit as C
 from circsim.errors import NotSupportedError, UnknownParameterError
 from circsim.results.waveforms import Result
 
+if TYPE_CHECKING:  # for the annotations only: importing them here would slow start-up
+    from circsim.netlist.deck import Deck
+    from circsim.solve.analyses import AnalysisOutputs
+    from circsim.solve.system import System
 
-def parse(source: str | os.PathLike):
+
+def parse(source: str | os.PathLike) -> Deck:
     """Parse a netlist file (or text containing a newline) into a `Deck` (syntax only)."""
     from circsim.netlist import parse as _parse
     from circsim.netlist import read_netlist
@@ -76,7 +81,7 @@ def read(path: str | os.PathLike, plot: str | int | None = None) -> Result:
     return _read(os.fspath(path), plot=plot)
 
 
-def compile_circuit(circuit: C.Circuit):
+def compile_circuit(circuit: C.Circuit) -> System:
     from circsim.solve.options import Options
     from circsim.solve.system import System
 
@@ -90,9 +95,9 @@ def run_circuit(
     outputs: list[str] | None = None,
     progress: Callable[[float, float, int], None] | None = None,
     poll: Callable[[float], bool] | None = None,
-    system=None,
+    system: System | None = None,
     record: bool = True,
-    files=None,
+    files: AnalysisOutputs | None = None,
 ) -> Result:
     """Run the analyses of one (unstepped) circuit (circsim.solve.analyses) in deck order;
     every accepted point of the primary one (the transient, else the DC sweep, else the

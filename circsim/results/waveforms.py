@@ -12,9 +12,13 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # optional extras, named in annotations only
+    import pandas
+    import xarray
 
 _BRANCH = re.compile(r"^(.*)#branch$")
 _ALIAS = re.compile(r"alias\(([^()]*)\)")
@@ -194,7 +198,7 @@ class Result:
             names += [p for p in r.params if p not in names]
         return names
 
-    def to_dataframe(self, run: int | None = None):
+    def to_dataframe(self, run: int | None = None) -> pandas.DataFrame:
         """The waveforms as a pandas DataFrame. Unstepped: columns `time` and every signal.
         Stepped: the long format `to_csv` writes, one row per point of every run, with the
         columns `run` (1-based, as in the CSV), each stepped parameter, `time`, the signals;
@@ -218,7 +222,7 @@ class Result:
             frames.append(pd.DataFrame(cols))
         return pd.concat(frames, ignore_index=True)
 
-    def to_xarray(self, grid: np.ndarray | None = None):
+    def to_xarray(self, grid: np.ndarray | None = None) -> xarray.Dataset:
         """The waveforms as an xarray Dataset, one variable per signal. Unstepped: dimension
         `time`. Stepped: dimensions `run` × `time` with the stepped parameters as
         coordinates along `run`, when every run has the same time points (`.OPTIONS INTERP`

@@ -96,3 +96,32 @@ def test_exports_and_module_entry_point():
         [sys.executable, "-m", "circsim", "--version"], capture_output=True, text=True
     )
     assert out.returncode == 0 and circsim.__version__ in out.stdout + out.stderr
+
+
+def test_public_api_is_typed_and_ships_py_typed():
+    # PEP 561: the marker in the package and in its package data (so a wheel carries it)
+    import inspect
+    import tomllib
+    from importlib.resources import files
+    from pathlib import Path
+
+    assert files("circsim").joinpath("py.typed").is_file()
+    pyproject = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
+    assert "py.typed" in pyproject["tool"]["setuptools"]["package-data"]["circsim"]
+    assert ">>>" in circsim.simulate.__doc__  # help(circsim.simulate) has an example
+    untyped = []
+    public = [getattr(circsim, n) for n in circsim.__all__]
+    functions = [f for f in public if inspect.isfunction(f)]
+    functions += [
+        f
+        for name, f in inspect.getmembers(circsim.Result, inspect.isfunction)
+        if not name.startswith("_")
+    ]
+    for f in functions:
+        sig = inspect.signature(f)
+        for name, p in sig.parameters.items():
+            if name != "self" and p.annotation is inspect.Parameter.empty:
+                untyped.append(f"{f.__qualname__}({name})")
+        if sig.return_annotation is inspect.Signature.empty:
+            untyped.append(f"{f.__qualname__} -> ?")
+    assert not untyped, untyped
