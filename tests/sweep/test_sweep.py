@@ -206,8 +206,10 @@ def test_resume_on_the_command_line_without_a_table_starts_fresh(tmp_path, capsy
 
 
 def test_parquet_table_matches_csv_and_resumes(tmp_path):
-    pd = pytest.importorskip("pandas")
-    pytest.importorskip("pyarrow")
+    pd = pytest.importorskip("pandas", reason="pandas is not installed (circsim[parquet])")
+    pytest.importorskip(
+        "pyarrow", reason="pyarrow is not installed (pip install 'circsim[parquet]'; CI has it)"
+    )
     job, runs = _job_and_runs(tmp_path, 4)
     csv_out, pq_out = tmp_path / "t.csv", tmp_path / "t.parquet"
     sw.sweep(job, runs, csv_out)
