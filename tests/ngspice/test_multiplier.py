@@ -5,12 +5,15 @@ for the sparse LU path, i.e. the nonlinear devices on the sparse code path.
 Purpose: Newton with dozens of junctions switching every cycle, pnjlim, the sparse solver.
 Expected: the hold column charges stage by stage, cycle by cycle; with a 10 k load on a
 30-stage ladder (output impedance ~ n^3/(12 f C) = 2 Mohm) the top stays at a few volts
-while the lower stages reach ~25 V. Oracle: ngspice 39 on the same deck, reltol=1e-6,
-TMAX 2 us. Tolerances: the issue's bar for every 5th stage node and the source current.
-The source resistance is 10 ohm: with 1 ohm the conduction spikes in I(V1) are so sharp
-that ngspice's own defaults miss the bar (nrms 3.8e-3; circsim 5.5e-3), and with TSTEP 5 us
-the tight ngspice reference stops with "timestep too small". Measured with 10 ohm: I(V1)
-nrms 1.9e-3 for ngspice's defaults, 2.3e-3 for circsim.
+while the lower stages climb (~20 V after the 5 cycles run here, ~25 V after 10).
+Oracle: ngspice 39 on the same deck, reltol=1e-6, TMAX 2 us. Tolerances: the issue's bar
+for every 5th stage node and the source current. The source resistance is 10 ohm: with
+1 ohm the conduction spikes in I(V1) are so sharp that ngspice's own defaults miss the bar
+(nrms 3.8e-3; circsim 5.5e-3), and with TSTEP 5 us the tight ngspice reference stops with
+"timestep too small". Measured with 10 ohm over 10 ms: I(V1) nrms 1.9e-3 for ngspice's
+defaults, 2.3e-3 for circsim. The test runs 5 ms (5 cycles: every junction switches in
+each; the Python engine took 2.5 min of the suite for 10): I(V1) nrms 1.9e-4, the stages
+under 7.1e-5, both engines (2026-12-18).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ def multiplier_deck(stages: int = STAGES) -> str:
     lines += [
         f"RL {prev_b} 0 10k",
         ".MODEL DMOD D(IS=1n N=1.5 RS=0.5 CJO=10p)",
-        ".TRAN 10u 10m",
+        ".TRAN 10u 5m",
         ".END",
     ]
     return "\n".join(lines) + "\n"
