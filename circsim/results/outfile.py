@@ -6,15 +6,27 @@ atomic), which replaces the target only when the run succeeded (`commit`). A fai
 keeps what it wrote under a clear name beside the target (`keep_partial`: `out.csv` →
 `out.partial.csv`, cut back to its last complete line for a text format) and leaves an
 older `out.csv` untouched; an error while writing (a full disk) is an `OutputError`
-naming the file, never a bare OSError. This module formats nothing and knows no format.
+naming the file, never a bare OSError. A target that exists and is not a regular file (`-o
+/dev/null`, a FIFO) is written in place: a rename would replace the device itself (as
+root, /dev/null became a regular file). This module formats nothing and knows no format.
 """
 
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 
 from circsim.results.readers.base import OutputError
+
+
+def in_place(path: str | Path) -> bool:
+    """True when `path` exists and is not a regular file (a device, a FIFO): it is written
+    as it is, never replaced by a rename."""
+    try:
+        return not stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return False
 
 
 def partial_name(path: Path) -> Path:
@@ -31,10 +43,13 @@ class OutputFile:
     def __init__(self, path: str | Path, text: bool = True):
         self.path = Path(path)
         self.text = text  # a text format: a kept partial is cut at its last newline
+        self.special = in_place(self.path)
         self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         try:
-            # 0o666 and the umask, as open() would give the file itself
-            fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | _BINARY, 0o666)
+            if self.special:  # nothing to keep or replace: written as it comes
+                fd = os.open(self.path, os.O_WRONLY | _BINARY)
+            else:  # 0o666 and the umask, as open() would give the file itself
+                fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | _BINARY, 0o666)
         except OSError as exc:
             raise self._error(exc) from None
         self._f = os.fdopen(fd, "wb")
@@ -68,7 +83,8 @@ class OutputFile:
         """Put the finished file in place of `path`."""
         try:
             self._f.close()
-            os.replace(self.tmp, self.path)
+            if not self.special:
+                os.replace(self.tmp, self.path)
         except OSError as exc:
             self.keep_partial()
             raise self._error(exc) from None
@@ -79,6 +95,8 @@ class OutputFile:
             self._f.close()
         except OSError:
             pass  # the bytes the system refused are lost; those it took are kept
+        if self.special:
+            return None  # what was written went where it was sent
         try:
             size = os.path.getsize(self.tmp)
             if self.text and size:
@@ -97,6 +115,8 @@ class OutputFile:
             self._f.close()
         except OSError:
             pass
+        if self.special:
+            return
         try:
             os.unlink(self.tmp)
         except OSError:

@@ -19,12 +19,13 @@ from __future__ import annotations
 import itertools
 import os
 import re
+import tempfile
 import time as _time
 from pathlib import Path
 
 import numpy as np
 
-from circsim.results.outfile import OutputFile, partial_name
+from circsim.results.outfile import OutputFile, in_place, partial_name
 from circsim.results.readers.base import OutputError, open_for_writing
 from circsim.results.waveforms import Result
 
@@ -195,9 +196,10 @@ class RawSink:
         self.units = list(units) if units else [""] * len(names)
         if len(self.units) != len(self.names):
             self.units = (self.units + [""] * len(self.names))[: len(self.names)]
-        # Plain open() next to the target (not mkstemp) so the final file gets the usual
-        # umask permissions and os.replace stays on one filesystem.
-        self._tmp_path = f"{self.path}.{os.getpid()}.{next(_PIECES)}.points"
+        # the points wait beside the target (the file written at the end goes through
+        # OutputFile); not beside a device or FIFO (-o /dev/null), whose folder is not ours
+        where = Path(tempfile.gettempdir()) / self.path.name if in_place(self.path) else self.path
+        self._tmp_path = f"{where}.{os.getpid()}.{next(_PIECES)}.points"
         self._tmp = open_for_writing(self._tmp_path, "wb")
 
     def emit(self, t: float, values: np.ndarray) -> None:
@@ -235,25 +237,20 @@ class RawSink:
         self.points = min(self.points, os.path.getsize(self._tmp_path) // (8 * nvar))
         if self.held:
             return  # RawPlots writes the plot (`write_plot`) into its file
-        if status != "ok" and not self.points:  # failed before its first point
-            self.discard()
+        if status != "ok" and (not self.points or in_place(self.path)):
+            self.discard()  # failed before its first point, or nowhere to keep it
             return
         target = self.path if status == "ok" else partial_name(self.path)
-        out_path = f"{self.path}.{os.getpid()}.part"
         try:
-            with open(out_path, "wb") as out:
+            out = OutputFile(target, text=False)
+            try:
                 self.write_plot(out)
-            os.replace(out_path, target)
+            except BaseException:
+                out.discard()  # a raw file cut midway is no use: the old file stays
+                raise
+            out.commit()
             if target != self.path:
                 self.partial = target
-        except OSError as exc:
-            if os.path.exists(out_path):
-                os.unlink(out_path)
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
-        except BaseException:
-            if os.path.exists(out_path):
-                os.unlink(out_path)
-            raise
         finally:
             self.discard()
 
@@ -315,7 +312,7 @@ class RawPlots:
         from circsim.results.csv_io import flat_runs
 
         items = [i for i in self._items if not (isinstance(i, RawSink) and not i.points)]
-        if not ok and not items:
+        if not ok and (not items or in_place(self.path)):
             self._discard()
             return None
         target = self.path if ok else partial_name(self.path)

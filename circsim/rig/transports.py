@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from circsim.errors import UsageError
+from circsim.errors import CircsimError, UsageError
 from circsim.rig.channels import Conditioner
 from circsim.rig.nodemap import NodeMap
 
@@ -899,8 +899,12 @@ class _Pacer:
                 self.send_log.add(i, now, now - deadline if self.realtime else math.nan)
             if t_first is None:
                 t_first = now
+            log_failed = None
             if self.record is not None:
-                self.record.write(k, t, values)
+                try:
+                    self.record.write(k, t, values)
+                except CircsimError as exc:  # a full disk: the writer keeps what it took
+                    log_failed = exc.message
             i += 1
             self.sent.value = i
             last, k_last = values, k
@@ -922,6 +926,9 @@ class _Pacer:
                 if rec.failed:
                     reason = f"{rec.failed}; the stream stops safely (nothing more is recorded)"
                     break
+            if log_failed is not None:
+                reason = f"{log_failed}; the stream stops safely (the command log ends here)"
+                break
             if self.realtime:
                 late.add(now - deadline)
                 first_sent = now if first_sent is None else first_sent

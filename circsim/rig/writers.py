@@ -10,6 +10,7 @@ replay as a periodic steady state.
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import os
@@ -29,36 +30,86 @@ def _fmt(values) -> str:
     return ",".join(repr(float(v)) for v in values)
 
 
-class CsvCommandWriter:
-    """`time,<channel names>` then one row per command sample; exact round-trip numbers.
+class _CommandFile:
+    """The file behind a command writer: an `OutputFile`, put in place of the target on
+    `close`, so a run that dies midway (a crash, `kill -9`) leaves an older command file
+    the rig may still be playing as it was. A run that ends early still ends its commands
+    with the ramp to the safe values (CommandSink appends it), so that file is complete
+    too: it is put in place with a warning. A write the system refuses (a full disk) is
+    different: what was written is kept as `c.partial.csv`/`.tdms` (`partial`), the target
+    is left as it was, and later writes are dropped (the run is already stopping with that
+    error; `failed` says why, for a stream to stop safely on)."""
 
-    Written through `OutputFile` like every run output, so an older file is replaced only
-    when this one is complete. A run that ends early still ends its commands with the ramp
-    to the safe values (CommandSink appends it), so that file is complete too: it is put in
-    place with a warning, as before."""
-
-    def __init__(self, path: str):
+    def __init__(self, path: str, text: bool):
         self.path = str(path)
-        self._out = None
-        self.rows = 0
+        self.text = text
+        self._out: OutputFile | None = None
+        self.failed: str | None = None
+        self.partial = None
 
-    def open(self, nodemap: NodeMap) -> None:
+    def open(self) -> None:
         try:
-            self._out = OutputFile(self.path)
+            self._out = OutputFile(self.path, text=self.text)
         except OutputError as exc:
             raise UsageError(f"cannot write command file: {exc}") from None
-        self._out.write(("time," + ",".join(nodemap.names) + "\n").encode())
 
-    def write(self, k: int, t: float, values: np.ndarray) -> None:
-        self._out.write(f"{t!r},{_fmt(values)}\n".encode())
-        self.rows += 1
+    def put(self, data: bytes) -> None:
+        if self._out is None:
+            return  # failed before: nothing more is written
+        try:
+            self._out.write(data)
+        except OutputError as exc:
+            self._fail(exc)
+            raise
+
+    def _fail(self, exc: OutputError) -> None:
+        out, self._out = self._out, None
+        self.failed = exc.message
+        self.partial = out.keep_partial() if out is not None else None
 
     def close(self, status: str) -> None:
         out, self._out = self._out, None
         if out is not None:
-            out.commit()
-        if status != "ok":
+            try:
+                out.commit()
+            except OutputError as exc:  # the last bytes or the rename refused
+                self.failed = exc.message
+                self.partial = out.partial
+                raise
+        if self.failed is not None:
+            kept = f"what was written is in {self.partial}" if self.partial else "nothing kept"
+            log.warning("rig: command file %s not replaced (%s); %s", self.path, self.failed, kept)
+        elif status != "ok":
             log.warning("rig: command file %s ends early (%s)", self.path, status)
+
+
+class CsvCommandWriter:
+    """`time,<channel names>` then one row per command sample; exact round-trip numbers.
+    Written through `_CommandFile` (replaced only when complete)."""
+
+    def __init__(self, path: str):
+        self.path = str(path)
+        self._file = _CommandFile(self.path, text=True)
+        self.rows = 0
+
+    @property
+    def failed(self) -> str | None:
+        return self._file.failed
+
+    @property
+    def partial(self):
+        return self._file.partial
+
+    def open(self, nodemap: NodeMap) -> None:
+        self._file.open()
+        self._file.put(("time," + ",".join(nodemap.names) + "\n").encode())
+
+    def write(self, k: int, t: float, values: np.ndarray) -> None:
+        self._file.put(f"{t!r},{_fmt(values)}\n".encode())
+        self.rows += 1
+
+    def close(self, status: str) -> None:
+        self._file.close(status)
 
 
 def _nptdms():
@@ -96,26 +147,35 @@ def channel_properties(ch, rate_hz: float) -> dict:
 class TdmsCommandWriter:
     """A TDMS file: group `commands`, a `time` channel and one channel per map channel, with
     unit_string, wf_increment (1/rate_hz), wf_start_offset and the map's limits as properties.
-    Samples are written in segments of `chunk` rows (TDMS appends segments natively)."""
+    Samples are written in segments of `chunk` rows (TDMS appends segments natively). npTDMS
+    builds each segment in memory and its bytes go through `_CommandFile` as the CSV's do
+    (npTDMS would open the target itself, destroying an older file first)."""
 
     def __init__(self, path: str, group: str = "commands", chunk: int = 10000):
         self.path = str(path)
         self.group = group
         self.chunk = chunk
+        self._file = _CommandFile(self.path, text=False)
         self._buf: list[np.ndarray] = []
         self._t: list[float] = []
         self._writer = None
         self._first = True
         self.rows = 0
 
+    @property
+    def failed(self) -> str | None:
+        return self._file.failed
+
+    @property
+    def partial(self):
+        return self._file.partial
+
     def open(self, nodemap: NodeMap) -> None:
         nptdms = _nptdms()
         self.nodemap = nodemap
-        try:
-            self._writer = nptdms.TdmsWriter(self.path)
-            self._writer.open()
-        except OSError as exc:
-            raise UsageError(f"cannot write command file {self.path}: {exc.strerror}") from None
+        self._file.open()
+        self._segment = io.BytesIO()
+        self._writer = nptdms.TdmsWriter(self._segment)
 
     def write(self, k: int, t: float, values: np.ndarray) -> None:
         self._t.append(t)
@@ -146,15 +206,20 @@ class TdmsCommandWriter:
         self._writer.write_segment(objs)
         self._first = False
         self._t, self._buf = [], []
+        seg = self._segment.getvalue()
+        self._segment.seek(0)
+        self._segment.truncate()
+        self._file.put(seg)
 
     def close(self, status: str) -> None:
         if self._writer is None:
             return
-        self._flush()
-        self._writer.close()
-        self._writer = None
-        if status != "ok":
-            log.warning("rig: command file %s ends early (%s)", self.path, status)
+        try:
+            if self._file.failed is None:
+                self._flush()
+        finally:
+            self._writer = None
+            self._file.close(status)
 
 
 def file_writer(path: str):

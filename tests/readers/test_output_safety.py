@@ -13,7 +13,12 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import socket
+import stat
 import subprocess
+import sys
+import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -219,3 +224,193 @@ def test_a_full_disk_is_a_clean_error_naming_the_file(tmp_path, small_disk, caps
     np.testing.assert_allclose(
         back["V(out)"], 1 - np.exp(-back.time / 0.1), atol=1e-3
     )  # rows intact, not garbage
+
+
+# --- outputs that are not regular files, and the rig's command files -------------------------
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _drain(path: Path) -> tuple[threading.Thread, list[bytes]]:
+    got: list[bytes] = []
+
+    def read():
+        with open(path, "rb") as f:
+            got.append(f.read())
+
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    return th, got
+
+
+@pytest.mark.parametrize("fmt", ["csv", "raw", "rawbin"])
+def test_a_fifo_as_output_is_written_into_not_replaced(tmp_path, fmt):
+    # the rename onto the target replaced whatever was there: a FIFO became a regular file
+    net = tmp_path / "rc.cir"
+    net.write_text(RC)
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    th, got = _drain(fifo)
+    assert main(["run", str(net), "-o", str(fifo), "--format", fmt, "-q"]) == 0
+    th.join(30)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    if fmt == "csv":
+        assert got[0].startswith(b"time,") and got[0].count(b"\n") > 500
+    else:
+        assert got[0].startswith(b"Title:")
+    assert _files(tmp_path) == ["pipe", "rc.cir"]  # no temporary or partial file beside it
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "geteuid") or os.geteuid() != 0, reason="making a device node needs root"
+)
+@pytest.mark.parametrize("fmt", ["csv", "raw"])
+def test_a_device_as_output_stays_a_device(tmp_path, fmt):
+    # `-o /dev/null` as root replaced /dev/null with a regular file (found 2026-12-18); the
+    # test makes its own node of the same device instead of risking the machine's
+    net = tmp_path / "f.cir"
+    null = tmp_path / "null"
+    os.mknod(null, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    for text, rc in ((RC, 0), (FAILS, 1)):  # a failed run keeps no partial beside it either
+        net.write_text(text)
+        assert main(["run", str(net), "-o", str(null), "--format", fmt, "-q"]) == rc
+        assert stat.S_ISCHR(os.stat(null).st_mode)
+        assert _files(tmp_path) == ["f.cir", "null"]
+
+
+SLOW = """slow enough to kill midway
+V1 in 0 SIN(0 1 1)
+R1 in out 1k
+C1 out 0 100u
+.TRAN 1m 2000
+.END
+"""
+
+
+@pytest.mark.parametrize("ext", ["csv", "tdms"])
+def test_a_run_killed_midway_leaves_the_old_command_file(tmp_path, ext):
+    # the TDMS writer opened its target itself: kill -9 midway had destroyed the previous
+    # command file, which the rig may still be playing
+    if ext == "tdms":
+        nptdms = pytest.importorskip("nptdms", reason="TDMS needs the optional extra")
+    (tmp_path / "slow.cir").write_text(SLOW)
+    (tmp_path / "m.toml").write_text(MAP + "safe = 0\n")
+    cmd = tmp_path / f"c.{ext}"
+    cmd.write_text(OLD)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "circsim.cli", "run", str(tmp_path / "slow.cir")]
+        + ["--map", str(tmp_path / "m.toml"), "--commands", str(cmd)]
+        + ["-o", str(tmp_path / "w.csv"), "-q"],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stderr=subprocess.PIPE,
+    )
+    tmp = tmp_path / f".c.{ext}.{proc.pid}.tmp"
+    try:
+        end = time.monotonic() + 120
+        while not (tmp.exists() and tmp.stat().st_size > 50_000):  # a few segments in
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < end, "the command file never grew"
+            time.sleep(0.01)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    assert cmd.read_text() == OLD
+    # what it had written is a readable prefix of the run (the last segment may be cut)
+    if ext == "tdms":
+        t = nptdms.TdmsFile.read(str(tmp))["commands"]["time"][:]
+    else:
+        t = read_csv(tmp).time
+    assert t.size > 1000 and np.all(np.diff(t) > 0)
+
+
+def _tdms_writer(tmp_path, room: int):
+    pytest.importorskip("nptdms", reason="TDMS needs the optional extra")
+    import io
+
+    from circsim.rig.nodemap import load_map
+    from circsim.rig.writers import TdmsCommandWriter
+
+    (tmp_path / "m.toml").write_text(MAP)
+    w = TdmsCommandWriter(str(tmp_path / "c.tdms"), chunk=100)
+    w.open(load_map(str(tmp_path / "m.toml")))
+    out = w._file._out  # the temporary file's buffered writer: a disk with `room` bytes
+    out._f = io.BufferedWriter(_Full(out._f.detach(), room), buffer_size=8192)
+    return w
+
+
+def test_a_full_disk_under_a_tdms_command_file_keeps_the_old_one(tmp_path, caplog):
+    # it gave "internal error: OSError ENOSPC" and the old file was already gone
+    import nptdms
+
+    (tmp_path / "c.tdms").write_text(OLD)
+    w = _tdms_writer(tmp_path, 20_000)
+    with pytest.raises(OutputError, match="cannot write .*c.tdms: No space left on device"):
+        for k in range(20_000):
+            w.write(k, k / 1000, np.array([float(k)]))
+    written = k
+    for k in range(written, written + 500):  # the ramp: dropped, the run is stopping
+        w.write(k, k / 1000, np.array([0.0]))
+    w.close(f"stopped: cannot write {tmp_path / 'c.tdms'}: No space left on device")
+    assert (tmp_path / "c.tdms").read_text() == OLD
+    assert "not replaced" in caplog.text and "c.partial.tdms" in caplog.text
+    got = nptdms.TdmsFile.read(str(w.partial))["commands"]
+    v = got["vout"][:]  # a cut last segment may end one channel before another
+    assert 100 <= len(v) <= written
+    np.testing.assert_array_equal(v, np.arange(len(v), dtype=float))
+    np.testing.assert_array_equal(got["time"][: len(v)], np.arange(len(v)) / 1000)
+    assert _files(tmp_path) == ["c.partial.tdms", "c.tdms", "m.toml"]
+
+
+def test_a_tdms_command_file_that_fails_at_its_end_is_an_error(tmp_path):
+    # the last segment is written at close: its failure must not pass as a success
+    (tmp_path / "c.tdms").write_text(OLD)
+    w = _tdms_writer(tmp_path, 200)
+    for k in range(50):  # under one segment: nothing reaches the disk before close
+        w.write(k, k / 1000, np.array([float(k)]))
+    with pytest.raises(OutputError, match="No space left on device"):
+        w.close("ok")
+    assert (tmp_path / "c.tdms").read_text() == OLD
+
+
+def test_a_stream_whose_command_log_fills_the_disk_stops_safely(tmp_path, small_disk):
+    # the sender died of the OSError: no ramp, and the rig held its last command
+    (tmp_path / "long.cir").write_text(RC.replace(".TRAN 1m 0.5", ".TRAN 1m 60"))
+    (tmp_path / "m.toml").write_text(
+        "safe_ramp_s = 0.5\n" + MAP.replace("max = 10", "max = 10\nsafe = 3\nslew = 100")
+    )
+    cmd = small_disk / "c.csv"
+    cmd.write_text(OLD)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(0.5)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "circsim.cli", "stream", str(tmp_path / "long.cir")]
+        + ["--map", str(tmp_path / "m.toml"), "--commands", str(cmd), "--as-fast-as-possible"]
+        + ["--udp", f"127.0.0.1:{rx.getsockname()[1]}"],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    from circsim.rig.transports import unpack_binary
+
+    got = []
+    try:
+        while True:
+            try:
+                got.append(unpack_binary(rx.recv(65536)))
+            except TimeoutError:
+                if proc.poll() is not None:
+                    break
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        proc.kill()
+        rx.close()
+    assert proc.returncode == 1, err
+    assert f"STOPPED SAFELY: cannot write {cmd}: No space left on device" in err
+    assert "Traceback" not in err and "internal error" not in err
+    assert got[-1][2][0] == 3.0  # the ramp reached the safe value
+    assert len(got) < 60_000  # stopped, not streamed to the end
+    assert cmd.read_text() == OLD
+    back = read_csv(small_disk / "c.partial.csv")
+    assert back.time.size > 100 and np.all(np.diff(back.time) > 0)
