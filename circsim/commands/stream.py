@@ -199,10 +199,13 @@ def _run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, on_second_signal)
         signal.signal(signal.SIGTERM, on_second_signal)
 
+    second: list[str] = []
+
     def on_second_signal(signum, frame):
         # the sender stops at once (the rig's own watchdog takes over); raising unwinds
         # whatever the main thread waits in (the ramp, the report)
         name = signal.Signals(signum).name
+        second.append(name)
         stream.abort(name)
         sys.stderr.write(f"circsim: {name} again: aborted, nothing more is sent\n")
         raise _Aborted(name)
@@ -223,6 +226,11 @@ def _run(args: argparse.Namespace) -> int:
         stopped = exc
     except _Aborted as exc:
         aborted = exc.args[0]
+    except BaseException:
+        # the abort may surface as another exception: raised in a kernel callback it is
+        # kept for after the kernel returns, and the sink's "stopped" can come first
+        if not second:
+            raise
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -237,6 +245,7 @@ def _run(args: argparse.Namespace) -> int:
                 f"circsim: inputs: {server.packets} packets used, {server.bad_packets} "
                 f"dropped, {server.lost_packets} lost, {server.resyncs} resynchronised\n"
             )
+    aborted = aborted or (second[0] if second else None)  # whatever exception it became
     if aborted is not None:
         return 130 if aborted == "SIGINT" else 143
     reason = stream.stopped or (str(stopped) if stopped else None)

@@ -166,3 +166,25 @@ def test_a_damaged_plan_file_is_ignored_and_replaced(cache, damage):
     assert res.stats["sparse_plans_made"] >= 1
     np.testing.assert_array_equal(res.signals["V(lv)"], ref.signals["V(lv)"])
     assert plans.load_plans(key, valid), "the damaged file was not replaced"
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, RuntimeError])
+def test_an_exception_in_the_replan_callback_ends_the_run(cache, monkeypatch, exc):
+    # The replan callback is Python code run from inside the kernel: a signal arriving while
+    # the kernel computes has its handler run there. Its exception is kept until the kernel
+    # returns and then raised as itself, not as a singular matrix or an internal error (a
+    # regression lock; the stream's second signal there: tests/rig/test_rig_failure_modes.py)
+    key, _, _ = _tran_key_and_layout(1)
+    real = plans.PlanSet.factor
+    calls = []
+
+    def factor(self, data, refused=None, fresh=False):
+        if self.key == key and fresh:
+            calls.append(exc)
+            raise exc("raised inside the kernel's callback")
+        return real(self, data, refused, fresh)
+
+    monkeypatch.setattr(plans.PlanSet, "factor", factor)
+    with pytest.raises(exc, match="inside the kernel's callback"):
+        circsim.simulate(_lv(1, tstop=2.0))
+    assert len(calls) == 1

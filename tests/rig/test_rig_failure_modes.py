@@ -11,6 +11,7 @@ a broken build may hang the suite.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -229,3 +230,77 @@ def test_second_signal_aborts_at_once(tmp_path, sig):
     assert after <= 100, after  # at once (1 s): not the ~1980 packets of the rest of the ramp
     assert st.values[-1] > -1.9  # the ramp was cut short
     assert [g[0] for g in st.got] == list(range(len(st.got)))
+
+
+# The kernel calls back into Python for a new sparse LU plan (CompiledKernel._replan); a
+# signal that arrives while the kernel computes has its handler run in that callback. This
+# driver sends both signals from inside the callback's Python code, on the transient's
+# second plan (a valve's refusal, mid-chunk), as an operator's two quick Ctrl-Cs would land.
+_SIGNALS_IN_CALLBACK = """
+import os, signal, sys
+from circsim.api import compile_circuit, load
+from circsim.cli import main
+from circsim.fast import plans
+
+net, sig = sys.argv[1], getattr(signal, sys.argv[2])
+key = plans.pattern_key(compile_circuit(load(open(net).read())).layout, "tran")
+real, seen = plans.PlanSet.factor, []
+
+def factor(self, data, refused=None, fresh=False):
+    if self.key == key and fresh:
+        seen.append(1)
+        if len(seen) == 2:
+            sys.stderr.write("driver: two signals inside the replan callback\\n")
+            os.kill(os.getpid(), sig)
+            for _ in range(10000):  # its handler runs here: the stop is asked for
+                pass
+            os.kill(os.getpid(), sig)  # the second: its handler raises here
+            for _ in range(10000):
+                pass
+    return real(self, data, refused, fresh)
+
+plans.PlanSet.factor = factor
+sys.exit(main(["stream", net, *sys.argv[3:]]))
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_second_signal_inside_a_kernel_callback_still_aborts(tmp_path, sig):
+    # it exited 1 ("the stream stopped: aborted (SIGINT) …"), not 130: the callback kept
+    # the abort for after the kernel returned, but the chunk's rows went to the command
+    # sink first, which raised "stopped" and the abort was lost
+    from circsim.fast import build
+
+    if build.compiler() is None:
+        pytest.skip("no C compiler: the compiled kernel cannot be built")
+    shutil.copytree(ROOT / "netlists" / "lib", tmp_path / "lib")
+    text = (ROOT / "netlists" / "cardiovascular.cir").read_text()
+    net = tmp_path / "heart.cir"  # sparse LU whatever its size: its valves refuse plans
+    net.write_text(text.replace("\n.TRAN ", "\n.OPTIONS SPARSE_THRESHOLD=1\n.TRAN "))
+    (tmp_path / "m.toml").write_text(
+        'rate_hz = 100\n[[channel]]\nname = "p"\nsignal = "V(ao)"\nmin = 0\nmax = 300\nsafe = 0\n'
+    )
+    cache = tmp_path / "cache"  # no sparse plans kept: the run makes its own
+    cache.mkdir(mode=0o700)
+    for digest in build.cache_dir().glob("kernel-*.so.blake2b"):  # no compiling, if built
+        for f in (digest, digest.with_suffix("")):
+            shutil.copy2(f, cache / f.name)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_CACHE_DIR": str(cache)}
+    env["CIRCSIM_ENGINE"] = "c"
+    proc = subprocess.run(
+        [sys.executable, "-c", _SIGNALS_IN_CALLBACK, str(net), sig, "--map"]
+        + [str(tmp_path / "m.toml"), "--udp", f"127.0.0.1:{rx.getsockname()[1]}"]
+        + ["--as-fast-as-possible"],
+        env=env,
+        cwd=tmp_path,  # the netlist's library is found from here
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    rx.close()
+    err = proc.stderr
+    assert "driver: two signals inside the replan callback" in err
+    assert proc.returncode == (130 if sig == "SIGINT" else 143), err
+    assert "aborted" in err and "Traceback" not in err and "internal error" not in err
