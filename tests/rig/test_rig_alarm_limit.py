@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +21,7 @@ import pytest
 from circsim.cli import main as cli_main
 from circsim.rig.channels import Conditioner
 from circsim.rig.nodemap import load_map
+from circsim.rig.transports import unpack_binary
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,14 +46,17 @@ safe = 0
 """
 
 
+@pytest.mark.parametrize("fmt", ["csv", "tdms"])
 @pytest.mark.parametrize("engine", ["python", "c"])
-def test_run_stops_at_exactly_alarm_count(tmp_path, capsys, monkeypatch, engine):
+def test_run_stops_at_exactly_alarm_count(tmp_path, capsys, monkeypatch, engine, fmt):
     # before the fix the compiled engine handed the sink one block of the whole run and
     # it counted 1,501 alarms before it stopped
+    if fmt == "tdms":
+        nptdms = pytest.importorskip("nptdms", reason="TDMS needs the optional extra")
     monkeypatch.setenv("CIRCSIM_ENGINE", engine)
     (tmp_path / "sq.cir").write_text(SQRT)
     (tmp_path / "sq.toml").write_text(SQRT_MAP)
-    out = tmp_path / "c.csv"
+    out = tmp_path / f"c.{fmt}"
     rc = cli_main(
         ["run", str(tmp_path / "sq.cir"), "-o", str(tmp_path / "w.csv"), "-q"]
         + ["--map", str(tmp_path / "sq.toml"), "--commands", str(out)]
@@ -59,8 +64,12 @@ def test_run_stops_at_exactly_alarm_count(tmp_path, capsys, monkeypatch, engine)
     err = capsys.readouterr().err
     assert rc == 1
     assert "3 non-finite command samples (alarm_count = 3) at t = 0.503 s" in err, err
-    with open(out, newline="") as fh:
-        d = np.array(list(csv.reader(fh))[1:], dtype=float)
+    if fmt == "csv":
+        with open(out, newline="") as fh:
+            d = np.array(list(csv.reader(fh))[1:], dtype=float)
+    else:
+        g = nptdms.TdmsFile.read(str(out))["commands"]
+        d = np.column_stack([g["time"][:], g["x"][:]])
     assert d.shape[0] == 504 + 100
     np.testing.assert_array_equal(d[:, 0], np.arange(604) / 1000)
     assert (d[:501, 1] == 1.0).all()  # sqrt(1)
@@ -68,21 +77,55 @@ def test_run_stops_at_exactly_alarm_count(tmp_path, capsys, monkeypatch, engine)
     assert d[-1, 1] == 0.0 and np.all(np.diff(d[504:, 1]) < 0)  # the ramp to safe
 
 
+@pytest.mark.parametrize("listen", [False, True], ids=["blocks", "listen"])
 @pytest.mark.parametrize("engine", ["python", "c"])
-def test_stream_stops_at_exactly_alarm_count(tmp_path, engine):
-    # before the fix the compiled engine's stream stopped after 59 (its chunk of steps)
+def test_stream_stops_at_exactly_alarm_count(tmp_path, engine, listen):
+    # before the fix the compiled engine's stream stopped after 59 (its chunk of steps).
+    # With --listen the kernel pauses after every step (one point at a time): a third path.
     (tmp_path / "sq.cir").write_text(SQRT)
-    (tmp_path / "sq.toml").write_text(SQRT_MAP)
-    proc = subprocess.run(
-        [sys.executable, "-m", "circsim.cli", "stream", str(tmp_path / "sq.cir")]
-        + ["--map", str(tmp_path / "sq.toml"), "--udp", "127.0.0.1:9", "--as-fast-as-possible"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_ENGINE": engine},
-    )
+    text = SQRT_MAP
+    if listen:  # no packet ever comes: V1 keeps its netlist waveform
+        text += '[[input]]\nname = "v1_meas"\nsource = "V1"\ntimeout_s = 100\n'
+    (tmp_path / "sq.toml").write_text(text)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+    rx.bind(("127.0.0.1", 0))
+    extra = []
+    if listen:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as free:
+            free.bind(("127.0.0.1", 0))
+            extra = ["--listen", f"127.0.0.1:{free.getsockname()[1]}"]
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "circsim.cli", "stream", str(tmp_path / "sq.cir")]
+            + ["--map", str(tmp_path / "sq.toml"), "--as-fast-as-possible", *extra]
+            + ["--udp", f"127.0.0.1:{rx.getsockname()[1]}"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_ENGINE": engine},
+        )
+        rx.setblocking(False)
+        got = []
+        while True:
+            try:
+                got.append(unpack_binary(rx.recv(65536)))
+            except BlockingIOError:
+                break
+    finally:
+        rx.close()
     assert proc.returncode == 1, proc.stderr
-    assert "3 non-finite command samples (alarm_count = 3)" in proc.stderr, proc.stderr
+    assert "3 non-finite command samples (alarm_count = 3) at t = 0.503 s" in proc.stderr
+    # the run's command file (501 good samples, 3 held, the 0.1 s ramp) but for its end:
+    # the stop reaches the sender with the last samples perhaps still queued, and the ramp
+    # starts from what the rig last got (a queued sample is never sent). Never a sample
+    # beyond the third alarm.
+    assert [g[0] for g in got] == list(range(len(got))), proc.stderr
+    model = len(got) - 100
+    assert 0 < model <= 504, proc.stderr
+    assert f"{len(got)} packets (100 of them the safe ramp)" in proc.stderr
+    x = np.array([g[2][0] for g in got])
+    assert (x[:model] == 1.0).all() and x[-1] == 0.0 and np.all(np.diff(x[model:]) < 0)
 
 
 def test_conditioner_ends_a_block_at_the_alarm_limit(write_map):
