@@ -109,6 +109,20 @@ def _plant(where: Path, marker_env: str = "CIRCSIM_TEST_MARKER") -> None:
     Path(str(where) + build.DIGEST_SUFFIX).write_text(build.digest_of(where.read_bytes()))
 
 
+def test_the_planted_library_announces_itself_when_loaded(tmp_path):
+    # the control for every "not loaded" below: loading it does write the marker
+    lib = tmp_path / "plant.so"
+    _plant(lib)
+    marker = tmp_path / "marker"
+    subprocess.run(
+        [sys.executable, "-c", f"import ctypes; ctypes.CDLL({str(lib)!r})"],
+        env={**os.environ, "CIRCSIM_TEST_MARKER": str(marker)},
+        check=True,
+        timeout=60,
+    )
+    assert marker.read_text() == "loaded"
+
+
 # ---- one user: modes, corruption, missing symbols -------------------------------------
 
 
@@ -227,21 +241,27 @@ def test_a_sparse_plan_file_others_can_write_is_ignored(tmp_path):
 
 # ---- two users: the planted library --------------------------------------------------
 
-needs_root = pytest.mark.skipif(
-    not hasattr(os, "geteuid") or os.geteuid() != 0 or shutil.which("useradd") is None,
-    reason="the two-user attack needs root and useradd to make a throwaway user (CI runs it)",
-)
+# found off PATH too: .ci/run's second pass puts only the virtual environment on PATH
+_SBIN = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin", "/usr/bin", "/bin"])
+USERADD, USERDEL = shutil.which("useradd", path=_SBIN), shutil.which("userdel", path=_SBIN)
+_CAN_ATTACK = hasattr(os, "geteuid") and os.geteuid() == 0 and bool(USERADD and USERDEL)
+_WHY = "the two-user attack needs root and useradd to make a throwaway user"
 
 
 @pytest.fixture
 def attacker():
-    """A throwaway local user, removed afterwards."""
+    """A throwaway local user, removed afterwards. Skipped where it cannot be made, but
+    not in CI (`CI=true`, .ci/run as root): a skip there would leave the attack untested."""
+    if not _CAN_ATTACK:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI must run the two-user cache attack: {_WHY}")
+        pytest.skip(f"{_WHY} (CI runs it)")
     name = f"csatk{uuid.uuid4().hex[:8]}"
-    subprocess.run(["useradd", "--no-create-home", "--shell", "/bin/false", name], check=True)
+    subprocess.run([USERADD, "--no-create-home", "--shell", "/bin/false", name], check=True)
     try:
         yield pwd.getpwnam(name)
     finally:
-        subprocess.run(["userdel", name], check=False)
+        subprocess.run([USERDEL, name], check=False)
 
 
 @pytest.fixture
@@ -256,11 +276,11 @@ def public():
     shutil.rmtree(where, ignore_errors=True)
 
 
-def _as(user, *cmd: str) -> None:
-    subprocess.run(list(cmd), check=True, user=user.pw_uid, group=user.pw_gid)
+def _as(user, tool: str, *args: str) -> None:
+    exe = shutil.which(tool, path=_SBIN)  # the other user may not search our PATH
+    subprocess.run([exe, *args], check=True, user=user.pw_uid, group=user.pw_gid)
 
 
-@needs_root
 def test_a_library_planted_by_another_user_is_not_loaded(tmp_path, attacker, public):
     """A shared $CIRCSIM_CACHE_DIR that the other user made and owns (mode 0755, so only
     they can write it), holding the victim's core under its right name and digest."""
@@ -281,7 +301,6 @@ def test_a_library_planted_by_another_user_is_not_loaded(tmp_path, attacker, pub
     _check_waveform(tmp_path, proc)
 
 
-@needs_root
 def test_the_temporary_fallback_made_first_by_another_user_is_refused(tmp_path, attacker, public):
     """The per-user fallback under the temporary directory (used when the home cannot be
     written), created first by the other user: the names are the same for every user."""
@@ -296,6 +315,9 @@ def test_the_temporary_fallback_made_first_by_another_user_is_refused(tmp_path, 
     (home / ".cache").write_text("a file where the cache directory would go")
     env = {"TMPDIR": str(public), "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache")}
     env = {**env, "CIRCSIM_CACHE_DIR": ""}
+    # zig (the compiler of .ci/run's second pass) keeps its own cache in the home too
+    zig = os.environ.get("ZIG_GLOBAL_CACHE_DIR") or str(Path.home() / ".cache" / "zig")
+    env["ZIG_GLOBAL_CACHE_DIR"] = zig
     proc = _run(tmp_path, env)
     assert not (tmp_path / "marker").exists(), "the planted library was loaded"
     assert f"kernel cache {fallback} refused" in proc.stderr
