@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from circsim.errors import CircsimError, MultipleErrors, NotSupportedError, UsageError
+from circsim.results.outfile import in_place
 
 METHODS = ("sobol", "lhs")
 BASE_COLUMNS = ("status", "error", "wall_time_s", "steps")
@@ -418,7 +419,12 @@ class Table:
         self.partial = (
             self.path.with_name(self.path.name + ".partial.csv") if self.parquet else self.path
         )
+        # a FIFO or device (`-o /dev/stdout`, a pipe named t.csv) gets its rows as they come:
+        # sorting at the end would rename a regular file over it (as root, over /dev/null)
+        self.special = in_place(self.path)
         self.done: set[int] = set()
+        if resume and self.special:
+            raise UsageError(f"--resume: {path} is not a regular file, there is nothing to resume")
         if resume:
             self._resume({r.run: r.params for r in runs})
         else:
@@ -501,6 +507,8 @@ class Table:
     def finish(self) -> Path:
         """Rewrite the table sorted by run id, one row per run (the newest), atomically."""
         self.close()
+        if self.special:  # the rows went out in completion order: nothing to rewrite
+            return self.path
         tmp = self.partial.with_name(self.partial.name + ".sorting")
         _sorted_copy(self.partial, tmp)
         if not self.parquet:

@@ -414,3 +414,25 @@ def test_a_stream_whose_command_log_fills_the_disk_stops_safely(tmp_path, small_
     assert cmd.read_text() == OLD
     back = read_csv(small_disk / "c.partial.csv")
     assert back.time.size > 100 and np.all(np.diff(back.time) > 0)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs on this system")
+def test_a_fifo_as_sweep_table_gets_its_rows_and_stays_a_fifo(tmp_path, capsys):
+    # the sweep table was sorted at the end into a temporary file renamed over its target:
+    # a FIFO (or, as root, a device such as /dev/null) became a regular file
+    net = tmp_path / "rc.cir"
+    net.write_text(RC.replace("R1 in out 1k", ".PARAM R=1k\nR1 in out {R}"))
+    fifo = tmp_path / "table.csv"
+    os.mkfifo(fifo)
+    th, got = _drain(fifo)
+    assert main(["sweep", str(net), "--grid", "R=1k:2k:2", "-o", str(fifo), "-q"]) == 0
+    th.join(30)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    lines = got[0].decode().splitlines()
+    assert lines[0].startswith("run,R,") and sorted(x.split(",")[0] for x in lines[1:]) == [
+        "1",
+        "2",
+    ]
+    assert _files(tmp_path) == ["rc.cir", "table.csv"]
+    assert main(["sweep", str(net), "--grid", "R=1k:2k:2", "-o", str(fifo), "--resume"]) == 2
+    assert "not a regular file" in capsys.readouterr().err
