@@ -222,6 +222,12 @@ class UdpCommandStream:
         self.report = StreamReport(realtime=realtime)
         self._proc = None
         self._chunk: list[tuple[int, float, np.ndarray]] = []
+        # messages for the pipe not sent yet, in sample order: they leave together as one
+        # "batch" (with a recording, each sample made a "signals" and a "data" message,
+        # and every pipe write wakes the sender: 1500 writes a second at 500 Hz took the
+        # simulating process ~0.3 ms each on a busy machine)
+        self._out: list = []
+        self._out_n = 0  # samples in _chunk and _out
         self._written = 0
         self._blocked_s = 0.0
         self._t_open = 0.0
@@ -323,7 +329,8 @@ class UdpCommandStream:
         self._res_w.close()
         self._t_open = self._t_flush = time.perf_counter()
         self._lead = max(1, round(nodemap.lead_s * nodemap.rate_hz))
-        self._chunk_n = max(1, round(0.005 * nodemap.rate_hz))
+        # samples per pipe message: 10 ms of them, at most a quarter of the lead
+        self._chunk_n = max(1, min(round(0.01 * nodemap.rate_hz), self._lead // 4))
 
     @property
     def sent(self) -> int:
@@ -388,6 +395,7 @@ class UdpCommandStream:
         self._raise_if_stopped()
         self._chunk.append((k, t, np.array(values, dtype=float)))
         self._written += 1
+        self._out_n += 1
         self._after_write(t)
 
     def write_block(self, k0: int, t: np.ndarray, values: np.ndarray) -> None:
@@ -395,13 +403,11 @@ class UdpCommandStream:
         self._raise_if_stopped()
         if len(t) == 0:
             return
-        self._flush()
+        self._take_chunk()
         ks = np.arange(k0, k0 + len(t), dtype=np.int64)
-        try:
-            self._data_w.send(("data", ks, np.asarray(t, float), np.array(values, float)))
-        except (BrokenPipeError, OSError):
-            pass  # the sender is gone; close() reports why
+        self._out.append(("data", ks, np.asarray(t, float), np.array(values, float)))
         self._written += len(t)
+        self._out_n += len(t)
         self._after_write(float(t[-1]))
 
     # --- what the recording gets besides the commands (no-ops without --record) -----------
@@ -410,8 +416,8 @@ class UdpCommandStream:
         """The model signals of samples k0, k0+1, … (CommandSink, before their commands)."""
         if self.recording is None or self._proc is None:
             return
-        self._flush()  # keep the pipe in sample order
-        self._send(("signals", k0, np.asarray(t, float), np.array(rows, float)))
+        self._take_chunk()  # keep the pipe in sample order
+        self._out.append(("signals", k0, np.asarray(t, float), np.array(rows, float)))
 
     def event(self, kind: str, text: str, index: int = -1) -> None:
         if self.recording is not None:
@@ -431,7 +437,7 @@ class UdpCommandStream:
     def _after_write(self, t: float) -> None:
         self._model_t = t
         now = time.perf_counter()
-        if len(self._chunk) >= self._chunk_n or now - self._t_flush > 0.002:
+        if self._out_n >= self._chunk_n or now - self._t_flush > 0.005:
             self._flush()
         if self._written - self._sent.value > self._lead:
             self._flush()  # the sender must see everything before we wait for it
@@ -445,15 +451,22 @@ class UdpCommandStream:
             self._blocked_s += time.perf_counter() - t0
             self._raise_if_stopped()
 
-    def _flush(self) -> None:
+    def _take_chunk(self) -> None:
+        """The samples written one by one, as one "data" message of the next batch."""
         if self._chunk:
             ks = np.array([c[0] for c in self._chunk], dtype=np.int64)
             ts = np.array([c[1] for c in self._chunk])
             vs = np.vstack([c[2] for c in self._chunk])
             self._chunk = []
-            self._send(("data", ks, ts, vs))
+            self._out.append(("data", ks, ts, vs))
+
+    def _flush(self) -> None:
+        self._take_chunk()
         while self._side:
-            self._send(self._side.popleft())
+            self._out.append(self._side.popleft())
+        if self._out:
+            out, self._out, self._out_n = self._out, [], 0
+            self._send(out[0] if len(out) == 1 else ("batch", out))
         self._t_flush = time.perf_counter()
 
     def request_stop(self, reason: str) -> None:
@@ -598,16 +611,17 @@ class _Inbox:
                     self._lost = True
                     self.cv.notify()
                 return
-            if msg[0] in ("signals", "event", "measured"):
-                self._record(msg)
-                continue
-            with self.cv:
-                if msg[0] == "data":
-                    _, ks, ts, vs = msg
-                    self.items.extend(zip(ks.tolist(), ts.tolist(), vs, strict=True))
-                else:
-                    self.done, self.status = True, msg[1]
-                self.cv.notify()
+            for m in msg[1] if msg[0] == "batch" else (msg,):
+                if m[0] in ("signals", "event", "measured"):
+                    self._record(m)
+                    continue
+                with self.cv:
+                    if m[0] == "data":
+                        _, ks, ts, vs = m
+                        self.items.extend(zip(ks.tolist(), ts.tolist(), vs, strict=True))
+                    else:
+                        self.done, self.status = True, m[1]
+                    self.cv.notify()
             if msg[0] == "end" and self.recording is None:
                 return  # (a recording still takes measured packets and events: the ramp's)
 
