@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import time
 
 import numpy as np
 
@@ -26,6 +27,10 @@ from circsim.solve.transient import CAUSE, Transient
 CHUNK = 4096
 CHUNK_BYTES = 8 << 20
 PROGRESS_CHUNK = 512  # steps between progress reports (a bar wants a few updates a second)
+# With rig inputs the kernel pauses after every accepted step (to poll them); the points of
+# those pauses are handed to the sinks together at most this often (wall seconds): one
+# sink call a step cost a rig stream at 500 Hz ~0.2 ms a step, more than the simulation
+PAUSED_EMIT_S = 0.005
 BP_CHUNK = 1024
 _ENGINES = ("auto", "c", "python")
 
@@ -676,14 +681,30 @@ class CompiledTransient(Transient):
         # measured values written into the kernel before every step, as the Python engine
         # reads them at every time point
         ctx.pause_each_step = int(self.poll is not None or bool(externals))
+        # with a poll, the measured values change only when it says so (its version)
+        stale = bool(externals)
+        filled = 0  # rows of `out` not yet emitted (paused steps gather up to PAUSED_EMIT_S)
+        t_emit = time.perf_counter()
         try:
             while True:
-                if externals:
+                if stale:
                     kern.write_externals()
-                status = self.lib.ck_run(ctypes.byref(ctx), out.ctypes.data, capacity)
+                    stale = self.poll is None
+                status = self.lib.ck_run(
+                    ctypes.byref(ctx), out.ctypes.data + 8 * width * filled, capacity - filled
+                )
                 self.t = ctx.t
-                rows = ctx.chunk_rows
+                filled += ctx.chunk_rows
+                if (
+                    status == 2
+                    and filled < capacity
+                    and time.perf_counter() - t_emit < PAUSED_EMIT_S
+                ):
+                    rows = 0  # a paused step: its point waits for the next ones
+                else:
+                    rows, t_emit = filled, time.perf_counter()
                 if rows:
+                    filled = 0
                     block = out[:rows]
                     if overflowed(block):  # the rows before the first bad one, then stop
                         bad = ~(np.isfinite(block) & (np.abs(block) <= OVERFLOW)).all(axis=1)
@@ -705,6 +726,7 @@ class CompiledTransient(Transient):
                 if status == 2:  # paused after an accepted step
                     if self.poll is not None and self.poll(ctx.t):
                         ctx.external_change = 1
+                        stale = bool(externals)
                     continue
                 if status == 1:
                     continue
