@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import logging
 import math
+import socket
+import struct
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -26,6 +29,13 @@ from circsim.rig.nodemap import Input, NodeMap
 from circsim.rig.transports import PacketError, udp_socket, unpack_binary
 
 log = logging.getLogger("circsim.rig")
+
+# Linux's SO_TIMESTAMPNS (Python's socket module does not name it): the kernel stamps each
+# datagram on receipt, so a packet's arrival time does not depend on when this thread
+# gets the interpreter lock (a busy engine thread held it for up to 0.4 s, and a burst of
+# packets then all looked as if they had arrived at once)
+_SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
+_STAMP = struct.Struct("@qq")  # struct timespec: seconds, nanoseconds (CLOCK_REALTIME)
 
 
 class InputTimeoutError(SimulationError):
@@ -133,14 +143,22 @@ class InputServer:
         self.failed: str | None = None
         self._seq = SequenceWindow()
         self._warned: set[str] = set()
-        # observers (a recording): on_packet(seq, t, values) per accepted packet, as
-        # received; on_drop(why) per dropped packet. Called from the receiver thread.
+        # observers (a recording): on_packet(seq, t, values, arrival) per accepted packet,
+        # as received, `arrival` its receipt in time.perf_counter() seconds; on_drop(why)
+        # per dropped packet. Called from the receiver thread.
         self.on_packet = None
         self.on_drop = None
         self.sock, _ = udp_socket(host, port, bind=True)
         self.address = self.sock.getsockname()[:2]
         timeouts = [inp.timeout_s for inp in nodemap.inputs] or [0.1]
         self.sock.settimeout(min(0.05, max(0.001, min(timeouts) / 5)))
+        self._stamped = False
+        if _SO_TIMESTAMPNS is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self._stamped = True
+            except OSError:
+                pass  # then the arrival is when this thread reads the packet
         self._stop = False
         self._thread = threading.Thread(target=self._run, name="circsim-inputs", daemon=True)
         self._thread.start()
@@ -212,22 +230,33 @@ class InputServer:
             self._warned.add(why)
             log.warning("rig inputs: dropped a packet: %s", why)
 
+    def _receive(self) -> tuple[bytes, float]:
+        """The next datagram and how long ago the kernel received it (s; 0 unstamped)."""
+        if not self._stamped:
+            return self.sock.recv(65536), 0.0
+        data, anc, _flags, _addr = self.sock.recvmsg(65536, socket.CMSG_SPACE(_STAMP.size))
+        for level, kind, blob in anc:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(blob) >= 16:
+                sec, nsec = _STAMP.unpack_from(blob)
+                return data, max(0.0, time.time() - (sec + 1e-9 * nsec))
+        return data, 0.0
+
     def _run(self) -> None:
         while not self._stop:
             try:
-                data = self.sock.recv(65536)
+                data, age = self._receive()
             except TimeoutError:
-                data = None
+                data, age = None, 0.0
             except OSError:
                 if self._stop:
                     return
                 raise
             now = time.monotonic()
             if data is not None:
-                self._accept(data, now)
+                self._accept(data, now - age, time.perf_counter() - age)
             self._check_timeouts(now)
 
-    def _accept(self, data: bytes, now: float) -> None:
+    def _accept(self, data: bytes, now: float, arrival: float) -> None:
         try:
             seq, _t, vals = unpack_binary(data)
         except PacketError as exc:
@@ -263,7 +292,7 @@ class InputServer:
         if lost and self.on_drop is not None:
             self.on_drop(f"{lost} packet(s) lost before sequence number {seq}")
         if self.on_packet is not None:
-            self.on_packet(seq, _t, vals)
+            self.on_packet(seq, _t, vals, arrival)
         with self._lock:
             for st, v, ok in zip(self._states, vals, good, strict=True):
                 if not ok:

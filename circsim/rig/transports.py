@@ -41,6 +41,11 @@ VERSION = 1
 HEADER = struct.Struct(">IHHId")  # magic, version, count, sequence, model time: 20 bytes
 MAX_UDP_PAYLOAD = 1472  # an Ethernet MTU without fragmentation
 STOP, ABORT = 1, 2  # the parent's requests to the sender: ramp to safe, or stop sending now
+# a recording keeps taking measured packets after the last command left (the answers to
+# the last commands are a round trip behind) until none came for MEASURED_QUIET_S, at most
+# MEASURED_WAIT_S
+MEASURED_QUIET_S = 0.2
+MEASURED_WAIT_S = 2.0
 
 
 class PacketError(ValueError):
@@ -423,10 +428,12 @@ class UdpCommandStream:
         if self.recording is not None:
             self._side.append(("event", time.perf_counter(), kind, text, index))
 
-    def measured(self, seq: int, t: float, values) -> None:
-        """An accepted measured-input packet (the input server's thread)."""
+    def measured(self, seq: int, t: float, values, arrival: float | None = None) -> None:
+        """An accepted measured-input packet (the input server's thread), received at
+        `arrival` (time.perf_counter() seconds; default: now)."""
         if self.recording is not None:
-            self._side.append(("measured", seq, time.perf_counter(), t, np.array(values)))
+            when = time.perf_counter() if arrival is None else arrival
+            self._side.append(("measured", seq, when, t, np.array(values)))
 
     def _send(self, msg) -> None:
         try:
@@ -592,6 +599,7 @@ class _Inbox:
         self.done = False
         self.status = "ok"
         self._lost = False
+        self.t_measured: float | None = None  # when the last measured packet was recorded
         self.cv = threading.Condition()
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -637,6 +645,19 @@ class _Inbox:
         else:
             _, seq, host, t, values = msg
             rec.measured(seq, rec.host_time(host), t, values)
+            self.t_measured = time.perf_counter()
+
+    def await_measured(self, quiet_s: float, most_s: float) -> None:
+        """After the last packet: keep recording the rig's answers (they come a round trip
+        later) until none came for `quiet_s`, at most `most_s`; not if none ever came."""
+        if self.t_measured is None:
+            return
+        start = time.perf_counter()
+        while not self.lost:
+            now = time.perf_counter()
+            if now - max(self.t_measured, start) > quiet_s or now - start > most_s:
+                return
+            time.sleep(0.005)
 
     def get(self, until: float | None, stop_flag):
         """The next sample, None at the end, "stop" on a stop request, "late" after `until`."""
@@ -713,6 +734,8 @@ def _sender_main(
         inbox = _Inbox(data_r, cfg["parent_pid"], recording)
         loop = _Pacer(nm, sock, cfg, inbox, record, sent, stop_flag, stop_text, recording)
         rep = loop.run()
+        if recording is not None and stop_flag.value != ABORT:
+            inbox.await_measured(MEASURED_QUIET_S, MEASURED_WAIT_S)
         if inbox.lost:  # nobody else will say it
             _say(f"rig stream: STOPPED SAFELY: {rep.stopped}; {rep.packets} packets sent")
         if rep.stopped:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import sys
 import time
 
 import pytest
@@ -115,3 +116,60 @@ def test_listen_address_in_use_is_a_usage_error(write_map):
         nm = load_map(write_map(MAP.format(t1=1, f1="hold", t2=1, f2="hold")))
         with pytest.raises(UsageError):
             InputServer(nm, "127.0.0.1", srv.address[1])
+
+
+SEND_LATER = """
+import socket, sys, time
+from circsim.rig.transports import pack_binary
+go = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+go.bind(("127.0.0.1", 0))
+print(go.getsockname()[1], flush=True)
+go.recv(16)
+tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+for i in range(3):
+    time.sleep(0.1)
+    tx.sendto(pack_binary(i, 0.0, [1.0, 2.0]), ("127.0.0.1", int(sys.argv[1])))
+    print(time.perf_counter(), flush=True)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel receive stamps: Linux")
+def test_arrival_is_when_the_packet_came_not_when_the_thread_ran(write_map):
+    # docs/rig.md: a measured packet's host time is its arrival. The receiver thread needs
+    # the interpreter lock; here the main thread holds it (a C call through PyDLL keeps it)
+    # for 1 s while another process sends three packets 0.1 s apart. Stamped when the
+    # thread ran, all three would be stamped after the release, together.
+    import ctypes
+    import os
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    got = []
+    with _server(write_map) as srv:
+        srv.on_packet = lambda seq, t, vals, arrival: got.append((seq, arrival))
+        env = {**os.environ, "PYTHONPATH": str(root)}
+        child = subprocess.Popen(
+            [sys.executable, "-c", SEND_LATER, str(srv.address[1])],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        go_port = int(child.stdout.readline())
+        hold = ctypes.PyDLL(None).usleep
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"go", ("127.0.0.1", go_port))
+        hold(1_000_000)  # the interpreter lock is held: no Python thread runs meanwhile
+        released = time.perf_counter()
+        sent = [float(child.stdout.readline()) for _ in range(3)]
+        child.wait(10)
+        deadline = time.monotonic() + 5
+        while len(got) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert [s for s, _ in got] == [0, 1, 2]
+    # the packets sent while the lock was held (all of them, unless the machine delayed
+    # the child by a second) carry their own arrival, not the release's
+    held = [i for i, t in enumerate(sent) if t < released - 0.05]
+    assert held, (sent, released)
+    for i in held:
+        arrival = got[i][1]
+        assert sent[i] - 0.001 < arrival < sent[i] + 0.05, (sent[i], arrival, released)

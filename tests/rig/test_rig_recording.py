@@ -251,6 +251,49 @@ def test_stream_record_measured_inputs_and_model_vs_measured(tmp_path, capsys):
     assert rc in (0, 1)
 
 
+@pytest.mark.realtime
+def test_answers_after_the_last_command_are_recorded(tmp_path):
+    # a rig answers each command a round trip later (40 ms here): the answers to the last
+    # commands arrive after the stream has sent its last packet, and are recorded too
+    lport = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    lport.bind(("127.0.0.1", 0))
+    port = lport.getsockname()[1]
+    lport.close()
+    rec = tmp_path / "rec.tdms"
+    proc, rx = _stream(
+        tmp_path, ECHO_MAP, "--record", str(rec), "--listen", f"127.0.0.1:{port}", "--no-park",
+        dur=1,
+    )  # fmt: skip
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    n, due = 0, []
+    quiet = None
+    while True:
+        try:
+            seq, t, vals = unpack_binary(rx.recv(65536))
+            due.append((time.monotonic() + 0.04, seq, t))
+            n += 1
+        except TimeoutError:
+            if proc.poll() is not None and not due:
+                quiet = quiet or time.monotonic()
+                if time.monotonic() - quiet > 0.5:
+                    break
+        while due and due[0][0] <= time.monotonic():
+            _, seq, t = due.pop(0)
+            tx.sendto(pack_binary(seq, t, [1.0]), ("127.0.0.1", port))
+    tx.close()
+    rx.close()
+    err = proc.communicate(timeout=30)[1]
+    assert proc.returncode == 0, err
+    from nptdms import TdmsFile
+
+    f = TdmsFile.read(str(rec))
+    assert len(f["commands"]["index"][:]) == n == 101  # 1 s at 100 Hz, no ramp
+    np.testing.assert_array_equal(f["measured"]["seq"][:], np.arange(n))
+    # and each answer's arrival is its round trip after its command left
+    lag = f["measured"]["host_time"][:] - f["commands"]["host_time"][:]
+    assert np.median(lag) > 0.035, np.median(lag)
+
+
 def test_kill_9_loses_at_most_the_last_second(tmp_path):
     rec = tmp_path / "rec.tdms"
     proc, rx = _stream(tmp_path, ECHO_MAP, "--record", str(rec), session=True)
