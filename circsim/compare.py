@@ -146,6 +146,16 @@ class CompareReport:
         return "\n".join(out)
 
 
+def finite_span(result, *names: str) -> tuple[float, float] | None:
+    """The first and last time at which every one of `names` is finite (a recording's
+    measured inputs begin at the first packet, its model signals end at the safe ramp)."""
+    t = np.asarray(result.time, float)
+    ok = np.logical_and.reduce([np.isfinite(result[n]) for n in names])
+    if not ok.any():
+        return None
+    return float(t[ok][0]), float(t[ok][-1])
+
+
 def _clean(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Increasing time for interpolation: sorted, duplicates keep their last value (the
     value after a breakpoint), non-finite times dropped."""

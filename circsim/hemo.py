@@ -611,6 +611,21 @@ def format_metric(key: str, value: float | int | None) -> str:
     return spec.format(value)
 
 
+def measured_roles(roles: dict[str, str], pairs: dict[str, str]) -> dict[str, str]:
+    """Each role whose signal a measured input is paired with (`pairs`: measured name ->
+    model signal, e.g. a rig map's `measures` keys), on that input, its sign kept."""
+    from circsim.compare import match_key
+
+    by_model = {match_key(model): meas for meas, model in pairs.items()}
+    out = {}
+    for role, sig in roles.items():
+        s = sig.strip()
+        sign, bare = ("-", s[1:].strip()) if s.startswith("-") else ("", s)
+        if match_key(bare) in by_model:
+            out[role] = sign + by_model[match_key(bare)]
+    return out
+
+
 def roles_from_annotations(annotations, source: str) -> dict[str, str]:
     """`* circsim: role <role> <signal>` directives -> {role: signal}."""
     out: dict[str, str] = {}

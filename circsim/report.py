@@ -114,6 +114,7 @@ class Report:
 def build(inp: ReportInput) -> Report:
     """The report's content for `inp` (see the module docstring)."""
     from circsim import __version__
+    from circsim.hemo import measured_roles
 
     result = inp.result
     if getattr(result, "runs", None):
@@ -134,7 +135,7 @@ def build(inp: ReportInput) -> Report:
     for n in inp.notes:
         rep.note("metadata", n)
     rep.roles = _available_roles(rep, inp.roles)
-    rep.measured_roles = _measured_roles(rep.roles, inp.pairs)
+    rep.measured_roles = measured_roles(rep.roles, inp.pairs)
     _hemodynamics(rep)
     _comparisons(rep)
     if rec is not None:
@@ -159,19 +160,6 @@ def _available_roles(rep: Report, roles: dict[str, str]) -> dict[str, str]:
             out[role] = sig
         else:
             rep.note("hemo", f"role {role}: {sig} is not in {rep.input.source}")
-    return out
-
-
-def _measured_roles(roles: dict[str, str], pairs: dict[str, str]) -> dict[str, str]:
-    """Each model role whose signal a measured input is paired with, on that input."""
-    from circsim.compare import match_key
-
-    by_model = {match_key(model): meas for meas, model in pairs.items()}
-    out = {}
-    for role, sig in roles.items():
-        sign, bare = _bare(sig)
-        if match_key(bare) in by_model:
-            out[role] = sign + by_model[match_key(bare)]
     return out
 
 
@@ -202,20 +190,12 @@ def _hemodynamics(rep: Report) -> None:
             rep.note("hemo", f"{who}: {w}")
 
 
-def _finite_span(result, *names: str) -> tuple[float, float] | None:
-    """The first and last time at which every one of `names` is finite."""
-    t = np.asarray(result.time, float)
-    ok = np.logical_and.reduce([np.isfinite(result[n]) for n in names])
-    if not ok.any():
-        return None
-    return float(t[ok][0]), float(t[ok][-1])
-
-
 def _common_span(result, names: list[str]):
     """`result` cut to the span where all of `names` exist (itself when that is all)."""
+    from circsim.compare import finite_span
     from circsim.results.waveforms import Result
 
-    span = _finite_span(result, *names)
+    span = finite_span(result, *names)
     t = np.asarray(result.time, float)
     if span is None or (span[0] <= t[0] and span[1] >= t[-1]):
         return result
@@ -233,14 +213,14 @@ def _comparisons(rep: Report) -> None:
     """`compare` of each measured signal (the reference) against its model signal, over
     the span where both exist (a recording's model signals end at the safe ramp, its
     measured inputs begin at the first packet)."""
-    from circsim.compare import compare
+    from circsim.compare import compare, finite_span
 
     result = rep.input.result
     # a periodic signal's lag is defined within half its period: that far and no further
     hr = rep.hemo.metrics.get("heart_rate_bpm") if rep.hemo is not None else None
     max_lag = 0.5 * 60.0 / hr if hr else None
     for meas, model in rep.input.pairs.items():
-        span = _finite_span(result, meas, model)
+        span = finite_span(result, meas, model)
         if span is None:
             rep.note("compare", f"{meas} and {model} are never both present: nothing compared")
             continue
@@ -381,7 +361,7 @@ def _figures(rep: Report) -> None:
     if unpaired:
         add(
             "plots",
-            "Measured inputs (no model signal paired with them: --pair)",
+            "Measured inputs (no model signal paired with them: the map's measures, --pair)",
             lambda: signals_figure(unpaired),
         )
     for c in rep.comparisons:

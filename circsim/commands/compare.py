@@ -21,7 +21,12 @@ from circsim.errors import UsageError
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("reference", help="reference waveform file (PSPICE, LTspice, ngspice ...)")
-    parser.add_argument("candidate", help="waveform file to judge (e.g. circsim's CSV or raw)")
+    parser.add_argument(
+        "candidate",
+        nargs="?",
+        help="waveform file to judge (e.g. circsim's CSV or raw); omitted: the reference "
+        "itself, a recording whose map pairs measured inputs with model signals (`measures`)",
+    )
     parser.add_argument("--signals", nargs="+", metavar="S", help="signals to compare")
     parser.add_argument("--window", metavar="T0:T1", help="time window, either end optional")
     parser.add_argument("--reltol", type=float, default=None, help="relative tolerance")
@@ -98,12 +103,37 @@ def run(args: argparse.Namespace) -> int:
     name_map = _name_map(args.map)
     roles = _name_map(args.role, "--role", "ROLE=SIGNAL")
     results = []
-    for path in (args.reference, args.candidate):
+    alone = args.candidate is None
+    if alone:
+        args.candidate = args.reference
+    same = args.candidate == args.reference
+    for path in (args.reference,) if same else (args.reference, args.candidate):
         try:
             results.append(read(path))
         except ReadError as exc:
             sys.stderr.write(exc.format() + "\n")
             return 2
+    if same:
+        # a recording against itself: model vs measured, paired by the map's `measures`
+        # keys unless --map pairs them
+        from circsim.rig.recording import recorded_pairs
+
+        results.append(results[0])
+        if not name_map:
+            name_map = recorded_pairs(results[0], args.reference)
+            if name_map and args.signals is None:
+                args.signals = list(name_map)
+            if name_map and window is None:  # where the measured and the model both are
+                from circsim.compare import finite_span
+
+                names = [n for pair in name_map.items() for n in pair if n in results[0]]
+                window = finite_span(results[0], *names) if names else None
+        if not name_map and alone:
+            raise UsageError(
+                f"{args.reference} against itself: nothing pairs its signals (give a "
+                "CANDIDATE file, or --map MEASURED=MODEL, or `measures` keys in the "
+                "recording's map)"
+            )
     ref, cand = matching(*results, args.analysis)
     report = compare(
         ref,

@@ -55,6 +55,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="for a waveform INPUT: the netlist it came from, whose `* circsim: role` lines "
         "give the roles (the role flags still override them)",
     )
+    parser.add_argument(
+        "--measured",
+        action="store_true",
+        help="for a recording: the rig's metrics, each role on the measured input that "
+        "measures its signal (the map's `measures` keys); roles nothing measures are left out",
+    )
     add_param_flag(parser, "override a .PARAM of a netlist INPUT (repeatable), e.g. RPM=12000")
     from circsim.hemo import ROLES
 
@@ -162,6 +168,23 @@ def run(args: argparse.Namespace) -> int:
             f"{args.input}: no hemodynamic roles: give --lv-pressure, --aortic-flow, ... "
             "or --netlist MODEL.cir (netlists declare them with '* circsim: role <role> <signal>')"
         )
+    if args.measured:
+        from circsim.hemo import measured_roles
+        from circsim.rig.recording import recorded_pairs
+
+        pairs = recorded_pairs(result, args.input)
+        if not pairs:
+            raise UsageError(
+                f"--measured: {args.input} is not a recording whose map pairs measured inputs "
+                "with model signals (`measures` keys of its [[input]] tables)"
+            )
+        roles = measured_roles(roles, pairs)
+        if not roles:
+            raise UsageError(
+                "--measured: no role's signal is measured (the map pairs "
+                + ", ".join(f"{m} with {s}" for m, s in pairs.items())
+                + ")"
+            )
     report = analyze(result, roles, beats=args.beats, window=args.window)
     reports = report.runs or [report]
     for i, rep in enumerate(reports):

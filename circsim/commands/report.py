@@ -46,7 +46,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="MEASURED=MODEL",
         help="a measured signal and the model signal it measures, e.g. p_meas=V(ao) "
-        "(repeatable): overlaid, compared, and the model's hemodynamic roles measured",
+        "(repeatable; over the map's `measures` keys): overlaid, compared, and the model's "
+        "hemodynamic roles measured",
     )
     parser.add_argument(
         "--role",
@@ -79,17 +80,6 @@ def _pairs(items: list[str], option: str, form: str) -> dict[str, str]:
     return out
 
 
-def _locate(recorded: str, base: Path) -> str | None:
-    """A path a recording noted (relative to where the session ran): as written, else
-    relative to the recording's directory."""
-    if not recorded:
-        return None
-    for p in (Path(recorded), base / recorded, base / Path(recorded).name):
-        if p.is_file():
-            return str(p)
-    return None
-
-
 def _netlist(path: str, overrides: dict[str, float]):
     from circsim.elaborate import load
     from circsim.hemo import roles_from_annotations
@@ -105,7 +95,7 @@ def gather(args: argparse.Namespace):
     from circsim.hemo import ROLES
     from circsim.report import FileInfo, ReportInput
     from circsim.results.readers import read
-    from circsim.rig.recording import file_sha256
+    from circsim.rig.recording import file_sha256, locate
 
     src = Path(args.input)
     if not src.is_file():
@@ -134,7 +124,7 @@ def gather(args: argparse.Namespace):
     base = src.resolve().parent
     rec = rec or {}
 
-    netlist = args.netlist or _locate(rec.get("netlist", ""), base)
+    netlist = args.netlist or locate(rec.get("netlist", ""), base)
     if args.netlist and not Path(args.netlist).is_file():
         raise UsageError(f"no such file: {args.netlist}")
     if rec.get("netlist") and netlist is None:
@@ -159,7 +149,7 @@ def gather(args: argparse.Namespace):
         roles[role.lower()] = sig
     inp.roles = roles
 
-    map_path = args.map or _locate(rec.get("map", ""), base)
+    map_path = args.map or locate(rec.get("map", ""), base)
     if args.map and not Path(args.map).is_file():
         raise UsageError(f"no such file: {args.map}")
     if rec.get("map") and map_path is None:
@@ -176,6 +166,16 @@ def gather(args: argparse.Namespace):
             inp.notes.append(f"the recording's map does not load now: {exc.message}")
         else:
             inp.map.title = inp.nodemap.title
+    if inp.nodemap is not None:  # the map's `measures` keys pair too; --pair overrides them
+        for meas, model in inp.nodemap.pairs().items():
+            if meas in inp.pairs:
+                continue
+            if meas in result and model in result:
+                inp.pairs[meas] = model
+            else:
+                inp.notes.append(
+                    f"the map's input {meas} measures {model}, which {args.input} does not hold"
+                )
     for meas, model in inp.pairs.items():
         for name in (meas, model):
             if name not in result:

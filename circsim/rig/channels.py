@@ -82,6 +82,13 @@ class SignalPicker:
                         self._refs[key] = (parts[0], parts[1])
                 else:
                     self._refs[key] = (parts[0], -1) if parts else (-2, -1)
+        # the model signals the inputs measure (`measures`): kept, read by no channel, so
+        # that a recording holds them beside the measurement
+        for inp in nodemap.inputs:
+            if inp.measures_ref is not None:
+                c = canonical_signal(inp.measures_ref.raw_names()[0])
+                if c in index:
+                    col(index[c])
         # Most channels are affine in the kept columns (plain signals, V(a,b), affine
         # time-independent expressions, constants): those are one matrix product per batch,
         # sig = kept @ W + b. The rest are evaluated by their compiled numpy expression.

@@ -54,6 +54,8 @@ INPUT_KEYS = {
     "source": "independent source in the netlist driven by this input (required)",
     "timeout_s": "time without a packet after which the fallback applies (default 0.1)",
     "fallback": "hold | netlist | stop (default hold)",
+    "measures": "what the input measures: a channel of this map or a model signal V(node) / "
+    "I(source) (optional; pairs model and measured in report, compare and hemo)",
     "min": "optional plausibility lower bound; values below are rejected as bad packets",
     "max": "optional plausibility upper bound",
     "unit": "unit text (optional)",
@@ -112,6 +114,10 @@ class Input:
     description: str
     pos: SourcePos
     source_pos: SourcePos
+    # what it measures: a channel name or a model signal (`measures_ref` then), or None
+    measures: str | None = None
+    measures_ref: SignalRef | None = None
+    measures_pos: SourcePos | None = None
 
 
 @dataclass
@@ -139,16 +145,22 @@ class NodeMap:
         return [c.unit for c in self.channels]
 
     def required_signals(self) -> list[str]:
-        """Emitted signals the channels read (so the engine emits them whatever .PROBE says)."""
+        """Emitted signals the channels read and the inputs measure (so the engine emits
+        them whatever .PROBE says, and a recording holds them)."""
         out: list[str] = []
         seen: set[str] = set()
-        for ch in self.channels:
-            for ref in ch.refs:
-                for raw in ref.raw_names():
-                    if canonical_signal(raw) not in seen:
-                        seen.add(canonical_signal(raw))
-                        out.append(raw)
+        refs = [ref for ch in self.channels for ref in ch.refs]
+        refs += [inp.measures_ref for inp in self.inputs if inp.measures_ref is not None]
+        for ref in refs:
+            for raw in ref.raw_names():
+                if canonical_signal(raw) not in seen:
+                    seen.add(canonical_signal(raw))
+                    out.append(raw)
         return out
+
+    def pairs(self) -> dict[str, str]:
+        """Measured input name -> the channel or model signal it measures (`measures`)."""
+        return {inp.name: inp.measures for inp in self.inputs if inp.measures}
 
     def validate(self, available: Sequence[str], sources: Sequence[str] = ()) -> None:
         """Refuse a map naming signals the run cannot produce or sources that do not exist."""
@@ -168,6 +180,16 @@ class NodeMap:
                     )
         src = {s.lower() for s in sources}
         for inp in self.inputs:
+            ref = inp.measures_ref
+            if ref is not None and canonical_signal(ref.name) not in have:
+                shown = ", ".join(list(available)[:12])
+                more = " ..." if len(available) > 12 else ""
+                raise MapError(
+                    f"input {inp.name!r}: measures {inp.measures!r}, which is neither a "
+                    f"channel of the map nor a signal of the circuit; the circuit has: "
+                    f"{shown}{more}",
+                    inp.measures_pos,
+                )
             if inp.source.lower() not in src:
                 shown = ", ".join(sources) if sources else "(none)"
                 raise MapError(
@@ -372,7 +394,7 @@ def _channel(lines: _Lines, index: int, data: Any, params: dict[str, float]) -> 
     )
 
 
-def _input(lines: _Lines, index: int, data: Any) -> Input:
+def _input(lines: _Lines, index: int, data: Any, channels: Sequence[str]) -> Input:
     if not isinstance(data, dict):
         raise MapError("[[input]] entries must be tables", lines.pos("input", index, None))
     r = _Reader(lines, "input", index, data, INPUT_KEYS)
@@ -389,6 +411,14 @@ def _input(lines: _Lines, index: int, data: Any) -> Input:
     hi = r.number("max", None)
     if lo is not None and hi is not None and lo > hi:
         raise r.fail("max", f"max = {hi:g} is below min = {lo:g}")
+    measures = r.text("measures").strip() if "measures" in data else None
+    ref = None
+    if measures is not None:
+        by_lower = {c.lower(): c for c in channels}
+        if measures.lower() in by_lower:
+            measures = by_lower[measures.lower()]  # the channel's own spelling
+        else:
+            ref = _measured_signal(r, measures, channels)
     return Input(
         name=name,
         source=source,
@@ -400,7 +430,27 @@ def _input(lines: _Lines, index: int, data: Any) -> Input:
         description=r.text("description"),
         pos=r.pos(None),
         source_pos=r.pos("source"),
+        measures=measures,
+        measures_ref=ref,
+        measures_pos=r.pos("measures") if measures is not None else None,
     )
+
+
+def _measured_signal(r: _Reader, text: str, channels: Sequence[str]) -> SignalRef:
+    """An input's `measures` that is not a channel: one plain V(node) or I(source), the
+    signal a recording then holds by that name (a difference or an expression has none)."""
+    c = canonical_signal(text)
+    m = _PLAIN.match(c)
+    ok = m and re.fullmatch(r"[^(),]+", m.group(2)) and m.group(2).lower() not in ("0", "gnd")
+    if not ok:
+        known = ", ".join(channels) or "(none)"
+        raise r.fail(
+            "measures",
+            f"{text!r} is neither a channel of this map ({known}) nor a model signal "
+            f"V(node) or I(source)",
+        )
+    inner = re.fullmatch(r"\s*[A-Za-z]+\s*\((.*)\)\s*", text)
+    return SignalRef(m.group(1), ((inner.group(1) if inner else m.group(2)).strip(),))
 
 
 def _params(lines: _Lines, raw: Any) -> dict[str, float]:
@@ -447,7 +497,8 @@ def parse_map(text: str, path: str = "<map>") -> NodeMap:
     inputs_raw = data.get("input", [])
     if not isinstance(inputs_raw, list):
         raise MapError("input must be [[input]] tables", top.pos("input"))
-    inputs = [_input(lines, i, c) for i, c in enumerate(inputs_raw)]
+    names = [c.name for c in channels]
+    inputs = [_input(lines, i, c, names) for i, c in enumerate(inputs_raw)]
     for group, what in ((channels, "channel"), (inputs, "input")):
         seen: dict[str, int] = {}
         for i, item in enumerate(group):

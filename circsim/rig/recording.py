@@ -44,6 +44,38 @@ def file_sha256(path: str | None) -> str:
         return ""
 
 
+def locate(recorded: str, base) -> str | None:
+    """A file a recording names (its netlist or map, as written where the session ran):
+    that path if it exists, else relative to the recording's directory `base`."""
+    from pathlib import Path
+
+    if not recorded:
+        return None
+    for p in (Path(recorded), Path(base) / recorded, Path(base) / Path(recorded).name):
+        if p.is_file():
+            return str(p)
+    return None
+
+
+def recorded_pairs(result, path) -> dict[str, str]:
+    """Measured input -> what it measures (the map's `measures` keys) of the recording
+    `result` read from `path`; empty for another result, or when its map is not found or
+    does not load (the caller's own flags still pair)."""
+    from pathlib import Path
+
+    from circsim.errors import CircsimError
+    from circsim.rig.nodemap import load_map
+
+    rec = (getattr(result, "meta", None) or {}).get("recording")
+    found = locate(str((rec or {}).get("map", "")), Path(path).resolve().parent)
+    if not found:
+        return {}
+    try:
+        return load_map(found).pairs()
+    except CircsimError:
+        return {}
+
+
 class _Rows:
     """Rows of one group waiting for the next segment: a list of numpy blocks per column."""
 

@@ -274,3 +274,38 @@ def test_a_role_on_a_computed_signal(tmp_path):
     mean = {c["data-metric"]: c for c in page.table("hemo-mean") if "data-metric" in c}
     assert float(mean["aortic_mean_mmhg"]["data-value"]) == h.metrics["aortic_mean_mmhg"]
     assert len(page.images()) == 2  # the signal over the run; the pressure over the beats
+
+
+def test_the_maps_measures_key_pairs_report_compare_and_hemo(tmp_path, capsys):
+    # the synthetic session's measured input is 1.05 x the model's aortic pressure; its map
+    # says so (`measures`), and no --pair is given: report, compare and hemo pair from it
+    rec = synthetic_recording(tmp_path)
+    rec.map_path.write_text(rec.map_path.read_text() + 'measures = "V(ao)"\n')
+    code, page, _ = report(tmp_path, rec.path, "--role", "aortic_pressure=V(ao)")
+    assert code == 0
+    assert "compare" in page.sections
+    assert [c["text"] for c in page.table("verdicts")[:2]] == ["p_meas", "V(ao)"]
+    code, page, _ = report(tmp_path, rec.path, "--pair", "p_meas=pao_set", out="o.html")
+    assert [c["text"] for c in page.table("verdicts")[:2]] == ["p_meas", "pao_set"]  # --pair
+
+    capsys.readouterr()
+    assert main(["compare", str(rec.path), "--json"]) == 1  # 5 % off: not within tolerance
+    (sig,) = json.loads(capsys.readouterr().out)["signals"]
+    assert (sig["name"], sig["candidate"]) == ("p_meas", "V(ao)")
+    over = ["--map", "p_meas=pao_set", "--signals", "p_meas"]
+    assert main(["compare", str(rec.path), "--json", *over]) == 1
+    assert json.loads(capsys.readouterr().out)["signals"][0]["candidate"] == "pao_set"
+
+    # hemo --measured: the rig's metrics, on the measured input (1.05 x the model's)
+    hemo = ["hemo", str(rec.path), "--aortic-pressure", "V(ao)", "--json", "--window", "0:8"]
+    assert main(hemo) == 0
+    model = json.loads(capsys.readouterr().out)
+    assert main([*hemo, "--measured"]) == 0
+    measured = json.loads(capsys.readouterr().out)
+    assert measured["aortic_mean_mmhg"] == pytest.approx(1.05 * model["aortic_mean_mmhg"], 1e-3)
+
+    csv, _ = beats_csv(tmp_path)
+    assert main(["hemo", str(csv), "--aortic-pressure", "V(ao)", "--measured"]) == 2
+    assert "is not a recording whose map pairs" in capsys.readouterr().err
+    assert main(["compare", str(csv)]) == 2
+    assert "nothing pairs its signals" in capsys.readouterr().err

@@ -63,6 +63,7 @@ max = 200
 [[input]]
 name = "p_meas"
 source = "Vmeas"
+measures = "p_set"
 timeout_s = 1
 unit = "mmHg"
 """
@@ -267,10 +268,24 @@ def test_model_rig_sim_model_loop_recorded_viewed_and_reported(tmp_path):
         assert np.max(np.abs(vals[:, j] - ref)) <= 1e-9 * np.ptp(ref), name
     assert frames[-1]["health"]["sent"] == n and frames[-1]["status"] == "ended"
 
-    # the report of the recording
+    # model vs measured from the map alone (its `measures` key): compare finds the model
+    # ahead of the measurement by the actuator's lag, tau + delay = 60 ms
+    cmp = subprocess.run(
+        cli + ["compare", "loop.tdms", "--json"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert cmp.returncode in (0, 1), cmp.stderr
+    (sig,) = json.loads(cmp.stdout)["signals"]
+    assert sig["name"] == "p_meas" and -0.12 < sig["lag"] < -0.03, sig
+
+    # the report of the recording, paired by the map too
     out = tmp_path / "loop.html"
     report = subprocess.run(
-        cli + ["report", "loop.tdms", "--pair", "p_meas=p_set", "-o", str(out)],
+        cli + ["report", "loop.tdms", "-o", str(out)],
         capture_output=True,
         text=True,
         env=env,

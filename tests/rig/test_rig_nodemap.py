@@ -202,3 +202,29 @@ def test_missing_file():
 def test_parse_map_from_text():
     nm = parse_map('rate_hz = 10\n[[channel]]\nname="a"\nsignal="V(x)"\nmin=0\nmax=1\n')
     assert nm.required_signals() == ["V(x)"]
+
+
+def test_measures_names_a_channel_or_a_model_signal(write_map):
+    # [[input]] measures: what model vs measured pairs it with (report, compare, hemo)
+    text = GOOD.replace('fallback = "netlist"', 'fallback = "netlist"\nmeasures = "PISTON_mm"')
+    text += '[[input]]\nname = "q_meas"\nsource = "Iq"\nmeasures = "v( Ra )"\n'
+    nm = load_map(write_map(text))
+    assert nm.pairs() == {"ao_meas": "piston_mm", "q_meas": "v( Ra )"}  # a channel's spelling
+    assert nm.inputs[0].measures_ref is None and nm.inputs[1].measures_ref.name == "V(Ra)"
+    assert nm.required_signals()[-1] == "V(Ra)"  # emitted, so a recording holds it
+    nm.validate(["V(lv)", "V(rs)", "I(vm)", "v(ra)"], sources=["Vmeas", "Iq"])
+    with pytest.raises(MapError) as ei:  # a signal the circuit lacks, at its line
+        nm.validate(["V(lv)", "V(rs)", "I(vm)"], sources=["Vmeas", "Iq"])
+    assert "q_meas" in ei.value.message and "v( Ra )" in ei.value.message
+    assert ei.value.line == _line_of(text, 'measures = "v( Ra )"')
+
+
+@pytest.mark.parametrize("bad", ["V(a,b)", "V(0)", "{2*V(lv)}", ""])
+def test_measures_that_is_neither_is_refused_at_its_line(write_map, bad):
+    text = GOOD.replace('fallback = "netlist"', f'fallback = "netlist"\nmeasures = "{bad}"')
+    with pytest.raises(MapError) as ei:
+        load_map(write_map(text))
+    assert "neither a channel of this map (piston_mm, clamp, flow)" in ei.value.message
+    assert ei.value.line == _line_of(text, "measures =")
+    with pytest.raises(MapError, match="must be a string"):
+        load_map(write_map(GOOD.replace('fallback = "netlist"', "measures = 3")))
