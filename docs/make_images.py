@@ -8,15 +8,17 @@ units coming from the netlist's `* circsim:` role lines.
 live_view.png (docs/rig.md): the same netlist streamed in real time through
 netlists/rig.toml (`circsim stream … --view 0`, the packets to the discard port on
 loopback), its page loaded in headless chromium (tests/browser.py, the tests' driver) and
-photographed after five beats. Needs chromium and websockets (the `view` extra).
+photographed after five beats, whole (the commands panel below the traces). Needs chromium
+and websockets (the `view` extra).
 
 report.png (docs/rig.md): a closed loop on loopback, for real and in real time (~12 s): the
 cardiovascular netlist with one measured input added (`Vmeas`), streamed by `circsim stream`
 at 250 Hz with `--record` to `circsim rig-sim`, whose first-order actuator turns the aortic
-pressure command into a "measured" aortic pressure sent back to `--listen`; then `circsim
-report` of the recording, and a screenshot of its top by headless Chromium. The loop's
-netlist and map are made here from netlists/cardiovascular.cir and netlists/rig.toml (their
-changes are said below), in a scratch directory.
+pressure command into a "measured" aortic pressure sent back to `--listen` (the map says it
+measures V(ao)); then `circsim report` of the recording, and a screenshot of its top by
+headless Chromium. The loop's netlist and map are made here from
+netlists/cardiovascular.cir and netlists/rig.toml (their changes are said below), in a
+scratch directory.
 
 Only reads the netlists and writes the PNGs.
 
@@ -64,6 +66,7 @@ unit = "mmHg"
 [[input]]
 name = "pao_meas"
 source = "Vmeas"
+measures = "V(ao)"
 unit = "mmHg"
 timeout_s = 1.0
 description = "aortic pressure measured on the rig (here: rig-sim's actuator)"
@@ -218,7 +221,7 @@ def report_image(attempts: int = 3) -> Path:
         html = work / "report.html"
         subprocess.run(
             [sys.executable, "-m", "circsim.cli", "report", str(rec), "--netlist", str(cir)]
-            + ["--pair", "pao_meas=V(ao)", "-o", str(html), "-q"],
+            + ["-o", str(html), "-q"],  # the map's `measures` pairs pao_meas with V(ao)
             check=True,
             env={**os.environ, "PYTHONPATH": str(ROOT)},
         )

@@ -78,6 +78,101 @@ def view_traces(roles: dict[str, str], fallback: Sequence[str] = ()) -> list[Tra
     return out
 
 
+class Decimator:
+    """Samples k, k+1, … of several columns into one display point per `dec` samples.
+
+    Bucket b holds samples b·dec … b·dec + dec − 1; its point is at the bucket's first
+    sample (k = b·dec: its exact value, as picking every dec-th sample gave) and carries the
+    bucket's min and max, so that a spike of one sample between two points is still drawn.
+    A bucket is given out once complete (its last sample added), at a gap in k, or at
+    `flush` (the end)."""
+
+    def __init__(self, dec: int):
+        self.dec = dec
+        self._pending: tuple[int, int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._next: int | None = None  # the k that continues the pending bucket
+
+    def add(
+        self, k0: int, vals: np.ndarray
+    ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """(k, values, lo, hi) of every bucket these samples complete."""
+        out = []
+        n = len(vals)
+        if n == 0:
+            return out
+        if self._next is not None and k0 != self._next:
+            out += self.flush()
+        b = np.arange(k0, k0 + n) // self.dec
+        starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+        with np.errstate(invalid="ignore"):
+            lo = np.fmin.reduceat(vals, starts, axis=0)  # NaN only where all are NaN
+            hi = np.fmax.reduceat(vals, starts, axis=0)
+        segs = []
+        for m, i in enumerate(starts):
+            segs.append([int(b[i]), k0 + int(i), vals[i], lo[m], hi[m]])
+        if self._pending is not None:
+            pb, pk, pv, plo, phi = self._pending
+            if pb == segs[0][0]:
+                segs[0] = [pb, pk, pv, np.fmin(plo, segs[0][3]), np.fmax(phi, segs[0][4])]
+            else:
+                out.append((pk, pv, plo, phi))
+        self._pending = None
+        last_done = (k0 + n) % self.dec == 0
+        for m, (bb, kk, v, l, h) in enumerate(segs):
+            if m < len(segs) - 1 or last_done:
+                out.append((kk, v, l, h))
+            else:
+                self._pending = (bb, kk, v, l, h)
+        self._next = k0 + n
+        return out
+
+    def flush(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """The incomplete bucket, if any (the end of the samples, or a gap)."""
+        out = []
+        if self._pending is not None:
+            _, k, v, lo, hi = self._pending
+            out.append((k, v, lo, hi))
+        self._pending = None
+        self._next = None
+        return out
+
+
+class _Shown:
+    """The screen's window of one decimated series: display k, values, min and max."""
+
+    def __init__(self, keep: int):
+        self.k: list[int] = []
+        self.v: list[list[float]] = []
+        self.lo: list[list[float]] = []
+        self.hi: list[list[float]] = []
+        self.keep = keep
+
+    def extend(self, points) -> None:
+        for k, v, lo, hi in points:
+            self.k.append(k)
+            self.v.append(v.tolist())
+            self.lo.append(lo.tolist())
+            self.hi.append(hi.tolist())
+        if len(self.k) > self.keep:
+            cut = len(self.k) - self.keep // 2
+            for a in (self.k, self.v, self.lo, self.hi):
+                del a[:cut]
+
+    def after(self, k: int, width: int) -> tuple[list[int], list, list, list]:
+        """What is newer than display k: (ks, values, lo, hi), a list per column."""
+        i = bisect.bisect_right(self.k, k)
+        ks = self.k[i:]
+        if not ks:
+            return (
+                [],
+                [[] for _ in range(width)],
+                [[] for _ in range(width)],
+                [[] for _ in range(width)],
+            )
+        cols = [[_plain(c) for c in zip(*a[i:], strict=True)] for a in (self.v, self.lo, self.hi)]
+        return ks, *cols
+
+
 class LiveFeed:
     """Blocks of rows [t, trace values…] from the engine's thread to the view's: a deque
     (append and popleft are atomic) bounded at `capacity` blocks. A full feed drops the
@@ -220,8 +315,10 @@ class LiveState:
         title: str = "",
         netlist: str = "",
         realtime: bool = True,
+        channels: Sequence = (),
     ):
         self.feed = feed
+        self.channels = list(channels)  # the map's command channels (name, unit, min, max)
         self.traces = list(traces)
         self.rate_hz = float(rate_hz)
         self.stream = stream
@@ -236,10 +333,14 @@ class LiveState:
         self._resync = False  # after a gap in the feed: the grid restarts at the next point
         self._pending: collections.deque = collections.deque()  # (k0, rows) not yet released
         self.released = 0  # samples 0..released-1 have left (and are shown)
-        # the screen's window: display samples (k multiple of dec), newest last
-        self._disp_k: list[int] = []
-        self._disp_v: list[list[float]] = []
-        self._disp_keep = int(2 * WINDOW_S * self.view_hz) + 2
+        # the screen's window: one point per dec samples with the min and max between
+        keep = int(2 * WINDOW_S * self.view_hz) + 2
+        self._dec = Decimator(self.dec)
+        self._shown = _Shown(keep)
+        # the commands as they left (the sender's SendLog), the safe ramp included
+        self._cmd_dec = Decimator(self.dec)
+        self._cmd = _Shown(keep)
+        self._cmd_next = 0  # the next packet to read
         # full-rate samples for the beat finder
         self._hemo_blocks: collections.deque = collections.deque()
         self._hemo_n = 0
@@ -303,19 +404,11 @@ class LiveState:
                 self._pending.popleft()
             else:
                 self._pending[0] = (k0 + n, vals[n:])
-            first = (-k0) % self.dec
-            if first < n:
-                show = part[first :: self.dec] * sign
-                self._disp_k.extend(range(k0 + first, k0 + n, self.dec))
-                self._disp_v.extend(show.tolist())
+            self._shown.extend(self._dec.add(k0, part * sign))
             if self._hemo_cols:
                 self._hemo_blocks.append((k0, part))
                 self._hemo_n += n
             self.released = k0 + n
-        if len(self._disp_k) > self._disp_keep:
-            cut = len(self._disp_k) - self._disp_keep // 2
-            del self._disp_k[:cut]
-            del self._disp_v[:cut]
         while self._hemo_blocks and self._hemo_n - len(self._hemo_blocks[0][1]) >= self._hemo_keep:
             self._hemo_n -= len(self._hemo_blocks.popleft()[1])
 
@@ -324,12 +417,26 @@ class LiveState:
         self._ingest()
         sent = self.stream.sent if self.stream is not None else self.k_next
         self._release(min(sent, self.k_next))
+        self._commands()
+        if self.final:  # the last, incomplete buckets
+            self._shown.extend(self._dec.flush())
+            self._cmd.extend(self._cmd_dec.flush())
         t_now = self.released / self.rate_hz
         if self._hemo_cols and (t_now - self._hemo_at >= HEMO_EVERY_S or self.final):
             self._hemo_at = t_now
             self._find_beats()
         self.status = self._status(sent)
         self._health = self.health()  # once a tick, not once a viewer
+
+    def _commands(self) -> None:
+        """The packets that left since the last look: their channel values, decimated."""
+        log = getattr(self.stream, "send_log", None) if self.stream is not None else None
+        if log is None or not getattr(log, "channels", 0):
+            return
+        nums, vals = log.since(self._cmd_next)
+        if len(nums):
+            self._cmd.extend(self._cmd_dec.add(int(nums[0]), vals))
+            self._cmd_next = int(nums[-1]) + 1
 
     def _status(self, sent: int) -> str:
         stopped = getattr(self.stream, "stopped", None) if self.stream is not None else None
@@ -438,21 +545,26 @@ class LiveState:
             ],
             "pv_loops": loops,
             "hemo": self.hemo_note,
+            "commands": [
+                {"name": c.name, "unit": c.unit, "min": c.min, "max": c.max} for c in self.channels
+            ],
         }
 
     def cursor(self) -> dict:
         """Where a new viewer starts: the last window of samples, the kept beats and alarms."""
-        newest = self._disp_k[-1] if self._disp_k else 0
-        return {"k": newest - int(WINDOW_S * self.rate_hz), "beat": 0, "alarm": 0}
+        window = int(WINDOW_S * self.rate_hz)
+        newest = self._shown.k[-1] if self._shown.k else 0
+        newest_cmd = self._cmd.k[-1] if self._cmd.k else 0
+        return {"k": newest - window, "ck": newest_cmd - window, "beat": 0, "alarm": 0}
 
     def frame(self, cur: dict) -> dict:
         """Everything new for the viewer at `cur` (which it advances)."""
-        i = bisect.bisect_right(self._disp_k, cur["k"])
-        ks = self._disp_k[i:]
-        vals = self._disp_v[i:]
+        ks, cols, lo, hi = self._shown.after(cur["k"], len(self.traces))
         if ks:
             cur["k"] = ks[-1]
-        cols = [_plain(c) for c in zip(*vals, strict=True)] if vals else [[] for _ in self.traces]
+        cks, cvals, clo, chi = self._cmd.after(cur.setdefault("ck", -1), len(self.channels))
+        if cks:
+            cur["ck"] = cks[-1]
         beats = [b for b in self.beats if b["n"] > cur["beat"]]
         if beats:
             cur["beat"] = beats[-1]["n"]
@@ -469,6 +581,9 @@ class LiveState:
             "model_t": self.released / self.rate_hz,
             "k": ks,
             "values": cols,
+            "lo": lo,
+            "hi": hi,
+            "cmd": {"k": cks, "values": cvals, "lo": clo, "hi": chi},
             "beats": beats,
             "alarms": alarms,
             "health": {**(self._health or self.health()), "viewers": self.viewers},

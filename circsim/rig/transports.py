@@ -293,7 +293,7 @@ class UdpCommandStream:
         self._data_r, self._data_w = ctx.Pipe(duplex=False)
         self._res_r, self._res_w = ctx.Pipe(duplex=False)
         if self._want_send_log:
-            self.send_log = SendLog(ctx, nodemap.rate_hz)
+            self.send_log = SendLog(ctx, nodemap.rate_hz, channels=len(nodemap.channels))
         cfg = {
             "nodemap": nodemap,
             "addr": self.addr,
@@ -814,27 +814,59 @@ class LatenessLog:
 
 
 class SendLog:
-    """When and how late the last packets left, in shared memory, for a live view.
+    """When, how late and with which values the last packets left, in shared memory, for
+    a live view.
 
-    The sender writes three numbers per packet (`add`: no lock, no pipe, ~0.3 us); a reader
-    in the other process takes the last second (`recent`). Torn reads are possible and
-    harmless: each slot carries its packet number and a slot being rewritten is skipped.
+    The sender writes a slot per packet (`add`: no lock, no pipe, a few us); a reader in the
+    other process takes the last second (`recent`) or the packets since one it has seen
+    (`since`: the commands as they left, the safe ramp included). Torn reads are possible
+    and harmless: each slot carries its packet number and a slot being rewritten is skipped.
     """
 
-    def __init__(self, ctx, rate_hz: float, seconds: float = 2.0):
+    def __init__(self, ctx, rate_hz: float, seconds: float = 2.0, channels: int = 0):
         self.size = max(256, int(math.ceil(seconds * rate_hz)))
+        self.channels = channels
         self._num = ctx.RawArray("q", self.size)  # packet number + 1 (0: never written)
         self._when = ctx.RawArray("d", self.size)  # perf_counter when it left
         self._late = ctx.RawArray("d", self.size)  # seconds after its deadline (NaN: unpaced)
+        self._vals = ctx.RawArray("d", self.size * max(channels, 1))  # its channel values
         self._count = ctx.RawValue("q", 0)
+        self._view: np.ndarray | None = None
 
-    def add(self, i: int, when: float, late: float) -> None:
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_view": None}  # a numpy view is rebuilt in each process
+
+    def _values(self) -> np.ndarray:
+        if self._view is None:
+            self._view = np.frombuffer(self._vals).reshape(self.size, max(self.channels, 1))
+        return self._view
+
+    def add(self, i: int, when: float, late: float, values=None) -> None:
         j = i % self.size
         self._num[j] = 0
         self._when[j] = when
         self._late[j] = late
+        if values is not None and self.channels:
+            self._values()[j] = values
         self._num[j] = i + 1
         self._count.value = i + 1
+
+    def since(self, first: int) -> tuple[np.ndarray, np.ndarray]:
+        """(packet numbers, channel values) of the packets from number `first` on that the
+        ring still holds, oldest first (earlier ones were overwritten: the reader fell
+        more than `size` packets behind)."""
+        n = self.count
+        first = max(first, n - self.size)
+        if first >= n:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, self.channels))
+        nums = np.arange(first, n)
+        idx = nums % self.size
+        vals = self._values()[idx, : self.channels].copy()
+        ok = np.frombuffer(self._num, dtype=np.int64)[idx] == nums + 1  # not being rewritten
+        if not ok.all():  # a slot being rewritten: stop before it (it is read next time)
+            cut = int(np.argmin(ok))
+            nums, vals = nums[:cut], vals[:cut]
+        return nums, vals
 
     @property
     def count(self) -> int:
@@ -933,7 +965,7 @@ class _Pacer:
             self.sock.sendto(self.pack(i, t, values), self.addr)
             now = time.perf_counter()
             if self.send_log is not None:
-                self.send_log.add(i, now, now - deadline if self.realtime else math.nan)
+                self.send_log.add(i, now, now - deadline if self.realtime else math.nan, values)
             if t_first is None:
                 t_first = now
             if self.record is not None:
@@ -990,7 +1022,7 @@ class _Pacer:
                 if self.send_log is not None:
                     now = time.perf_counter()
                     lag = now - (wall0 + i / rate) if self.realtime else math.nan
-                    self.send_log.add(i, now, lag)
+                    self.send_log.add(i, now, lag, rows[m])
                 if self.record is not None:
                     self.record.write(k, k / rate, rows[m])
                 if rec is not None:

@@ -343,6 +343,7 @@ class LiveView:
             title=self.title,
             netlist=self.netlist,
             realtime=self.realtime,
+            channels=self.nodemap.channels,
         )
         return LiveSink(self.feed, self.traces, on_start=self._start)
 

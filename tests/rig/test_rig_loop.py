@@ -262,10 +262,28 @@ def test_model_rig_sim_model_loop_recorded_viewed_and_reported(tmp_path):
     dec = hello["decimation"]
     assert ks.tolist() == list(range(0, n_model, dec))  # every model sample that left
     idx = t["model"]["index"][:]
+    np.testing.assert_array_equal(idx, np.arange(n_model))
+    lo = np.vstack([np.array(m["lo"], dtype=float).T for m in with_samples])
+    hi = np.vstack([np.array(m["hi"], dtype=float).T for m in with_samples])
     for j, name in enumerate(names):
-        want = dict(zip(idx.tolist(), t["model"][name][:], strict=True))
-        ref = np.array([want[kk] for kk in ks])
-        assert np.max(np.abs(vals[:, j] - ref)) <= 1e-9 * np.ptp(ref), name
+        y = t["model"][name][:]
+        tol = 1e-9 * np.ptp(y)
+        assert np.max(np.abs(vals[:, j] - y[ks])) <= tol, name
+        # each point's envelope: the min and max of its dec samples
+        b_lo = [y[kk : kk + dec].min() for kk in ks]
+        b_hi = [y[kk : kk + dec].max() for kk in ks]
+        assert np.max(np.abs(lo[:, j] - b_lo)) <= tol and np.max(np.abs(hi[:, j] - b_hi)) <= tol
+    # the commands as they left, the safe ramp included, every dec-th packet and its envelope
+    assert [c["name"] for c in hello["commands"]] == ["p_set", "echo"]
+    cmds = [m["cmd"] for m in frames if m["cmd"]["k"]]
+    cks = np.concatenate([c["k"] for c in cmds]).astype(int)
+    assert cks.tolist() == list(range(0, n, dec))
+    cvals = np.vstack([np.array(c["values"], dtype=float).T for c in cmds])
+    chi = np.vstack([np.array(c["hi"], dtype=float).T for c in cmds])
+    for j, ch in enumerate(nm.channels):
+        y = t["commands"][ch.name][:]
+        np.testing.assert_array_equal(cvals[:, j], y[cks])
+        np.testing.assert_array_equal(chi[:, j], [y[kk : kk + dec].max() for kk in cks])
     assert frames[-1]["health"]["sent"] == n and frames[-1]["status"] == "ended"
 
     # model vs measured from the map alone (its `measures` key): compare finds the model

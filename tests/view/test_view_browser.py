@@ -30,22 +30,31 @@ READ_VALUES = """circsimView.hello.traces.map((t, j) => {
   const el = document.getElementById('val-' + j);
   return {signal: t.signal, text: el.textContent, k: Number(el.dataset.k)};
 })"""
+READ_COMMANDS = """circsimView.hello.commands.map((c, j) => {
+  const el = document.getElementById('cmd-' + j);
+  return {name: c.name, text: el.textContent, k: Number(el.dataset.k)};
+})"""
 CANVAS = "document.getElementById('panel-pressure').toDataURL()"
+COMMANDS = "document.getElementById('panel-commands').toDataURL()"
 
 
 @pytest.mark.realtime
-def test_page_shows_the_stream_as_it_runs():
+def test_page_shows_the_stream_as_it_runs(tmp_path):
     chromium()  # skips, saying why, when there is none
     with Browser() as browser:
-        s = Stream(tstop=TSTOP)
+        sent_csv = tmp_path / "sent.csv"
+        s = Stream("--commands", str(sent_csv), tstop=TSTOP)
         try:
             page = browser.open(s.wait_url())
             page.wait_for("window.circsimView && circsimView.lastK > 500", timeout=60)
             k1, img1 = page.evaluate("circsimView.lastK"), page.evaluate(CANVAS)
+            c1 = page.evaluate(COMMANDS)
             page.wait_for(f"circsimView.lastK > {k1} + 500", timeout=60)
             k2, img2 = page.evaluate("circsimView.lastK"), page.evaluate(CANVAS)
-            assert k2 > k1 and img2 != img1  # the traces advance
+            c2 = page.evaluate(COMMANDS)
+            assert k2 > k1 and img2 != img1 and c2 != c1  # the traces and commands advance
             values = page.evaluate(READ_VALUES)
+            commands = page.evaluate(READ_COMMANDS)
             page.wait_for("circsimView.beats.length >= 3", timeout=60)
             status = page.evaluate("circsimView.status")
             assert status in ("streaming", "ended"), status
@@ -69,6 +78,12 @@ def test_page_shows_the_stream_as_it_runs():
     for v in values:  # a readout is the trace's value at the sample it names, to 0.1
         want = sig[v["signal"]][v["k"]]
         assert abs(float(v["text"]) - want) <= 0.05 + 1e-9, v
+    import numpy as np
+
+    sent = np.genfromtxt(sent_csv, delimiter=",", names=True)  # what left (--commands)
+    assert {c["name"] for c in commands} == set(sent.dtype.names) - {"time"}
+    for c in commands:  # a command readout is what left as packet k, to the digits shown
+        assert abs(float(c["text"]) - sent[c["name"]][c["k"]]) <= 0.005 + 1e-9, c
 
     roles = roles_from_annotations(api.load(str(NETLIST)).annotations, str(NETLIST))
     ref = analyze(Grid(tk, sig), roles, beats=10**6).to_dict(per_beat=True)["per_beat"]

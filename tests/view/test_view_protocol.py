@@ -190,15 +190,47 @@ def test_state_releases_what_left_decimated_on_the_grid():
     stream.sent = 333
     st.update()
     f = st.frame(cur)
-    assert f["k"] == list(range(0, 333, 5)) and st.released == 333
+    # a point per 5 samples, once all 5 have left (330..334 has not: 333 and 334 are due)
+    assert f["k"] == list(range(0, 330, 5)) and st.released == 333
     # straight lines between the points around each sample (the command sink's rule)
-    want = np.interp(np.array(f["k"]) / 1000.0, t, np.sin(2 * np.pi * t))
-    np.testing.assert_allclose(f["values"][0], want, rtol=0, atol=1e-15)
+    sine = np.interp(np.arange(1001) / 1000.0, t, np.sin(2 * np.pi * t))
+    np.testing.assert_allclose(f["values"][0], sine[f["k"]], rtol=0, atol=1e-15)
+    # and the min and max of the 5 samples from each point on (the envelope)
+    buckets = sine[: len(f["k"]) * 5].reshape(-1, 5)
+    np.testing.assert_allclose(f["lo"][0], buckets.min(axis=1), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(f["hi"][0], buckets.max(axis=1), rtol=0, atol=1e-15)
     stream.sent = 5000  # the ramp: more packets than model samples
     st.update()
     f = st.frame(cur)
-    assert f["k"] == list(range(335, 1001, 5)) and st.status == "parking"
+    assert f["k"] == list(range(330, 1000, 5)) and st.status == "parking"
     assert st.frame(cur)["k"] == []  # nothing new
+    st.final = True  # the end: the last bucket (sample 1000 alone) is shown too
+    st.update()
+    f = st.frame(cur)
+    assert f["k"] == [1000] and f["lo"][0] == f["hi"][0] == f["values"][0]
+    assert f["values"][0][0] == pytest.approx(sine[1000], abs=1e-15)
+
+
+def test_envelope_keeps_a_one_sample_spike_between_points():
+    # a spike of one sample at k = 7 (between the points at 5 and 10) and a NaN alone in a
+    # bucket: picking every 5th sample lost the spike; the envelope keeps it
+    from circsim.rig.live import Decimator
+
+    x = np.zeros((23, 2))
+    x[7, 0] = 100.0
+    x[12, 1] = np.nan
+    got = Decimator(5).add(0, x[:9]) + Decimator(5).add(0, x[:0])  # 0-4 done, 5-8 pending
+    assert [g[0] for g in got] == [0]
+    d = Decimator(5)
+    got = d.add(0, x[:3]) + d.add(3, x[3:9]) + d.add(9, x[9:23]) + d.flush()
+    assert [g[0] for g in got] == [0, 5, 10, 15, 20]
+    assert [g[3][0] for g in got] == [0, 100, 0, 0, 0]  # the spike, in its bucket's max
+    assert [g[1][0] for g in got] == [0, 0, 0, 0, 0]  # the values: the samples at k
+    assert got[2][2][1] == 0 and got[2][3][1] == 0  # a NaN among numbers is skipped
+    # a gap in k ends the pending bucket there
+    d = Decimator(5)
+    got = d.add(0, x[:7]) + d.add(20, x[20:23]) + d.flush()
+    assert [g[0] for g in got] == [0, 5, 20]
 
 
 def test_feed_drops_never_blocks_and_marks_the_gap():
@@ -212,9 +244,14 @@ def test_feed_drops_never_blocks_and_marks_the_gap():
     assert feed.blocks[0] is None  # the gap before the next block
     stream.sent = 10**6
     st.update()
-    f = st.frame({"k": -1, "beat": 0, "alarm": 0})
-    # no sample drawn across the gap: after 0.75 s the next is the one at 2.0 s
-    assert 750 in f["k"] and [k for k in f["k"] if k > 750] == list(range(2000, 2051, 5))
+    cur = {"k": -1, "beat": 0, "alarm": 0}
+    f = st.frame(cur)
+    # no sample drawn across the gap: after 0.75 s the next is the one at 2.0 s (the gap
+    # ends the bucket at 750; 2050's is complete at the end)
+    assert 750 in f["k"] and [k for k in f["k"] if k > 750] == list(range(2000, 2050, 5))
+    st.final = True
+    st.update()
+    assert st.frame(cur)["k"] == [2050]
     assert f["health"]["view_dropped"] == 8
 
 
