@@ -41,6 +41,11 @@ VERSION = 1
 HEADER = struct.Struct(">IHHId")  # magic, version, count, sequence, model time: 20 bytes
 MAX_UDP_PAYLOAD = 1472  # an Ethernet MTU without fragmentation
 STOP, ABORT = 1, 2  # the parent's requests to the sender: ramp to safe, or stop sending now
+# a recording keeps taking measured packets after the last command left (the answers to
+# the last commands are a round trip behind) until none came for MEASURED_QUIET_S, at most
+# MEASURED_WAIT_S
+MEASURED_QUIET_S = 0.2
+MEASURED_WAIT_S = 2.0
 
 
 class PacketError(ValueError):
@@ -233,6 +238,12 @@ class UdpCommandStream:
         self.report = StreamReport(realtime=realtime)
         self._proc = None
         self._chunk: list[tuple[int, float, np.ndarray]] = []
+        # messages for the pipe not sent yet, in sample order: they leave together as one
+        # "batch" (with a recording, each sample made a "signals" and a "data" message,
+        # and every pipe write wakes the sender: 1500 writes a second at 500 Hz took the
+        # simulating process ~0.3 ms each on a busy machine)
+        self._out: list = []
+        self._out_n = 0  # samples in _chunk and _out
         self._written = 0
         self._blocked_s = 0.0
         self._t_open = 0.0
@@ -294,7 +305,7 @@ class UdpCommandStream:
         self._data_r, self._data_w = ctx.Pipe(duplex=False)
         self._res_r, self._res_w = ctx.Pipe(duplex=False)
         if self._want_send_log:
-            self.send_log = SendLog(ctx, nodemap.rate_hz)
+            self.send_log = SendLog(ctx, nodemap.rate_hz, channels=len(nodemap.channels))
         cfg = {
             "nodemap": nodemap,
             "addr": self.addr,
@@ -335,7 +346,8 @@ class UdpCommandStream:
         self._res_w.close()
         self._t_open = self._t_flush = time.perf_counter()
         self._lead = max(1, round(nodemap.lead_s * nodemap.rate_hz))
-        self._chunk_n = max(1, round(0.005 * nodemap.rate_hz))
+        # samples per pipe message: 10 ms of them, at most a quarter of the lead
+        self._chunk_n = max(1, min(round(0.01 * nodemap.rate_hz), self._lead // 4))
 
     @property
     def sent(self) -> int:
@@ -400,6 +412,7 @@ class UdpCommandStream:
         self._raise_if_stopped()
         self._chunk.append((k, t, np.array(values, dtype=float)))
         self._written += 1
+        self._out_n += 1
         self._after_write(t)
 
     def write_block(self, k0: int, t: np.ndarray, values: np.ndarray) -> None:
@@ -407,13 +420,11 @@ class UdpCommandStream:
         self._raise_if_stopped()
         if len(t) == 0:
             return
-        self._flush()
+        self._take_chunk()
         ks = np.arange(k0, k0 + len(t), dtype=np.int64)
-        try:
-            self._data_w.send(("data", ks, np.asarray(t, float), np.array(values, float)))
-        except (BrokenPipeError, OSError):
-            pass  # the sender is gone; close() reports why
+        self._out.append(("data", ks, np.asarray(t, float), np.array(values, float)))
         self._written += len(t)
+        self._out_n += len(t)
         self._after_write(float(t[-1]))
 
     # --- what the recording gets besides the commands (no-ops without --record) -----------
@@ -422,17 +433,19 @@ class UdpCommandStream:
         """The model signals of samples k0, k0+1, … (CommandSink, before their commands)."""
         if self.recording is None or self._proc is None:
             return
-        self._flush()  # keep the pipe in sample order
-        self._send(("signals", k0, np.asarray(t, float), np.array(rows, float)))
+        self._take_chunk()  # keep the pipe in sample order
+        self._out.append(("signals", k0, np.asarray(t, float), np.array(rows, float)))
 
     def event(self, kind: str, text: str, index: int = -1) -> None:
         if self.recording is not None:
             self._side.append(("event", time.perf_counter(), kind, text, index))
 
-    def measured(self, seq: int, t: float, values) -> None:
-        """An accepted measured-input packet (the input server's thread)."""
+    def measured(self, seq: int, t: float, values, arrival: float | None = None) -> None:
+        """An accepted measured-input packet (the input server's thread), received at
+        `arrival` (time.perf_counter() seconds; default: now)."""
         if self.recording is not None:
-            self._side.append(("measured", seq, time.perf_counter(), t, np.array(values)))
+            when = time.perf_counter() if arrival is None else arrival
+            self._side.append(("measured", seq, when, t, np.array(values)))
 
     def _send(self, msg) -> None:
         try:
@@ -443,7 +456,7 @@ class UdpCommandStream:
     def _after_write(self, t: float) -> None:
         self._model_t = t
         now = time.perf_counter()
-        if len(self._chunk) >= self._chunk_n or now - self._t_flush > 0.002:
+        if self._out_n >= self._chunk_n or now - self._t_flush > 0.005:
             self._flush()
         if self._written - self._sent.value > self._lead:
             self._flush()  # the sender must see everything before we wait for it
@@ -457,15 +470,22 @@ class UdpCommandStream:
             self._blocked_s += time.perf_counter() - t0
             self._raise_if_stopped()
 
-    def _flush(self) -> None:
+    def _take_chunk(self) -> None:
+        """The samples written one by one, as one "data" message of the next batch."""
         if self._chunk:
             ks = np.array([c[0] for c in self._chunk], dtype=np.int64)
             ts = np.array([c[1] for c in self._chunk])
             vs = np.vstack([c[2] for c in self._chunk])
             self._chunk = []
-            self._send(("data", ks, ts, vs))
+            self._out.append(("data", ks, ts, vs))
+
+    def _flush(self) -> None:
+        self._take_chunk()
         while self._side:
-            self._send(self._side.popleft())
+            self._out.append(self._side.popleft())
+        if self._out:
+            out, self._out, self._out_n = self._out, [], 0
+            self._send(out[0] if len(out) == 1 else ("batch", out))
         self._t_flush = time.perf_counter()
 
     def request_stop(self, reason: str) -> None:
@@ -591,6 +611,7 @@ class _Inbox:
         self.done = False
         self.status = "ok"
         self._lost = False
+        self.t_measured: float | None = None  # when the last measured packet was recorded
         self.cv = threading.Condition()
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -610,16 +631,17 @@ class _Inbox:
                     self._lost = True
                     self.cv.notify()
                 return
-            if msg[0] in ("signals", "event", "measured"):
-                self._record(msg)
-                continue
-            with self.cv:
-                if msg[0] == "data":
-                    _, ks, ts, vs = msg
-                    self.items.extend(zip(ks.tolist(), ts.tolist(), vs, strict=True))
-                else:
-                    self.done, self.status = True, msg[1]
-                self.cv.notify()
+            for m in msg[1] if msg[0] == "batch" else (msg,):
+                if m[0] in ("signals", "event", "measured"):
+                    self._record(m)
+                    continue
+                with self.cv:
+                    if m[0] == "data":
+                        _, ks, ts, vs = m
+                        self.items.extend(zip(ks.tolist(), ts.tolist(), vs, strict=True))
+                    else:
+                        self.done, self.status = True, m[1]
+                    self.cv.notify()
             if msg[0] == "end" and self.recording is None:
                 return  # (a recording still takes measured packets and events: the ramp's)
 
@@ -635,6 +657,19 @@ class _Inbox:
         else:
             _, seq, host, t, values = msg
             rec.measured(seq, rec.host_time(host), t, values)
+            self.t_measured = time.perf_counter()
+
+    def await_measured(self, quiet_s: float, most_s: float) -> None:
+        """After the last packet: keep recording the rig's answers (they come a round trip
+        later) until none came for `quiet_s`, at most `most_s`; not if none ever came."""
+        if self.t_measured is None:
+            return
+        start = time.perf_counter()
+        while not self.lost:
+            now = time.perf_counter()
+            if now - max(self.t_measured, start) > quiet_s or now - start > most_s:
+                return
+            time.sleep(0.005)
 
     def get(self, until: float | None, stop_flag):
         """The next sample, None at the end, "stop" on a stop request, "late" after `until`."""
@@ -711,6 +746,8 @@ def _sender_main(
         inbox = _Inbox(data_r, cfg["parent_pid"], recording)
         loop = _Pacer(nm, sock, cfg, inbox, record, sent, stop_flag, stop_text, recording)
         rep = loop.run()
+        if recording is not None and stop_flag.value != ABORT:
+            inbox.await_measured(MEASURED_QUIET_S, MEASURED_WAIT_S)
         if inbox.lost:  # nobody else will say it
             _say(f"rig stream: STOPPED SAFELY: {rep.stopped}; {rep.packets} packets sent")
         if rep.stopped:
@@ -789,27 +826,59 @@ class LatenessLog:
 
 
 class SendLog:
-    """When and how late the last packets left, in shared memory, for a live view.
+    """When, how late and with which values the last packets left, in shared memory, for
+    a live view.
 
-    The sender writes three numbers per packet (`add`: no lock, no pipe, ~0.3 us); a reader
-    in the other process takes the last second (`recent`). Torn reads are possible and
-    harmless: each slot carries its packet number and a slot being rewritten is skipped.
+    The sender writes a slot per packet (`add`: no lock, no pipe, a few us); a reader in the
+    other process takes the last second (`recent`) or the packets since one it has seen
+    (`since`: the commands as they left, the safe ramp included). Torn reads are possible
+    and harmless: each slot carries its packet number and a slot being rewritten is skipped.
     """
 
-    def __init__(self, ctx, rate_hz: float, seconds: float = 2.0):
+    def __init__(self, ctx, rate_hz: float, seconds: float = 2.0, channels: int = 0):
         self.size = max(256, int(math.ceil(seconds * rate_hz)))
+        self.channels = channels
         self._num = ctx.RawArray("q", self.size)  # packet number + 1 (0: never written)
         self._when = ctx.RawArray("d", self.size)  # perf_counter when it left
         self._late = ctx.RawArray("d", self.size)  # seconds after its deadline (NaN: unpaced)
+        self._vals = ctx.RawArray("d", self.size * max(channels, 1))  # its channel values
         self._count = ctx.RawValue("q", 0)
+        self._view: np.ndarray | None = None
 
-    def add(self, i: int, when: float, late: float) -> None:
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_view": None}  # a numpy view is rebuilt in each process
+
+    def _values(self) -> np.ndarray:
+        if self._view is None:
+            self._view = np.frombuffer(self._vals).reshape(self.size, max(self.channels, 1))
+        return self._view
+
+    def add(self, i: int, when: float, late: float, values=None) -> None:
         j = i % self.size
         self._num[j] = 0
         self._when[j] = when
         self._late[j] = late
+        if values is not None and self.channels:
+            self._values()[j] = values
         self._num[j] = i + 1
         self._count.value = i + 1
+
+    def since(self, first: int) -> tuple[np.ndarray, np.ndarray]:
+        """(packet numbers, channel values) of the packets from number `first` on that the
+        ring still holds, oldest first (earlier ones were overwritten: the reader fell
+        more than `size` packets behind)."""
+        n = self.count
+        first = max(first, n - self.size)
+        if first >= n:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, self.channels))
+        nums = np.arange(first, n)
+        idx = nums % self.size
+        vals = self._values()[idx, : self.channels].copy()
+        ok = np.frombuffer(self._num, dtype=np.int64)[idx] == nums + 1  # not being rewritten
+        if not ok.all():  # a slot being rewritten: stop before it (it is read next time)
+            cut = int(np.argmin(ok))
+            nums, vals = nums[:cut], vals[:cut]
+        return nums, vals
 
     @property
     def count(self) -> int:
@@ -908,7 +977,7 @@ class _Pacer:
             self.sock.sendto(self.pack(i, t, values), self.addr)
             now = time.perf_counter()
             if self.send_log is not None:
-                self.send_log.add(i, now, now - deadline if self.realtime else math.nan)
+                self.send_log.add(i, now, now - deadline if self.realtime else math.nan, values)
             if t_first is None:
                 t_first = now
             log_failed = None
@@ -972,7 +1041,7 @@ class _Pacer:
                 if self.send_log is not None:
                     now = time.perf_counter()
                     lag = now - (wall0 + i / rate) if self.realtime else math.nan
-                    self.send_log.add(i, now, lag)
+                    self.send_log.add(i, now, lag, rows[m])
                 if self.record is not None:
                     self.record.write(k, k / rate, rows[m])
                 if rec is not None:
