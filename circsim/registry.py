@@ -31,6 +31,7 @@ DEVICE_MODULES = (
     "circsim.devices.diode",
     "circsim.devices.controlled",
     "circsim.devices.switch",
+    "circsim.devices.tline",
 )
 
 
@@ -110,7 +111,6 @@ UNSUPPORTED: dict[str, str] = {
     "m": "MOSFETs (M)",
     "j": "JFETs (J)",
     "z": "MESFETs (Z)",
-    "t": "transmission lines (T)",
     "o": "lossy transmission lines (O)",
     "u": "uniform RC lines / digital primitives (U)",
     "a": "XSPICE code model",

@@ -31,21 +31,23 @@ INT_FIELDS = (
     "method maxord itl4 max_flips bp_i n_bp bp_final nhist have_xprev have_x_load lu_valid "
     "order flips_here event_tries cause need_bp external_change pause_each_step chunk_rows "
     "chunk_steps steps rejected_lte rejected_newton event_retries flips newton_iterations "
-    "factorizations worst err_idx sparse size n_nl n_fl n_kept plan_changes dc dc_values"
+    "factorizations worst err_idx sparse size n_nl n_fl n_kept plan_changes dc dc_values "
+    "n_dl dl_cap dl_head dl_count n_dbp dbp_cap"
 ).split()
 FLOAT_FIELDS = (
     "reltol abstol vntol chgtol trtol gmin tmax hmin event_hmin tstop tstart t h h_saved h_acc "
-    "next_bp err_t err_h source_scale"
+    "next_bp err_t err_h source_scale dl_hmax dl_keep"
 ).split()
 FLOAT_ARRAYS = (
     "JG JS b_const tvs_sign nls_sign p_signs s_v atol o_c1 o_c2 prm dmem bp x xprev xnew xit "
     "xguess x_load qdot hist_t hist_q q_new qdot_new beta tvg tvb tvs nlg nlrhs nlq nls J0 J "
-    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work fl_hist fl_scale fl_new"
+    "rhs0 rhs lu lu_data work_q work_s work_n sp_lu sp_work fl_hist fl_scale fl_new "
+    "dl_buf dl_c dl_td dl_rel dl_abs dbp"
 ).split()
 INT_ARRAYS = (
     "tvg_pos tvs_pos tvs_slot nlg_pos nls_pos nls_slot tvb_rows nlrhs_rows p_rows p_states "
     "s_k s_c tvs_k tvs_c nls_k nls_c nls_qslot nlq_states o_i1 o_i2 piv ev_hit sp_plan "
-    "fl_valid fl_act fl_of_ev sp_kept"
+    "fl_valid fl_act fl_of_ev sp_kept dl_i"
 ).split()
 # The circuit's device functions (device_source writes them, in a small library of their
 # own), which the core (engine.c, compiled once) calls through these pointers of Ctx.
@@ -122,6 +124,8 @@ class Source:
         self.n_nl = 0
         self.externals: list = []  # (source device, dmem flag index, dmem value index)
         self.dc_params: dict[int, tuple[int, int]] = {}  # id(source) -> prm (has DC, DC)
+        # delayed waves (transmission lines): (terms over x, delay, corner REL, ABS) each
+        self.waves: list[tuple[list[tuple[int, float]], float, float, float]] = []
 
     def p(self, v: float) -> str:
         self.prm.append(float(v))
@@ -256,6 +260,25 @@ class Source:
             self.update.append(f"c->tvb[{d.slots[0]}] = -_i; c->tvb[{d.slots[1]}] = _i; }}")
         if d.ci is not None:
             self.update.append("}")
+
+    def _tline(self, d) -> None:
+        """A transmission line (circsim.devices.tline): its two waves go to the core's
+        record (Kernel binds `waves`), and each port's source is the other port's wave
+        TD ago; in the bias point the coupling to the other port's present wave instead."""
+        k = len(self.waves)
+        el = d.element
+        for terms in d.waves():
+            self.waves.append((terms, d.td, el.rel, el.abs))
+        td = self.p(d.td)
+        dc = [self.p(v) for v in d.dc_coupling()]
+        g, (b1, b2) = d.g_slots, d.b_slots
+        on = " ".join(f"c->tvg[{s}] = {v};" for s, v in zip(g, dc, strict=True))
+        off = " ".join(f"c->tvg[{s}] = 0.0;" for s in g)
+        self.update += [
+            f"if (c->dc) {{ {on} c->tvb[{b1}] = 0.0; c->tvb[{b2}] = 0.0; }}",
+            f"else {{ {off} c->tvb[{b1}] = cs_delayed(c, {k + 1}, t - {td});",
+            f"  c->tvb[{b2}] = cs_delayed(c, {k}, t - {td}); }}",
+        ]
 
     def _equations(self, d) -> None:
         """An EquationDevice (circsim.devices.equations): the C of its contribution trees,

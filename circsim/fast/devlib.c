@@ -86,3 +86,25 @@ static double cs_table_slope_dyn(double x, const double *p, i64 n) {
     if (k < 0 || k >= n - 1) return NAN;
     return (p[2 * k + 3] - p[2 * k + 1]) / (p[2 * k + 2] - p[2 * k]);
 }
+
+/* ---- delayed waves (transmission lines) ------------------------------------------------
+ * Wave k of the ring the core records at every accepted point (engine.c, dl_record) at
+ * time t, linear between the two records around it; before the first record the first
+ * (the start point held since t = −∞), past the last the last (the step never reaches
+ * further than the shortest delay). No history yet (the bias point): 0. */
+static inline double cs_delayed(const Ctx *c, i64 k, double t) {
+    i64 n = c->dl_count, w = 1 + c->n_dl, cap = c->dl_cap, head = c->dl_head;
+    if (n == 0) return 0.0;
+#define CS_ROW(r) (c->dl_buf + ((head + (r)) % cap) * w)
+    if (t <= CS_ROW(0)[0]) return CS_ROW(0)[1 + k];
+    if (t >= CS_ROW(n - 1)[0]) return CS_ROW(n - 1)[1 + k];
+    i64 lo = 0, hi = n - 1; /* CS_ROW(lo)[0] < t < CS_ROW(hi)[0] */
+    while (hi - lo > 1) {
+        i64 mid = (lo + hi) / 2;
+        if (CS_ROW(mid)[0] <= t) lo = mid; else hi = mid;
+    }
+    const double *a = CS_ROW(lo), *b = CS_ROW(hi);
+#undef CS_ROW
+    double f = (t - a[0]) / (b[0] - a[0]);
+    return a[1 + k] + f * (b[1 + k] - a[1 + k]);
+}

@@ -20,7 +20,7 @@ typedef int64_t i64;
 
 /*@CTX@*/
 
-enum { ST_DONE = 0, ST_FULL = 1, ST_PAUSE = 2, ST_NEED_BP = 3 };
+enum { ST_DONE = 0, ST_FULL = 1, ST_PAUSE = 2, ST_NEED_BP = 3, ST_NEED_MEM = 4 };
 enum { ER_TSTEP = -1, ER_NEWTON = -2, ER_CHATTER = -3, ER_LOCATE = -4, ER_SINGULAR = -5 };
 enum { C_START, C_LTE, C_TMAX, C_BP, C_EVENT, C_NEWTON, C_STOP, C_RESTART, C_GROW };
 
@@ -582,9 +582,69 @@ static int next_breakpoint(Ctx *c, double t) {
            && (c->bp[c->bp_i] <= t
                || (c->bp[c->bp_i] - t < 10 * c->hmin && c->bp[c->bp_i] < c->tstop)))
         c->bp_i++;
-    if (c->bp_i < c->n_bp) { c->next_bp = c->bp[c->bp_i]; return 1; }
-    if (c->bp_final) { c->next_bp = c->tstop; return 1; }
-    return 0;
+    i64 gone = 0; /* the delay corners (dbp, sorted) reached by the same rule */
+    while (gone < c->n_dbp && (c->dbp[gone] <= t || c->dbp[gone] - t < 10 * c->hmin)) gone++;
+    if (gone) {
+        memmove(c->dbp, c->dbp + gone, sizeof(double) * (size_t)(c->n_dbp - gone));
+        c->n_dbp -= gone;
+    }
+    double b;
+    if (c->bp_i < c->n_bp) b = c->bp[c->bp_i];
+    else if (c->bp_final) b = c->tstop;
+    else return 0;
+    if (c->n_dbp && c->dbp[0] < b) b = c->dbp[0];
+    c->next_bp = b;
+    return 1;
+}
+
+/* ---- delayed waves (transmission lines: circsim/devices/tline.py) -------------------
+ * Each wave k is a linear functional of x (up to three terms dl_i/dl_c), recorded at every
+ * accepted point into the ring dl_buf (rows of t and the n_dl waves, oldest at dl_head);
+ * the device code interpolates it at t − TD (devlib.c, cs_delayed). Rows older than the
+ * longest delay are dropped, keeping one before it; Python grows the ring and the corner
+ * list when ck_run returns ST_NEED_MEM. A wave whose slope changes at the point before
+ * the newest one by more than dl_rel·max(|slopes|) + dl_abs has a corner there, which
+ * reaches the other port TD later: a breakpoint (ngspice's TRAaccept). */
+static void add_delay_corner(Ctx *c, double b) {
+    if (!(b > c->t + 10 * c->hmin) || b >= c->tstop) return;
+    i64 i = c->n_dbp;
+    while (i > 0 && c->dbp[i - 1] > b) i--;
+    if (i > 0 && c->dbp[i - 1] == b) return;
+    memmove(c->dbp + i + 1, c->dbp + i, sizeof(double) * (size_t)(c->n_dbp - i));
+    c->dbp[i] = b;
+    c->n_dbp++;
+    if (b < c->next_bp) c->next_bp = b;
+}
+
+static double *dl_row(Ctx *c, i64 r) {
+    return c->dl_buf + ((c->dl_head + r) % c->dl_cap) * (1 + c->n_dl);
+}
+
+static void dl_record(Ctx *c) {
+    i64 w = 1 + c->n_dl;
+    while (c->dl_count >= 2 && dl_row(c, 1)[0] <= c->t - c->dl_keep) {
+        c->dl_head = (c->dl_head + 1) % c->dl_cap;
+        c->dl_count--;
+    }
+    double *row = dl_row(c, c->dl_count);
+    row[0] = c->t;
+    for (i64 k = 0; k < c->n_dl; k++) {
+        double v = 0.0;
+        for (i64 j = 3 * k; j < 3 * k + 3; j++)
+            if (c->dl_i[j] >= 0) v += c->dl_c[j] * c->x[c->dl_i[j]];
+        row[1 + k] = v;
+    }
+    c->dl_count++;
+    if (c->dl_count < 3) return;
+    const double *r0 = dl_row(c, c->dl_count - 3), *r1 = dl_row(c, c->dl_count - 2);
+    double h1 = r1[0] - r0[0], h2 = row[0] - r1[0];
+    if (!(h1 > 0.0) || !(h2 > 0.0)) return;
+    for (i64 k = 1; k < w; k++) {
+        double d1 = (row[k] - r1[k]) / h2, d0 = (r1[k] - r0[k]) / h1;
+        double a = fabs(d1), b = fabs(d0);
+        if (fabs(d1 - d0) >= c->dl_rel[k - 1] * (a >= b ? a : b) + c->dl_abs[k - 1])
+            add_delay_corner(c, r1[0] + c->dl_td[k - 1]);
+    }
 }
 
 static void emit(Ctx *c, double *out) {
@@ -628,8 +688,13 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         c->cause = C_BP;
     }
     double *beta = c->beta;
+    if (c->n_dl && c->dl_count == 0) dl_record(c); /* the start point: the waves before it */
     while (c->t < c->tstop * (1 - 1e-15) - 1e-300) {
+        /* room for this step's record and corners, before anything of the step is done */
+        if (c->n_dl && (c->dl_count >= c->dl_cap || c->n_dbp + c->n_dl > c->dbp_cap))
+            return ST_NEED_MEM;
         double t = c->t, h = c->h;
+        if (h > c->dl_hmax) h = c->dl_hmax; /* t + h − TD is never past the last record */
         int hit_bp = 0;
         if (t + h >= c->next_bp - c->hmin) {
             c->h_saved = h;
@@ -730,6 +795,7 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         c->hist_t[0] = t;
         if (c->nhist < 4) c->nhist++;
         if (c->n_fl) accept_flows(c);
+        if (c->n_dl) dl_record(c);
         c->steps++;
         emit(c, out);
         c->h_acc = h;

@@ -307,7 +307,48 @@ class Kernel:
         b("sp_kept", np.zeros(2 * MAX_PLANS, dtype=np.int64))
         b("ev_hit", np.zeros(max(1, ints["n_ev"]), dtype=np.int64))
         b("causes", np.zeros(CHUNK, dtype=np.uint8))
+        self._bind_waves(ctx, src.waves)
         return ctx
+
+    def _bind_waves(self, ctx: Ctx, waves: list) -> None:
+        """The delayed waves of the transmission lines (engine.c's dl_*): each one's
+        terms over x, delay and corner test, an empty record and corner list."""
+        nw = len(waves)
+        cols = np.full(3 * max(1, nw), -1, dtype=np.int64)
+        coefs = np.zeros(3 * max(1, nw))
+        for k, (terms, _, _, _) in enumerate(waves):
+            for j, (i, cf) in enumerate(t for t in terms if t[0] >= 0):
+                cols[3 * k + j], coefs[3 * k + j] = i, cf
+        self._bind(ctx, "dl_i", cols)
+        self._bind(ctx, "dl_c", coefs)
+        for name, j in (("dl_td", 1), ("dl_rel", 2), ("dl_abs", 3)):
+            self._bind(ctx, name, np.asarray([w[j] for w in waves], dtype=float))
+        ctx.n_dl = nw
+        ctx.dl_hmax = min((w[1] for w in waves), default=np.inf)
+        ctx.dl_keep = max((w[1] for w in waves), default=0.0)
+        ctx.dl_cap = ctx.dl_head = ctx.dl_count = ctx.n_dbp = ctx.dbp_cap = 0
+        if nw:
+            self.grow_delays(ctx)
+
+    def grow_delays(self, ctx: Ctx) -> None:
+        """Room for the next step's record and corners (ck_run's ST_NEED_MEM): the record
+        ring doubled and unrolled (oldest row first), the corner list doubled."""
+        w = 1 + ctx.n_dl
+        cap, count, head = ctx.dl_cap, ctx.dl_count, ctx.dl_head
+        if count >= cap:
+            new = np.zeros((max(256, 2 * cap), w))
+            if count:
+                rows = (head + np.arange(count)) % cap
+                new[:count] = self._keep["dl_buf"].reshape(cap, w)[rows]
+            self._bind(ctx, "dl_buf", new.ravel())
+            ctx.dl_cap, ctx.dl_head = len(new), 0
+        if ctx.n_dbp + ctx.n_dl > ctx.dbp_cap:
+            size = max(64, 2 * ctx.dbp_cap, ctx.n_dbp + 2 * ctx.n_dl)
+            dbp = np.zeros(size)
+            if ctx.n_dbp:
+                dbp[: ctx.n_dbp] = self._keep["dbp"][: ctx.n_dbp]
+            self._bind(ctx, "dbp", dbp)
+            ctx.dbp_cap = size
 
     # ---- sparse plans: one set per role (bias point "dc", transient "tran") ------------
     def use_plans(self, role: str) -> None:
@@ -534,6 +575,10 @@ class Kernel:
     def linearise(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(G, C) in the layout's data form at (x, t): G = dF/dx, C = P·dq/dx (engine.c's
         ck_linearise); `linearise` below makes matrices of them."""
+        if self.src.waves:  # e^(−jωTD) is not a G + jωC
+            raise NotSupportedError(
+                "not supported yet: the small-signal linearisation of a transmission line"
+            )
         size = self.sys.layout.size
         x = np.ascontiguousarray(x, dtype=float)
         G, Cq = np.zeros(max(1, size)), np.zeros(max(1, size))
@@ -707,6 +752,9 @@ class CompiledTransient(Transient):
                         ctx.external_change = 1
                     continue
                 if status == 1:
+                    continue
+                if status == 4:  # the transmission lines' record is full
+                    kern.grow_delays(ctx)
                     continue
                 if kern._callback_error is not None:
                     raise kern._callback_error

@@ -227,7 +227,11 @@ class System:
                     )
                 vparent[ra] = rb
                 vbranches.append(d)
-            if d.conducts_dc:
+            pairs = getattr(d, "dc_pairs", None)
+            if pairs is not None:  # a device that says where it conducts (T: port to port)
+                for p, q in pairs():
+                    parent[find(node_id(p))] = find(node_id(q))
+            elif d.conducts_dc:
                 parent[find(a)] = find(b)
                 inner = getattr(d, "anode_int", None)  # a diode's RS internal node
                 if inner is not None and inner != idx[0]:

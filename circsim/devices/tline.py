@@ -1,0 +1,201 @@
+"""The lossless transmission line T (SPICE's TRA): two ports coupled through a delay.
+
+    T n1+ n1- n2+ n2- Z0=z [TD=t | F=f [NL=nl]]      TD = NL/F, NL 0.25 by default
+
+Each port is a resistance Z0 in series with a source that carries the wave the other
+port sent TD earlier (the method of characteristics, Branin's model, as ngspice's TRA):
+
+    v1(t) − Z0·i1(t) = v2(t − TD) + Z0·i2(t − TD)
+    v2(t) − Z0·i2(t) = v1(t − TD) + Z0·i1(t − TD)
+
+with i1, i2 the branch currents into n1+ and n2+ (I(T1) is i1). In `.OP`/`.DC` the
+delayed values are the present ones, so v1 = v2 and i1 = −i2: the line is a short between
+its ports through its conductors (its two references are not joined). The delayed waves
+are linear functionals of x that the compiled kernel records at every accepted point and
+interpolates (engine.c, `dl_*`); the element declares them (`waves`), codegen's `_tline`
+writes the per-step sources, and the step is at most the shortest delay. The Python
+engine runs the bias point only and refuses a transient ("not supported yet").
+A wave's slope change beyond REL·max(|slopes|) + ABS at a recorded point is a corner: a
+breakpoint at that point + TD (ngspice's TRAaccept rule). No I/O here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from circsim import circuit as C
+from circsim.devices.base import Device, SignalMap, TvValues
+from circsim.mna import Stamps, Unknowns
+from circsim.registry import Param, Signature, register
+
+# ngspice's REL is 1, which finds only slope reversals (a ramp that starts from flat is
+# missed); 0.5 also finds a slope halving or doubling, hence every corner of a PULSE
+REL_DEFAULT = 0.5
+ABS_DEFAULT = 1.0
+
+
+@dataclass
+class TransmissionLine(C.Element):
+    """T n1+ n1- n2+ n2- Z0= TD=: a lossless line (nodes: port 1's pair, port 2's)."""
+
+    z0: float = 0.0  # characteristic impedance (Ω; mmHg·s/mL)
+    td: float = 0.0  # one-way delay (s)
+    rel: float = REL_DEFAULT  # corner test: relative slope change
+    abs: float = ABS_DEFAULT  # corner test: absolute slope change (V/s)
+
+
+def build_t(card, scope, ctx) -> TransmissionLine:
+    from circsim.elaborate.cardfields import split
+    from circsim.elaborate.elements import _check_keywords, _extra
+    from circsim.elaborate.expressions import field_number
+    from circsim.errors import NetlistError, NotSupportedError
+
+    sp = split(card, 4, "n1+ n1- n2+ n2-")
+    for key in ("ic", "v1", "i1", "v2", "i2"):
+        if key in sp.keywords:
+            raise NotSupportedError(
+                f"not supported yet: initial conditions of a transmission line ({card.name}: "
+                f"{key.upper()}=); it starts from the bias point",
+                sp.keywords[key].pos,
+            )
+    _check_keywords(card, sp, ctx)
+    _extra(card, sp.positional + sum(sp.after.values(), []), "field (T takes KEY=value)")
+    kw = sp.keywords
+
+    def number(key: str) -> float | None:
+        return field_number(kw[key].value, scope, key.upper()) if key in kw else None
+
+    z0 = number("z0")
+    if z0 is None:
+        z0 = number("zo")
+    if z0 is None:
+        raise NetlistError(
+            f"{card.name}: Z0= (the characteristic impedance) must be given", card.pos
+        )
+    if not z0 > 0 or not math.isfinite(z0):
+        raise NetlistError(
+            f"{card.name}: Z0 must be positive, got {z0:g}", kw["z0" if "z0" in kw else "zo"].pos
+        )
+    td = number("td")
+    if td is None:
+        f = number("f")
+        if f is None:
+            raise NetlistError(f"{card.name}: give TD= (the delay) or F= [NL=]", card.pos)
+        nl = number("nl")
+        nl = 0.25 if nl is None else nl
+        if not f > 0 or not nl > 0:
+            raise NetlistError(f"{card.name}: F and NL must be positive", kw["f"].pos)
+        td = nl / f
+    if not td > 0 or not math.isfinite(td):
+        raise NetlistError(f"{card.name}: the delay TD must be positive, got {td:g}", card.pos)
+    rel, ab = number("rel"), number("abs")
+    return TransmissionLine(
+        scope.element(card.name),
+        tuple(scope.node(w.text) for w in sp.nodes),
+        z0=z0,
+        td=td,
+        rel=REL_DEFAULT if rel is None else rel,
+        abs=ABS_DEFAULT if ab is None else ab,
+        pos=card.pos,
+    )
+
+
+def tline_card(el: TransmissionLine, p) -> str:
+    from circsim.netlist.printer import _num
+
+    s = f"{p.head(el)} Z0={_num(el.z0)} TD={_num(el.td)}"
+    if el.rel != REL_DEFAULT:
+        s += f" REL={_num(el.rel)}"
+    if el.abs != ABS_DEFAULT:
+        s += f" ABS={_num(el.abs)}"
+    return s
+
+
+@register(
+    TransmissionLine,
+    Signature(
+        "t",
+        "lossless transmission line",
+        4,
+        ("T n1+ n1- n2+ n2- Z0=z0 TD=td", "T n1+ n1- n2+ n2- Z0=z0 F=f [NL=nl]"),
+        keywords=(
+            Param("z0", "Ω", None, "characteristic impedance (also ZO=)"),
+            Param("zo", "Ω", None, "characteristic impedance (Z0= spelled with the letter O)"),
+            Param("td", "s", None, "one-way delay"),
+            Param("f", "Hz", None, "frequency at which the line is NL wavelengths long"),
+            Param("nl", "", 0.25, "normalised length at F: TD = NL/F"),
+            Param("rel", "", REL_DEFAULT, "corner test: relative change of a wave's slope"),
+            Param("abs", "V/s", ABS_DEFAULT, "corner test: absolute change of a wave's slope"),
+        ),
+        doc=(
+            "Lossless line (ngspice TRA): each port is Z0 in series with the wave the other "
+            "port sent TD earlier; a short between the ports in .OP/.DC. Compiled engine only "
+            "in a transient."
+        ),
+        build=build_t,
+        example="T1 a 0 b 0 Z0=50.0 TD=1e-09",
+    ),
+    printer=tline_card,
+)
+class TransmissionLineDevice(Device):
+    time_varying = True  # the delayed waves are per-step sources
+    needs_branch = True
+    emitter = "_tline"
+
+    def __init__(self, element: TransmissionLine) -> None:
+        super().__init__(element)
+        self.z0 = float(element.z0)
+        self.td = float(element.td)
+
+    def allocate_branches(self, ix: Unknowns) -> None:
+        self.branch = ix.add_branch(self.name)  # i1, into n1+: I(T1)
+        self.branch2 = ix.add_branch(self.name + "#2")  # i2, into n2+
+
+    def dc_pairs(self) -> list[tuple[int, int]]:
+        """Where it conducts in DC (System's DC-path check): port to port."""
+        a1, b1, a2, b2 = self.idx
+        return [(a1, a2), (b1, b2)]
+
+    def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
+        a1, b1, a2, b2 = self.idx
+        j1, j2 = self.branch, self.branch2
+        st.add_voltage_branch(a1, b1, j1)
+        st.add_g(j1, j1, -self.z0)
+        st.add_voltage_branch(a2, b2, j2)
+        st.add_g(j2, j2, -self.z0)
+        # the bias point's coupling (the other port's present wave), 0 in a transient
+        self.g_slots = [
+            st.tv_g_slot(j1, a2),
+            st.tv_g_slot(j1, b2),
+            st.tv_g_slot(j1, j2),
+            st.tv_g_slot(j2, a1),
+            st.tv_g_slot(j2, b1),
+            st.tv_g_slot(j2, j1),
+        ]
+        self.b_slots = [st.tv_b_slot(j1), st.tv_b_slot(j2)]
+
+    def waves(self) -> list[list[tuple[int, float]]]:
+        """The two outgoing waves as terms (column, coefficient) of x: port 1's
+        v1 + Z0·i1 (what port 2 receives TD later), then port 2's."""
+        a1, b1, a2, b2 = self.idx
+        return [
+            [(a1, 1.0), (b1, -1.0), (self.branch, self.z0)],
+            [(a2, 1.0), (b2, -1.0), (self.branch2, self.z0)],
+        ]
+
+    def dc_coupling(self) -> list[float]:
+        return [-1.0, 1.0, -self.z0] * 2
+
+    def update(self, t: float, tv: TvValues) -> None:
+        if not tv.dc:
+            from circsim.errors import NotSupportedError
+
+            raise NotSupportedError(
+                f"not supported yet: the transmission line {self.name} in a transient of "
+                "the Python engine (the compiled engine runs it: ENGINE=AUTO or C)",
+                self.pos,
+            )
+        for s, v in zip(self.g_slots, self.dc_coupling(), strict=True):
+            tv.g[s] = v
+        tv.b[self.b_slots[0]] = tv.b[self.b_slots[1]] = 0.0
