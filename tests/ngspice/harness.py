@@ -7,6 +7,7 @@ per-signal tolerances:
     * compare: V(out) nrms=3e-3 max=8e-2      one line per judged signal
     * ngspice-translate: limit pwr table      named rewrites for ngspice (see TRANSLATIONS)
     * ngspice-tmax: 2u                        TMAX of the tight reference run
+    * kernel-only: why                        the Python engine refuses it (checked)
 
 The harness hands ngspice a translated copy of the deck with tight tolerances
 (`TIGHT_OPTIONS`), a small TMAX and a `.control` block that writes the judged signals to a
@@ -232,6 +233,7 @@ class Case:
     tolerances: dict[str, tuple[float, float]] = field(default_factory=dict)
     translations: list[str] = field(default_factory=list)
     tmax: float | None = None
+    kernel_only: str = ""  # why the Python engine refuses the deck ("not supported yet")
 
     @property
     def signals(self) -> list[str]:
@@ -263,6 +265,8 @@ def parse_header(name: str, path: Path, text: str) -> Case:
             assert not unknown, f"{path}: unknown translation(s) {unknown}"
         elif low.startswith("* ngspice-tmax:"):
             case.tmax = _num(s.split(":", 1)[1].strip())
+        elif low.startswith("* kernel-only:"):
+            case.kernel_only = s.split(":", 1)[1].strip()
     assert case.tolerances, f"{path}: no '* compare:' lines"
     return case
 

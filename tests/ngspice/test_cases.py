@@ -8,8 +8,12 @@ The case's header holds its tolerances and the translations ngspice needs (see h
 
 from __future__ import annotations
 
+import os
+
 import harness as h
 import pytest
+
+from circsim.errors import NotSupportedError
 
 CLI_CASES = {"rc_pulse"}
 
@@ -18,6 +22,10 @@ CLI_CASES = {"rc_pulse"}
 def test_case_matches_ngspice(name: str, tmp_path) -> None:
     h.require_ngspice()
     case = h.load_case(name)
+    if case.kernel_only and os.environ.get("CIRCSIM_ENGINE") == "python":
+        with pytest.raises(NotSupportedError, match="not supported yet"):
+            h.run_circsim(case.path, workdir=tmp_path)
+        return
     deck = h.ngspice_deck(case.text, case.signals, case.translations, case.tmax)
     ref = h.run_ngspice(deck, tmp_path)
     via = "cli" if name in CLI_CASES else "api"
