@@ -203,6 +203,19 @@ class Switch(Element):
 
 
 @dataclass
+class TransmissionLine(Element):
+    """T n1+ n1- n2+ n2- Z0= TD=: a lossless line (nodes: port 1's pair, then port 2's)."""
+
+    z0: float = 0.0  # characteristic impedance (Ω; mmHg·s/mL)
+    td: float = 0.0  # one-way delay (s)
+    # the corner test of its waves (circsim.devices.tline): ngspice's REL is 1, which
+    # finds only slope reversals (a ramp that starts from flat is missed); 0.5 also finds
+    # a slope halving or doubling, hence every corner of a PULSE
+    rel: float = 0.5
+    abs: float = 1.0  # V/s
+
+
+@dataclass
 class Op:
     """.OP"""
 

@@ -70,6 +70,7 @@ class Device:
     initial_condition: str | None = None  # IC= is "voltage" v(n+,n-) or branch "current"
     default_output = False  # I(name) is among the signals written by default
     emitter: str | None = None  # its circsim.fast.codegen.Source method; None: not in the kernel
+    kernel_only_transient = ""  # what the Python engine's transient refuses ("not supported yet")
 
     def __init__(self, element) -> None:
         self.element = element

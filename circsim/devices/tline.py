@@ -21,99 +21,14 @@ breakpoint at that point + TD (ngspice's TRAaccept rule). No I/O here.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 from circsim import circuit as C
 from circsim.devices.base import Device, SignalMap, TvValues
 from circsim.mna import Stamps, Unknowns
 from circsim.registry import Param, Signature, register
 
-# ngspice's REL is 1, which finds only slope reversals (a ramp that starts from flat is
-# missed); 0.5 also finds a slope halving or doubling, hence every corner of a PULSE
-REL_DEFAULT = 0.5
-ABS_DEFAULT = 1.0
-
-
-@dataclass
-class TransmissionLine(C.Element):
-    """T n1+ n1- n2+ n2- Z0= TD=: a lossless line (nodes: port 1's pair, port 2's)."""
-
-    z0: float = 0.0  # characteristic impedance (Ω; mmHg·s/mL)
-    td: float = 0.0  # one-way delay (s)
-    rel: float = REL_DEFAULT  # corner test: relative slope change
-    abs: float = ABS_DEFAULT  # corner test: absolute slope change (V/s)
-
-
-def build_t(card, scope, ctx) -> TransmissionLine:
-    from circsim.elaborate.cardfields import split
-    from circsim.elaborate.elements import _check_keywords, _extra
-    from circsim.elaborate.expressions import field_number
-    from circsim.errors import NetlistError, NotSupportedError
-
-    sp = split(card, 4, "n1+ n1- n2+ n2-")
-    for key in ("ic", "v1", "i1", "v2", "i2"):
-        if key in sp.keywords:
-            raise NotSupportedError(
-                f"not supported yet: initial conditions of a transmission line ({card.name}: "
-                f"{key.upper()}=); it starts from the bias point",
-                sp.keywords[key].pos,
-            )
-    _check_keywords(card, sp, ctx)
-    _extra(card, sp.positional + sum(sp.after.values(), []), "field (T takes KEY=value)")
-    kw = sp.keywords
-
-    def number(key: str) -> float | None:
-        return field_number(kw[key].value, scope, key.upper()) if key in kw else None
-
-    z0 = number("z0")
-    if z0 is None:
-        z0 = number("zo")
-    if z0 is None:
-        raise NetlistError(
-            f"{card.name}: Z0= (the characteristic impedance) must be given", card.pos
-        )
-    if not z0 > 0 or not math.isfinite(z0):
-        raise NetlistError(
-            f"{card.name}: Z0 must be positive, got {z0:g}", kw["z0" if "z0" in kw else "zo"].pos
-        )
-    td = number("td")
-    if td is None:
-        f = number("f")
-        if f is None:
-            raise NetlistError(f"{card.name}: give TD= (the delay) or F= [NL=]", card.pos)
-        nl = number("nl")
-        nl = 0.25 if nl is None else nl
-        if not f > 0 or not nl > 0:
-            raise NetlistError(f"{card.name}: F and NL must be positive", kw["f"].pos)
-        td = nl / f
-    if not td > 0 or not math.isfinite(td):
-        raise NetlistError(f"{card.name}: the delay TD must be positive, got {td:g}", card.pos)
-    rel, ab = number("rel"), number("abs")
-    return TransmissionLine(
-        scope.element(card.name),
-        tuple(scope.node(w.text) for w in sp.nodes),
-        z0=z0,
-        td=td,
-        rel=REL_DEFAULT if rel is None else rel,
-        abs=ABS_DEFAULT if ab is None else ab,
-        pos=card.pos,
-    )
-
-
-def tline_card(el: TransmissionLine, p) -> str:
-    from circsim.netlist.printer import _num
-
-    s = f"{p.head(el)} Z0={_num(el.z0)} TD={_num(el.td)}"
-    if el.rel != REL_DEFAULT:
-        s += f" REL={_num(el.rel)}"
-    if el.abs != ABS_DEFAULT:
-        s += f" ABS={_num(el.abs)}"
-    return s
-
 
 @register(
-    TransmissionLine,
+    C.TransmissionLine,
     Signature(
         "t",
         "lossless transmission line",
@@ -125,25 +40,32 @@ def tline_card(el: TransmissionLine, p) -> str:
             Param("td", "s", None, "one-way delay"),
             Param("f", "Hz", None, "frequency at which the line is NL wavelengths long"),
             Param("nl", "", 0.25, "normalised length at F: TD = NL/F"),
-            Param("rel", "", REL_DEFAULT, "corner test: relative change of a wave's slope"),
-            Param("abs", "V/s", ABS_DEFAULT, "corner test: absolute change of a wave's slope"),
+            Param(
+                "rel", "", C.TransmissionLine.rel, "corner test: relative change of a wave's slope"
+            ),
+            Param(
+                "abs",
+                "V/s",
+                C.TransmissionLine.abs,
+                "corner test: absolute change of a wave's slope",
+            ),
         ),
         doc=(
             "Lossless line (ngspice TRA): each port is Z0 in series with the wave the other "
             "port sent TD earlier; a short between the ports in .OP/.DC. Compiled engine only "
             "in a transient."
         ),
-        build=build_t,
+        build="circsim.elaborate.elements:build_t",
         example="T1 a 0 b 0 Z0=50.0 TD=1e-09",
     ),
-    printer=tline_card,
+    printer="circsim.netlist.printer:tline_card",
 )
 class TransmissionLineDevice(Device):
     time_varying = True  # the delayed waves are per-step sources
     needs_branch = True
     emitter = "_tline"
 
-    def __init__(self, element: TransmissionLine) -> None:
+    def __init__(self, element: C.TransmissionLine) -> None:
         super().__init__(element)
         self.z0 = float(element.z0)
         self.td = float(element.td)
@@ -187,15 +109,15 @@ class TransmissionLineDevice(Device):
     def dc_coupling(self) -> list[float]:
         return [-1.0, 1.0, -self.z0] * 2
 
-    def update(self, t: float, tv: TvValues) -> None:
-        if not tv.dc:
-            from circsim.errors import NotSupportedError
+    @property
+    def kernel_only_transient(self) -> str:
+        return f"the transmission line {self.name}"
 
-            raise NotSupportedError(
-                f"not supported yet: the transmission line {self.name} in a transient of "
-                "the Python engine (the compiled engine runs it: ENGINE=AUTO or C)",
-                self.pos,
-            )
-        for s, v in zip(self.g_slots, self.dc_coupling(), strict=True):
+    def update(self, t: float, tv: TvValues) -> None:
+        """The bias point's coupling; in a transient the Python engine has no record of
+        the waves (its transient refuses the line), so only the constant part: the
+        Jacobian, with the delayed sources at 0."""
+        coupling = self.dc_coupling() if tv.dc else [0.0] * 6
+        for s, v in zip(self.g_slots, coupling, strict=True):
             tv.g[s] = v
         tv.b[self.b_slots[0]] = tv.b[self.b_slots[1]] = 0.0

@@ -10,12 +10,23 @@ device). This module must not flatten subcircuits or touch files.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol
 
-from circsim.circuit import Capacitor, Coupling, Diode, Element, Inductor, Model, Resistor, Switch
+from circsim.circuit import (
+    Capacitor,
+    Coupling,
+    Diode,
+    Element,
+    Inductor,
+    Model,
+    Resistor,
+    Switch,
+    TransmissionLine,
+)
 from circsim.elaborate.cardfields import Split, split, take_nodes
 from circsim.elaborate.expressions import Scope, field_number, field_value
-from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
+from circsim.errors import NetlistError, NetlistSyntaxError, NotSupportedError, SourcePos
 from circsim.netlist.deck import Card, Field, Word
 from circsim.registry import card as signature
 
@@ -410,3 +421,55 @@ def _on(sp: Split) -> bool | None:
     if "off" in sp.flags:
         return False
     return None
+
+
+def build_t(card: Card, scope: Scope, ctx: Context) -> Element:
+    """T n1+ n1- n2+ n2- Z0= (TD= | F= [NL=]) [REL=] [ABS=] (circsim.devices.tline)."""
+    sp = split(card, 4, "n1+ n1- n2+ n2-")
+    for key in ("ic", "v1", "i1", "v2", "i2"):
+        if key in sp.keywords:
+            raise NotSupportedError(
+                f"not supported yet: initial conditions of a transmission line ({card.name}: "
+                f"{key.upper()}=); it starts from the bias point",
+                sp.keywords[key].pos,
+            )
+    _check_keywords(card, sp, ctx)
+    _extra(card, sp.positional + sum(sp.after.values(), []), "field (T takes KEY=value)")
+    kw = sp.keywords
+
+    def number(key: str) -> float | None:
+        return field_number(kw[key].value, scope, key.upper()) if key in kw else None
+
+    z0 = number("z0")
+    if z0 is None:
+        z0 = number("zo")
+    if z0 is None:
+        raise NetlistError(
+            f"{card.name}: Z0= (the characteristic impedance) must be given", card.pos
+        )
+    if not z0 > 0 or not math.isfinite(z0):
+        raise NetlistError(
+            f"{card.name}: Z0 must be positive, got {z0:g}", kw["z0" if "z0" in kw else "zo"].pos
+        )
+    td = number("td")
+    if td is None:
+        f = number("f")
+        if f is None:
+            raise NetlistError(f"{card.name}: give TD= (the delay) or F= [NL=]", card.pos)
+        nl = number("nl")
+        nl = signature("t").keyword("nl").default if nl is None else nl
+        if not f > 0 or not nl > 0:
+            raise NetlistError(f"{card.name}: F and NL must be positive", kw["f"].pos)
+        td = nl / f
+    if not td > 0 or not math.isfinite(td):
+        raise NetlistError(f"{card.name}: the delay TD must be positive, got {td:g}", card.pos)
+    rel, ab = number("rel"), number("abs")
+    return TransmissionLine(
+        scope.element(card.name),
+        tuple(scope.node(w.text) for w in sp.nodes),
+        z0=z0,
+        td=td,
+        rel=TransmissionLine.rel if rel is None else rel,
+        abs=TransmissionLine.abs if ab is None else ab,
+        pos=card.pos,
+    )

@@ -29,6 +29,7 @@ from circsim.circuit import (
     Source,
     Switch,
     Tran,
+    TransmissionLine,
     Waveform,
 )
 from circsim.registry import kind_of
@@ -238,3 +239,12 @@ def switch_card(el: Switch, p: _Printer) -> str:
     if el.control is not None:
         return f"{p.head(el)} {p.ref(el.control)} {p.model(el.model)}{state}"
     return f"{p.head(el)} {p.model(el.model)}{state}"
+
+
+def tline_card(el: TransmissionLine, p: _Printer) -> str:
+    s = f"{p.head(el)} Z0={_num(el.z0)} TD={_num(el.td)}"
+    if el.rel != TransmissionLine.rel:
+        s += f" REL={_num(el.rel)}"
+    if el.abs != TransmissionLine.abs:
+        s += f" ABS={_num(el.abs)}"
+    return s

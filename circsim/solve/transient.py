@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from circsim import circuit as C
-from circsim.errors import SimulationError
+from circsim.errors import NotSupportedError, SimulationError
 from circsim.solve.dcop import operating_point
 from circsim.solve.newton import Assembler
 from circsim.solve.system import OutputSpec, System, overflowed
@@ -395,6 +395,14 @@ class Transient:
         sys_, opts, asm, stats = self.sys, self.opts, self.asm, self.stats
         tran = self.tran
         tstop = tran.tstop
+        self.t = 0.0
+        for d in sys_.devices:  # a device only the compiled kernel steps (a T line)
+            if d.kernel_only_transient:
+                raise NotSupportedError(
+                    f"not supported yet: {d.kernel_only_transient} in a transient of the "
+                    "Python engine (the compiled engine runs it: ENGINE=AUTO or C)",
+                    d.pos,
+                )
         x, q, h, h_saved, next_bp = self._start()
         t = 0.0
         self.qdot = np.zeros_like(q)
