@@ -156,7 +156,9 @@ R3 d 0 1k
 """,
 }
 
-NETLISTS = sorted((ROOT / "netlists").glob("*.cir")) + [
+# shipped netlists the Python engine refuses ("not supported yet"), and why
+KERNEL_ONLY = {"arterial_tree": "transmission lines (T): the Python engine has no T transient"}
+NETLISTS = [p for p in sorted((ROOT / "netlists").glob("*.cir")) if p.stem not in KERNEL_ONLY] + [
     ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"
 ]
 
@@ -224,6 +226,13 @@ def _run_lu(path, engine: str, threshold: int, **params):
 # V(rsp) at the UIC point differs by 3.9e-7 relative (NRMS 1.0e-8 over 3 s), and by < 2e-11
 # at every later point (measured 2026-12-18).
 ILL_CONDITIONED_START = {"lvad": 1e-6, "lvad_ramp": 1e-6, "hemorrhage": 1e-7}
+
+
+@pytest.mark.parametrize("name", sorted(KERNEL_ONLY))
+def test_kernel_only_netlists_are_refused_by_the_python_engine(name):
+    with pytest.raises(NotSupportedError, match="not supported yet"):
+        _run(ROOT / "netlists" / f"{name}.cir", "python", TSTOP=0.1)
+    assert _run(ROOT / "netlists" / f"{name}.cir", "c", TSTOP=0.1).stats["engine"] == "c"
 
 
 @pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
