@@ -16,7 +16,10 @@ interpolates (engine.c, `dl_*`); the element declares them (`waves`), codegen's 
 writes the per-step sources, and the step is at most the shortest delay. The Python
 engine runs the bias point only and refuses a transient ("not supported yet").
 A wave's slope change beyond REL·max(|slopes|) + ABS at a recorded point is a corner: a
-breakpoint at that point + TD (ngspice's TRAaccept rule). No I/O here.
+breakpoint at that point + TD (ngspice's TRAaccept rule), unless interpolating over it
+would miss by less than RELTOL of the wave (weak echoes of echoes would otherwise multiply
+the breakpoints: 407k steps instead of 22k for benchmarks/run.py's tline50 over 2 s).
+No I/O here.
 """
 
 from __future__ import annotations

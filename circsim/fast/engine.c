@@ -639,11 +639,17 @@ static void dl_record(Ctx *c) {
     const double *r0 = dl_row(c, c->dl_count - 3), *r1 = dl_row(c, c->dl_count - 2);
     double h1 = r1[0] - r0[0], h2 = row[0] - r1[0];
     if (!(h1 > 0.0) || !(h2 > 0.0)) return;
+    double hm = h1 >= h2 ? h1 : h2;
     for (i64 k = 1; k < w; k++) {
-        double d1 = (row[k] - r1[k]) / h2, d0 = (r1[k] - r0[k]) / h1;
+        double d1 = (row[k] - r1[k]) / h2, d0 = (r1[k] - r0[k]) / h1, dd = fabs(d1 - d0);
         double a = fabs(d1), b = fabs(d0);
-        if (fabs(d1 - d0) >= c->dl_rel[k - 1] * (a >= b ? a : b) + c->dl_abs[k - 1])
-            add_delay_corner(c, r1[0] + c->dl_td[k - 1]);
+        if (dd < c->dl_rel[k - 1] * (a >= b ? a : b) + c->dl_abs[k - 1]) continue;
+        /* a corner the interpolation over one such step would miss by less than the
+         * solution's own tolerance (|dslope|.h/4 against RELTOL.|w| + VNTOL) is not worth
+         * a breakpoint: without this, weak reflections of reflections multiply them */
+        a = fabs(r1[k]);
+        if (0.25 * dd * hm < c->reltol * a + c->vntol) continue;
+        add_delay_corner(c, r1[0] + c->dl_td[k - 1]);
     }
 }
 

@@ -97,11 +97,15 @@ def test_open_line_reflects_the_wave_back_doubled() -> None:
 
 
 def test_mismatched_ends_ring_as_the_lattice_says() -> None:
+    # the echoes shrink by 1/9 a round trip; a corner that interpolation over one step
+    # misses by less than RELTOL of the wave is not made a breakpoint (engine.c
+    # dl_record), so from the fourth echo on the values are within that, not exact
+    # (measured: max 2e-7 of the range at 40 ns)
     r = transient(deck(25, "R2 b 0 100", tran=".TRAN 0.05n 40n"))
     if r is None:
         return
     for port, sig in ((1, "V(a)"), (2, "V(b)")):
-        cf.assert_close(r, sig, lambda t, p=port: lattice(t, 25, 100, 50, 3e-9, p), EXACT, EXACT)
+        cf.assert_close(r, sig, lambda t, p=port: lattice(t, 25, 100, 50, 3e-9, p), 1e-6, 1e-5)
 
 
 def test_f_and_nl_give_the_delay() -> None:
