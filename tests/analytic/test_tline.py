@@ -67,7 +67,8 @@ def transient(text: str):
             cf.run(text)
         return None
     r = cf.run(text)
-    assert r.stats["engine"] == "c"
+    for run in r.runs or [r]:
+        assert run.stats["engine"] == "c"
     return r
 
 
@@ -170,3 +171,23 @@ def test_bad_cards_say_where(line: str, message: str) -> None:
     with pytest.raises(NetlistError, match=message) as exc:
         cf.run(f"bad\nR1 a 0 1\n{line}\nR2 b 0 1\n.OP\n.END")
     assert exc.value.pos is not None and exc.value.pos.line == 3
+
+
+def test_stepped_delays_each_delay_exactly() -> None:
+    # .STEP variants share the kernel library: each run binds its own delay and waves
+    text = deck(50, "R2 b 0 50", line="Z0={ZL} TD={TDL}").replace(
+        "line\n", "line\n.PARAM TDL=3n ZL=50\n.STEP PARAM TDL LIST 2n 3.3n 4n\n", 1
+    )
+    r = transient(text)
+    if r is None:
+        return
+    assert [run.params["tdl"] for run in r.runs] == [2e-9, 3.3e-9, 4e-9]
+    for run in r.runs:
+        td = run.params["tdl"]
+        cf.assert_close(run, "V(b)", lambda t, td=td: 0.5 * pulse(t - td), EXACT, EXACT)
+
+
+def test_dc_sweep_sees_the_short() -> None:
+    r = cf.run("dc\nV1 in 0 1\nR1 in a 10\nT1 a 0 b 0 Z0=50 TD=1n\nR2 b 0 30\n.DC V1 0 4 1\n.END")
+    np.testing.assert_allclose(r["V(b)"], 0.75 * np.arange(5), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r["V(a)"], r["V(b)"], rtol=1e-12, atol=1e-15)
