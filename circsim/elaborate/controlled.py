@@ -3,7 +3,8 @@
 Linear E/G/F/H become `VCVS`/`VCCS`/`CCCS`/`CCVS`. `POLY(n)`, `VALUE={expr}` and
 `TABLE {expr} = (x,y) …` become a `BehavioralSource` whose expression is built from
 `circsim.expr` nodes (POLY as the SPICE polynomial sum, TABLE as `table(x, x1, y1, …)`);
-ngspice `B n+ n- V=…`/`I=…` likewise. `LAPLACE`/`FREQ`/`CHEBYSHEV` are refused as not
+ngspice `B n+ n- V=…`/`I=…` likewise; their ddt()/sdt()/idt() calls become internal
+nodes (circsim.elaborate.stateful). `LAPLACE`/`FREQ`/`CHEBYSHEV` are refused as not
 supported yet, and a B card without V=/I= is PSPICE's GaAsFET, also refused. This module
 must not evaluate or differentiate the expressions.
 """
@@ -15,6 +16,7 @@ from itertools import combinations_with_replacement
 from circsim.circuit import CCCS, CCVS, VCCS, VCVS, BehavioralSource, Element
 from circsim.elaborate.cardfields import take_nodes
 from circsim.elaborate.expressions import Scope, describe, field_number, field_value, text_value
+from circsim.elaborate.stateful import expand
 from circsim.errors import NetlistError, NetlistSyntaxError, NotSupportedError
 from circsim.netlist.deck import Brace, Card, Field, Group, KeyValue, Quoted, Word
 
@@ -43,19 +45,19 @@ def build_e_g(card: Card, scope: Scope, ctx) -> Element:
         raise NotSupportedError(f"not supported yet: {key.upper()} (on {card.name})", f0.pos)
     if key == "value":
         expr = _value_expr(card, rest, scope)
-        return BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos)
+        return expand(BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos))
     if key == "table":
         expr = _table(card, rest, scope)
-        return BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos)
+        return expand(BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos))
     if key == "poly":
         expr = _poly(card, rest, scope, control="v")
-        return BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos)
+        return expand(BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos))
     if key in ("vol", "cur"):  # ngspice E vol='expr' / G cur='expr'
         if not isinstance(f0, KeyValue):
             raise NetlistSyntaxError(f"{card.name}: expected {key}=expression", f0.pos)
         text, pos = _expr_start(card, f0.value)
         expr = _as_expr(text_value(text, pos, scope))
-        return BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos)
+        return expand(BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos))
     # Linear: nc+ nc- gain (PSPICE also allows (nc+, nc-) in parentheses).
     fields = list(rest)
     if isinstance(fields[0], Group) and fields[0].head is None and len(fields[0].items) == 2:
@@ -76,7 +78,7 @@ def build_e_g(card: Card, scope: Scope, ctx) -> Element:
         from circsim.expr import Binary
 
         expr = Binary("*", gain, _vsignal(cp, cn))
-        return BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos)
+        return expand(BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos))
     cls = VCVS if letter == "e" else VCCS
     return cls(name, (*out, cp, cn), gain=gain, pos=card.pos)
 
@@ -94,7 +96,7 @@ def build_f_h(card: Card, scope: Scope, ctx) -> Element:
     if _keyword(rest[0]) == "poly":
         expr = _poly(card, rest, scope, control="i")
         kind = "i" if letter == "f" else "v"
-        return BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos)
+        return expand(BehavioralSource(name, out, kind=kind, expr=expr, pos=card.pos))
     if _keyword(rest[0]) in ("value", "table"):
         raise NetlistSyntaxError(
             f"{card.name}: {letter.upper()} elements take vname gain or POLY(n); "
@@ -131,12 +133,14 @@ def build_b(card: Card, scope: Scope, ctx) -> Element:
         raise NetlistSyntaxError(f"{card.name}: unexpected {describe(rest[0])}", rest[0].pos)
     text, pos = _expr_start(card, kv.value)
     expr = _as_expr(text_value(_strip_instance_params(text), pos, scope))
-    return BehavioralSource(
-        scope.element(card.name),
-        tuple(scope.node(w.text) for w in nodes),
-        kind=kv.name,
-        expr=expr,
-        pos=card.pos,
+    return expand(
+        BehavioralSource(
+            scope.element(card.name),
+            tuple(scope.node(w.text) for w in nodes),
+            kind=kv.name,
+            expr=expr,
+            pos=card.pos,
+        )
     )
 
 

@@ -22,7 +22,7 @@ ARITY: dict[str, tuple[int, int | None]] = {
         f: (1, 1)
         for f in (
             "abs sqrt exp log ln log10 sin cos tan asin acos atan arctan sinh cosh tanh "
-            "sgn stp u u2 uramp floor ceil int nint ddt sdt sqrt_deriv"
+            "sgn stp u u2 uramp floor ceil int nint ddt sdt idt sqrt_deriv"
         ).split()
     },
     **{f: (2, 2) for f in "pow pwr pwrs atan2 mod fmod".split()},
@@ -38,7 +38,7 @@ ARITY: dict[str, tuple[int, int | None]] = {
 STEP_LIKE = frozenset(("sgn", "stp", "u", "floor", "ceil", "int", "nint", "table_slope"))
 
 # Functions that need simulator state and cannot be compiled into a pure function.
-STATEFUL = frozenset(("ddt", "sdt"))
+STATEFUL = frozenset(("ddt", "sdt", "idt"))
 
 # Below this argument, d sqrt(x)/dx (and d x**b/dx for 0 < b < 1) is held at its value here,
 # so Newton sees a large finite slope instead of inf at x = 0 (the values stay exact).
@@ -277,4 +277,5 @@ STRICT: dict[str, Callable[..., float]] = {
     "sqrt_deriv": sqrt_deriv,
     "ddt": _stateful("ddt"),
     "sdt": _stateful("sdt"),
+    "idt": _stateful("idt"),
 }

@@ -141,7 +141,7 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
         f, args = e.func, e.args
         if f not in ARITY:
             raise UnresolvedNameError(f"unknown function '{f}' (substitute user functions first)")
-        if f in ("ddt", "sdt"):
+        if f in ("ddt", "sdt", "idt"):
             raise NotSupportedError(f"not supported yet: derivative of {f}()")
         if f in STEP_LIKE:
             return ZERO
