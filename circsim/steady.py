@@ -105,6 +105,13 @@ class BeatMap:
             raise UsageError("steady state needs a .TRAN analysis (its options and TSTEP)")
         if circuit.steps:
             raise NotSupportedError("not supported yet: steady state of a .STEP netlist")
+        lines = [e for e in circuit.elements if isinstance(e, C.TransmissionLine)]
+        if lines:  # a line's state is its waves over the last TD, not capacitors and inductors
+            raise NotSupportedError(
+                f"not supported yet: steady state of a circuit with transmission lines "
+                f"({lines[0].name}: its state is the history of its waves)",
+                lines[0].pos,
+            )
         self.circuit = circuit
         self.period = float(period)
         self.states = state_variables(circuit)

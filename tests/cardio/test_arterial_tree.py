@@ -104,3 +104,12 @@ def test_the_wave_takes_the_transit_time_and_grows(tree):
         assert delay == pytest.approx(transit, rel=0.15), sig
     m = (t >= beat[0]) & (t < beat[1])
     assert tree["V(th)"][m].max() > tree["V(ao)"][m].max() + 8  # 138 against 124 mmHg
+
+
+def test_steady_state_shooting_refuses_lines():
+    # shooting makes the capacitors and inductors periodic; a line's state is the history
+    # of its waves, which that would leave out: refused, not silently wrong
+    from circsim.steady import BeatMap
+
+    with pytest.raises(NotSupportedError, match="transmission lines"):
+        BeatMap(api.load(TREE), 0.8)
