@@ -23,7 +23,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("reference", help="reference waveform file (PSPICE, LTspice, ngspice ...)")
     parser.add_argument("candidate", help="waveform file to judge (e.g. circsim's CSV or raw)")
     parser.add_argument("--signals", nargs="+", metavar="S", help="signals to compare")
-    parser.add_argument("--window", metavar="T0:T1", help="time window, either end optional")
+    parser.add_argument(
+        "--window", metavar="T0:T1", help="time window, either end optional (Hz for AC results)"
+    )
     parser.add_argument("--reltol", type=float, default=None, help="relative tolerance")
     parser.add_argument("--abstol", type=float, default=None, help="absolute tolerance")
     parser.add_argument(
@@ -51,8 +53,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--analysis",
         metavar="NAME",
-        help="the analysis (plot) to compare when a file holds several: op, dc, tran, tran2, "
-        "… or a raw plot name (default: the candidate's, and the reference's of that name)",
+        help="the analysis (plot) to compare when a file holds several: op, dc, tran, ac, "
+        "tran2, … or a raw plot name (default: the candidate's, and the reference's of that name)",
     )
     parser.add_argument("--plot", metavar="PNG", help="draw waveforms and differences")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")

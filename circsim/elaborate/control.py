@@ -2,15 +2,16 @@
 
 `read` takes the block's lines (`Deck.control`, each split by
 `circsim.netlist.parser.control_card`) once the deck's cards are elaborated, and `build`
-gives each analysis the circuit it runs on. Carried out: `op`, `tran …`, `dc …`, `run`
-(the deck's own analysis cards at that point, in ngspice's order: DC, OP, TRAN), `write
+gives each analysis the circuit it runs on. Carried out: `op`, `tran …`, `dc …`, `ac …`,
+`run` (the deck's own analysis cards at that point, in ngspice's order: AC, DC, OP,
+TRAN), `write
 [FILE] [vectors]` and `wrdata FILE vectors` (recorded as `circsim.circuit.ControlWrite`s
 of the analysis before them, for circsim.results.control_files), `set`/`unset` of
 `filetype`, `appendwrite`, `wr_singlescale`, `wr_vecnames`, `option`, `alter` (R, C, L
 values, V/I DC values, E, F, G, H gains), `alterparam` with `reset` (as in ngspice, a
-parameter changes at the next `reset`, which also undoes the alters), `quit`/`exit`. `ac`
-and the loops and conditions (`if`, `foreach`, `while`, …) fail loudly (not supported
-yet): running their bodies once would be wrong. Any other command is a warning naming it
+parameter changes at the next `reset`, which also undoes the alters), `quit`/`exit`. The
+loops and conditions (`if`, `foreach`, `while`, …) fail loudly (not supported yet):
+running their bodies once would be wrong. Any other command is a warning naming it
 and its line.
 
 A block that runs an analysis makes the deck's analyses its own, in its order (ngspice
@@ -41,12 +42,12 @@ from circsim.errors import (
 )
 from circsim.netlist.deck import Card, ControlLine, KeyValue, Quoted, Word
 
-ANALYSES = ("op", "tran", "dc", "run")
+ANALYSES = ("op", "tran", "dc", "ac", "run")
 # the `set` variables that change what circsim does: how `write`/`wrdata` write
 SETTINGS = ("filetype", "appendwrite", "wr_singlescale", "wr_vecnames")
 FLOW = ("if", "else", "end", "foreach", "while", "repeat", "dowhile", "label", "goto", "break")
 FLOW += ("continue",)
-KNOWN = (*ANALYSES, "ac", "write", "wrdata", "set", "unset", "option", "options", "opt")
+KNOWN = (*ANALYSES, "write", "wrdata", "set", "unset", "option", "options", "opt")
 KNOWN += ("alter", "alterparam", "reset", "quit", "exit")
 
 # What `alter` changes: element classes, the parameter names ngspice gives the value (the
@@ -59,7 +60,7 @@ _ALTERABLE: tuple[tuple[tuple[type, ...], tuple[str, ...], str], ...] = (
     ((C.VCVS, C.VCCS, C.CCCS, C.CCVS), ("gain",), "gain"),
 )
 # The order ngspice's `run` (and `ngspice -b`) runs a deck's analysis cards in.
-_NGSPICE_ORDER = (C.DCSweep, C.Op, C.Tran)
+_NGSPICE_ORDER = (C.Ac, C.DCSweep, C.Op, C.Tran)
 _AT = re.compile(r"^@([^\[\]]+)\[([^\[\]]+)\]$")  # @r1[resistance]
 
 
@@ -155,10 +156,6 @@ def read(
                             card.pos,
                         )
                     script.steps.append(st.step(a))
-            elif word == "ac":
-                raise NotSupportedError(
-                    "not supported yet: 'ac' in a .control block (the .AC analysis)", card.pos
-                )
             elif word in ("write", "wrdata"):
                 w = _write(word, card, st, len(script.steps) - 1, script)
                 if w is None:
@@ -254,6 +251,8 @@ def _analysis(word: str, card: Card, scope: Scope) -> C.Analysis:
         return C.Op(pos=card.pos)
     if word == "tran":
         return dirs.tran(card, scope)
+    if word == "ac":
+        return dirs.ac(card, scope)
     return dirs.dc(card, scope)
 
 

@@ -5,10 +5,13 @@ The engine hands accepted points to `CsvSink` (a `Sink`), which writes the heade
 formatted by `circsim.results.floattext`, in C when it can), flushing often enough that a
 run that fails keeps every row written so far. `write_csv` writes a finished `Result`, its
 first column chosen by the analysis (`scale_name`): `time` for a transient, the swept
-source's name for a `.DC` (`v1`), none for an `.OP` (one row of values). Stepped results
-(`.STEP`, and a nested `.DC`: one run per outer value) go in long format
-`run,<params...>,<scale>,<signals...>`. `read_csv` reads every shape back. This module does
-no simulation and knows no foreign formats (those are in `circsim.results.readers`).
+source's name for a `.DC` (`v1`), none for an `.OP` (one row of values), `frequency` for an
+`.AC`, whose columns are parts of its complex signals, `VM(node),VP(node),...`
+(`ac_columns`; the CsvSink takes an AC Result whole, `result`). Stepped results (`.STEP`,
+and a nested `.DC`: one run per outer value) go in long format
+`run,<params...>,<scale>,<signals...>`. `read_csv` reads every shape back, an AC file's
+magnitude/phase pairs as complex signals. This module does no simulation and knows no
+foreign formats (those are in `circsim.results.readers`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from circsim.acparts import ac_form, ac_label
 from circsim.results.floattext import RowWriter
 from circsim.results.outfile import OutputFile
 from circsim.results.readers.base import ReadError, decode_text, error_at, to_float
@@ -40,11 +44,13 @@ def _header_line(cells: list[str]) -> str:
 def scale_name(r: Result) -> str | None:
     """The first column of an analysis's CSV: `time` (a transient, and anything read that
     is not known to be otherwise), the swept source of a `.DC` (as the Result's
-    `meta["sweep"]` names it), nothing for an `.OP`."""
+    `meta["sweep"]` names it), nothing for an `.OP`, `frequency` for an `.AC`."""
     if r.analysis == "op":
         return None
     if r.analysis == "dc":
         return str(r.meta.get("sweep") or "sweep")
+    if r.analysis == "ac":
+        return "frequency"
     return "time"
 
 
@@ -80,8 +86,29 @@ def _signal_names(runs: list[Result]) -> list[str]:
     return names
 
 
+def ac_columns(r: Result) -> list[str]:
+    """The columns of an AC Result's CSV: the forms `.PRINT AC`/`.PROBE` asked for
+    (`meta["ac_columns"]`), then magnitude and phase (`VM(x)`, `VP(x)` in degrees) of
+    every other complex signal (all of them when none was asked for, and the signals a
+    `.MEAS` added); a real signal (one read back on its own) keeps its name."""
+    asked = [c for c in r.meta.get("ac_columns") or () if c in r]
+    covered = {r.key(ac_form(c)[0]) for c in asked if ac_form(c) and ac_form(c)[0] in r}
+    cols = list(asked)
+    for n, y in r.signals.items():
+        if n in covered:
+            continue
+        cols += [ac_label(n, "m"), ac_label(n, "p")] if np.iscomplexobj(y) else [n]
+    return cols
+
+
+def _names(r: Result) -> list[str]:
+    return ac_columns(r) if r.analysis == "ac" else r.names
+
+
 def _columns(r: Result, names: list[str], scale: bool = True) -> np.ndarray:
-    cols = [np.asarray(r.signals[n], float) for n in names]
+    # an AC Result's columns are parts of its complex signals: r[...] finds them
+    get = r.__getitem__ if r.analysis == "ac" else r.signals.__getitem__
+    cols = [np.asarray(get(n), float) for n in names]
     if scale:
         cols.insert(0, np.asarray(r.time, float))
     n = len(r.time)
@@ -89,23 +116,23 @@ def _columns(r: Result, names: list[str], scale: bool = True) -> np.ndarray:
 
 
 def write_csv(result: Result, path: str | Path) -> None:
-    """Write `result` as circsim CSV (its first column by `scale_name`); stepped results
-    and nested `.DC` sweeps (`runs`) in long format."""
-    if result.analysis == "ac" or any(np.iscomplexobj(v) for v in result.signals.values()):
-        from circsim.errors import NotSupportedError
-
-        raise NotSupportedError("not supported yet: writing an AC (complex) result as CSV")
+    """Write `result` as circsim CSV (its first column by `scale_name`, an AC Result's
+    columns by `ac_columns`); stepped results and nested `.DC` sweeps (`runs`) in long
+    format."""
     path = Path(path)
     scale = scale_name(result)
     first = [scale] if scale else []
     with OutputFile(path) as f:  # in place only when complete
         rows = RowWriter(f)
         if not result.runs:
-            f.write(_header_line([*first, *result.names]).encode())
-            rows.write(_columns(result, result.names, bool(scale)))
+            names = _names(result)
+            f.write(_header_line([*first, *names]).encode())
+            rows.write(_columns(result, names, bool(scale)))
             return
         runs = flat_runs(result)
         names = _signal_names(runs)
+        if result.analysis == "ac":
+            names = _names(runs[0])
         params: list[str] = []
         for r in runs:
             params += [p for p in r.params if p not in params]
@@ -137,6 +164,11 @@ class CsvSink:
         self.status: str | None = None
         self.rows = 0
         self.partial: Path | None = None
+
+    def result(self, r: Result) -> None:
+        """A whole analysis at once (`.AC`, whose complex points do not stream as rows)."""
+        write_csv(r, self.path)
+        self.status = "ok"
 
     def start(self, names: list[str], units: list[str]) -> None:
         self._f = OutputFile(self.path)
@@ -232,6 +264,11 @@ _SIGNAL = re.compile(r"^([VvIi]\(.+\)|[\w.:$]+#branch)$")
 _BARE = re.compile(r"^[A-Za-z_][\w.$#:+-]*$")
 
 
+def _is_signal(cell: str) -> bool:
+    # a part of an AC signal (`VM(out)`, circsim.acparts) is a signal column too
+    return bool(_SIGNAL.match(cell)) or ac_form(cell) is not None
+
+
 def looks_like_header(line: str) -> bool:
     """True for the header of a circsim CSV that does not start with `time`: a `.DC`'s
     (`v1,V(b),…`), an `.OP`'s (`V(a),V(b),…`) or a long format (`run,…`)."""
@@ -244,12 +281,12 @@ def looks_like_header(line: str) -> bool:
         if "time" in cells:
             return True
     bare = 0
-    while bare < len(cells) and _BARE.match(cells[bare]) and not _SIGNAL.match(cells[bare]):
+    while bare < len(cells) and _BARE.match(cells[bare]) and not _is_signal(cells[bare]):
         bare += 1
     if bare > 1 and line.split(",", 1)[0] != "run":
         return False
     rest = cells[bare:]
-    return bool(rest) and all(_SIGNAL.match(c) for c in rest)
+    return bool(rest) and all(_is_signal(c) for c in rest)
 
 
 def _layout(header: list[str], path: str, line: str) -> tuple[bool, int, int | None]:
@@ -259,7 +296,7 @@ def _layout(header: list[str], path: str, line: str) -> tuple[bool, int, int | N
     long_format = bool(low) and low[0] == "run"
     start = 1 if long_format else 0
     first_signal = start
-    while first_signal < len(header) and not _SIGNAL.match(header[first_signal]):
+    while first_signal < len(header) and not _is_signal(header[first_signal]):
         first_signal += 1
     for named in ("time", "frequency"):
         if named in low[start:first_signal]:
@@ -282,6 +319,33 @@ def _analysis_of(scale: str | None) -> str:
     if scale is None:
         return "op"
     return {"time": "tran", "frequency": "ac"}.get(scale.lower(), "dc")
+
+
+def _complex_signals(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """An AC CSV's columns back to complex signals: `VM(x)`/`VDB(x)` with `VP(x)`, or
+    `VR(x)` with `VI(x)`, become `V(x)` (at the place of its first column); a column
+    without its pair stays a real signal of its own name."""
+    parts: dict[str, dict[str, np.ndarray]] = {}
+    for name, y in signals.items():
+        form = ac_form(name)
+        if form is not None:
+            parts.setdefault(form[0], {})[form[1]] = y
+    out: dict[str, np.ndarray] = {}
+    for name, y in signals.items():
+        form = ac_form(name)
+        p = parts.get(form[0], {}) if form else {}
+        if "r" in p and "i" in p and form[1] in "ri":
+            out.setdefault(form[0], p["r"] + 1j * p["i"])
+        elif "p" in p and ("m" in p or "db" in p) and form[1] in ("m", "db", "p"):
+            mag = p["m"] if "m" in p else 10.0 ** (p["db"] / 20.0)
+            out.setdefault(form[0], mag * np.exp(1j * np.radians(p["p"])))
+        else:
+            out[name] = y
+    return out
+
+
+def _signals_of(scale: str | None, signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return _complex_signals(signals) if _analysis_of(scale) == "ac" else signals
 
 
 def parse_csv_text(text: str, path: str) -> Result:
@@ -307,7 +371,9 @@ def parse_csv_text(text: str, path: str) -> Result:
         scale = header[it] if it is not None else None
         return Result(
             time=arr[:, it].copy() if it is not None else np.zeros(arr.shape[0]),
-            signals={h: arr[:, i].copy() for i, h in enumerate(header) if i != it},
+            signals=_signals_of(
+                scale, {h: arr[:, i].copy() for i, h in enumerate(header) if i != it}
+            ),
             analysis=_analysis_of(scale),
             meta=_csv_meta(path, scale),
         )
@@ -328,7 +394,9 @@ def parse_csv_text(text: str, path: str) -> Result:
         runs.append(
             Result(
                 time=block[:, it].copy() if it is not None else np.zeros(len(block)),
-                signals={s: block[:, first_signal + j].copy() for j, s in enumerate(snames)},
+                signals=_signals_of(
+                    scale, {s: block[:, first_signal + j].copy() for j, s in enumerate(snames)}
+                ),
                 params={header[j]: float(block[0, j]) for j in pcols},
                 analysis=_analysis_of(scale),
                 meta={"run": int(block[0, 0])},

@@ -8,6 +8,7 @@ under AUTO.
 """
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -158,9 +159,12 @@ R3 d 0 1k
 
 # shipped netlists the Python engine refuses ("not supported yet"), and why
 KERNEL_ONLY = {"arterial_tree": "transmission lines (T): the Python engine has no T transient"}
-NETLISTS = [p for p in sorted((ROOT / "netlists").glob("*.cir")) if p.stem not in KERNEL_ONLY] + [
-    ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"
-]
+# the shipped transient models (netlists/windkessel_impedance.cir is an .AC example)
+NETLISTS = [
+    p
+    for p in sorted((ROOT / "netlists").glob("*.cir"))
+    if re.search(r"(?im)^\.tran\b", p.read_text()) and p.stem not in KERNEL_ONLY
+] + [ROOT / "benchmarks" / "cases" / "lv_closed_loop.cir"]
 
 
 def _run(source, engine: str, **params):

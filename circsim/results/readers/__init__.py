@@ -64,8 +64,8 @@ def detect(data: bytes, path: str = "") -> str:
         return "circsim-csv"
     if "step information:" in text.lower():
         return "ltspice-txt"
-    if first.startswith("time,"):
-        return "circsim-csv"  # circsim writes exactly `time,V(out),...`
+    if first.startswith(("time,", "frequency,")):
+        return "circsim-csv"  # circsim writes exactly `time,V(out),...` (AC: `frequency,`)
     if first.startswith("TIME,"):
         return "xyce-csv"
     from circsim.results.csv_io import looks_like_header
@@ -90,7 +90,7 @@ def read(path: str | Path, *, fmt: str | None = None, plot: str | int | None = N
     """Read any supported waveform file into a Result (stepped runs in `runs`). A file of
     several analyses (a raw file of several plots) gives its first transient, else its first
     analysis, with all of them in `Result.analyses`; `plot` picks one by name (`"tran"`,
-    `"dc"`, `"op"`, `"tran2"`, ngspice's `"tran1"`), plot name or position
+    `"dc"`, `"op"`, `"ac"`, `"tran2"`, ngspice's `"tran1"`), plot name or position
     (`Result.analysis_named`)."""
     path = str(path)
     try:

@@ -14,7 +14,8 @@ kind with the same variables are the runs of one (a stepped run), any other plot
 the next. Each analysis is named as circsim names them (`op`, `dc`, `tran`, `tran2`, …:
 circsim.solve.analyses.analysis_keys); the Result is the first transient (else the first
 analysis), with every analysis in `Result.analyses`; `circsim.read(path, plot=…)` picks
-another. This module only reads; `circsim.results.raw_io` writes.
+another. Complex (AC) plots are read as complex signals over a real `frequency` scale.
+This module only reads; `circsim.results.raw_io` writes.
 """
 
 from __future__ import annotations
@@ -239,7 +240,7 @@ def _read_ascii(
     text = data[start:].decode(enc, errors="replace")
     lines = text.split("\n")
     need = p.npoints * (nvar + 1)
-    vals: list[float] = []
+    vals: list[float | complex] = []
     consumed = 0
     offset_chars = 0
     for k, ln in enumerate(lines):
@@ -281,7 +282,7 @@ def _analysis(plotname: str) -> str:
 
 def _plot_result(p: Plot, path: str, fmt: str) -> Result:
     assert p.data is not None
-    analysis = _analysis(p.plotname)
+    analysis = _kind(p)
     first = 0 if analysis == "op" else 1  # an operating point has no scale
     if first:
         t = p.data[:, 0].real.copy()
@@ -306,15 +307,15 @@ def _groups(plots: list[Plot]) -> list[list[Plot]]:
     out: list[list[Plot]] = []
     for p in plots:
         last = out[-1][-1] if out else None
-        if (
-            last is not None
-            and _analysis(last.plotname) == _analysis(p.plotname)
-            and last.names == p.names
-        ):
+        if last is not None and _kind(last) == _kind(p) and last.names == p.names:
             out[-1].append(p)
         else:
             out.append([p])
     return out
+
+
+def _kind(p: Plot) -> str:
+    return "ac" if "complex" in p.flags else _analysis(p.plotname)
 
 
 def _to_result(plots: list[Plot], path: str) -> Result:
