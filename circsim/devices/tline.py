@@ -14,7 +14,8 @@ its ports through its conductors (its two references are not joined). The delaye
 are linear functionals of x that the compiled kernel records at every accepted point and
 interpolates (engine.c, `dl_*`); the element declares them (`waves`), codegen's `_tline`
 writes the per-step sources, and the step is at most the shortest delay. The Python
-engine runs the bias point only and refuses a transient ("not supported yet").
+engine runs the bias point and `.AC` (whose e^(−jω·TD) couplings are `ac_delays`) and
+refuses a transient ("not supported yet").
 A wave's slope change beyond REL·max(|slopes|) + ABS at a recorded point is a corner: a
 breakpoint at that point + TD (ngspice's TRAaccept rule), unless interpolating over it
 would miss by less than RELTOL of the wave (weak echoes of echoes would otherwise multiply
@@ -107,6 +108,21 @@ class TransmissionLineDevice(Device):
         return [
             [(a1, 1.0), (b1, -1.0), (self.branch, self.z0)],
             [(a2, 1.0), (b2, -1.0), (self.branch2, self.z0)],
+        ]
+
+    def ac_delays(self) -> list[tuple[int, int, float, float]]:
+        """The small-signal coupling (row, column, coefficient, delay): each branch row
+        takes −e^(−jω·TD) times the other port's wave, which no G + jωC holds
+        (circsim.solve.acsweep adds it per frequency; at ω = 0 it is the bias point's
+        coupling)."""
+        a1, b1, a2, b2 = self.idx
+        j1, j2 = self.branch, self.branch2
+        cols = ((j1, (a2, b2, j2)), (j2, (a1, b1, j1)))
+        return [
+            (row, col, coef, self.td)
+            for row, three in cols
+            for col, coef in zip(three, self.dc_coupling()[:3], strict=True)
+            if col >= 0
         ]
 
     def dc_coupling(self) -> list[float]:

@@ -575,10 +575,6 @@ class Kernel:
     def linearise(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(G, C) in the layout's data form at (x, t): G = dF/dx, C = P·dq/dx (engine.c's
         ck_linearise); `linearise` below makes matrices of them."""
-        if self.src.waves:  # e^(−jωTD) is not a G + jωC
-            raise NotSupportedError(
-                "not supported yet: the small-signal linearisation of a transmission line"
-            )
         size = self.sys.layout.size
         x = np.ascontiguousarray(x, dtype=float)
         G, Cq = np.zeros(max(1, size)), np.zeros(max(1, size))

@@ -5,8 +5,9 @@ G = dF/dx and C = P·dq/dx, from the kernel (`circsim.fast.kernel.Kernel.lineari
 the Python engine (`circsim.solve.dcop.PythonBias.linearise`). Every independent source
 with an `AC mag [phase]` drives the right-hand side B with mag·e^{j·phase}, in the row and
 with the sign its own `update` writes its value with, so no source's stamp is restated
-here. Then (G + jωC)·X = B per frequency: batched dense LAPACK up to `DENSE_MAX` unknowns,
-SuperLU per frequency above. The frequencies follow
+here. Then (G + jωC + D(ω))·X = B per frequency, D the delayed couplings of transmission
+lines (`Device.ac_delays`: coefficient·e^(−jω·TD) at a matrix entry), batched dense LAPACK
+up to `DENSE_MAX` unknowns, SuperLU per frequency above. The frequencies follow
 ngspice 39 (`frequencies`). No I/O here: the Result goes to the sinks that take whole
 results (`Sink.result`).
 """
@@ -88,13 +89,23 @@ def stimulus(system) -> np.ndarray:
     return b
 
 
-def solve(G, Cm, b: np.ndarray, freqs: np.ndarray, pos=None) -> np.ndarray:
-    """X[k] solving (G + j·2π·f_k·C)·X = b for every frequency: (len(freqs), n) complex.
+def delays(system) -> list[tuple[int, int, float, float]]:
+    """Every (row, column, coefficient, delay) of the devices' delayed couplings."""
+    return [e for d in system.devices if hasattr(d, "ac_delays") for e in d.ac_delays()]
+
+
+def solve(G, Cm, b: np.ndarray, freqs: np.ndarray, pos=None, delayed=()) -> np.ndarray:
+    """X[k] solving (G + j·2π·f_k·C + D_k)·X = b for every frequency: (len(freqs), n)
+    complex, D_k = Σ coefficient·e^(−j·2π·f_k·delay) at its (row, column) of `delayed`.
     A singular matrix is a SimulationError naming the frequency (at `pos`, the card)."""
     n = len(b)
     w = 2.0 * np.pi * np.asarray(freqs, dtype=float)
     if n > DENSE_MAX:
-        return _solve_sparse(G, Cm, b, w, freqs, pos)
+        return _solve_sparse(G, Cm, b, w, freqs, pos, delayed)
+    rows = np.asarray([e[0] for e in delayed], dtype=np.int64)
+    cols = np.asarray([e[1] for e in delayed], dtype=np.int64)
+    coef = np.asarray([e[2] for e in delayed], dtype=float)
+    tds = np.asarray([e[3] for e in delayed], dtype=float)
     Gd = G.toarray() if hasattr(G, "toarray") else np.asarray(G)
     Cd = Cm.toarray() if hasattr(Cm, "toarray") else np.asarray(Cm)
     X = np.empty((len(w), n), dtype=complex)
@@ -102,6 +113,10 @@ def solve(G, Cm, b: np.ndarray, freqs: np.ndarray, pos=None) -> np.ndarray:
     for a in range(0, len(w), batch):
         ws = w[a : a + batch]
         A = Gd[None, :, :] + (1j * ws)[:, None, None] * Cd[None, :, :]
+        if len(rows):
+            phase = coef[None, :] * np.exp(-1j * ws[:, None] * tds[None, :])
+            for k in range(len(rows)):  # entries may repeat: add each
+                A[:, rows[k], cols[k]] += phase[:, k]
         try:
             X[a : a + len(ws)] = np.linalg.solve(A, np.broadcast_to(b, (len(ws), n))[..., None])[
                 ..., 0
@@ -115,18 +130,26 @@ def solve(G, Cm, b: np.ndarray, freqs: np.ndarray, pos=None) -> np.ndarray:
     return X
 
 
-def _solve_sparse(G, Cm, b, w, freqs, pos) -> np.ndarray:
+def _solve_sparse(G, Cm, b, w, freqs, pos, delayed=()) -> np.ndarray:
     from scipy.sparse import csc_matrix
     from scipy.sparse.linalg import splu
 
     G, Cm = csc_matrix(G), csc_matrix(Cm)
+    if delayed:  # D(ω) as a matrix of the same shape per frequency (few entries)
+        D = [csc_matrix(([c], ([r], [k])), shape=G.shape) for r, k, c, _ in delayed]
+        tds = [e[3] for e in delayed]
     # The layout's two matrices share one pattern: each frequency then only writes the
     # values G + jωC (a sparse sum per frequency cost as much as the factorisation).
     shared = np.array_equal(G.indptr, Cm.indptr) and np.array_equal(G.indices, Cm.indices)
     M = csc_matrix((G.data.astype(complex), G.indices, G.indptr), shape=G.shape)
     X = np.empty((len(w), len(b)), dtype=complex)
     for k, wk in enumerate(w):
-        if shared:
+        if delayed:
+            M = G + (1j * wk) * Cm
+            for Dk, td in zip(D, tds, strict=True):
+                M = M + Dk * np.exp(-1j * wk * td)
+            M = csc_matrix(M)
+        elif shared:
             M.data = G.data + (1j * wk) * Cm.data
         else:
             M = (G + (1j * wk) * Cm).tocsc()
@@ -152,7 +175,7 @@ def ac_sweep(system, ac: C.Ac, outputs, bias) -> Result:
     G, Cq = bias.linearise(x, 0.0)
     lay = system.layout
     freqs = frequencies(ac)
-    X = solve(lay.to_matrix(G), lay.to_matrix(Cq), stimulus(system), freqs, ac.pos)
+    X = solve(lay.to_matrix(G), lay.to_matrix(Cq), stimulus(system), freqs, ac.pos, delays(system))
     specs = system.outputs(outputs)
     signals = {}
     for s in specs:

@@ -106,6 +106,21 @@ X1 0 n out opamp
         ["v(out)", "v(n)", "v(x1.y)"],
         1e-9,
     ),
+    "tline": (
+        """lossless lines in cascade into an RC load (T: Z0/TD and F/NL forms)
+I1 0 a AC 1
+R0 a 0 1k
+T1 a 0 b 0 Z0=50 TD=1u
+Rb b 0 500
+T2 b 0 c 0 Z0=75 F=100k NL=0.3
+RL c 0 100
+CL c 0 1n
+.ac dec 50 1k 10meg
+.end
+""",
+        ["v(a)", "v(b)", "v(c)"],
+        1e-9,
+    ),
     "source_forms": (
         """every way of writing AC on a source, PSPICE's and ngspice's
 V1 n1 0 AC 1 0
