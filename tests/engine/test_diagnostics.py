@@ -99,11 +99,12 @@ def test_newton_failure_in_transient_names_time_node_device(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("card", "what"),
-    [("B1 b 0 V=ddt(V(a))", "ddt"), ("E1 b 0 VALUE={SDT(V(a))}", "sdt")],
+    [("R3 b 0 {1k + ddt(V(a))}", "ddt"), ("C3 b 0 {1u + SDT(V(a))}", "sdt")],
     ids=["ddt", "sdt"],
 )
 def test_unsupported_function_names_the_card(tmp_path, card, what) -> None:
-    """Not done yet fails loudly, at the card (engine-bugs.md #8)."""
+    """Not done yet fails loudly, at the card (engine-bugs.md #8): ddt/sdt run in E/G/B
+    sources (tests/analytic/test_stateful.py), not in an R, C or L value."""
     deck = f"unsupported\nV1 a 0 SIN(0 1 1k)\nR1 a 0 1k\n{card}\nR2 b 0 1k\n.TRAN 1u 1m\n.END\n"
     proc = circsim_run(tmp_path, deck)
     assert proc.returncode == 1, proc.stderr
