@@ -7,11 +7,13 @@ step counts are close to TSTOP/TSTEP; the rejections show the LTE control is not
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 from circsim.api import simulate
+from circsim.errors import NotSupportedError
 
 CASES = Path(__file__).parents[1] / "ngspice" / "cases"
 
@@ -45,6 +47,8 @@ MEASURED = {
     "rotary_pump": (2406, 0, 3076),
     "sources": (1154, 3, 1157),
     "subckt_params": (1026, 2, 1028),
+    "tline_cascade": (2076, 0, 2076),
+    "tline_mismatch": (2284, 0, 2284),
     "transformer": (1014, 1, 1015),
     "uic_ics": (2506, 0, 2506),
     "zener": (1058, 5, 2354),
@@ -59,6 +63,11 @@ def test_every_case_has_a_bound() -> None:
 @pytest.mark.parametrize("name", sorted(MEASURED))
 def test_work_bounds(name: str) -> None:
     steps, rejected, iters = MEASURED[name]
+    if name.startswith("tline") and os.environ.get("CIRCSIM_ENGINE") == "python":
+        # a T line's transient is the kernel's only: the Python engine refuses it
+        with pytest.raises(NotSupportedError, match="not supported yet"):
+            simulate(CASES / name / "case.cir")
+        return
     s = simulate(CASES / name / "case.cir").stats
     got_rej = s["rejected_lte"] + s["rejected_newton"]
     print(f"{name}: steps {s['steps']}, rejected {got_rej}, newton {s['newton_iterations']}")

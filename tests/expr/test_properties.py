@@ -24,7 +24,7 @@ from circsim.expr import (
     signals_of,
     to_text,
 )
-from circsim.expr.builtins import ARITY
+from circsim.expr.builtins import ARITY, STATEFUL
 
 _LETTERS = "abcdefghijklmnopqrstuvwxyz_"
 names = st.builds(
@@ -134,7 +134,7 @@ finite_trees = st.recursive(
         st.builds(Unary, st.sampled_from(["-", "!"]), ch),
         st.builds(Binary, st.sampled_from(BINOPS), ch, ch),
         st.builds(Ternary, ch, ch, ch),
-        _fixed_calls(ch, exclude=("ddt", "sdt")),
+        _fixed_calls(ch, exclude=tuple(STATEFUL)),
     ),
     max_leaves=12,
 )
@@ -165,7 +165,7 @@ closed_trees = st.recursive(
         st.builds(Unary, st.sampled_from(["-", "!"]), ch),
         st.builds(Binary, st.sampled_from(BINOPS), ch, ch),
         st.builds(Ternary, ch, ch, ch),
-        _fixed_calls(ch, exclude=("ddt", "sdt")),
+        _fixed_calls(ch, exclude=tuple(STATEFUL)),
         st.lists(ch, min_size=2, max_size=4).map(
             lambda a: Call("table", (a[0], *[p for p in a[1:] for _ in "xy"]))
         ),

@@ -10,14 +10,22 @@ unchecked (engine-bugs.md #6/#7, fixed by keeping the history across breakpoints
 
 from __future__ import annotations
 
+import os
+
 import harness as h
 import pytest
+
+from circsim.errors import NotSupportedError
 
 
 @pytest.mark.parametrize("name", h.case_names())
 def test_as_accurate_as_ngspice_defaults(name: str, tmp_path) -> None:
     h.require_ngspice()
     case = h.load_case(name)
+    if case.kernel_only and os.environ.get("CIRCSIM_ENGINE") == "python":
+        with pytest.raises(NotSupportedError, match="not supported yet"):
+            h.run_circsim(case.path, workdir=tmp_path)
+        return
     tight = h.ngspice_deck(case.text, case.signals, case.translations, case.tmax)
     ref = h.run_ngspice(tight, tmp_path)
     loose = h.ngspice_deck(case.text, case.signals, case.translations, None)
