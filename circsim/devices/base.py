@@ -130,6 +130,12 @@ class Device:
         valve carries none (an ideal valve that is shut)."""
         return None
 
+    def events(self) -> list:
+        """What the step control locates for it: itself when it has a discrete state
+        (`has_events`: switching(x), tolerance(...), flip(x)), or its held switches
+        (circsim.devices.equations.HeldEvent), after setup."""
+        return [self] if self.has_events else []
+
 
 # ---- signals as linear functionals of x -------------------------------------------------
 
@@ -153,7 +159,7 @@ class SignalMap:
 
     def functional(self, sig, pos=None) -> tuple[list[int], list[float]]:
         kind, args = sig.kind, sig.args
-        if kind == "gmin":  # circsim.devices.equations.GMIN: a value of the run, no column
+        if kind in ("gmin", "held"):  # GMIN, a held switch's value: inputs with no column
             return [], []
         if kind == "v":
             idx, coef = [], []

@@ -22,6 +22,9 @@ from circsim.expr.nodes import children
 _ZERO_CROSSING = frozenset(("stp", "u", "sgn", "abs", "uramp", "u2"))
 _WRAP = frozenset(("floor", "ceil", "int", "nint"))
 _COMPARE = frozenset(("<", "<=", ">", ">=", "==", "!="))
+# how far after t (relative) a switch's next crossing is looked for again when the one at t
+# is past: below the 10·HMIN a corner is merged within, above the rounding of a wrap
+_WRAP_LOOK = 1e-12
 
 
 _TIME_ONLY: dict = {}
@@ -68,6 +71,15 @@ class _Switch:
         self.g, self.slope, self.offset, self.period = g, slope, offset, period
 
     def next_after(self, t: float) -> float:
+        bp = self._next_after(t)
+        if bp == math.inf and self.period == 0:
+            # g may be affine only piecewise (`mod(time, T) < ts`): at a wrap reached from a
+            # rounding below it, g(t) is still the last piece's value, whose crossing is past
+            # (4.0/0.8 is 4.999…, so mod(4.0, 0.8) is 0.8, not 0): look again from just after
+            bp = self._next_after(t + _WRAP_LOOK * max(1.0, abs(t)))
+        return bp
+
+    def _next_after(self, t: float) -> float:
         gt = self.g(t)
         eps = 1e-12 * max(1.0, abs(gt))
         if self.period > 0:

@@ -31,12 +31,15 @@ device convergence test (the last linearisation must predict the present current
 to it, for every flow that reads it. The event devices (ideal valve, SW switch) read a
 discrete `STATE`: their contributions are substituted per state (linear within each) and
 their `Event` gives the switching function and its tolerance as trees; the engines locate
-the sign change, this module only evaluates.
+the sign change, this module only evaluates. A behavioural device's comparisons and wraps
+over signals are held switches (circsim.devices.held): inputs fixed within a step, each an
+event of its own (`HeldEvent`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 from circsim.devices.base import (
     CompiledInputs,
@@ -46,6 +49,7 @@ from circsim.devices.base import (
     NlValues,
     TvValues,
 )
+from circsim.devices.held import HELD, HeldSwitch, hold
 from circsim.errors import NotSupportedError
 from circsim.expr.analysis import signals_of
 from circsim.expr.nodes import Binary, Const, Expr, Signal, Unary, children
@@ -193,6 +197,7 @@ class _Term:
         self.signs = [s for _, s in c.rows]
         self.lims: list[tuple[int, _Limit]] = []  # (input index, its limit)
         self.gmin_k: int | None = None  # the input that is GMIN
+        self.held: list[tuple[int, HeldEvent]] = []  # (input index, its held switch)
         self.special = False  # read limited or GMIN inputs: see Equations._linearised
         self.last = None  # (inputs, value, gradient) of the last linearisation
 
@@ -208,6 +213,7 @@ class Equations:
         pos=None,
         limits: tuple = (),
         event: Event | None = None,
+        holds: bool = False,
     ):
         self.owner = owner
         self.contributions = contributions
@@ -219,6 +225,9 @@ class Equations:
         self.discrete = int(event.initial) if event is not None else 0  # 1 on, 0 off
         self.peak = 0.0  # the largest tolerance scale seen while `peak`
         self.judged_linear = None  # a constant judged flow: (c0, [(col, g), …])
+        # a behavioural device's held switches (no discrete state or junction of its own)
+        self.holds = holds and event is None and not self.limits
+        self.held: list[HeldEvent] = []
 
     def state(self, n: int = 0) -> int:
         """The state index of the device's n-th charge (coupling, initial charges)."""
@@ -241,12 +250,16 @@ class Equations:
         by_signal = {lim.decl.signal: lim for lim in self.lims}
         if self.event is not None:
             self._setup_event(smap)
+        if self.holds:
+            self._hold(smap)
         for c in self.contributions:
             if self.event is not None and STATE in signals_of(c.f if isinstance(c, Flow) else c.q):
                 self.terms.append(self._state_term(st, smap, c))
                 continue
             expr = c.f if isinstance(c, Flow) else c.q
             lin = linear_form(expr)
+            if lin is not None and any(s.kind == HELD for s, _ in lin[1]):
+                lin = None  # a held value is an input of the run, not a column of x
             if lin is not None and not (isinstance(c, Charge) and lin[0] != 0.0):
                 term = _Term(c, "constant", None)
                 term.k = self._constant(st, smap, c, lin)
@@ -256,7 +269,8 @@ class Equations:
             term = _Term(c, "nl", ci)
             term.lims = [(k, by_signal[s]) for k, s in enumerate(ci.signals) if s in by_signal]
             term.gmin_k = ci.signals.index(GMIN) if GMIN in ci.signals else None
-            term.special = bool(term.lims) or term.gmin_k is not None
+            term.held = self._held_inputs(ci)
+            term.special = bool(term.lims) or term.gmin_k is not None or bool(term.held)
             # a limited or GMIN input is linearised every iteration, whatever the tree
             affine = not term.special and ci.is_affine
             affine = affine and (isinstance(c, Flow) or _zero_at_origin(expr))
@@ -282,6 +296,22 @@ class Equations:
                     term.charge = NlCharge(st, self.owner, c.rows, ci.cols)
                     term.k = term.charge.k
             self.terms.append(term)
+
+    def _hold(self, smap) -> None:
+        """Hold the jumps over signals of every contribution (circsim.devices.held)."""
+        trees = [c.f if isinstance(c, Flow) else c.q for c in self.contributions]
+        trees, switches = hold(trees)
+        if not switches:
+            return
+        self.contributions = [
+            replace(c, f=t) if isinstance(c, Flow) else replace(c, q=t)
+            for c, t in zip(self.contributions, trees, strict=True)
+        ]
+        for sw in switches:  # inner switches first: each reads only those before it
+            self.held.append(HeldEvent(self, sw, smap))
+
+    def _held_inputs(self, ci: CompiledInputs) -> list[tuple[int, HeldEvent]]:
+        return [(k, self.held[int(s.args[0])]) for k, s in enumerate(ci.signals) if s.kind == HELD]
 
     def _state_term(self, st: Stamps, smap, c) -> _Term:
         """A flow over STATE: linear within each state, its stamp per step from the tree
@@ -435,6 +465,8 @@ class Equations:
             u[k] = lim.old
         if term.gmin_k is not None:
             u[term.gmin_k] = nl.gmin
+        for k, h in term.held:
+            u[k] = h.value
         v, g = ci.fn.value_and_grad(t, u)
         v = float(v)
         v_at_x = v
@@ -449,7 +481,7 @@ class Equations:
                 u0, v0, g0 = last
                 pred = v0
                 for k in range(len(u)):
-                    if k != term.gmin_k:  # GMIN is fixed within a solve
+                    if k != term.gmin_k:  # GMIN (and a held value) is fixed within a solve
                         pred += g0[k] * (u[k] - u0[k])
                 if abs(pred - v) > nl.reltol * max(abs(pred), abs(v)) + nl.abstol:
                     nl.limited = True
@@ -479,6 +511,68 @@ class Equations:
                     u[term.gmin_k] = gmin
                 return float(ci.fn.value(0.0, u))
         return None
+
+
+class HeldEvent:
+    """A held switch of a behavioural device (circsim.devices.held) at run time: its value,
+    and the event protocol the step control and the bias point read (`switching`,
+    `tolerance`, `flip`), like a valve's. Listed in System.event_devices after its device's
+    place; its `name` says the device and the sub-expression."""
+
+    has_flow = False
+    on = False  # never an opening: after a flip the step restarts as after a corner
+
+    def __init__(self, eq: Equations, sw: HeldSwitch, smap) -> None:
+        from circsim.devices.held import held_signal
+
+        self.sw = sw
+        self.name = f"{eq.owner} ({sw.text})"
+        self.pos = eq.pos
+        self.floor = sw.kind == "floor"
+        self.d = CompiledInputs(sw.d, smap, eq.pos)
+        self.scale = CompiledInputs(sw.scale, smap, eq.pos)
+        j = len(eq.held)
+        self.s = CompiledInputs(sw.switching(held_signal(j)), smap, eq.pos)
+        self.own = j
+        self.eq = eq
+        self.last_tol = 0.0
+        # the value the bias point starts from: at x = 0 (the bias point's first guess)
+        self.value = 0.0
+        self.value = self._initial()
+
+    def _initial(self) -> float:
+        a = self._eval(self.d, None)
+        if self.floor:
+            return float(math.floor(a)) if math.isfinite(a) else 0.0
+        return 1.0 if (a < 0.0 if self.sw.kind == "<" else a > 0.0) else 0.0
+
+    def _eval(self, ci: CompiledInputs, x) -> float:
+        u = ci.inputs(x) if x is not None else [0.0] * len(ci.signals)
+        for k, j in enumerate(ci.signals):
+            if j.kind == HELD:
+                idx = int(j.args[0])
+                u[k] = self.value if idx == self.own else self.eq.held[idx].value
+        return float(ci.fn.value(0.0, u))
+
+    def switching(self, x) -> float:
+        return self._eval(self.s, x)
+
+    def tolerance(self, x, reltol: float, vntol: float, abstol: float) -> float:
+        # (kept: a floor's flip needs the tolerance it was judged with)
+        self.last_tol = 1e-3 * reltol * self._eval(self.scale, x) + vntol
+        return self.last_tol
+
+    def flip(self, x=None) -> None:
+        if not self.floor:
+            self.value = 1.0 - self.value
+            return
+        # to the level crossed: just past the crossing in a step (the point within the
+        # tolerance of a level), or floor(a) itself in the bias point (a anywhere)
+        a, k, tol = self._eval(self.d, x), self.value, self.last_tol
+        if a - k >= 0.5:
+            self.value = max(k + 1.0, float(math.floor(a + tol)))
+        else:
+            self.value = min(k - 1.0, float(math.ceil(a - tol)) - 1.0)
 
 
 class _Limit:
@@ -539,7 +633,12 @@ class EquationDevice(Device):
 
     def setup(self, st: Stamps, ix, smap=None) -> None:
         self.eq = Equations(
-            self.name, self.contributions(), self.pos, self.limited_inputs(), self.event()
+            self.name,
+            self.contributions(),
+            self.pos,
+            self.limited_inputs(),
+            self.event(),
+            holds=True,
         )
         self.eq.setup(st, smap)
         self.time_varying = self.eq.time_varying
@@ -562,8 +661,11 @@ class EquationDevice(Device):
     def tolerance(self, x, reltol: float, vntol: float, abstol: float) -> float:
         return self.eq.tolerance(x, reltol, vntol, abstol)
 
-    def flip(self) -> None:
+    def flip(self, x=None) -> None:
         self.eq.flip()
+
+    def events(self) -> list:
+        return list(self.eq.held) if self.eq.held else super().events()
 
     def update(self, t: float, tv: TvValues) -> None:
         self.eq.update(t, tv)

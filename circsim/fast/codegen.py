@@ -19,7 +19,7 @@ from circsim import registry
 from circsim.devices import sources
 from circsim.errors import KernelUnsupported
 from circsim.mna import GROUND_INDEX
-from circsim.solve.transient import FLOW_COEFF, OPENING_STEP, RESTART_STEP
+from circsim.solve.transient import FLOW_COEFF, LEFT_LIMIT, OPENING_STEP, RESTART_STEP
 
 # (name, C type) of every Ctx field; ctypes mirrors this list (circsim.fast.kernel)
 _I = "i64"
@@ -50,12 +50,12 @@ INT_ARRAYS = (
 # The circuit's device functions (device_source writes them, in a small library of their
 # own), which the core (engine.c, compiled once) calls through these pointers of Ctx.
 DEVICE_FUNCTIONS = {
-    "dev_update": "void (*{name})(struct Ctx *, double t)",
+    "dev_update": "void (*{name})(struct Ctx *, double t, double te)",
     "dev_init_newton": "void (*{name})(struct Ctx *, const double *x)",
     "dev_load": "void (*{name})(struct Ctx *, const double *x, double t, int *limited)",
     "ev_switching": "double (*{name})(struct Ctx *, i64 k, const double *x)",
     "ev_tolerance": "double (*{name})(struct Ctx *, i64 k, const double *x)",
-    "ev_flip": "void (*{name})(struct Ctx *, i64 k)",
+    "ev_flip": "void (*{name})(struct Ctx *, i64 k, const double *x)",
     "ev_on": "int (*{name})(struct Ctx *, i64 k)",
     "fl_value": "int (*{name})(struct Ctx *, i64 k, const double *x, double *v)",
 }
@@ -113,6 +113,9 @@ class Source:
         self.update: list[str] = []
         self.init: list[str] = []
         self.load: list[str] = []
+        # each event's C (switching, tolerance, flip, state) by id of its System.event_devices
+        # entry; generate() puts them in that order, the index k the core uses
+        self.ev: dict[int, tuple[str, str, str, str]] = {}
         self.ev_switch: list[str] = []
         self.ev_tol: list[str] = []
         self.ev_flip: list[str] = []
@@ -120,6 +123,7 @@ class Source:
         self.fl_value: dict[int, str] = {}  # id(device) -> C statements (Device.flow)
         self.fl_code: list[str] = []  # the same in system.flow_devices' order
         self.n_nl = 0
+        self._held_cells: dict[int, str] = {}  # id(HeldEvent) -> its value's memory cell
         self.externals: list = []  # (source device, dmem flag index, dmem value index)
         self.dc_params: dict[int, tuple[int, int]] = {}  # id(source) -> prm (has DC, DC)
 
@@ -259,17 +263,25 @@ class Source:
 
     def _equations(self, d) -> None:
         """An EquationDevice (circsim.devices.equations): the C of its contribution trees,
-        writing the slots that its Python update/load write, in the same order."""
+        writing the slots that its Python update/load write, in the same order; its time
+        in dev_update is `te` (a landing step's left limit, transient.LEFT_LIMIT)."""
+        first = len(self.update)
+        self._equations_code(d)
+        if len(self.update) > first:
+            self.update[first:] = ["{ const double t = te;", *self.update[first:], "}"]
+
+    def _equations_code(self, d) -> None:
         nonlinear = False
         lims = {id(lim): self._limit(lim) for lim in d.eq.lims}
         state = self._event(d) if d.eq.event is not None else None
+        held = {id(h): self._held(h) for h in d.eq.held}
         for term in d.eq.terms:
             if term.regime == "state":
                 self.update.append(self._state_stamp(term, state))
                 continue
             if term.regime == "nl" and term.special:
                 nonlinear = True
-                self.load += self._linearised(term, lims)
+                self.load += self._linearised(term, lims, held)
                 continue
             if term.regime == "tv":
                 lines, val, dx = self.expr(term.ci, True, zero_inputs=True)
@@ -342,11 +354,60 @@ class Source:
             atol = "c->abstol" if eq.current[k] else "c->vntol"
             return " ".join([*out, f"return 1e-3 * c->reltol * _s + {atol};"])
 
-        self.ev_switch.append(per_state(switching))
-        self.ev_tol.append(per_state(tolerance))
-        self.ev_flip.append(f"{state} = {state} != 0.0 ? 0.0 : 1.0;")
-        self.ev_on.append(f"return {state} != 0.0;")
+        self.ev[id(d)] = (
+            per_state(switching),
+            per_state(tolerance),
+            f"{state} = {state} != 0.0 ? 0.0 : 1.0;",
+            f"return {state} != 0.0;",
+        )
         return state
+
+    def _held(self, h) -> str:
+        """A held switch (equations.HeldEvent): its value and last tolerance in memory, and
+        its ev_* code (HeldEvent.switching, .tolerance, .flip), synced back after a run."""
+        value = self.mem(lambda h=h: h.value)
+        last = self.mem(lambda h=h: h.last_tol)
+        k_value, k_last = int(value[8:-1]), int(last[8:-1])
+
+        def sync(dmem, h=h, k_value=k_value, k_last=k_last):
+            h.value = float(dmem[k_value])
+            h.last_tol = float(dmem[k_last])
+
+        self.dmem_sync.append(sync)
+        cells = {
+            id(g): value if g is h else self._held_cells[id(g)] for g in h.eq.held[: h.own + 1]
+        }
+        self._held_cells[id(h)] = value
+
+        def code(ci):
+            inputs = {k: cells[id(g)] for k, g in h.eq._held_inputs(ci)}
+            lines, val, _ = self.expr(ci, False, inputs=inputs)
+            return lines, val
+
+        lines, val = code(h.s)
+        switching = " ".join([*lines, f"return {val};"])
+        lines, val = code(h.scale)
+        tol = " ".join(
+            [*lines, f"{last} = 1e-3 * c->reltol * ({val}) + c->vntol;", f"return {last};"]
+        )
+        if h.floor:
+            lines, val = code(h.d)
+            flip = " ".join(
+                [
+                    "{",
+                    *lines,
+                    f"const double _a = {val}, _k = {value}, _t = {last};",
+                    "if (_a - _k >= 0.5) { const double _f = floor(_a + _t);",
+                    f"{value} = _k + 1.0 >= _f ? _k + 1.0 : _f; }}",
+                    "else { const double _f = ceil(_a - _t) - 1.0;",
+                    f"{value} = _k - 1.0 <= _f ? _k - 1.0 : _f; }}",
+                    "}",
+                ]
+            )
+        else:
+            flip = f"{value} = 1.0 - {value};"
+        self.ev[id(h)] = (switching, tol, flip, "return 0;")
+        return value
 
     def _state_stamp(self, term, state: str) -> str:
         """Equations._stamp_state: the present state's coefficients into the slots, over
@@ -389,13 +450,15 @@ class Source:
         ]
         return old, acted
 
-    def _linearised(self, term, lims) -> list[str]:
+    def _linearised(self, term, lims, held=None) -> list[str]:
         """Equations._linearised: the contribution at the limited inputs, continued
         linearly to x, and a flow's device convergence test."""
         ci = term.ci
         inputs = {k: lims[id(lim)][0] for k, lim in term.lims}
         if term.gmin_k is not None:
             inputs[term.gmin_k] = "c->gmin"
+        for k, h in term.held:
+            inputs[k] = held[id(h)]
         lines, val, dx = self.expr(ci, True, inputs=inputs)
         n = len(ci.signals)
         predicted = [j for j in range(n) if j != term.gmin_k]  # GMIN: fixed within a solve
@@ -441,7 +504,9 @@ class Source:
             return head + " {\n" + "\n".join("    " + b for b in body) + "\n}\n"
 
         parts = [_device_prelude()]
-        parts.append(fn("dev_update", "double t", "void", ["(void)t;", *self.update]))
+        parts.append(
+            fn("dev_update", "double t, double te", "void", ["(void)t; (void)te;", *self.update])
+        )
         parts.append(fn("dev_init_newton", "const double *x", "void", ["(void)x;", *self.init]))
         parts.append(
             fn(
@@ -456,10 +521,10 @@ class Source:
             body += [f"case {k}: {{ {code} }}" for k, code in enumerate(items)]
             body += ["}", "return 0.0;"]
             parts.append(fn(name, "i64 k, const double *x", "double", body))
-        body = ["switch (k) {"]
+        body = ["(void)x;", "switch (k) {"]
         body += [f"case {k}: {code} break;" for k, code in enumerate(self.ev_flip)]
         body += ["}", "(void)c;"]
-        parts.append(fn("ev_flip", "i64 k", "void", body))
+        parts.append(fn("ev_flip", "i64 k, const double *x", "void", body))
         body = ["switch (k) {"]
         body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.ev_on)]
         body += ["}", "(void)c;", "return 0;"]
@@ -482,7 +547,7 @@ def core_source() -> str:
     # the step-control constants that solve/transient.py defines, once for both engines
     consts = (
         f"#define OPENING_STEP {OPENING_STEP!r}\n#define RESTART_STEP {RESTART_STEP!r}\n"
-        f"#define FLOW_COEFF {FLOW_COEFF!r}\n"
+        f"#define FLOW_COEFF {FLOW_COEFF!r}\n#define LEFT_LIMIT {LEFT_LIMIT!r}\n"
     )
     engine = _read("engine.c").replace("/*@CTX@*/", consts + ctx_struct())
     return engine.replace("/*@SPARSE@*/", _read("sparse.c"))
@@ -498,14 +563,21 @@ def generate(system) -> Source:
     """The kernel source of a system, or `KernelUnsupported`."""
     src = Source(system.circuit.temp)
     seen = set()
-    for group in (system.tv_devices, system.nl_devices, system.event_devices):
+    valves = [d for d in system.devices if d.has_events]  # (held switches come with theirs)
+    for group in (system.tv_devices, system.nl_devices, valves):
         for d in group:
             if id(d) not in seen:
                 seen.add(id(d))
                 src.device(d)
-    n_ev = len(src.ev_switch)
-    if n_ev != len(system.event_devices) or len(src.ev_on) != n_ev:
-        raise KernelUnsupported("an event device the kernel does not know")
+    missing = [e.name for e in system.event_devices if id(e) not in src.ev]
+    if missing or len(src.ev) != len(system.event_devices):
+        raise KernelUnsupported(f"an event device the kernel does not know ({missing})")
+    for e in system.event_devices:  # event k of the kernel is system.event_devices[k]
+        switching, tol, flip, on = src.ev[id(e)]
+        src.ev_switch.append(switching)
+        src.ev_tol.append(tol)
+        src.ev_flip.append(flip)
+        src.ev_on.append(on)
     # flow k of the kernel is system.flow_devices[k], as in the Python engine
     missing = [d.name for d in system.flow_devices if id(d) not in src.fl_value]
     if missing:

@@ -319,7 +319,7 @@ static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
     i64 n = c->n, it = 0;
     double t = o->t;
     c->source_scale = 1.0;
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     e->diag = o->shunt;
     int r = newton_x(c, x, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
     o->stats[0] += it;
@@ -356,7 +356,7 @@ static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
     while (scale < 1.0) {
         double trial = scale + step < 1.0 ? scale + step : 1.0;
         c->source_scale = trial;
-        c->dev_update(c, t);
+        c->dev_update(c, t, t);
         r = newton_x(c, xs, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
         o->stats[0] += it;
         if (r < 0) return r;
@@ -370,7 +370,7 @@ static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
         }
     }
     c->source_scale = 1.0;
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     memcpy(x, xs, sizeof(double) * n);
     return 1;
 }
@@ -392,7 +392,7 @@ static int solve_with(Ctx *c, double *x, const Op *o, Extra *e) {
             if (s > tol && s / m > worst_s) { worst = k; worst_s = s / m; }
         }
         if (worst < 0) return 1;
-        c->ev_flip(c, worst);
+        c->ev_flip(c, worst, x);
     }
     return ER_OP_VALVES;
 }
@@ -431,7 +431,7 @@ CS_EXPORT int ck_op(Ctx *c, double t, i64 itl1, i64 dc_values, const double *shu
 /* The states q at x after the devices' update at t (Transient._start: asm.update_time(t),
  * asm.states(x, None): nonlinear charges as last loaded). */
 CS_EXPORT void ck_states(Ctx *c, double t, const double *x, double *q) {
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     states(c, x, NULL, q);
 }
 
@@ -440,7 +440,7 @@ CS_EXPORT void ck_states(Ctx *c, double t, const double *x, double *q) {
  * CSC data), so that (G + jωC)·x = b. Loads at x itself: no junction limiting. */
 CS_EXPORT void ck_linearise(Ctx *c, const double *x, double t, double *G, double *Cq) {
     i64 nn = c->size;
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     base_matrix(c, 0.0);
     memcpy(G, c->J0, sizeof(double) * nn);
     memcpy(Cq, c->JS, sizeof(double) * nn);
@@ -642,7 +642,13 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         double t_new = hit_bp ? c->next_bp : t + h;
         h = t_new - t;
         c->h = h;
-        c->dev_update(c, t_new);
+        /* a landing step is evaluated at the corner's left limit (transient.left_limit) */
+        double t_dev = t_new;
+        if (hit_bp) {
+            double m = LEFT_LIMIT * fabs(t_new) + c->hmin, half = 0.5 * h;
+            t_dev = t_new - (m < half ? m : half);
+        }
+        c->dev_update(c, t_new, t_dev);
         double alpha;
         coefficients(c, c->order, h, &alpha, beta);
         i64 iters = 0;
@@ -650,9 +656,9 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         if (c->order == 2 && c->nhist >= 2 && c->have_xprev) {
             double ratio = h / (c->hist_t[0] - c->hist_t[1]);
             for (i64 i = 0; i < n; i++) c->xguess[i] = c->x[i] + (c->x[i] - c->xprev[i]) * ratio;
-            r = newton(c, c->xguess, t_new, alpha, beta, c->itl4, 1, c->x, &iters);
+            r = newton(c, c->xguess, t_dev, alpha, beta, c->itl4, 1, c->x, &iters);
         } else
-            r = newton(c, c->x, t_new, alpha, beta, c->itl4, 2, NULL, &iters);
+            r = newton(c, c->x, t_dev, alpha, beta, c->itl4, 2, NULL, &iters);
         c->newton_iterations += iters;
         if (r == ER_SINGULAR) { c->err_t = t_new; return ER_SINGULAR; }
         if (r == 0) {
@@ -672,7 +678,7 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
                     int opened = 0;
                     for (i64 k = 0; k < c->n_ev; k++)
                         if (c->ev_hit[k]) {
-                            c->ev_flip(c, k);
+                            c->ev_flip(c, k, c->x);
                             nf++;
                             if (!opened) opened = c->ev_on(c, k);
                             if (c->fl_of_ev[k] >= 0) c->fl_valid[c->fl_of_ev[k]] = 0;

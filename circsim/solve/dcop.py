@@ -167,7 +167,7 @@ def _solve_with(system, asm, x, t, shunt, hold_ic, nodeset, stats, uic=False) ->
                 worst, worst_s = d, s / max(tol, 1e-300)
         if worst is None:
             return x
-        worst.flip()
+        worst.flip(x)
     names = ", ".join(d.name for d in events)
     raise SimulationError(f"operating point: the valve states do not settle ({names})")
 

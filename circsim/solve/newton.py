@@ -188,10 +188,14 @@ class Assembler:
     def _diag_positions(self) -> np.ndarray:
         return diagonal_positions(self.lay)
 
-    def update_time(self, t: float, source_scale: float = 1.0) -> None:
+    def update_time(self, t: float, source_scale: float = 1.0, te: float | None = None) -> None:
+        """The per-step slots at time t; the devices other than the independent sources
+        see `te` when given (a landing step's left limit, transient.LEFT_LIMIT)."""
         self.tv.source_scale = source_scale
+        if te is None:
+            te = t
         for d in self.sys.tv_devices:
-            d.update(t, self.tv)
+            d.update(t if d.independent_source else te, self.tv)
 
     def base_matrix(self, alpha: float) -> np.ndarray:
         lay = self.lay

@@ -118,7 +118,8 @@ class System:
         self.layout = Layout(st, sparse=self.n >= self.options.sparse_threshold)
         self.tv_devices = [d for d in self.devices if d.time_varying]
         self.nl_devices = [d for d in self.devices if d.nonlinear]
-        self.event_devices = [d for d in self.devices if d.has_events]
+        # discrete states: valves and switches, and the held switches of behavioural sources
+        self.event_devices = [e for d in self.devices for e in d.events()]
         self.flow_devices = [d for d in self.devices if d.has_flow]
         self.source_devices = [d for d in self.devices if d.independent_source]
         exprs = [e for d in self.devices for e in d.expressions()]

@@ -45,6 +45,23 @@ _GEAR_COEFF = (0.5, 2.0 / 9.0)
 OPENING_STEP = 1e-2
 RESTART_STEP = 0.1
 FLOW_COEFF = 0.5  # the first-order truncation coefficient, for a valve's current
+# The step that lands on a breakpoint evaluates the behavioural expressions (elements whose
+# value is an expression of time: a C(t), an activation) at the corner's left limit, this
+# far (relative to the corner's time, plus HMIN) before it: a corner may be a jump (a square
+# activation), and the step that ends there must integrate what held before the jump; the
+# step after it sees the value after. Evaluated at the corner itself (which side a
+# comparison takes there is rounding) the step's end could carry the jump, so an ideal valve
+# the jump turns around was flipped before the jump, by physics that still held the other
+# way, and chattered. The margin is far below any step (capped at half the landing step) and
+# far above the rounding of a corner's time (~1e-16 relative). The independent sources are
+# evaluated at the corner itself: their waveforms are exact there, a PWL's equal times
+# holding the last value, as in SPICE.
+LEFT_LIMIT = 1e-13
+
+
+def left_limit(t_bp: float, h: float, hmin: float) -> float:
+    """The time at which the step of length h landing on the corner t_bp is evaluated."""
+    return t_bp - min(LEFT_LIMIT * abs(t_bp) + hmin, 0.5 * h)
 
 
 @dataclass
@@ -425,16 +442,18 @@ class Transient:
                 raise sys_.value_fault(x, t, err) or err
             t_new = next_bp if hit_bp else t + h
             h = t_new - t
-            asm.update_time(t_new)
+            # a landing step's expressions see the corner's left limit (LEFT_LIMIT)
+            t_dev = left_limit(t_new, h, self.hmin) if hit_bp else t_new
+            asm.update_time(t_new, te=t_dev)
             alpha, beta = self._coefficients(order, h)
             if order == 2 and len(self.hist_t) >= 2 and self.x_prev is not None:
                 # linear predictor from the last two accepted points (only away from
                 # discontinuities, where it is a good guess)
                 ratio = h / (self.hist_t[0] - self.hist_t[1])
                 x_guess = x + (x - self.x_prev) * ratio
-                res = asm.newton(x_guess, t_new, alpha, beta, max_iter, min_iter=1, x_ref=x)
+                res = asm.newton(x_guess, t_dev, alpha, beta, max_iter, min_iter=1, x_ref=x)
             else:
-                res = asm.newton(x, t_new, alpha, beta, max_iter)
+                res = asm.newton(x, t_dev, alpha, beta, max_iter)
             stats.newton_iterations += res.iterations
             if not res.converged:
                 stats.rejected_newton += 1
@@ -458,7 +477,7 @@ class Transient:
                     if theta * h <= self.event_hmin:
                         opened = False
                         for d in devs:
-                            d.flip()
+                            d.flip(x)
                             opened = opened or d.on
                             k = self.f_index.get(id(d))
                             if k is not None:

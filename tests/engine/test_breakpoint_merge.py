@@ -37,3 +37,17 @@ def test_pulse_corners_a_hair_apart_run():
     deck = "hair\nV1 a 0 PULSE(0 1 1m 1e-30 1m 2m 10m)\nR1 a b 1k\nC1 b 0 1u\n.TRAN 10u 20m\n.END\n"
     r = circsim.simulate(deck)
     assert r["V(a)"].max() == 1.0 and r.time[-1] == 20e-3
+
+
+def test_a_comparison_on_a_wrapping_time_finds_its_corner_right_after_the_wrap():
+    """`mod(time, 0.8) < 0.48` at the wrap t = 4.0: 4.0/0.8 rounds to 4.999…, so there
+    mod(4.0, 0.8) is still 0.8 and the crossing it solves for lies in the past; the corner
+    at 4.48 was missed and the step ran across the jump (a square activation then
+    chattered its valves at 4.48 s)."""
+    from circsim.devices.breakpoints import ExpressionBreakpoints
+    from circsim.expr.parser import parse_expr
+
+    bp = ExpressionBreakpoints([parse_expr("if(mod(time, 0.8) < 0.48, 2, 0.06)")])
+    for k in range(1, 40):
+        wrap = k * 0.8
+        assert abs(bp.next_breakpoint(wrap) - (wrap + 0.48)) < 1e-12, k

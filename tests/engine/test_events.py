@@ -89,3 +89,63 @@ def test_a_second_assembler_of_the_system_gets_the_state_stamps() -> None:
     assert np.any(first.tv.g != 0.0)
     assert np.array_equal(first.tv.g, second.tv.g)
     assert np.array_equal(first.tv.b, second.tv.b)
+
+
+# A square elastance between two ideal valves (the seed's square activation, reduced): C(t)
+# = 1/E(t) with E = 2 for 0.3 s of each second, else 0.1. While E is high the chamber
+# empties through DO into VB (q → VB/EH, tau RO/EH); at the fall of E its pressure E·q drops
+# below VF, so DO shuts and DI opens at that instant; at the rise the reverse. Every flip is
+# a jump of C(t), none a crossing, so the closed form below is exact.
+SQUARE = """square elastance between two ideal valves
+.MODEL DI D(RON=0 VFWD=0)
+VF f 0 1
+RI f a 1
+D_I a lv DI
+C_LV lv 0 C={1/IF(MOD(TIME,1) < 0.3, 2, 0.1)} IC=16
+D_O lv b DI
+RO b c 1
+VB c 0 10
+.TRAN 1m 3 UIC
+.END
+"""
+
+
+def _square_volume(t: np.ndarray) -> np.ndarray:
+    """q(t) of SQUARE in closed form, cycle by cycle from q(0) = 16/2 = 8 mL."""
+    eh, el, t1, vb, vf = 2.0, 0.1, 0.3, 10.0, 1.0
+    out = np.empty_like(t)
+    q0 = 8.0
+    for k in range(3):
+        for a, b, q_inf, tau in ((k, k + t1, vb / eh, 1 / eh), (k + t1, k + 1, vf / el, 1 / el)):
+            sel = (t >= a) & ((t < b) | ((t == b) & (b == 3)))
+            out[sel] = q_inf + (q0 - q_inf) * np.exp(-(t[sel] - a) / tau)
+            q0 = q_inf + (q0 - q_inf) * np.exp(-(b - a) / tau)
+    return out
+
+
+def test_a_jump_of_c_t_turns_the_valves_at_the_corner_without_chatter() -> None:
+    """A jump of a time-varying capacitance at a breakpoint reverses one valve and opens
+    the other there. The step landing on the corner is evaluated just before it (the valves
+    still consistent), the next one after it, so the valves flip once each at the corner;
+    evaluated at the corner itself, the landing step carried the jump and the valve it
+    reverses was flipped before the jump, re-opened by the old pressure, and chattered."""
+    r = simulate(SQUARE)
+    t = np.asarray(r.time)
+    p = np.asarray(r["V(lv)"])
+    corners = np.array([k + c for k in range(4) for c in (0.0, 0.3)])
+    on_corner = np.min(np.abs(t[:, None] - corners[None, :]), axis=1) < 1e-12
+    e = np.where(np.mod(t, 1.0) < 0.3, 2.0, 0.1)
+    q = p / e
+    exact = _square_volume(t)
+    assert r.stats["valve_flips"] <= 4 * 3 + 2, r.stats  # two valves, two corners a second
+    err = np.abs(q - exact)[~on_corner]
+    assert np.max(err) < 2e-3 * 8, np.max(err)
+    # the point on the corner holds the left limit: still ejecting at EH
+    for corner, e_left in ((0.3, 2.0), (1.0, 0.1), (1.3, 2.0), (2.0, 0.1)):
+        k = int(np.argmin(np.abs(t - corner)))
+        assert abs(t[k] - corner) < 1e-12
+        assert abs(p[k] / e_left - _square_volume(np.array([corner - 1e-9]))[0]) < 2e-2
+    # just after the fall of E the outflow valve is shut and the inflow valve carries
+    after = (t > 0.3) & (t < 0.31)
+    assert np.all(np.abs(r["I(VB)"][after]) < 1e-9)
+    assert np.all(-r["I(VF)"][after] > 0.3)

@@ -145,7 +145,7 @@ def run_reference(
             probe = st.solve(x, q, qdot, t, hi - lo, True)
             wrong = st.wrong_valves(probe[0]) if probe is not None else []
             for d in wrong:
-                d.flip()
+                d.flip(x)
                 flips += 1
             if flips > 1000 * (steps + 1):
                 raise RuntimeError(f"reference: valves chatter at t={t:g}")
