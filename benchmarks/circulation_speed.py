@@ -24,7 +24,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT = ["netlists/circulation.cir", "netlists/smith2004.cir", "netlists/cardiovascular.cir"]
+DEFAULT = [
+    "netlists/circulation.cir",
+    "netlists/circulation_reflex.cir",
+    "netlists/seed_model.cir",
+    "netlists/smith2004.cir",
+    "netlists/cardiovascular.cir",
+]
 
 
 def run_once(netlist: str, tstop: float, out: Path, env: dict) -> tuple[float, dict]:
@@ -57,12 +63,12 @@ def main() -> None:
             for n in args.netlists:
                 rows[n].append(run_once(n, args.tstop, out, env))
     per_min = 60.0 / args.tstop
-    print(f"{'netlist':32s} {'wall s/min':>11s} {'kernel s/min':>13s} {'steps':>8s} {'flips':>6s}")
+    print(f"{'netlist':34s} {'wall s/min':>11s} {'kernel s/min':>13s} {'steps':>8s} {'flips':>6s}")
     for n, runs in rows.items():
         wall = statistics.median(w for w, _ in runs) * per_min
         kern = statistics.median(s["wall_time_s"] for _, s in runs) * per_min
         st = runs[-1][1]
-        print(f"{n:32s} {wall:11.2f} {kern:13.2f} {st['steps']:8d} {st['valve_flips']:6d}")
+        print(f"{n:34s} {wall:11.2f} {kern:13.2f} {st['steps']:8d} {st['valve_flips']:6d}")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,14 @@ def netlist(tmp_path: Path, body: str, name: str = "t.cir") -> Path:
     return path
 
 
+def beat_time(t: np.ndarray, tc: float) -> np.ndarray:
+    """t mod tc, with the left limit tc on a beat's start: the point the step lands on at a
+    corner holds the value before it (docs/design.md), here the end of the last beat."""
+    tm = t % tc
+    k = np.round(t / tc)
+    return np.where((np.abs(t - k * tc) < 1e-9) & (k >= 1), tc, tm)
+
+
 def test_activation_shapes_follow_their_closed_forms(tmp_path):
     # An LV with nothing attached keeps its volume, so P(t) = (a.Emax + (1 - a).Emin).(V - V0)
     # shows the activation a(t) directly.
@@ -40,7 +48,7 @@ X_LV lv vol LV_VOL PARAMS: EMAX=2 EMIN=0.06 V0=10 HR=75 SHAPE={SHAPE} TS=0.4 VLV
         shape = int(run.params["shape"])
         t = run.time[1:]
         a = (run["V(lv)"][1:] / 100.0 - 0.06) / (2 - 0.06)
-        tm = t % tc
+        tm = beat_time(t, tc)
         expect = {
             0: double_hill(tm, tc),
             1: np.where(tm < ts, np.sin(np.pi * tm / ts), 0.0),
@@ -64,7 +72,7 @@ R_BIG lv 0 1e12
     )
     res = api.simulate(path)
     t = res.time[1:]
-    e = 0.06 + (2 - 0.06) * double_hill(t % 0.8, 0.8)
+    e = 0.06 + (2 - 0.06) * double_hill(beat_time(t, 0.8), 0.8)
     np.testing.assert_allclose(res["V(lv)"][1:], e * 120 - 0.6, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(res["V(vol)"][1:], 120.0, rtol=1e-6)
 
