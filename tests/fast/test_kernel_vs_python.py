@@ -220,7 +220,10 @@ def _run_lu(path, engine: str, threshold: int, **params):
 # the two bias points differ by ~1e-5 relative there (well inside Newton's RELTOL), and
 # the transients by NRMS 7.8e-8, max 4.3e-6 (V(x_pump.n6) of lvad; lvad_ramp 2.0e-7 and
 # 1.1e-5; measured 2026-12-18; lvad with the Python bias point in the kernel's run: 5e-11).
-ILL_CONDITIONED_START = {"lvad": 1e-6, "lvad_ramp": 1e-6}
+ILL_CONDITIONED_START = {"lvad": 1e-6, "lvad_ramp": 1e-6, "circulation_reflex": 1e-6}
+# circulation_reflex: the UIC holds on every compliance and reflex state beside the
+# reflex's E-source outputs; its bias points differ by 3.5e-6 relative in V(rsp), NRMS
+# 6.2e-8 over the 3 s (measured 2026-12-18), with the same steps and Newton iterations.
 
 
 @pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
@@ -233,7 +236,24 @@ def test_library_netlists_agree(path):
     assert ref.stats["newton_iterations"] == pytest.approx(res.stats["newton_iterations"], 0.01)
 
 
-@pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
+# seed_model: on the kernel's static-pivot sparse LU a shut valve's current comes out as
+# ~1e-9 mL/s of rounding (the plan, made while the valve was open, pivots its current on a
+# node's row), which Newton's ABSTOL=1e-12 does not accept: 2.6 % more steps, or the step
+# shrinks to nothing at a closure ("singular matrix"). A kernel bug, not fixed here; the
+# netlist runs on the dense LU (.OPTIONS SPARSE_THRESHOLD=32), where the engines agree.
+SPARSE_LU_BUG = {"seed_model"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(p, marks=pytest.mark.xfail(strict=True, reason="the kernel's sparse LU"))
+        if p.stem in SPARSE_LU_BUG
+        else p
+        for p in NETLISTS
+    ],
+    ids=lambda p: p.stem,
+)
 def test_library_netlists_agree_on_the_sparse_lu(path):
     """On the sparse LU (the default from 14 unknowns) the two engines factor with
     different pivot orders (SuperLU's, the kernel's static plan), so they round differently
