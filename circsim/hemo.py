@@ -91,6 +91,58 @@ _AV_OPEN_SHARE = 0.01
 
 KEYS = (*BEAT_METRICS, "beats_analyzed", "cycle_to_cycle_change")
 
+# How each key is shown (label, unit, format: a str.format spec, "pct" = a share in % to 0.1,
+# "pct2" = a signed change in % to 1e-4): the one table `circsim hemo` and `circsim report`
+# print from.
+LABELS = {
+    "heart_rate_bpm": ("heart rate", "bpm", "{:.1f}"),
+    "cardiac_output_l_min": ("cardiac output", "L/min", "{:.3f}"),
+    "stroke_volume_ml": ("stroke volume", "mL", "{:.1f}"),
+    "ejection_fraction": ("ejection fraction", "%", "pct"),
+    "lv_edv_ml": ("LV end-diastolic volume", "mL", "{:.1f}"),
+    "lv_esv_ml": ("LV end-systolic volume", "mL", "{:.1f}"),
+    "lv_edp_mmhg": ("LV end-diastolic pressure", "mmHg", "{:.1f}"),
+    "lv_peak_pressure_mmhg": ("LV peak pressure", "mmHg", "{:.1f}"),
+    "aortic_systolic_mmhg": ("aortic systolic", "mmHg", "{:.1f}"),
+    "aortic_diastolic_mmhg": ("aortic diastolic", "mmHg", "{:.1f}"),
+    "aortic_mean_mmhg": ("aortic mean", "mmHg", "{:.1f}"),
+    "stroke_work_mmhg_ml": ("stroke work", "mmHg.mL", "{:.0f}"),
+    "pump_flow_l_min": ("pump flow", "L/min", "{:.3f}"),
+    "regurgitant_fraction": ("regurgitant fraction", "%", "pct"),
+    "rv_stroke_volume_ml": ("RV stroke volume", "mL", "{:.1f}"),
+    "rv_ejection_fraction": ("RV ejection fraction", "%", "pct"),
+    "rv_edv_ml": ("RV end-diastolic volume", "mL", "{:.1f}"),
+    "rv_esv_ml": ("RV end-systolic volume", "mL", "{:.1f}"),
+    "rv_edp_mmhg": ("RV end-diastolic pressure", "mmHg", "{:.1f}"),
+    "rv_peak_pressure_mmhg": ("RV peak pressure", "mmHg", "{:.1f}"),
+    "ra_mean_mmhg": ("RA mean (CVP)", "mmHg", "{:.1f}"),
+    "pa_systolic_mmhg": ("PA systolic", "mmHg", "{:.1f}"),
+    "pa_diastolic_mmhg": ("PA diastolic", "mmHg", "{:.1f}"),
+    "pa_mean_mmhg": ("PA mean", "mmHg", "{:.1f}"),
+    "pcwp_mmhg": ("PCWP (LA mean)", "mmHg", "{:.1f}"),
+    "svr_mmhg_s_per_ml": ("SVR", "mmHg.s/mL", "{:.3f}"),
+    "pvr_mmhg_s_per_ml": ("PVR", "mmHg.s/mL", "{:.3f}"),
+    "aortic_valve_opening_fraction": ("aortic valve opening", "% beats", "pct"),
+    "pulsatility_index": ("pump pulsatility index", "", "{:.2f}"),
+    "beats_analyzed": ("beats analysed", "", "{:d}"),
+    "cycle_to_cycle_change": ("cycle-to-cycle EDV change", "%", "pct2"),
+}
+
+# The per-beat table's columns, with their short headings.
+PER_BEAT_COLUMNS = {
+    "heart_rate_bpm": "HR",
+    "stroke_volume_ml": "SV",
+    "lv_edv_ml": "EDV",
+    "lv_esv_ml": "ESV",
+    "lv_edp_mmhg": "EDP",
+    "aortic_systolic_mmhg": "AoSys",
+    "aortic_diastolic_mmhg": "AoDia",
+    "cardiac_output_l_min": "CO",
+    "rv_stroke_volume_ml": "RVSV",
+    "ra_mean_mmhg": "RA",
+    "pcwp_mmhg": "PCWP",
+}
+
 # Beat-detection levels, as fractions of the signal's range (pressures) or peak (flow).
 _P_UP, _P_REARM = 0.30, 0.10
 _Q_UP, _Q_REARM = 0.05, 0.01
@@ -144,12 +196,19 @@ def _plain(v: Any) -> Any:
     return f if np.isfinite(f) else None
 
 
-def analyze(result: Any, roles: dict[str, str], beats: int | None = None) -> HemoReport:
+def analyze(
+    result: Any,
+    roles: dict[str, str],
+    beats: int | None = None,
+    window: tuple[float, float] | None = None,
+) -> HemoReport:
     """Hemodynamic metrics of `result` (a `circsim.results.waveforms.Result`).
 
     `roles` maps role names (see `ROLES`) to signal names in the result; a leading `-`
     negates the signal (a flow measured with the sense source the other way round).
     `beats` = analyse the last N complete beats (default: the second half of them).
+    `window` = (t0, t1): analyse only that span of the record, as if it were the whole
+    record (one step of a speed ramp, one phase of a scenario).
     """
     if beats is not None and beats < 1:
         raise UsageError(f"--beats must be at least 1, got {beats}")
@@ -161,11 +220,33 @@ def analyze(result: Any, roles: dict[str, str], beats: int | None = None) -> Hem
     if getattr(result, "runs", None):
         top = HemoReport(roles=dict(roles))
         for run in result.runs:
-            rep = analyze(run, roles, beats)
+            rep = analyze(run, roles, beats, window)
             rep.params = dict(getattr(run, "params", {}) or {})
             top.runs.append(rep)
         return top
+    if window is not None:
+        result = _Window(result, *window)
     return _analyze_one(result, roles, beats)
+
+
+class _Window:
+    """A time span of a result, read like one: `time` and signals cut to [t0, t1]."""
+
+    def __init__(self, result: Any, t0: float, t1: float):
+        t = np.asarray(result.time, dtype=float)
+        if not t0 < t1:
+            raise UsageError(f"empty window {t0:g}..{t1:g} s: the start must be before the end")
+        self._sel = (t >= t0) & (t <= t1)
+        if np.count_nonzero(self._sel) < 3:
+            raise UsageError(
+                f"window {t0:g}..{t1:g} s holds fewer than 3 points of the record "
+                f"({t[0]:g}..{t[-1]:g} s)"
+            )
+        self._result = result
+        self.time = t[self._sel]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return np.asarray(self._result[name], dtype=float)[self._sel]
 
 
 def _signal(result: Any, name: str) -> np.ndarray:
@@ -246,19 +327,25 @@ def _rel_change(prev: float | None, cur: float | None) -> float | None:
 
 def detect_beats(t: np.ndarray, sig: dict[str, np.ndarray]) -> tuple[np.ndarray, str | None]:
     """Beat start times and the role they were detected from (see the module docstring)."""
-    tail = t >= t[0] + 0.5 * (t[-1] - t[0])
     for role, kind in (("lv_pressure", "p"), ("aortic_flow", "q"), ("aortic_pressure", "p")):
         y = sig.get(role)
         if y is None:
             continue
-        lvl = _levels(t, y, tail, kind)
-        if lvl is None:
-            continue
-        onsets = _upward_crossings(t, y, *lvl)
-        onsets = _drop_close(onsets)
+        onsets = upstrokes(t, y, kind)
         if len(onsets) >= 2:
             return onsets, role
     return np.zeros(0), None
+
+
+def upstrokes(t: np.ndarray, y: np.ndarray, kind: str = "p") -> np.ndarray:
+    """Beat start times of one signal by the beat rule (module docstring): a pressure
+    (`kind` "p") rising through 30 % of its range, a flow ("q") through 5 % of its peak,
+    levels from the record's second half; empty when the signal does not pulse."""
+    tail = t >= t[0] + 0.5 * (t[-1] - t[0])
+    lvl = _levels(t, y, tail, kind)
+    if lvl is None:
+        return np.zeros(0)
+    return _drop_close(_upward_crossings(t, y, *lvl))
 
 
 def _levels(
@@ -510,6 +597,18 @@ def _average(beats: list[Beat]) -> dict[str, float | int | None]:
             out[k] = None
     _resistances(out)
     return out
+
+
+def format_metric(key: str, value: float | int | None) -> str:
+    """`value` of metric `key` as `LABELS` says to show it ("-" when absent)."""
+    if value is None:
+        return "-"
+    spec = LABELS[key][2]
+    if spec == "pct":
+        return f"{100 * value:.1f}"
+    if spec == "pct2":
+        return f"{100 * value:+.4f}"
+    return spec.format(value)
 
 
 def roles_from_annotations(annotations, source: str) -> dict[str, str]:

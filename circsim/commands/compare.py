@@ -2,9 +2,11 @@
 
 Reads both files with `circsim.results.readers.read` (any supported format), calls
 `circsim.compare.compare` and prints the per-signal table (or JSON), optionally drawing
-both waveforms and their difference per signal into a PNG. Exit 0 when every compared
-signal is within tolerance, 1 when any is not (each failing signal named), 2 on usage
-errors or unreadable files. This module is wiring only: no metrics, no file parsing.
+both waveforms and their difference per signal into a PNG. A file of several analyses
+(a raw file of several plots, `circsim run`'s result) is compared on the analysis of the
+same name as the other side's (`matching`; `--analysis` names one). Exit 0 when every
+compared signal is within tolerance, 1 when any is not (each failing signal named), 2 on
+usage errors or unreadable files. This module is wiring only: no metrics, no file parsing.
 """
 
 from __future__ import annotations
@@ -45,6 +47,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default="reference",
         help="the common time grid both waveforms are interpolated onto: the reference's "
         "points, or the union of both files' points",
+    )
+    parser.add_argument(
+        "--analysis",
+        metavar="NAME",
+        help="the analysis (plot) to compare when a file holds several: op, dc, tran, tran2, "
+        "… or a raw plot name (default: the candidate's, and the reference's of that name)",
     )
     parser.add_argument("--plot", metavar="PNG", help="draw waveforms and differences")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -96,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         except ReadError as exc:
             sys.stderr.write(exc.format() + "\n")
             return 2
-    ref, cand = results
+    ref, cand = matching(*results, args.analysis)
     report = compare(
         ref,
         cand,
@@ -118,6 +126,39 @@ def run(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def matching(ref, cand, name: str | None = None):
+    """The analyses of `ref` and `cand` to compare: the one `name` names on each side that
+    holds several (a UsageError when neither has it), else the candidate's own and the
+    reference's analysis of the same name (`Result.analysis_named`), else each as given."""
+    if name is not None:
+        picked = []
+        for r in (ref, cand):
+            try:
+                picked.append(r.analysis_named(name))
+            except KeyError:
+                picked.append(None)
+        if picked == [None, None]:
+            raise UsageError(f"--analysis {name}: in neither file ({_kinds(ref)}; {_kinds(cand)})")
+        return picked[0] or ref, picked[1] or cand
+    if len(cand.analyses) > 1 and len(ref.analyses) <= 1:
+        try:  # a run of several analyses against a file of one: that one's kind
+            return ref, cand.analysis_named(ref.analysis)
+        except KeyError:
+            return ref, cand
+    try:
+        return ref.analysis_named(_own_name(cand)), cand
+    except KeyError:
+        return ref, cand
+
+
+def _own_name(r) -> str:
+    return next((k for k, v in r.analyses.items() if v is r), r.analysis)
+
+
+def _kinds(r) -> str:
+    return ", ".join(r.analyses or [r.analysis])
+
+
 def compare_results(reference_path: str, result, *, as_json: bool = False) -> int:
     """`circsim run MODEL --compare REFERENCE`: judge a fresh `result` against a file with
     the default tolerances; prints the report and returns the exit status (0/1/2)."""
@@ -129,6 +170,7 @@ def compare_results(reference_path: str, result, *, as_json: bool = False) -> in
     except ReadError as exc:
         sys.stderr.write(exc.format() + "\n")
         return 2
+    ref, result = matching(ref, result)
     report = compare(ref, result)
     if as_json:
         sys.stdout.write(json.dumps(_jsonable(report.to_dict()), indent=2) + "\n")
@@ -150,55 +192,11 @@ def _jsonable(x):
 
 def plot_report(ref, cand, report, path: str) -> None:
     """Per signal: both waveforms overlaid (top) and candidate − reference (bottom)."""
+    from circsim.plot import comparison_figure, require_matplotlib, save
+
+    require_matplotlib("--plot")
     try:
-        import matplotlib
-    except ImportError:
-        raise UsageError("--plot needs matplotlib: pip install 'circsim[plot]'") from None
-    import numpy as np
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sigs = report.signals
-    if not sigs:
-        raise UsageError("--plot: no matched signals to draw")
-    fig, axes = plt.subplots(
-        2 * len(sigs),
-        1,
-        figsize=(9, 3.2 * len(sigs)),
-        sharex=True,
-        squeeze=False,
-        gridspec_kw={"height_ratios": [2, 1] * len(sigs)},
-    )
-    from circsim.units import axis_label, result_unit_map
-
-    umap = result_unit_map(ref)
-    t0, t1 = report.window
-    rruns = ref.runs or [ref]
-    cruns = cand.runs or [cand]
-    for k, s in enumerate(sigs):
-        r = rruns[(s.run or 1) - 1]
-        c = cruns[(s.run or 1) - 1]
-        rt, ry = np.asarray(r.time), np.asarray(r.signals[s.name])
-        ct, cy = np.asarray(c.time), np.asarray(c.signals[s.candidate])
-        top, bottom = axes[2 * k, 0], axes[2 * k + 1, 0]
-        top.plot(rt, ry, label=f"reference {s.name}", lw=1.6)
-        top.plot(ct, cy, "--", label=f"candidate {s.candidate}", lw=1.2)
-        top.set_xlim(t0, t1)
-        top.set_title(f"{s.label}: {'ok' if s.passed else 'FAIL'} (norm {s.norm:.3g})")
-        unit = umap.unit(s.name, r.units.get(s.name))
-        top.set_ylabel(axis_label(unit))
-        top.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
-        order = np.argsort(ct, kind="stable")
-        g = rt[(rt >= t0) & (rt <= t1)]
-        bottom.plot(g, np.interp(g, ct[order], cy[order]) - np.interp(g, rt, ry), lw=1)
-        bottom.axhline(0, color="0.6", lw=0.6)
-        bottom.set_ylabel(f"cand − ref ({unit})" if unit else "cand − ref")
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise UsageError(f"--plot: cannot write {path}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
+        fig = comparison_figure(ref, cand, report)
+    except UsageError as exc:
+        raise UsageError(f"--plot: {exc.message}") from None
+    save(fig, path)

@@ -220,10 +220,18 @@ def _run_lu(path, engine: str, threshold: int, **params):
 # the two bias points differ by ~1e-5 relative there (well inside Newton's RELTOL), and
 # the transients by NRMS 7.8e-8, max 4.3e-6 (V(x_pump.n6) of lvad; lvad_ramp 2.0e-7 and
 # 1.1e-5; measured 2026-12-18; lvad with the Python bias point in the kernel's run: 5e-11).
-ILL_CONDITIONED_START = {"lvad": 1e-6, "lvad_ramp": 1e-6, "circulation_reflex": 1e-6}
+# hemorrhage's reflex (URSINO_REFLEX) reads its held states through unloaded sources: its
+# V(rsp) at the UIC point differs by 3.9e-7 relative (NRMS 1.0e-8 over 3 s), and by < 2e-11
+# at every later point (measured 2026-12-18).
 # circulation_reflex: the UIC holds on every compliance and reflex state beside the
 # reflex's E-source outputs; its bias points differ by 3.5e-6 relative in V(rsp), NRMS
 # 6.2e-8 over the 3 s (measured 2026-12-18), with the same steps and Newton iterations.
+ILL_CONDITIONED_START = {
+    "lvad": 1e-6,
+    "lvad_ramp": 1e-6,
+    "hemorrhage": 1e-7,
+    "circulation_reflex": 1e-6,
+}
 
 
 @pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
