@@ -22,10 +22,14 @@
 *     resistances it sets) and the systemic arterial compliance C_SA (vasodilation,
 *     hypertension, arterial stiffening);
 *   REFLEX 1: the Ursino 1998 baroreflex (URSINO_REFLEX) sensing V(sa) and acting on the
-*     peripheral resistances (R = K_RFX.theta) and the venous unstressed volumes (through
-*     the veins' reference nodes rsv, rev); heart rate and contractility stay the
-*     constants HR and E_LVF/E_RVF until the ventricles take them as inputs (issue 14's
-*     cardiac phase state);
+*     peripheral resistances (R = K_RFX.theta), the venous unstressed volumes (through
+*     the veins' reference nodes rsv, rev), the heart rate and both ventricles' Emax: the
+*     chambers are then the phase-driven blocks (CARDIAC_PHASE paced by the reflex's V(hr),
+*     SMITH_VENTRICLES_PH with its V(hp), V(emlv), V(emrv), ATRIUM_PH), so each beat lasts
+*     what the reflex makes it and HR is not used. RFX_HEART 0 keeps the constant-rate
+*     heart (HR, E_LVF/E_RVF) under the reflex: its vascular arm alone. RFX_STATE 1 starts
+*     the reflex from the settled states RFX_Y ... RFX_DTV (URSINO_REFLEX's Y_I ... DTV_I)
+*     instead of the rest state at the constant pressure P_RFX; PHI0 the cardiac phase;
 *   the initial state VLV0 ... PPV0 (volumes mL, absolute pressures mmHg, flows mL/s;
 *     with the reflex, PSV0 and PEV0 are the veins' pressures at the basal unstressed
 *     volumes VU_SV, VU_EV, i.e. their stressed volume over C, so the blood volume does not
@@ -49,7 +53,9 @@
 .PARAM VU_SA=0 VU_SP=274.4 VU_EP=336.6 VU_SV=1121 VU_EV=1375 VU_PA=0 VU_PP=123 VU_PV=120
 * reflex: off; K_RFX scales Ursino's resistances as R_SP, R_EP scale his basal values;
 * P_RFX is the constant pressure the reflex's initial state is the steady state of
-.PARAM REFLEX=0 K_RFX=0.75 P_RFX=92
+.PARAM REFLEX=0 K_RFX=0.75 P_RFX=92 RFX_HEART=1 PHI0=0
+.PARAM RFX_STATE=0 RFX_Y=0 RFX_FES2=0 RFX_FES5=0 RFX_FEV=0 RFX_DE=0 RFX_DR=0 RFX_DV=0
+.PARAM RFX_DTS=0 RFX_DTV=0
 * scales of the systemic peripheral resistances and arterial compliance (1: as above)
 .PARAM K_RS=1 K_CSA=1
 * initial state: circulation.cir's (its periodic steady state)
@@ -59,27 +65,48 @@
 
 V_TH th 0 {PTH}
 
-* right heart: atrium, tricuspid valve, (ventricles below), pulmonary valve
+.IF (REFLEX > 0)
+* Ursino 1998's carotid baroreflex on the systemic arterial pressure (its arms: below)
+.IF (RFX_STATE > 0)
+X_RFX sa hp hr emlv emrv rsp rep vusv vuev fcs fes fev URSINO_REFLEX PARAMS: Y_I={RFX_Y}
++ FES_I={RFX_FES2} FES5_I={RFX_FES5} FEV_I={RFX_FEV} DE_I={RFX_DE} DR_I={RFX_DR}
++ DV_I={RFX_DV} DTS_I={RFX_DTS} DTV_I={RFX_DTV}
+.ELSE
+X_RFX sa hp hr emlv emrv rsp rep vusv vuev fcs fes fev URSINO_REFLEX PARAMS: P0={P_RFX}
+.ENDIF
+.ENDIF
+* the heart: paced by the reflex (its rate, period and Emax) or at the constant HR
+.IF (REFLEX > 0 && RFX_HEART > 0)
+X_PH hr phi CARDIAC_PHASE PARAMS: PHI0={PHI0}
+X_RA ra vra th phi hp ATRIUM_PH PARAMS: EMIN={EMIN_RA} EMAX={EMAX_RA} V0={V0_RA} TA0={TA0}
++ TAW={TAW} VA0={VRA0}
+X_VEN lv rv vlv vrv vspt th phi hp emlv emrv SMITH_VENTRICLES_PH PARAMS: EB={EB} EC={EC}
++ ELVF={E_LVF*K_ELV} ERVF={E_RVF*K_ERV} P0LVF={P0_LVF*K_EDP} LLVF={LAM_LVF}
++ VLV0={VLV0} VRV0={VRV0}
+X_LA la vla th phi hp ATRIUM_PH PARAMS: EMIN={EMIN_LA} EMAX={EMAX_LA} V0={V0_LA} TA0={TA0}
++ TAW={TAW} VA0={VLA0}
+.ELSE
 X_RA ra vra th ATRIUM PARAMS: EMIN={EMIN_RA} EMAX={EMAX_RA} V0={V0_RA} HR={HR} TA0={TA0}
 + TAW={TAW} VA0={VRA0}
+X_VEN lv rv vlv vrv vspt th SMITH_VENTRICLES PARAMS: HR={HR} EB={EB} EC={EC}
++ ELVF={E_LVF*K_ELV} ERVF={E_RVF*K_ERV} P0LVF={P0_LVF*K_EDP} LLVF={LAM_LVF}
++ VLV0={VLV0} VRV0={VRV0}
+X_LA la vla th ATRIUM PARAMS: EMIN={EMIN_LA} EMAX={EMAX_LA} V0={V0_LA} HR={HR} TA0={TA0}
++ TAW={TAW} VA0={VLA0}
+.ENDIF
+
+* right heart: tricuspid valve, pulmonary valve
 V_TR ra t1 0
 X_TV t1 rv VALVE_IDEAL PARAMS: R={R_TV}
 V_PU rv p1 0
 X_PV p1 pa VALVE_IDEAL PARAMS: R={R_PV}
-
-* both ventricles, septum and pericardium (Smith 2004)
-X_VEN lv rv vlv vrv vspt th SMITH_VENTRICLES PARAMS: HR={HR} EB={EB} EC={EC}
-+ ELVF={E_LVF*K_ELV} ERVF={E_RVF*K_ERV} P0LVF={P0_LVF*K_EDP} LLVF={LAM_LVF}
-+ VLV0={VLV0} VRV0={VRV0}
 
 * pulmonary circulation (compliances to th)
 X_PA pa pp th VESSEL_CRL PARAMS: C={C_PA} R={R_PA} L={L_PA} P0={PPA0-PTH} Q0={QPA0}
 X_PP pp pv th VESSEL_CR PARAMS: C={C_PP} R={R_PP} P0={PPP0-PTH}
 X_PVN pv la th VESSEL_CR PARAMS: C={C_PV} R={R_PV_V} P0={PPV0-PTH}
 
-* left heart: atrium, mitral valve, aortic valve
-X_LA la vla th ATRIUM PARAMS: EMIN={EMIN_LA} EMAX={EMAX_LA} V0={V0_LA} HR={HR} TA0={TA0}
-+ TAW={TAW} VA0={VLA0}
+* left heart: mitral valve, aortic valve
 V_MI la m1 0
 .IF (MV_RLEAK > 0)
 X_MV m1 lv VALVE_LEAKY PARAMS: R={R_MV} RLEAK={MV_RLEAK}
@@ -97,10 +124,9 @@ X_AV a1 sa VALVE_IDEAL PARAMS: R={R_AV}
 X_SA sa per 0 VESSEL_CRL PARAMS: C={C_SA*K_CSA} R={R_SA} L={L_SA} P0={PSA0} Q0={QSA0}
 C_PER per 0 {C_SP+C_EP} IC={PPER0}
 .IF (REFLEX > 0)
-* Ursino 1998's carotid baroreflex on the systemic arterial pressure; its resistances and
-* unstressed volumes replace the constants: a venous compliance's reference node sits at
-* -(Vu(t) - VU)/C, so its pressure is (V - Vu(t))/C with V its total volume
-X_RFX sa hp hr emlv emrv rsp rep vusv vuev fcs fes fev URSINO_REFLEX PARAMS: P0={P_RFX}
+* the reflex's resistances and unstressed volumes replace the constants: a venous
+* compliance's reference node sits at -(Vu(t) - VU)/C, so its pressure is (V - Vu(t))/C
+* with V its total volume
 * (the floor of 0.01 only keeps a Newton iterate that passes V(rsp) = 0 finite; the
 * reflex's resistances stay above 1 mmHg.s/mL)
 G_SP per sv VALUE={V(per,sv)/(K_RS*K_RFX*MAX(V(rsp),0.01))}

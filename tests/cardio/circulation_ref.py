@@ -16,7 +16,6 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
-from cardio_ref import netlist_params
 
 from circsim.results.waveforms import Result
 
@@ -291,9 +290,12 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
     return res
 
 
-# netlist .PARAM name -> Params field (the same names, upper case, in the netlist)
+# netlist .PARAM name -> Params field (the same names, upper case, in the netlist; the
+# values as the netlist resolves them, its include lib/circulation.inc's included)
 def from_netlist(path: str | Path) -> Params:
-    q = netlist_params(path)
+    from circsim import api
+
+    q = {k.lower(): float(v) for k, v in api.load(path).params.items()}
     kw = {f.name: q[f.name] for f in fields(Params) if f.name in q}
     return replace(Params(), **kw)
 

@@ -4,7 +4,10 @@ A netlist built on netlists/lib/circulation.inc starts from the `.PARAM` initial
 VLV0 ... PPV0 (and a pump's Q0). This runs the netlist for many beats from its present
 start, optionally with `--add-ml` millilitres of blood put into the systemic veins first
 (split by their compliances), and prints the state at the last beat start as `.PARAM`
-lines to paste into the netlist. Tests then check the shipped start is periodic.
+lines to paste into the netlist. Tests then check the shipped start is periodic. With the
+reflex pacing the heart (REFLEX=1: a cardiac phase V(phi)), the last beat start is where
+the phase last crossed an integer, and the reflex's states are printed too (RFX_STATE=1,
+each delay chain at its mean there, as circulation_reflex.cir starts).
 
     PYTHONPATH=. python tests/cardio/initial_state.py netlists/lvad_hm3.cir --beats 120
 """
@@ -35,6 +38,30 @@ STATE = (
 )
 
 
+# the reflex's start (circulation.inc's RFX_*): a state, or the mean of a delay chain's nodes
+REFLEX_STATE = (
+    ("RFX_Y", ("y",)),
+    ("RFX_FES2", tuple(f"x_d2.n{k}" for k in range(1, 8)) + ("fes2",)),
+    ("RFX_FES5", tuple(f"x_d5.n{k}" for k in range(1, 8)) + ("fes5",)),
+    ("RFX_FEV", tuple(f"x_dv.n{k}" for k in range(1, 8)) + ("fevd",)),
+    ("RFX_DE", ("de",)),
+    ("RFX_DR", ("dr",)),
+    ("RFX_DV", ("dv",)),
+    ("RFX_DTS", ("dts",)),
+    ("RFX_DTV", ("dtv",)),
+)
+
+
+def beat_start(res, t_end: float) -> float:
+    """The last beat start: t_end itself at a constant rate, else where the phase last
+    crossed an integer (a located time point of the run)."""
+    if "V(phi)" not in res:
+        return t_end
+    phi = np.asarray(res["V(phi)"])
+    k = int(np.floor(phi[-1]))
+    return float(res.time[int(np.argmin(np.abs(phi - k)))])
+
+
 def settle(path: str, beats: int, add_ml: float = 0.0, pump: str | None = None, **params):
     """The state after `beats` beats (as .PARAM values) and the run itself."""
     circuit = api.load(path, params or None)
@@ -47,6 +74,7 @@ def settle(path: str, beats: int, add_ml: float = 0.0, pump: str | None = None, 
         params["PEV0"] = p["PEV0"] + add_ml / (c_sv + c_ev)
     t_end = beats * 60.0 / hr
     res = api.simulate(path, TSTOP=t_end, **params)
+    t_end = beat_start(res, t_end)
     out = {}
     for name, sig in STATE:
         if "," in sig:
@@ -57,6 +85,11 @@ def settle(path: str, beats: int, add_ml: float = 0.0, pump: str | None = None, 
         out[name] = float(np.interp(t_end, res.time, y))
     if pump:
         out["QP0"] = float(np.interp(t_end, res.time, res[pump]))
+    if "V(phi)" in res:
+        for name, nodes in REFLEX_STATE:
+            vals = [np.interp(t_end, res.time, res[f"V(x_rfx.{n})"]) for n in nodes]
+            out[name] = float(np.mean(vals))
+        out["RFX_STATE"] = 1.0
     return out, res
 
 
@@ -72,7 +105,7 @@ def main() -> None:
     state, _ = settle(a.netlist, a.beats, a.add_ml, a.pump, **params)
     names = list(state)
     for i in range(0, len(names), 5):
-        print(".PARAM " + " ".join(f"{n}={state[n]:.5f}" for n in names[i : i + 5]))
+        print(".PARAM " + " ".join(f"{n}={state[n]:.8g}" for n in names[i : i + 5]))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ the netlist's topology; `from_netlist` lifts only its `.PARAM` numbers.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -41,6 +42,10 @@ class Params:
     k_r: float = 0.75
     # a constant heart period instead of the reflex's (None: the reflex sets it)
     fixed_period: float | None = None
+    # a bleeding current out of the systemic arteries (mL/s; scenario_ref's haemorrhage)
+    # and the times of its corners, where the integration restarts
+    bleed: Callable[[float], float] | None = None
+    corners: tuple[float, ...] = ()
 
 
 N_PLANT = 13
@@ -151,7 +156,7 @@ def rhs(t: float, x: np.ndarray, p: Params, k: float) -> np.ndarray:
         f["q_tv"] - f["q_pv"],
         f["q_pvn"] - f["q_mv"],
         f["q_sv"] + f["q_ev"] - f["q_tv"],
-        (f["q_av"] - q_sa) / pl.c_sa,
+        (f["q_av"] - q_sa - (p.bleed(t) if p.bleed is not None else 0.0)) / pl.c_sa,
         (p_sa - p_per - pl.r_sa * q_sa) / pl.l_sa,
         (q_sa - f["q_sp"] - f["q_ep"]) / (pl.c_sp + pl.c_ep),
         (f["q_sp"] - f["q_sv"] - dvu_sv) / pl.c_sv,
@@ -202,7 +207,8 @@ def blood_volume(p: Params, X: np.ndarray) -> np.ndarray:
 
 
 def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e-8) -> Result:
-    """Integrate from x0 (STATE_NAMES order), restarting at every wrap of the phase."""
+    """Integrate from x0 (STATE_NAMES order), restarting at every wrap of the phase and
+    at every corner of the bleeding."""
     from scipy.integrate import solve_ivp
 
     x = np.array(x0, dtype=float)
@@ -216,10 +222,13 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
 
         wrap.terminal = True
         wrap.direction = 1
-        grid = dt_out * np.arange(math.floor(t0 / dt_out) + 1, math.floor(t_end / dt_out) + 1)
+        t1 = min([c for c in p.corners if c > t0 + 1e-12] + [t_end])
+        grid = dt_out * np.arange(math.floor(t0 / dt_out) + 1, math.floor(t1 / dt_out) + 1)
+        if t1 < t_end:  # the corner itself, where the next piece starts
+            grid = np.append(grid[grid < t1 - 1e-12], t1)
         sol = solve_ivp(
             rhs,
-            (t0, t_end),
+            (t0, t1),
             x,
             method="LSODA",
             t_eval=grid[grid > t0 + 1e-12],
@@ -241,6 +250,8 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
             ks.append(np.array([float(k)]))
             x, t0 = xe.copy(), te
             x[-1] = k + 1.0  # exactly on the integer: the next piece starts its beat
+        elif t1 < t_end:  # a corner of the bleeding: go on from there
+            x, t0 = sol.y[:, -1].copy(), t1
         else:
             break
     t = np.concatenate(ts)

@@ -9,6 +9,9 @@ on the systemic arterial pressure (the 8-lag delay chains, as ursino_ref.py writ
 acting on the peripheral resistances (K_RFX.theta) and the venous unstressed volumes (a
 vein's pressure is its stressed volume over C minus (Vu(t) - VU)/C). Integrated with
 solve_ivp between the model's corners (beat starts, pump-speed and bleeding corners).
+With the reflex pacing the heart (REFLEX=1 and RFX_HEART=1, circulation.inc's default),
+the run is reflex_ref.py's closed loop (the cardiac phase, the reflex's heart rate and
+Emax) with the bleeding added; this module only maps the netlist's start onto it.
 Nothing reads the netlists' topology: `scenario_params` lifts only the resolved .PARAM
 numbers (circulation.inc's, overridden by the scenario netlist's, as the netlist reads).
 """
@@ -21,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pump_ref
+import reflex_ref
 import ursino_ref
 from circulation_ref import Params, flows
 
@@ -66,6 +70,9 @@ class Scenario:
     k_rs: float = 1.0
     p_rfx: float = 92.0
     corners: tuple[float, ...] = ()  # times where a source has a corner
+    paced: bool = False  # the reflex sets the heart rate and Emax (RFX_HEART)
+    reflex_x0: np.ndarray | None = None  # the reflex's 30 start states (None: at p_rfx)
+    phi0: float = 0.0
 
 
 def from_netlist(path: str | Path, **overrides: float) -> Scenario:
@@ -78,7 +85,16 @@ def from_netlist(path: str | Path, **overrides: float) -> Scenario:
         k_rs=q["k_rs"],
         p_rfx=q["p_rfx"],
         reflex=ursino_ref.Params() if q["reflex"] > 0 else None,
+        paced=q["reflex"] > 0 and q["rfx_heart"] > 0,
+        reflex_x0=_reflex_start(q) if q["rfx_state"] > 0 else None,
+        phi0=q["phi0"],
     )
+
+
+def _reflex_start(q: dict[str, float]) -> np.ndarray:
+    """URSINO_REFLEX's start from circulation.inc's RFX_* values (each chain uniform)."""
+    v = [q[f"rfx_{k}"] for k in "y fes2 fes5 fev de dr dv dts dtv".split()]
+    return np.concatenate([[v[0]], np.full(8, v[1]), np.full(8, v[2]), np.full(8, v[3]), v[4:]])
 
 
 def hm3_pulse(wset: Callable[[float], float], t0: float = 0.0) -> Callable[[float], float]:
@@ -178,16 +194,41 @@ def rhs(t: float, x: np.ndarray, sc: Scenario) -> np.ndarray:
     return np.asarray(d)
 
 
+def _simulate_paced(sc: Scenario, t_end: float, dt_out: float, rtol: float) -> Result:
+    """The reflex pacing the heart: reflex_ref's loop, from the netlist's start (a vein's
+    PSV0 is its pressure at the basal unstressed volume: the actual one is lower by
+    (Vu(0) - VU)/C)."""
+    if sc.head is not None:
+        raise NotImplementedError("the reproduction has no pump with the paced reflex")
+    rx = sc.reflex_x0 if sc.reflex_x0 is not None else _reflex_x0(sc.reflex, sc.p_rfx)
+    out = ursino_ref.outputs(sc.reflex, *rx[25:30])
+    x = np.array(sc.x0, dtype=float)
+    x[7] -= (out["vusv"] - sc.p.vu_sv) / sc.p.c_sv
+    x[8] -= (out["vuev"] - sc.p.vu_ev) / sc.p.c_ev
+    rp = reflex_ref.Params(
+        plant=sc.p,
+        reflex=sc.reflex,
+        k_r=sc.k_rfx * sc.k_rs,
+        bleed=sc.bleed,
+        corners=tuple(sorted(sc.corners)),
+    )
+    return reflex_ref.simulate(rp, t_end, np.concatenate([x, rx, [sc.phi0]]), dt_out, rtol)
+
+
 def simulate(sc: Scenario, t_end: float, dt_out: float = 1e-3, rtol: float = 1e-8) -> Result:
     """Integrate between corners (beat starts and the sources' corners)."""
     from scipy.integrate import solve_ivp
+
+    if sc.reflex is not None and sc.paced:
+        return _simulate_paced(sc, t_end, dt_out, rtol)
 
     tc = 60.0 / sc.p.hr
     x = np.array(sc.x0, dtype=float)
     if sc.head is not None:
         x = np.append(x, sc.q0)
     if sc.reflex is not None:
-        x = np.concatenate([x, _reflex_x0(sc.reflex, sc.p_rfx)])
+        rx = sc.reflex_x0 if sc.reflex_x0 is not None else _reflex_x0(sc.reflex, sc.p_rfx)
+        x = np.concatenate([x, rx])
     cuts = {0.0, t_end, *(k * tc for k in range(1, int(t_end / tc) + 1))}
     cuts |= {c for c in sc.corners if 0.0 < c < t_end}
     cuts = sorted(c for c in cuts if c <= t_end)

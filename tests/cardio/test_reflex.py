@@ -22,6 +22,7 @@ from circsim.hemo import analyze, roles_from_annotations
 ROOT = Path(__file__).resolve().parents[2]
 NETLIST = ROOT / "netlists" / "circulation_reflex.cir"
 CIRCULATION = ROOT / "netlists" / "circulation.cir"
+BODY = ROOT / "netlists" / "lib" / "circulation.inc"
 
 # The netlist's plant initial state (its ICs, in reflex_ref's order: transmural pressures of
 # the intrathoracic vessels given back as pressures); the reflex's comes from its .PARAMs.
@@ -158,9 +159,14 @@ def test_blood_volume_is_conserved_over_100_beats(both_engines):
 
 
 def _phase_driven(hr: str) -> str:
-    """circulation.cir with its chambers on the phase blocks, the phase paced by `hr` (a
-    source's value), the reflex's outputs fixed at their reference (Smith's) values."""
-    text = CIRCULATION.read_text()
+    """circulation.cir (its body, lib/circulation.inc) with its chambers on the phase blocks,
+    the phase paced by `hr` (a source's value), the reflex's outputs fixed at their
+    reference (Smith's) values."""
+    text = (
+        "phase-driven circulation\n"
+        + BODY.read_text()
+        + "\n.PARAM TSTOP=7.5\n.TRAN 1m {TSTOP} UIC\n.END\n"
+    )
     text = text.replace(
         "V_TH th 0 {PTH}",
         f"V_TH th 0 {{PTH}}\nV_HR hr 0 {hr}\nE_HP hp 0 VALUE={{60/MAX(V(hr),1)}}\n"
@@ -173,7 +179,7 @@ def _phase_driven(hr: str) -> str:
         "X_VEN lv rv vlv vrv vspt th phi hp emlv emrv SMITH_VENTRICLES_PH PARAMS: EB={EB} EC={EC}",
     )
     text = text.replace(" HR={HR} TA0={TA0}", " TA0={TA0}")
-    return text.replace('.INCLUDE "lib/cardio.lib"', f'.INCLUDE "{ROOT}/netlists/lib/cardio.lib"')
+    return text.replace('.INCLUDE "cardio.lib"', f'.INCLUDE "{ROOT}/netlists/lib/cardio.lib"')
 
 
 def test_phase_blocks_at_smiths_rate_are_circulation_cir(both_engines):

@@ -281,7 +281,7 @@ def test_haemorrhage_with_the_reflex_matches_the_reproduction(both_engines):
     ref = S.simulate(sc, q["tstop"], dt_out=2e-3, rtol=1e-7)
     res = run("hemorrhage", **HEM_SHORT)
     signals = ["V(lv)", "V(sa)", "V(ra)", "V(vlv)", "V(vrv)", "V(sv)", "V(ev)", "V(pa)"]
-    effectors = ["V(rsp)", "V(rep)", "V(vusv)", "V(vuev)"]
+    effectors = ["V(rsp)", "V(rep)", "V(vusv)", "V(vuev)", "V(hr)", "V(emlv)", "V(phi)"]
     compare(res, ref, signals + effectors, q["tstop"], 5e-4, 5e-3)
     compare(res, ref, ["I(v_ao)", "I(v_mi)"], q["tstop"], 2e-3, 5e-2)
 
@@ -310,19 +310,31 @@ def change(ph, key, phase):
 def test_haemorrhage_response_has_the_published_direction_and_size(both_engines):
     kernel_only(both_engines)
     rfx, none = hem_phases(), hem_phases(REFLEX=0)
+    vascular = hem_phases(RFX_HEART=0)  # the reflex on the vessels only, HR 80
     for phase in ("10%", "20%"):
         # MAP falls, and the reflex restores part of it (Ursino's loop [R]: -10 % against
-        # -24 % without the reflex at 10 %; here -8 % against -15 %)
+        # -24 % without the reflex at 10 %; here -6 % against -15 %)
         d_rfx = change(rfx, "aortic_mean_mmhg", phase)
         d_none = change(none, "aortic_mean_mmhg", phase)
         assert d_none < d_rfx < 0.0
         assert d_rfx - d_none > 0.3 * abs(d_none)
-        # the reflex's effectors: resistances up, unstressed volumes down, its heart rate up
+        # the heart rate follows the reflex: hemo's per-beat HR is the reflex's, and it
+        # rises; with it (and Emax) MAP and CO fall less than with the vascular arm alone
+        assert rfx[phase]["heart_rate_bpm"] == pytest.approx(rfx[phase]["hr"], rel=5e-3)
+        assert rfx[phase]["heart_rate_bpm"] > rfx["base"]["heart_rate_bpm"] + 2.0
+        assert rfx[phase]["emlv"] > rfx["base"]["emlv"]
+        assert d_rfx > change(vascular, "aortic_mean_mmhg", phase)
+        assert change(rfx, "cardiac_output_l_min", phase) > change(
+            vascular, "cardiac_output_l_min", phase
+        )
+        # the reflex's effectors: resistances up (SVR +4 % at 10 %, +12 % at 20 %: less than
+        # with the vascular arm alone, as the heart's arm restores part of MAP), unstressed
+        # volumes down, its heart rate up
         # (without the reflex the resistances are constant; the SVR the hemo formula reads,
         # (MAP - RA)/CO, still moves by ~2 % as the two beds' venous pressures part)
         assert (
             change(rfx, "svr_mmhg_s_per_ml", phase)
-            > change(none, "svr_mmhg_s_per_ml", phase) + 0.05
+            > change(none, "svr_mmhg_s_per_ml", phase) + 0.03
         )
         assert abs(change(none, "svr_mmhg_s_per_ml", phase)) < 0.03
         assert rfx[phase]["vusv"] < rfx["base"]["vusv"] - 40
@@ -332,15 +344,14 @@ def test_haemorrhage_response_has_the_published_direction_and_size(both_engines)
         assert change(rfx, "cardiac_output_l_min", phase) < -0.05
         pp = {k: v["aortic_systolic_mmhg"] - v["aortic_diastolic_mmhg"] for k, v in rfx.items()}
         assert pp[phase] < pp["base"]
-    # 10 %: Ursino's loop [R] has R_sys +8.7 % and HR +8.7 %; the reflex here gives (the
-    # HR output, not yet applied to the heart) +7 % and SVR +6 %
-    assert change(rfx, "hr", "10%") == pytest.approx(0.087, abs=0.03)
-    assert change(rfx, "svr_mmhg_s_per_ml", "10%") == pytest.approx(0.087, abs=0.03)
-    # the measured small loss (7 %) [S]: SV -14 %, pulse pressure -11 %; at 10 % here
+    # the measured small loss (7 %) [S]: SV -14 %, pulse pressure -11 %, HR +4 %; at 10 %
     assert -0.20 < change(rfx, "stroke_volume_ml", "10%") < -0.07
-    # ATLS class II (15-30 %) [S]: systolic pressure still normal at 20 %
+    assert 0.02 < change(rfx, "heart_rate_bpm", "10%") < 0.10
+    # ATLS class II (15-30 %) [S]: systolic pressure still normal at 20 % (its HR of
+    # 100-120 is not reached: docs/cardio-models.md, "Haemorrhage")
     assert rfx["20%"]["aortic_systolic_mmhg"] > 90
-    assert rfx["base"]["aortic_mean_mmhg"] == pytest.approx(99.4, abs=0.5)  # at rest
+    assert rfx["base"]["aortic_mean_mmhg"] == pytest.approx(98.3, abs=0.5)  # at rest
+    assert rfx["base"]["heart_rate_bpm"] == pytest.approx(72.8, abs=0.5)
     # the blood volume falls by exactly the volume bled (the reflex moves blood between
     # stressed and unstressed, never creates it)
     for params in ({}, {"REFLEX": 0}):
@@ -352,6 +363,33 @@ def test_haemorrhage_response_has_the_published_direction_and_size(both_engines)
         assert vol[1] == pytest.approx(q["bv"], abs=1.0)  # BV is the start's volume
         assert bled[-1] == pytest.approx(2 * q["frac"] * q["bv"], rel=1e-3)
         assert np.max(np.abs((vol + bled)[1:] - vol[1])) < 1e-6 * vol[1]
+
+
+def test_haemorrhage_on_ursinos_protocol_restores_as_his_loop(both_engines):
+    # Ursino's Fig. 9 protocol as the reference reproduces it [R]: 530 mL (10 %) in 5 s,
+    # read 80 s later: MAP -10 % (-24 % without the reflex), HR +8.7 %, R_sys +8.7 %, CO
+    # -21 % (-23 %). This plant loses less pressure for the same blood (without the reflex
+    # MAP -16 %, CO -14 %: Smith's ventricles), so the baroreceptors see less and every
+    # reflex response is smaller; relative to the open-loop fall of MAP, the sizes are his
+    kernel_only(both_engines)
+    protocol = {"FRAC": 530 / 5154, "TB": 5.0, "TH": 75.0, "TSTOP": 111.0}
+
+    def response(**params) -> dict[str, float]:
+        res = run("hemorrhage", **protocol, **params)
+        base = hemo("hemorrhage", res=res, beats=6, window=(25.0, 30.01))
+        after = hemo("hemorrhage", res=res, beats=6, window=(105.0, 110.01))
+        return {k: after[k] / base[k] - 1.0 for k in base if isinstance(base[k], float) and base[k]}
+
+    rfx, none = response(), response(REFLEX=0)
+    fall = -none["aortic_mean_mmhg"]
+    assert 0.10 < fall < 0.24  # less than Ursino's 24 %: this plant
+    # the share of the fall the reflex restores: Ursino (24 - 10)/24 = 58 %
+    assert (rfx["aortic_mean_mmhg"] + fall) / fall == pytest.approx(0.58, abs=0.1)
+    # HR and resistance per unit of open-loop MAP fall: Ursino 8.7/24 = 0.36 each
+    assert rfx["heart_rate_bpm"] / fall == pytest.approx(0.36, rel=0.2)
+    assert rfx["svr_mmhg_s_per_ml"] / fall == pytest.approx(0.36, rel=0.3)
+    # CO falls less with the reflex than without, as in his loop (-21 % against -23 %)
+    assert none["cardiac_output_l_min"] < rfx["cardiac_output_l_min"] < 0.0
 
 
 # ---------------------------------------------------------------- exercise
