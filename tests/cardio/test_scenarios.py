@@ -421,6 +421,21 @@ def test_exercise_against_fresiello(both_engines):
     assert ex["ejection_fraction"] > 0.55 and abs(ex["cycle_to_cycle_change"]) < 1e-4
 
 
+def test_exercise_with_the_reflex_setting_the_heart_rate(both_engines):
+    # the baroreflex meets the vasodilation: it raises HR and Emax (the phase-driven
+    # heart), but only as far as MAP falls; Fresiello's 134 bpm needs central command and
+    # the reflex's resetting, not modelled (docs: "Exercise")
+    kernel_only(both_engines)
+    ex = hemo("exercise", beats=10, REFLEX=1, TSTOP=90.0)
+    rest = hemo("exercise", beats=10, REFLEX=1, K_RS=1.0, TSTOP=90.0)
+    assert abs(ex["cycle_to_cycle_change"]) < 1e-3 and abs(rest["cycle_to_cycle_change"]) < 1e-3
+    assert rest["heart_rate_bpm"] == pytest.approx(72.8, abs=1.0)  # the reflex's rest
+    assert ex["heart_rate_bpm"] > rest["heart_rate_bpm"] + 5.0
+    assert ex["heart_rate_bpm"] < 0.75 * 134.0
+    assert ex["cardiac_output_l_min"] > rest["cardiac_output_l_min"]
+    assert ex["aortic_mean_mmhg"] < rest["aortic_mean_mmhg"]
+
+
 # ---------------------------------------------------------------- pathologies
 
 
