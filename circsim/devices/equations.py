@@ -557,6 +557,15 @@ class HeldEvent:
     def switching(self, x) -> float:
         return self._eval(self.s, x)
 
+    def disagrees(self, x) -> bool:
+        """A comparison's held value is not the comparison's own value at x (exactly, no
+        tolerance: the bias point's last round, for an argument on its level). A floor's
+        level is not judged so: a phase held at its integer start may round below it."""
+        if self.floor:
+            return False
+        a = self._eval(self.d, x)
+        return (1.0 if (a < 0.0 if self.sw.kind == "<" else a > 0.0) else 0.0) != self.value
+
     def tolerance(self, x, reltol: float, vntol: float, abstol: float) -> float:
         # (kept: a floor's flip needs the tolerance it was judged with)
         self.last_tol = 1e-3 * reltol * self._eval(self.scale, x) + vntol

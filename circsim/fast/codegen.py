@@ -57,6 +57,7 @@ DEVICE_FUNCTIONS = {
     "ev_tolerance": "double (*{name})(struct Ctx *, i64 k, const double *x)",
     "ev_flip": "void (*{name})(struct Ctx *, i64 k, const double *x)",
     "ev_on": "int (*{name})(struct Ctx *, i64 k)",
+    "ev_exact": "int (*{name})(struct Ctx *, i64 k, const double *x)",
     "fl_value": "int (*{name})(struct Ctx *, i64 k, const double *x, double *v)",
 }
 FIELDS = (
@@ -115,11 +116,12 @@ class Source:
         self.load: list[str] = []
         # each event's C (switching, tolerance, flip, state) by id of its System.event_devices
         # entry; generate() puts them in that order, the index k the core uses
-        self.ev: dict[int, tuple[str, str, str, str]] = {}
+        self.ev: dict[int, tuple[str, ...]] = {}  # switching, tolerance, flip, on[, exact]
         self.ev_switch: list[str] = []
         self.ev_tol: list[str] = []
         self.ev_flip: list[str] = []
         self.ev_on: list[str] = []
+        self.ev_exact: list[str] = []  # HeldEvent.disagrees (0 for every other event)
         self.fl_value: dict[int, str] = {}  # id(device) -> C statements (Device.flow)
         self.fl_code: list[str] = []  # the same in system.flow_devices' order
         self.n_nl = 0
@@ -406,7 +408,12 @@ class Source:
             )
         else:
             flip = f"{value} = 1.0 - {value};"
-        self.ev[id(h)] = (switching, tol, flip, "return 0;")
+        exact = "return 0;"
+        if not h.floor:
+            lines, val = code(h.d)
+            rel = "<" if h.sw.kind == "<" else ">"
+            exact = " ".join([*lines, f"return (({val}) {rel} 0.0 ? 1.0 : 0.0) != {value};"])
+        self.ev[id(h)] = (switching, tol, flip, "return 0;", exact)
         return value
 
     def _state_stamp(self, term, state: str) -> str:
@@ -529,6 +536,10 @@ class Source:
         body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.ev_on)]
         body += ["}", "(void)c;", "return 0;"]
         parts.append(fn("ev_on", "i64 k", "int", body))
+        body = ["(void)x;", "switch (k) {"]
+        body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.ev_exact)]
+        body += ["}", "(void)c;", "return 0;"]
+        parts.append(fn("ev_exact", "i64 k, const double *x", "int", body))
         body = ["(void)x; (void)v;", "switch (k) {"]
         body += [f"case {k}: {{ {code} }}" for k, code in enumerate(self.fl_code)]
         body += ["}", "(void)c;", "return 0;"]
@@ -573,11 +584,12 @@ def generate(system) -> Source:
     if missing or len(src.ev) != len(system.event_devices):
         raise KernelUnsupported(f"an event device the kernel does not know ({missing})")
     for e in system.event_devices:  # event k of the kernel is system.event_devices[k]
-        switching, tol, flip, on = src.ev[id(e)]
+        switching, tol, flip, on, *exact = src.ev[id(e)]
         src.ev_switch.append(switching)
         src.ev_tol.append(tol)
         src.ev_flip.append(flip)
         src.ev_on.append(on)
+        src.ev_exact.append(exact[0] if exact else "return 0;")
     # flow k of the kernel is system.flow_devices[k], as in the Python engine
     missing = [d.name for d in system.flow_devices if id(d) not in src.fl_value]
     if missing:

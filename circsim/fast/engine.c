@@ -391,7 +391,15 @@ static int solve_with(Ctx *c, double *x, const Op *o, Extra *e) {
             double m = tol > 1e-300 ? tol : 1e-300;
             if (s > tol && s / m > worst_s) { worst = k; worst_s = s / m; }
         }
-        if (worst < 0) return 1;
+        if (worst < 0) {
+            /* consistent within the tolerances: a held comparison on its level still holds
+             * what x = 0 gave it; set it to its own value at x (dcop._solve_with) */
+            int changed = 0;
+            for (i64 k = 0; k < c->n_ev; k++)
+                if (c->ev_exact(c, k, x)) { c->ev_flip(c, k, x); changed = 1; }
+            if (!changed) return 1;
+            continue;
+        }
         c->ev_flip(c, worst, x);
     }
     return ER_OP_VALVES;

@@ -166,7 +166,15 @@ def _solve_with(system, asm, x, t, shunt, hold_ic, nodeset, stats, uic=False) ->
             if s > tol and s / max(tol, 1e-300) > worst_s:
                 worst, worst_s = d, s / max(tol, 1e-300)
         if worst is None:
-            return x
+            # within the tolerances every state is consistent; a held comparison whose
+            # argument sits on its level (a set value equal to a threshold) still holds
+            # what x = 0 gave it: set it to the comparison's own value at the solution
+            exact = [d for d in events if getattr(d, "disagrees", None) and d.disagrees(x)]
+            if not exact:
+                return x
+            for d in exact:
+                d.flip(x)
+            continue
         worst.flip(x)
     names = ", ".join(d.name for d in events)
     raise SimulationError(f"operating point: the valve states do not settle ({names})")

@@ -105,3 +105,26 @@ def test_a_comparison_on_a_signal_switches_where_the_signal_crosses() -> None:
         x0 = level + (x0 - level) * math.exp(-(b - a) / tau)
         a = b
     assert np.max(np.abs(np.asarray(r["V(x)"]) - x_exact)) < 5e-3
+
+
+ON_THE_LEVEL = """a comparison whose argument starts on its level
+V1 a 0 4000
+B1 y 0 V = V(a) < 4000 ? 1 : 2
+B2 z 0 V = V(a) > 4000 ? 1 : 2
+B3 u 0 V = V(a) < 4000.5 ? 1 : 2
+R1 y 0 1
+R2 z 0 1
+R3 u 0 1
+.TRAN 1m 10m
+.END
+"""
+
+
+def test_a_comparison_on_its_level_at_the_bias_point_takes_its_own_value() -> None:
+    """4000 < 4000 is false: the held value is the comparison's at the solution, not the
+    one x = 0 gave (0 < 4000, true), which the tolerance alone never revisits (the HM3's
+    artificial pulse was off at a set speed equal to its threshold)."""
+    r = simulate(ON_THE_LEVEL)
+    assert np.all(np.asarray(r["V(y)"]) == 2.0)
+    assert np.all(np.asarray(r["V(z)"]) == 2.0)
+    assert np.all(np.asarray(r["V(u)"]) == 1.0)
