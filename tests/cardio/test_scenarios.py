@@ -124,6 +124,47 @@ def test_lvad_hm3_matches_the_reproduction():
     assert np.interp(0.25, res.time, res["V(w)"]) == pytest.approx(7400.0)
 
 
+def _first_step_scenario(name: str, t_end: float, **params) -> S.Scenario:
+    """The reproduction of a scenario's first 1.5 s: its constant first speed (W0; the
+    HM3 with its pulse) or no pump."""
+    path = NETLISTS / f"{name}.cir"
+    sc = S.from_netlist(path, **params)
+    q = S.scenario_params(path, **params)
+    if name == "rv_failure_lvad":
+        sc.head = pump_ref.hm3_head
+        sc.speed = S.hm3_pulse(lambda t: q["w0"])
+        sc.corners = S.pulse_corners(t_end)
+    elif name == "lvad_speed_ramp":
+        sc.head = pump_ref.hm2_head
+        sc.speed = lambda t: q["w0"]
+    return sc
+
+
+@pytest.mark.parametrize(
+    "name, params",
+    [
+        ("rv_failure_lvad", {}),
+        ("lvad_speed_ramp", {}),
+        ("circulation_pathologies", {"PATHOLOGY": 3}),
+        ("circulation_pathologies", {"PATHOLOGY": 4}),
+        ("circulation_pathologies", {"PATHOLOGY": 5}),
+    ],
+    ids=["rv_failure_lvad", "lvad_speed_ramp", "systolic_failure", "hypertension", "diastolic"],
+)
+def test_the_other_scenarios_match_the_reproduction(name, params):
+    # the first 1.5 s (two beats) of each, from its shipped start; the pathologies with an
+    # orifice or leaky valve (1, 2) have no reproduction (ideal valves only there)
+    t_end = 1.5
+    res = run(name, TSTOP=t_end, **params)
+    ref = S.simulate(_first_step_scenario(name, t_end, **params), t_end)
+    pressures = ["V(lv)", "V(rv)", "V(la)", "V(ra)", "V(sa)", "V(pa)"]
+    compare(res, ref, pressures + ["V(vlv)", "V(vrv)", "V(vspt)"], t_end, 1e-3, 5e-3)
+    flows = ["I(v_ao)", "I(v_mi)", "I(v_pu)"]
+    if name != "circulation_pathologies":
+        flows.append("I(v_qp)")
+    compare(res, ref, flows, t_end, 2e-3, 5e-2)
+
+
 def test_lvad_hm3_unloads_the_failing_ventricle(both_engines):
     kernel_only(both_engines)
     lvad = hemo("lvad_hm3")  # the second half: 8 beats, one period of pulse and beat
