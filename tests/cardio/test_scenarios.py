@@ -255,6 +255,10 @@ def test_ramp_test_steps_read_the_aortic_valve_and_the_lv_size(both_engines):
     assert -1.23 < dpcwp < -0.4
     # CVP nearly flat over the ramp (Uriel: flat): within 1.5 mmHg
     assert abs(steps[-1]["ra_mean_mmhg"] - steps[0]["ra_mean_mmhg"]) < 1.5
+    # 165 s (~220 beats) of speed steps: the blood volume stays, to 1e-6 of itself
+    res = run("lvad_speed_ramp")
+    vol = blood_volume(res, S.scenario_params(NETLISTS / "lvad_speed_ramp.cir"))[1:]
+    assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 # ---------------------------------------------------------------- right-heart failure
@@ -298,6 +302,12 @@ def test_rv_failure_cvp_and_rv_size_as_speed_rises(both_engines):
     for steps in (rvf, lvf):
         assert steps[-1]["cardiac_output_l_min"] > steps[0]["cardiac_output_l_min"] + 1.0
         assert steps[-1]["rv_ejection_fraction"] > steps[0]["rv_ejection_fraction"]
+    # 90 s (120 beats) each: the blood volume stays, to 1e-6 of itself
+    for params in ({}, {"K_ERV": 1.0}):
+        res = run("rv_failure_lvad", **params)
+        q = S.scenario_params(NETLISTS / "rv_failure_lvad.cir", **params)
+        vol = blood_volume(res, q)[1:]
+        assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 # ---------------------------------------------------------------- haemorrhage
@@ -475,6 +485,10 @@ def test_exercise_with_the_reflex_setting_the_heart_rate(both_engines):
     assert ex["heart_rate_bpm"] < 0.75 * 134.0
     assert ex["cardiac_output_l_min"] > rest["cardiac_output_l_min"]
     assert ex["aortic_mean_mmhg"] < rest["aortic_mean_mmhg"]
+    # 90 s (~125 beats) of the paced heart, the reflex moving the unstressed volumes
+    res = run("exercise", REFLEX=1, TSTOP=90.0)
+    vol = blood_volume(res, S.scenario_params(NETLISTS / "exercise.cir", REFLEX=1))[1:]
+    assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 # ---------------------------------------------------------------- pathologies
