@@ -60,6 +60,10 @@ class Params:
     r_av: float = 0.018
     r_tv: float = 0.0237
     r_pv: float = 0.0055
+    # pathologies (circulation.inc's AV_EOA, MV_RLEAK; 0: ideal valves): an orifice-law
+    # aortic valve dP = R.Q + 4e-4/EOA^2.Q^2 (EOA cm^2), a mitral leak dP/RLEAK both ways
+    av_eoa: float = 0.0
+    mv_rleak: float = 0.0
     # systemic vessels (Ursino 1998)
     c_sa: float = 0.28
     r_sa: float = 0.06
@@ -158,13 +162,27 @@ def pressures(p: Params, t: float, x: np.ndarray) -> dict[str, float]:
     }
 
 
+def _mitral(p: Params, dp: float) -> float:
+    leak = dp / p.mv_rleak if p.mv_rleak > 0 else 0.0
+    return max(dp, 0.0) / p.r_mv + leak
+
+
+def _aortic(p: Params, dp: float) -> float:
+    if dp <= 0.0:
+        return 0.0
+    if p.av_eoa <= 0:
+        return dp / p.r_av
+    kb = 4e-4 / p.av_eoa**2  # R.Q + kb.Q^2 = dP, the positive root
+    return 2.0 * dp / (p.r_av + np.sqrt(p.r_av**2 + 4.0 * kb * dp))
+
+
 def flows(p: Params, t: float, x: np.ndarray) -> dict[str, float]:
     _, _, _, _, p_sa, q_sa, p_per, p_sv, p_ev, p_pa, q_pa, p_pp, p_pv = x
     P = pressures(p, t, x)
     return {
         **P,
-        "q_mv": max(P["la"] - P["lv"], 0.0) / p.r_mv,
-        "q_av": max(P["lv"] - p_sa, 0.0) / p.r_av,
+        "q_mv": _mitral(p, P["la"] - P["lv"]),
+        "q_av": _aortic(p, P["lv"] - p_sa),
         "q_tv": max(P["ra"] - P["rv"], 0.0) / p.r_tv,
         "q_pv": max(P["rv"] - p_pa, 0.0) / p.r_pv,
         "q_sp": (p_per - p_sv) / p.r_sp,

@@ -43,8 +43,6 @@ def scenario_params(path: str | Path, **overrides: float) -> dict[str, float]:
 
 def circulation_params(q: dict[str, float]) -> Params:
     """circulation_ref's parameters with the body's scale hooks applied (K_ELV ...)."""
-    if q.get("av_eoa", 0) > 0 or q.get("mv_rleak", 0) > 0:
-        raise NotImplementedError("the reproduction has ideal valves only")
     p = replace(Params(), **{f.name: q[f.name] for f in fields(Params) if f.name in q})
     return replace(
         p,

@@ -145,15 +145,24 @@ def _first_step_scenario(name: str, t_end: float, **params) -> S.Scenario:
     [
         ("rv_failure_lvad", {}),
         ("lvad_speed_ramp", {}),
+        ("circulation_pathologies", {"PATHOLOGY": 1}),
+        ("circulation_pathologies", {"PATHOLOGY": 2}),
         ("circulation_pathologies", {"PATHOLOGY": 3}),
         ("circulation_pathologies", {"PATHOLOGY": 4}),
         ("circulation_pathologies", {"PATHOLOGY": 5}),
     ],
-    ids=["rv_failure_lvad", "lvad_speed_ramp", "systolic_failure", "hypertension", "diastolic"],
+    ids=[
+        "rv_failure_lvad",
+        "lvad_speed_ramp",
+        "stenosis",
+        "regurgitation",
+        "systolic_failure",
+        "hypertension",
+        "diastolic",
+    ],  # fmt: skip
 )
 def test_the_other_scenarios_match_the_reproduction(name, params):
-    # the first 1.5 s (two beats) of each, from its shipped start; the pathologies with an
-    # orifice or leaky valve (1, 2) have no reproduction (ideal valves only there)
+    # the first 1.5 s (two beats) of each, from its shipped start
     t_end = 1.5
     res = run(name, TSTOP=t_end, **params)
     ref = S.simulate(_first_step_scenario(name, t_end, **params), t_end)
