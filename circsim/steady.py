@@ -11,12 +11,17 @@ sensitivity; an affine combination of beats keeps every linear invariant — a c
 blood volume — exactly), with a damped least-squares Newton step on a finite-difference
 monodromy (one beat per state and iteration) as the other method. When shooting fails, plain beats
 continue from the best state found; when they fail too, the error lists the residual per
-state. This module runs the pipeline through `circsim.api` and does no I/O.
+state. An autonomous beat (`period="auto"`: the heart rate set by the circuit itself, a
+reflex pacing a cardiac phase) is shot on its Poincaré map instead: from a state with the
+phase φ(0) = φ0 (the phase condition) to the time the phase reaches φ0 + 1, the period an
+unknown found each beat. This module runs the pipeline through `circsim.api` and does no
+I/O.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -37,6 +42,12 @@ METHODS = ("anderson", "newton")
 # columns
 COST_KEYS = ("period_s", "shooting_iterations", "beats_of_work", "beats_to_converge", "residual")
 _SCALE_FLOOR = 1e-9  # a state that stays at zero all beat: an absolute tolerance instead
+# --period auto: the cardiac phase's node (CARDIAC_PHASE's pin phi: beats since the start),
+# how far past the last period found each beat runs (its end is found in the run), and the
+# first period tried when the netlist gives no HR
+PHASE_NODE = "phi"
+AUTO_MARGIN = 0.1
+AUTO_FIRST_PERIOD = 1.0
 
 
 @dataclass
@@ -164,8 +175,12 @@ class BeatMap:
             return np.array([float(r[s][-1]) for s in self.signals])
         return np.array([float(np.interp(t, r.time, r[s])) for s in self.signals])
 
+    def end_state(self, r: Result) -> np.ndarray:
+        """The state one period into a run: x(T), the beat map's value."""
+        return self.read(r, self.period) if r.time[-1] > self.period * (1 + 1e-12) else self.read(r)
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return self.read(self.run(x))
+        return self.end_state(self.run(x))
 
     def many(self, starts: list[np.ndarray]) -> list[np.ndarray]:
         """x(T) of several starts: serially, or over `CIRCSIM_WORKERS` forked workers when
@@ -193,6 +208,56 @@ class BeatMap:
         return ends
 
 
+class PhaseBeatMap(BeatMap):
+    """The autonomous beat's Poincaré map: from a state with the phase φ(0) = φ0 to the
+    state where φ first reaches φ0 + 1, φ given back as φ0 (the phase condition: the beat
+    starts where the phase does, so the phase is no unknown and its residual is 0). The
+    period is what that takes; each run simulates the last period found plus AUTO_MARGIN
+    (longer, by half each time, until the crossing is in it), and `period` follows the
+    last beat. `beats` counts simulated time in periods."""
+
+    def __init__(self, circuit: C.Circuit, period: float):
+        super().__init__(circuit, period)
+        phase = [k for k, st in enumerate(self.states) if st.signal.lower() == f"v({PHASE_NODE})"]
+        if not phase:
+            raise UsageError(
+                f"--period auto needs a cardiac phase: a capacitor from node {PHASE_NODE} to "
+                "ground (CARDIAC_PHASE, netlists/lib/cardio.lib) whose crossing of the next "
+                "integer ends a beat"
+            )
+        self.k_phi = phase[0]
+
+    def run(self, x, beats=1, outputs=None, default_outputs=False) -> Result:
+        while True:
+            r = super().run(x, beats + AUTO_MARGIN, outputs, default_outputs)
+            if self._crossing(r, beats) is not None:
+                return r
+            self.period *= 1.5
+
+    def _crossing(self, r: Result, beats: int = 1) -> float | None:
+        """The time the phase reaches φ(0) + beats in the run (a located time point of
+        the run: the phase's wrap is an event), or None."""
+        phi = np.asarray(r[self.signals[self.k_phi]])
+        target = phi[0] + beats
+        after = np.nonzero(phi >= target)[0]
+        if not after.size:
+            return None
+        i = int(after[0])
+        if i == 0 or phi[i] == target:
+            return float(r.time[i])
+        t0, t1, p0, p1 = r.time[i - 1], r.time[i], phi[i - 1], phi[i]
+        return float(t0 + (target - p0) * (t1 - t0) / (p1 - p0))
+
+    def end_state(self, r: Result) -> np.ndarray:
+        t = self._crossing(r)
+        if t is None:
+            raise SimulationError("--period auto: the cardiac phase did not complete a beat")
+        self.period = t
+        g = self.read(r, t)
+        g[self.k_phi] = float(r[self.signals[self.k_phi]][0])
+        return g
+
+
 _JOB: dict = {}  # the beat map, set in the parent before forking
 
 
@@ -203,13 +268,17 @@ def _one_beat(x: np.ndarray):
         return exc
 
 
+def is_auto(period: float | str | None) -> bool:
+    return isinstance(period, str) and period.strip().lower() == "auto"
+
+
 def period_of(circuit: C.Circuit, period: float | str | None) -> float:
-    """The beat period in seconds: `period` (seconds, or "auto": refused), else 60/HR."""
+    """The beat period in seconds: `period` (seconds), else 60/HR; for "auto" the first
+    period an autonomous beat tries (60/HR, or AUTO_FIRST_PERIOD)."""
+    if is_auto(period):
+        hr = circuit.params.get("hr")
+        return 60.0 / float(hr) if hr and float(hr) > 0 else AUTO_FIRST_PERIOD
     if isinstance(period, str):
-        if period.strip().lower() == "auto":
-            raise NotSupportedError(
-                "not supported yet: autonomous period (--period auto); give --period T"
-            )
         try:
             period = float(period)
         except ValueError:
@@ -236,7 +305,9 @@ def steady_state(
     **params: float,
 ) -> SteadyState:
     """The periodic steady state of a netlist driven with period `period` (seconds; default
-    60/HR from its `.PARAM HR`).
+    60/HR from its `.PARAM HR`), or of an autonomous one (`period="auto"`: the beat ends
+    where the cardiac phase V(phi) reaches its start + 1, the period found with the rest;
+    PhaseBeatMap).
 
     Shooting (`method` "anderson", the default, or "newton" with a finite-difference
     monodromy) from the netlist's own start (or from `x0`, {element name: value}) until the
@@ -255,7 +326,7 @@ def steady_state(
 
         circuit = api.load(source, params or None)
     T = period_of(circuit, period)
-    beat = BeatMap(circuit, T)
+    beat = PhaseBeatMap(circuit, T) if is_auto(period) else BeatMap(circuit, T)
     # the first beat from the netlist's own start gives the start and each state's scale
     first = beat.run(None)
     start = beat.read(first, 0.0)
@@ -268,7 +339,7 @@ def steady_state(
             start[k] = float(v)
         first = beat.run(start)
     scale = np.maximum(np.array([np.max(np.abs(first[s])) for s in beat.signals]), _SCALE_FLOOR)
-    g0 = beat.read(first)
+    g0 = beat.end_state(first)
     solver = _anderson if method == "anderson" else _newton
     best, g_best, history, iterations, why = solver(beat, start, g0, scale, tol, max_beats)
     method_used, note = method, ""
@@ -280,12 +351,14 @@ def steady_state(
         method_used = "plain beats"
         if not ok:
             raise SimulationError(_failure(beat, best, g_best, scale, tol, note))
-    beats_to_converge = beat.beats
+    beats_to_converge = math.ceil(beat.beats - 1e-9)
     # on from the end of the last beat shot (on the cycle already): the beats that follow
     # give the steady beat, its own residual, and the hemodynamics
     best = g_best
     steady, report = _steady_beat(beat, best, circuit)
-    g_check = beat.read(steady, T)
+    T = beat.period  # (an autonomous beat's: the last one found)
+    g_check = beat.end_state(steady)
+    T = beat.period
     residual = float(np.max(np.abs(g_check - best) / scale))
     history.append(residual)
     if residual >= tol:  # the beat after the converged one changed more: say so
@@ -298,7 +371,7 @@ def steady_state(
         x0=best,
         period_s=T,
         shooting_iterations=iterations,
-        beats_of_work=beat.beats,
+        beats_of_work=math.ceil(beat.beats - 1e-9),
         beats_to_converge=beats_to_converge,
         residual=residual,
         method=method_used,

@@ -27,7 +27,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--period",
         metavar="T",
         help="the beat period in seconds (default: 60/HR from the netlist's .PARAM HR); "
-        "'auto' (an autonomous period) is not supported yet",
+        "'auto': an autonomous beat, ended where the cardiac phase V(phi) reaches its start "
+        "+ 1 (a reflex setting the heart rate)",
     )
     parser.add_argument(
         "-o", "--output", help="write the steady beat (.csv, or .raw; default: no file)"

@@ -1,5 +1,6 @@
 """`circsim steady`: the JSON keys, the written beat and `.IC` file, and the exits of a
-failure, of an unsupported autonomous period and of bad usage (no traceback)."""
+failure, of an autonomous period on a netlist without a cardiac phase and of bad usage
+(no traceback)."""
 
 import json
 from pathlib import Path
@@ -40,9 +41,10 @@ def test_failure_exit_and_message(capsys):
     assert "Traceback" not in err
 
 
-def test_autonomous_period_not_supported(capsys):
-    assert main(["steady", LVAD, "--period", "auto"]) == 1
-    assert "not supported yet: autonomous period" in capsys.readouterr().err
+def test_autonomous_period_needs_a_cardiac_phase(capsys):
+    assert main(["steady", LVAD, "--period", "auto"]) == 2  # usage
+    err = capsys.readouterr().err
+    assert "--period auto needs a cardiac phase" in err and "Traceback" not in err
 
 
 def test_bad_usage(capsys):

@@ -91,8 +91,8 @@ def test_ic_file_starts_on_the_cycle(rc, tmp_path):
 
 
 def test_period_errors(rc):
-    with pytest.raises(Exception, match="not supported yet: autonomous period"):
-        steady_state(rc, "auto")
+    with pytest.raises(UsageError, match="needs a cardiac phase"):
+        steady_state(rc, "auto")  # nothing ends an autonomous beat
     with pytest.raises(UsageError, match="give --period"):
         steady_state(rc)  # no .PARAM HR to take it from
     with pytest.raises(UsageError, match="positive"):
