@@ -84,9 +84,12 @@ def model_beat(t: np.ndarray, y: np.ndarray, period: float | None = None) -> tup
     y = np.asarray(y, dtype=float)
     from circsim.hemo import upstrokes
 
-    if period is not None:  # three copies of the beat: its upstroke has a beat either side
-        tt = np.concatenate([t, t[1:] + period, t[1:] + 2 * period])
-        yy = np.concatenate([y, y[1:], y[1:]])
+    if period is not None:
+        # four copies of the beat: the upstroke of the second has a beat either side, and the
+        # levels (from the record's second half) see whole beats: over three copies they saw
+        # one and a half, weighting half the beat twice, which moved the onset by ~0.3 ms
+        tt = np.concatenate([t, *(t[1:] + k * period for k in (1, 2, 3))])
+        yy = np.concatenate([y, y[1:], y[1:], y[1:]])
         onsets = upstrokes(tt, yy)
         inside = onsets[(onsets >= period) & (onsets < 2 * period)]
         if inside.size:

@@ -74,6 +74,17 @@ def test_model_beat_of_a_periodic_record_samples_the_template():
     assert length2 == pytest.approx(T, abs=1e-6)
 
 
+def test_a_steady_beat_has_the_onset_of_the_same_beat_in_a_long_record():
+    # the levels of the beat rule come from a record's second half: over three copies of a
+    # steady beat that was one and a half beats, which moved its onset by 0.27 ms (0.07 mmHg
+    # rms of a fit's residual on a 190 mmHg/s upstroke, and CA fitted 2 % off)
+    t = np.linspace(0.0, T, 4001)
+    steady, _ = align.model_beat(t, pulse(t), period=T)
+    t_long = np.arange(0.0, 8 * T + 1e-9, 1e-4)
+    plain, _ = align.model_beat(t_long, pulse(t_long))
+    assert abs(steady - plain % T) < 5e-6
+
+
 def test_no_beat_is_a_clear_error():
     t = np.linspace(0, 1, 100)
     with pytest.raises(UsageError, match="no complete beat"):
