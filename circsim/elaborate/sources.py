@@ -1,8 +1,10 @@
 """Independent V and I source cards -> `VoltageSource` / `CurrentSource` with a `Waveform`.
 
-Reads `DC`, `AC mag [phase]` (in any order with the rest, PSPICE and ngspice alike;
-ngspice's `DISTOF1`/`DISTOF2` are refused) and one transient function (`PULSE SIN EXP SFFM
-PWL`, with or without parentheses). PWL is the involved one: ngspice `r=`/`td=`, PSPICE
+Reads `DC`, `AC mag [phase]` (in any order with the rest, PSPICE and ngspice alike, and
+ngspice's `dc=v ac=mag` keywords; ngspice's `DISTOF1`/`DISTOF2` inputs of `.DISTO` are
+ignored with a warning, as `.DISTO` is) and one transient function (`PULSE SIN EXP SFFM
+PWL`, with or without parentheses); ngspice's other functions (`TRNOISE`, `AM`, …) are
+refused as not supported yet. PWL is the involved one: ngspice `r=`/`td=`, PSPICE
 `TIME_SCALE_FACTOR=`/`VALUE_SCALE_FACTOR=`, relative `+t` times, `REPEAT FOR n … ENDREPEAT`
 (expanded into points), `REPEAT FOREVER … ENDREPEAT` (kept as `repeat=-1`), and
 `FILE name` / `file=name` (two columns, blank or comma separated, read relative to the
@@ -28,6 +30,16 @@ from circsim.netlist.deck import Brace, Card, Field, Group, KeyValue, Quoted, Wo
 from circsim.numbers import parse_number
 
 WAVEFORMS = ("pulse", "sin", "sine", "exp", "sffm", "pwl")
+# ngspice source functions circsim does not simulate (a clear refusal, not "unexpected")
+NGSPICE_ONLY = {
+    "trnoise": "transient noise",
+    "trrandom": "random voltage",
+    "am": "amplitude modulation",
+    "external": "shared-library input",
+    "pat": "pattern",
+    "file": "sound file",
+}
+DISTORTION = ("distof1", "distof2")
 MAX_ARGS = {"pulse": 8, "sin": 6, "exp": 6, "sffm": 5}
 MAX_PWL_FILE_BYTES = 50_000_000
 
@@ -71,10 +83,30 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
                 phase = _const(rest[i], scope, "AC phase")
                 i += 1
             ac = (mag, phase)
-        elif isinstance(f, Word | Group) and f.lower in ("distof1", "distof2"):
-            raise NotSupportedError(
-                f"not supported yet: {card.name}: the distortion input {f.lower.upper()} "
+        elif isinstance(f, KeyValue) and f.name == "ac":  # ngspice: ac=mag [phase]
+            mag = _const(f.value, scope, "AC magnitude")
+            phase = 0.0
+            if i < len(rest) and _is_value(rest[i]):
+                phase = _const(rest[i], scope, "AC phase")
+                i += 1
+            ac = (mag, phase)
+        elif isinstance(f, Word | Group) and f.lower in DISTORTION:
+            # only .DISTO reads these, and .DISTO itself is ignored with a warning
+            if isinstance(f, Word):
+                for _ in range(2):  # [mag [phase]]
+                    if i < len(rest) and _is_value(rest[i]):
+                        i += 1
+            ctx.warn(
+                f"{card.name}: the distortion input {f.lower.upper()} is ignored "
                 "(.DISTO is not simulated)",
+                f.pos,
+            )
+        elif (
+            isinstance(f, Word | Group) and f.lower in NGSPICE_ONLY and f.lower not in scope.params
+        ):
+            raise NotSupportedError(
+                f"not supported yet: {card.name}: ngspice's {f.lower.upper()} source "
+                f"({NGSPICE_ONLY[f.lower]})",
                 f.pos,
             )
         elif isinstance(f, Group) and f.lower in WAVEFORMS:
@@ -129,9 +161,9 @@ def _pwl_end(rest: list[Field], i: int) -> int:
     j = i
     while j < len(rest):
         f = rest[j]
-        if isinstance(f, Word) and f.lower in ("dc", "ac"):
+        if isinstance(f, Word) and f.lower in ("dc", "ac", *DISTORTION):
             break
-        if isinstance(f, KeyValue) and f.name in ("dc", "r", "td"):
+        if isinstance(f, KeyValue) and f.name in ("dc", "ac", "r", "td"):
             break
         j += 1
     return j

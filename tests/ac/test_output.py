@@ -253,10 +253,28 @@ def test_bad_ac_cards(card, message, col):
         assert info.value.pos.col == col
 
 
-def test_distortion_inputs_are_refused():
-    with pytest.raises(NotSupportedError, match="not supported yet: .*DISTOF2") as info:
-        api.load("t\nV1 a 0 DC 0 AC 1 DISTOF2 0.1 90\nR1 a 0 1\n.AC DEC 1 1 10\n.END\n")
-    assert (info.value.pos.line, info.value.pos.col) == (2, 18)
+def test_distortion_inputs_are_ignored_with_a_warning():
+    # only .DISTO reads them, and .DISTO is itself ignored with a warning (ngspice's
+    # tests/filters/lowpass.cir: DISTOF1/DISTOF2 after an unparenthesised SIN)
+    c = api.load(
+        "t\nV1 a 0 DC 0 AC 1 SIN 0 1 1K 0 0 DISTOF1 0 DISTOF2 0.1 90\nR1 a 0 1\n"
+        ".AC DEC 1 1 10\n.END\n"
+    )
+    (v1,) = [e for e in c.elements if e.name == "v1"]
+    assert v1.ac == (1.0, 0.0) and v1.waveform.args == (0.0, 1.0, 1000.0, 0.0, 0.0)
+    found = [(w.pos.col, w.message) for w in c.warnings if "distortion" in w.message]
+    assert [col for col, _ in found] == [33, 43]
+    assert all("DISTOF" in m and "ignored" in m for _, m in found)
+
+
+@pytest.mark.parametrize(
+    "func, col", [("TRNOISE(1 1n 0 0)", 13), ("trrandom(2 1m 0 1)", 13), ("AM 1 0 1k 10k", 8)]
+)
+def test_ngspice_only_source_functions_are_not_supported_yet(func, col):
+    text = f"t\nV1 a 0 {'DC 0 ' if col == 13 else ''}{func}\nR1 a 0 1\n.TRAN 1m 2m\n.END\n"
+    with pytest.raises(NotSupportedError, match="not supported yet: v1: ngspice's") as info:
+        api.load(text)
+    assert (info.value.pos.line, info.value.pos.col) == (2, col)
 
 
 def test_a_node_without_a_path_at_dc_is_a_clear_error(tmp_path):

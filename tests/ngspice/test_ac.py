@@ -107,7 +107,7 @@ X1 0 n out opamp
         1e-9,
     ),
     "source_forms": (
-        """every way of writing AC on a source, PSPICE's and ngspice's
+        """every way of writing AC on a source, PSPICE's and ngspice's (dc= ac=, DISTOF ignored)
 V1 n1 0 AC 1 0
 V2 n2 0 DC 0 AC 1
 V3 n3 0 SIN(0 1 1k) AC 2 45
@@ -118,6 +118,9 @@ V7 n7 0 AC 2 DC 1
 V8 n8 0 DC 1 PULSE(0 1 1m 1u 1u 1m 2m) AC 0.25 10
 I1 0 n9 AC 0.5 -30
 I2 0 n10 DC 1m AC 3m 120
+V11 n11 0 dc=1 ac=2 30
+I3 0 n12 dc=0 ac=1
+V13 n13 0 DC 0 AC 1 SIN 0 1 1K 0 0 DISTOF1 0 DISTOF2 0
 R1 n1 0 1
 R2 n2 0 1
 R3 n3 0 1
@@ -128,10 +131,13 @@ R7 n7 0 1
 R8 n8 0 1
 R9 n9 0 2
 R10 n10 0 1k
+R11 n11 0 1
+R12 n12 0 3
+R13 n13 0 1
 .ac lin 3 1 3
 .end
 """,
-        [f"v(n{k})" for k in range(1, 11)],
+        [f"v(n{k})" for k in range(1, 14)],
         1e-12,
     ),
 }
