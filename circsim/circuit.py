@@ -82,11 +82,13 @@ class Element:
 
 @dataclass
 class Resistor(Element):
-    """R n+ n- value. `value` is ohms, or an Expr of time/signals (behavioural R)."""
+    """R n+ n- value. `value` is ohms, or an Expr of time/signals (behavioural R); `ac`
+    is ngspice's `ac=` resistance of the `.AC` analysis (None: the same as `value`)."""
 
     value: Value = 0.0
     tc1: float = 0.0
     tc2: float = 0.0
+    ac: float | None = None
 
 
 @dataclass

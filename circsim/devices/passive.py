@@ -34,6 +34,7 @@ _TC = (
     Param("tc", "1/°C", 0.0, "TC=tc1[,tc2] (PSPICE/Capture form)"),
 )
 _M = Param("m", "", 1.0, "parallel multiplier: M elements in parallel")
+_SCALE = Param("scale", "", 1.0, "ngspice: the value is multiplied by it")
 TNOM = 27.0  # °C: the temperature element values and TC1/TC2 refer to (SPICE's default)
 # LTspice's parasitics of L and C: elaborated into extra elements (circsim.elaborate.elements)
 _RSER = Param("rser", "Ω", 0.0, "LTspice: series resistance (a resistor and an internal node)")
@@ -80,7 +81,9 @@ def _value_fault(dev: Device, what: str, x, t: float, smap: SignalMap) -> str | 
             Param("r", "Ω", None, "resistance (keyword form)"),
             Param("l", "m", None, "length, with an R model's RSH (default 10 µm)"),
             Param("w", "m", None, "width, with an R model's RSH (default the model's DEFW)"),
+            Param("ac", "Ω", None, "ngspice: the resistance in .AC (default the resistance)"),
             _M,
+            _SCALE,
             *_TC,
         ),
         doc="Linear resistor; an expression of time or signals makes it behavioural.",
@@ -126,7 +129,8 @@ class Resistor(EquationDevice):
                 )
             v = element.value
             scaled = v * f if _is_number(v) else Binary("*", v, Const(f))
-            element = dataclasses.replace(element, value=scaled)
+            ac = element.ac * f if element.ac is not None else None
+            element = dataclasses.replace(element, value=scaled, ac=ac)
         return cls(element)
 
     @property
@@ -177,6 +181,7 @@ class Resistor(EquationDevice):
             Param("q", "C", None, "charge as an expression of V(n+,n-) and time"),
             Param("ic", "V", None, "initial voltage"),
             _M,
+            _SCALE,
             *_TC,
             _RSER,
             _LSER,
@@ -255,6 +260,7 @@ class Capacitor(EquationDevice):
             Param("l", "H", None, "inductance (keyword form)"),
             Param("ic", "A", None, "initial current"),
             _M,
+            _SCALE,
             *_TC,
             _RSER,
             _RPAR,

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 from circsim.circuit import Capacitor, Coupling, Diode, Element, Inductor, Model, Resistor, Switch
 from circsim.elaborate.cardfields import Split, split, take_nodes
 from circsim.elaborate.expressions import Scope, field_number, field_value
-from circsim.errors import NetlistError, NetlistSyntaxError, SourcePos
+from circsim.errors import NetlistError, NetlistSyntaxError, NotSupportedError, SourcePos
 from circsim.netlist.deck import Card, Field, Word
 from circsim.registry import card as signature
 
@@ -183,7 +183,18 @@ def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
         value = _value(card, sp, "r", "resistance", ctx, scope)
     if isinstance(value, float) and value == 0.0:
         raise NetlistError(f"{card.name}: resistance is zero", card.pos)
-    value = _scale(value, 1.0 / _multiplier(card, sp, scope))
+    factor = _scale_factor(card, sp, scope) / _multiplier(card, sp, scope)
+    value = _scale(value, factor)
+    ac = None
+    if "ac" in sp.keywords:
+        ac = field_number(sp.keywords["ac"].value, scope, "AC resistance") * factor
+        if not isinstance(value, float):
+            raise NotSupportedError(
+                f"not supported yet: {card.name}: AC= on a behavioural resistor",
+                sp.keywords["ac"].pos,
+            )
+        if not ac > 0:
+            raise NetlistError(f"{card.name}: AC= must be positive", sp.keywords["ac"].value.pos)
     tc1, tc2 = _tc(card, sp, scope)
     if model_tc and "tc" not in sp.keywords and "tc1" not in sp.keywords:
         if "tc2" not in sp.keywords:
@@ -195,6 +206,7 @@ def build_r(card: Card, scope: Scope, ctx: Context) -> Element:
         value=value,
         tc1=tc1,
         tc2=tc2,
+        ac=ac,
         pos=card.pos,
     )
 
@@ -254,12 +266,14 @@ def build_c(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
         from circsim.elaborate.expressions import to_expr
 
         charge = to_expr(field_value(sp.keywords["q"].value, scope, "charge expression"))
-        charge = _scale(charge, m)
+        charge = _scale(charge, m * _scale_factor(card, sp, scope))
         main = Capacitor(
             scope.element(card.name), nodes, value=None, charge=charge, ic=ic, pos=card.pos
         )
         return [main, *extra] if extra else main
-    value = _scale(_value(card, sp, "c", "capacitance", ctx, scope), m)
+    value = _scale(
+        _value(card, sp, "c", "capacitance", ctx, scope), m * _scale_factor(card, sp, scope)
+    )
     _not_negative(card, value, "capacitance")
     main = Capacitor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
     return [main, *extra] if extra else main
@@ -276,7 +290,7 @@ def build_l(card: Card, scope: Scope, ctx: Context) -> Element | list[Element]:
     _unused_tc(card, sp, scope, ctx)
     _extra(card, sum(sp.after.values(), []), "field")
     value = _value(card, sp, "l", "inductance", ctx, scope)
-    value = _scale(value, 1.0 / _multiplier(card, sp, scope))
+    value = _scale(value, _scale_factor(card, sp, scope) / _multiplier(card, sp, scope))
     _not_negative(card, value, "inductance")
     main = Inductor(scope.element(card.name), nodes, value=value, ic=ic, pos=card.pos)
     return [main, *extra] if extra else main
@@ -297,6 +311,16 @@ def _multiplier(card: Card, sp: Split, scope: Scope) -> float:
     if not m > 0:
         raise NetlistError(f"{card.name}: M= must be positive", sp.keywords["m"].value.pos)
     return m
+
+
+def _scale_factor(card: Card, sp: Split, scope: Scope) -> float:
+    """ngspice's `scale=s`: the element's value times s (R, C and L alike)."""
+    if "scale" not in sp.keywords:
+        return 1.0
+    s = field_number(sp.keywords["scale"].value, scope, "SCALE")
+    if not s > 0:
+        raise NetlistError(f"{card.name}: SCALE= must be positive", sp.keywords["scale"].value.pos)
+    return s
 
 
 def _scale(value: Any, factor: float) -> Any:

@@ -145,6 +145,34 @@ def _singular(f: float, pos) -> SimulationError:
     )
 
 
+def _ac_resistances(system, G):
+    """G with ngspice's `R … ac=Rac` resistors conducting 1/Rac instead of 1/R: the one
+    place a device's small-signal value is not its bias-point slope (the element keeps
+    both; its equations, and so both engines, know only R)."""
+    dg = []
+    for d in system.devices:
+        el = d.element
+        if isinstance(el, C.Resistor) and el.ac is not None and d.branch is None:
+            a, b = d.idx
+            dg.append((a, b, 1.0 / el.ac - 1.0 / float(el.value)))
+    if not dg:
+        return G
+    rows, cols, vals = [], [], []
+    for a, b, g in dg:
+        for r, c, sign in ((a, a, 1.0), (b, b, 1.0), (a, b, -1.0), (b, a, -1.0)):
+            if r >= 0 and c >= 0:
+                rows.append(r)
+                cols.append(c)
+                vals.append(sign * g)
+    if hasattr(G, "toarray"):
+        from scipy.sparse import coo_matrix
+
+        return (G + coo_matrix((vals, (rows, cols)), shape=G.shape)).tocsc()
+    G = np.array(G, dtype=float)
+    np.add.at(G, (np.array(rows), np.array(cols)), np.array(vals))
+    return G
+
+
 def ac_sweep(system, ac: C.Ac, outputs, bias) -> Result:
     """The AC Result: `frequency` as its scale, a complex array per output signal."""
     t0 = time.perf_counter()
@@ -152,7 +180,8 @@ def ac_sweep(system, ac: C.Ac, outputs, bias) -> Result:
     G, Cq = bias.linearise(x, 0.0)
     lay = system.layout
     freqs = frequencies(ac)
-    X = solve(lay.to_matrix(G), lay.to_matrix(Cq), stimulus(system), freqs, ac.pos)
+    G = _ac_resistances(system, lay.to_matrix(G))
+    X = solve(G, lay.to_matrix(Cq), stimulus(system), freqs, ac.pos)
     specs = system.outputs(outputs)
     signals = {}
     for s in specs:

@@ -321,3 +321,21 @@ def test_run_writes_each_analysis_of_an_ac_deck_to_its_own_output(tmp_path):
     whole = read(out)
     assert whole.analysis == "tran" and list(whole.analyses) == ["ac", "op", "tran"]
     np.testing.assert_allclose(read(out, plot="ac")["v(out)"], h, rtol=1e-9)
+
+
+def test_resistor_ac_value_is_the_ac_analysis_only():
+    # R2's ac=3k divides the AC source 1:3; the bias point keeps the 1k (a 1:1 divider)
+    text = "t\nV1 in 0 DC 1 AC 1\nR1 in a 1k\nR2 a 0 1k ac=3k\n{}\n.END\n"
+    ac = api.simulate(text.format(".AC LIN 2 1 10"))
+    np.testing.assert_allclose(ac["V(a)"], [0.75, 0.75], rtol=1e-12)
+    op = api.simulate(text.format(".OP"))
+    np.testing.assert_allclose(np.ravel(op["V(a)"]), [0.5], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "card, message", [("R2 a 0 {1k+time} ac=3k", "not supported yet"), ("R2 a 0 1k ac=0", "AC=")]
+)
+def test_resistor_ac_value_errors(card, message):
+    with pytest.raises(NetlistError, match=message) as info:
+        api.load(f"t\nV1 a 0 AC 1\n{card}\n.AC LIN 2 1 10\n.END\n")
+    assert info.value.pos.line == 3

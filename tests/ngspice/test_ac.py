@@ -106,6 +106,22 @@ X1 0 n out opamp
         ["v(out)", "v(n)", "v(x1.y)"],
         1e-9,
     ),
+    "resistor_ac": (
+        """ngspice's resistor ac= (the .AC resistance), scale= on R, C and L, with m=
+* the resistances of ngspice's tests/resistance/res_partition.cir and res_array.cir
+V1 in 0 DC 1 AC 1
+R1 in a 1k ac=3k
+R2 a 0 2k ac=500 m=2
+R3 a b 10 ac=5 scale=1k
+C3 b 0 100n scale=10
+R4 in c 10 scale=100 m=4
+L4 c 0 1m scale=20
+.ac dec 5 10 100k
+.end
+""",
+        ["v(a)", "v(b)", "v(c)", "i(v1)"],
+        1e-9,
+    ),
     "source_forms": (
         """every way of writing AC on a source, PSPICE's and ngspice's (dc= ac=, DISTOF ignored)
 V1 n1 0 AC 1 0
