@@ -306,7 +306,7 @@ class Inductor(EquationDevice):
         "coupled inductors",
         0,
         ("K L1 L2 [L3 ...] k",),
-        positional=(Param("k", "", None, "coupling coefficient, 0 < k <= 1"),),
+        positional=(Param("k", "", None, "coupling coefficient, -1 <= k <= 1"),),
         doc="Mutual coupling between two or more inductors.",
         build="circsim.elaborate.elements:build_k",
         example="L1 a 0 0.001\nL2 b 0 0.004\nK1 L1 L2 0.5",

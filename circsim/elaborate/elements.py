@@ -142,7 +142,8 @@ def _r_with_model(card: Card, sp: Split, scope: Scope, ctx: Context, word: Word)
         if not (eff_l > 0 and eff_w > 0):
             raise NetlistError(
                 f"{card.name}: the effective length ({eff_l:g} m) and width ({eff_w:g} m) "
-                f"of model {model.name} must be positive",
+                f"of model {model.name} must be positive (ngspice makes a zero width an "
+                "open circuit, a negative one a negative resistance)",
                 card.pos,
             )
         return p["rsh"] * eff_l / eff_w
@@ -360,9 +361,11 @@ def build_k(card: Card, scope: Scope, ctx: Context) -> Element:
             raise NetlistSyntaxError(f"{card.name}: expected an inductor name (L...)", f.pos)
         names.append(scope.element(f.text))
     k = field_number(fields[-1], scope, "coupling coefficient")
-    if not 0.0 < k <= 1.0:
+    # ngspice takes 0 (no coupling: a placeholder an `alter` sets) and a negative k (the
+    # opposite winding sense); |k| > 1 is no physical transformer
+    if not -1.0 <= k <= 1.0:
         raise NetlistError(
-            f"{card.name}: coupling coefficient {k:g} is not in (0, 1]", fields[-1].pos
+            f"{card.name}: coupling coefficient {k:g} is not in [-1, 1]", fields[-1].pos
         )
     return Coupling(scope.element(card.name), (), inductors=tuple(names), k=k, pos=card.pos)
 

@@ -119,7 +119,7 @@ BAD = [
         "no current",
     ),
     ("k-missing", "t\nL1 a 0 1\nK1 L1 L2 0.5\n", UnresolvedNameError, 3, 1, "'l2'"),
-    ("k-range", "t\nL1 a 0 1\nL2 b 0 1\nK1 L1 L2 1.5\n", NetlistError, 4, 10, "(0, 1]"),
+    ("k-range", "t\nL1 a 0 1\nL2 b 0 1\nK1 L1 L2 1.5\n", NetlistError, 4, 10, "[-1, 1]"),
     ("pwl-order", "t\nV1 a 0 PWL(0 0 2 1 1 0)\n", NetlistError, 2, 20, "before"),
     ("pwl-odd", "t\nV1 a 0 PWL(0 0 2)\n", NetlistSyntaxError, 2, 16, "pairs"),
     ("pwl-file", "t\nV1 a 0 PWL FILE nothere.txt\n", UnresolvedNameError, 2, 17, "nothere.txt"),

@@ -106,6 +106,23 @@ X1 0 n out opamp
         ["v(out)", "v(n)", "v(x1.y)"],
         1e-9,
     ),
+    "coupling_signs": (
+        """a negative and a zero coupling coefficient (ngspice's inductive-systems example)
+V1 in 0 dc=0 ac=1
+R1 in p 10
+L1 p 0 10u
+L2 s 0 11u
+L3 t 0 10u
+R2 s 0 1k
+R3 t 0 1k
+K12 L1 L2 -0.9
+K13 L1 L3 0
+.ac dec 5 1k 10Meg
+.end
+""",
+        ["v(s)", "v(t)", "v(p)", "i(l1)"],
+        1e-9,
+    ),
     "resistor_ac": (
         """ngspice's resistor ac= (the .AC resistance), scale= on R, C and L, with m=
 * the resistances of ngspice's tests/resistance/res_partition.cir and res_array.cir
