@@ -21,7 +21,7 @@ import re
 
 from circsim.acparts import ac_form
 from circsim.elaborate.expressions import Scope, describe, field_number, resolve
-from circsim.errors import NetlistSyntaxError, SourcePos
+from circsim.errors import NetlistError, NetlistSyntaxError, NotSupportedError, SourcePos
 from circsim.measure import LAST, Condition, FourierSpec, Measure, Quantity
 from circsim.netlist.deck import Card, Field, KeyValue, Word
 
@@ -30,6 +30,8 @@ _ALIASES = {"integral": "integ", "derivative": "deriv", "delay": "trig"}
 _AGGREGATES = ("avg", "rms", "integ", "min", "max", "pp", "min_at", "max_at")
 _KINDS = ("find", "when", "trig", "deriv", *_AGGREGATES)
 _OPTIONS = ("val", "td", "from", "to", "at", "rise", "fall", "cross")
+# an AC part (`VR(b)`, `IM(v1)`) written inside a larger expression
+_AC_PART_CALL = re.compile(r"\b([vi](?:m|db|p|r|i))\s*\(", re.IGNORECASE)
 _PAR = re.compile(r"^\s*par\s*\(\s*'(.*)'\s*\)\s*$", re.IGNORECASE | re.DOTALL)
 
 
@@ -59,7 +61,19 @@ class _Reader:
             text, part = form
         from circsim.elaborate.expressions import parse_text
 
-        expr = resolve(parse_text(text, pos), self.scope, pos)
+        try:
+            expr = resolve(parse_text(text, pos), self.scope, pos)
+        except NetlistError as exc:
+            inner = _AC_PART_CALL.search(text)
+            if inner and "unknown function" in str(exc):
+                # a Quantity takes one part of the whole expression, not one per signal
+                raise NotSupportedError(
+                    f"not supported yet: {inner.group(1).upper()}() inside an expression "
+                    f"of {self.card.name.upper()} (measure {inner.group(1).upper()}(…) alone; "
+                    "a plain V(…) in an expression is the real part)",
+                    pos,
+                ) from None
+            raise
         return Quantity(expr, written if part else text.strip(), part)
 
     def quantity_of(self, fields: list[Field], what: str) -> Quantity:

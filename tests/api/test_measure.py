@@ -134,6 +134,7 @@ def test_a_failed_measure_is_nan_with_a_warning_naming_it():
         (".meas tran x WHEN v(in)=1 RISE=0", "RISE= must be a whole number"),
         (".meas tran x FIND v(in)", "FIND needs AT= or WHEN"),
         (".meas tran x PARAM='later*2'\n.meas tran later MAX v(in)", "unknown parameter 'later'"),
+        (".meas ac x AVG {1+vr(in)}", "not supported yet: VR() inside an expression"),
         (".four 0 v(in)", "frequency must be positive"),
         (".four 1k", "needs at least one signal"),
     ],
