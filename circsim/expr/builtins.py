@@ -22,6 +22,7 @@ ARITY: dict[str, tuple[int, int | None]] = {
         f: (1, 1)
         for f in (
             "abs sqrt exp log ln log10 sin cos tan asin acos atan arctan sinh cosh tanh "
+            "asinh acosh atanh "
             "sgn stp u u2 uramp floor ceil int nint ddt sdt sqrt_deriv"
         ).split()
     },
@@ -185,6 +186,17 @@ def _hyper(f: Callable[[float], float], name: str) -> Callable[[float], float]:
     return g
 
 
+def _bounded(
+    f: Callable[[float], float], name: str, inside: Callable[[float], bool], outside: str
+) -> Callable[[float], float]:
+    def g(x: float) -> float:
+        if not inside(x):
+            raise _domain(f"{name} of a number {outside} ({x:g})")
+        return f(x)
+
+    return g
+
+
 def _inverse_trig(f: Callable[[float], float], name: str) -> Callable[[float], float]:
     def g(x: float) -> float:
         if not -1.0 <= x <= 1.0:
@@ -258,6 +270,9 @@ STRICT: dict[str, Callable[..., float]] = {
     "sinh": _hyper(math.sinh, "sinh"),
     "cosh": _hyper(math.cosh, "cosh"),
     "tanh": math.tanh,
+    "asinh": math.asinh,
+    "acosh": _bounded(math.acosh, "acosh", lambda x: x >= 1.0, "below 1"),
+    "atanh": _bounded(math.atanh, "atanh", lambda x: -1.0 < x < 1.0, "outside (-1, 1)"),
     "min": min,
     "max": max,
     "limit": limit,

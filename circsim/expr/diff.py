@@ -224,6 +224,12 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
             return _c("sinh", x)
         if f == "tanh":
             return sub(ONE, mul(e, e))
+        if f == "asinh":
+            return div(ONE, _c("sqrt", add(mul(x, x), ONE)))
+        if f == "acosh":
+            return div(ONE, _c("sqrt", sub(mul(x, x), ONE)))
+        if f == "atanh":
+            return div(ONE, sub(ONE, mul(x, x)))
         if f == "uramp":
             return ternary(_b(">", x, ZERO), ONE, ZERO)
         raise NotSupportedError(f"not supported yet: derivative of {f}()")

@@ -34,6 +34,7 @@ MEASURED = {
     "ic_hold": (406, 0, 406),
     "if_blocks": (411, 1, 412),
     "ideal_bridge": (789, 5, 876),
+    "inverse_hyperbolic": (411, 1, 792),
     "lv_closed_loop": (2726, 46, 4412),
     "ltspice_parasitics": (4091, 38, 4129),
     "lv_ideal_valves": (2529, 1, 2567),
