@@ -126,7 +126,14 @@ class Pulse(SourceFunction):
         if math.isinf(self.per):
             tau: Expr = _sub(TIME, td)
         else:  # the time within the current period
-            k = _call("floor", _div(_sub(TIME, td), _c(self.per)))
+            # ngspice wraps only once the time is past the first period (`time > PER`):
+            # at td+per itself a pulse longer than its period (tr+pw+tf > per, a step
+            # written as PULSE(0 10 0 0 0 10 10)) is still at v2 there
+            k = _if(
+                _lt(_c(self.per), _sub(TIME, td)),
+                _call("floor", _div(_sub(TIME, td), _c(self.per))),
+                _c(0.0),
+            )
             tau = _sub(TIME, _add(td, _mul(k, _c(self.per))))
         rise = _add(v1, _div(_mul(_c(self.v2 - self.v1), tau), tr))
         fall = _add(v2, _div(_mul(_c(self.v1 - self.v2), _sub(_sub(tau, tr), pw)), tf))
