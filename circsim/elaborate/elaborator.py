@@ -23,6 +23,7 @@ from circsim.circuit import (
     SENSE_SUFFIX,
     VCVS,
     BehavioralSource,
+    Capacitor,
     Circuit,
     Coupling,
     Element,
@@ -30,6 +31,7 @@ from circsim.circuit import (
     Model,
     Op,
     Resistor,
+    Tran,
     VoltageSource,
 )
 from circsim.elaborate import conditionals as cond
@@ -278,6 +280,7 @@ class Elaborator:
             self.instantiate(top, scope, 0, [])
             self.directives(top, scope)
             self.check()
+            self._note_held_ics()
         except _TooMany:
             pass
         except _Fatal as fatal:
@@ -292,6 +295,23 @@ class Elaborator:
                 raise self.errors[0]
             raise MultipleErrors(self.errors)
         return self.circuit
+
+    def _note_held_ics(self) -> None:
+        """Say where circsim deliberately differs from ngspice on a transient's start:
+        device `IC=` without UIC is held during the bias point (PSPICE); ngspice
+        ignores it (docs/semantics.md, "IC= without UIC")."""
+        c = self.circuit
+        trans = [a for a in c.analyses if isinstance(a, Tran) and not (a.uic or a.skipbp)]
+        held = [e for e in c.elements if isinstance(e, Capacitor | Inductor) and e.ic is not None]
+        if not trans or not held:
+            return
+        names = ", ".join(e.name for e in held[:5]) + (", …" if len(held) > 5 else "")
+        self.warn(
+            f"{names}: IC= without UIC is held during the transient's bias point, then "
+            "released (as PSPICE does); ngspice ignores device IC= without UIC (add UIC to "
+            "start from the values in every simulator; docs/semantics.md)",
+            held[0].pos,
+        )
 
     def _global_params(self, top: Body, errors: list[CircsimError]):
         """(definitions, values, functions) of the top level's `.param`/`.func`."""

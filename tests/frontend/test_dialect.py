@@ -232,3 +232,17 @@ def test_a_stepped_parameter_in_an_if_condition_elaborates_each_variant() -> Non
     a, b = (np.asarray(run["V(out)"]) for run in r.runs)
     assert abs(a).max() == pytest.approx(0.5, rel=2e-2)  # 1k/(1k+1k)
     assert abs(b).max() == pytest.approx(1 / 3, rel=2e-2)  # 1k/(2k+1k)
+
+
+def test_device_ic_without_uic_says_where_circsim_differs_from_ngspice() -> None:
+    """docs/semantics.md: device IC= without UIC is held during the bias point (PSPICE);
+    ngspice ignores it, so circsim says so (Xyce's BUG_201_SON/bug201b.cir starts 36 V
+    apart from ngspice for it); with UIC every simulator starts from the values."""
+    deck = "t\nI1 1 0 10\nR1 1 2 3\nR2 2 0 3\nL1 2 0 1 IC=2\nC1 1 0 1u IC=1\n.tran 10m 1{}\n"
+    said = [w for w in load(deck.format("")).warnings if "without UIC" in w.message]
+    assert len(said) == 1 and said[0].message.startswith("l1, c1: IC= without UIC is held")
+    assert "ngspice ignores" in said[0].message and said[0].pos.line == 5
+    assert not [w for w in load(deck.format(" UIC")).warnings if "UIC" in w.message]
+    assert not [
+        w for w in load(deck.replace(".tran 10m 1{}", ".op")).warnings if "UIC" in w.message
+    ]
