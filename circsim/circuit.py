@@ -82,11 +82,13 @@ class Element:
 
 @dataclass
 class Resistor(Element):
-    """R n+ n- value. `value` is ohms, or an Expr of time/signals (behavioural R)."""
+    """R n+ n- value. `value` is ohms, or an Expr of time/signals (behavioural R); `ac`
+    is ngspice's `ac=` resistance of the `.AC` analysis (None: the same as `value`)."""
 
     value: Value = 0.0
     tc1: float = 0.0
     tc2: float = 0.0
+    ac: float | None = None
 
 
 @dataclass
@@ -200,6 +202,19 @@ class Switch(Element):
     model: Model | None = None
     control: str | None = None
     initial_on: bool | None = None
+
+
+@dataclass
+class TransmissionLine(Element):
+    """T n1+ n1- n2+ n2- Z0= TD=: a lossless line (nodes: port 1's pair, then port 2's)."""
+
+    z0: float = 0.0  # characteristic impedance (Ω; mmHg·s/mL)
+    td: float = 0.0  # one-way delay (s)
+    # the corner test of its waves (circsim.devices.tline): ngspice's REL is 1, which
+    # finds only slope reversals (a ramp that starts from flat is missed); 0.5 also finds
+    # a slope halving or doubling, hence every corner of a PULSE
+    rel: float = 0.5
+    abs: float = 1.0  # V/s
 
 
 @dataclass

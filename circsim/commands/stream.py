@@ -106,10 +106,10 @@ def _run(args: argparse.Namespace) -> int:
     from circsim.fast.transient import make_transient
     from circsim.rig.cli_support import attach_inputs, prepare_map
     from circsim.rig.sinks import CommandSink, RigStopped
-    from circsim.rig.transports import UdpCommandStream, parse_hostport, udp_socket
+    from circsim.rig.transports import UdpCommandStream, parse_hostport, resolve_udp
 
     host, port = parse_hostport(args.udp, "--udp")
-    udp_socket(host, port)[0].close()  # a host that does not resolve fails before any output
+    addr = resolve_udp(host, port)[1]  # once, and a host that does not resolve fails first
     listen = parse_hostport(args.listen, "--listen") if args.listen else None
     view_at = None
     if args.view:
@@ -182,6 +182,7 @@ def _run(args: argparse.Namespace) -> int:
         send_log=view is not None,
         params=circuit.params,
         overrides=parse_overrides(args.param),
+        addr=addr,
     )
     if server is not None and args.record:
         server.on_packet = stream.measured
@@ -199,10 +200,13 @@ def _run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, on_second_signal)
         signal.signal(signal.SIGTERM, on_second_signal)
 
+    second: list[str] = []
+
     def on_second_signal(signum, frame):
         # the sender stops at once (the rig's own watchdog takes over); raising unwinds
         # whatever the main thread waits in (the ramp, the report)
         name = signal.Signals(signum).name
+        second.append(name)
         stream.abort(name)
         sys.stderr.write(f"circsim: {name} again: aborted, nothing more is sent\n")
         raise _Aborted(name)
@@ -223,6 +227,11 @@ def _run(args: argparse.Namespace) -> int:
         stopped = exc
     except _Aborted as exc:
         aborted = exc.args[0]
+    except BaseException:
+        # the abort may surface as another exception: raised in a kernel callback it is
+        # kept for after the kernel returns, and the sink's "stopped" can come first
+        if not second:
+            raise
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -237,6 +246,7 @@ def _run(args: argparse.Namespace) -> int:
                 f"circsim: inputs: {server.packets} packets used, {server.bad_packets} "
                 f"dropped, {server.lost_packets} lost, {server.resyncs} resynchronised\n"
             )
+    aborted = aborted or (second[0] if second else None)  # whatever exception it became
     if aborted is not None:
         return 130 if aborted == "SIGINT" else 143
     reason = stream.stopped or (str(stopped) if stopped else None)

@@ -141,7 +141,7 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
         f, args = e.func, e.args
         if f not in ARITY:
             raise UnresolvedNameError(f"unknown function '{f}' (substitute user functions first)")
-        if f in ("ddt", "sdt"):
+        if f in ("ddt", "sdt", "idt"):
             raise NotSupportedError(f"not supported yet: derivative of {f}()")
         if f in STEP_LIKE:
             return ZERO
@@ -224,6 +224,12 @@ def diff(expr: Expr, var: Signal | str) -> Expr:
             return _c("sinh", x)
         if f == "tanh":
             return sub(ONE, mul(e, e))
+        if f == "asinh":
+            return div(ONE, _c("sqrt", add(mul(x, x), ONE)))
+        if f == "acosh":
+            return div(ONE, _c("sqrt", sub(mul(x, x), ONE)))
+        if f == "atanh":
+            return div(ONE, sub(ONE, mul(x, x)))
         if f == "uramp":
             return ternary(_b(">", x, ZERO), ONE, ZERO)
         raise NotSupportedError(f"not supported yet: derivative of {f}()")

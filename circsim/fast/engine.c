@@ -20,7 +20,7 @@ typedef int64_t i64;
 
 /*@CTX@*/
 
-enum { ST_DONE = 0, ST_FULL = 1, ST_PAUSE = 2, ST_NEED_BP = 3 };
+enum { ST_DONE = 0, ST_FULL = 1, ST_PAUSE = 2, ST_NEED_BP = 3, ST_NEED_MEM = 4 };
 enum { ER_TSTEP = -1, ER_NEWTON = -2, ER_CHATTER = -3, ER_LOCATE = -4, ER_SINGULAR = -5 };
 enum { C_START, C_LTE, C_TMAX, C_BP, C_EVENT, C_NEWTON, C_STOP, C_RESTART, C_GROW };
 
@@ -319,7 +319,7 @@ static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
     i64 n = c->n, it = 0;
     double t = o->t;
     c->source_scale = 1.0;
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     e->diag = o->shunt;
     int r = newton_x(c, x, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
     o->stats[0] += it;
@@ -356,7 +356,7 @@ static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
     while (scale < 1.0) {
         double trial = scale + step < 1.0 ? scale + step : 1.0;
         c->source_scale = trial;
-        c->dev_update(c, t);
+        c->dev_update(c, t, t);
         r = newton_x(c, xs, t, 0.0, NULL, o->itl1, 2, NULL, &it, e);
         o->stats[0] += it;
         if (r < 0) return r;
@@ -370,7 +370,7 @@ static int robust_newton(Ctx *c, double *x, const Op *o, Extra *e) {
         }
     }
     c->source_scale = 1.0;
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     memcpy(x, xs, sizeof(double) * n);
     return 1;
 }
@@ -391,8 +391,16 @@ static int solve_with(Ctx *c, double *x, const Op *o, Extra *e) {
             double m = tol > 1e-300 ? tol : 1e-300;
             if (s > tol && s / m > worst_s) { worst = k; worst_s = s / m; }
         }
-        if (worst < 0) return 1;
-        c->ev_flip(c, worst);
+        if (worst < 0) {
+            /* consistent within the tolerances: a held comparison on its level still holds
+             * what x = 0 gave it; set it to its own value at x (dcop._solve_with) */
+            int changed = 0;
+            for (i64 k = 0; k < c->n_ev; k++)
+                if (c->ev_exact(c, k, x)) { c->ev_flip(c, k, x); changed = 1; }
+            if (!changed) return 1;
+            continue;
+        }
+        c->ev_flip(c, worst, x);
     }
     return ER_OP_VALVES;
 }
@@ -431,7 +439,7 @@ CS_EXPORT int ck_op(Ctx *c, double t, i64 itl1, i64 dc_values, const double *shu
 /* The states q at x after the devices' update at t (Transient._start: asm.update_time(t),
  * asm.states(x, None): nonlinear charges as last loaded). */
 CS_EXPORT void ck_states(Ctx *c, double t, const double *x, double *q) {
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     states(c, x, NULL, q);
 }
 
@@ -440,7 +448,7 @@ CS_EXPORT void ck_states(Ctx *c, double t, const double *x, double *q) {
  * CSC data), so that (G + jωC)·x = b. Loads at x itself: no junction limiting. */
 CS_EXPORT void ck_linearise(Ctx *c, const double *x, double t, double *G, double *Cq) {
     i64 nn = c->size;
-    c->dev_update(c, t);
+    c->dev_update(c, t, t);
     base_matrix(c, 0.0);
     memcpy(G, c->J0, sizeof(double) * nn);
     memcpy(Cq, c->JS, sizeof(double) * nn);
@@ -582,9 +590,75 @@ static int next_breakpoint(Ctx *c, double t) {
            && (c->bp[c->bp_i] <= t
                || (c->bp[c->bp_i] - t < 10 * c->hmin && c->bp[c->bp_i] < c->tstop)))
         c->bp_i++;
-    if (c->bp_i < c->n_bp) { c->next_bp = c->bp[c->bp_i]; return 1; }
-    if (c->bp_final) { c->next_bp = c->tstop; return 1; }
-    return 0;
+    i64 gone = 0; /* the delay corners (dbp, sorted) reached by the same rule */
+    while (gone < c->n_dbp && (c->dbp[gone] <= t || c->dbp[gone] - t < 10 * c->hmin)) gone++;
+    if (gone) {
+        memmove(c->dbp, c->dbp + gone, sizeof(double) * (size_t)(c->n_dbp - gone));
+        c->n_dbp -= gone;
+    }
+    double b;
+    if (c->bp_i < c->n_bp) b = c->bp[c->bp_i];
+    else if (c->bp_final) b = c->tstop;
+    else return 0;
+    if (c->n_dbp && c->dbp[0] < b) b = c->dbp[0];
+    c->next_bp = b;
+    return 1;
+}
+
+/* ---- delayed waves (transmission lines: circsim/devices/tline.py) -------------------
+ * Each wave k is a linear functional of x (up to three terms dl_i/dl_c), recorded at every
+ * accepted point into the ring dl_buf (rows of t and the n_dl waves, oldest at dl_head);
+ * the device code interpolates it at t − TD (devlib.c, cs_delayed). Rows older than the
+ * longest delay are dropped, keeping one before it; Python grows the ring and the corner
+ * list when ck_run returns ST_NEED_MEM. A wave whose slope changes at the point before
+ * the newest one by more than dl_rel·max(|slopes|) + dl_abs has a corner there, which
+ * reaches the other port TD later: a breakpoint (ngspice's TRAaccept). */
+static void add_delay_corner(Ctx *c, double b) {
+    if (!(b > c->t + 10 * c->hmin) || b >= c->tstop) return;
+    i64 i = c->n_dbp;
+    while (i > 0 && c->dbp[i - 1] > b) i--;
+    if (i > 0 && c->dbp[i - 1] == b) return;
+    memmove(c->dbp + i + 1, c->dbp + i, sizeof(double) * (size_t)(c->n_dbp - i));
+    c->dbp[i] = b;
+    c->n_dbp++;
+    if (b < c->next_bp) c->next_bp = b;
+}
+
+static double *dl_row(Ctx *c, i64 r) {
+    return c->dl_buf + ((c->dl_head + r) % c->dl_cap) * (1 + c->n_dl);
+}
+
+static void dl_record(Ctx *c) {
+    i64 w = 1 + c->n_dl;
+    while (c->dl_count >= 2 && dl_row(c, 1)[0] <= c->t - c->dl_keep) {
+        c->dl_head = (c->dl_head + 1) % c->dl_cap;
+        c->dl_count--;
+    }
+    double *row = dl_row(c, c->dl_count);
+    row[0] = c->t;
+    for (i64 k = 0; k < c->n_dl; k++) {
+        double v = 0.0;
+        for (i64 j = 3 * k; j < 3 * k + 3; j++)
+            if (c->dl_i[j] >= 0) v += c->dl_c[j] * c->x[c->dl_i[j]];
+        row[1 + k] = v;
+    }
+    c->dl_count++;
+    if (c->dl_count < 3) return;
+    const double *r0 = dl_row(c, c->dl_count - 3), *r1 = dl_row(c, c->dl_count - 2);
+    double h1 = r1[0] - r0[0], h2 = row[0] - r1[0];
+    if (!(h1 > 0.0) || !(h2 > 0.0)) return;
+    double hm = h1 >= h2 ? h1 : h2;
+    for (i64 k = 1; k < w; k++) {
+        double d1 = (row[k] - r1[k]) / h2, d0 = (r1[k] - r0[k]) / h1, dd = fabs(d1 - d0);
+        double a = fabs(d1), b = fabs(d0);
+        if (dd < c->dl_rel[k - 1] * (a >= b ? a : b) + c->dl_abs[k - 1]) continue;
+        /* a corner the interpolation over one such step would miss by less than the
+         * solution's own tolerance (|dslope|.h/4 against RELTOL.|w| + VNTOL) is not worth
+         * a breakpoint: without this, weak reflections of reflections multiply them */
+        a = fabs(r1[k]);
+        if (0.25 * dd * hm < c->reltol * a + c->vntol) continue;
+        add_delay_corner(c, r1[0] + c->dl_td[k - 1]);
+    }
 }
 
 static void emit(Ctx *c, double *out) {
@@ -628,8 +702,13 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         c->cause = C_BP;
     }
     double *beta = c->beta;
+    if (c->n_dl && c->dl_count == 0) dl_record(c); /* the start point: the waves before it */
     while (c->t < c->tstop * (1 - 1e-15) - 1e-300) {
+        /* room for this step's record and corners, before anything of the step is done */
+        if (c->n_dl && (c->dl_count >= c->dl_cap || c->n_dbp + c->n_dl > c->dbp_cap))
+            return ST_NEED_MEM;
         double t = c->t, h = c->h;
+        if (h > c->dl_hmax) h = c->dl_hmax; /* t + h − TD is never past the last record */
         int hit_bp = 0;
         if (t + h >= c->next_bp - c->hmin) {
             c->h_saved = h;
@@ -642,7 +721,13 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         double t_new = hit_bp ? c->next_bp : t + h;
         h = t_new - t;
         c->h = h;
-        c->dev_update(c, t_new);
+        /* a landing step is evaluated at the corner's left limit (stepping.left_limit) */
+        double t_dev = t_new;
+        if (hit_bp) {
+            double m = LEFT_LIMIT * fabs(t_new) + c->hmin, half = 0.5 * h;
+            t_dev = t_new - (m < half ? m : half);
+        }
+        c->dev_update(c, t_new, t_dev);
         double alpha;
         coefficients(c, c->order, h, &alpha, beta);
         i64 iters = 0;
@@ -650,9 +735,9 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         if (c->order == 2 && c->nhist >= 2 && c->have_xprev) {
             double ratio = h / (c->hist_t[0] - c->hist_t[1]);
             for (i64 i = 0; i < n; i++) c->xguess[i] = c->x[i] + (c->x[i] - c->xprev[i]) * ratio;
-            r = newton(c, c->xguess, t_new, alpha, beta, c->itl4, 1, c->x, &iters);
+            r = newton(c, c->xguess, t_dev, alpha, beta, c->itl4, 1, c->x, &iters);
         } else
-            r = newton(c, c->x, t_new, alpha, beta, c->itl4, 2, NULL, &iters);
+            r = newton(c, c->x, t_dev, alpha, beta, c->itl4, 2, NULL, &iters);
         c->newton_iterations += iters;
         if (r == ER_SINGULAR) { c->err_t = t_new; return ER_SINGULAR; }
         if (r == 0) {
@@ -672,7 +757,7 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
                     int opened = 0;
                     for (i64 k = 0; k < c->n_ev; k++)
                         if (c->ev_hit[k]) {
-                            c->ev_flip(c, k);
+                            c->ev_flip(c, k, c->x);
                             nf++;
                             if (!opened) opened = c->ev_on(c, k);
                             if (c->fl_of_ev[k] >= 0) c->fl_valid[c->fl_of_ev[k]] = 0;
@@ -730,6 +815,7 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         c->hist_t[0] = t;
         if (c->nhist < 4) c->nhist++;
         if (c->n_fl) accept_flows(c);
+        if (c->n_dl) dl_record(c);
         c->steps++;
         emit(c, out);
         c->h_acc = h;

@@ -38,6 +38,25 @@ CAUSE = {name: i for i, name in enumerate(CAUSES)}
 OPENING_STEP = 1e-2
 RESTART_STEP = 0.1
 FLOW_COEFF = 0.5  # the first-order truncation coefficient, for a valve's current
+# The step that lands on a breakpoint evaluates the behavioural expressions (elements whose
+# value is an expression of time: a C(t), an activation) at the corner's left limit, this
+# far (relative to the corner's time, plus HMIN) before it: a corner may be a jump (a square
+# activation), and the step that ends there must integrate what held before the jump; the
+# step after it sees the value after. Evaluated at the corner itself (which side a
+# comparison takes there is rounding) the step's end could carry the jump, so an ideal valve
+# the jump turns around was flipped before the jump, by physics that still held the other
+# way, and chattered. The margin is far below any step (capped at half the landing step) and
+# far above the rounding of a corner's time (~1e-16 relative). The independent sources are
+# evaluated at the corner itself: their waveforms are exact there, a PWL's equal times
+# holding the last value, as in SPICE. engine.c gets it as a #define (codegen.core_source).
+LEFT_LIMIT = 1e-13
+
+
+def left_limit(t_bp: float, h: float, hmin: float) -> float:
+    """The time at which the step of length h landing on the corner t_bp is evaluated
+    (engine.c's rule, for Python callers and the docs)."""
+    return t_bp - min(LEFT_LIMIT * abs(t_bp) + hmin, 0.5 * h)
+
 
 # |value| beyond which a result or a stamp counts as an overflow: no quantity a circuit
 # of finite element values reaches, and the product of two such values is already inf

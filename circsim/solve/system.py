@@ -108,7 +108,8 @@ class System:
         self.layout = Layout(st, sparse=self.n >= self.options.sparse_threshold)
         self.tv_devices = [d for d in self.devices if d.time_varying]
         self.nl_devices = [d for d in self.devices if d.nonlinear]
-        self.event_devices = [d for d in self.devices if d.has_events]
+        # discrete states: valves and switches, and the held switches of behavioural sources
+        self.event_devices = [e for d in self.devices for e in d.events()]
         self.flow_devices = [d for d in self.devices if d.has_flow]
         self.source_devices = [d for d in self.devices if d.independent_source]
         exprs = [e for d in self.devices for e in d.expressions()]
@@ -258,7 +259,11 @@ class System:
                     )
                 vparent[ra] = rb
                 vbranches.append(d)
-            if d.conducts_dc:
+            pairs = getattr(d, "dc_pairs", None)
+            if pairs is not None:  # a device that says where it conducts (T: port to port)
+                for p, q in pairs():
+                    parent[find(node_id(p))] = find(node_id(q))
+            elif d.conducts_dc:
                 parent[find(a)] = find(b)
                 inner = getattr(d, "anode_int", None)  # a diode's RS internal node
                 if inner is not None and inner != idx[0]:

@@ -116,6 +116,56 @@ def test_lvad_hm3_matches_the_reproduction():
     assert np.interp(0.25, res.time, res["V(w)"]) == pytest.approx(7400.0)
 
 
+def _first_step_scenario(name: str, t_end: float, **params) -> S.Scenario:
+    """The reproduction of a scenario's first 1.5 s: its constant first speed (W0; the
+    HM3 with its pulse) or no pump."""
+    path = NETLISTS / f"{name}.cir"
+    sc = S.from_netlist(path, **params)
+    q = S.scenario_params(path, **params)
+    if name == "rv_failure_lvad":
+        sc.head = pump_ref.hm3_head
+        sc.speed = S.hm3_pulse(lambda t: q["w0"])
+        sc.corners = S.pulse_corners(t_end)
+    elif name == "lvad_speed_ramp":
+        sc.head = pump_ref.hm2_head
+        sc.speed = lambda t: q["w0"]
+    return sc
+
+
+@pytest.mark.parametrize(
+    "name, params",
+    [
+        ("rv_failure_lvad", {}),
+        ("lvad_speed_ramp", {}),
+        ("circulation_pathologies", {"PATHOLOGY": 1}),
+        ("circulation_pathologies", {"PATHOLOGY": 2}),
+        ("circulation_pathologies", {"PATHOLOGY": 3}),
+        ("circulation_pathologies", {"PATHOLOGY": 4}),
+        ("circulation_pathologies", {"PATHOLOGY": 5}),
+    ],
+    ids=[
+        "rv_failure_lvad",
+        "lvad_speed_ramp",
+        "stenosis",
+        "regurgitation",
+        "systolic_failure",
+        "hypertension",
+        "diastolic",
+    ],  # fmt: skip
+)
+def test_the_other_scenarios_match_the_reproduction(name, params):
+    # the first 1.5 s (two beats) of each, from its shipped start
+    t_end = 1.5
+    res = run(name, TSTOP=t_end, **params)
+    ref = S.simulate(_first_step_scenario(name, t_end, **params), t_end)
+    pressures = ["V(lv)", "V(rv)", "V(la)", "V(ra)", "V(sa)", "V(pa)"]
+    compare(res, ref, pressures + ["V(vlv)", "V(vrv)", "V(vspt)"], t_end, 1e-3, 5e-3)
+    flows = ["I(v_ao)", "I(v_mi)", "I(v_pu)"]
+    if name != "circulation_pathologies":
+        flows.append("I(v_qp)")
+    compare(res, ref, flows, t_end, 2e-3, 5e-2)
+
+
 def test_lvad_hm3_unloads_the_failing_ventricle():
     lvad = hemo("lvad_hm3")  # the second half: 8 beats, one period of pulse and beat
     # the same heart without the pump, settled from the netlist's start
@@ -202,6 +252,10 @@ def test_ramp_test_steps_read_the_aortic_valve_and_the_lv_size():
     assert -1.23 < dpcwp < -0.4
     # CVP nearly flat over the ramp (Uriel: flat): within 1.5 mmHg
     assert abs(steps[-1]["ra_mean_mmhg"] - steps[0]["ra_mean_mmhg"]) < 1.5
+    # 165 s (~220 beats) of speed steps: the blood volume stays, to 1e-6 of itself
+    res = run("lvad_speed_ramp")
+    vol = blood_volume(res, S.scenario_params(NETLISTS / "lvad_speed_ramp.cir"))[1:]
+    assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 # ---------------------------------------------------------------- right-heart failure
@@ -244,6 +298,12 @@ def test_rv_failure_cvp_and_rv_size_as_speed_rises():
     for steps in (rvf, lvf):
         assert steps[-1]["cardiac_output_l_min"] > steps[0]["cardiac_output_l_min"] + 1.0
         assert steps[-1]["rv_ejection_fraction"] > steps[0]["rv_ejection_fraction"]
+    # 90 s (120 beats) each: the blood volume stays, to 1e-6 of itself
+    for params in ({}, {"K_ERV": 1.0}):
+        res = run("rv_failure_lvad", **params)
+        q = S.scenario_params(NETLISTS / "rv_failure_lvad.cir", **params)
+        vol = blood_volume(res, q)[1:]
+        assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 # ---------------------------------------------------------------- haemorrhage
@@ -267,7 +327,7 @@ def test_haemorrhage_with_the_reflex_matches_the_reproduction():
     ref = S.simulate(sc, q["tstop"], dt_out=2e-3, rtol=1e-7)
     res = run("hemorrhage", **HEM_SHORT)
     signals = ["V(lv)", "V(sa)", "V(ra)", "V(vlv)", "V(vrv)", "V(sv)", "V(ev)", "V(pa)"]
-    effectors = ["V(rsp)", "V(rep)", "V(vusv)", "V(vuev)"]
+    effectors = ["V(rsp)", "V(rep)", "V(vusv)", "V(vuev)", "V(hr)", "V(emlv)", "V(phi)"]
     compare(res, ref, signals + effectors, q["tstop"], 5e-4, 5e-3)
     compare(res, ref, ["I(v_ao)", "I(v_mi)"], q["tstop"], 2e-3, 5e-2)
 
@@ -295,19 +355,31 @@ def change(ph, key, phase):
 
 def test_haemorrhage_response_has_the_published_direction_and_size():
     rfx, none = hem_phases(), hem_phases(REFLEX=0)
+    vascular = hem_phases(RFX_HEART=0)  # the reflex on the vessels only, HR 80
     for phase in ("10%", "20%"):
         # MAP falls, and the reflex restores part of it (Ursino's loop [R]: -10 % against
-        # -24 % without the reflex at 10 %; here -8 % against -15 %)
+        # -24 % without the reflex at 10 %; here -6 % against -15 %)
         d_rfx = change(rfx, "aortic_mean_mmhg", phase)
         d_none = change(none, "aortic_mean_mmhg", phase)
         assert d_none < d_rfx < 0.0
         assert d_rfx - d_none > 0.3 * abs(d_none)
-        # the reflex's effectors: resistances up, unstressed volumes down, its heart rate up
+        # the heart rate follows the reflex: hemo's per-beat HR is the reflex's, and it
+        # rises; with it (and Emax) MAP and CO fall less than with the vascular arm alone
+        assert rfx[phase]["heart_rate_bpm"] == pytest.approx(rfx[phase]["hr"], rel=5e-3)
+        assert rfx[phase]["heart_rate_bpm"] > rfx["base"]["heart_rate_bpm"] + 2.0
+        assert rfx[phase]["emlv"] > rfx["base"]["emlv"]
+        assert d_rfx > change(vascular, "aortic_mean_mmhg", phase)
+        assert change(rfx, "cardiac_output_l_min", phase) > change(
+            vascular, "cardiac_output_l_min", phase
+        )
+        # the reflex's effectors: resistances up (SVR +4 % at 10 %, +12 % at 20 %: less than
+        # with the vascular arm alone, as the heart's arm restores part of MAP), unstressed
+        # volumes down, its heart rate up
         # (without the reflex the resistances are constant; the SVR the hemo formula reads,
         # (MAP - RA)/CO, still moves by ~2 % as the two beds' venous pressures part)
         assert (
             change(rfx, "svr_mmhg_s_per_ml", phase)
-            > change(none, "svr_mmhg_s_per_ml", phase) + 0.05
+            > change(none, "svr_mmhg_s_per_ml", phase) + 0.03
         )
         assert abs(change(none, "svr_mmhg_s_per_ml", phase)) < 0.03
         assert rfx[phase]["vusv"] < rfx["base"]["vusv"] - 40
@@ -317,15 +389,14 @@ def test_haemorrhage_response_has_the_published_direction_and_size():
         assert change(rfx, "cardiac_output_l_min", phase) < -0.05
         pp = {k: v["aortic_systolic_mmhg"] - v["aortic_diastolic_mmhg"] for k, v in rfx.items()}
         assert pp[phase] < pp["base"]
-    # 10 %: Ursino's loop [R] has R_sys +8.7 % and HR +8.7 %; the reflex here gives (the
-    # HR output, not yet applied to the heart) +7 % and SVR +6 %
-    assert change(rfx, "hr", "10%") == pytest.approx(0.087, abs=0.03)
-    assert change(rfx, "svr_mmhg_s_per_ml", "10%") == pytest.approx(0.087, abs=0.03)
-    # the measured small loss (7 %) [S]: SV -14 %, pulse pressure -11 %; at 10 % here
+    # the measured small loss (7 %) [S]: SV -14 %, pulse pressure -11 %, HR +4 %; at 10 %
     assert -0.20 < change(rfx, "stroke_volume_ml", "10%") < -0.07
-    # ATLS class II (15-30 %) [S]: systolic pressure still normal at 20 %
+    assert 0.02 < change(rfx, "heart_rate_bpm", "10%") < 0.10
+    # ATLS class II (15-30 %) [S]: systolic pressure still normal at 20 % (its HR of
+    # 100-120 is not reached: docs/cardio-models.md, "Haemorrhage")
     assert rfx["20%"]["aortic_systolic_mmhg"] > 90
-    assert rfx["base"]["aortic_mean_mmhg"] == pytest.approx(99.4, abs=0.5)  # at rest
+    assert rfx["base"]["aortic_mean_mmhg"] == pytest.approx(98.3, abs=0.5)  # at rest
+    assert rfx["base"]["heart_rate_bpm"] == pytest.approx(72.8, abs=0.5)
     # the blood volume falls by exactly the volume bled (the reflex moves blood between
     # stressed and unstressed, never creates it)
     for params in ({}, {"REFLEX": 0}):
@@ -337,6 +408,32 @@ def test_haemorrhage_response_has_the_published_direction_and_size():
         assert vol[1] == pytest.approx(q["bv"], abs=1.0)  # BV is the start's volume
         assert bled[-1] == pytest.approx(2 * q["frac"] * q["bv"], rel=1e-3)
         assert np.max(np.abs((vol + bled)[1:] - vol[1])) < 1e-6 * vol[1]
+
+
+def test_haemorrhage_on_ursinos_protocol_restores_as_his_loop():
+    # Ursino's Fig. 9 protocol as the reference reproduces it [R]: 530 mL (10 %) in 5 s,
+    # read 80 s later: MAP -10 % (-24 % without the reflex), HR +8.7 %, R_sys +8.7 %, CO
+    # -21 % (-23 %). This plant loses less pressure for the same blood (without the reflex
+    # MAP -16 %, CO -14 %: Smith's ventricles), so the baroreceptors see less and every
+    # reflex response is smaller; relative to the open-loop fall of MAP, the sizes are his
+    protocol = {"FRAC": 530 / 5154, "TB": 5.0, "TH": 75.0, "TSTOP": 111.0}
+
+    def response(**params) -> dict[str, float]:
+        res = run("hemorrhage", **protocol, **params)
+        base = hemo("hemorrhage", res=res, beats=6, window=(25.0, 30.01))
+        after = hemo("hemorrhage", res=res, beats=6, window=(105.0, 110.01))
+        return {k: after[k] / base[k] - 1.0 for k in base if isinstance(base[k], float) and base[k]}
+
+    rfx, none = response(), response(REFLEX=0)
+    fall = -none["aortic_mean_mmhg"]
+    assert 0.10 < fall < 0.24  # less than Ursino's 24 %: this plant
+    # the share of the fall the reflex restores: Ursino (24 - 10)/24 = 58 %
+    assert (rfx["aortic_mean_mmhg"] + fall) / fall == pytest.approx(0.58, abs=0.1)
+    # HR and resistance per unit of open-loop MAP fall: Ursino 8.7/24 = 0.36 each
+    assert rfx["heart_rate_bpm"] / fall == pytest.approx(0.36, rel=0.2)
+    assert rfx["svr_mmhg_s_per_ml"] / fall == pytest.approx(0.36, rel=0.3)
+    # CO falls less with the reflex than without, as in his loop (-21 % against -23 %)
+    assert none["cardiac_output_l_min"] < rfx["cardiac_output_l_min"] < 0.0
 
 
 # ---------------------------------------------------------------- exercise
@@ -365,6 +462,24 @@ def test_exercise_against_fresiello():
     assert 1.25 < ratio < 1.92
     assert ex["stroke_volume_ml"] < rest["stroke_volume_ml"]
     assert ex["ejection_fraction"] > 0.55 and abs(ex["cycle_to_cycle_change"]) < 1e-4
+
+
+def test_exercise_with_the_reflex_setting_the_heart_rate():
+    # the baroreflex meets the vasodilation: it raises HR and Emax (the phase-driven
+    # heart), but only as far as MAP falls; Fresiello's 134 bpm needs central command and
+    # the reflex's resetting, not modelled (docs: "Exercise")
+    ex = hemo("exercise", beats=10, REFLEX=1, TSTOP=90.0)
+    rest = hemo("exercise", beats=10, REFLEX=1, K_RS=1.0, TSTOP=90.0)
+    assert abs(ex["cycle_to_cycle_change"]) < 1e-3 and abs(rest["cycle_to_cycle_change"]) < 1e-3
+    assert rest["heart_rate_bpm"] == pytest.approx(72.8, abs=1.0)  # the reflex's rest
+    assert ex["heart_rate_bpm"] > rest["heart_rate_bpm"] + 5.0
+    assert ex["heart_rate_bpm"] < 0.75 * 134.0
+    assert ex["cardiac_output_l_min"] > rest["cardiac_output_l_min"]
+    assert ex["aortic_mean_mmhg"] < rest["aortic_mean_mmhg"]
+    # 90 s (~125 beats) of the paced heart, the reflex moving the unstressed volumes
+    res = run("exercise", REFLEX=1, TSTOP=90.0)
+    vol = blood_volume(res, S.scenario_params(NETLISTS / "exercise.cir", REFLEX=1))[1:]
+    assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 # ---------------------------------------------------------------- pathologies

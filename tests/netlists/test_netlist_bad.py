@@ -119,7 +119,7 @@ BAD = [
         "no current",
     ),
     ("k-missing", "t\nL1 a 0 1\nK1 L1 L2 0.5\n", UnresolvedNameError, 3, 1, "'l2'"),
-    ("k-range", "t\nL1 a 0 1\nL2 b 0 1\nK1 L1 L2 1.5\n", NetlistError, 4, 10, "(0, 1]"),
+    ("k-range", "t\nL1 a 0 1\nL2 b 0 1\nK1 L1 L2 1.5\n", NetlistError, 4, 10, "[-1, 1]"),
     ("pwl-order", "t\nV1 a 0 PWL(0 0 2 1 1 0)\n", NetlistError, 2, 20, "before"),
     ("pwl-odd", "t\nV1 a 0 PWL(0 0 2)\n", NetlistSyntaxError, 2, 16, "pairs"),
     ("pwl-file", "t\nV1 a 0 PWL FILE nothere.txt\n", UnresolvedNameError, 2, 17, "nothere.txt"),
@@ -305,8 +305,16 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert main(["check", str(path), "--param", "a=xyz"]) == 2
     # a netlist file that cannot be read is a usage error (docs/cli.md: exit 2), for
     # every command that reads one
-    for command in ("check", "run"):
-        assert main([command, str(tmp_path / "missing.cir")]) == 2
+    missing = str(tmp_path / "missing.cir")
+    for argv in (
+        ["check", missing],
+        ["run", missing],
+        ["steady", missing],
+        ["hemo", missing],
+        ["sweep", missing, "--grid", "a=1:2:2", "-o", str(tmp_path / "t.csv")],
+        ["stream", missing, "--map", str(tmp_path / "m.toml"), "--udp", "127.0.0.1:9"],
+    ):
+        assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert "missing.cir" in err and "Traceback" not in err
     assert main(["run", str(tmp_path)]) == 2

@@ -106,8 +106,56 @@ X1 0 n out opamp
         ["v(out)", "v(n)", "v(x1.y)"],
         1e-9,
     ),
+    "tline": (
+        """lossless lines in cascade into an RC load (T: Z0/TD and F/NL forms)
+I1 0 a AC 1
+R0 a 0 1k
+T1 a 0 b 0 Z0=50 TD=1u
+Rb b 0 500
+T2 b 0 c 0 Z0=75 F=100k NL=0.3
+RL c 0 100
+CL c 0 1n
+.ac dec 50 1k 10meg
+.end
+""",
+        ["v(a)", "v(b)", "v(c)"],
+        1e-9,
+    ),
+    "coupling_signs": (
+        """a negative and a zero coupling coefficient (ngspice's inductive-systems example)
+V1 in 0 dc=0 ac=1
+R1 in p 10
+L1 p 0 10u
+L2 s 0 11u
+L3 t 0 10u
+R2 s 0 1k
+R3 t 0 1k
+K12 L1 L2 -0.9
+K13 L1 L3 0
+.ac dec 5 1k 10Meg
+.end
+""",
+        ["v(s)", "v(t)", "v(p)", "i(l1)"],
+        1e-9,
+    ),
+    "resistor_ac": (
+        """ngspice's resistor ac= (the .AC resistance), scale= on R, C and L, with m=
+* the resistances of ngspice's tests/resistance/res_partition.cir and res_array.cir
+V1 in 0 DC 1 AC 1
+R1 in a 1k ac=3k
+R2 a 0 2k ac=500 m=2
+R3 a b 10 ac=5 scale=1k
+C3 b 0 100n scale=10
+R4 in c 10 scale=100 m=4
+L4 c 0 1m scale=20
+.ac dec 5 10 100k
+.end
+""",
+        ["v(a)", "v(b)", "v(c)", "i(v1)"],
+        1e-9,
+    ),
     "source_forms": (
-        """every way of writing AC on a source, PSPICE's and ngspice's
+        """every way of writing AC on a source, PSPICE's and ngspice's (dc= ac=, DISTOF ignored)
 V1 n1 0 AC 1 0
 V2 n2 0 DC 0 AC 1
 V3 n3 0 SIN(0 1 1k) AC 2 45
@@ -118,6 +166,9 @@ V7 n7 0 AC 2 DC 1
 V8 n8 0 DC 1 PULSE(0 1 1m 1u 1u 1m 2m) AC 0.25 10
 I1 0 n9 AC 0.5 -30
 I2 0 n10 DC 1m AC 3m 120
+V11 n11 0 dc=1 ac=2 30
+I3 0 n12 dc=0 ac=1
+V13 n13 0 DC 0 AC 1 SIN 0 1 1K 0 0 DISTOF1 0 DISTOF2 0
 R1 n1 0 1
 R2 n2 0 1
 R3 n3 0 1
@@ -128,10 +179,13 @@ R7 n7 0 1
 R8 n8 0 1
 R9 n9 0 2
 R10 n10 0 1k
+R11 n11 0 1
+R12 n12 0 3
+R13 n13 0 1
 .ac lin 3 1 3
 .end
 """,
-        [f"v(n{k})" for k in range(1, 11)],
+        [f"v(n{k})" for k in range(1, 14)],
         1e-12,
     ),
 }

@@ -136,10 +136,14 @@ class Assembler:
             "nl_s": nl.s,
         }
 
-    def update_time(self, t: float, source_scale: float = 1.0) -> None:
+    def update_time(self, t: float, source_scale: float = 1.0, te: float | None = None) -> None:
+        """The per-step slots at time t; the devices other than the independent sources
+        see `te` when given (a landing step's left limit, circsim.fast.stepping.LEFT_LIMIT)."""
         self.tv.source_scale = source_scale
+        if te is None:
+            te = t
         for d in self.sys.tv_devices:
-            d.update(t, self.tv)
+            d.update(t if d.independent_source else te, self.tv)
 
     def base_matrix(self, alpha: float) -> np.ndarray:
         lay = self.lay

@@ -21,6 +21,7 @@ from reference.assembler import Assembler
 from reference.bias import operating_point
 
 from circsim import api
+from circsim.errors import NotSupportedError
 from circsim.fast.stepping import OutputMap
 
 
@@ -91,6 +92,12 @@ def run_reference(
     circuit = api.load(netlist, {k.lower(): float(v) for k, v in params.items()} or None)
     circuit.options["sparse_threshold"] = 10**9  # dense LAPACK solves: the plainest oracle
     system = api.compile_circuit(circuit)
+    for d in system.devices:  # a device only the kernel steps (a T line's delayed waves)
+        if d.kernel_only_transient:
+            raise NotSupportedError(
+                f"not supported yet: {d.kernel_only_transient} in the reference integrator",
+                d.pos,
+            )
     tran = circuit.tran
     st = _Stepper(system, rtol, atol_v, atol_i)
     out = OutputMap(system.outputs(outputs if outputs is not None else circuit.outputs), system.n)
@@ -172,7 +179,7 @@ def run_reference(
             probe = st.solve(x, q, qdot, t, hi - lo, True)
             wrong = st.wrong_valves(probe[0]) if probe is not None else []
             for d in wrong:
-                d.flip()
+                d.flip(x)
                 flips += 1
             marks.append(t)
             if flips > 1000 * (steps + 1):

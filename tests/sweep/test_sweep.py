@@ -99,6 +99,26 @@ def test_bad_output_extension_and_missing_model(tmp_path, capsys):
     assert rc == 2 and "no such file" in err
 
 
+def test_quiet_says_only_what_failed(tmp_path, capsys, monkeypatch):
+    # -q as run -q: no note, progress or summary, on a terminal too; a failed run is still said
+    net = rc_netlist(tmp_path)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    loud, quiet = tmp_path / "loud.csv", tmp_path / "quiet.csv"
+    rc, err = _run(capsys, net, "--grid", "R=0:2k:3", "-o", loud)
+    assert rc == 0 and "3 runs (2 ok, 1 failed)" in err and "\rcircsim sweep: " in err, err
+    rc, err = _run(capsys, net, "--grid", "R=0:2k:3", "-o", quiet, "-q")
+    assert rc == 0
+    assert err == (
+        "circsim sweep: 1 failed run(s) have status 'error' and their message in the table; "
+        "--resume runs them again\n"
+    )
+    assert without_wall_time(read_table(quiet)) == without_wall_time(read_table(loud))
+    rc, err = _run(capsys, net, "--sample", "R=500:2k", "--n", "3", "-o", quiet, "-q")
+    assert (rc, err) == (0, "")  # not even the note that 3 is not a power of 2
+    rc, err = _run(capsys, net, "--sample", "R=500:2k", "--n", "3", "-o", loud)
+    assert "not a power of 2" in err
+
+
 def test_stepped_netlist_is_refused(tmp_path, capsys):
     net = tmp_path / "step.cir"
     net.write_text(
@@ -186,8 +206,10 @@ def test_resume_on_the_command_line_without_a_table_starts_fresh(tmp_path, capsy
 
 
 def test_parquet_table_matches_csv_and_resumes(tmp_path):
-    pd = pytest.importorskip("pandas")
-    pytest.importorskip("pyarrow")
+    pd = pytest.importorskip("pandas", reason="pandas is not installed (circsim[parquet])")
+    pytest.importorskip(
+        "pyarrow", reason="pyarrow is not installed (pip install 'circsim[parquet]'; CI has it)"
+    )
     job, runs = _job_and_runs(tmp_path, 4)
     csv_out, pq_out = tmp_path / "t.csv", tmp_path / "t.parquet"
     sw.sweep(job, runs, csv_out)
