@@ -1,14 +1,14 @@
 /* circsim compiled transient kernel: the generic part (the "core").
  *
- * The same algorithm as circsim/solve/transient.py and circsim/solve/newton.py, step for
- * step (that Python code is the reference; read it first): slot assembly into a dense
- * matrix, Newton with SPICE's convergence test, the divided-difference truncation error
- * (charges, and valve currents), breakpoints from a list the Python side refills,
+ * The one engine's step loop and bias point (driven by circsim/fast/transient.py, its
+ * step-control facts in circsim/fast/stepping.py, judged by tests/reference): slot
+ * assembly into a dense matrix, Newton with SPICE's convergence test, the
+ * divided-difference truncation error (charges, and valve currents), breakpoints from a list the Python side refills,
  * ideal-valve event location. It is compiled once per machine (and compiler), not once per
  * circuit: the device code (dev_update, dev_init_newton, dev_load, ev_*, fl_value) is a
  * small library of its own, generated per netlist structure by circsim/fast/codegen.py,
  * and reached through the function pointers of Ctx. The Ctx declaration (and the
- * step-control constants of solve/transient.py) are pasted where the marker is. No I/O, no
+ * step-control constants of circsim/fast/stepping.py) are pasted where the marker is. No I/O, no
  * allocation: every array belongs to the Python side.
  */
 #include <math.h>
@@ -297,7 +297,7 @@ static int newton(Ctx *c, const double *x0, double t, double alpha, const double
     return newton_x(c, x0, t, alpha, beta, max_iter, min_iter, x_ref, iters, NULL);
 }
 
-/* ---- the bias point (circsim/solve/dcop.py, the same steps) ------------------------- */
+/* ---- the bias point (tests/reference/bias.py has the same steps) ------------------- */
 enum { ER_OP_NEWTON = -6, ER_OP_VALVES = -7 };
 enum { OP_NEWTON = 0, OP_GMIN = 1, OP_SOURCE = 2 };
 

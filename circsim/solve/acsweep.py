@@ -171,7 +171,7 @@ def _singular(f: float, pos) -> SimulationError:
 def _ac_resistances(system, G):
     """G with ngspice's `R … ac=Rac` resistors conducting 1/Rac instead of 1/R: the one
     place a device's small-signal value is not its bias-point slope (the element keeps
-    both; its equations, and so both engines, know only R)."""
+    both; its equations, and so the kernel, know only R)."""
     dg = []
     for d in system.devices:
         el = d.element

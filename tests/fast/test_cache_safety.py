@@ -84,7 +84,7 @@ def _system():
 def _run(tmp: Path, env: dict[str, str], user: str | None = None) -> subprocess.CompletedProcess:
     net = tmp / "rc.cir"
     net.write_text(RC)
-    full = {**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_ENGINE": "c", **env}
+    full = {**os.environ, "PYTHONPATH": str(ROOT), **env}
     full.setdefault("CIRCSIM_TEST_MARKER", str(tmp / "marker"))
     out = tmp / "rc.csv"
     out.unlink(missing_ok=True)
@@ -221,7 +221,7 @@ def test_a_sparse_plan_file_others_can_write_is_ignored(tmp_path):
     net = net.replace("TSTOP=8", "TSTOP=0.5")
     net = net.replace("\n.TRAN ", "\n.OPTIONS SPARSE_THRESHOLD=1\n.TRAN ")
     (tmp_path / "lv.cir").write_text(net)
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_ENGINE": "c"}
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env["CIRCSIM_CACHE_DIR"] = str(cache)
     cmd = [sys.executable, "-m", "circsim.cli", "run", str(tmp_path / "lv.cir")]
     cmd += ["-o", str(tmp_path / "lv.csv"), "--stats"]

@@ -35,7 +35,6 @@ def cache(tmp_path, monkeypatch):
     for lib in build.cache_dir().glob("kernel-*"):
         shutil.copy2(lib, tmp_path / lib.name)
     monkeypatch.setenv("CIRCSIM_CACHE_DIR", str(tmp_path))
-    monkeypatch.setenv("CIRCSIM_ENGINE", "c")
     return tmp_path
 
 

@@ -269,7 +269,7 @@ def test_a_second_signal_inside_a_kernel_callback_still_aborts(tmp_path, sig):
     # it exited 1 ("the stream stopped: aborted (SIGINT) …"), not 130: the callback kept
     # the abort for after the kernel returned, but the chunk's rows went to the command
     # sink first, which raised "stopped" and the abort was lost
-    from circsim.fast import build
+    from circsim.native import build
 
     if build.compiler() is None:
         pytest.skip("no C compiler: the compiled kernel cannot be built")
@@ -288,7 +288,6 @@ def test_a_second_signal_inside_a_kernel_callback_still_aborts(tmp_path, sig):
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     env = {**os.environ, "PYTHONPATH": str(ROOT), "CIRCSIM_CACHE_DIR": str(cache)}
-    env["CIRCSIM_ENGINE"] = "c"
     proc = subprocess.run(
         [sys.executable, "-c", _SIGNALS_IN_CALLBACK, str(net), sig, "--map"]
         + [str(tmp_path / "m.toml"), "--udp", f"127.0.0.1:{rx.getsockname()[1]}"]
