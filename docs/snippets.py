@@ -2,7 +2,7 @@
 
 Every fenced block tagged ``sh`` or ``python`` in README.md and docs/*.md is code a reader
 will paste, so tests/docs runs each file's blocks in order in a scratch directory that sees
-the repository's `netlists/` and `examples/` (outputs land in the scratch directory):
+copies of the repository's `netlists/` and `examples/` (outputs land in the scratch directory):
 shell blocks with bash, `circsim` being this Python's circsim; Python blocks in one
 namespace per file, as a reader's session would. A block the suite cannot run says so on
 the line before its fence, with the reason:
@@ -37,6 +37,7 @@ import contextlib
 import io
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -170,10 +171,12 @@ def _fail_drift(block: Block, changed: list[tuple[int, str]]) -> None:
 
 @contextlib.contextmanager
 def scratch():
-    """A temporary working directory that sees the repository's netlists and examples."""
+    """A temporary working directory with copies of the repository's netlists and examples:
+    copies, not links, so a block that `cd`s into them and writes output writes into the
+    scratch directory (through links, z.csv and deck.*.csv landed in the repository)."""
     with tempfile.TemporaryDirectory(prefix="circsim-docs-") as tmp:
         for name in SHARED:
-            os.symlink(ROOT / name, Path(tmp) / name)
+            shutil.copytree(ROOT / name, Path(tmp) / name)
         yield Path(tmp)
 
 

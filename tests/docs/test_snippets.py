@@ -109,3 +109,12 @@ def test_update_rewrites_shown_numbers_and_outputs(tmp_path):
         "steps 8240, ... s\n```\n```python\nx = 6\nx  # 6\nprint(x + 1)\n```\n"
         "<!-- docs-test: output -->\n```\n7\n```\n"
     )
+
+
+def test_a_snippet_writing_into_netlists_does_not_touch_the_repository():
+    # the scratch directory linked the repository's netlists/: a block that ran
+    # `cd netlists && circsim run … -o z.csv` wrote z.csv into the repository
+    with snippets.scratch() as tmp:
+        (tmp / "netlists" / "written_by_a_snippet.csv").write_text("x\n")
+        assert (tmp / "netlists" / "cardiovascular.cir").is_file()
+    assert not (ROOT / "netlists" / "written_by_a_snippet.csv").exists()
