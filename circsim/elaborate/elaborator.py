@@ -36,6 +36,7 @@ from circsim.circuit import (
 )
 from circsim.elaborate import conditionals as cond
 from circsim.elaborate import directives as dirs
+from circsim.elaborate import stepdev
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
 from circsim.elaborate.models import build_model
@@ -194,6 +195,9 @@ class Elaborator:
     def __init__(self, deck: Deck, overrides: Mapping[str, float] | None = None):
         self.deck = deck
         self.overrides = dict(overrides or {})
+        # `.STEP TEMP`'s value of a variant: the circuit's temperature, not a parameter
+        temp = [k for k in self.overrides if k.lower() == "temp"]
+        self._temp = self.overrides.pop(temp[0]) if temp else None
         self.errors: list[CircsimError] = []
         self.warnings: list[Diagnostic] = []
         self.circuit = Circuit(title=deck.title or "", source=deck.path)
@@ -249,6 +253,7 @@ class Elaborator:
         cards = exp.cards
         if cond.has_conditionals(cards):
             cards = self._conditionals(cards)
+        cards = stepdev.rewrite(cards, self.errors)
         top = collect(cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)
@@ -602,13 +607,17 @@ class Elaborator:
                 self.warn(
                     f"only the first temperature ({temps[0][0]:g}) is simulated", temps[1][1].pos
                 )
+        if self._temp is not None:
+            c.temp = float(self._temp)
         if probe_seen and not probe_all:
             seen: dict[str, None] = {}
             for s, _ in self._probes:
                 seen.setdefault(s, None)
             c.outputs = list(seen)
         for s in c.steps:
-            if s.is_param and s.name not in c.params:
+            if s.name == "temp" and not s.is_param:  # each variant sets circuit.temp
+                s.is_param = True
+            elif s.is_param and s.name not in c.params:
                 self._add_error(UnresolvedNameError(f".STEP: unknown parameter '{s.name}'", s.pos))
             elif not s.is_param and s.name not in c.params:
                 names = {e.name for e in c.elements}

@@ -158,6 +158,8 @@ class VariantPlan:
         elab = self._elab
         errors: list[CircsimError] = []
         scope0 = elab._global_scope
+        values = dict(values)
+        temp = values.pop("temp", None)  # `.STEP TEMP`: the circuit's, not a parameter
         ov = check_overrides({**self.overrides, **values}, self._defs)
         # only what the values reach is resolved again: every other .PARAM keeps the value
         # of the first elaboration (its definition names nothing that changed)
@@ -173,6 +175,8 @@ class VariantPlan:
         c = copy.copy(self.base)
         c.params = {d.name: params[d.name] for d in self._defs if d.name in params}
         c.elements = list(self.base.elements)
+        if temp is not None:
+            c.temp = float(temp)
         saved = elab.warnings
         elab.warnings = []
         try:

@@ -162,7 +162,8 @@ class _Printer:
         for s in c.steps:
             vals = " ".join(_num(v) for v in s.values)
             name = s.name if s.is_param else self.ref(s.name)
-            lines.append(f".step {'param ' if s.is_param else ''}{name} LIST {vals}")
+            param = "param " if s.is_param and s.name != "temp" else ""
+            lines.append(f".step {param}{name} LIST {vals}")
         if c.temp != 27.0:
             lines.append(f".temp {_num(c.temp)}")
         lines.append(".end")
