@@ -60,6 +60,9 @@ MODEL_PARAMS = (
     Param("m", "", 0.5, "grading coefficient"),
     Param("fc", "", 0.5, "depletion capacitance linear beyond FC·VJ"),
     Param("tt", "s", 0.0, "transit time (diffusion charge TT·id)"),
+    Param("eg", "eV", 1.11, "activation energy: IS's temperature dependence"),
+    Param("xti", "", 3.0, "saturation current temperature exponent"),
+    Param("tnom", "°C", 27.0, "the temperature the parameters are measured at"),
     Param("ron", "Ω", 0.0, "ideal valve: on resistance (0: the zero-loss limit)"),
     Param("roff", "Ω", math.inf, "ideal valve: off resistance (∞ or ≤ 0: open)"),
     Param("vfwd", "V", 0.0, "ideal valve: forward voltage at which it opens"),
@@ -155,6 +158,13 @@ class ShockleyDiode(EquationDevice):
             raise ElaborationError(f"diode {self.name}: IS and N must be positive", self.pos)
         vt = 1.380649e-23 * (temp + 273.15) / 1.602176634e-19 if temp != 27.0 else VT_300K
         self.vte = self.n * vt
+        self.eg, self.xti = p.get("eg", 1.11), p.get("xti", 3.0)
+        tnom = p.get("tnom", 27.0)
+        # SPICE's IS(T) (ngspice diotemp.c): IS·e^((T/Tnom−1)·EG/(N·Vt))·(T/Tnom)^(XTI/N)
+        if temp != tnom:
+            ratio = (temp + 273.15) / (tnom + 273.15)
+            arg = (ratio - 1) * self.eg / self.vte + self.xti / self.n * math.log(ratio)
+            self.is_ *= math.exp(arg)
         self.vcrit = self.vte * math.log(self.vte / (math.sqrt(2) * self.is_))
         self.ibv = p.get("ibv", 1e-3) * area
         self.xbv = self._breakdown_voltage()

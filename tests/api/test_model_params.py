@@ -34,6 +34,8 @@ SHOCKLEY = {
     "m": ("m", None),
     "fc": ("fc", None),
     "tt": ("tt", None),
+    "eg": ("eg", None),
+    "xti": ("xti", None),
 }
 IDEAL = {
     "ron": ("ron", None),
@@ -98,7 +100,7 @@ def _check(device, kind: str, mapping: dict, values: dict[str, float] | None = N
 def test_the_table_covers_every_model_type_and_parameter_mapping():
     assert set(MODEL_PARAMS) == {k for sig in registry.signatures() for k in sig.models}
     covered = {
-        "d": {*SHOCKLEY, *IDEAL, "ideal"},
+        "d": {*SHOCKLEY, *IDEAL, "ideal", "tnom"},  # TNOM moves IS: tests/ngspice/test_step_temp
         "sw": set(HYSTERETIC),
         "csw": set(HYSTERETIC_I),
         "vswitch": set(SMOOTH),
@@ -137,7 +139,7 @@ def test_any_ideal_key_selects_the_ideal_valve(given):
 
 def test_given_values_land_where_the_table_says():
     d = {"is": 2e-12, "n": 1.7, "rs": 10.0, "bv": 50.0, "ibv": 2e-3}
-    d |= {"cjo": 3e-12, "vj": 0.7, "m": 0.33, "fc": 0.4, "tt": 5e-9}
+    d |= {"cjo": 3e-12, "vj": 0.7, "m": 0.33, "fc": 0.4, "tt": 5e-9, "eg": 0.69, "xti": 2.0}
     sw = {"vt": 0.5, "vh": -0.1, "ron": 2.0, "roff": 1e8}
     csw = {"it": 1e-3, "ih": 2e-4, "ron": 3.0, "roff": 1e7}
     vs = {"ron": 0.5, "roff": 1e5, "von": 2.0, "voff": 0.5}
