@@ -253,6 +253,8 @@ class StepSpec:
     values: tuple[float, ...]
     is_param: bool = True
     pos: SourcePos | None = None
+    # `.STEP R1 …`: the element reads a hidden .PARAM of its name (circsim.elaborate.stepdev)
+    device: bool = False
 
 
 @dataclass

@@ -26,6 +26,7 @@ from circsim.circuit import (
     Capacitor,
     Circuit,
     Coupling,
+    Diode,
     Element,
     Inductor,
     Model,
@@ -209,6 +210,7 @@ class Elaborator:
         self._failed: set[str] = set()
         self._ic_pos: dict[str, SourcePos] = {}
         self._conditions: list[Card] = []  # the .if/.elseif cards (their parameters)
+        self._device_steps: set[str] = set()  # elements a `.STEP R1 …` steps (stepdev)
         self.script = None  # what the deck's .control block does (circsim.elaborate.control)
 
     # --- Context protocol for the builders ------------------------------------------------
@@ -253,7 +255,7 @@ class Elaborator:
         cards = exp.cards
         if cond.has_conditionals(cards):
             cards = self._conditionals(cards)
-        cards = stepdev.rewrite(cards, self.errors)
+        cards, self._device_steps = stepdev.rewrite(cards, self.errors)
         top = collect(cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)
@@ -617,6 +619,8 @@ class Elaborator:
         for s in c.steps:
             if s.name == "temp" and not s.is_param:  # each variant sets circuit.temp
                 s.is_param = True
+            elif s.name in self._device_steps and not s.is_param:
+                s.is_param = s.device = True
             elif s.is_param and s.name not in c.params:
                 self._add_error(UnresolvedNameError(f".STEP: unknown parameter '{s.name}'", s.pos))
             elif not s.is_param and s.name not in c.params:
@@ -633,6 +637,27 @@ class Elaborator:
                     )
             else:
                 s.is_param = True
+        self._warn_junction_temperature()
+
+    def _warn_junction_temperature(self) -> None:
+        """ngspice also moves a diode's CJO and VJ with the temperature; circsim only IS
+        and Vt, so a junction charge away from TNOM is said to differ (once per model)."""
+        c = self.circuit
+        temps = {c.temp, *(v for s in c.steps if s.name == "temp" for v in s.values)}
+        seen = set()
+        for el in c.elements:
+            m = getattr(el, "model", None)
+            if not isinstance(el, Diode) or m is None or m.name in seen:
+                continue
+            p = m.params
+            tnom = p.get("tnom", 27.0)
+            if p.get("cjo", p.get("cj0", 0.0)) and any(t != tnom for t in temps):
+                seen.add(m.name)
+                self.warn(
+                    f"{el.name}: the junction capacitance (CJO, VJ) of model {m.name} is not "
+                    f"adjusted for temperature (ngspice adjusts it); only IS and Vt are",
+                    el.pos,
+                )
 
     def check(self) -> None:
         c = self.circuit

@@ -62,15 +62,17 @@ def _is_value(f: Field) -> bool:
     return isinstance(f, Brace) or (isinstance(f, Word) and f.value is not None)
 
 
-def rewrite(cards: list[Card], errors: list[CircsimError]) -> list[Card]:
-    """`cards` with every device `.STEP`'s element made to read a hidden parameter."""
+def rewrite(cards: list[Card], errors: list[CircsimError]) -> tuple[list[Card], set[str]]:
+    """`cards` with every device `.STEP`'s element made to read a hidden parameter, and
+    the names of those elements (and parameters)."""
     steps = [c for c in cards if c.name == ".step"]
     names = {n for c in steps if (n := _stepped_name(c)) is not None}
     if not names:
-        return cards
+        return cards, set()
     names -= _param_names(cards)  # `.STEP R1 …` beside `.PARAM r1=…` steps the parameter
     if not names:
-        return cards
+        return cards, set()
+    done = set()
     out: list[Card] = []
     params: list[Card] = []
     depth = 0
@@ -101,8 +103,9 @@ def rewrite(cards: list[Card], errors: list[CircsimError]) -> list[Card]:
             pv = KeyValue(key, value, value.start, value.end)
             params.append(Card(".param", (pv,), card.pos, card.text, card.end_pos))
             card = Card(card.name, fields, card.pos, card.text, card.end_pos)
+            done.add(card.name)
         out.append(card)
-    return params + out
+    return params + out, done
 
 
 __all__ = ["rewrite"]

@@ -133,8 +133,10 @@ class _Printer:
         lines = [title]
         for key, rest in c.annotations:
             lines.append(f"* circsim: {key} {rest}".rstrip())
+        hidden = {s.name for s in c.steps if s.device}  # re-made from `.step r1 …` on reading
         for name, v in c.params.items():
-            lines.append(f".param {name}={_num(v)}")
+            if name not in hidden:
+                lines.append(f".param {name}={_num(v)}")
         for el in c.elements:
             lines.append(self.element(el))
         for m in self.models.values():
@@ -162,7 +164,7 @@ class _Printer:
         for s in c.steps:
             vals = " ".join(_num(v) for v in s.values)
             name = s.name if s.is_param else self.ref(s.name)
-            param = "param " if s.is_param and s.name != "temp" else ""
+            param = "param " if s.is_param and s.name != "temp" and not s.device else ""
             lines.append(f".step {param}{name} LIST {vals}")
         if c.temp != 27.0:
             lines.append(f".temp {_num(c.temp)}")

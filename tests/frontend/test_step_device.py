@@ -79,3 +79,43 @@ def test_a_value_that_cannot_be_stepped_is_not_supported_at_the_element() -> Non
     with pytest.raises(CircsimError, match=r"not supported yet: \.STEP of V1's value") as e:
         api.simulate(deck)
     assert ":2:" in str(e.value)
+
+
+def test_step_temp_warns_that_junction_capacitance_is_not_temperature_adjusted() -> None:
+    deck = """diode cap
+V1 in 0 DC 5
+R1 in a 1k
+D1 a 0 DMOD
+.model DMOD D(IS=1e-14 CJO=1p)
+.step TEMP LIST 27 50
+.op
+.end
+"""
+    c = api.load(deck)
+    assert any("CJO, VJ" in w.message and w.pos.line == 4 for w in c.warnings)
+    assert not any("CJO" in w.message for w in api.load(deck.replace("50", "27")).warnings)
+
+
+def test_step_temp_and_a_device_step_make_a_grid() -> None:
+    deck = DIVIDER.format(step=".step TEMP LIST 27 127\n.step R2 LIST 1k 3k").replace(
+        "R1 in out 1k", "R1 in out 1k tc1=0.01"
+    )
+    r = api.simulate(deck)
+    got = [(run.params["temp"], run.params["r2"]) for run in r.runs]
+    assert got == [(27.0, 1e3), (27.0, 3e3), (127.0, 1e3), (127.0, 3e3)]
+    for run in r.runs:
+        r1 = 1e3 * (1 + 0.01 * (run.params["temp"] - 27))
+        r2 = run.params["r2"]
+        assert float(np.asarray(run["V(out)"])[0]) == pytest.approx(10 * r2 / (r1 + r2))
+
+
+def test_printed_netlist_keeps_the_device_and_temperature_steps(tmp_path) -> None:
+    from circsim.netlist.printer import circuit_to_netlist
+
+    deck = DIVIDER.format(step=".step TEMP LIST 0 50\n.step R1 LIST 1k 2k")
+    path = tmp_path / "printed.cir"
+    path.write_text(circuit_to_netlist(api.load(deck)))
+    a, b = api.simulate(deck), api.simulate(path)
+    assert [run.params for run in a.runs] == [run.params for run in b.runs]
+    got = [float(np.asarray(run["V(out)"])[0]) for run in b.runs]
+    assert got == pytest.approx([5.0, 10 / 3, 5.0, 10 / 3])
