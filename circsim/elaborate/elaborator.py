@@ -260,7 +260,10 @@ class Elaborator:
         self._top = top
         global_nodes = self._global_nodes(top)
         defs, values, funcs = self._global_params(top, self.errors)
-        self.circuit.params = {d.name: values[d.name] for d in defs if d.name in values}
+        hidden = self._device_steps  # a stepped element's own value is not a deck .PARAM
+        self.circuit.params = {
+            d.name: values[d.name] for d in defs if d.name in values and d.name not in hidden
+        }
         scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
         self._global_scope = scope
         memo: dict[int, int] = {}

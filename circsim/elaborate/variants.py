@@ -173,7 +173,10 @@ class VariantPlan:
             raise errors[0]
         scope = dataclasses.replace(scope0, params=params)
         c = copy.copy(self.base)
-        c.params = {d.name: params[d.name] for d in self._defs if d.name in params}
+        hidden = elab._device_steps  # as the full elaboration: not a deck .PARAM
+        c.params = {
+            d.name: params[d.name] for d in self._defs if d.name in params and d.name not in hidden
+        }
         c.elements = list(self.base.elements)
         if temp is not None:
             c.temp = float(temp)

@@ -258,7 +258,8 @@ def check_lib_sections(c):
     dec = next(s for s in c.steps if s.name == "rslow")
     assert dec.values == pytest.approx((1, 10**0.5, 10, 10**1.5, 100))
     v1step = next(s for s in c.steps if s.name == "v1")
-    assert not v1step.is_param and v1step.values == (0, 0.5, 1, 1.5, 2)
+    assert v1step.device and v1step.values == (0, 0.5, 1, 1.5, 2)  # V1's DC value stepped
+    assert "v1" not in c.params  # its hidden parameter is not one of the deck's
     dc = c.analyses[0]
     assert dc.sweeps == [("v1", (0, 0.25, 0.5, 0.75, 1.0))]
     assert c.temp == 37.0

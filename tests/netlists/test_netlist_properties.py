@@ -241,7 +241,9 @@ def circuits(draw):
             )
         },
         outputs=draw(st.none() | st.just([f"V({els[0].nodes[0]})", f"I({vsrc.name})"])),
-        steps=draw(st.sampled_from([[], [StepSpec(vsrc.name, (1.0, 2.0), is_param=False)]])),
+        steps=draw(
+            st.sampled_from([[], [StepSpec(vsrc.name, (1.0, 2.0), is_param=True, device=True)]])
+        ),
         temp=draw(st.sampled_from([27.0, 37.0])),
         annotations=draw(st.sampled_from([[], [("role", "lv_pressure V(n1)")]])),
     )
