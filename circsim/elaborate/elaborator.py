@@ -26,6 +26,7 @@ from circsim.circuit import (
     Capacitor,
     Circuit,
     Coupling,
+    Diode,
     Element,
     Inductor,
     Model,
@@ -36,6 +37,7 @@ from circsim.circuit import (
 )
 from circsim.elaborate import conditionals as cond
 from circsim.elaborate import directives as dirs
+from circsim.elaborate import stepdev
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
 from circsim.elaborate.models import build_model
@@ -194,6 +196,9 @@ class Elaborator:
     def __init__(self, deck: Deck, overrides: Mapping[str, float] | None = None):
         self.deck = deck
         self.overrides = dict(overrides or {})
+        # `.STEP TEMP`'s value of a variant: the circuit's temperature, not a parameter
+        temp = [k for k in self.overrides if k.lower() == "temp"]
+        self._temp = self.overrides.pop(temp[0]) if temp else None
         self.errors: list[CircsimError] = []
         self.warnings: list[Diagnostic] = []
         self.circuit = Circuit(title=deck.title or "", source=deck.path)
@@ -205,6 +210,7 @@ class Elaborator:
         self._failed: set[str] = set()
         self._ic_pos: dict[str, SourcePos] = {}
         self._conditions: list[Card] = []  # the .if/.elseif cards (their parameters)
+        self._device_steps: set[str] = set()  # elements a `.STEP R1 …` steps (stepdev)
         self.script = None  # what the deck's .control block does (circsim.elaborate.control)
 
     # --- Context protocol for the builders ------------------------------------------------
@@ -249,11 +255,15 @@ class Elaborator:
         cards = exp.cards
         if cond.has_conditionals(cards):
             cards = self._conditionals(cards)
+        cards, self._device_steps = stepdev.rewrite(cards, self.errors)
         top = collect(cards, self.errors, self.warnings)
         self._top = top
         global_nodes = self._global_nodes(top)
         defs, values, funcs = self._global_params(top, self.errors)
-        self.circuit.params = {d.name: values[d.name] for d in defs if d.name in values}
+        hidden = self._device_steps  # a stepped element's own value is not a deck .PARAM
+        self.circuit.params = {
+            d.name: values[d.name] for d in defs if d.name in values and d.name not in hidden
+        }
         scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
         self._global_scope = scope
         memo: dict[int, int] = {}
@@ -602,13 +612,19 @@ class Elaborator:
                 self.warn(
                     f"only the first temperature ({temps[0][0]:g}) is simulated", temps[1][1].pos
                 )
+        if self._temp is not None:
+            c.temp = float(self._temp)
         if probe_seen and not probe_all:
             seen: dict[str, None] = {}
             for s, _ in self._probes:
                 seen.setdefault(s, None)
             c.outputs = list(seen)
         for s in c.steps:
-            if s.is_param and s.name not in c.params:
+            if s.name == "temp" and not s.is_param:  # each variant sets circuit.temp
+                s.is_param = True
+            elif s.name in self._device_steps and not s.is_param:
+                s.is_param = s.device = True
+            elif s.is_param and s.name not in c.params:
                 self._add_error(UnresolvedNameError(f".STEP: unknown parameter '{s.name}'", s.pos))
             elif not s.is_param and s.name not in c.params:
                 names = {e.name for e in c.elements}
@@ -624,6 +640,27 @@ class Elaborator:
                     )
             else:
                 s.is_param = True
+        self._warn_junction_temperature()
+
+    def _warn_junction_temperature(self) -> None:
+        """ngspice also moves a diode's CJO and VJ with the temperature; circsim only IS
+        and Vt, so a junction charge away from TNOM is said to differ (once per model)."""
+        c = self.circuit
+        temps = {c.temp, *(v for s in c.steps if s.name == "temp" for v in s.values)}
+        seen = set()
+        for el in c.elements:
+            m = getattr(el, "model", None)
+            if not isinstance(el, Diode) or m is None or m.name in seen:
+                continue
+            p = m.params
+            tnom = p.get("tnom", 27.0)
+            if p.get("cjo", p.get("cj0", 0.0)) and any(t != tnom for t in temps):
+                seen.add(m.name)
+                self.warn(
+                    f"{el.name}: the junction capacitance (CJO, VJ) of model {m.name} is not "
+                    f"adjusted for temperature (ngspice adjusts it); only IS and Vt are",
+                    el.pos,
+                )
 
     def check(self) -> None:
         c = self.circuit

@@ -158,6 +158,8 @@ class VariantPlan:
         elab = self._elab
         errors: list[CircsimError] = []
         scope0 = elab._global_scope
+        values = dict(values)
+        temp = values.pop("temp", None)  # `.STEP TEMP`: the circuit's, not a parameter
         ov = check_overrides({**self.overrides, **values}, self._defs)
         # only what the values reach is resolved again: every other .PARAM keeps the value
         # of the first elaboration (its definition names nothing that changed)
@@ -171,8 +173,13 @@ class VariantPlan:
             raise errors[0]
         scope = dataclasses.replace(scope0, params=params)
         c = copy.copy(self.base)
-        c.params = {d.name: params[d.name] for d in self._defs if d.name in params}
+        hidden = elab._device_steps  # as the full elaboration: not a deck .PARAM
+        c.params = {
+            d.name: params[d.name] for d in self._defs if d.name in params and d.name not in hidden
+        }
         c.elements = list(self.base.elements)
+        if temp is not None:
+            c.temp = float(temp)
         saved = elab.warnings
         elab.warnings = []
         try:
