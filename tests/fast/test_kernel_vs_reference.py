@@ -145,6 +145,15 @@ TIGHT_BUGS = {
         raises=circsim.errors.SimulationError,
         strict=True,
     ),
+    # Not strict: it runs and matches or ends in "singular matrix" depending on the sparse
+    # pivot plan it starts from (plans are cached between runs): passed in CI's main pass,
+    # failed in its ziglang pass and in a local run after it (2026-12-18)
+    ("rv_failure_lvad", "sparse"): pytest.mark.xfail(
+        reason="kernel bug: rv_failure_lvad's sparse LU at RELTOL 1e-6 says singular matrix "
+        "with some cached pivot plans (static pivots made at another point of the run)",
+        raises=circsim.errors.SimulationError,
+        strict=False,
+    ),
     ("circulation_reflex", "sparse"): pytest.mark.xfail(
         reason="kernel bug: circulation_reflex's sparse LU at RELTOL 1e-6 says singular matrix",
         raises=circsim.errors.SimulationError,
