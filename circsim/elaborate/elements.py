@@ -317,22 +317,23 @@ def _not_negative(card: Card, value: Any, what: str) -> None:
 
 def _multiplier(card: Card, sp: Split, scope: Scope) -> float:
     """ngspice/PSPICE `M=n`: n elements in parallel."""
-    if "m" not in sp.keywords:
-        return 1.0
-    m = field_number(sp.keywords["m"].value, scope, "M (multiplier)")
-    if not m > 0:
-        raise NetlistError(f"{card.name}: M= must be positive", sp.keywords["m"].value.pos)
-    return m
+    return _positive_factor(card, sp, scope, "m", "M (multiplier)")
 
 
 def _scale_factor(card: Card, sp: Split, scope: Scope) -> float:
     """ngspice's `scale=s`: the element's value times s (R, C and L alike)."""
-    if "scale" not in sp.keywords:
+    return _positive_factor(card, sp, scope, "scale", "SCALE")
+
+
+def _positive_factor(card: Card, sp: Split, scope: Scope, key: str, label: str) -> float:
+    """The element's `key=` factor (1 when absent), refused unless positive."""
+    if key not in sp.keywords:
         return 1.0
-    s = field_number(sp.keywords["scale"].value, scope, "SCALE")
-    if not s > 0:
-        raise NetlistError(f"{card.name}: SCALE= must be positive", sp.keywords["scale"].value.pos)
-    return s
+    value = sp.keywords[key].value
+    f = field_number(value, scope, label)
+    if not f > 0:
+        raise NetlistError(f"{card.name}: {key.upper()}= must be positive", value.pos)
+    return f
 
 
 def _scale(value: Any, factor: float) -> Any:
