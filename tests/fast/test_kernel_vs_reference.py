@@ -112,52 +112,45 @@ NOT_REFERENCED = {"lvad", "lvad_ramp", "smith2004", "hemorrhage", "arterial_tree
 REFERENCED = [p for p in NETLISTS if p.stem not in NOT_REFERENCED]
 
 
+def _known_bug(reason: str, raises=circsim.errors.SimulationError, strict: bool = True):
+    """An xfail for a known kernel defect: strict unless said, so a fix makes it fail."""
+    return pytest.mark.xfail(reason=reason, raises=raises, strict=strict)
+
+
 # A kernel bug this test found (also on main before issue 12's move, so not the move's):
 # lvad_hm3 on the sparse LU at RELTOL 1e-6 (and 1e-5) stops with "singular matrix" within
 # its first second; the dense LU runs it and matches the reference, and at the default
 # RELTOL the sparse LU runs it (test_library_netlists_agree_on_both_lus). Strict: a fix
 # makes this fail until the mark goes.
-SPARSE_BUG = pytest.mark.xfail(
-    reason="kernel bug: lvad_hm3's sparse LU at RELTOL 1e-6 says singular matrix",
-    raises=circsim.errors.SimulationError,
-    strict=True,
-)
+SPARSE_BUG = _known_bug("kernel bug: lvad_hm3's sparse LU at RELTOL 1e-6 says singular matrix")
 # Found when main's new netlists joined this comparison (merge of 2026-12-18, measured
 # then; kernel defects at RELTOL 1e-6, not fixed here; the default RELTOL runs them, and
 # tests/cardio holds them to their reproductions). Strict: a fix makes these fail.
 TIGHT_BUGS = {
     ("lvad_hm3", "sparse"): SPARSE_BUG,
-    ("seed_model", "sparse"): pytest.mark.xfail(
-        reason="kernel bug: seed_model's sparse LU at RELTOL 1e-6 says singular matrix "
-        "(the static pivots of SPARSE_LU_BUG below)",
-        raises=circsim.errors.SimulationError,
-        strict=True,
+    ("seed_model", "sparse"): _known_bug(
+        "kernel bug: seed_model's sparse LU at RELTOL 1e-6 says singular matrix "
+        "(the static pivots of SPARSE_LU_BUG below)"
     ),
-    ("seed_model", "dense"): pytest.mark.xfail(
-        reason="seed_model's V(vol) is 2.4e-4 of its range off the reference in RMS (bound "
+    ("seed_model", "dense"): _known_bug(
+        "seed_model's V(vol) is 2.4e-4 of its range off the reference in RMS (bound "
         "2e-4; max 1.1e-3 within its 3e-3): why is not yet known",
         raises=AssertionError,
-        strict=True,
     ),
-    ("circulation_reflex", "dense"): pytest.mark.xfail(
-        reason="kernel bug: circulation_reflex at RELTOL 1e-6 stops at t=0.110 s, Newton "
-        "failing down to h=4.8e-14 s (largest update at V(rsp))",
-        raises=circsim.errors.SimulationError,
-        strict=True,
+    ("circulation_reflex", "dense"): _known_bug(
+        "kernel bug: circulation_reflex at RELTOL 1e-6 stops at t=0.110 s, Newton "
+        "failing down to h=4.8e-14 s (largest update at V(rsp))"
     ),
     # Not strict: it runs and matches or ends in "singular matrix" depending on the sparse
     # pivot plan it starts from (plans are cached between runs): passed in CI's main pass,
     # failed in its ziglang pass and in a local run after it (2026-12-18)
-    ("rv_failure_lvad", "sparse"): pytest.mark.xfail(
-        reason="kernel bug: rv_failure_lvad's sparse LU at RELTOL 1e-6 says singular matrix "
+    ("rv_failure_lvad", "sparse"): _known_bug(
+        "kernel bug: rv_failure_lvad's sparse LU at RELTOL 1e-6 says singular matrix "
         "with some cached pivot plans (static pivots made at another point of the run)",
-        raises=circsim.errors.SimulationError,
         strict=False,
     ),
-    ("circulation_reflex", "sparse"): pytest.mark.xfail(
-        reason="kernel bug: circulation_reflex's sparse LU at RELTOL 1e-6 says singular matrix",
-        raises=circsim.errors.SimulationError,
-        strict=True,
+    ("circulation_reflex", "sparse"): _known_bug(
+        "kernel bug: circulation_reflex's sparse LU at RELTOL 1e-6 says singular matrix"
     ),
 }
 LIBRARY_CASES = [
