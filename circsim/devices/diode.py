@@ -133,7 +133,7 @@ def pnjlim(vnew: Expr, vold: Expr, vt: float, vcrit: float) -> tuple[Expr, Expr]
 )
 class ShockleyDiode(EquationDevice):
     """Described once (circsim.devices.equations): the current and the charge as trees of
-    the junction voltage, which pnjlim limits (`limited_inputs`); both engines' code, the
+    the junction voltage, which pnjlim limits (`limited_inputs`); the kernel's C, the
     Jacobian and the device convergence test come from them."""
 
     nonlinear = True
@@ -299,7 +299,7 @@ class ShockleyDiode(EquationDevice):
 class IdealDiode(EquationDevice):
     """The ideal valve: a second device of the D kind (see make_diode). Described once
     (circsim.devices.equations): its branch law per state and its switching, as trees over
-    STATE; both engines' stamps and event functions come from them."""
+    STATE; the kernel's stamps and event functions come from them."""
 
     has_events = True
     needs_branch = True  # conducts DC: when on; the operating point decides its state

@@ -17,9 +17,10 @@ often each contribution changes, from the tree alone:
 - anything else: per-iteration slots, the value and its symbolic gradient (circsim.expr
   compiles both) linearised every Newton iteration.
 
-The Python engine evaluates the compiled trees here (`update`, `load`); the compiled
-kernel's code generator writes the C of the same trees (`circsim.fast.codegen`, the
-`_equations` emitter), so the two engines share one description. A charge handled per
+The compiled kernel's code generator writes the C of these trees (`circsim.fast.codegen`,
+the `_equations` emitter); `update` and `load` here evaluate the same compiled trees in
+Python for the reference integrator in tests/reference, so the product and its oracle
+share one description. A charge handled per
 step must vanish at x = 0 (q = C(t)·v, not C(t)·v + q0(t)): the state-slot groups hold
 coefficients of x only; a charge with an offset is handled per iteration. This module
 does no I/O and knows no integration method.
@@ -126,7 +127,7 @@ class Flow:
 
 
 # The run's GMIN as an input of a contribution: no column of x, its value the Newton
-# solve's (the bias point steps it), in both engines.
+# solve's (the bias point steps it).
 GMIN = Signal("gmin", ())
 # The two inputs of a limiting rule: the signal's new value and the limited value of the
 # iteration before (at the start of a solve, the signal at the start point).
@@ -203,8 +204,9 @@ class _Term:
 
 
 class Equations:
-    """The contributions of one device, set up into stamps and slots, evaluated by the
-    Python engine. `owner` names the device (states, error messages)."""
+    """The contributions of one device, set up into stamps and slots (for the kernel's
+    code generator), evaluated in Python by the reference integrator (tests/reference).
+    `owner` names the device (states, error messages)."""
 
     def __init__(
         self,
@@ -382,7 +384,7 @@ class Equations:
             st.add_s(k, col, g)
         return k
 
-    # ---- run time (the Python engine) -------------------------------------------------
+    # ---- run time (the reference integrator, tests/reference) ------------------------
     def update(self, t: float, tv: TvValues) -> None:
         for term in self.terms:
             if term.regime == "state":

@@ -57,8 +57,8 @@ def _compiled(element, tstep: float, tstop: float):
 
 class _Independent(Device):
     """The value of a source is its waveform's tree (circsim.devices.waveforms), compiled
-    once: this is the only place the Python engine evaluates it, and codegen's `_source`
-    writes the C of the same tree. What the run adds around it (the rig's `external`
+    once: codegen's `_source` writes its C, and this is the only place Python evaluates it
+    (the reference integrator in tests/reference). What the run adds around it (the rig's `external`
     value, the DC value of `.OP`/`.DC`, source stepping) is the same for every waveform."""
 
     time_varying = True

@@ -6,9 +6,9 @@ of a source function, each written once, here:
 
 - `expr()`: its value as a `circsim.expr` tree of `time` whose numbers are constants
   (PULSE through `floor` and `if`, PWL through `table()`, whose equal time points are
-  jumps). Both engines evaluate this tree and nothing else: the Python engine compiles it
-  (`circsim.expr.compile_expr`), the kernel's code generator writes its C (every number a
-  parameter, so `.STEP` variants share a kernel).
+  jumps). The kernel's code generator writes its C (every number a parameter, so `.STEP`
+  variants share a kernel); the reference integrator in tests/reference compiles the same
+  tree in Python (`circsim.expr.compile_expr`). Nothing else describes a source's value.
 - `next_breakpoint(t)`: the first corner strictly after `t` (PULSE edges, PWL knots, the
   start of a delayed SIN or EXP), so the step control lands on corners without holding a
   list of all of them; the kernel is handed these same corners. They are declared here

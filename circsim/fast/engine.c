@@ -721,7 +721,7 @@ CS_EXPORT int ck_run(Ctx *c, double *out, i64 capacity) {
         double t_new = hit_bp ? c->next_bp : t + h;
         h = t_new - t;
         c->h = h;
-        /* a landing step is evaluated at the corner's left limit (stepping.left_limit) */
+        /* a landing step is evaluated at the corner's left limit (stepping.LEFT_LIMIT says why) */
         double t_dev = t_new;
         if (hit_bp) {
             double m = LEFT_LIMIT * fabs(t_new) + c->hmin, half = 0.5 * h;

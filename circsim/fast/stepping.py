@@ -49,13 +49,9 @@ FLOW_COEFF = 0.5  # the first-order truncation coefficient, for a valve's curren
 # far above the rounding of a corner's time (~1e-16 relative). The independent sources are
 # evaluated at the corner itself: their waveforms are exact there, a PWL's equal times
 # holding the last value, as in SPICE. engine.c gets it as a #define (codegen.core_source).
+# The rule itself, t_bp − min(LEFT_LIMIT·|t_bp| + HMIN, h/2), is written once, in engine.c's
+# step loop.
 LEFT_LIMIT = 1e-13
-
-
-def left_limit(t_bp: float, h: float, hmin: float) -> float:
-    """The time at which the step of length h landing on the corner t_bp is evaluated
-    (engine.c's rule, for Python callers and the docs)."""
-    return t_bp - min(LEFT_LIMIT * abs(t_bp) + hmin, 0.5 * h)
 
 
 # |value| beyond which a result or a stamp counts as an overflow: no quantity a circuit
