@@ -11,9 +11,7 @@ arguments and formats: the fitting is in circsim.inverse.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 from pathlib import Path
 
 from circsim.commands.check import add_param_flag
@@ -148,7 +146,7 @@ def parse_waveforms(pairs: list[list[str]], points: int):
 
 def run(args: argparse.Namespace) -> int:
     from circsim.commands.check import parse_overrides
-    from circsim.commands.sweep import dask_client
+    from circsim.commands.sweep import dask_session, write_study
     from circsim.inverse.fit import fit
 
     if args.workers < 1:
@@ -159,8 +157,7 @@ def run(args: argparse.Namespace) -> int:
     targets = parse_targets(args.target)
     waveforms = parse_waveforms(args.waveform, args.points)
     fixed = parse_overrides(args.param)
-    client = dask_client(args.dask) if args.dask else None
-    try:
+    with dask_session(args.dask) as client:
         result = fit(
             args.model,
             free,
@@ -172,21 +169,12 @@ def run(args: argparse.Namespace) -> int:
             client=client,
             **fixed,
         )
-    finally:
-        if client is not None:
-            client.close()
-    if not args.quiet:
-        for w in result.warnings:
-            sys.stderr.write(f"circsim fit: warning: {w}\n")
     if args.param_out:
         try:
             Path(args.param_out).write_text(result.param_lines(args.model))
         except OSError as exc:
             raise UsageError(f"cannot write {args.param_out}: {exc.strerror or exc}") from None
-    if args.json:
-        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
-    else:
-        sys.stdout.write(format_fit(result, args.model))
+    write_study(result, args, "fit", "" if args.json else format_fit(result, args.model))
     return 0
 
 

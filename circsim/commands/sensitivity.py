@@ -11,9 +11,7 @@ arguments, formats and draws: the computing is in circsim.inverse.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 
 from circsim.commands.check import add_param_flag
 from circsim.errors import UsageError
@@ -82,7 +80,7 @@ def split_params(items: list[str]) -> tuple[dict[str, tuple[float, float]], dict
 
 def run(args: argparse.Namespace) -> int:
     from circsim.commands.check import parse_overrides
-    from circsim.commands.sweep import dask_client
+    from circsim.commands.sweep import dask_session, write_study
     from circsim.inverse.sensitivity import sensitivity
 
     if args.workers < 1:
@@ -91,8 +89,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("give --workers or --dask, not both")
     ranges, fixed = split_params(args.param)
     point = parse_overrides(args.at, "--at")
-    client = dask_client(args.dask) if args.dask else None
-    try:
+    with dask_session(args.dask) as client:
         result = sensitivity(
             args.model,
             ranges,
@@ -108,18 +105,9 @@ def run(args: argparse.Namespace) -> int:
             client=client,
             **fixed,
         )
-    finally:
-        if client is not None:
-            client.close()
-    if not args.quiet:
-        for w in result.warnings:
-            sys.stderr.write(f"circsim sensitivity: warning: {w}\n")
     if args.plot:
         plot(result, args.plot)
-    if args.json:
-        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
-    else:
-        sys.stdout.write(format_tables(result, args.model))
+    write_study(result, args, "sensitivity", "" if args.json else format_tables(result, args.model))
     return 0
 
 

@@ -11,8 +11,12 @@ parses arguments and reports progress only: planning, running and the table are 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import sys
 import time
+from collections.abc import Iterator
+from typing import Any
 
 from circsim.commands.check import add_param_flag
 from circsim.errors import UnknownParameterError, UsageError
@@ -176,7 +180,13 @@ def points(args: argparse.Namespace) -> list[dict[str, float]]:
     return sample_points(parse_sample(args.sample), args.n, method, seed)
 
 
-def dask_client(address: str):
+@contextlib.contextmanager
+def dask_session(address: str | None) -> Iterator[Any]:
+    """The `--dask` scheduler's client for the length of a study (None without --dask),
+    closed however the study ends; sweep, fit and sensitivity share it."""
+    if not address:
+        yield None
+        return
     try:
         from distributed import Client
     except ImportError:
@@ -184,9 +194,25 @@ def dask_client(address: str):
             "--dask needs the distributed package: pip install 'circsim[dask]'"
         ) from None
     try:
-        return Client(address, timeout="10s")
+        client = Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"--dask {address}: cannot reach the scheduler: {exc}") from None
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+def write_study(result: Any, args: argparse.Namespace, command: str, text: str) -> None:
+    """A fit's or a sensitivity study's end: its warnings on stderr (unless --quiet), then
+    the result as JSON (`--json`) or as the text tables."""
+    if not args.quiet:
+        for w in result.warnings:
+            sys.stderr.write(f"circsim {command}: warning: {w}\n")
+    if args.json:
+        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
+    else:
+        sys.stdout.write(text)
 
 
 def _flag_of(args: argparse.Namespace, name: str) -> str:
@@ -224,14 +250,12 @@ def run(args: argparse.Namespace) -> int:
         )
     except UnknownParameterError as exc:
         raise exc.name_as(_flag_of(args, exc.names[0])) from None
-    client = dask_client(args.dask) if args.dask else None
     progress = _Progress(len(runs), enabled=not args.quiet)
-    try:
-        summary = sw.sweep(job, runs, args.output, args.workers, client, args.resume, progress)
-    finally:
-        progress.end()
-        if client is not None:
-            client.close()
+    with dask_session(args.dask) as client:
+        try:
+            summary = sw.sweep(job, runs, args.output, args.workers, client, args.resume, progress)
+        finally:
+            progress.end()
     parts = [f"{summary.ok} ok", f"{summary.failed} failed"]
     if summary.skipped:
         parts.append(f"{summary.skipped} already done")

@@ -83,14 +83,10 @@ class _CommandFile:
             log.warning("rig: command file %s ends early (%s)", self.path, status)
 
 
-class CsvCommandWriter:
-    """`time,<channel names>` then one row per command sample; exact round-trip numbers.
-    Written through `_CommandFile` (replaced only when complete)."""
+class _WritesThroughCommandFile:
+    """What a command writer reports of its `_CommandFile` (`self._file`)."""
 
-    def __init__(self, path: str):
-        self.path = str(path)
-        self._file = _CommandFile(self.path, text=True)
-        self.rows = 0
+    _file: _CommandFile
 
     @property
     def failed(self) -> str | None:
@@ -99,6 +95,16 @@ class CsvCommandWriter:
     @property
     def partial(self):
         return self._file.partial
+
+
+class CsvCommandWriter(_WritesThroughCommandFile):
+    """`time,<channel names>` then one row per command sample; exact round-trip numbers.
+    Written through `_CommandFile` (replaced only when complete)."""
+
+    def __init__(self, path: str):
+        self.path = str(path)
+        self._file = _CommandFile(self.path, text=True)
+        self.rows = 0
 
     def open(self, nodemap: NodeMap) -> None:
         self._file.open()
@@ -144,7 +150,7 @@ def channel_properties(ch, rate_hz: float) -> dict:
     return p
 
 
-class TdmsCommandWriter:
+class TdmsCommandWriter(_WritesThroughCommandFile):
     """A TDMS file: group `commands`, a `time` channel and one channel per map channel, with
     unit_string, wf_increment (1/rate_hz), wf_start_offset and the map's limits as properties.
     Samples are written in segments of `chunk` rows (TDMS appends segments natively). npTDMS
@@ -161,14 +167,6 @@ class TdmsCommandWriter:
         self._writer = None
         self._first = True
         self.rows = 0
-
-    @property
-    def failed(self) -> str | None:
-        return self._file.failed
-
-    @property
-    def partial(self):
-        return self._file.partial
 
     def open(self, nodemap: NodeMap) -> None:
         nptdms = _nptdms()
