@@ -149,12 +149,7 @@ def fit(
         raise UsageError("nothing to fit: give at least one free parameter (--free NAME=LO:HI)")
     if not targets and not waveforms:
         raise UsageError("nothing to fit to: give --target KEY=VALUE or --waveform FILE S=COL")
-    names = [k.lower() for k in free]
-    lo = np.array([float(free[k][0]) for k in free])
-    hi = np.array([float(free[k][1]) for k in free])
-    for k, a, b in zip(free, lo, hi, strict=True):
-        if not a < b:
-            raise UsageError(f"--free {k}: LO must be below HI, got {a:g}:{b:g}")
+    names, lo, hi = M.ranges(free, "--free")
     values, sds = [], []
     for k, v in targets.items():
         value, sd = v if isinstance(v, tuple) else (v, None)

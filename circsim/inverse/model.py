@@ -80,6 +80,18 @@ class Problem:
         return out
 
 
+def ranges(given: Mapping[str, tuple[float, float]], flag: str):
+    """A study's parameter ranges {name: (LO, HI)} as (lower-case names, LO array, HI
+    array); a range that is not LO < HI is a UsageError naming `flag`."""
+    names = [k.lower() for k in given]
+    lo = np.array([float(given[k][0]) for k in given])
+    hi = np.array([float(given[k][1]) for k in given])
+    for k, a, b in zip(given, lo, hi, strict=True):
+        if not a < b:
+            raise UsageError(f"{flag} {k}: LO must be below HI, got {a:g}:{b:g}")
+    return names, lo, hi
+
+
 def prepare(
     model: str | os.PathLike,
     fixed: Mapping[str, float] | None = None,

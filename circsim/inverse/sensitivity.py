@@ -112,12 +112,7 @@ def sensitivity(
         raise UsageError("no metrics: give at least one --metric KEY")
     if not (local or sobol):
         raise UsageError("nothing to compute: local and Sobol both off")
-    names = [k.lower() for k in params]
-    lo = np.array([float(params[k][0]) for k in params])
-    hi = np.array([float(params[k][1]) for k in params])
-    for k, a, b in zip(params, lo, hi, strict=True):
-        if not a < b:
-            raise UsageError(f"--param {k}: LO must be below HI, got {a:g}:{b:g}")
+    names, lo, hi = M.ranges(params, "--param")
     if sobol and (n < 2 or n & (n - 1)):
         raise UsageError(f"--n must be a power of 2 for Sobol indices, got {n}")
     problem = M.prepare(source, fixed, list(params), metrics, (), steady, beats, "--param")
