@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from circsim import api
@@ -42,6 +42,7 @@ def _run(t, y, tstart, tstep, tstop, cuts, status="ok"):
 
 
 @settings(max_examples=60, deadline=None)
+@example(4425, 1e-3, 0.3, 398)
 @given(
     st.integers(0, 2**32 - 1),
     st.sampled_from([1e-3, 0.7e-3, 2.5e-4, 1 / 3]),
@@ -61,7 +62,13 @@ def test_interp_sink_is_np_interp_on_the_grid(seed, tstep, tstart, n):
     else:
         grid = np.append(grid, tstop)
     assert rec.time.tolist() == grid.tolist()
-    want = np.column_stack([np.interp(grid, t, y[:, j]) for j in range(3)])
+    # a point within the grid's tolerance before a grid time (rounding, as a run's last
+    # point before TSTOP) stands for it: the sample is that point's value, not the line
+    # through it (seed 4425 put a point 1.6e-10 s before t = 0.314: 9e-7 off np.interp)
+    tol = Grid(step=tstep, t0=tstart).tol
+    first = t[np.minimum(np.searchsorted(t, grid - tol, side="left"), len(t) - 1)]
+    at = np.where((first < grid) & (first >= grid - tol), first, grid)
+    want = np.column_stack([np.interp(at, t, y[:, j]) for j in range(3)])
     np.testing.assert_allclose(rec.values, want, rtol=1e-13, atol=1e-13 * 1e3)
     # the same rows however the points were split into blocks
     again = _run(t, y, tstart, tstep, tstop, [])
