@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import reflex_ref as R
-from cardio_ref import netlist_params
+import scenario_ref as S
 from test_circulation import in_range
+from test_scenarios import blood_volume
 
 from circsim import api
 from circsim.hemo import analyze, roles_from_annotations
@@ -24,29 +25,14 @@ NETLIST = ROOT / "netlists" / "circulation_reflex.cir"
 CIRCULATION = ROOT / "netlists" / "circulation.cir"
 BODY = ROOT / "netlists" / "lib" / "circulation.inc"
 
-# The netlist's plant initial state (its ICs, in reflex_ref's order: transmural pressures of
-# the intrathoracic vessels given back as pressures); the reflex's comes from its .PARAMs.
-PLANT_X0 = (
-    129.17041, 117.82188, 69.143681, 58.9943, 93.151886, 30.865971, 91.302113,
-    6.4219146, 6.2730358, 13.937945, 33.560173, 13.173155, 6.4768577,
-)  # fmt: skip
-REFLEX_START = ("ref_y", "ref_fes2", "ref_fes5", "ref_fev", "ref_de", "ref_dr", "ref_dv")
-REFLEX_START += ("ref_dts", "ref_dtv")
+# circulation.inc's reflex start (RFX_STATE=1), in reflex_ref's order of the chains
+REFLEX_START = tuple(f"RFX_{k}" for k in "Y FES2 FES5 FEV DE DR DV DTS DTV".split())
 
 
-def reflex_x0(values: dict[str, float]) -> np.ndarray:
-    """The reflex's 30 states from the netlist's REF_* values (each chain uniform)."""
-    v = [values[k] for k in REFLEX_START]
-    return np.concatenate([[v[0]], np.full(8, v[1]), np.full(8, v[2]), np.full(8, v[3]), v[4:]])
-
-
-def start_values(pressure: float | None = None) -> dict[str, float]:
-    """The netlist's REF_* start, or the reflex's resting state at a constant pressure (a
-    start the loop is not settled on: the reflex then moves the heart rate)."""
-    q = netlist_params(NETLIST)
-    if pressure is None:
-        return {k: q[k] for k in REFLEX_START}
-    s = R.reflex_steady_state(R.from_netlist(NETLIST), pressure)
+def at_rest(pressure: float) -> dict[str, float]:
+    """The reflex's resting state at a constant pressure as RFX_* overrides: a start the
+    loop is not settled on, so the reflex moves the heart rate."""
+    s = R.reflex_steady_state(R.Params(), pressure)
     chains = (s[0], s[1], s[9], s[17], *s[25:30])
     return dict(zip(REFLEX_START, (float(c) for c in chains), strict=True))
 
@@ -55,26 +41,8 @@ def roles() -> dict[str, str]:
     return roles_from_annotations(api.load(NETLIST).annotations, str(NETLIST))
 
 
-def blood_volume(res, p: R.Params) -> np.ndarray:
-    """Chambers + stressed volumes + unstressed ones, the veins' being the reflex's V(vu)."""
-    pl = p.plant
-    th = res["V(th)"]
-    return (
-        res["V(vlv)"]
-        + res["V(vrv)"]
-        + res["V(vla)"]
-        + res["V(vra)"]
-        + pl.c_sa * res["V(sa)"]
-        + (pl.c_sp + pl.c_ep) * res["V(per)"]
-        + pl.c_sv * res["V(sv)"]
-        + pl.c_ev * res["V(ev)"]
-        + pl.c_pa * (res["V(pa)"] - th)
-        + pl.c_pp * (res["V(pp)"] - th)
-        + pl.c_pv * (res["V(pv)"] - th)
-        + pl.vu_sa + pl.vu_sp + pl.vu_ep + pl.vu_pa + pl.vu_pp + pl.vu_pv + pl.v0_la + pl.v0_ra
-        + res["V(vusv)"]
-        + res["V(vuev)"]
-    )  # fmt: skip
+def volume(res, **params) -> np.ndarray:
+    return blood_volume(res, S.scenario_params(NETLIST, **params))
 
 
 _cache: dict = {}
@@ -88,14 +56,12 @@ def run(**params):
 
 
 def test_moving_heart_rate_matches_the_reproduction():
-    # the reflex starts at rest for 80 mmHg while the plant sits at 93: it slows the heart
+    # the reflex starts at rest for 80 mmHg while the plant sits at 92: it slows the heart
     # and relaxes the vessels over the window, every beat a different length
-    start = start_values(80.0)
+    start = at_rest(80.0)
     span = 8.0
-    res = run(TSTOP=span, **{k.upper(): v for k, v in start.items()})
-    p = R.from_netlist(NETLIST)
-    x0 = np.concatenate([PLANT_X0, reflex_x0(start), [0.0]])
-    ref = R.simulate(p, span, x0)
+    res = run(TSTOP=span, **start)
+    ref = S.simulate(S.from_netlist(NETLIST, **start), span)
     hr = np.asarray(ref["V(hr)"])
     assert np.ptp(hr) > 5.0, np.ptp(hr)  # the heart rate moves by several bpm
     grid = np.linspace(0.01, span, int(1000 * span))
@@ -134,18 +100,20 @@ def test_settled_state_is_normal_and_near_ursinos_closed_loop():
 
 
 def test_blood_volume_is_conserved_with_moving_unstressed_volumes():
-    start = start_values(80.0)
-    res = run(TSTOP=8.0, **{k.upper(): v for k, v in start.items()})
-    vol = blood_volume(res, R.from_netlist(NETLIST))[1:]
-    assert 4700 <= vol[0] <= 5600
+    start = at_rest(80.0)
+    res = run(TSTOP=8.0, **start)
+    vol = volume(res, **start)[1:]
+    # circulation.cir's blood, whatever the reflex's start (its veins' PSV0, PEV0 are
+    # pressures at the basal unstressed volumes)
+    assert vol[0] == pytest.approx(5154.0, abs=1.0)
     assert np.ptp(res["V(vusv)"]) > 5.0  # the reflex moves blood into the splanchnic veins
     assert np.ptp(vol) < 1e-6 * vol[0]
 
 
 @pytest.mark.slow
 def test_blood_volume_is_conserved_over_100_beats():
-    res = api.simulate(NETLIST, TSTOP=100 * 60.0 / 72.3)
-    vol = blood_volume(res, R.from_netlist(NETLIST))[1:]
+    res = api.simulate(NETLIST, TSTOP=100 * 60.0 / 72.8)
+    vol = volume(res)[1:]
     assert np.ptp(vol) < 1e-6 * vol[0]
     m = analyze(res, roles(), beats=5).metrics
     assert abs(m["cycle_to_cycle_change"]) < 1e-4

@@ -139,7 +139,8 @@ TIGHT_BUGS = {
     ),
     ("circulation_reflex", "dense"): _known_bug(
         "kernel bug: circulation_reflex at RELTOL 1e-6 stops at t=0.110 s, Newton "
-        "failing down to h=4.8e-14 s (largest update at V(rsp))"
+        "failing down to h=6e-14 s (largest update at I(e_rsv), the body's venous "
+        "reference; at V(rsp) with the netlist's own cards before)"
     ),
     # Not strict: it runs and matches or ends in "singular matrix" depending on the sparse
     # pivot plan it starts from (plans are cached between runs): passed in CI's main pass,

@@ -17,17 +17,17 @@ from circsim.steady import steady_state
 NETLIST = Path(__file__).resolve().parents[2] / "netlists" / "circulation_reflex.cir"
 KEYS = ("heart_rate_bpm", "aortic_mean_mmhg", "cardiac_output_l_min", "lv_edv_ml")
 # the reflex's start at rest for 80 mmHg (tests/cardio/test_reflex.py's moving start, its
-# REF_* values from reflex_ref.reflex_steady_state): the heart rate has minutes to settle
+# RFX_* values from reflex_ref.reflex_steady_state): the heart rate has minutes to settle
 AT_80 = {
-    "REF_Y": -165.47206,
-    "REF_FES2": 7.3611284,
-    "REF_FES5": 7.3611284,
-    "REF_FEV": 3.7720983,
-    "REF_DE": 1.7406641,
-    "REF_DR": 1.7406641,
-    "REF_DV": 1.7406641,
-    "REF_DTS": 1.7406641,
-    "REF_DTV": 0.33948885,
+    "RFX_Y": -165.47206,
+    "RFX_FES2": 7.3611284,
+    "RFX_FES5": 7.3611284,
+    "RFX_FEV": 3.7720983,
+    "RFX_DE": 1.7406641,
+    "RFX_DR": 1.7406641,
+    "RFX_DV": 1.7406641,
+    "RFX_DTS": 1.7406641,
+    "RFX_DTV": 0.33948885,
 }
 
 
