@@ -8,19 +8,18 @@ resistances and both venous unstressed volumes; the beat is driven by the cardia
 (dφ/dt = 1/T(t)), the time in the beat is tm = frac(φ)·T on the time scale of Ursino's
 systole duration. Written by hand from the equations; integrated with `solve_ivp` between
 the phase's wraps (a terminal event where φ reaches the next integer). Nothing here reads
-the netlist's topology; `from_netlist` lifts only its `.PARAM` numbers.
+the netlist: scenario_ref.py maps the body's resolved `.PARAM` numbers and start onto it
+(the netlist is lib/circulation.inc with REFLEX=1).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import ursino_ref as U
-from cardio_ref import netlist_params
 from circulation_ref import Params as Plant
 from circulation_ref import _wall, septum_volume
 
@@ -289,15 +288,3 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
     res.meta["blood_volume"] = blood_volume(p, X)
     res.meta["state"] = X
     return res
-
-
-def from_netlist(path: str | Path) -> Params:
-    """The netlist's .PARAM numbers: the plant's by circulation_ref's names, the reflex's
-    with the prefix U_ (U_G_ELV ...), the loop's by their own names."""
-    q = netlist_params(path)
-    plant = replace(Plant(), **{f.name: q[f.name] for f in fields(Plant) if f.name in q})
-    reflex = replace(
-        U.Params(), **{f.name: q["u_" + f.name] for f in fields(U.Params) if "u_" + f.name in q}
-    )
-    own = {f.name: q[f.name] for f in fields(Params) if f.name in q and f.name not in ("plant",)}
-    return replace(Params(), plant=plant, reflex=reflex, **own)
