@@ -482,6 +482,16 @@ def test_exercise_with_the_reflex_setting_the_heart_rate():
     assert np.ptp(vol) < 1e-6 * vol[0]
 
 
+@pytest.mark.slow
+def test_exercise_conserves_blood_over_100_beats():
+    # the netlist's default: the prescribed 134 bpm and vasodilation, open loop
+    q = S.scenario_params(NETLISTS / "exercise.cir")
+    res = api.simulate(NETLISTS / "exercise.cir", TSTOP=100 * 60.0 / q["hr"])
+    vol = blood_volume(res, q)[1:]
+    assert vol[0] == pytest.approx(5154.0, abs=1.0)  # circulation.cir's blood
+    assert np.ptp(vol) < 1e-6 * vol[0]
+
+
 # ---------------------------------------------------------------- pathologies
 
 
@@ -511,3 +521,19 @@ def test_pathologies_move_the_full_circulation_as_on_the_single_ventricle():
     assert m[5]["ejection_fraction"] == pytest.approx(n["ejection_fraction"], abs=0.03)
     for k, v in m.items():
         assert abs(v["cycle_to_cycle_change"]) < 1e-3, k  # settled in 40 beats
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pathology", [1, 2, 3, 4, 5])
+def test_pathologies_conserve_blood_over_100_beats(pathology):
+    # a stenotic or leaking valve, a weak LV, stiff arteries, a stiff LV: none creates or
+    # loses blood (0 is circulation.cir's test)
+    path = NETLISTS / "circulation_pathologies.cir"
+    q = S.scenario_params(path, PATHOLOGY=pathology)
+    res = api.simulate(path, PATHOLOGY=pathology, TSTOP=100 * 60.0 / q["hr"])
+    vol = blood_volume(res, q)[1:]
+    # circulation.cir's start, so its 5154 mL, but for the stiffer arteries of
+    # hypertension: C_SA x K_CSA at the same PSA0 holds (1 - K_CSA).C_SA.PSA0 less
+    expected = 5154.0 - (1.0 - q["k_csa"]) * q["c_sa"] * q["psa0"]
+    assert vol[0] == pytest.approx(expected, abs=1.0)
+    assert np.ptp(vol) < 1e-6 * vol[0]
