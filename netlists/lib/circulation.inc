@@ -127,10 +127,10 @@ C_PER per 0 {C_SP+C_EP} IC={PPER0}
 * the reflex's resistances and unstressed volumes replace the constants: a venous
 * compliance's reference node sits at -(Vu(t) - VU)/C, so its pressure is (V - Vu(t))/C
 * with V its total volume
-* (the floor of 0.01 only keeps a Newton iterate that passes V(rsp) = 0 finite; the
+* (RES_K's floor of 0.01 only keeps a Newton iterate that passes V(rsp) = 0 finite; the
 * reflex's resistances stay above 1 mmHg.s/mL)
-G_SP per sv VALUE={V(per,sv)/(K_RS*K_RFX*MAX(V(rsp),0.01))}
-G_EP per ev VALUE={V(per,ev)/(K_RS*K_RFX*MAX(V(rep),0.01))}
+X_RSP per sv rsp RES_K PARAMS: K={K_RS*K_RFX} RMIN=0.01
+X_REP per ev rep RES_K PARAMS: K={K_RS*K_RFX} RMIN=0.01
 E_RSV rsv 0 VALUE={-(V(vusv)-VU_SV)/C_SV}
 E_REV rev 0 VALUE={-(V(vuev)-VU_EV)/C_EV}
 X_SV sv ra rsv VESSEL_CR PARAMS: C={C_SV} R={R_SV} P0={PSV0}
