@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import pieces
 
 from circsim.results.waveforms import Result
 
@@ -147,37 +148,9 @@ def simulate(
     dt_out: float = 1e-3,
 ) -> Result:
     """Integrate beat by beat (restarting at each beat start, where E(t) has its kink)."""
-    from scipy.integrate import solve_ivp
-
-    tc = 60.0 / p.hr
-    x = np.array(x0, dtype=float)
-    ts, xs = [np.array([0.0])], [x[None, :]]
-    k = 0
-    t0 = 0.0
-    while t0 < t_end - 1e-12:
-        k += 1
-        t1 = min(k * tc, t_end)
-        te = t0 + dt_out * np.arange(1, int((t1 - t0) / dt_out) + 1)
-        te = np.append(te[te < t1 - 1e-12], t1)
-        sol = solve_ivp(
-            rhs,
-            (t0, t1),
-            x,
-            method="LSODA",
-            t_eval=te,
-            args=(p,),
-            rtol=1e-8,
-            atol=1e-8,
-            max_step=2e-3,
-        )
-        if not sol.success:
-            raise RuntimeError(sol.message)
-        ts.append(sol.t)
-        xs.append(sol.y.T)
-        x = sol.y[:, -1]
-        t0 = t1
-    t = np.concatenate(ts)
-    X = np.vstack(xs)
+    c = pieces.cuts(t_end, 60.0 / p.hr)
+    spans = [(a, b, (p,)) for a, b in zip(c[:-1], c[1:], strict=True)]
+    t, X, _ = pieces.integrate(rhs, x0, spans, dt_out, rtol=1e-8, max_step=2e-3)
     f = [flows(p, ti, xi) for ti, xi in zip(t, X, strict=True)]
     sig = {
         "V(lv)": np.array([d["lvp"] for d in f]),

@@ -6,8 +6,8 @@ solved here by a scalar root find at every right-hand-side call) and the pericar
 Korakianitis & Shi 2006 atria with a raised-cosine contraction ahead of the ventricles,
 ideal valves with their open resistances, and Ursino 1998's systemic and pulmonary vessels
 (compliances with unstressed volumes, resistances, inertances). Integrated with
-`solve_ivp` beat by beat. Nothing here reads the netlist's topology; `from_netlist` lifts
-only its `.PARAM` numbers, so both sides use the same values.
+`solve_ivp` beat by beat (pieces.py). Nothing here reads the netlist's topology;
+`from_netlist` lifts only its `.PARAM` numbers, so both sides use the same values.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+import pieces
 
 from circsim.results.waveforms import Result
 
@@ -248,36 +249,9 @@ def unstressed_volume(p: Params) -> float:
 
 def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e-8) -> Result:
     """Integrate beat by beat (restarting at each beat start)."""
-    from scipy.integrate import solve_ivp
-
-    tc = 60.0 / p.hr
-    x = np.array(x0, dtype=float)
-    ts, xs = [np.array([0.0])], [x[None, :]]
-    k, t0 = 0, 0.0
-    while t0 < t_end - 1e-12:
-        k += 1
-        t1 = min(k * tc, t_end)
-        te = t0 + dt_out * np.arange(1, int(round((t1 - t0) / dt_out)) + 1)
-        te = np.append(te[te < t1 - 1e-9], t1)
-        sol = solve_ivp(
-            rhs,
-            (t0, t1),
-            x,
-            method="LSODA",
-            t_eval=te,
-            args=(p,),
-            rtol=rtol,
-            atol=rtol,
-            max_step=2e-3,
-        )
-        if not sol.success:
-            raise RuntimeError(sol.message)
-        ts.append(sol.t)
-        xs.append(sol.y.T)
-        x = sol.y[:, -1]
-        t0 = t1
-    t = np.concatenate(ts)
-    X = np.vstack(xs)
+    c = pieces.cuts(t_end, 60.0 / p.hr)
+    spans = [(a, b, (p,)) for a, b in zip(c[:-1], c[1:], strict=True)]
+    t, X, _ = pieces.integrate(rhs, x0, spans, dt_out, rtol, max_step=2e-3)
     F = [flows(p, ti, xi) for ti, xi in zip(t, X, strict=True)]
     col = {k: np.array([d[k] for d in F]) for k in F[0]}
     sig = {

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import pieces
 import ursino_ref as U
 from circulation_ref import Params as Plant
 from circulation_ref import _wall, septum_volume
@@ -120,33 +121,37 @@ def plant_values(p: Params, x: np.ndarray, k: float) -> dict[str, float]:
     }
 
 
-def rhs(t: float, x: np.ndarray, p: Params, k: float) -> np.ndarray:
-    pl, r = p.plant, p.reflex
-    f = plant_values(p, x, k)
-    _, _, _, _, p_sa, q_sa, p_per, p_sv, p_ev, p_pa, q_pa, p_pp, p_pv = x[:N_PLANT]
-    # the reflex (ursino_ref's equations, driven by the arterial pressure)
+def reflex_rhs(r: U.Params, psa: float, xr: np.ndarray) -> np.ndarray:
+    """d/dt of the reflex's 30 states (ursino_ref's equations with URSINO_REFLEX's 8-lag
+    delay chains), driven by the sensed arterial pressure psa."""
     a = r.tz / r.tp
-    y = x[N_PLANT]
-    c2 = x[N_PLANT + 1 : N_PLANT + 9]
-    c5 = x[N_PLANT + 9 : N_PLANT + 17]
-    cv = x[N_PLANT + 17 : N_PLANT + 25]
-    de, dr, dv, dts, dtv = x[N_PLANT + 25 : N_PLANT + 30]
-    fcs = U.fcs(r, y + a * p_sa)
-    d = np.empty_like(x)
-    d[N_PLANT] = ((1 - a) * p_sa - y) / r.tp
+    y, c2, c5, cv = xr[0], xr[1:9], xr[9:17], xr[17:25]
+    de, dr, dv, dts, dtv = xr[25:30]
+    fcs = U.fcs(r, y + a * psa)
+    d = np.empty_like(xr)
+    d[0] = ((1 - a) * psa - y) / r.tp
     for chain, src, td, off in (
-        (c2, U.fes(fcs), r.d_e, N_PLANT + 1),
-        (c5, c2[-1], r.d_v - r.d_e, N_PLANT + 9),
-        (cv, U.fev(fcs), r.dtv, N_PLANT + 17),
+        (c2, U.fes(fcs), r.d_e, 1),
+        (c5, c2[-1], r.d_v - r.d_e, 9),
+        (cv, U.fev(fcs), r.dtv, 17),
     ):
         prev = np.concatenate([[src], chain[:-1]])
         d[off : off + 8] = (prev - chain) * 8.0 / td
     s2, s5 = float(U.sigma(c2[-1])), float(U.sigma(c5[-1]))
-    d[N_PLANT + 25] = (s2 - de) / r.tau_e
-    d[N_PLANT + 26] = (s2 - dr) / r.tau_r
-    d[N_PLANT + 27] = (s5 - dv) / r.tau_v
-    d[N_PLANT + 28] = (s2 - dts) / r.tau_ts
-    d[N_PLANT + 29] = (r.gtv * cv[-1] - dtv) / r.tau_tv
+    d[25] = (s2 - de) / r.tau_e
+    d[26] = (s2 - dr) / r.tau_r
+    d[27] = (s5 - dv) / r.tau_v
+    d[28] = (s2 - dts) / r.tau_ts
+    d[29] = (r.gtv * cv[-1] - dtv) / r.tau_tv
+    return d
+
+
+def rhs(t: float, x: np.ndarray, p: Params, k: float) -> np.ndarray:
+    pl, r = p.plant, p.reflex
+    f = plant_values(p, x, k)
+    _, _, _, _, p_sa, q_sa, p_per, p_sv, p_ev, p_pa, q_pa, p_pp, p_pv = x[:N_PLANT]
+    d = np.empty_like(x)
+    d[N_PLANT : N_PLANT + N_REFLEX] = reflex_rhs(r, p_sa, x[N_PLANT : N_PLANT + N_REFLEX])
     # the venous unstressed volumes move: dV_u/dt leaves the compliances (Ursino)
     dvu_sv = r.g_vsv * d[N_PLANT + 27]
     dvu_ev = r.g_vev * d[N_PLANT + 27]
@@ -169,11 +174,10 @@ def rhs(t: float, x: np.ndarray, p: Params, k: float) -> np.ndarray:
     return d
 
 
-def reflex_steady_state(p: Params, pressure: float) -> np.ndarray:
+def reflex_steady_state(r: U.Params, pressure: float) -> np.ndarray:
     """The reflex's 30 states at rest under a constant sensed pressure (URSINO_REFLEX's P0
     start): the afferent at (1 − τz/τp)·P, every chain stage at its input, the effectors
     on their static map."""
-    r = p.reflex
     a = r.tz / r.tp
     f = U.fcs(r, pressure)
     s = float(U.sigma(U.fes(f)))
@@ -208,8 +212,6 @@ def blood_volume(p: Params, X: np.ndarray) -> np.ndarray:
 def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e-8) -> Result:
     """Integrate from x0 (STATE_NAMES order), restarting at every wrap of the phase and
     at every corner of the bleeding."""
-    from scipy.integrate import solve_ivp
-
     x = np.array(x0, dtype=float)
     t0 = 0.0
     ts, xs, ks = [np.array([0.0])], [x[None, :]], [np.array([math.floor(x[-1])])]
@@ -222,23 +224,7 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
         wrap.terminal = True
         wrap.direction = 1
         t1 = min([c for c in p.corners if c > t0 + 1e-12] + [t_end])
-        grid = dt_out * np.arange(math.floor(t0 / dt_out) + 1, math.floor(t1 / dt_out) + 1)
-        if t1 < t_end:  # the corner itself, where the next piece starts
-            grid = np.append(grid[grid < t1 - 1e-12], t1)
-        sol = solve_ivp(
-            rhs,
-            (t0, t1),
-            x,
-            method="LSODA",
-            t_eval=grid[grid > t0 + 1e-12],
-            events=wrap,
-            args=(p, float(k)),
-            rtol=rtol,
-            atol=rtol,
-            max_step=2e-3,
-        )
-        if not sol.success:
-            raise RuntimeError(sol.message)
+        sol = pieces.solve_piece(rhs, t0, t1, x, (p, float(k)), dt_out, rtol, 2e-3, wrap)
         ts.append(sol.t)
         xs.append(sol.y.T)
         ks.append(np.full(sol.t.size, float(k)))

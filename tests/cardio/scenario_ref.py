@@ -5,7 +5,7 @@ equations); this adds, from docs/cardio-models.md ("Scenarios on the full circul
 what a scenario puts on it: an LVAD branch from the LV to the systemic arteries (its head
 from pump_ref.py, the cannula inertance and the suction law on the transmural LV
 pressure), a bleeding current out of the systemic arteries, and Ursino's baroreflex closed
-on the systemic arterial pressure (the 8-lag delay chains, as ursino_ref.py writes them)
+on the systemic arterial pressure (reflex_ref.py's equations, the 8-lag delay chains)
 acting on the peripheral resistances (K_RFX.theta) and the venous unstressed volumes (a
 vein's pressure is its stressed volume over C minus (Vu(t) - VU)/C). Integrated with
 solve_ivp between the model's corners (beat starts, pump-speed and bleeding corners).
@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+import pieces
 import pump_ref
 import reflex_ref
 import ursino_ref
@@ -113,38 +114,11 @@ def pulse_corners(t_end: float, t0: float = 0.0) -> tuple[float, ...]:
     return tuple(float(x) for x in np.concatenate([k, k + 0.15, k + 0.35]) if x < t_end)
 
 
-def _reflex_x0(rp: ursino_ref.Params, p0: float) -> np.ndarray:
-    a = rp.tz / rp.tp
-    f0 = ursino_ref.fcs(rp, p0)
-    fs, fv = ursino_ref.fes(f0), ursino_ref.fev(f0)
-    s0 = float(ursino_ref.sigma(fs))
-    return np.concatenate(
-        [[(1 - a) * p0], np.full(8, fs), np.full(8, fs), np.full(8, fv), np.full(4, s0)]
-        + [[rp.gtv * fv]]
-    )
-
-
-def _reflex_rhs(rp: ursino_ref.Params, psa: float, x: np.ndarray) -> np.ndarray:
-    a = rp.tz / rp.tp
-    y, c2, c5, cv = x[0], x[1:9], x[9:17], x[17:25]
-    de, dr, dv, dts, dtv = x[25:30]
-    f = ursino_ref.fcs(rp, y + a * psa)
-    d = np.empty_like(x)
-    d[0] = ((1 - a) * psa - y) / rp.tp
-    for chain, src, td, off in (
-        (c2, ursino_ref.fes(f), rp.d_e, 1),
-        (c5, c2[-1], rp.d_v - rp.d_e, 9),
-        (cv, ursino_ref.fev(f), rp.dtv, 17),
-    ):
-        prev = np.concatenate([[src], chain[:-1]])
-        d[off : off + 8] = (prev - chain) * 8.0 / td
-    s2, s5 = float(ursino_ref.sigma(c2[-1])), float(ursino_ref.sigma(c5[-1]))
-    d[25] = (s2 - de) / rp.tau_e
-    d[26] = (s2 - dr) / rp.tau_r
-    d[27] = (s5 - dv) / rp.tau_v
-    d[28] = (s2 - dts) / rp.tau_ts
-    d[29] = (rp.gtv * cv[-1] - dtv) / rp.tau_tv
-    return d
+def _reflex_x0(sc: Scenario) -> np.ndarray:
+    """The reflex's 30 start states: the netlist's RFX_*, else at rest for P_RFX."""
+    if sc.reflex_x0 is not None:
+        return sc.reflex_x0
+    return reflex_ref.reflex_steady_state(sc.reflex, sc.p_rfx)
 
 
 def _effective(sc: Scenario, x: np.ndarray) -> tuple[Params, np.ndarray, dict]:
@@ -188,7 +162,7 @@ def rhs(t: float, x: np.ndarray, sc: Scenario) -> np.ndarray:
         head = sc.head(q_p, w)
         d.append((p_lv - p_sa + head - (pump_ref.R_CANNULA + rk) * q_p) / pump_ref.L_CANNULA)
     if sc.reflex is not None:
-        d.extend(_reflex_rhs(sc.reflex, p_sa, x[13 + (sc.head is not None) :]))
+        d.extend(reflex_ref.reflex_rhs(sc.reflex, p_sa, x[13 + (sc.head is not None) :]))
     return np.asarray(d)
 
 
@@ -198,7 +172,7 @@ def _simulate_paced(sc: Scenario, t_end: float, dt_out: float, rtol: float) -> R
     (Vu(0) - VU)/C)."""
     if sc.head is not None:
         raise NotImplementedError("the reproduction has no pump with the paced reflex")
-    rx = sc.reflex_x0 if sc.reflex_x0 is not None else _reflex_x0(sc.reflex, sc.p_rfx)
+    rx = _reflex_x0(sc)
     out = ursino_ref.outputs(sc.reflex, *rx[25:30])
     x = np.array(sc.x0, dtype=float)
     x[7] -= (out["vusv"] - sc.p.vu_sv) / sc.p.c_sv
@@ -215,8 +189,6 @@ def _simulate_paced(sc: Scenario, t_end: float, dt_out: float, rtol: float) -> R
 
 def simulate(sc: Scenario, t_end: float, dt_out: float = 1e-3, rtol: float = 1e-8) -> Result:
     """Integrate between corners (beat starts and the sources' corners)."""
-    from scipy.integrate import solve_ivp
-
     if sc.reflex is not None and sc.paced:
         return _simulate_paced(sc, t_end, dt_out, rtol)
 
@@ -225,26 +197,11 @@ def simulate(sc: Scenario, t_end: float, dt_out: float = 1e-3, rtol: float = 1e-
     if sc.head is not None:
         x = np.append(x, sc.q0)
     if sc.reflex is not None:
-        rx = sc.reflex_x0 if sc.reflex_x0 is not None else _reflex_x0(sc.reflex, sc.p_rfx)
+        rx = _reflex_x0(sc)
         x = np.concatenate([x, rx])
-    cuts = {0.0, t_end, *(k * tc for k in range(1, int(t_end / tc) + 1))}
-    cuts |= {c for c in sc.corners if 0.0 < c < t_end}
-    cuts = sorted(c for c in cuts if c <= t_end)
-    ts, xs = [np.array([0.0])], [x[None, :]]
-    for t0, t1 in zip(cuts[:-1], cuts[1:], strict=True):
-        if t1 - t0 < 1e-12:
-            continue
-        te = t0 + dt_out * np.arange(1, int(round((t1 - t0) / dt_out)) + 1)
-        te = np.append(te[te < t1 - 1e-9], t1)
-        sol = solve_ivp(rhs, (t0, t1), x, method="LSODA", t_eval=te, args=(sc,),
-                        rtol=rtol, atol=rtol, max_step=2e-3)  # fmt: skip
-        if not sol.success:
-            raise RuntimeError(sol.message)
-        ts.append(sol.t)
-        xs.append(sol.y.T)
-        x = sol.y[:, -1]
-    t = np.concatenate(ts)
-    X = np.vstack(xs)
+    c = pieces.cuts(t_end, tc, sc.corners)
+    spans = [(a, b, (sc,)) for a, b in zip(c[:-1], c[1:], strict=True)]
+    t, X, _ = pieces.integrate(rhs, x, spans, dt_out, rtol, max_step=2e-3)
     sig: dict[str, list[float]] = {}
     for ti, xi in zip(t, X, strict=True):
         p, xb, eff = _effective(sc, xi)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+import pieces
 from cardio_ref import netlist_params
 
 from circsim.results.waveforms import Result
@@ -135,46 +136,21 @@ def rhs(t: float, x: np.ndarray, p: Params, tm0: float, t0: float) -> np.ndarray
 
 
 def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e-9) -> Result:
-    from scipy.integrate import solve_ivp
-
+    """Integrate piece by piece between the corners of every beat (pieces.py)."""
     tc = p.tc
-    cuts = corners(p)
-    x = np.array(x0, dtype=float)
-    ts, xs, tms = [np.array([0.0])], [x[None, :]], [np.array([0.0])]
+    ends = corners(p)[1:] + [tc]
+    spans, beats = [], []
     k = 0
-    t0 = 0.0
-    while t0 < t_end - 1e-12:
+    while k * tc < t_end - 1e-12:
         beat = k * tc
-        for i in range(len(cuts)):
-            hi = beat + (cuts[i + 1] if i + 1 < len(cuts) else tc)
-            hi = min(hi, t_end)
-            if hi <= t0 + 1e-12:
-                continue
-            te = np.arange(math.ceil(t0 / dt_out + 1e-9), math.floor(hi / dt_out - 1e-9) + 1)
-            te = np.append(te * dt_out, hi)
-            te = te[te > t0]
-            sol = solve_ivp(
-                rhs,
-                (t0, hi),
-                x,
-                method="LSODA",
-                t_eval=te,
-                args=(p, t0 - beat, t0),
-                rtol=rtol,
-                atol=rtol,
-                max_step=1e-3,
-            )
-            if not sol.success:
-                raise RuntimeError(sol.message)
-            ts.append(sol.t)
-            xs.append(sol.y.T)
-            tms.append(sol.t - beat)
-            x = sol.y[:, -1]
-            t0 = hi
+        for lo, hi in zip(corners(p), ends, strict=True):
+            lo, hi = beat + lo, min(beat + hi, t_end)
+            if hi > lo + 1e-12:
+                spans.append((lo, hi, (p, lo - beat, lo)))
+                beats.append(beat)
         k += 1
-    t = np.concatenate(ts)
-    X = np.vstack(xs)
-    tm = np.concatenate(tms)
+    t, X, piece = pieces.integrate(rhs, x0, spans, dt_out, rtol, max_step=1e-3)
+    tm = t - np.asarray(beats)[piece]  # the time in each row's own beat
     # the points on a corner hold the left limit, as circsim's do (a jump of E happens
     # after them): evaluate each at its piece's own time in the beat
     F = [flows(p, a, xi) for a, xi in zip(tm, X, strict=True)]

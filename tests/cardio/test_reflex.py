@@ -32,7 +32,7 @@ REFLEX_START = tuple(f"RFX_{k}" for k in "Y FES2 FES5 FEV DE DR DV DTS DTV".spli
 def at_rest(pressure: float) -> dict[str, float]:
     """The reflex's resting state at a constant pressure as RFX_* overrides: a start the
     loop is not settled on, so the reflex moves the heart rate."""
-    s = R.reflex_steady_state(R.Params(), pressure)
+    s = R.reflex_steady_state(R.Params().reflex, pressure)
     chains = (s[0], s[1], s[9], s[17], *s[25:30])
     return dict(zip(REFLEX_START, (float(c) for c in chains), strict=True))
 
