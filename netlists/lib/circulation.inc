@@ -10,6 +10,8 @@
 * this body runs circulation.cir exactly (tests/cardio/test_scenarios.py holds the two
 * equal). Every equation, parameter and source: docs/cardio-models.md, "The full
 * circulation"; the scenario hooks: "Scenarios on the full circulation".
+* With the reflex at its settled rest: lib/circulation_reflex.inc (this body, REFLEX=1
+* and the closed loop's state), which circulation_reflex.cir and hemorrhage.cir include.
 * Nodes the scenarios attach to: lv, sa (an LVAD from the LV to the aorta), the vessel
 * nodes (a bleeding current source), th (the intrathoracic pressure, a pump's ref pin).
 * Hooks (.PARAM, defaults = the normal adult):
