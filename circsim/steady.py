@@ -133,6 +133,12 @@ class BeatMap:
         self.beats = 0
         self.signals = [s.signal for s in self.states]
         self._index = {s.element: k for k, s in enumerate(self.states)}
+        self._wraps = _time_varying_capacitors(circuit, self._index)
+        # what a time-varying C reads, recorded with the states so its value at the end of a
+        # beat can be evaluated
+        self._record = list(
+            dict.fromkeys([*self.signals, *(n for _, _, names in self._wraps for n in names)])
+        )
 
     def _tran(self, beats: int) -> C.Tran:
         return C.Tran(
@@ -173,7 +179,9 @@ class BeatMap:
         c = self._circuit(x, beats)
         self.beats += beats
         if outputs is None and not default_outputs:
-            outputs = self.signals
+            outputs = self._record
+        elif outputs is not None:
+            outputs = list(dict.fromkeys([*outputs, *self._record]))
         return api.run_circuit(c, outputs=outputs)
 
     def read(self, r: Result, t: float | None = None) -> np.ndarray:
@@ -183,8 +191,25 @@ class BeatMap:
         return np.array([float(np.interp(t, r.time, r[s])) for s in self.signals])
 
     def end_state(self, r: Result) -> np.ndarray:
-        """The state one period into a run: x(T), the beat map's value."""
-        return self.read(r, self.period) if r.time[-1] > self.period * (1 + 1e-12) else self.read(r)
+        """The state one period into a run: x(T), the beat map's value, with the voltage of
+        a capacitor whose C reads the time given as the one that keeps its charge across
+        the restart at t = 0 (`_charge_kept`)."""
+        if r.time[-1] > self.period * (1 + 1e-12):
+            return self._charge_kept(r, self.read(r, self.period), self.period)
+        return self._charge_kept(r, self.read(r), float(r.time[-1]))
+
+    def _charge_kept(self, r: Result, g: np.ndarray, t: float) -> np.ndarray:
+        """A beat ends at the left limit of the sources' wrap (MOD(TIME, T) is a corner the
+        step lands on), and the next beat restarts at t = 0 from voltages: a C(t) that
+        jumps at the wrap (a double-Hill activation is not 0 at T) would then gain or lose
+        charge — blood volume — at every restart (seed_model.cir: +3e-4 mL a beat, so
+        its beat map had no fixed point at 1e-6). The voltage carried over is q(T⁻)/C(0)."""
+        for k, f, names in self._wraps:
+            u = tuple(float(np.interp(t, r.time, r[n])) for n in names)
+            c_end, c_start = f.value(t * (1 - 1e-12), u), f.value(0.0, u)
+            if c_start:
+                g[k] *= c_end / c_start
+        return g
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.end_state(self.run(x))
@@ -266,6 +291,23 @@ class PhaseBeatMap(BeatMap):
 
 
 _JOB: dict = {}  # the beat map, set in the parent before forking
+
+
+def _time_varying_capacitors(circuit: C.Circuit, index: Mapping[str, int]):
+    """(state index, compiled C, the signals it reads) of every capacitor whose C is an
+    expression of the time (the others keep C across a restart)."""
+    from circsim.expr import compile_expr, depends_on_time, signals_of
+
+    out = []
+    for e in circuit.elements:
+        if not isinstance(e, C.Capacitor) or e.charge is not None or e.name not in index:
+            continue
+        if isinstance(e.value, (int, float)) or not depends_on_time(e.value):
+            continue
+        inputs = signals_of(e.value)
+        names = [f"{q.kind.upper()}({','.join(q.args)})" for q in inputs]
+        out.append((index[e.name], compile_expr(e.value, inputs), names))
+    return out
 
 
 def _one_beat(x: np.ndarray):

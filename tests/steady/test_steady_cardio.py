@@ -71,3 +71,20 @@ def test_newton_in_parallel_is_the_serial_result(monkeypatch):
     assert serial.beats_of_work == parallel.beats_of_work
     assert serial.beats_of_work > 8 + 1  # at least one monodromy of 8 states
     np.testing.assert_allclose(serial.x0, parallel.x0, rtol=1e-9)
+
+
+def test_time_varying_capacitor_keeps_its_charge_across_the_restart():
+    """seed_model.cir's ventricle is a C(t) = 1/E(t) whose double-Hill activation is not 0
+    at the end of the beat, so C jumps at the wrap of MOD(TIME, T). A long run keeps the
+    charge (the blood volume) across the jump; a beat restarted from the end voltage did
+    not (+3e-4 mL a beat: the beat map had no fixed point at 1e-6 and steady failed after
+    230 beats). The steady beat must be the long run's, the volume included."""
+    path = str(NETLISTS / "seed_model.cir")
+    s = steady_state(path)
+    assert s.residual < 1e-6 and s.method == "anderson", s.note
+    c = api.load(path)
+    r = api.run_circuit(BeatMap(c, s.period_s)._circuit(None, 150), outputs=None)
+    report = analyze(r, roles_from_annotations(c.annotations, path), beats=4)
+    for key in ("lv_edv_ml", "lv_esv_ml", "aortic_mean_mmhg", "cardiac_output_l_min"):
+        values = [b.metrics[key] for b in report.beats]
+        assert s.hemo.metrics[key] == pytest.approx(np.mean(values), rel=1e-4), key
