@@ -36,8 +36,11 @@ from circsim.results.waveforms import Result
 TOLERANCE = 1e-6  # cycle-to-cycle change, relative to each state's peak over the beat
 MAX_SHOOTING_BEATS = 30
 FALLBACK_BEATS = 200
-HEMO_BEATS = 3
+OUTPUT_BEATS = 2  # the steady beat and the beat after it (_OutputRun)
 METHODS = ("anderson", "newton")
+# an Anderson iterate whose secant model predicts a residual below SPECULATE·tol is run as
+# the output run (_anderson)
+SPECULATE = 1.0
 # what a steady state cost, after the hemo keys in `--json` and as `circsim sweep --steady`
 # columns
 COST_KEYS = ("period_s", "shooting_iterations", "beats_of_work", "beats_to_converge", "residual")
@@ -211,6 +214,15 @@ class BeatMap:
                 g[k] *= c_end / c_start
         return g
 
+    def beat_end(self, r: Result, beats: int = 1) -> float:
+        """The time the `beats`-th beat of a run ends."""
+        return beats * self.period
+
+    def state_at_end(self, r: Result, beats: int) -> np.ndarray:
+        """The state where the `beats`-th beat of a run ends (its start's phase)."""
+        t = self.beat_end(r, beats)
+        return self._charge_kept(r, self.read(r, t), t)
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.end_state(self.run(x))
 
@@ -280,12 +292,21 @@ class PhaseBeatMap(BeatMap):
         t0, t1, p0, p1 = r.time[i - 1], r.time[i], phi[i - 1], phi[i]
         return float(t0 + (target - p0) * (t1 - t0) / (p1 - p0))
 
-    def end_state(self, r: Result) -> np.ndarray:
-        t = self._crossing(r)
+    def beat_end(self, r: Result, beats: int = 1) -> float:
+        t = self._crossing(r, beats)
         if t is None:
             raise SimulationError("--period auto: the cardiac phase did not complete a beat")
+        return t
+
+    def end_state(self, r: Result) -> np.ndarray:
+        t = self.beat_end(r)
         self.period = t
         g = self.read(r, t)
+        g[self.k_phi] = float(r[self.signals[self.k_phi]][0])
+        return g
+
+    def state_at_end(self, r: Result, beats: int) -> np.ndarray:
+        g = self.read(r, self.beat_end(r, beats))
         g[self.k_phi] = float(r[self.signals[self.k_phi]][0])
         return g
 
@@ -376,6 +397,7 @@ def steady_state(
         circuit = api.load(source, params or None)
     T = period_of(circuit, period)
     beat = PhaseBeatMap(circuit, T) if is_auto(period) else BeatMap(circuit, T)
+    final = _OutputRun(beat, circuit)
     # the first beat from the netlist's own start gives the start and each state's scale
     first = beat.run(None)
     start = beat.read(first, 0.0)
@@ -389,8 +411,13 @@ def steady_state(
         first = beat.run(start)
     scale = np.maximum(np.array([np.max(np.abs(first[s])) for s in beat.signals]), _SCALE_FLOOR)
     g0 = beat.end_state(first)
-    solver = _anderson if method == "anderson" else _newton
-    best, g_best, history, iterations, why = solver(beat, start, g0, scale, tol, max_beats)
+    if method == "anderson":
+        best, g_best, history, iterations, why, steady = _anderson(
+            beat, start, g0, scale, tol, max_beats, final
+        )
+    else:
+        best, g_best, history, iterations, why = _newton(beat, start, g0, scale, tol, max_beats)
+        steady = None
     method_used, note = method, ""
     if why:  # shooting failed: plain beats from the best state found
         note = f"shooting did not converge ({why}); plain beats from its best state"
@@ -400,16 +427,21 @@ def steady_state(
         method_used = "plain beats"
         if not ok:
             raise SimulationError(_failure(beat, best, g_best, scale, tol, note))
-    beats_to_converge = math.ceil(beat.beats - 1e-9)
-    # on from the end of the last beat shot (on the cycle already): the beats that follow
-    # give the steady beat, its own residual, and the hemodynamics
-    best = g_best
-    steady, report = _steady_beat(beat, best, circuit)
-    T = beat.period  # (an autonomous beat's: the last one found)
-    g_check = beat.end_state(steady)
+    if steady is None:
+        # on from the end of the last beat shot (on the cycle already): the output beats
+        # give the steady beat, its own residual, and the hemodynamics
+        beats_to_converge = math.ceil(beat.beats - 1e-9)
+        best = g_best
+        steady = final.run(best)
+        g_check = beat.end_state(steady)
+        residual = float(np.max(np.abs(g_check - best) / scale))
+        history.append(residual)
+    else:  # the converged beat was the first of the output beats already
+        beats_to_converge = math.ceil(beat.beats - (final.beats - 1) - 1e-9)
+        residual = history[-1]
+        beat.end_state(steady)  # (an autonomous beat's period: the converged beat's)
     T = beat.period
-    residual = float(np.max(np.abs(g_check - best) / scale))
-    history.append(residual)
+    report = final.hemo(steady)
     if residual >= tol:  # the beat after the converged one changed more: say so
         note = (note + "; " if note else "") + (
             f"the steady beat's own cycle-to-cycle change is {residual:.3g}, above {tol:g}"
@@ -460,20 +492,27 @@ def steady_variants(
     return out
 
 
-def _anderson(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
+def _anderson(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats, final):
     """Type-II Anderson mixing on the scaled residual f = (g − x)/scale, full memory.
-    Returns (x, g(x), residual history, iterations, why it failed or "")."""
+    An iterate the secant model predicts to converge is simulated as the output run
+    (`final`, SPECULATE): when it converges, its beats are the output and cost nothing
+    more; when not, its second beat is lost (not a pair of the secant history: a beat
+    continued differs from one restarted by up to 3e-5 on seed_model.cir, its first steps
+    — the beat map is the restarted one).
+    Returns (x, g(x), residual history, iterations, why it failed or "", the output
+    run of the converged iterate or None)."""
     xs, gs, fs = [x / scale], [g / scale], [(g - x) / scale]
     res = [float(np.max(np.abs(fs[0])))]
     history = list(res)
     iterations = 0
+    steady = None
     while True:
         best = int(np.argmin(res))
         if res[-1] < tol:
-            return xs[-1] * scale, gs[-1] * scale, history, iterations, ""
+            return xs[-1] * scale, gs[-1] * scale, history, iterations, "", steady
         if beat.beats >= max_beats:
-            why = f"{beat.beats} beats, residual {res[best]:.3g}"
-            return xs[best] * scale, gs[best] * scale, history, iterations, why
+            why = f"{beat.beats:g} beats, residual {res[best]:.3g}"
+            return xs[best] * scale, gs[best] * scale, history, iterations, why, None
         if res[-1] > 10 * res[best]:
             # a bad secant step: forget the secants, go on from the best beat
             xs, gs, fs, res = [xs[best]], [gs[best]], [fs[best]], [res[best]]
@@ -481,17 +520,29 @@ def _anderson(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats
         m = len(fs) - 1
         if m == 0:
             y = gs[-1]
+            predicted = res[-1]
         else:
             dF = np.column_stack([fs[j + 1] - fs[j] for j in range(m)])
             dG = np.column_stack([gs[j + 1] - gs[j] for j in range(m)])
             gamma = np.linalg.lstsq(dF, fs[-1], rcond=1e-12)[0]
             y = gs[-1] - dG @ gamma
-        gy = beat(y * scale) / scale
-        xs.append(y)
-        gs.append(gy)
-        fs.append(gy - y)
-        res.append(float(np.max(np.abs(fs[-1]))))
-        history.append(res[-1])
+            # the last contraction again (the secant model's own prediction, the least-
+            # squares residual, was optimistic: on cardiovascular.cir at HR 90 it cost a beat)
+            predicted = res[-1] * min(1.0, res[-1] / res[-2])
+        if predicted < SPECULATE * tol:
+            run = final.run(y * scale)
+            g1 = beat.end_state(run) / scale
+            pairs = [(y, g1)]
+            if np.max(np.abs(g1 - y)) < tol:
+                steady = run
+        else:
+            pairs = [(y, beat(y * scale) / scale)]
+        for yy, gy in pairs:
+            xs.append(yy)
+            gs.append(gy)
+            fs.append(gy - yy)
+            res.append(float(np.max(np.abs(fs[-1]))))
+            history.append(res[-1])
 
 
 def _newton(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats):
@@ -565,22 +616,61 @@ def _failure(beat: BeatMap, x, g, scale, tol, note) -> str:
     return "\n".join(lines)
 
 
-def _steady_beat(beat: BeatMap, x: np.ndarray, circuit: C.Circuit):
-    """HEMO_BEATS beats from the steady state with the netlist's outputs (plus the
-    states): the first is the steady beat; the hemodynamics are those of the last complete
-    beat, away from the UIC start (whose first steps differ from a continued run's and
-    move a metric read at the beat's onset, the EDP, by ~1e-3; a record joined from the
-    last beat shot and two fresh beats moved it by up to 1e-2: the restart between them,
-    not the record's edge, is what matters)."""
-    from circsim.hemo import analyze, roles_from_annotations
+class _OutputRun:
+    """The run the outputs come from: OUTPUT_BEATS beats from a state on the cycle with the
+    netlist's outputs (plus the states), one when the netlist has no hemodynamic roles.
+    Its first beat is the steady beat; the hemodynamics are those of its second beat, the
+    one away from the UIC start (whose first steps differ from a continued run's and move
+    a metric read at the beat's onset, the EDP, by up to 1e-2: the restart, not the
+    record's edge, is what matters), read on that beat repeated (`_periodic`): a steady
+    beat is its own continuation to the tolerance, so the beat after it need not be
+    simulated for its onset to be found."""
 
-    roles = roles_from_annotations(circuit.annotations, circuit.source or "<netlist>")
-    outputs = None
-    if circuit.outputs is not None:
-        outputs = list(dict.fromkeys([*circuit.outputs, *beat.signals]))
-    r = beat.run(x, HEMO_BEATS if roles else 1, outputs=outputs, default_outputs=outputs is None)
-    report = analyze(r, roles, beats=1) if roles else None
-    return r, report
+    def __init__(self, beat: BeatMap, circuit: C.Circuit):
+        from circsim.hemo import roles_from_annotations
+
+        self.beat = beat
+        self.roles = roles_from_annotations(circuit.annotations, circuit.source or "<netlist>")
+        self.outputs = None
+        if circuit.outputs is not None:
+            self.outputs = list(dict.fromkeys([*circuit.outputs, *beat.signals]))
+        self.beats = OUTPUT_BEATS if self.roles else 1
+
+    def run(self, x: np.ndarray) -> Result:
+        return self.beat.run(
+            x, self.beats, outputs=self.outputs, default_outputs=self.outputs is None
+        )
+
+    def hemo(self, r: Result):
+        from circsim.hemo import analyze
+
+        if not self.roles:
+            return None
+        t1, t2 = self.beat.beat_end(r, 1), self.beat.beat_end(r, 2)
+        report = analyze(_periodic(r, t1, t2), self.roles, beats=1)
+        # the copies are equal by construction: their change says nothing (`residual` does)
+        report.metrics["cycle_to_cycle_change"] = None
+        return report
+
+
+def _periodic(r: Result, t1: float, t2: float, copies: int = 3) -> Result:
+    """The run's beat [t1, t2] repeated `copies` times from t = 0 (each copy's first point
+    left out: it is the previous copy's last to the tolerance)."""
+    t = np.asarray(r.time)
+    eps = 1e-9 * t2
+    seg = np.nonzero((t >= t1 - eps) & (t <= t2 + eps))[0]
+    period = float(t[seg[-1]] - t[seg[0]])
+    tail = seg[1:]
+    idx = np.concatenate([seg] + [tail] * (copies - 1))
+    shift = np.concatenate(
+        [np.zeros(seg.size)] + [np.full(tail.size, k * period) for k in range(1, copies)]
+    )
+    return dataclasses.replace(
+        r,
+        time=t[idx] - t[seg[0]] + shift,
+        signals={k: np.asarray(v)[idx] for k, v in r.signals.items()},
+        analyses={},
+    )
 
 
 def _first_beat(r: Result, T: float) -> Result:
