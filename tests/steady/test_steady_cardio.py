@@ -88,3 +88,30 @@ def test_time_varying_capacitor_keeps_its_charge_across_the_restart():
     for key in ("lv_edv_ml", "lv_esv_ml", "aortic_mean_mmhg", "cardiac_output_l_min"):
         values = [b.metrics[key] for b in report.beats]
         assert s.hemo.metrics[key] == pytest.approx(np.mean(values), rel=1e-4), key
+
+
+# the closed loops that reach the cycle within 10 beats of work from their own start
+# (docs/steady.md's table; circulation_reflex.cir, hemorrhage.cir and seed_model.cir do not)
+WITHIN_10 = [
+    "aortic_stenosis.cir",
+    "cardiovascular.cir",
+    "circulation.cir",
+    "diastolic_dysfunction.cir",
+    "heart_failure.cir",
+    "hypertension.cir",
+    "lvad.cir",
+    "lvad_speed_ramp.cir",
+    "mitral_regurgitation.cir",
+    "simaan2009.cir",
+    "smith2004.cir",
+    "ventricle_bench.cir",
+]
+
+
+@pytest.mark.parametrize("name", WITHIN_10)
+def test_closed_loop_reaches_the_cycle_within_10_beats_of_work(name):
+    # beats_of_work is a count of simulated beats (the first, the iterates, the output
+    # beats), deterministic for a netlist: issue 15's target
+    s = steady_state(str(NETLISTS / name))
+    assert s.residual < 1e-6 and s.method == "anderson", s.note
+    assert s.beats_of_work <= 10, s.history
