@@ -46,10 +46,12 @@ SPECULATE = 1.0
 COST_KEYS = ("period_s", "shooting_iterations", "beats_of_work", "beats_to_converge", "residual")
 _SCALE_FLOOR = 1e-9  # a state that stays at zero all beat: an absolute tolerance instead
 # --period auto: the cardiac phase's node (CARDIAC_PHASE's pin phi: beats since the start),
-# how far past the last period found each beat runs (its end is found in the run), and the
-# first period tried when the netlist gives no HR
+# how far past the last period found each beat runs (its end is found in the run: on
+# circulation_reflex.cir the period moved by at most 0.16 % between iterates, so 2 % is
+# ample; 10 % cost 1.5 beats of its 20), and the first period tried when the netlist gives
+# no HR
 PHASE_NODE = "phi"
-AUTO_MARGIN = 0.1
+AUTO_MARGIN = 0.02
 AUTO_FIRST_PERIOD = 1.0
 
 
