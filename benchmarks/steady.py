@@ -22,27 +22,38 @@ import numpy as np
 
 from circsim import api
 from circsim.hemo import analyze, roles_from_annotations
-from circsim.steady import BeatMap, _plain, steady_state
+from circsim.steady import BeatMap, PhaseBeatMap, _plain, steady_state
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSED_LOOPS = [
     "aortic_stenosis",
     "cardiovascular",
     "circulation",
+    "circulation_pathologies",
+    "circulation_reflex",
     "diastolic_dysfunction",
+    "exercise",
     "heart_failure",
+    "hemorrhage",
     "hypertension",
     "lvad",
+    "lvad_hm3",
+    "lvad_speed_ramp",
     "mitral_regurgitation",
+    "rv_failure_lvad",
+    "seed_model",
     "simaan2009",
     "smith2004",
     "ventricle_bench",
 ]
+# the heart rate set by the netlist's own reflex (the cardiac phase): shot with period auto
+AUTO = {"circulation_reflex", "hemorrhage"}
 
 
 def plain_beats(path: str, params: dict, period: float, tol: float, limit: int):
     """Plain beats of the same beat map from the netlist's start: (beats, converged)."""
-    beat = BeatMap(api.load(path, params or None), period)
+    kind = PhaseBeatMap if Path(path).stem in AUTO else BeatMap
+    beat = kind(api.load(path, params or None), period)
     first = beat.run(None)
     scale = np.maximum([np.max(np.abs(first[s])) for s in beat.signals], 1e-9)
     history: list[float] = []
@@ -70,7 +81,7 @@ def main() -> None:
     )
     for path in args.netlists:
         t0 = time.perf_counter()
-        s = steady_state(str(ROOT / path), **params)
+        s = steady_state(str(ROOT / path), "auto" if Path(path).stem in AUTO else None, **params)
         t_steady = time.perf_counter() - t0
         t0 = time.perf_counter()
         n_plain, ok = plain_beats(str(ROOT / path), params, s.period_s, 1e-6, args.limit)
