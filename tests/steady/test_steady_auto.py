@@ -46,7 +46,9 @@ def _long_run(seconds: float, **params):
 def test_autonomous_beat_from_the_netlists_start():
     s = steady_state(NETLIST, "auto")
     assert s.residual < 1e-6 and s.method == "anderson", s.note
-    assert s.beats_to_converge <= 30
+    # issue 15's 10 is not met by this loop (docs/steady.md: twelve multipliers above 0.3);
+    # 19 beats of work measured on 2026-12-18, locked with one beat of slack
+    assert s.beats_of_work <= 20, s.history
     res, period = _long_run(60.0)
     assert s.period_s == pytest.approx(period, rel=1e-5)
     m = analyze(res, roles(), beats=1).metrics
