@@ -38,8 +38,8 @@ MAX_SHOOTING_BEATS = 30
 FALLBACK_BEATS = 200
 OUTPUT_BEATS = 2  # the steady beat and the beat after it (_OutputRun)
 METHODS = ("anderson", "newton")
-# an Anderson iterate whose secant model predicts a residual below SPECULATE·tol is run as
-# the output run (_anderson)
+# an Anderson iterate predicted (by the last contraction) to reach a residual below
+# SPECULATE·tol is run as the output run (_anderson)
 SPECULATE = 1.0
 # what a steady state cost, after the hemo keys in `--json` and as `circsim sweep --steady`
 # columns
@@ -496,7 +496,7 @@ def steady_variants(
 
 def _anderson(beat: BeatMap, x: np.ndarray, g: np.ndarray, scale, tol, max_beats, final):
     """Type-II Anderson mixing on the scaled residual f = (g − x)/scale, full memory.
-    An iterate the secant model predicts to converge is simulated as the output run
+    An iterate the last contraction predicts to converge is simulated as the output run
     (`final`, SPECULATE): when it converges, its beats are the output and cost nothing
     more; when not, its second beat is lost (not a pair of the secant history: a beat
     continued differs from one restarted by up to 3e-5 on seed_model.cir, its first steps
