@@ -37,7 +37,7 @@ from circsim.circuit import (
 )
 from circsim.elaborate import conditionals as cond
 from circsim.elaborate import directives as dirs
-from circsim.elaborate import stepdev
+from circsim.elaborate import ranges, stepdev
 from circsim.elaborate.expressions import Scope
 from circsim.elaborate.include import expand
 from circsim.elaborate.models import build_model
@@ -265,7 +265,10 @@ class Elaborator:
             d.name: values[d.name] for d in defs if d.name in values and d.name not in hidden
         }
         scope = Scope(params=values, funcs=funcs, global_nodes=global_nodes, body=top)
+        scope.origins = self._origins(defs, scope)
         self._global_scope = scope
+        # a value out of its range is the cause of what fails after it: said first, alone
+        out_of_range = ranges.check(top.ranges, scope)
         memo: dict[int, int] = {}
         size = flattened_size(top, memo, set())
         if size > MAX_ELEMENTS:
@@ -287,10 +290,13 @@ class Elaborator:
             self.errors.append(ElaborationError(why, where))
             raise MultipleErrors(self.errors) if len(self.errors) > 1 else self.errors[0]
         try:
-            self.instantiate(top, scope, 0, [])
-            self.directives(top, scope)
-            self.check()
-            self._note_held_ics()
+            if out_of_range:
+                self.errors[:] = out_of_range
+            else:
+                self.instantiate(top, scope, 0, [])
+                self.directives(top, scope)
+                self.check()
+                self._note_held_ics()
         except _TooMany:
             pass
         except _Fatal as fatal:
@@ -322,6 +328,16 @@ class Elaborator:
             "start from the values in every simulator; docs/semantics.md)",
             held[0].pos,
         )
+
+    def _origins(self, defs, scope: Scope) -> dict:
+        """Where each top-level parameter's value was set (ranges.Origin), for the notes
+        of a `.RANGE` violation."""
+        out = {d.name: ranges.Origin("param", d.name, d.text, d.value_pos, scope) for d in defs}
+        for k, v in (self.overrides or {}).items():
+            d = out.get(k.lower())
+            at = f" (its .PARAM is at {d.pos})" if d is not None else ""
+            out[k.lower()] = ranges.Origin("override", k.lower(), f"{float(v):g}", None, who=at)
+        return out
 
     def _global_params(self, top: Body, errors: list[CircsimError]):
         """(definitions, values, functions) of the top level's `.param`/`.func`."""

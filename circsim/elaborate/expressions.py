@@ -36,6 +36,8 @@ class Scope:
     ports: dict[str, str] = field(default_factory=dict)
     global_nodes: frozenset[str] = frozenset()
     body: Any = None  # the subckt.Body being elaborated (for model and subckt lookup)
+    # parameter -> ranges.Origin: where its value was set, for a `.RANGE` violation's notes
+    origins: dict[str, Any] = field(default_factory=dict)
 
     def node(self, name: str) -> str:
         """The elaborated name of a node written `name` in this scope."""

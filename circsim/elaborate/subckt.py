@@ -42,6 +42,7 @@ class Body:
     models: dict[str, Card] = field(default_factory=dict)
     subckts: dict[str, Body] = field(default_factory=dict)
     directives: list[Card] = field(default_factory=list)
+    ranges: list[Card] = field(default_factory=list)  # `.RANGE` cards (ranges.py)
     parent: Body | None = None
 
     def find_subckt(self, name: str) -> Body | None:
@@ -146,6 +147,8 @@ def collect(cards: list[Card], errors: list[CircsimError], warnings: list[Diagno
                 b.params.append(card)
             elif nm == ".func":
                 b.funcs.append(card)
+            elif nm == ".range":
+                b.ranges.append(card)
             elif nm == ".model":
                 from circsim.elaborate.models import model_name
 
@@ -184,6 +187,7 @@ def instance_scope(
     funcs_of,
 ) -> Scope:
     """The scope inside instance `card` of subcircuit `sub`."""
+    from circsim.elaborate import ranges
     from circsim.elaborate.params import param_defs, resolve_params
 
     if len(port_words) != len(sub.ports):
@@ -217,6 +221,21 @@ def instance_scope(
                 f"parameter {name} must be a constant; {not_constant_reason(v)}", f.pos
             )
         given[name] = v
+    origins = dict(caller.origins)
+    for name, f, _ in assignments:
+        who = card.name.upper()
+        origins[name] = ranges.Origin("given", name, card.raw(f.start, f.end), f, caller, who)
+    inner = Scope(
+        params=values,
+        prefix=prefix,
+        ports=ports,
+        global_nodes=caller.global_nodes,
+        origins=origins,
+    )
+    where = f" of .SUBCKT {sub.name}"
+    if sub.ranges and given:  # the given values first: the defaults may be computed from them
+        values.update(given)
+        _raise_first(ranges.check(sub.ranges, inner, only=set(given), where=where), errors)
     # Defaults may refer to globals and to each other; instance values win.
     default_defs = [
         ParamDef(name, sub_card_text(f), pos, f.pos)
@@ -229,13 +248,22 @@ def instance_scope(
     warnings: list[Diagnostic] = []
     local = [d for c in sub.params for d in param_defs(c, warnings)]
     values = resolve_params(local, values, funcs, errors)
-    return Scope(
-        params=values,
-        funcs=funcs,
-        prefix=prefix,
-        ports=ports,
-        global_nodes=caller.global_nodes,
-    )
+    inner.params, inner.funcs = values, funcs
+    for d in default_defs:
+        origins[d.name] = ranges.Origin("default", d.name, d.text, d.value_pos, inner, sub.name)
+    for d in local:
+        origins[d.name] = ranges.Origin("param", d.name, d.text, d.value_pos, inner)
+    if sub.ranges:
+        _raise_first(ranges.check(sub.ranges, inner, where=where), errors)
+    return inner
+
+
+def _raise_first(found: list[CircsimError], errors: list[CircsimError]) -> None:
+    """Raise the first `.RANGE` violation (the instance is not built on a value out of its
+    range), the others reported beside it."""
+    if found:
+        errors.extend(found[1:])
+        raise found[0]
 
 
 def sub_card_text(f: Field) -> str:

@@ -24,6 +24,7 @@ import re
 from collections.abc import Iterable, Mapping
 
 from circsim.circuit import Circuit
+from circsim.elaborate import ranges
 from circsim.elaborate.elaborator import Elaborator
 from circsim.elaborate.params import check_overrides, param_defs, resolve_params
 from circsim.errors import CircsimError, Diagnostic
@@ -172,6 +173,8 @@ class VariantPlan:
         if errors:
             raise errors[0]
         scope = dataclasses.replace(scope0, params=params)
+        if out_of_range := ranges.check(elab._top.ranges, scope):
+            raise out_of_range[0]  # the full elaboration says it, with the notes
         c = copy.copy(self.base)
         hidden = elab._device_steps  # as the full elaboration: not a deck .PARAM
         c.params = {
