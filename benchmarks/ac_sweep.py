@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -97,7 +98,11 @@ def ngspice_time(text: str, n: int, command: str = "run") -> float | None:
     if exe is None:
         return None
     with tempfile.TemporaryDirectory() as d:
+        # ngspice stops at circsim's .RANGE cards (docs/language.md): a copy without them
+        lib = Path(d) / LIB.name
+        lib.write_text(re.sub(r"(?im)^\.range\b.*\n", "", LIB.read_text()))
         path = Path(d) / "deck.cir"
+        text = text.replace(str(LIB), str(lib))
         path.write_text(text.replace(".END", f".control\n{command}\n.endc\n.END"))
         times = []
         for _ in range(n):

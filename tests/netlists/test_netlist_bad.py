@@ -322,11 +322,16 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert main(["check", str(path), "--param", "A=2k"]) == 0
 
 
-def test_a_parameter_that_divides_by_zero_says_so(capsys):
-    """`--param HR=0` makes the period 60/HR infinite: the error says that the library's
-    parameter divides by zero with hr=0, not that it depends on time or signals."""
-    netlist = Path(__file__).resolve().parents[2] / "netlists" / "cardiovascular.cir"
-    assert main(["check", str(netlist), "--param", "HR=0"]) == 1
+def test_a_parameter_that_divides_by_zero_says_so(tmp_path, capsys):
+    """A default such as TMAX={0.2+0.15*60/HR} with hr=0 and no .RANGE to catch it first:
+    the error says that the parameter divides by zero with hr=0, not that it depends on
+    time or signals (the shipped models state HR > 0: tests/netlists/test_ranges.py)."""
+    path = tmp_path / "t.cir"
+    path.write_text(
+        "t\n.SUBCKT LV a PARAMS: HR=75 TMAX={0.2+0.15*60/HR}\nR1 a 0 {TMAX}\n.ENDS\n"
+        ".PARAM HR=75\nV1 a 0 1\nX1 a LV PARAMS: HR={HR}\n.TRAN 1m 10m\n.END\n"
+    )
+    assert main(["check", str(path), "--param", "HR=0"]) == 1
     err = capsys.readouterr().err
     assert "cannot be evaluated: division by zero (with hr=0)" in err
     assert "depends on time" not in err

@@ -330,10 +330,30 @@ def ngspice_deck(text: str, signals: list[str], translations=(), tmax=None) -> s
     return "\n".join(body) + "\n"
 
 
+_INCLUDE = re.compile(r'^(\.include\s+)"([^"]+)"', re.IGNORECASE | re.MULTILINE)
+_RANGE_CARD = re.compile(r"^\.range\b.*\n(?:\+.*\n)*", re.IGNORECASE | re.MULTILINE)
+
+
+def _without_ranges(deck: str, workdir: Path) -> str:
+    """The deck with circsim's `.RANGE` cards left out, in it and in the files it includes
+    (copies in `workdir`): ngspice stops at a dot card it does not know (docs/language.md)."""
+
+    def copy(m: re.Match) -> str:
+        src = Path(m.group(2))
+        text = src.read_text() if src.is_file() else ""
+        if not _RANGE_CARD.search(text):
+            return m.group(0)
+        dst = workdir / f"norange_{src.name}"
+        dst.write_text(_RANGE_CARD.sub("", text))
+        return f'{m.group(1)}"{dst}"'
+
+    return _RANGE_CARD.sub("", _INCLUDE.sub(copy, deck if deck.endswith("\n") else deck + "\n"))
+
+
 def run_ngspice(deck: str, workdir: Path, name: str = "ref") -> Result:
     exe = require_ngspice()
     out = workdir / f"{name}.raw"
-    deck_text = deck.replace(OUT_TOKEN, str(out))
+    deck_text = _without_ranges(deck.replace(OUT_TOKEN, str(out)), workdir)
     cir = workdir / f"{name}_ngspice.cir"
     cir.write_text(deck_text)
     proc = subprocess.run(

@@ -1,7 +1,8 @@
 """The same cardiovascular sweep (`--hemo`, a 1.8 s cut of netlists/cardiovascular.cir, two
-runs failing on a negative filling resistance) serially, on 2 local worker processes and on
-a Dask LocalCluster on loopback gives identical tables apart from wall time; a row's metrics
-are those of `circsim.hemo.analyze` on a separate `simulate` of the same parameters."""
+runs failing on a negative filling resistance, which the library's `.RANGE R > 0` refuses)
+serially, on 2 local worker processes and on a Dask LocalCluster on loopback gives identical
+tables apart from wall time; a row's metrics are those of `circsim.hemo.analyze` on a
+separate `simulate` of the same parameters."""
 
 from __future__ import annotations
 
@@ -34,7 +35,11 @@ def test_serial_table(serial):
         ("4", "0.005", "80.0"),
     ]
     assert [r["status"] for r in serial] == ["error", "error", "ok", "ok"]
-    assert all("chattering" in r["error"] for r in serial[:2])
+    # refused before the run (it used to run into "valve chattering"): the value, the rule
+    assert all(
+        "parameter r = -1 is out of its range (R > 0): X_MV gives r={RV}" in r["error"]
+        for r in serial[:2]
+    )
     assert list(serial[0])[7:] == list(KEYS)
     for r in serial[2:]:
         # a heart rate parameter of 70 or 80 bpm is what the beat detector measures
