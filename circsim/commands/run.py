@@ -150,7 +150,12 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if progress is not None:
                 progress.close()
-        files.close()
+        bars = []
+        try:
+            files.close(_write_progress(args, bars))  # a raw file is written here, whole
+        finally:
+            for bar in bars:
+                bar.close()
         written = files.written
     if circuit.control_writes:
         from circsim.results.control_files import write_control_files
@@ -429,9 +434,10 @@ def _progress(force: bool, desc: str = "tran", unit: str = "s") -> _Progress | N
 
 
 def _write_progress(args, bars: list):
-    """The CSV writer's progress for each file of a run written when it is done (a
-    `.STEP`'s long table: 200 MB take seconds), as the transient's bar: on a terminal or
-    with --progress, not with -q. The bars are collected in `bars` to be closed."""
+    """The writer's progress for each file of a run written when it is done (a `.STEP`'s
+    long CSV table, any raw file: 200 MB take seconds), as the transient's bar: on a
+    terminal or with --progress, not with -q. The bars are collected in `bars` to be
+    closed."""
     if args.quiet:
         return None
 

@@ -76,11 +76,13 @@ class AnalysisFiles:
         if partial is not None:
             self.partials[key] = partial
 
-    def close(self) -> None:
-        """Put the raw file in place (as `*.partial.raw` when an analysis failed)."""
+    def close(self, progress: Callable[[Path], Callable] | None = None) -> None:
+        """Put the raw file in place (as `*.partial.raw` when an analysis failed);
+        `progress(path)` gives its writer's `progress`, as write_stepped's."""
         if self._raw is None:
             return
-        path = self._raw.close(not self._failed)
+        tell = None if progress is None else progress(self._raw.path)
+        path = self._raw.close(not self._failed, tell)
         if path is None:
             return
         for key in self.paths:  # after a failure, all of them are in *.partial.raw
@@ -92,7 +94,8 @@ def write_stepped(
 ) -> dict[str, Path]:
     """The files of a `.STEP` run, once every variant is done: each analysis's runs in
     long format (CSV, a `run` column) or one plot per run and analysis (raw).
-    `progress(path)` gives the CSV writer's `progress` for that file (csv_io.write_csv)."""
+    `progress(path)` gives the writer's `progress` for that file (csv_io.write_csv's,
+    raw_io.write_raw's)."""
     analyses = result.analyses or {result.analysis: result}
     paths = output_paths(out, fmt, list(analyses))
     if fmt == "csv":
@@ -103,5 +106,6 @@ def write_stepped(
     else:
         from circsim.results.raw_io import write_raw
 
-        write_raw(list(analyses.values()), out, binary=(fmt == "rawbin"))
+        tell = None if progress is None else progress(out)
+        write_raw(list(analyses.values()), out, binary=(fmt == "rawbin"), progress=tell)
     return paths

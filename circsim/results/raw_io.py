@@ -33,6 +33,8 @@ from circsim.results.outfile import OutputFile, in_place, partial_name
 from circsim.results.readers.base import OutputError, open_for_writing
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from circsim.results.waveforms import Result
 
 _V = re.compile(r"^\s*v\s*\((.*)\)\s*$", re.I)
@@ -127,17 +129,17 @@ def _ascii_points(data: np.ndarray, start_index: int = 0) -> str:
     return "".join(out)
 
 
-def _complex_points(data: np.ndarray) -> str:
+def _complex_points(data: np.ndarray, start_index: int = 0) -> str:
     """ngspice's complex `Values:` layout: `index\tre,im` then `\tre,im` lines per point."""
     out = []
-    for k, row in enumerate(data.tolist()):
+    for k, row in enumerate(data.tolist(), start=start_index):
         out.append(f" {k}\t{row[0].real:.15e},{row[0].imag:.15e}\n")
         out.extend(f"\t{v.real:.15e},{v.imag:.15e}\n" for v in row[1:])
         out.append("\n")
     return "".join(out)
 
 
-def _write_plot(f, r: Result, binary: bool, title: str = "") -> None:
+def _write_plot(f, r: Result, binary: bool, title: str = "", progress=None) -> None:
     names = r.names
     units = [r.units.get(n) for n in names]
     plotname, scale = plot_layout(r)
@@ -161,21 +163,53 @@ def _write_plot(f, r: Result, binary: bool, title: str = "") -> None:
     f.write(head.encode("ascii", "replace"))
     if binary:  # point-major little-endian; complex as (re, im) float64 pairs
         f.write(np.ascontiguousarray(data, dtype="<c16" if ac else "<f8").tobytes())
-    else:
-        f.write((_complex_points(data) if ac else _ascii_points(data)).encode("ascii"))
+        if progress is not None:
+            progress(n)
+        return
+    # ASCII is the slow form (a 600 s run takes seconds): in blocks, each one told
+    for k in range(0, n, _ASCII_BLOCK):
+        block = data[k : k + _ASCII_BLOCK]
+        text = _complex_points(block, k) if ac else _ascii_points(block, k)
+        f.write(text.encode("ascii"))
+        if progress is not None:
+            progress(len(block))
 
 
-def write_raw(result: Result | list[Result], path: str | Path, binary: bool = False) -> None:
+_ASCII_BLOCK = 20000  # points per block of an ASCII plot (and per progress report)
+
+
+def _counter(progress, total: int):
+    """`progress(done, total)` (csv_io.write_csv's protocol) as a per-block `tell(k)`."""
+    if progress is None:
+        return None
+    done = 0
+
+    def tell(k: int) -> None:
+        nonlocal done
+        done += k
+        progress(done, total)
+
+    return tell
+
+
+def write_raw(
+    result: Result | list[Result],
+    path: str | Path,
+    binary: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> None:
     """Write `result` as a SPICE3 rawfile: one plot per run of a stepped result (and per
     outer value of a nested `.DC`); a list of Results (several analyses) one after the
-    other in one file."""
+    other in one file. `progress(points_written, points_total)` is told as the points go
+    out, as csv_io.write_csv tells its rows."""
     from circsim.results.csv_io import flat_runs
 
     results = result if isinstance(result, list) else [result]
+    plots = [(r, res.title) for res in results for r in flat_runs(res)]
+    tell = _counter(progress, sum(len(r.time) for r, _ in plots))
     with OutputFile(path, text=False) as f:  # in place only when complete
-        for res in results:
-            for r in flat_runs(res):
-                _write_plot(f, r, binary, res.title)
+        for r, title in plots:
+            _write_plot(f, r, binary, title, tell)
 
 
 _PIECES = itertools.count()  # several held sinks of one file each need their own points
@@ -285,8 +319,9 @@ class RawSink:
         finally:
             self.discard()
 
-    def write_plot(self, out) -> None:
-        """The plot (header, then the kept points) into the open binary file `out`."""
+    def write_plot(self, out, tell=None) -> None:
+        """The plot (header, then the kept points) into the open binary file `out`;
+        `tell(k)` after each block of k points."""
         if self._tmp_path is None:
             return
         nvar = len(self.names) + 1
@@ -310,6 +345,8 @@ class RawSink:
                     block = np.frombuffer(chunk, dtype="<f8").reshape(-1, nvar)
                     out.write(_ascii_points(block, index).encode("ascii"))
                     index += block.shape[0]
+                if tell is not None:
+                    tell(len(chunk) // (8 * nvar))
 
     def discard(self) -> None:
         """Remove the kept points."""
@@ -339,7 +376,8 @@ class RawPlots:
     def add(self, result: Result) -> None:
         self._items.append(result)
 
-    def close(self, ok: bool) -> Path | None:
+    def close(self, ok: bool, progress: Callable[[int, int], None] | None = None) -> Path | None:
+        """See the class docstring; `progress(points_written, points_total)` as write_raw."""
         from circsim.results.csv_io import flat_runs
 
         items = [i for i in self._items if not (isinstance(i, RawSink) and not i.points)]
@@ -347,14 +385,19 @@ class RawPlots:
             self._discard()
             return None
         target = self.path if ok else partial_name(self.path)
+        total = sum(
+            i.points if isinstance(i, RawSink) else sum(len(r.time) for r in flat_runs(i))
+            for i in items
+        )
+        tell = _counter(progress, total)
         try:
             with OutputFile(target, text=False) as f:
                 for item in items:
                     if isinstance(item, RawSink):
-                        item.write_plot(f)
+                        item.write_plot(f, tell)
                     else:
                         for r in flat_runs(item):
-                            _write_plot(f, r, self.binary, item.title or self.title)
+                            _write_plot(f, r, self.binary, item.title or self.title, tell)
         finally:
             self._discard()
         if not ok:

@@ -100,3 +100,48 @@ def test_the_csv_writer_tells_every_row_it_writes(tmp_path, monkeypatch):
         assert len(calls) > 3 and {n for _, n in calls} == {total}
         done = [d for d, _ in calls]
         assert done == sorted(set(done)) and done[-1] == total
+
+
+@pytest.mark.parametrize("fmt", ["raw", "rawbin"])
+def test_a_raw_file_shows_its_writing_as_a_csv_does(netlist, capsys, fmt):
+    """A raw file is assembled when the run is done (its header needs the point count):
+    that write has a bar of its own, counted in points, as the stepped CSV's rows."""
+    from circsim.results.readers import read
+
+    assert main(["run", str(netlist), "-o", "rc.raw", "--format", fmt, "--progress"]) == 0
+    err = capsys.readouterr().err
+    points = len(read(netlist.parent / "rc.raw").time)
+    shown = re.findall(r"writing rc\.raw +(\d+)%\|[^|]*\| (\S+)/(\S+) rows", err)
+    assert shown and shown[-1][0] == "100" and shown[-1][1] == shown[-1][2], err
+    assert shown[-1][2] == f"{points / 1000:.2f}k"  # tqdm's count: every point of the file
+    assert main(["run", str(netlist), "-o", "q.raw", "--format", fmt]) == 0  # no terminal
+    assert "writing" not in capsys.readouterr().err
+    assert main(["run", str(netlist), "-o", "q.raw", "--progress", "-q"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_a_stepped_raw_file_shows_its_writing(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.cir").write_text(STEPPED)
+    assert main(["run", "s.cir", "-o", "s.raw", "--progress"]) == 0
+    err = capsys.readouterr().err
+    shown = re.findall(r"writing s\.raw +(\d+)%\|[^|]*\| (\S+)/(\S+) rows", err)
+    assert shown and shown[-1][0] == "100" and shown[-1][1] == shown[-1][2], err
+
+
+def test_the_raw_writer_tells_every_point_and_writes_the_same_file(tmp_path, monkeypatch):
+    import numpy as np
+
+    from circsim.results import raw_io
+    from circsim.results.waveforms import Result
+
+    monkeypatch.setattr(raw_io, "_ASCII_BLOCK", 700)  # many blocks
+    t = np.linspace(0.0, 1.0, 5001)
+    r = Result(time=t, signals={"V(a)": np.sin(t)}, analysis="tran")
+    for binary in (False, True):
+        calls: list[tuple[int, int]] = []
+        raw_io.write_raw(r, tmp_path / "p.raw", binary, lambda d, n, c=calls: c.append((d, n)))
+        raw_io.write_raw(r, tmp_path / "plain.raw", binary)
+        assert (tmp_path / "p.raw").read_bytes() == (tmp_path / "plain.raw").read_bytes()
+        assert calls[-1] == (5001, 5001) and {n for _, n in calls} == {5001}
+        assert len(calls) == (1 if binary else 8)
