@@ -26,8 +26,16 @@ and rewritten the same way: a plain fenced block right after it, marked
 holds lines of the block's output (stdout and stderr of a shell block, stdout of a Python
 block), in order, not necessarily all of them; `...` in a shown line stands for any text,
 and every number in it must be the one printed. Prose beside a snippet quotes no number
-of its run: the number goes in such a block, or beside an expression. This module runs
-code; it does not judge waveforms.
+of its run: the number goes in such a block, or beside an expression.
+
+A number that a page repeats from another file (the README's speed figures, whose home is
+benchmarks/RESULTS.md) is quoted, not copied: a Markdown table right after
+
+    <!-- docs-test: quote benchmarks/RESULTS.md -->
+
+holds rows of that file's tables, each the source's row with the same first cell, word for
+word; the suite checks them and `--update` copies them again. This module runs code; it
+does not judge waveforms.
 """
 
 from __future__ import annotations
@@ -51,6 +59,7 @@ SHARED = ("netlists", "examples")  # what snippets read, seen from the scratch d
 _FENCE = re.compile(r"^```(\w*)\s*$")
 _SKIP = re.compile(r"^<!--\s*docs-test:\s*skip:\s*(.+?)\s*-->\s*$")
 _OUTPUT = re.compile(r"^<!--\s*docs-test:\s*output\s*-->\s*$")
+_QUOTE = re.compile(r"^<!--\s*docs-test:\s*quote\s+(\S+)\s*-->\s*$")
 # a number as a program prints it: 42, -0.67, 1.07e-08, 5.130e-06
 _NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 # `expr   # 8239` or `expr  # 97.4`: a value shown beside its expression
@@ -296,12 +305,72 @@ def _run_block(block: Block, namespace: dict) -> list[tuple[Block, int, str, flo
     return out
 
 
-def update_page(page: Path) -> int:
-    """Rewrite the shown numbers and output lines of `page` from a run; returns how many
-    lines changed."""
+@dataclass
+class Quote:
+    """A quoted table: its rows as shown, from `line` on (1-based), and their source."""
+
+    page: Path
+    line: int
+    source: Path
+    rows: list[str]
+
+    @property
+    def where(self) -> str:
+        return f"{_name(self.page)}:{self.line}"
+
+
+def quotes(page: Path) -> list[Quote]:
+    """The `docs-test: quote FILE` tables of a page."""
+    lines = page.read_text(encoding="utf-8").splitlines()
+    out = []
+    for i, line in enumerate(lines):
+        m = _QUOTE.match(line)
+        if not m:
+            continue
+        rows, k = [], i + 1
+        while k < len(lines) and lines[k].startswith("|"):
+            rows.append(lines[k])
+            k += 1
+        if not rows:
+            raise ValueError(f"{_name(page)}:{i + 1}: a quote marker needs a table after it")
+        out.append(Quote(page, i + 2, ROOT / m.group(1), rows))
+    return out
+
+
+def _first_cell(row: str) -> str:
+    return row.strip().strip("|").split("|", 1)[0].strip()
+
+
+def quote_changes(q: Quote) -> list[tuple[int, str]]:
+    """(row index, the source's row) for each shown row that differs from its source; a
+    row whose first cell the source has not exactly once is an error."""
+    if not q.source.is_file():
+        raise ValueError(f"{q.where}: quotes {q.source}, which does not exist")
+    source = [ln for ln in q.source.read_text(encoding="utf-8").splitlines() if ln.startswith("|")]
+    changes = []
+    for k, row in enumerate(q.rows):
+        if set(row) <= set("|-: "):
+            continue  # the header's separator
+        key = _first_cell(row)
+        found = [ln for ln in source if _first_cell(ln) == key]
+        if len(found) != 1:
+            raise ValueError(
+                f"{q.where}: row {k + 1} ({key!r}) is in {_name(q.source)}'s tables "
+                f"{len(found)} times; a quoted row must be there once"
+            )
+        if found[0] != row:
+            changes.append((k, found[0]))
+    return changes
+
+
+def update_page(page: Path, run: bool = True) -> int:
+    """Rewrite the shown numbers and output lines of `page` from a run (not with `run`
+    false) and its quoted rows from their sources; returns how many lines changed."""
     python = [b for b in blocks(page, ("python",)) if not b.skip]
     shell = [b for b in blocks(page, ("sh",)) if not b.skip]
     results, outputs = [], []
+    if not run:  # the quoted rows alone (seconds, not the snippets' minutes)
+        python, shell = [], []
     if python:
         with scratch() as cwd:
             results, outputs = run_python(python, cwd, update=True)
@@ -310,6 +379,10 @@ def update_page(page: Path) -> int:
             outputs += [(b, run_shell(b, cwd, update=True)) for b in shell]
     lines = page.read_text(encoding="utf-8").splitlines(keepends=True)
     changed = 0
+    for q in quotes(page):
+        for k, new in quote_changes(q):
+            lines[q.line - 1 + k] = new + "\n"
+            changed += 1
     for block, k, shown, actual in results:
         i = block.line - 1 + k
         m = _SHOWN.match(lines[i].rstrip("\n"))
@@ -329,13 +402,16 @@ def update_page(page: Path) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--update", action="store_true", help="rewrite the shown numbers")
+    ap.add_argument(
+        "--quotes-only", action="store_true", help="with --update: only the quoted rows"
+    )
     ap.add_argument("pages", nargs="*", type=Path, help="default: README.md and docs/*.md")
     args = ap.parse_args(argv)
     pages = [p.resolve() for p in args.pages] or PAGES
     if not args.update:
         ap.error("run the snippets with pytest tests/docs; this script only --update's")
     for page in pages:
-        n = update_page(page)
+        n = update_page(page, run=not args.quotes_only)
         print(f"{_name(page)}: {n} number(s) rewritten")
     return 0
 

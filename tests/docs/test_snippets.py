@@ -7,6 +7,8 @@ test per page and language: a page's blocks build on each other."""
 from __future__ import annotations
 
 import importlib.util
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -118,3 +120,62 @@ def test_a_snippet_writing_into_netlists_does_not_touch_the_repository():
         (tmp / "netlists" / "written_by_a_snippet.csv").write_text("x\n")
         assert (tmp / "netlists" / "cardiovascular.cir").is_file()
     assert not (ROOT / "netlists" / "written_by_a_snippet.csv").exists()
+
+
+QUOTED = [page for page in snippets.PAGES if snippets.quotes(page)]
+
+
+@pytest.mark.parametrize("page", QUOTED, ids=[str(p.relative_to(ROOT)) for p in QUOTED])
+def test_quoted_rows_are_their_sources_word_for_word(page):
+    """The README's speed figures live in benchmarks/RESULTS.md: the rows it shows are
+    that file's, as they are now (`python docs/snippets.py --update --quotes-only`)."""
+    for q in snippets.quotes(page):
+        assert snippets.quote_changes(q) == [], (
+            f"{q.where}: rows differ from {q.source.name}; run python docs/snippets.py "
+            "--update --quotes-only"
+        )
+
+
+def test_readme_quotes_the_speed_and_copies_no_ratio_of_its_own():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    speed = readme.split("## Speed", 1)[1].split("\n## ", 1)[0]
+    at = readme[: readme.index("## Speed")].count("\n") + 1
+    (q,) = [q for q in snippets.quotes(ROOT / "README.md") if q.line > at]
+    assert q.source == ROOT / "benchmarks" / "RESULTS.md" and len(q.rows) >= 5
+    prose = "\n".join(ln for ln in speed.splitlines() if not ln.startswith("|"))
+    assert not re.search(r"\d\s*×|\d+(\.\d+)?x\b|\d+(\.\d+)? s\b", prose), prose
+
+
+def test_a_quote_follows_its_source_and_refuses_an_ambiguous_row(tmp_path):
+    src = tmp_path / "src.md"
+    src.write_text("| target | measured |\n|---|---|\n| a | **1.0×** |\n| b | 2 |\n| b | 3 |\n")
+    page = tmp_path / "p.md"
+    page.write_text(
+        "x\n<!-- docs-test: quote src.md -->\n| target | measured |\n|---|---|\n| a | 0.9× |\n"
+    )
+    monkey = snippets.ROOT
+    snippets.ROOT = tmp_path  # sources are named from the repository's root
+    try:
+        (q,) = snippets.quotes(page)
+        assert (q.line, q.source) == (3, src)
+        assert snippets.quote_changes(q) == [(2, "| a | **1.0×** |")]
+        assert snippets.update_page(page, run=False) == 1
+        assert page.read_text().splitlines()[4] == "| a | **1.0×** |"
+        page.write_text("<!-- docs-test: quote src.md -->\n| b | 2 |\n")
+        with pytest.raises(ValueError, match=r"row 1 \('b'\) is in src.md's tables 2 times"):
+            snippets.quote_changes(snippets.quotes(page)[0])
+    finally:
+        snippets.ROOT = monkey
+
+
+def test_the_sobol_table_is_the_stored_run():
+    """docs/sensitivity.md's Sobol table is rendered from docs/results/ (a real run of the
+    documented study by `python docs/sobol_table.py`), not typed."""
+    spec = importlib.util.spec_from_file_location("sobol_table", ROOT / "docs" / "sobol_table.py")
+    sobol = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sobol)
+    assert sobol.main(["--check"]) == 0
+    run = json.loads(sobol.STORED.read_text())
+    assert run["result"]["sobol"]["n"] == 256 and run["command"].endswith("--n 256 --json -q")
+    page = sobol.PAGE.read_text(encoding="utf-8")
+    assert sobol.render(run) in page and f"{run['wall_s'] / 60:.1f} min" in page
