@@ -556,8 +556,11 @@ class UdpCommandStream:
                     self._t_alive = -math.inf
                     why = self._sender_died() or "the sender process ended without a report"
                     result = {"error": why}
-            elif self._sender_died(math.inf):
-                result = {"error": self._dead}
+            elif not self._proc.is_alive() and not self._res_r.poll(0):
+                # gone, and no report in the pipe: a sender that ends normally reports
+                # before it exits, so the pipe is read again once it is seen gone (it may
+                # have reported and exited between the poll above and this check)
+                result = {"error": self._sender_died(math.inf)}
         self._proc.join(timeout=5)
         self._proc = None
         self._data_w.close()

@@ -230,3 +230,43 @@ def test_pack_unpack_and_hostport():
     for bad in ("localhost", "h:0", "h:x", ":5"):
         with pytest.raises(UsageError):
             parse_hostport(bad)
+
+
+class _LatePoll:
+    """The result pipe of a sender that reports and exits just after the stream's poll
+    has found nothing: the race a loaded machine runs into (the stream's poll times out,
+    the sender sends its report and exits, then the stream asks whether it is alive)."""
+
+    def __init__(self, conn, proc):
+        self.conn, self.proc, self.first = conn, proc, True
+
+    def poll(self, timeout=0.0):
+        if self.first:
+            self.first = False
+            self.proc.join(30)  # it reports and exits meanwhile ...
+            assert not self.proc.is_alive()
+            return False  # ... after this poll had timed out
+        return self.conn.poll(timeout)
+
+    def recv(self):
+        return self.conn.recv()
+
+    def close(self):
+        self.conn.close()
+
+
+def test_a_sender_that_reports_then_exits_between_two_checks_ended_normally(write_map, receiver):
+    # a spike test streaming 2501 packets ended "the sender process died (exit 0) after
+    # 2501 packets" (exit status 1) on a machine at load ~10: the report was in the pipe
+    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    t = np.linspace(0, 0.5, 60)
+    stream = UdpCommandStream("127.0.0.1", receiver.port, realtime=False)
+    sink = CommandSink(nm, stream)
+    sink.start(NAMES, ["V", "V"])
+    for ti, row in zip(t, _wave(t), strict=True):
+        sink.emit(float(ti), np.asarray(row, dtype=float))
+    stream._res_r = _LatePoll(stream._res_r, stream._proc)
+    sink.finish("ok")  # raised RigStopped / reported a dead sender before the fix
+    receiver.close()
+    assert stream.stopped is None
+    assert stream.report.packets == 101 == len(receiver.packets)
