@@ -42,7 +42,10 @@ def by_hand(t_pts, x_pts, rate, *, scale=1.0, offset=0.0, table=None, lo, hi, sl
     return grid, y
 
 
-# A netlist whose output echoes its measured input, and a map streaming it at 100 Hz.
+# A netlist whose output echoes its measured input, and a map streaming it at 100 Hz. Its
+# late_limit_s is generous: the tests of it judge ramps, echoes and signals, not lateness
+# (test_rig_udp_stream.py's pacing and falling-behind tests do, with maps of their own),
+# and a machine at load ~10 keeps a paced stream off the CPU for a good part of a second.
 ECHO = """echo a measured input
 Vmeas meas 0 DC 1
 R1 meas echo 1k
@@ -52,7 +55,7 @@ R2 echo 0 1k
 """
 ECHO_MAP = """rate_hz = 100
 lead_s = 0.05
-late_limit_s = 0.5
+late_limit_s = 5
 [[channel]]
 name = "echo"
 signal = "V(echo)"

@@ -152,6 +152,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.realtime
 def test_stream_with_measured_inputs_echoes_them(tmp_path):
     (tmp_path / "echo.cir").write_text(ECHO.format(dur=2.5))
     (tmp_path / "echo.toml").write_text(ECHO_MAP)
@@ -226,6 +227,7 @@ def test_stream_with_measured_inputs_echoes_them(tmp_path):
     np.testing.assert_array_equal(sent[:, 1], echoed)
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_stream_signal_ramps_to_safe_and_exits(tmp_path, sig):
     import signal as _signal

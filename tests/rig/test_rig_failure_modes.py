@@ -116,6 +116,7 @@ needs_proc = pytest.mark.skipif(
 
 
 @needs_proc
+@pytest.mark.realtime
 def test_sender_ramps_to_safe_at_once_when_the_simulation_process_dies(tmp_path):
     # lead_s = 2: the sender has ~180 samples queued when circsim dies. Before the fix it
     # played them all (it held the pipe's write end itself, so it never saw EOF), then
@@ -152,6 +153,7 @@ def test_sender_ramps_to_safe_at_once_when_the_simulation_process_dies(tmp_path)
 
 
 @needs_proc
+@pytest.mark.realtime
 def test_circsim_stops_with_a_message_when_the_sender_dies(tmp_path):
     # Before the fix circsim blocked forever in a pipe write (it held the read end too).
     st = Stream(tmp_path, SAFE_MAP)
@@ -175,6 +177,7 @@ def test_circsim_stops_with_a_message_when_the_sender_dies(tmp_path):
     assert len(st.got) <= killed[0] + 50
 
 
+@pytest.mark.realtime
 def test_a_dead_sender_stops_the_next_write(write_map, tmp_path):
     """In-process: after the sender dies, the very next sample the simulation produces
     raises RigStopped (a sample period at most), and closing neither hangs nor hides it."""
@@ -199,6 +202,7 @@ def test_a_dead_sender_stops_the_next_write(write_map, tmp_path):
 # --- a second Ctrl-C aborts at once ---------------------------------------------------
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_second_signal_aborts_at_once(tmp_path, sig):
     # a 20 s ramp (2000 packets): the first signal starts it, the second must end it.

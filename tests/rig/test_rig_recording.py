@@ -294,6 +294,7 @@ def test_answers_after_the_last_command_are_recorded(tmp_path):
     assert np.median(lag) > 0.035, np.median(lag)
 
 
+@pytest.mark.realtime
 def test_kill_9_loses_at_most_the_last_second(tmp_path):
     rec = tmp_path / "rec.tdms"
     proc, rx = _stream(tmp_path, ECHO_MAP, "--record", str(rec), session=True)
@@ -328,6 +329,7 @@ ENOSPC_SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.realtime
 def test_disk_full_stops_the_stream_safely(tmp_path):
     rec = tmp_path / "rec.tdms"
     proc, rx = _stream(

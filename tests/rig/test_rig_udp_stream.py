@@ -27,6 +27,11 @@ from circsim.rig.transports import (
 )
 from circsim.rig.writers import CsvCommandWriter
 
+# {extra} is the test's own timing; LATE is a generous late_limit_s for the tests that
+# judge packets, order and ramps, not lateness (a machine at load ~10 keeps the sender off
+# the CPU longer than the default 0.1 s; test_falling_behind_stops_loudly_and_safely sets a
+# tight one on purpose)
+LATE = "late_limit_s = 5"
 MAP = """
 rate_hz = 200
 safe_ramp_s = 0.05
@@ -101,7 +106,7 @@ def _csv_rows(path):
 
 @pytest.mark.realtime
 def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver):
-    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    nm = load_map(write_map(MAP.format(extra=LATE, safe="")))
     t = irregular_times(0.5, 300)
     ref = tmp_path / "ref.csv"
     feed(CommandSink(nm, CsvCommandWriter(str(ref))), NAMES, t, _wave(t))
@@ -133,8 +138,9 @@ def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver)
     assert "packets" in rep.format() and "lateness" in rep.format()
 
 
+@pytest.mark.realtime
 def test_csv_packets(write_map, receiver):
-    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    nm = load_map(write_map(MAP.format(extra=LATE, safe="")))
     t = np.linspace(0, 0.1, 30)
     feed(
         CommandSink(nm, UdpCommandStream("127.0.0.1", receiver.port, packet="csv")),
@@ -164,8 +170,9 @@ def test_as_fast_as_possible_sends_everything_quickly(write_map, receiver):
     assert span < 1.0  # far quicker than the 2 s of model time
 
 
+@pytest.mark.realtime
 def test_stop_request_ramps_from_last_sent_to_safe(write_map, receiver):
-    nm = load_map(write_map(MAP.format(extra="lead_s = 0.5", safe="safe = 10.0")))
+    nm = load_map(write_map(MAP.format(extra=f"lead_s = 0.5\n{LATE}", safe="safe = 10.0")))
     t = np.linspace(0, 3.0, 600)
     stream = UdpCommandStream("127.0.0.1", receiver.port)
     sink = CommandSink(nm, stream)

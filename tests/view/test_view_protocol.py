@@ -1,6 +1,7 @@
 """The live view's websocket protocol (`circsim stream … --view`, issue 16 "Live view").
 
-A real stream (netlists/cardiovascular.cir through netlists/rig.toml at 1 kHz, paced) with
+A real stream (netlists/cardiovascular.cir through netlists/rig.toml at 1 kHz, paced; its
+late_limit_s raised for a loaded machine: view_helpers.py) with
 Python websocket clients as viewers, one from the start and one joining halfway. Oracles:
 the same netlist run by `circsim.simulate` and put on the command grid by the documented
 rule (every trace sample the viewers get equals it), `circsim.hemo.analyze` on that grid
@@ -380,7 +381,7 @@ R1 a 0 1k
 """
 SPIKE_MAP = """rate_hz = 1000
 lead_s = 0.2
-late_limit_s = 1
+late_limit_s = 5
 alarm_count = 5
 [[channel]]
 name = "x"

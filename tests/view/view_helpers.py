@@ -3,10 +3,13 @@ and the oracle (the same netlist run by `circsim.simulate`, put on the command g
 
 from __future__ import annotations
 
+import atexit
 import os
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -14,8 +17,20 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 NETLIST = ROOT / "netlists" / "cardiovascular.cir"
-MAP = ROOT / "netlists" / "rig.toml"
+SHIPPED_MAP = ROOT / "netlists" / "rig.toml"
 RATE = 1000.0  # rate_hz of netlists/rig.toml
+# The shipped map but for its late_limit_s: 10 ms, a live rig's, stops the stream when a
+# machine at load ~10 keeps the sender off the CPU that long. These tests judge what the
+# viewers get, not lateness (tests/rig/test_rig_udp_stream.py judges pacing), so the
+# stream may be late by up to LATE_LIMIT_S before it stops.
+LATE_LIMIT_S = 5.0
+_MAP_DIR = tempfile.mkdtemp(prefix="circsim-view-map-")
+atexit.register(shutil.rmtree, _MAP_DIR, True)
+MAP = Path(_MAP_DIR) / "rig.toml"
+_text = SHIPPED_MAP.read_text()
+_late = re.compile(r"^late_limit_s = [\d.]+", re.M)
+assert len(_late.findall(_text)) == 1, "netlists/rig.toml: one late_limit_s expected"
+MAP.write_text(_late.sub(f"late_limit_s = {LATE_LIMIT_S}", _text))
 
 
 class Stream:
