@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from circsim.errors import ElaborationError, NetlistSyntaxError, SourcePos, UnresolvedNameError
-from circsim.netlist.deck import Card
+from circsim.netlist.deck import Card, KeyValue
 from circsim.numbers import parse_number
 
 _TOKEN = re.compile(r"\s*(<=|>=|<|>|,|[^\s<>=,]+)")
@@ -86,11 +86,12 @@ def rules(card: Card) -> list[Rule]:
 
 def _rules(card: Card) -> list[Rule]:
     text = card.text
-    where = card.fields[0].where if card.fields else None
-    start = len(card.text) - len(card.text.lstrip())
-    start += len(card.text.lstrip().split(None, 1)[0])  # after ".RANGE"
-    if where is None or not text[start:].strip():
+    start = len(text) - len(text.lstrip())
+    start += len(text.lstrip().split(None, 1)[0])  # after ".RANGE"
+    if not card.fields or not text[start:].strip():
         raise NetlistSyntaxError(".RANGE needs a rule such as HR > 0", card.end_pos)
+    f = card.fields[0]
+    where = getattr(f.key if isinstance(f, KeyValue) else f, "where", card.pos)
 
     def pos(off: int) -> SourcePos:
         return where if isinstance(where, SourcePos) else where(off)
@@ -99,8 +100,11 @@ def _rules(card: Card) -> list[Rule]:
     i = start
     while i < len(text):
         m = _TOKEN.match(text, i)
-        if m is None:
-            break
+        if m is None:  # a lone '=' (no other character fails every alternative)
+            at = len(text) - len(text[i:].lstrip())
+            raise NetlistSyntaxError(
+                f".RANGE: unexpected '{text[at]}' (write HR > 0 or 0 <= F <= 1)", pos(at)
+            )
         if m.group(1):
             toks.append((m.group(1), m.start(1)))
         i = m.end()

@@ -113,6 +113,8 @@ def test_a_bound_may_be_another_parameter(tmp_path):
         ("HR > inf", NetlistSyntaxError, "leave out an infinite bound"),
         ("NOPE > 0", UnresolvedNameError, ".RANGE names 'nope', which is not a parameter"),
         ("HR > NOPE", UnresolvedNameError, "the bound 'nope' is not a parameter"),
+        ("HR=(0:1e9)", NetlistSyntaxError, "unexpected '='"),  # not Verilog-A's from (…)
+        ("HR == 75", NetlistSyntaxError, "unexpected '='"),
     ],
 )
 def test_a_bad_rule_is_an_error_at_its_column(tmp_path, rule, kind, says):
