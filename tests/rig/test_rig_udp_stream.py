@@ -27,6 +27,11 @@ from circsim.rig.transports import (
 )
 from circsim.rig.writers import CsvCommandWriter
 
+# {extra} is the test's own timing; LATE is a generous late_limit_s for the tests that
+# judge packets, order and ramps, not lateness (a machine at load ~10 keeps the sender off
+# the CPU longer than the default 0.1 s; test_falling_behind_stops_loudly_and_safely sets a
+# tight one on purpose)
+LATE = "late_limit_s = 5"
 MAP = """
 rate_hz = 200
 safe_ramp_s = 0.05
@@ -101,7 +106,7 @@ def _csv_rows(path):
 
 @pytest.mark.realtime
 def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver):
-    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    nm = load_map(write_map(MAP.format(extra=LATE, safe="")))
     t = irregular_times(0.5, 300)
     ref = tmp_path / "ref.csv"
     feed(CommandSink(nm, CsvCommandWriter(str(ref))), NAMES, t, _wave(t))
@@ -133,8 +138,9 @@ def test_binary_stream_order_layout_pacing_values(write_map, tmp_path, receiver)
     assert "packets" in rep.format() and "lateness" in rep.format()
 
 
+@pytest.mark.realtime
 def test_csv_packets(write_map, receiver):
-    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    nm = load_map(write_map(MAP.format(extra=LATE, safe="")))
     t = np.linspace(0, 0.1, 30)
     feed(
         CommandSink(nm, UdpCommandStream("127.0.0.1", receiver.port, packet="csv")),
@@ -164,8 +170,9 @@ def test_as_fast_as_possible_sends_everything_quickly(write_map, receiver):
     assert span < 1.0  # far quicker than the 2 s of model time
 
 
+@pytest.mark.realtime
 def test_stop_request_ramps_from_last_sent_to_safe(write_map, receiver):
-    nm = load_map(write_map(MAP.format(extra="lead_s = 0.5", safe="safe = 10.0")))
+    nm = load_map(write_map(MAP.format(extra=f"lead_s = 0.5\n{LATE}", safe="safe = 10.0")))
     t = np.linspace(0, 3.0, 600)
     stream = UdpCommandStream("127.0.0.1", receiver.port)
     sink = CommandSink(nm, stream)
@@ -230,3 +237,43 @@ def test_pack_unpack_and_hostport():
     for bad in ("localhost", "h:0", "h:x", ":5"):
         with pytest.raises(UsageError):
             parse_hostport(bad)
+
+
+class _LatePoll:
+    """The result pipe of a sender that reports and exits just after the stream's poll
+    has found nothing: the race a loaded machine runs into (the stream's poll times out,
+    the sender sends its report and exits, then the stream asks whether it is alive)."""
+
+    def __init__(self, conn, proc):
+        self.conn, self.proc, self.first = conn, proc, True
+
+    def poll(self, timeout=0.0):
+        if self.first:
+            self.first = False
+            self.proc.join(30)  # it reports and exits meanwhile ...
+            assert not self.proc.is_alive()
+            return False  # ... after this poll had timed out
+        return self.conn.poll(timeout)
+
+    def recv(self):
+        return self.conn.recv()
+
+    def close(self):
+        self.conn.close()
+
+
+def test_a_sender_that_reports_then_exits_between_two_checks_ended_normally(write_map, receiver):
+    # a spike test streaming 2501 packets ended "the sender process died (exit 0) after
+    # 2501 packets" (exit status 1) on a machine at load ~10: the report was in the pipe
+    nm = load_map(write_map(MAP.format(extra="", safe="")))
+    t = np.linspace(0, 0.5, 60)
+    stream = UdpCommandStream("127.0.0.1", receiver.port, realtime=False)
+    sink = CommandSink(nm, stream)
+    sink.start(NAMES, ["V", "V"])
+    for ti, row in zip(t, _wave(t), strict=True):
+        sink.emit(float(ti), np.asarray(row, dtype=float))
+    stream._res_r = _LatePoll(stream._res_r, stream._proc)
+    sink.finish("ok")  # raised RigStopped / reported a dead sender before the fix
+    receiver.close()
+    assert stream.stopped is None
+    assert stream.report.packets == 101 == len(receiver.packets)
