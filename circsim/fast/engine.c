@@ -26,20 +26,38 @@ enum { C_START, C_LTE, C_TMAX, C_BP, C_EVENT, C_NEWTON, C_STOP, C_RESTART, C_GRO
 
 /*@SPARSE@*/
 
-/* ---- dense LU with partial pivoting (LAPACK dgetf2's order) ------------------------- */
-static int lu_factor(i64 n, double *a, i64 *piv) {
+/* ---- dense LU with partial pivoting on row-scaled candidates ------------------------ */
+/* The pivot of column k is the row whose entry is largest against that row's largest
+ * entry of A ("implicit" row scaling: the factor is of A itself). Plain partial pivoting
+ * (LAPACK dgetf2's choice) is not blind to units: at a small step a node's row carries
+ * C/h ~ 1e14 beside the ±5 of a behavioural conductance's control input, so it pivoted
+ * circulation_reflex's V(rsp) (a source's unknown, its own row 1) on the periphery node's
+ * row, and V(rsp) came out as that row's rounding (0.4 V at h = 5e-14 s), which Newton never
+ * accepts: each cut of h made C/h and the rounding larger, down to "Newton failed". The
+ * sparse LU scales its tests the same way (sparse.c). scale: n doubles of scratch. */
+static int lu_factor(i64 n, double *a, i64 *piv, double *scale) {
+    for (i64 i = 0; i < n; i++) {
+        double m = 0.0;
+        const double *ri = a + i * n;
+        for (i64 j = 0; j < n; j++) if (fabs(ri[j]) > m) m = fabs(ri[j]);
+        scale[i] = 1.0 / m; /* a zero row: inf, and its pivot is 0 */
+    }
     for (i64 k = 0; k < n; k++) {
         i64 p = k;
-        double m = fabs(a[k * n + k]);
+        double m = fabs(a[k * n + k]), ms = m * scale[k];
+        int nan = m != m;
         for (i64 i = k + 1; i < n; i++) {
-            double v = fabs(a[i * n + k]);
-            if (v > m) { m = v; p = i; }
+            const double v = fabs(a[i * n + k]), vs = v * scale[i];
+            nan |= v != v;
+            if (vs > ms) { ms = vs; m = v; p = i; }
         }
         piv[k] = p;
-        if (m != m) return -2; /* NaN: numpy's solve would give a NaN solution */
+        if (nan) return -2; /* NaN: numpy's solve would give a NaN solution */
         if (m == 0.0) return -1;
-        if (p != k)
+        if (p != k) {
             for (i64 j = 0; j < n; j++) { double s = a[k * n + j]; a[k * n + j] = a[p * n + j]; a[p * n + j] = s; }
+            const double s = scale[k]; scale[k] = scale[p]; scale[p] = s;
+        }
         double inv = 1.0 / a[k * n + k];
         for (i64 i = k + 1; i < n; i++) {
             double l = a[i * n + k];
@@ -73,15 +91,17 @@ static void lu_solve(i64 n, const double *a, const i64 *piv, double *b) {
 
 /* ---- the linear solver: dense LU, or the sparse LU of sparse.c on the pattern ----- */
 /* Factor matrix data A (the pattern's values). When the sparse plan in use refuses the
- * values, the run's other plans are tried, most recently successful first (c->sp_kept:
- * n_kept pairs of plan and lu addresses, kept by circsim/fast/plans.py; a valve circuit
- * switches between two or three orders at its openings and closings), and only when none
- * suits is one made anew by Python (c->replan, on the values copied into c->J).
- * 0, -1: singular, -2: a NaN pivot (dense only). */
+ * values, the run's other plans are tried in the order they were made (c->sp_kept: n_kept
+ * pairs of plan and lu addresses, kept by circsim/fast/plans.py; a valve circuit switches
+ * between a few orders at its openings and closings), and only when none suits is one made
+ * anew by Python (c->replan, on the values copied into c->J), after the others. A fixed
+ * order of tries, not "most recently successful first": a run that finds an earlier run's
+ * plans on disk then takes, at every refusal, the plan that run made there, and repeats it
+ * bit for bit. 0, -1: singular, -2: a NaN pivot (dense only). */
 static int factor(Ctx *c, const double *A) {
     if (!c->sparse) {
         memcpy(c->lu, A, sizeof(double) * c->size);
-        return lu_factor(c->n, c->lu, c->piv);
+        return lu_factor(c->n, c->lu, c->piv, c->sp_work); /* sp_work: the sparse LU's */
     }
     if (c->sp_plan != NULL && sp_factor(c->sp_plan, A, c->sp_lu) == 0) return 0;
     for (i64 k = 0; k < c->n_kept; k++) {
@@ -91,10 +111,6 @@ static int factor(Ctx *c, const double *A) {
         c->sp_plan = plan;
         c->sp_lu = lu;
         c->plan_changes++;
-        const i64 p = c->sp_kept[2 * k], l = c->sp_kept[2 * k + 1];
-        memmove(c->sp_kept + 2, c->sp_kept, sizeof(i64) * 2 * (size_t)k);
-        c->sp_kept[0] = p;
-        c->sp_kept[1] = l;
         return 0;
     }
     if (A != c->J) memcpy(c->J, A, sizeof(double) * c->size);

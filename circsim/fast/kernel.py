@@ -352,7 +352,6 @@ class Kernel:
         the kernel switches between the kept plans itself (engine.c's factor)."""
         try:
             plans = self.plan_sets[self._role]
-            plans.reorder(self._keep["sp_kept"][: 2 * ctx.n_kept : 2])
             found = plans.factor(self._keep["J"], fresh=True)
             if found is None:
                 return -1

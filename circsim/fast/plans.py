@@ -7,7 +7,8 @@ was made on: a circuit whose matrix changes character (a valve opening or closin
 two or three static pivot orders, and the kernel's LU refuses the one in use when it no
 longer suits (sparse.c). So a `PlanSet` keeps every plan of a pattern and role (bias point
 or transient) and, when a plan is refused, tries the others on the current values, most
-recently successful first, before it asks SuperLU for a new one; the set is kept on disk
+recently made last (a fixed order: a run that reads an earlier run's plans repeats it bit
+for bit), before it asks SuperLU for a new one; the set is kept on disk
 next to the compiled kernels (bounded, written atomically and 0600, checksummed, read only
 when the user owns it and no one else can write it, and every plan checked against the
 pattern by sparse.c's `sp_valid` when loaded: a bad file is ignored and replaced). A kept plan
@@ -135,7 +136,7 @@ def save_plans(key: str, plans: list[np.ndarray], valid: Checker) -> None:
 
 class PlanSet:
     """The plans of one pattern and role: those kept on disk, then those made in this run,
-    each with its own factor array, offered most recently successful first."""
+    each with its own factor array, offered in that order."""
 
     def __init__(self, layout, role: str, lib):
         self.layout = layout
@@ -164,15 +165,9 @@ class PlanSet:
         return self.lib.ck_sp_factor(plan.ctypes.data, data.ctypes.data, lu.ctypes.data) == 0
 
     def entries(self) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
-        """The kept (plan, lu, plan address, lu address), most recently successful first
-        (read from disk on the first call)."""
+        """The kept (plan, lu, plan address, lu address), oldest first (read from disk on
+        the first call)."""
         return self._kept()
-
-    def reorder(self, plan_addresses) -> None:
-        """Take the order of `plan_addresses` (the kernel's, which moves a plan to the
-        front when it switches to it without asking Python)."""
-        rank = {int(a): i for i, a in enumerate(plan_addresses)}
-        self._kept().sort(key=lambda e: rank.get(e[2], len(rank)))
 
     def factor(
         self, data: np.ndarray, refused: np.ndarray | None = None, fresh: bool = False
@@ -186,11 +181,8 @@ class PlanSet:
             return None  # every plan refuses a NaN; no new order helps
         kept = self._kept()
         at, sp_factor = data.ctypes.data, self.lib.ck_sp_factor
-        for i, entry in enumerate([] if fresh else kept):
-            plan, lu, plan_at, lu_at = entry
+        for plan, lu, plan_at, lu_at in [] if fresh else kept:
             if plan is not refused and sp_factor(plan_at, at, lu_at) == 0:
-                if i:
-                    kept.insert(0, kept.pop(i))
                 self.changes += 1
                 return plan, lu
         from circsim.fast.sparse import SingularSample, make_plan
@@ -202,8 +194,8 @@ class PlanSet:
             return None
         self.made += 1
         entry = self._entry(plan)
-        kept.insert(0, entry)
-        del kept[MAX_PLANS:]
+        kept.append(entry)
+        del kept[:-MAX_PLANS]  # a full set forgets its oldest plan
         save_plans(self.key, [e[0] for e in kept], self.valid)
         if sp_factor(entry[2], at, entry[3]) != 0:
             return None  # a fresh order on these very values refuses them: singular

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-MAGIC = 0x53504C5501  # "SPLU", version 1; must match SP_MAGIC in sparse.c
+MAGIC = 0x53504C5502  # "SPLU", version 2; must match SP_MAGIC in sparse.c
 HEADER = 16
 # row pivoting threshold for the ordering run: 0.1 prefers the diagonal (less fill) while
 # keeping growth bounded; the kernel replans when its own pivot test fails
@@ -25,6 +25,15 @@ PIVOT_THRESHOLD = 0.1
 # dependency chain, as measured on the ladders (a level costs the latency of a few entries)
 ORDERINGS = ("MMD_AT_PLUS_A", "COLAMD")
 LEVEL_COST = 3
+# U's row growth, max |U[k, m] / U[k, k]| (the amplification of rounding in the back
+# substitution; sparse.c's SP_ROW_GROWTH): orders within ROW_GROWTH_OK, or within
+# ROW_GROWTH_SPREAD times the best order's, compete on cost; when neither fill-reducing
+# order is within ROW_GROWTH_OK the natural order (the dense LU's, which eliminates the
+# nodes before the branch currents) joins them. The plan accepts ROW_GROWTH_SPREAD times
+# its sample's growth (at least ROW_GROWTH_OK) before it refuses.
+ROW_GROWTH_OK = 1e3
+ROW_GROWTH_SPREAD = 10.0
+FALLBACK_ORDERING = "NATURAL"
 
 
 class SingularSample(RuntimeError):
@@ -39,30 +48,36 @@ def make_plan(
     Raises SingularSample when SuperLU cannot factor `data` (the caller reports a singular
     matrix, naming its unknowns: System.singular_error)."""
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
 
     rows = np.asarray(csc_rows, dtype=np.int64)
     indptr = np.asarray(csc_indptr, dtype=np.int64)
     data = np.asarray(data, dtype=float)
     if len(indptr) != n + 1 or len(rows) != indptr[-1] or len(data) != len(rows):
         raise ValueError("make_plan: pattern and data sizes do not agree")
-    matrix = sp.csc_matrix((data, rows, indptr), shape=(n, n))
-    best = None
+    # ordered on row-equilibrated values: rows of very different scales (C/h beside a
+    # source's ±1) must not decide the pivots by their units (sparse.c's refusal tests
+    # scale the same way)
+    scale = np.zeros(n)
+    np.maximum.at(scale, rows, np.abs(data))
+    scale[scale == 0] = 1.0
+    matrix = sp.csc_matrix((data / scale[rows], rows, indptr), shape=(n, n))
+    factors = []
     for spec in ORDERINGS:
-        try:
-            lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
-        except RuntimeError as exc:
-            raise SingularSample(str(exc)) from None
-        # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
-        pr = np.asarray(lu.perm_r, dtype=np.int64)
-        pc = np.asarray(lu.perm_c, dtype=np.int64)
+        factors.append(_order(matrix, spec))
+    if min(f[0] for f in factors) > ROW_GROWTH_OK:
+        factors.append(_order(matrix, FALLBACK_ORDERING))
+    least = min(f[0] for f in factors)
+    best = None
+    for growth, pr, pc in factors:
+        if growth > max(ROW_GROWTH_OK, ROW_GROWTH_SPREAD * least):
+            continue
         columns = _symbolic(n, pr[rows], indptr, _inverse(pc))
         level = _levels(columns)
         entries = sum(len(u) + 1 + len(low) for u, low in columns)
         cost = entries + LEVEL_COST * (max(level) + 1)
         if best is None or cost < best[0]:
-            best = (cost, pr, pc, columns, level)
-    _, pr, pc, columns, level = best
+            best = (cost, pr, pc, columns, level, growth)
+    _, pr, pc, columns, level, growth = best
     # the same eliminations renumbered level by level: the same factor, but consecutive
     # columns (and unknowns of the triangular solves) no longer wait for each other
     new = _inverse(np.lexsort((np.arange(n), np.asarray(level, dtype=np.int64))))
@@ -83,8 +98,24 @@ def make_plan(
     header = np.zeros(HEADER, dtype=np.int64)
     header[:5] = (MAGIC, n, len(rows), nnz_lu, nnz_lu + 2 * n)
     header[5 : 5 + len(sections)] = offsets
+    header[13] = int(min(max(ROW_GROWTH_OK, ROW_GROWTH_SPREAD * growth), 2.0**62))
     plan = np.concatenate([header, *sections]).astype(np.int64)
     return plan, nnz_lu + 2 * n
+
+
+def _order(matrix, spec: str) -> tuple[float, np.ndarray, np.ndarray]:
+    """(U's row growth, perm_r, perm_c) of SuperLU's factor of `matrix` in ordering `spec`."""
+    from scipy.sparse.linalg import splu
+
+    try:
+        lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
+    except RuntimeError as exc:
+        raise SingularSample(str(exc)) from None
+    u = abs(lu.U.tocsr())
+    diag = u.diagonal()
+    growth = float(np.max(u.max(axis=1).toarray().ravel() / diag))
+    # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
+    return growth, np.asarray(lu.perm_r, dtype=np.int64), np.asarray(lu.perm_c, dtype=np.int64)
 
 
 def _symbolic(

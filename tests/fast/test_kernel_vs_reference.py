@@ -117,40 +117,21 @@ def _known_bug(reason: str, raises=circsim.errors.SimulationError, strict: bool 
     return pytest.mark.xfail(reason=reason, raises=raises, strict=strict)
 
 
-# A kernel bug this test found (also on main before issue 12's move, so not the move's):
-# lvad_hm3 on the sparse LU at RELTOL 1e-6 (and 1e-5) stops with "singular matrix" within
-# its first second; the dense LU runs it and matches the reference, and at the default
-# RELTOL the sparse LU runs it (test_library_netlists_agree_on_both_lus). Strict: a fix
-# makes this fail until the mark goes.
-SPARSE_BUG = _known_bug("kernel bug: lvad_hm3's sparse LU at RELTOL 1e-6 says singular matrix")
-# Found when main's new netlists joined this comparison (merge of 2026-12-18, measured
-# then; kernel defects at RELTOL 1e-6, not fixed here; the default RELTOL runs them, and
-# tests/cardio holds them to their reproductions). Strict: a fix makes these fail.
+# Kernel defects at RELTOL 1e-6 found when main's new netlists joined this comparison
+# (2026-12-18); the default RELTOL runs them, and tests/cardio holds them to their
+# reproductions. Strict: a fix makes these fail until the mark goes.
 TIGHT_BUGS = {
-    ("lvad_hm3", "sparse"): SPARSE_BUG,
-    ("seed_model", "sparse"): _known_bug(
-        "kernel bug: seed_model's sparse LU at RELTOL 1e-6 says singular matrix "
-        "(the static pivots of SPARSE_LU_BUG below)"
-    ),
     ("seed_model", "dense"): _known_bug(
         "seed_model's V(vol) is 2.4e-4 of its range off the reference in RMS (bound "
         "2e-4; max 1.1e-3 within its 3e-3): why is not yet known",
         raises=AssertionError,
     ),
-    ("circulation_reflex", "dense"): _known_bug(
-        "kernel bug: circulation_reflex at RELTOL 1e-6 stops at t=0.110 s, Newton "
-        "failing down to h=4.8e-14 s (largest update at V(rsp))"
-    ),
-    # Not strict: it runs and matches or ends in "singular matrix" depending on the sparse
-    # pivot plan it starts from (plans are cached between runs): passed in CI's main pass,
-    # failed in its ziglang pass and in a local run after it (2026-12-18)
-    ("rv_failure_lvad", "sparse"): _known_bug(
-        "kernel bug: rv_failure_lvad's sparse LU at RELTOL 1e-6 says singular matrix "
-        "with some cached pivot plans (static pivots made at another point of the run)",
-        strict=False,
-    ),
-    ("circulation_reflex", "sparse"): _known_bug(
-        "kernel bug: circulation_reflex's sparse LU at RELTOL 1e-6 says singular matrix"
+    # the row-scaled static order still computes the ventricle's 0 V sense current
+    # (x_lv.v_po) through rows of 3e13..2e15 (C/h and the elastance's coupling at a
+    # 2e-14 s step) that the dense LU avoids: 3.6e-6 mL/s of rounding in a 3.6e-6 current
+    ("seed_model", "sparse"): _known_bug(
+        "kernel bug: seed_model's sparse LU at RELTOL 1e-6: Newton fails at t=0.325 s "
+        "(I(x_lv.v_po) is rounding at h=1.8e-14 s)"
     ),
 }
 LIBRARY_CASES = [
@@ -174,31 +155,21 @@ def test_reference_refuses_a_t_line():
         run_reference(str(ROOT / "netlists" / "arterial_tree.cir"), TSTOP=0.1)
 
 
-# seed_model: on the kernel's static-pivot sparse LU a shut valve's current comes out as
-# ~1e-9 mL/s of rounding (the plan, made while the valve was open, pivots its current on a
-# node's row), which Newton's ABSTOL=1e-12 does not accept: 2.6 % more steps, or the step
-# shrinks to nothing at a closure ("singular matrix"). A kernel bug, not fixed here; the
-# netlist runs on the dense LU (.OPTIONS SPARSE_THRESHOLD=32).
-SPARSE_LU_BUG = {"seed_model"}
+# Where the two LUs' runs take different steps, they differ by the step control's error
+# rather than Newton's: smith2004 takes 3199 steps on the dense LU and 3186 on the sparse
+# one since both pivot on row-scaled candidates (4.3e-6 in I(v_th)), and each is 1.109e-4
+# of the range (I(v_ao)) from a RELTOL 1e-7 run, as before (measured 2026-12-18).
+AGREE_NRMS = {"smith2004": 2e-5}
 
 
-@pytest.mark.parametrize(
-    "path",
-    [
-        pytest.param(p, marks=pytest.mark.xfail(strict=True, reason="the kernel's sparse LU"))
-        if p.stem in SPARSE_LU_BUG
-        else p
-        for p in NETLISTS
-    ],
-    ids=lambda p: p.stem,
-)
+@pytest.mark.parametrize("path", NETLISTS, ids=lambda p: p.stem)
 def test_library_netlists_agree_on_both_lus(path):
-    """The dense LU (LAPACK dgetf2's order) and the sparse one (static pivots) round
-    differently, so at default tolerances the two runs agree to Newton's tolerance, not to
-    rounding: a shut valve's current is exactly 0 through the dense LU but carries ~1e-12
-    of rounding through a sparse one, at SPICE's ABSTOL=1e-12, so whether an iterate is
-    accepted at once differs from step to step, and behavioural IFs near their switch (the
-    LVAD pump's suction term) take such differences along."""
+    """The dense LU (partial pivoting on row-scaled candidates) and the sparse one (static
+    pivots) round differently, so at default tolerances the two runs agree to Newton's
+    tolerance, not to rounding: whether an iterate is accepted at once can differ from step
+    to step, and behavioural IFs near their switch (the LVAD pump's suction term) take
+    such differences along. Until 2026-12-18 seed_model failed here: a shut valve's current
+    carried ~1e-9 of rounding through the sparse LU, which ABSTOL=1e-12 rejected."""
     dense = _run_netlist(path, 100000, False, TSTOP=3)
     sparse = _run_netlist(path, 1, False, TSTOP=3)
     assert dense.stats["unknowns"] == sparse.stats["unknowns"]
@@ -207,7 +178,8 @@ def test_library_netlists_agree_on_both_lus(path):
         b = np.interp(dense.time, sparse.time, sparse.signals[name])
         scale = max(np.ptp(a), np.abs(a).max(), 1e-30)
         nrms = np.sqrt(np.mean((a - b) ** 2)) / scale
-        assert nrms <= 1e-6 and np.abs(a - b).max() / scale <= 1e-4, (name, nrms)
+        bound = AGREE_NRMS.get(path.stem, 1e-6)
+        assert nrms <= bound and np.abs(a - b).max() / scale <= 1e-4, (name, nrms)
     iters = dense.stats["newton_iterations"]
     assert sparse.stats["newton_iterations"] == pytest.approx(iters, rel=0.2)
 

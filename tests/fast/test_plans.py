@@ -188,3 +188,28 @@ def test_an_exception_in_the_replan_callback_ends_the_run(cache, monkeypatch, ex
     with pytest.raises(exc, match="inside the kernel's callback"):
         circsim.simulate(_lv(1, tstop=2.0))
     assert len(calls) == 1
+
+
+def test_a_run_does_not_depend_on_the_plans_the_cache_holds(cache, tmp_path):
+    """Plans on disk from a run with other values (another heart rate and vascular
+    resistance at the default RELTOL: its valves open and close at other times, with other
+    steps) serve this run at RELTOL 1e-6 or are refused; either way the run is the one an
+    empty cache gives, to Newton's tolerance (the plans pivot in other orders). Before
+    (2026-12-18), rv_failure_lvad at RELTOL 1e-6 passed or said "singular matrix"
+    depending on the plans it found."""
+    path = Path(_heart(1, tmp_path))
+    base = path.read_text()
+    text = base.replace("\n.TRAN ", "\n.OPTIONS RELTOL=1e-6\n.TRAN ")
+    other = base.replace(".PARAM HR=75", ".PARAM HR=110").replace(" R=1.0\n", " R=1.4\n")
+    assert other != base
+    path.write_text(text)
+    fresh = circsim.simulate(str(path))
+    assert fresh.stats["sparse_plans_made"] >= 1
+    for f in cache.glob("plans-*.bin"):
+        f.unlink()
+    seeded = tmp_path / "other.cir"
+    seeded.write_text(other)
+    circsim.simulate(str(seeded))  # leaves its plans
+    res = circsim.simulate(str(path))
+    _same(fresh, res, tol=1e-7)
+    assert res.stats["steps"] == pytest.approx(fresh.stats["steps"], rel=0.02)

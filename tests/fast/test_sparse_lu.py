@@ -293,6 +293,51 @@ def test_tiny_pivot_refused(lib) -> None:
     assert solver.factor(np.array([1.0, 1.0, 1.0, 1.0 + 1e-9])) == 0
 
 
+def test_a_fresh_plan_serves_rows_of_any_scale(lib) -> None:
+    """A node with C/h = 2e13 (a 1 mL/mmHg compliance at h = 5e-14 s) held by a voltage
+    source: the source's row has only ±1, so its pivot is -1/2e13 beside U's 1. Once
+    refused as cancellation against U (other rows' entries: lvad_hm3, seed_model and
+    circulation_reflex said "singular matrix" at RELTOL 1e-6); its own row makes it sound."""
+    dense = np.array([[2e13, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    m = _csc(dense)
+    solver = Solver(lib, m)
+    assert solver.factor(m.data) == 0
+    b = np.array([2e13 * 80.0 + 3.5, 80.0, 1.0])
+    x = solver.solve(b)
+    # the current is b's 3.5 beside 1.6e15 (its ulp 0.25): known to the rounding of that
+    assert x[0] == 80.0 and x[1] == pytest.approx(3.5, abs=0.5) and x[2] == 1.0
+
+
+def test_a_branch_current_is_pivoted_on_its_own_row(lib) -> None:
+    """A 0 V sense source (unknown i) between a node with C/h = 1e14 and a valve branch
+    (unknown iv). Shut, the valve's row (-iv = 0) is the currents' pivot and both come
+    out exactly 0; pivoted on the node's row they would be its rounding (~1e-2 here).
+    A plan made while that row had no diagonal (the valve open, RON = 0) is refused once
+    it has one (the valve shut), and one made on the shut values serves them."""
+    big = 1e14
+    # unknowns: v (the node), i (its sense source's current), iv (the valve's)
+    shut = np.array([[big, 1.0, 0.0], [0.0, 1.0, -1.0], [0.0, 0.0, -1.0]])
+    m = _csc(shut)
+    solver = Solver(lib, m)
+    assert solver.factor(m.data) == 0
+    b = np.array([big * 93.0, 0.0, 0.0])
+    x = solver.solve(b)
+    assert x[1] == 0.0 and x[2] == 0.0 and x[0] == 93.0
+    opened = np.array([[big, 1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 0.0]])
+    pattern = np.where(shut != 0, shut, 0.0) + np.where(opened != 0, 1e-300, 0.0)
+    m2 = _csc(pattern)  # both states' entries in one pattern (a valve's Layout)
+    data_open = np.array(
+        [opened[r, c] for c in range(3) for r in m2.indices[m2.indptr[c] : m2.indptr[c + 1]]]
+    )
+    data_shut = np.array(
+        [shut[r, c] for c in range(3) for r in m2.indices[m2.indptr[c] : m2.indptr[c + 1]]]
+    )
+    open_plan = Solver(lib, m2, sample=data_open)
+    assert open_plan.factor(data_open) == 0
+    assert open_plan.factor(data_shut) == -1  # the shut valve's row is its current's pivot now
+    assert Solver(lib, m2, sample=data_shut).factor(data_shut) == 0
+
+
 def ladder_deck(n: int) -> str:
     lines = [f"{n}-segment RLC ladder", "V1 in 0 PULSE(0 100 0 50m 50m 200m 800m)", "Rs in n0 0.05"]
     for k in range(1, n + 1):
@@ -326,8 +371,9 @@ def test_ladder_plan_reused_across_alpha(lib, ladder) -> None:
 
 def test_ladder_plan_from_dc_matrix(lib, ladder) -> None:
     """At alpha = 0 every inductor row is [1 -1 0]: the plan pivots off the diagonal. It
-    serves transient matrices with moderate steps; with tiny steps (alpha*L large) that
-    order grows the factor, sp_factor refuses it, and a new plan on those values works."""
+    serves transient matrices with long steps; once alpha*L is half the pivot or more
+    (h = 1 ms: 3.52 against 1) the diagonal would be SuperLU's pivot, sp_factor refuses the
+    order, and a new plan on those values works."""
     lay, assembler = ladder
     dc = assembler.base_matrix(0.0)
     m = lay.to_matrix(dc)
@@ -335,9 +381,9 @@ def test_ladder_plan_from_dc_matrix(lib, ladder) -> None:
     solver = Solver(lib, m)
     rng = np.random.default_rng(4)
     check_solves(solver, dc, rng)
-    for h in (1e-3, 0.1, 0.3):
+    for h in (0.1, 0.3):
         check_solves(solver, assembler.base_matrix(2 / h), rng)
-    for h in (1e-6, 1e-9):
+    for h in (1e-3, 1e-6, 1e-9):
         data = assembler.base_matrix(2 / h)
         assert solver.factor(data) == -1
         check_solves(Solver(lib, m, sample=data), data, rng)
