@@ -2,7 +2,8 @@
 
 Between `Layout` (the Jacobian's fixed CSC pattern) and the C kernel: `make_plan` runs once
 per run (and again whenever `sp_factor` refuses a pivot), picks the row and column orders
-with SuperLU on sample values (minimum degree or COLAMD columns, threshold row pivoting),
+with SuperLU on row-equilibrated sample values (minimum degree or COLAMD columns, the
+natural order where both leave U's rows growing, threshold row pivoting),
 computes the fill pattern of L and U for exactly that order by a symbolic elimination on the
 pattern (not from SuperLU's factors, which may leave out entries that happen to be zero for
 these values), renumbers the steps level by level so that the C loops find independent work

@@ -123,7 +123,10 @@ def _known_bug(reason: str, raises=circsim.errors.SimulationError, strict: bool 
 TIGHT_BUGS = {
     ("seed_model", "dense"): _known_bug(
         "seed_model's V(vol) is 2.4e-4 of its range off the reference in RMS (bound "
-        "2e-4; max 1.1e-3 within its 3e-3): why is not yet known",
+        "2e-4; max 1.1e-3 within its 3e-3): the kernel's truncation error, not the "
+        "reference's (the reference at RTOL 1e-7, 5e-8, 3e-8 agrees with itself to "
+        "2e-6; the kernel at RELTOL 3e-7 is 1.1e-4 off, and tighter it fails Newton "
+        "at the aortic closure, t=0.325 s; measured 2026-12-18)",
         raises=AssertionError,
     ),
     # the row-scaled static order still computes the ventricle's 0 V sense current
