@@ -40,19 +40,19 @@ static int lu_factor(i64 n, double *a, i64 *piv, double *scale) {
         double m = 0.0;
         const double *ri = a + i * n;
         for (i64 j = 0; j < n; j++) if (fabs(ri[j]) > m) m = fabs(ri[j]);
-        scale[i] = 1.0 / m; /* a zero row: inf, and its pivot is 0 */
+        /* a zero row stays zero (its pivot is 0: singular); a row with an infinite entry
+         * is left unscaled, so that entry is chosen as before and the step fails on it */
+        scale[i] = m > 0.0 && m < INFINITY ? 1.0 / m : 1.0;
     }
     for (i64 k = 0; k < n; k++) {
         i64 p = k;
         double m = fabs(a[k * n + k]), ms = m * scale[k];
-        int nan = m != m;
         for (i64 i = k + 1; i < n; i++) {
             const double v = fabs(a[i * n + k]), vs = v * scale[i];
-            nan |= v != v;
             if (vs > ms) { ms = vs; m = v; p = i; }
         }
         piv[k] = p;
-        if (nan) return -2; /* NaN: numpy's solve would give a NaN solution */
+        if (m != m) return -2; /* NaN: numpy's solve would give a NaN solution */
         if (m == 0.0) return -1;
         if (p != k) {
             for (i64 j = 0; j < n; j++) { double s = a[k * n + j]; a[k * n + j] = a[p * n + j]; a[p * n + j] = s; }
