@@ -735,6 +735,8 @@ class Elaborator:
 
     def _check_measures(self, by_name: Mapping[str, Element]) -> None:
         """The signals `.MEAS` and `.FOUR` cards read exist in the flat circuit."""
+        if not self.circuit.measures and not self.circuit.fouriers:
+            return  # most decks: circsim.measure stays unimported (start-up)
         from circsim.measure import Measure, signal_label, signals_needed
 
         nodes = self._node_set()

@@ -10,7 +10,6 @@ compiled here.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Iterable, Mapping
 
@@ -43,6 +42,8 @@ _INTERNAL = frozenset(("table_slope", "sqrt_deriv"))
 
 
 def _suggest(name: str, known: list[str]) -> str:
+    import difflib  # only for an error message: kept off every run's start-up
+
     close = difflib.get_close_matches(name, known, n=1, cutoff=0.75)
     return f" (did you mean '{close[0]}'?)" if close else ""
 

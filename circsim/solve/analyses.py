@@ -229,11 +229,11 @@ def run_analyses(
 def _with_measured(circuit: C.Circuit, system, outputs: list[str] | None):
     """The outputs with the signals `.MEAS`/`.FOUR` read added (ngspice saves them too) and
     those a `.control` block's write/wrdata write, and the measured signals' names."""
-    from circsim.measure import signal_label, signals_needed
-
     written = [s for w in circuit.control_writes for s in w.signals]
     if not circuit.measures and not circuit.fouriers and not written:
         return outputs, []
+    from circsim.measure import signal_label, signals_needed
+
     need = [signal_label(s) for s in signals_needed(circuit.measures, circuit.fouriers)]
     base = list(outputs) if outputs else system.default_outputs()
     have = {n.lower().replace(" ", "") for n in base}
@@ -243,12 +243,12 @@ def _with_measured(circuit: C.Circuit, system, outputs: list[str] | None):
 
 def _measure(circuit: C.Circuit, name: str, r: Result, rec) -> None:
     """The deck's measures and Fourier cards of analysis `name`, into `r`."""
-    from circsim import measure as M
-
     ms = [m for m in circuit.measures if m.analysis == name]
     fs = [f for f in circuit.fouriers if f.analysis == name]
     if not ms and not fs:
         return
+    from circsim import measure as M
+
     src = r
     if rec is not None:
         data = rec.data()
