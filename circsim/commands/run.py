@@ -13,6 +13,7 @@ formats files itself.
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from pathlib import Path
 
@@ -82,6 +83,19 @@ def _format_of(args) -> tuple[Path, str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Start-up (numpy, circsim's modules, the deck, the System) allocates some 10^5 objects
+    # that live to the end of the process: the cyclic collector's ~40 passes over them in a
+    # tiny run free nothing and cost ~5 % of its CPU time. It is off until the analyses start.
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return _run(args, collecting)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _run(args: argparse.Namespace, collecting: bool) -> int:
     from circsim import api
 
     overrides = parse_overrides(args.param)
@@ -108,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
     if circuit.steps and args.map:
         raise UsageError("not supported yet: --map with a stepped (.STEP) netlist")
     if circuit.steps:
+        if collecting:
+            gc.enable()  # a variant's System and Result are garbage once it has run
         try:
             result = api.run_stepped(args.file, circuit, overrides, progress=progress)
         finally:
@@ -123,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
         system = api.compile_circuit(circuit)
         for w in system.warnings:
             sys.stderr.write(w.format() + "\n")
+        if collecting:
+            gc.enable()  # the analyses: the sinks' blocks and the kernel's chunks
         files = AnalysisFiles(out_path, fmt, keys, circuit.title)
         sinks, outputs = _rig_sinks(args, circuit, system)
         try:

@@ -66,3 +66,25 @@ def test_failure_keeps_the_waveforms_so_far(tmp_path) -> None:
     r = read(partial)
     assert 4.9e-4 < r.time[-1] < 5.1e-4, r.time[-1]  # up to the failure at t = 0.5 ms
     assert len(r.time) > 10
+
+
+def test_in_process_run_leaves_the_garbage_collector_as_it_found_it(tmp_path) -> None:
+    """`circsim run` turns the cyclic collector off for its start-up (commands/run.py); a
+    caller of `cli.main` (tests, a notebook) gets it back on, also when the run fails, and a
+    caller that had it off keeps it off."""
+    import gc
+
+    from circsim.cli import main
+
+    (tmp_path / "ok.cir").write_text(RC)
+    (tmp_path / "bad.cir").write_text(FAILS_AT_HALF_MS)
+    assert gc.isenabled()
+    for deck in ("ok.cir", "bad.cir"):
+        main(["run", str(tmp_path / deck), "-o", str(tmp_path / f"{deck}.csv"), "-q"])
+        assert gc.isenabled(), deck
+    gc.disable()
+    try:
+        main(["run", str(tmp_path / "ok.cir"), "-o", str(tmp_path / "o2.csv"), "-q"])
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
