@@ -71,7 +71,7 @@ def compiled(system) -> tuple[tuple, codegen.Source]:
     except NotSupportedError as exc:
         why = f"not supported yet: the compiled kernel does not handle {exc.message}"
         raise NotSupportedError(why, exc.pos) from None
-    libs, reason = load_libraries(src)
+    libs, reason = load_libraries(src, _plan_imports if system.layout.sparse else None)
     if libs is None:
         raise SimulationError(f"the compiled kernel cannot be built: {reason}")
     return libs, src
@@ -94,10 +94,20 @@ def make_bias(system) -> Kernel:
     return Kernel(system, *compiled(system))
 
 
-def load_libraries(src: codegen.Source):
+def _plan_imports() -> None:
+    """What a new structure's first sparse plan imports (sparse.make_plan: SuperLU's
+    orderings), imported while its device library compiles: a new structure has no plan on
+    disk yet, and the import (~0.2 s) then costs no wall time beside the compiler."""
+    try:
+        import scipy.sparse.linalg  # noqa: F401
+    except ImportError:  # make_plan says so if it comes to that
+        pass
+
+
+def load_libraries(src: codegen.Source, meanwhile=None):
     """((core, device functions), "") or (None, why not). The core is the same library for
     every circuit; the device library is the circuit's own, small, so that a new circuit
-    structure costs a short compile."""
+    structure costs a short compile (with `meanwhile` run while it compiles)."""
     core, reason = build.load(codegen.core_source(), "the simulation core", CORE_SYMBOLS)
     if core is None:
         return None, reason
@@ -105,6 +115,7 @@ def load_libraries(src: codegen.Source):
         src.device_source(),
         "this circuit's device code",
         tuple(f"cs_{name}" for name in codegen.DEVICE_FUNCTIONS),
+        meanwhile,
     )
     if devices is None:
         return None, reason

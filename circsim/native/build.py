@@ -22,6 +22,7 @@ import ctypes
 import os
 import stat
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 try:  # blake2 is built into CPython; hashlib would load OpenSSL first (start-up time)
@@ -180,11 +181,16 @@ def compiler() -> list[str] | None:
 
 
 def load(
-    source: str, what: str = "the kernel", symbols: tuple[str, ...] = ()
+    source: str,
+    what: str = "the kernel",
+    symbols: tuple[str, ...] = (),
+    meanwhile: Callable[[], None] | None = None,
 ) -> tuple[ctypes.CDLL | None, str]:
     """(the library, "") or (None, why not). `what` names the library in the message
     that announces a compile; `symbols` are the names the caller will look up (a cached
-    library without one of them is rebuilt)."""
+    library without one of them is rebuilt); `meanwhile` is work the caller will need
+    next, run only when the library is compiled, while the compiler runs (on another core
+    when there is one)."""
     cc = compiler()
     if cc is None:
         return None, "no C compiler (install gcc, or the ziglang package)"
@@ -194,7 +200,7 @@ def load(
     lib = _loaded.get(memo)
     if lib is not None:
         return lib, ""
-    lib, why = _load(PRELUDE + source, cc, what, symbols)
+    lib, why = _load(PRELUDE + source, cc, what, symbols, meanwhile)
     if lib is not None:
         _loaded[memo] = lib
     return lib, why
@@ -247,7 +253,11 @@ def _lacks(lib: ctypes.CDLL, symbols: tuple[str, ...]) -> list[str]:
 
 
 def _load(
-    source: str, cc: list[str], what: str, symbols: tuple[str, ...] = ()
+    source: str,
+    cc: list[str],
+    what: str,
+    symbols: tuple[str, ...] = (),
+    meanwhile: Callable[[], None] | None = None,
 ) -> tuple[ctypes.CDLL | None, str]:
     path = library_path(source, cc)
     key = path.name[len("kernel-") : -len(".so")]
@@ -270,14 +280,19 @@ def _load(
             state = "it lacks " + ", ".join(missing)
     if state != "missing":
         warn(f"cached library {path} not used: {state}; rebuilding it")
-    lib, why = _compile(source, cc, what, path, symbols)
+    lib, why = _compile(source, cc, what, path, symbols, meanwhile)
     if lib is not None:
         _loaded[key] = lib
     return lib, why
 
 
 def _compile(
-    source: str, cc: list[str], what: str, path: Path, symbols: tuple[str, ...]
+    source: str,
+    cc: list[str],
+    what: str,
+    path: Path,
+    symbols: tuple[str, ...],
+    meanwhile: Callable[[], None] | None = None,
 ) -> tuple[ctypes.CDLL | None, str]:
     """Compile `source` in a private temporary directory, load it from there (so what is
     loaded is what was just compiled), then move it and its digest into the cache."""
@@ -299,14 +314,18 @@ def _compile(
             out = Path(tmp) / "kernel.so"
             # names relative to the directory: the object records the source's name,
             # and two builds of one source must give the same bytes (and digest)
-            proc = subprocess.run(
+            with subprocess.Popen(
                 [*cc, *FLAGS, "-o", out.name, c_file.name, "-lm"],
-                capture_output=True,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
                 text=True,
                 cwd=tmp,
-            )
+            ) as proc:
+                if meanwhile is not None:
+                    meanwhile()
+                stdout, stderr = proc.communicate()
             if proc.returncode != 0:
-                first = (proc.stderr or proc.stdout).strip().splitlines()[:3]
+                first = (stderr or stdout).strip().splitlines()[:3]
                 return None, "the C compiler failed: " + " / ".join(first)
             os.chmod(out, 0o700)  # the compiler follows the umask (group-writable at 002)
             digest = digest_of(out.read_bytes())

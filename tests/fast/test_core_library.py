@@ -80,3 +80,21 @@ def test_quiet_compiles_in_silence(fresh_cache, tmp_path, capsys):
     net.write_text(RC)
     assert main(["run", str(net), "-q", "-o", str(tmp_path / "a.csv")]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_work_meanwhile_runs_while_a_library_compiles_and_only_then(fresh_cache):
+    """`build.load(..., meanwhile=)` (a new structure imports what its first sparse plan
+    needs while its device library compiles: kernel._plan_imports) is called once, before
+    the compiled library is in the cache, and not at all when the library is cached."""
+    import uuid
+
+    source = f"/* {uuid.uuid4()} */ CS_EXPORT int cs_probe(void) {{ return 7; }}\n"
+    path = build.library_path(build.PRELUDE + source, build.compiler())
+    seen: list[bool] = []
+    lib, why = build.load(source, "a probe", ("cs_probe",), lambda: seen.append(path.exists()))
+    assert why == "" and lib.cs_probe() == 7
+    assert seen == [False] and path.exists()
+    build._loaded.clear()  # a new process: the library is on disk now
+    lib, why = build.load(source, "a probe", ("cs_probe",), lambda: seen.append(path.exists()))
+    assert why == "" and lib.cs_probe() == 7
+    assert seen == [False]
