@@ -84,15 +84,25 @@ def _format_of(args) -> tuple[Path, str]:
 
 def run(args: argparse.Namespace) -> int:
     # Start-up (numpy, circsim's modules, the deck, the System) allocates some 10^5 objects
-    # that live to the end of the process: the cyclic collector's ~40 passes over them in a
-    # tiny run free nothing and cost ~5 % of its CPU time. It is off until the analyses start.
-    collecting = gc.isenabled()
+    # that live to the end of the process. The cyclic collector's passes over them free
+    # nothing: off until the analyses start, which then freeze them out of every later pass
+    # (`_analyses_start`); unfrozen at the end for an in-process caller.
+    collecting, frozen = gc.isenabled(), gc.get_freeze_count()
     gc.disable()
     try:
         return _run(args, collecting)
     finally:
         if collecting:
             gc.enable()
+            if not frozen:
+                gc.unfreeze()
+
+
+def _analyses_start(collecting: bool) -> None:
+    """Start-up is over: the collector runs again, over what the analyses allocate."""
+    if collecting:
+        gc.freeze()
+        gc.enable()
 
 
 def _run(args: argparse.Namespace, collecting: bool) -> int:
@@ -122,8 +132,7 @@ def _run(args: argparse.Namespace, collecting: bool) -> int:
     if circuit.steps and args.map:
         raise UsageError("not supported yet: --map with a stepped (.STEP) netlist")
     if circuit.steps:
-        if collecting:
-            gc.enable()  # a variant's System and Result are garbage once it has run
+        _analyses_start(collecting)  # a variant's System and Result are garbage once run
         try:
             result = api.run_stepped(args.file, circuit, overrides, progress=progress)
         finally:
@@ -139,8 +148,7 @@ def _run(args: argparse.Namespace, collecting: bool) -> int:
         system = api.compile_circuit(circuit)
         for w in system.warnings:
             sys.stderr.write(w.format() + "\n")
-        if collecting:
-            gc.enable()  # the analyses: the sinks' blocks and the kernel's chunks
+        _analyses_start(collecting)
         files = AnalysisFiles(out_path, fmt, keys, circuit.title)
         sinks, outputs = _rig_sinks(args, circuit, system)
         try:

@@ -69,9 +69,10 @@ def test_failure_keeps_the_waveforms_so_far(tmp_path) -> None:
 
 
 def test_in_process_run_leaves_the_garbage_collector_as_it_found_it(tmp_path) -> None:
-    """`circsim run` turns the cyclic collector off for its start-up (commands/run.py); a
-    caller of `cli.main` (tests, a notebook) gets it back on, also when the run fails, and a
-    caller that had it off keeps it off."""
+    """`circsim run` turns the cyclic collector off for its start-up and freezes the
+    start-up's objects when the analyses start (commands/run.py); a caller of `cli.main`
+    (tests, a notebook) gets it back on with nothing left frozen, also when the run fails,
+    and a caller that had it off keeps it off."""
     import gc
 
     from circsim.cli import main
@@ -81,7 +82,7 @@ def test_in_process_run_leaves_the_garbage_collector_as_it_found_it(tmp_path) ->
     assert gc.isenabled()
     for deck in ("ok.cir", "bad.cir"):
         main(["run", str(tmp_path / deck), "-o", str(tmp_path / f"{deck}.csv"), "-q"])
-        assert gc.isenabled(), deck
+        assert gc.isenabled() and gc.get_freeze_count() == 0, deck
     gc.disable()
     try:
         main(["run", str(tmp_path / "ok.cir"), "-o", str(tmp_path / "o2.csv"), "-q"])
