@@ -88,6 +88,11 @@ def ctx_struct() -> str:
 
 # a source's waveform tree -> (prm offset, C lines, value, its constants): see _source
 _SOURCE_C: dict = {}
+# an expression's C by everything it is made of (Source.expr): a .STEP variant's devices
+# that the stepped values do not reach compile to the same function object (circsim.expr
+# keeps them), so their C is looked up instead of generated again (~80 % of a closed-loop
+# variant's code generation: its two Shockley valves)
+_EXPR_C: dict = {}
 
 
 def _x(i: int, x: str = "x") -> str:
@@ -155,6 +160,31 @@ class Source:
         """Statements, the value's C name and the gradient over ci.cols (C names);
         `inputs` gives the C of some inputs (k → code) instead of their signal at x, and
         then the conditionals are evaluated by region (cexpr.c_branch_body)."""
+        fn = ci.fn
+        key = (
+            id(fn),
+            len(self.prm),
+            with_grad,
+            zero_inputs,
+            self.temp,
+            tuple(tuple(t) for t in ci.terms),
+            tuple(ci.grad_map),
+            ci.ncols,
+            None if inputs is None else tuple(sorted(inputs.items())),
+        )
+        hit = _EXPR_C.get(key)
+        if hit is not None and hit[0] is fn:  # the entry holds fn: its id is not reused
+            _, lines, value, dx, values = hit
+            self.prm.extend(values)
+            return list(lines), value, list(dx)
+        base = len(self.prm)
+        lines, value, dx = self._expr(ci, with_grad, zero_inputs, inputs)
+        if len(_EXPR_C) >= 1024:
+            _EXPR_C.pop(next(iter(_EXPR_C)))
+        _EXPR_C[key] = (fn, tuple(lines), value, tuple(dx), self.prm[base:])
+        return lines, value, dx
+
+    def _expr(self, ci, with_grad: bool, zero_inputs: bool, inputs: dict | None):
         from circsim.fast.cexpr import c_branch_body, c_function_body  # when needed
 
         fn = ci.fn

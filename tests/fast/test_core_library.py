@@ -98,3 +98,21 @@ def test_work_meanwhile_runs_while_a_library_compiles_and_only_then(fresh_cache)
     lib, why = build.load(source, "a probe", ("cs_probe",), lambda: seen.append(path.exists()))
     assert why == "" and lib.cs_probe() == 7
     assert seen == [False]
+
+
+def test_expression_c_looked_up_is_the_c_generated(monkeypatch):
+    """codegen's `_EXPR_C` hands a device whose compiled expression it has seen the C and
+    parameters it generated then: a second variant of a stepped diode circuit (the diode's
+    function shared, the source's amplitude changed) gets the same source and parameters as
+    generating everything anew, and its lookups hit."""
+    monkeypatch.setattr(codegen, "_EXPR_C", {})
+    deck = DIODE.replace("SIN(0 5 1k)", "SIN(0 {A} 1k)").replace(".tran", ".param A=5\n.tran")
+    first = codegen.generate(compile_circuit(load(deck)))
+    seen = len(codegen._EXPR_C)
+    assert seen > 0
+    looked_up = codegen.generate(compile_circuit(load(deck, {"a": 4.0})))
+    assert len(codegen._EXPR_C) == seen + 1  # the diode's found: only the new waveform added
+    codegen._EXPR_C.clear()
+    anew = codegen.generate(compile_circuit(load(deck, {"a": 4.0})))
+    assert looked_up.device_source() == anew.device_source() == first.device_source()
+    assert looked_up.prm == anew.prm != first.prm
