@@ -262,7 +262,9 @@ class Layout:
         all_c = np.concatenate([g_c, s_c, tvg_c, tvs_c, nlg_c, nls_c])
         valid = (all_r >= 0) & (all_c >= 0)
         if sparse:
-            keys = np.unique(all_r[valid] * n + all_c[valid])
+            keys = np.sort(all_r[valid] * n + all_c[valid])
+            # the distinct keys: np.unique would import numpy's masked arrays (~12 ms)
+            keys = keys[np.concatenate(([True], keys[1:] != keys[:-1]))]
             # CSC order: sort by column, then row
             kr, kc = keys // n, keys % n
             order = np.lexsort((kr, kc))

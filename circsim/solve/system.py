@@ -324,6 +324,10 @@ class System:
                 names.append(f"I({d.name})")
         return names
 
+    class _Sig:  # a stand-in for circsim.expr.Signal with the same fields
+        def __init__(self, kind, args):
+            self.kind, self.args = kind, args
+
     _SIG = re.compile(r"^\s*([vViI])\s*\(\s*([^,()]+?)\s*(?:,\s*([^,()]+?)\s*)?\)\s*$")
 
     def output_spec(self, name: str, pos=None) -> OutputSpec:
@@ -334,15 +338,10 @@ class System:
             )
         kind = m.group(1).lower()
         a, b = m.group(2).lower(), m.group(3)
-
-        class _Sig:  # a stand-in for circsim.expr.Signal with the same fields
-            def __init__(self, kind, args):
-                self.kind, self.args = kind, args
-
         args = (a,) if b is None else (a, b.lower())
         if kind == "i" and b is not None:
             raise UnresolvedNameError(f"output '{name}': I() takes one element name", pos)
-        idx, coef = self.smap.functional(_Sig(kind, args), pos)
+        idx, coef = self.smap.functional(self._Sig(kind, args), pos)
         label = f"V({','.join(args)})" if kind == "v" else f"I({a})"
         return OutputSpec(
             label,
