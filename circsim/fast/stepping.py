@@ -65,8 +65,10 @@ OVERFLOW = 1e200
 
 
 def overflowed(values: np.ndarray) -> bool:
-    """Whether any value is not finite or beyond ±OVERFLOW (one numpy pass)."""
-    return not float(np.abs(values).max(initial=0.0)) <= OVERFLOW  # NaN fails the test
+    """Whether any value is not finite or beyond ±OVERFLOW (two numpy reductions, no
+    temporary: an output chunk is up to 8 MB)."""
+    hi, lo = float(values.max(initial=-np.inf)), float(values.min(initial=np.inf))
+    return not (hi <= OVERFLOW and lo >= -OVERFLOW)  # NaN fails the test
 
 
 def tmax_rule(tran: C.Tran) -> float:

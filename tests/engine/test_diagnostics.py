@@ -159,3 +159,19 @@ def test_behavioural_value_fault_through_the_cli(tmp_path) -> None:
     assert proc.returncode == 1
     assert ":4:1: error: the capacitance of c1 is inf at t=0 s" in proc.stderr, proc.stderr
     assert "Warning" not in proc.stderr, proc.stderr  # no numpy noise before the message
+
+
+def test_overflowed_flags_what_is_not_a_result():
+    """stepping.overflowed, the check of every output chunk: NaN, ±inf and beyond ±OVERFLOW
+    anywhere are an overflow; the bound itself and an empty chunk are not."""
+    import numpy as np
+
+    from circsim.fast.stepping import OVERFLOW, overflowed
+
+    assert not overflowed(np.ones((4, 3))) and not overflowed(np.zeros((0, 3)))
+    for v, bad in [(np.nan, True), (np.inf, True), (-np.inf, True), (2 * OVERFLOW, True)]:
+        for sign in (1.0, -1.0):
+            block = np.ones((4, 3))
+            block[2, 1] = sign * v
+            assert overflowed(block) == bad, (sign, v)
+    assert not overflowed(np.array([[OVERFLOW, -OVERFLOW]]))
