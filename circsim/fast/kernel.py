@@ -71,7 +71,9 @@ def compiled(system) -> tuple[tuple, codegen.Source]:
     except NotSupportedError as exc:
         why = f"not supported yet: the compiled kernel does not handle {exc.message}"
         raise NotSupportedError(why, exc.pos) from None
-    libs, reason = load_libraries(src, _plan_imports if _needs_a_plan(system) else None)
+    # (only when the device library is compiled: a .STEP variant finds it loaded)
+    meanwhile = (lambda: _plan_imports(system)) if system.layout.sparse else None
+    libs, reason = load_libraries(src, meanwhile)
     if libs is None:
         raise SimulationError(f"the compiled kernel cannot be built: {reason}")
     return libs, src
@@ -94,21 +96,15 @@ def make_bias(system) -> Kernel:
     return Kernel(system, *compiled(system))
 
 
-def _needs_a_plan(system) -> bool:
-    """Whether the transient of a sparse system will make a pivot plan: none is on disk
-    for its pattern (a plan read back may still be refused, then one is made anyway)."""
-    if not system.layout.sparse:
-        return False
+def _plan_imports(system) -> None:
+    """What a sparse plan is made with (sparse.make_plan: SuperLU's orderings), imported
+    while the device library compiles when the transient will make one: no plan for its
+    pattern is on disk (a new structure). The import (~0.2 s) then costs no wall time
+    beside the compiler; a plan read back may still be refused, and one made then."""
     from circsim.fast import plans
 
-    return not plans._path(plans.pattern_key(system.layout, "tran")).exists()
-
-
-def _plan_imports() -> None:
-    """What a sparse plan is made with (sparse.make_plan: SuperLU's orderings), imported
-    while the device library compiles when the system will need one (`_needs_a_plan`: a
-    new structure has none on disk), so the import (~0.2 s) costs no wall time beside the
-    compiler."""
+    if plans._path(plans.pattern_key(system.layout, "tran")).exists():
+        return
     try:
         import scipy.sparse.linalg  # noqa: F401
     except ImportError:  # make_plan says so if it comes to that
