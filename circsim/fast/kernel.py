@@ -71,7 +71,9 @@ def compiled(system) -> tuple[tuple, codegen.Source]:
     except NotSupportedError as exc:
         why = f"not supported yet: the compiled kernel does not handle {exc.message}"
         raise NotSupportedError(why, exc.pos) from None
-    libs, reason = load_libraries(src)
+    # (only when the device library is compiled: a .STEP variant finds it loaded)
+    meanwhile = (lambda: _plan_imports(system)) if system.layout.sparse else None
+    libs, reason = load_libraries(src, meanwhile)
     if libs is None:
         raise SimulationError(f"the compiled kernel cannot be built: {reason}")
     return libs, src
@@ -94,10 +96,25 @@ def make_bias(system) -> Kernel:
     return Kernel(system, *compiled(system))
 
 
-def load_libraries(src: codegen.Source):
+def _plan_imports(system) -> None:
+    """What a sparse plan is made with (sparse.make_plan: SuperLU's orderings), imported
+    while the device library compiles when the transient will make one: no plan for its
+    pattern is on disk (a new structure). The import (~0.2 s) then costs no wall time
+    beside the compiler; a plan read back may still be refused, and one made then."""
+    from circsim.fast import plans
+
+    if plans._path(plans.pattern_key(system.layout, "tran")).exists():
+        return
+    try:
+        import scipy.sparse.linalg  # noqa: F401
+    except ImportError:  # make_plan says so if it comes to that
+        pass
+
+
+def load_libraries(src: codegen.Source, meanwhile=None):
     """((core, device functions), "") or (None, why not). The core is the same library for
     every circuit; the device library is the circuit's own, small, so that a new circuit
-    structure costs a short compile."""
+    structure costs a short compile (with `meanwhile` run while it compiles)."""
     core, reason = build.load(codegen.core_source(), "the simulation core", CORE_SYMBOLS)
     if core is None:
         return None, reason
@@ -105,6 +122,7 @@ def load_libraries(src: codegen.Source):
         src.device_source(),
         "this circuit's device code",
         tuple(f"cs_{name}" for name in codegen.DEVICE_FUNCTIONS),
+        meanwhile,
     )
     if devices is None:
         return None, reason

@@ -80,3 +80,39 @@ def test_quiet_compiles_in_silence(fresh_cache, tmp_path, capsys):
     net.write_text(RC)
     assert main(["run", str(net), "-q", "-o", str(tmp_path / "a.csv")]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_work_meanwhile_runs_while_a_library_compiles_and_only_then(fresh_cache):
+    """`build.load(..., meanwhile=)` (a new structure imports what its first sparse plan
+    needs while its device library compiles: kernel._plan_imports) is called once, before
+    the compiled library is in the cache, and not at all when the library is cached."""
+    import uuid
+
+    source = f"/* {uuid.uuid4()} */ CS_EXPORT int cs_probe(void) {{ return 7; }}\n"
+    path = build.library_path(build.PRELUDE + source, build.compiler())
+    seen: list[bool] = []
+    lib, why = build.load(source, "a probe", ("cs_probe",), lambda: seen.append(path.exists()))
+    assert why == "" and lib.cs_probe() == 7
+    assert seen == [False] and path.exists()
+    build._loaded.clear()  # a new process: the library is on disk now
+    lib, why = build.load(source, "a probe", ("cs_probe",), lambda: seen.append(path.exists()))
+    assert why == "" and lib.cs_probe() == 7
+    assert seen == [False]
+
+
+def test_expression_c_looked_up_is_the_c_generated(monkeypatch):
+    """codegen's `_EXPR_C` hands a device whose compiled expression it has seen the C and
+    parameters it generated then: a second variant of a stepped diode circuit (the diode's
+    function shared, the source's amplitude changed) gets the same source and parameters as
+    generating everything anew, and its lookups hit."""
+    monkeypatch.setattr(codegen, "_EXPR_C", {})
+    deck = DIODE.replace("SIN(0 5 1k)", "SIN(0 {A} 1k)").replace(".tran", ".param A=5\n.tran")
+    first = codegen.generate(compile_circuit(load(deck)))
+    seen = len(codegen._EXPR_C)
+    assert seen > 0
+    looked_up = codegen.generate(compile_circuit(load(deck, {"a": 4.0})))
+    assert len(codegen._EXPR_C) == seen + 1  # the diode's found: only the new waveform added
+    codegen._EXPR_C.clear()
+    anew = codegen.generate(compile_circuit(load(deck, {"a": 4.0})))
+    assert looked_up.device_source() == anew.device_source() == first.device_source()
+    assert looked_up.prm == anew.prm != first.prm
