@@ -156,7 +156,6 @@ def _view(url: str, out: list, errors: list) -> None:
         errors.append(repr(exc))
 
 
-@pytest.mark.realtime
 def test_model_rig_sim_model_loop_recorded_viewed_and_reported(tmp_path):
     pytest.importorskip("websockets")
     pytest.importorskip("matplotlib", reason="the report's plots need the plot extra")

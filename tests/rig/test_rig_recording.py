@@ -177,7 +177,6 @@ def _receive(rx, proc, done, limit_s=60.0):
     return got
 
 
-@pytest.mark.realtime
 def test_stream_record_measured_inputs_and_model_vs_measured(tmp_path, capsys):
     # the echo netlist: V(echo) = Vmeas / 2, the command echo = 2 V(echo) = the measured
     # value; the test sends a 1 Hz sine as measured input while the stream runs
@@ -251,7 +250,6 @@ def test_stream_record_measured_inputs_and_model_vs_measured(tmp_path, capsys):
     assert rc in (0, 1)
 
 
-@pytest.mark.realtime
 def test_answers_after_the_last_command_are_recorded(tmp_path):
     # a rig answers each command a round trip later (40 ms here): the answers to the last
     # commands arrive after the stream has sent its last packet, and are recorded too

@@ -66,7 +66,6 @@ def _samples(msgs: list) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ks), np.vstack(cols)
 
 
-@pytest.mark.realtime
 def test_viewers_get_the_streams_numbers():
     s = Stream(tstop=TSTOP)
     try:
@@ -390,7 +389,6 @@ max = 100
 """
 
 
-@pytest.mark.realtime
 def test_alarms_reach_the_viewers_and_no_roles_means_no_beats(tmp_path):
     (tmp_path / "spike.cir").write_text(SPIKE)
     (tmp_path / "spike.toml").write_text(SPIKE_MAP)
