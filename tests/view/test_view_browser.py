@@ -38,6 +38,7 @@ CANVAS = "document.getElementById('panel-pressure').toDataURL()"
 COMMANDS = "document.getElementById('panel-commands').toDataURL()"
 
 
+@pytest.mark.realtime
 def test_page_shows_the_stream_as_it_runs(tmp_path):
     chromium()  # skips, saying why, when there is none
     with Browser() as browser:

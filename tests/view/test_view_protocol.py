@@ -66,6 +66,7 @@ def _samples(msgs: list) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ks), np.vstack(cols)
 
 
+@pytest.mark.realtime
 def test_viewers_get_the_streams_numbers():
     s = Stream(tstop=TSTOP)
     try:
