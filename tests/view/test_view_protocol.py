@@ -391,7 +391,6 @@ max = 100
 """
 
 
-@pytest.mark.realtime
 def test_alarms_reach_the_viewers_and_no_roles_means_no_beats(tmp_path):
     (tmp_path / "spike.cir").write_text(SPIKE)
     (tmp_path / "spike.toml").write_text(SPIKE_MAP)
