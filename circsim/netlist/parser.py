@@ -291,6 +291,11 @@ def parse(text: str, path: str = "<text>", title: bool = True) -> Deck:
         try:
             cards.append(_card(path, segments))
         except NetlistSyntaxError as exc:
+            repaired = _table_pairs_repaired(path, segments)
+            if repaired is not None:
+                cards.append(repaired[0])
+                warnings.append(repaired[1])
+                continue
             errors.append(exc)
             if len(errors) >= 50:
                 break
@@ -306,6 +311,45 @@ def control_card(line: ControlLine) -> Card:
     positions of its fields in the file; NetlistSyntaxError when it cannot be split."""
     pos = line.pos
     return _card(pos.file, [_Segment(0, pos.line, pos.col, pos.text, line.text)])
+
+
+_TABLE_HEAD = re.compile(r"\s*[eg]\S*\s+\S+\s+\S+\s+table\s*=?\s*\{", re.I)
+
+
+def _table_pairs_repaired(path: str, segments: list[_Segment]) -> tuple[Card, Diagnostic] | None:
+    """An E/G TABLE card whose (x, y) pairs have unbalanced parentheses (vendor op-amp
+    models: `((-1,-1n)(0,0)(3.4k,1n))(3.5k,1))`), read as ngspice 39 reads every TABLE:
+    its pairs are numbers in order, parentheses and commas only separate them. Each
+    parenthesis after the input's `{...}` becomes a blank, so positions stay the file's;
+    None when the card is not such a card, or the blanks do not make it readable."""
+    text = " ".join(s.part for s in segments)
+    m = _TABLE_HEAD.match(text)
+    if m is None:
+        return None
+    depth, end = 1, m.end()
+    while end < len(text) and depth:
+        depth += {"{": 1, "}": -1}.get(text[end], 0)
+        end += 1
+    problem = _bracket_problem(text[end:])
+    if depth or problem is None or "parentheses" not in problem[0]:
+        return None
+    blank = str.maketrans("()", "  ")
+    fixed, start = [], 0
+    for seg in segments:  # the card text is the parts joined by one blank each
+        a = max(end - start, 0)
+        part = seg.part[:a] + seg.part[a:].translate(blank)
+        fixed.append(_Segment(seg.offset, seg.line, seg.col, seg.text, part))
+        start += len(seg.part) + 1
+    try:
+        card = _card(path, fixed)
+    except NetlistSyntaxError:
+        return None
+    where = _PosMap(path, segments)(end + problem[1])
+    return card, Diagnostic(
+        f"{card.name}: {problem[0]} in the TABLE pairs; read as ngspice does, the "
+        "parentheses only separating the numbers",
+        where,
+    )
 
 
 def _card(path: str, segments: list[_Segment]) -> Card:

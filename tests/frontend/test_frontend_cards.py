@@ -75,6 +75,20 @@ def test_syntax_errors(text, line, col, words):
     assert words in err.message
 
 
+def test_table_pairs_with_unbalanced_parentheses_are_read_as_ngspice_reads_them():
+    """Vendor op-amp models write `((x,y)(x,y))(x,y))`: ngspice reads a TABLE's pairs as
+    numbers in order; circsim does too, with a warning at the stray parenthesis. The same
+    parenthesis on another card stays an error."""
+    deck = parse("t\nG1 0 2 TABLE {V(1)} ((-1,-1m)(0,0))(1,1m))\n", "op.lib")
+    (w,) = deck.warnings
+    assert (w.pos.line, w.pos.col) == (2, 42) and "TABLE pairs" in w.message
+    words = [f.text for f in deck.cards[0].fields[4:]]
+    assert words == ["-1", "-1m", "0", "0", "1", "1m"]
+    for text in ("t\nG1 0 2 VALUE {V(1)} (1,2))\n", "t\nV1 1 0 PWL((0,0)(1,1))(2,0))\n"):
+        with pytest.raises(NetlistSyntaxError):
+            parse(text, "op.lib")
+
+
 def test_binary_garbage_is_a_clean_error():
     with pytest.raises(NetlistSyntaxError, match="binary"):
         parse("t\n\x00\x01\x02", "bin.cir")
