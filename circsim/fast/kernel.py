@@ -491,7 +491,8 @@ class Kernel:
             where = sys_.ix.describe(worst) if worst >= 0 else "unknown"
             return SimulationError(
                 "operating point: Newton failed, also with gmin and source stepping "
-                f"(largest update at {where})"
+                f"(largest update at {where}); ngspice's last resort, a transient run to "
+                "the operating point ('optran'), is not supported yet"
             )
         if code == -7:
             names = ", ".join(d.name for d in sys_.event_devices)

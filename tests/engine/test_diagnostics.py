@@ -83,6 +83,9 @@ def test_operating_point_without_solution(tmp_path) -> None:
     assert proc.returncode == 1, proc.stderr
     err = proc.stderr.lower()
     assert "operating point" in err and "v(a)" in err, proc.stderr
+    # where ngspice would try its transient operating point, circsim says it has none
+    # (ngspice's TI op-amp example decks, TLV9002/TLV6001, reach theirs only that way)
+    assert "'optran'" in err and "not supported yet" in err, proc.stderr
 
 
 def test_newton_failure_in_transient_names_time_node_device(tmp_path) -> None:

@@ -160,7 +160,8 @@ def _robust_newton(system, asm, x0, t, shunt, stats) -> NewtonResult:
                 where = system.ix.describe(r.worst) if r.worst >= 0 else "unknown"
                 err = SimulationError(
                     "operating point: Newton failed, also with gmin and source stepping "
-                    f"(largest update at {where})"
+                    f"(largest update at {where}); ngspice's last resort, a transient run "
+                    "to the operating point ('optran'), is not supported yet"
                 )
                 raise system.value_fault(r.x, t, err) or err
     asm.update_time(t, 1.0)
