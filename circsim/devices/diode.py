@@ -5,7 +5,12 @@ Shockley (`.MODEL D D(IS N RS BV IBV CJO VJ M FC TT)`), with GMIN in parallel:
     id = −IS·(1 + (3·N·Vt/(e·vd))³) + GMIN·vd                 −BV ≤ vd < −3·N·Vt
     id = −IS·exp(−(BV' + vd)/(N·Vt)) + GMIN·vd                 vd < −BV' (breakdown)
   BV' is SPICE's adjusted breakdown voltage, for which the current at −BV is IBV (1 mA).
+  ngspice's forward additions (dioload.c), when given: the recombination current
+  ISR·(exp(vd/(NR·Vt)) − 1)·((1 − vd/VJ)² + 0.005)^(M/2), and the high-injection knee
+  id → id/(1 + √(id/IKF)) (both forward only, before GMIN).
     q  = TT·id + CJO·VJ/(1−M)·(1 − (1 − vd/VJ)^(1−M))          (linear beyond FC·VJ)
+  Away from TNOM, IS and ISR follow EG and XTI, and CJO and VJ follow ngspice's diotemp.c
+  (its default TLEVC = 0); VJ is limited to 1/FC as there.
   The junction voltage is limited each Newton iteration with SPICE's `pnjlim`. RS > 0 adds
   an internal node. IS [A], N [-], RS [Ω], BV [V], IBV [A], CJO [F], VJ [V], M [-], TT [s].
 
@@ -60,6 +65,9 @@ MODEL_PARAMS = (
     Param("m", "", 0.5, "grading coefficient"),
     Param("fc", "", 0.5, "depletion capacitance linear beyond FC·VJ"),
     Param("tt", "s", 0.0, "transit time (diffusion charge TT·id)"),
+    Param("isr", "A", None, "recombination saturation current (ngspice); times the area"),
+    Param("nr", "", 1.0, "recombination emission coefficient"),
+    Param("ikf", "A", None, "forward knee current, high injection (ngspice); times the area"),
     Param("eg", "eV", 1.11, "activation energy: IS's temperature dependence"),
     Param("xti", "", 3.0, "saturation current temperature exponent"),
     Param("tnom", "°C", 27.0, "the temperature the parameters are measured at"),
@@ -74,6 +82,30 @@ MODEL_PARAMS = (
         "(not scaled by the area), else the Shockley junction",
     ),
 )
+
+
+_KOVERQ = 1.380649e-23 / 1.602176634e-19
+_REFTEMP = 300.15  # K: ngspice's REFTEMP, the reference of its junction-potential law
+
+
+def _junction_at(cjo: float, vj: float, m: float, temp: float, tnom: float) -> tuple[float, float]:
+    """CJO and VJ at `temp` for values measured at `tnom` (°C): ngspice's diotemp.c with
+    TLEVC = 0, the silicon band gap's law for the junction potential."""
+    k, q = 1.380649e-23, 1.602176634e-19
+
+    def pb_shift(t: float) -> float:  # ngspice's pbfact at t kelvin
+        egfet = 1.16 - 7.02e-4 * t * t / (t + 1108)
+        arg = -egfet / (2 * k * t) + 1.1150877 / (2 * k * _REFTEMP)
+        return -2 * _KOVERQ * t * (1.5 * math.log(t / _REFTEMP) + q * arg)
+
+    t, tn = temp + 273.15, tnom + 273.15
+    pbo = (vj - pb_shift(tn)) / (tn / _REFTEMP)
+    gmaold = (vj - pbo) / pbo
+    vj_t = pb_shift(t) + t / _REFTEMP * pbo
+    gmanew = (vj_t - pbo) / pbo
+    cj = cjo / (1 + m * (400e-6 * (tn - _REFTEMP) - gmaold))
+    cj *= 1 + m * (400e-6 * (t - _REFTEMP) - gmanew)
+    return cj, vj_t
 
 
 def is_ideal_model(params: dict[str, float]) -> bool:
@@ -156,31 +188,47 @@ class ShockleyDiode(EquationDevice):
         self.tt = p.get("tt", 0.0)
         if self.is_ <= 0 or self.n <= 0:
             raise ElaborationError(f"diode {self.name}: IS and N must be positive", self.pos)
-        vt = 1.380649e-23 * (temp + 273.15) / 1.602176634e-19 if temp != 27.0 else VT_300K
+        self.vt = vt = _KOVERQ * (temp + 273.15) if temp != 27.0 else VT_300K
         self.vte = self.n * vt
         self.eg, self.xti = p.get("eg", 1.11), p.get("xti", 3.0)
         tnom = p.get("tnom", 27.0)
-        # SPICE's IS(T) (ngspice diotemp.c): IS·e^((T/Tnom−1)·EG/(N·Vt))·(T/Tnom)^(XTI/N)
+        isr, self.nr, ikf = p.get("isr"), p.get("nr", 1.0), p.get("ikf")
+        self.isr = None if isr is None else isr * area
+        # ngspice drops a knee current below its EPSMIN (1e-28) as not given
+        self.ikf = None if ikf is None or ikf < 1e-28 else ikf * area
+        if self.nr <= 0 or (self.isr is not None and self.isr < 0):
+            raise ElaborationError(f"diode {self.name}: ISR must be ≥ 0 and NR > 0", self.pos)
         if temp != tnom:
+            # SPICE's IS(T) (ngspice diotemp.c): IS·e^((T/Tnom−1)·EG/(N·Vt))·(T/Tnom)^(XTI/N),
+            # ISR's the same with NR
             ratio = (temp + 273.15) / (tnom + 273.15)
             arg = (ratio - 1) * self.eg / self.vte + self.xti / self.n * math.log(ratio)
             self.is_ *= math.exp(arg)
+            if self.isr is not None:
+                vtr = self.nr * vt
+                self.isr *= math.exp(
+                    (ratio - 1) * self.eg / vtr + self.xti / self.nr * math.log(ratio)
+                )
+            self.cjo, self.vj = _junction_at(self.cjo, self.vj, self.m, temp, tnom)
+        if self.fc * self.vj > 1.0:  # ngspice's limit, at every temperature
+            self.vj = 1.0 / self.fc
         self.vcrit = self.vte * math.log(self.vte / (math.sqrt(2) * self.is_))
         self.ibv = p.get("ibv", 1e-3) * area
         self.xbv = self._breakdown_voltage()
 
     def _breakdown_voltage(self) -> float:
         """SPICE's adjusted breakdown voltage: the reverse current at vd = −BV is IBV."""
-        bv, vt, is_ = self.bv, self.vte, self.is_
+        # ngspice's diotemp.c: N·Vt in the exponentials, Vt alone in the linear terms
+        bv, vt, vte, is_ = self.bv, self.vt, self.vte, self.is_
         if math.isinf(bv):
             return bv
         cbv = self.ibv
         if cbv < is_ * bv / vt:
             return bv
-        xbv = bv - vt * math.log(1 + cbv / is_)
+        xbv = bv - vte * math.log(1 + cbv / is_)
         for _ in range(25):
-            xbv = bv - vt * math.log(cbv / is_ + 1 - xbv / vt)
-            xcbv = is_ * (math.exp((bv - xbv) / vt) - 1 + xbv / vt)
+            xbv = bv - vte * math.log(cbv / is_ + 1 - xbv / vt)
+            xcbv = is_ * (math.exp((bv - xbv) / vte) - 1 + xbv / vt)
             if abs(xcbv - cbv) <= 1e-3 * cbv:
                 break
         return xbv
@@ -218,7 +266,17 @@ class ShockleyDiode(EquationDevice):
             ),
         )
         normal = Binary("*", is_, Binary("-", Call("exp", (u,)), Const(1.0)))
-        forward = Ternary(Binary(">", u, Const(700.0)), with_gmin(big), with_gmin(normal))
+        forward = Ternary(Binary(">", u, Const(700.0)), big, normal)
+        if self.isr is not None:
+            forward = Binary("+", forward, self._recombination(v))
+        if self.ikf is not None:
+            knee = Binary(
+                "/",
+                forward,
+                Binary("+", Const(1.0), Call("sqrt", (Binary("/", forward, Const(self.ikf)),))),
+            )
+            forward = Ternary(Binary(">", forward, Const(1e-18)), knee, forward)
+        forward = with_gmin(forward)
         arg = Binary("/", Const(3 * self.vte), Binary("*", v, Const(math.e)))
         reverse = Binary(
             "*", Unary("-", is_), Binary("+", Const(1.0), Binary("**", arg, Const(3.0)))
@@ -229,6 +287,17 @@ class ShockleyDiode(EquationDevice):
             down = Binary("*", Unary("-", is_), Call("exp", (Call("min", (over, Const(700.0))),)))
             reverse = Ternary(Binary(">=", v, Const(-self.xbv)), reverse, with_gmin(down))
         return Ternary(Binary(">=", v, Const(-3 * self.vte)), forward, reverse)
+
+    def _recombination(self, v: Expr) -> Expr:
+        """ngspice's recombination current ISR·(exp(v/(NR·Vt)) − 1)·((1 − v/VJ)² + 0.005)^(M/2)
+        (dioload.c; exp's argument capped, as no forward current reaches it)."""
+        u = Call("min", (Binary("/", v, Const(self.nr * self.vt)), Const(700.0)))
+        rec = Binary("*", Const(self.isr), Binary("-", Call("exp", (u,)), Const(1.0)))
+        arg = Binary("-", Const(1.0), Binary("/", v, Const(self.vj)))
+        gen = Binary(
+            "**", Binary("+", Binary("**", arg, Const(2.0)), Const(0.005)), Const(self.m / 2)
+        )
+        return Binary("*", rec, gen)
 
     def charge(self, v: Expr, i: Expr) -> Expr:
         """TT·i plus the depletion charge (linear in the capacitance beyond FC·VJ)."""

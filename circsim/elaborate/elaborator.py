@@ -26,7 +26,6 @@ from circsim.circuit import (
     Capacitor,
     Circuit,
     Coupling,
-    Diode,
     Element,
     Inductor,
     Model,
@@ -602,6 +601,13 @@ class Elaborator:
             from circsim.elaborate import meascards
 
             c.measures = meascards.default_analysis(c.measures, c.analyses)
+        if isinstance(c.options.get("temp"), float):
+            # ngspice's `.OPTIONS TEMP=t` is a `.TEMP t`; beside a `.TEMP` card, the card's
+            t, at = c.options.pop("temp"), c.option_pos.pop("temp", None)
+            if temps:
+                self.warn(f".OPTIONS TEMP={t:g} beside .TEMP: the .TEMP card's is simulated", at)
+            else:
+                c.temp = t
         if c.options:
             from circsim.solve.options import checked_options
 
@@ -640,27 +646,6 @@ class Elaborator:
                     )
             else:
                 s.is_param = True
-        self._warn_junction_temperature()
-
-    def _warn_junction_temperature(self) -> None:
-        """ngspice also moves a diode's CJO and VJ with the temperature; circsim only IS
-        and Vt, so a junction charge away from TNOM is said to differ (once per model)."""
-        c = self.circuit
-        temps = {c.temp, *(v for s in c.steps if s.name == "temp" for v in s.values)}
-        seen = set()
-        for el in c.elements:
-            m = getattr(el, "model", None)
-            if not isinstance(el, Diode) or m is None or m.name in seen:
-                continue
-            p = m.params
-            tnom = p.get("tnom", 27.0)
-            if p.get("cjo", p.get("cj0", 0.0)) and any(t != tnom for t in temps):
-                seen.add(m.name)
-                self.warn(
-                    f"{el.name}: the junction capacitance (CJO, VJ) of model {m.name} is not "
-                    f"adjusted for temperature (ngspice adjusts it); only IS and Vt are",
-                    el.pos,
-                )
 
     def check(self) -> None:
         c = self.circuit

@@ -36,6 +36,7 @@ SHOCKLEY = {
     "tt": ("tt", None),
     "eg": ("eg", None),
     "xti": ("xti", None),
+    "nr": ("nr", None),
 }
 IDEAL = {
     "ron": ("ron", None),
@@ -100,7 +101,8 @@ def _check(device, kind: str, mapping: dict, values: dict[str, float] | None = N
 def test_the_table_covers_every_model_type_and_parameter_mapping():
     assert set(MODEL_PARAMS) == {k for sig in registry.signatures() for k in sig.models}
     covered = {
-        "d": {*SHOCKLEY, *IDEAL, "ideal", "tnom"},  # TNOM moves IS: tests/ngspice/test_step_temp
+        # TNOM moves IS: tests/ngspice/test_step_temp; ISR and IKF (no default) below
+        "d": {*SHOCKLEY, *IDEAL, "ideal", "tnom", "isr", "ikf"},
         "sw": set(HYSTERETIC),
         "csw": set(HYSTERETIC_I),
         "vswitch": set(SMOOTH),
@@ -140,6 +142,7 @@ def test_any_ideal_key_selects_the_ideal_valve(given):
 def test_given_values_land_where_the_table_says():
     d = {"is": 2e-12, "n": 1.7, "rs": 10.0, "bv": 50.0, "ibv": 2e-3}
     d |= {"cjo": 3e-12, "vj": 0.7, "m": 0.33, "fc": 0.4, "tt": 5e-9, "eg": 0.69, "xti": 2.0}
+    d |= {"nr": 1.8}
     sw = {"vt": 0.5, "vh": -0.1, "ron": 2.0, "roff": 1e8}
     csw = {"it": 1e-3, "ih": 2e-4, "ron": 3.0, "roff": 1e7}
     vs = {"ron": 0.5, "roff": 1e5, "von": 2.0, "voff": 0.5}
@@ -161,6 +164,14 @@ def test_area_scales_is_ibv_cjo_and_divides_rs():
     dev = _devices(area="4", d=" ".join(f"{k}={v!r}" for k, v in values.items()))["d1"]
     scaled = values | {"is": 4e-12, "rs": 2.5, "ibv": 4e-3, "cjo": 4e-12}
     _check(dev, "d", {k: SHOCKLEY[k] for k in values}, scaled)
+
+
+def test_isr_and_ikf_are_off_unless_given_and_scale_with_the_area():
+    plain = _devices()["d1"]
+    assert plain.isr is None and plain.ikf is None
+    dev = _devices(area="3", d="isr=2e-11 nr=2 ikf=0.1")["d1"]
+    assert dev.isr == pytest.approx(6e-11) and dev.ikf == pytest.approx(0.3) and dev.nr == 2
+    assert _devices(d="ikf=0")["d1"].ikf is None  # ngspice: a knee below EPSMIN is none
 
 
 def test_cj0_is_an_alias_of_cjo():

@@ -3,10 +3,10 @@ discretised residual, at several operating points (all regions of the Shockley d
 both with and without the charge term alpha*dq/dx).
 
 Devices: Shockley diode (IS, N, RS internal node, GMIN, reverse and breakdown regions,
-CJO/VJ/M junction charge below and above FC*VJ, TT diffusion charge); behavioural R, C
-and L whose values depend on their own and on other signals; the charge form Q={expr};
-B V= and I= sources, E/G VALUE sources with nonlinear expressions of voltages, currents
-and time, and E TABLE.
+CJO/VJ/M junction charge below and above FC*VJ, TT diffusion charge, ISR/NR and IKF);
+behavioural R, C and L whose values depend on their own and on other signals; the charge
+form Q={expr}; B V= and I= sources, E/G VALUE sources with nonlinear expressions of
+voltages, currents and time, and E TABLE.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ R1 b 0 1k
 .MODEL DMOD D(IS=1e-14 N=1.3 RS=2 BV=5 CJO=10p VJ=0.7 M=0.4 FC=0.5 TT=1n)
 .TRAN 1u 1m
 .END"""
+
+DIODE_NGSPICE = DIODE.replace("TT=1n)", "TT=1n ISR=1e-10 NR=2 IKF=5m)")
 
 DIODE_GROUNDED = """Shockley diodes with a grounded terminal (cathode, then anode)
 V1 a 0 DC 0
@@ -85,9 +87,11 @@ def check(deck: str, x_of, t: float, alpha: float) -> None:
 @pytest.mark.parametrize(
     "vd", [-6.0, -4.0, -1.0, -0.01, 0.2, 0.45, 0.62, 0.75, 0.8], ids=lambda v: f"vd={v:g}"
 )
-def test_shockley_diode(vd: float, alpha: float) -> None:
+@pytest.mark.parametrize("deck", [DIODE, DIODE_NGSPICE], ids=["spice", "isr_ikf"])
+def test_shockley_diode(vd: float, alpha: float, deck: str) -> None:
     """Regions: breakdown (vd < -BV'), reverse (vd < -3 N Vt), forward below and above
-    FC*VJ (the junction charge's two branches)."""
+    FC*VJ (the junction charge's two branches); with ngspice's recombination current and
+    knee (ISR, IKF) in the forward ones."""
 
     def x_of(s):
         x = np.zeros(s.n)
@@ -97,7 +101,7 @@ def test_shockley_diode(vd: float, alpha: float) -> None:
         x[index(s, "I(V1)")] = -1e-3
         return x
 
-    check(DIODE, x_of, 1e-4, alpha)
+    check(deck, x_of, 1e-4, alpha)
 
 
 @pytest.mark.parametrize("alpha", [0.0, 2e6])
