@@ -138,7 +138,10 @@ class VoltageSource(Source):
 
 @dataclass
 class CurrentSource(Source):
-    pass
+    """`m`: ngspice's multiplier `M=`, m sources in parallel (the current is m times the
+    source's value at every point: DC, AC, waveform, a .DC sweep's value)."""
+
+    m: float = 1.0
 
 
 @dataclass

@@ -44,6 +44,7 @@ class Param:
     unit: str
     default: Any
     doc: str
+    aliases: tuple[str, ...] = ()  # other names the same value is read under (CJ0 for CJO)
 
 
 @dataclass(frozen=True)

@@ -52,22 +52,31 @@ from circsim.registry import Param, Signature, register
 IDEAL_KEYS = ("ron", "roff", "vfwd", "ideal")
 
 # `.MODEL name D(...)` parameters as the classes below read them. Names not listed are
-# accepted and ignored. tests/api/test_model_params.py checks these defaults against the
-# devices built from empty models, and the names against the `p.get` calls.
+# ignored with a warning (circsim.elaborate.elaborator). tests/api/test_model_params.py
+# checks these defaults against the devices built from empty models, and the names against
+# the `p.get` calls.
 MODEL_PARAMS = (
-    Param("is", "A", 1e-14, "saturation current; times the area"),
+    Param("is", "A", 1e-14, "saturation current (also JS); times the area", ("js",)),
     Param("n", "", 1.0, "emission coefficient"),
     Param("rs", "Ω", 0.0, "series resistance; divided by the area; > 0 adds a node"),
     Param("bv", "V", math.inf, "reverse breakdown voltage"),
-    Param("ibv", "A", 1e-3, "reverse current at −BV; times the area"),
-    Param("cjo", "F", 0.0, "zero-bias junction capacitance (also CJ0); times the area"),
-    Param("vj", "V", 1.0, "junction potential"),
-    Param("m", "", 0.5, "grading coefficient"),
+    Param("ibv", "A", 1e-3, "reverse current at −BV (also IB); times the area", ("ib",)),
+    Param(
+        "cjo",
+        "F",
+        0.0,
+        "zero-bias junction capacitance (also CJ0, CJ); times the area",
+        ("cj0", "cj"),
+    ),
+    Param("vj", "V", 1.0, "junction potential (also PB)", ("pb",)),
+    Param("m", "", 0.5, "grading coefficient (also MJ)", ("mj",)),
     Param("fc", "", 0.5, "depletion capacitance linear beyond FC·VJ"),
     Param("tt", "s", 0.0, "transit time (diffusion charge TT·id)"),
     Param("isr", "A", None, "recombination saturation current (ngspice); times the area"),
     Param("nr", "", 1.0, "recombination emission coefficient"),
-    Param("ikf", "A", None, "forward knee current, high injection (ngspice); times the area"),
+    Param(
+        "ikf", "A", None, "forward knee current, high injection (also IK); times the area", ("ik",)
+    ),
     Param("eg", "eV", 1.11, "activation energy: IS's temperature dependence"),
     Param("xti", "", 3.0, "saturation current temperature exponent"),
     Param("tnom", "°C", 27.0, "the temperature the parameters are measured at"),
@@ -106,6 +115,18 @@ def _junction_at(cjo: float, vj: float, m: float, temp: float, tnom: float) -> t
     cj = cjo / (1 + m * (400e-6 * (tn - _REFTEMP) - gmaold))
     cj *= 1 + m * (400e-6 * (t - _REFTEMP) - gmanew)
     return cj, vj_t
+
+
+def canonical_params(params: dict[str, float]) -> dict[str, float]:
+    """The model's values under the table's names: ngspice 39's synonyms (JS, CJ0, CJ, PB,
+    MJ, IB, IK) read as the parameter they name, the parameter's own name first."""
+    out = dict(params)
+    for p in MODEL_PARAMS:
+        for alias in p.aliases:
+            if alias in out:
+                value = out.pop(alias)
+                out.setdefault(p.name, value)
+    return out
 
 
 def is_ideal_model(params: dict[str, float]) -> bool:
@@ -173,7 +194,7 @@ class ShockleyDiode(EquationDevice):
 
     def __init__(self, element, temp: float = 27.0):
         super().__init__(element)
-        p = dict(element.model.params) if element.model else {}
+        p = canonical_params(element.model.params) if element.model else {}
         area = 1.0 if element.area is None else element.area
         if area <= 0:
             raise ElaborationError(f"diode {element.name}: area must be positive", element.pos)
@@ -181,7 +202,7 @@ class ShockleyDiode(EquationDevice):
         self.n = p.get("n", 1.0)
         self.rs = p.get("rs", 0.0) / area
         self.bv = p.get("bv", math.inf)
-        self.cjo = p.get("cjo", p.get("cj0", 0.0)) * area
+        self.cjo = p.get("cjo", 0.0) * area
         self.vj = p.get("vj", 1.0)
         self.m = p.get("m", 0.5)
         self.fc = p.get("fc", 0.5)

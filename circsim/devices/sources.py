@@ -132,21 +132,28 @@ class VoltageSource(_Independent):
         2,
         ("I n+ n- [DC] i [AC mag [phase]] [waveform]", *_WAVEFORMS),
         positional=(Param("dc", "A", 0.0, "DC value"),),
-        keywords=(Param("dc", "A", 0.0, "DC value (keyword form)"),),
+        keywords=(
+            Param("dc", "A", 0.0, "DC value (keyword form)"),
+            Param("m", "", 1.0, "multiplier (ngspice): m sources in parallel"),
+        ),
         doc="Independent current source; current flows from n+ through it to n-.",
         build=_BUILD,
-        example="I1 a 0 PWL(0.0 0.0 0.1 1.0 0.2 0.0) r=0.0",
+        example="I1 a 0 PWL(0.0 0.0 0.1 1.0 0.2 0.0) r=0.0 M=2.0",
     ),
     printer=_PRINT,
 )
 class CurrentSource(_Independent):
     conducts_dc = False
 
+    def __init__(self, element, tstep: float = 0.0, tstop: float = 0.0):
+        super().__init__(element, tstep, tstop)
+        self.m = element.m  # M=: applied to the value wherever it comes from (codegen too)
+
     def setup(self, st: Stamps, ix: Unknowns, smap: SignalMap | None = None) -> None:
         p, n = self.idx
         self.slots = [st.tv_b_slot(p), st.tv_b_slot(n)]
 
     def update(self, t: float, tv: TvValues) -> None:
-        v = tv.source_scale * self.value(t)
+        v = tv.source_scale * self.m * self.value(t)
         tv.b[self.slots[0]] = -v
         tv.b[self.slots[1]] = v

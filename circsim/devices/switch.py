@@ -36,7 +36,7 @@ _SMOOTH_ON_OFF = (
     Param("roff", "Ω", 1e6, "resistance at and beyond the off control"),
 )
 # `.MODEL` parameters per switch model type, as the classes below read them (names not
-# listed are accepted and ignored; tests/api/test_model_params.py holds them to the code).
+# listed are ignored with a warning; tests/api/test_model_params.py holds them to the code).
 MODEL_PARAMS = {
     "sw": (
         Param("vt", "V", 0.0, "threshold control voltage"),

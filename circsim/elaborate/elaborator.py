@@ -61,7 +61,7 @@ from circsim.errors import (
     UnresolvedNameError,
 )
 from circsim.netlist.deck import Card, Deck, KeyValue, Word
-from circsim.registry import UNSUPPORTED, builder, letters, model_kinds
+from circsim.registry import UNSUPPORTED, builder, letters, model_kinds, model_params
 
 MAX_ERRORS = 50
 MAX_ELEMENTS = 500_000
@@ -646,6 +646,27 @@ class Elaborator:
                     )
             else:
                 s.is_param = True
+        self._warn_unread_model_params()
+
+    def _warn_unread_model_params(self) -> None:
+        """A model parameter no circsim device of its type reads (ngspice's noise KF/AF,
+        PSPICE's LEVEL, …) is ignored with a warning, once per model: a silently ignored
+        ISR once made a Zener model 2.5 % off ngspice with no word."""
+        tables = model_params()
+        seen: set[str] = set()
+        for el in self.circuit.elements:
+            m = getattr(el, "model", None)
+            if m is None or m.name in seen or m.kind not in tables:
+                continue
+            seen.add(m.name)
+            read = {n for p in tables[m.kind] for n in (p.name, *p.aliases)}
+            unread = [k for k in m.params if k not in read]
+            if unread:
+                names = ", ".join(k.upper() for k in unread)
+                kind = m.kind.upper()
+                self.warn(
+                    f"model {m.name}: {names} not read by circsim's {kind} model; ignored", m.pos
+                )
 
     def check(self) -> None:
         c = self.circuit

@@ -58,6 +58,7 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
     dc_given = False
     ac: tuple[float, float] | None = None
     waveform: Waveform | None = None
+    m = 1.0
     i = 0
     pending_pwl: dict[str, KeyValue] = {}
     while i < len(rest):
@@ -128,6 +129,10 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
             i = j
         elif isinstance(f, KeyValue) and f.name in ("r", "td"):
             pending_pwl[f.name] = f
+        elif isinstance(f, KeyValue) and f.name == "m" and card.name[0] == "i":
+            m = _const(f.value, scope, "M (multiplier)")
+            if not m > 0:
+                raise NetlistError(f"{card.name}: M= must be positive", f.value.pos)
         elif _is_value(f) or (isinstance(f, Word) and i == 1):
             if dc_given:
                 raise NetlistSyntaxError(f"{card.name}: unexpected {describe(f)}", f.pos)
@@ -145,6 +150,7 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
             raise NetlistSyntaxError(f"{card.name}: {kv.name}= only applies to PWL", kv.pos)
         waveform = _pwl_options(waveform, pending_pwl, scope)
     cls = VoltageSource if card.name[0] == "v" else CurrentSource
+    extra = {"m": m} if m != 1.0 else {}
     return cls(
         scope.element(card.name),
         tuple(scope.node(w.text) for w in nodes),
@@ -153,6 +159,7 @@ def build_source(card: Card, scope: Scope, ctx) -> Element:
         waveform=waveform,
         dc_given=dc_given,
         pos=card.pos,
+        **extra,
     )
 
 
@@ -163,7 +170,7 @@ def _pwl_end(rest: list[Field], i: int) -> int:
         f = rest[j]
         if isinstance(f, Word) and f.lower in ("dc", "ac", *DISTORTION):
             break
-        if isinstance(f, KeyValue) and f.name in ("dc", "ac", "r", "td"):
+        if isinstance(f, KeyValue) and f.name in ("dc", "ac", "r", "td", "m"):
             break
         j += 1
     return j

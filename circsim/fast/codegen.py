@@ -260,6 +260,8 @@ class Source:
             self.externals.append((d, int(flag[8:-1]), int(value[8:-1])))
             code = f"({flag} != 0.0 ? {value} : {code})"
         code = f"c->source_scale * {code}"  # source stepping scales every source
+        if isinstance(d, sources.CurrentSource) and d.m != 1.0:
+            code = f"{self.p(d.m)} * {code}"  # M=: m sources in parallel
         if isinstance(d, sources.VoltageSource):
             self.update.append(f"c->tvb[{d.slot}] = {code};")
         else:

@@ -213,6 +213,8 @@ def source_card(el: Source, p: _Printer) -> str:
         s += f" AC {_num(el.ac[0])} {_num(el.ac[1])}"
     if el.waveform is not None:
         s += " " + _waveform(el.waveform)
+    if getattr(el, "m", 1.0) != 1.0:
+        s += f" M={_num(el.m)}"
     return s
 
 

@@ -81,7 +81,9 @@ def test_a_value_that_cannot_be_stepped_is_not_supported_at_the_element() -> Non
     assert ":2:" in str(e.value)
 
 
-def test_step_temp_warns_that_junction_capacitance_is_not_temperature_adjusted() -> None:
+def test_step_temp_moves_the_junction_capacitance_without_a_warning() -> None:
+    """CJO and VJ follow the temperature as ngspice's diotemp.c (the diode_temp_charge case
+    checks the values against ngspice); the warning that they did not is gone."""
     deck = """diode cap
 V1 in 0 DC 5
 R1 in a 1k
@@ -91,9 +93,12 @@ D1 a 0 DMOD
 .op
 .end
 """
-    c = api.load(deck)
-    assert any("CJO, VJ" in w.message and w.pos.line == 4 for w in c.warnings)
-    assert not any("CJO" in w.message for w in api.load(deck.replace("50", "27")).warnings)
+    assert not any("CJO" in w.message for w in api.load(deck).warnings)
+    cj = {}
+    for t in (27, 50):
+        c = api.load(deck.replace(".step TEMP LIST 27 50", f".TEMP {t}"))
+        cj[t] = next(d for d in api.compile_circuit(c).devices if d.name == "d1").cjo
+    assert cj[27] == 1e-12 and cj[50] > cj[27]  # VJ falls as T rises, and CJO rises
 
 
 def test_step_temp_and_a_device_step_make_a_grid() -> None:

@@ -155,7 +155,7 @@ L4 c 0 1m scale=20
         1e-9,
     ),
     "source_forms": (
-        """every way of writing AC on a source, PSPICE's and ngspice's (dc= ac=, DISTOF ignored)
+        """every way of writing AC on a source, PSPICE's and ngspice's (dc= ac=, DISTOF ignored, M=)
 V1 n1 0 AC 1 0
 V2 n2 0 DC 0 AC 1
 V3 n3 0 SIN(0 1 1k) AC 2 45
@@ -169,6 +169,7 @@ I2 0 n10 DC 1m AC 3m 120
 V11 n11 0 dc=1 ac=2 30
 I3 0 n12 dc=0 ac=1
 V13 n13 0 DC 0 AC 1 SIN 0 1 1K 0 0 DISTOF1 0 DISTOF2 0
+I4 0 n14 AC 1 30 M=3
 R1 n1 0 1
 R2 n2 0 1
 R3 n3 0 1
@@ -182,10 +183,11 @@ R10 n10 0 1k
 R11 n11 0 1
 R12 n12 0 3
 R13 n13 0 1
+R14 n14 0 2
 .ac lin 3 1 3
 .end
 """,
-        [f"v(n{k})" for k in range(1, 14)],
+        [f"v(n{k})" for k in range(1, 15)],
         1e-12,
     ),
 }

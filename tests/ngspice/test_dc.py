@@ -1,5 +1,6 @@
 """.DC sweeps against ngspice's `dc` on the same decks: a diode's knee, a zener into
-breakdown, a current-source sweep through a nonlinear behavioural network, a valve-like
+breakdown, a current-source sweep through a nonlinear behavioural network (and one of a
+source with M=), a valve-like
 diode driven to ~100 A (flows in mL/s) and a nested sweep of two sources.
 
 ngspice runs at tight tolerances and writes the swept vectors with `wrdata` (scale and
@@ -34,6 +35,12 @@ DECKS = {
         "R2 e b 2k\nR3 b 0 10k\n",
         "I1 0 10m 0.1m",
         ["V(a)", "V(e)", "V(b)"],
+    ),
+    "current_sweep_m": (
+        "current sweep of a source with ngspice's multiplier M=3\nI1 0 a 0 M=3\nR1 a 0 2k\n"
+        "D1 a 0 DM\n.MODEL DM D(IS=1e-14)\n",
+        "I1 0 2m 0.05m",
+        ["V(a)"],
     ),
     "valve_100A": (
         "a valve-like diode driven to ~100 A\nV1 a 0 0\nR1 a n0 1\nD1 n0 0 DM\n"
