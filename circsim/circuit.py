@@ -288,11 +288,20 @@ class ControlWrite:
     after: int
     signals: list[str] = field(default_factory=list)
     names: list[str] = field(default_factory=list)
+    # a vector written as an expression of signals (`v(a)-v(b)`): its entry in `signals`
+    # is its name as written, and this maps that name to the tree
+    expressions: dict[str, Any] = field(default_factory=dict)
+    inputs: dict[str, list[str]] = field(default_factory=dict)  # an expression's signals
     binary: bool = True  # filetype=binary (ngspice's default) or ascii
     append: bool = False  # appendwrite
     singlescale: bool = False  # wr_singlescale
     vecnames: bool = False  # wr_vecnames
     pos: SourcePos | None = None
+
+    def reads(self, s: str) -> list[str]:
+        """The circuit's signals that vector `s` of this write reads (itself, or those of
+        its expression, in `signals_of` order)."""
+        return self.inputs.get(s, [s])
 
 
 @dataclass

@@ -40,6 +40,7 @@ from circsim.errors import (
     SourcePos,
     UnresolvedNameError,
 )
+from circsim.measure import signal_label
 from circsim.netlist.deck import Card, ControlLine, KeyValue, Quoted, Word
 
 ANALYSES = ("op", "tran", "dc", "ac", "run")
@@ -285,36 +286,80 @@ def _write(word: str, card: Card, st: _State, after: int, script: Script):
         path = "rawspice.raw"  # ngspice's name for a write without one
     if word == "wrdata" and not fields:
         raise NetlistSyntaxError("wrdata needs vectors after the file name", card.end_pos)
+    # a vector written without blanks is one, however the card splits it (`v(b)/v(a)`)
+    joined: list[tuple[Any, str]] = []
+    for f, t in zip(fields, texts, strict=True):
+        if joined and card.raw(joined[-1][0].end, f.start) == "":
+            joined[-1] = (joined[-1][0], joined[-1][1] + t)
+        else:
+            joined.append((f, t))
+    fields, texts = [f for f, _ in joined], [t for _, t in joined]
     signals, names, where = [], [], []
+    reads: list[tuple[str, Any]] = []  # the circuit's signals the vectors read
+    expressions: dict[str, Any] = {}
+    inputs: dict[str, list[str]] = {}
     for f, t in zip(fields, texts, strict=True):
         if t.strip().lower() == "all":
-            signals, names, where = [], [], []
+            signals, names, where, reads, expressions, inputs = [], [], [], [], {}, {}
             break
+        name = t.strip().lower()
         sig = signal_of(t)
         if sig is None:
-            raise NotSupportedError(
-                f"not supported yet: '{t}' in {word}: circsim writes signals (v(node), "
-                "i(element), element#branch), not expressions",
-                f.pos,
-            )
+            tree = _vector_expression(word, t, f.pos)
+            expressions[name] = tree
+            inputs[name] = [signal_label(s) for s in _signals_of(tree)]
+            sig = name
+            reads += [(s, f.pos) for s in inputs[name]]
+        else:
+            reads.append((sig, f.pos))
         signals.append(sig)
-        names.append(t.strip().lower())
+        names.append(name)
         where.append(f.pos)
     if after < 0:
         return None
-    script.signals += list(zip(signals, where, strict=True))
+    script.signals += reads
     return C.ControlWrite(
         word,
         path,
         after,
         signals,
         names,
+        expressions=expressions,
+        inputs=inputs,
         binary=str(st.settings.get("filetype", "binary")) != "ascii",
         append=bool(st.settings.get("appendwrite")),
         singlescale=bool(st.settings.get("wr_singlescale")),
         vecnames=bool(st.settings.get("wr_vecnames")),
         pos=card.pos,
     )
+
+
+def _vector_expression(word: str, text: str, pos):
+    """A write/wrdata vector written as an expression of signals (ngspice: `v(a)-v(b)`,
+    `2*i(v1)`): its tree, over the signals `signal_of` names; anything else (a `@dev[..]`
+    parameter, ngspice's vector functions) fails loudly at the field."""
+    from circsim.expr import free_names, parse_expr, signals_of
+
+    unsupported = NotSupportedError(
+        f"not supported yet: '{text}' in {word}: circsim writes signals (v(node), "
+        "i(element), element#branch) and arithmetic expressions of them",
+        pos,
+    )
+    if text.strip().startswith("@") or "#" in text:
+        raise unsupported
+    try:
+        tree = parse_expr(text, pos)
+    except NetlistError:
+        raise unsupported from None
+    if not signals_of(tree) or free_names(tree):  # a name: a vector of ngspice's own
+        raise unsupported
+    return tree
+
+
+def _signals_of(tree) -> list:
+    from circsim.expr import signals_of
+
+    return signals_of(tree)
 
 
 def _looks_like_vector(text: str) -> bool:

@@ -782,7 +782,7 @@ class Elaborator:
                 self.warn(f"{s}: {why} in the circuit; not written", pos)
                 bad.add(s)
         for w in self.script.writes:
-            keep = [k for k, s in enumerate(w.signals) if s not in bad]
+            keep = [k for k, s in enumerate(w.signals) if not bad.intersection(w.reads(s))]
             w.signals = [w.signals[k] for k in keep]
             w.names = [w.names[k] for k in keep]
         self.circuit.control_writes = self.script.writes

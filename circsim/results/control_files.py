@@ -38,11 +38,32 @@ def write_control_files(writes: list[ControlWrite], result: Result) -> list[str]
         if r is None:
             problems.append(f"{where}{w.command} {w.path}: the {key} analysis failed; not written")
             continue
-        if w.command == "write":
-            _write(w, r)
-        else:
-            _wrdata(w, r)
+        try:
+            _write(w, r) if w.command == "write" else _wrdata(w, r)
+        except ValueError as exc:  # a vector expression that cannot be written
+            problems.append(f"{where}{w.command} {w.path}: {exc}; not written")
     return problems
+
+
+def _column(w: ControlWrite, r: Result, s: str) -> np.ndarray:
+    """Signal `s` of `r`, or the vector expression `w` names `s`, evaluated on the arrays of
+    its signals (numpy backend: complex AC values work as numbers do)."""
+    tree = w.expressions.get(s)
+    if tree is None:
+        return r[s]
+    from circsim.expr import compile_expr, signals_of
+
+    named = dict(zip(signals_of(tree), w.reads(s), strict=True))  # Signal -> its output
+    f = compile_expr(tree, list(named), backend="numpy")
+    u = [np.asarray(r[n]) for n in named.values()]
+    if any(np.iscomplexobj(x) for x in u):
+        # an AC plot: its phasors combine linearly; a product of two is no phasor
+        if not f.is_affine or f.time_dependent:
+            raise ValueError(f"'{s}': only linear combinations of AC phasors are written")
+        c0, grad = f.coeffs(0.0)
+        return c0 + sum(g * x for g, x in zip(grad, u, strict=True))
+    t = np.asarray(r.time, float) if r.time is not None else np.zeros(len(u[0]))
+    return np.broadcast_to(np.asarray(f.value(t, u)), np.shape(u[0])).copy()
 
 
 def _subset(r: Result, w: ControlWrite) -> Result:
@@ -53,10 +74,10 @@ def _subset(r: Result, w: ControlWrite) -> Result:
         signals.insert(0, r.names[0])  # ngspice writes an .OP's first vector, its scale, too
     return Result(
         time=r.time,
-        signals={s: r[s] for s in signals},
+        signals={s: _column(w, r, s) for s in signals},
         title=r.title,
         analysis=r.analysis,
-        units={s: r.units.get(r.key(s), "") for s in signals},
+        units={s: "" if s in w.expressions else r.units.get(r.key(s), "") for s in signals},
         meta=r.meta,
         runs=[_subset(x, w) for x in r.runs],
         params=r.params,
@@ -115,7 +136,7 @@ def _wrdata(w: ControlWrite, r: Result) -> None:
         if k == 0 or not w.singlescale:
             columns.append(scale)
             header.append(scale_name)
-        y = np.concatenate([np.asarray(x[s]) for x in runs])
+        y = np.concatenate([np.asarray(_column(w, x, s)) for x in runs])
         if np.iscomplexobj(y):  # ngspice writes an AC vector as its real and imaginary part
             columns += [np.real(y), np.imag(y)]
             header += [n, n]

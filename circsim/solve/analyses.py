@@ -231,7 +231,7 @@ def _with_measured(circuit: C.Circuit, system, outputs: list[str] | None):
     those a `.control` block's write/wrdata write, and the measured signals' names."""
     from circsim.measure import signal_label, signals_needed
 
-    written = [s for w in circuit.control_writes for s in w.signals]
+    written = [x for w in circuit.control_writes for s in w.signals for x in w.reads(s)]
     if not circuit.measures and not circuit.fouriers and not written:
         return outputs, []
     need = [signal_label(s) for s in signals_needed(circuit.measures, circuit.fouriers)]

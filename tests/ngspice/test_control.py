@@ -157,7 +157,7 @@ def test_commands_circsim_does_not_carry_out(tmp_path, capsys):
         ("alter C1 capacitance = 2u\nalter I2 acmag = 1", "not supported yet: alter of i2's"),
         ("alter R9 = 1k", "alter: no element named 'r9'"),
         ("alterparam nosuch = 1", "alterparam: no parameter named 'nosuch'"),
-        ("write x.raw v(a)*2", "not expressions"),
+        ("write x.raw @r1[i]", "arithmetic expressions of them"),
     ):
         net.write_text(BODY + f".control\n{bad}\nop\n.endc\n.end\n")
         with pytest.raises(circsim.NetlistError, match=what.replace("(", r"\(")) as exc:
@@ -195,3 +195,25 @@ def test_ac_in_a_control_block_runs_the_ac_analysis_as_ngspice_does(tmp_path, ca
         np.loadtxt(cs_lines[1:]), np.loadtxt(ng_lines[1:]), rtol=1e-9, atol=1e-15
     )
     assert circsim.read(cs / "deck.csv").analysis == "ac"  # circsim's own output
+
+
+def test_write_and_wrdata_of_vector_expressions_as_ngspice_writes_them(tmp_path, capsys):
+    """`wrdata f v(a)-v(b) 2*i(v1)` and `write f v(b)/(v(a)+1)`: arithmetic of signals,
+    evaluated on the analysis's vectors, named as written; in an AC plot a linear
+    combination of phasors (a product is refused, with the write's position)."""
+    deck = BODY + (
+        ".control\nset filetype=ascii\ndc V1 0 5 1\nwrdata dc.txt v(a)-v(b) 2*i(v1) v(b)\n"
+        "write dc.raw v(a)-v(b) v(b)/(v(a)+1)\nac dec 2 10 1k\nwrdata ac.txt v(a)-v(b) 2*v(b)\n"
+        "wrdata acbad.txt v(a)*v(b)\n.endc\n.end\n"
+    ).replace("V1 a 0 DC 2", "V1 a 0 DC 2 AC 1")
+    ng, cs, err = _both(tmp_path, deck, capsys)
+    for name in ("dc.txt", "ac.txt"):
+        np.testing.assert_allclose(
+            np.loadtxt(cs / name), np.loadtxt(ng / name), rtol=1e-9, atol=1e-15, err_msg=name
+        )
+    ours, ref = circsim.read(cs / "dc.raw"), circsim.read(ng / "dc.raw")
+    assert list(ours.signals) == ["v(a)-v(b)", "v(b)/(v(a)+1)"]
+    for n in ours.signals:
+        np.testing.assert_allclose(ours[n], ref[n], rtol=1e-9, atol=1e-15, err_msg=n)
+    assert "deck.cir:14:1: wrdata acbad.txt" in err and "only linear combinations" in err
+    assert not (cs / "acbad.txt").exists()
