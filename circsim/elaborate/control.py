@@ -10,9 +10,10 @@ of the analysis before them, for circsim.results.control_files), `set`/`unset` o
 `filetype`, `appendwrite`, `wr_singlescale`, `wr_vecnames`, `option`, `alter` (R, C, L
 values, V/I DC values, E, F, G, H gains), `alterparam` with `reset` (as in ngspice, a
 parameter changes at the next `reset`, which also undoes the alters), `quit`/`exit`. The
-loops and conditions (`if`, `foreach`, `while`, …) fail loudly (not supported yet):
-running their bodies once would be wrong. Any other command is a warning naming it
-and its line.
+loops `foreach` and `repeat n` are written out pass by pass (`_unrolled`, `$var`
+substituted); the conditions and other loops (`if`, `while`, …) fail loudly (not
+supported yet): running their bodies once would be wrong. Any other command is a
+warning naming it and its line.
 
 A block that runs an analysis makes the deck's analyses its own, in its order (ngspice
 runs the analysis cards only through `run`; cards beside such a block that never says
@@ -48,6 +49,10 @@ ANALYSES = ("op", "tran", "dc", "ac", "run")
 SETTINGS = ("filetype", "appendwrite", "wr_singlescale", "wr_vecnames")
 FLOW = ("if", "else", "end", "foreach", "while", "repeat", "dowhile", "label", "goto", "break")
 FLOW += ("continue",)
+# the loops `_unrolled` writes out (their bodies once per pass); the rest of FLOW fails loudly
+UNROLLED = ("foreach", "repeat")
+_BLOCKS = ("if", "foreach", "while", "repeat", "dowhile")  # each closed by its own `end`
+_MAX_UNROLLED = 10_000  # lines: a loop that writes out more is refused, not run
 KNOWN = (*ANALYSES, "write", "wrdata", "set", "unset", "option", "options", "opt")
 KNOWN += ("alter", "alterparam", "reset", "quit", "exit")
 
@@ -122,6 +127,11 @@ def read(
     deck_analyses = list(circuit.analyses)
     ran_deck = False
     by_name = {e.name: e for e in circuit.elements}
+    try:
+        lines = _unrolled(list(lines), {})
+    except NetlistError as exc:
+        add_error(exc)
+        lines = []
     for line in lines:
         word = line.text.split(None, 1)[0].lower()
         try:
@@ -332,6 +342,72 @@ def _write(word: str, card: Card, st: _State, after: int, script: Script):
         vecnames=bool(st.settings.get("wr_vecnames")),
         pos=card.pos,
     )
+
+
+def _unrolled(lines: list[ControlLine], bound: dict[str, str]) -> list[ControlLine]:
+    """The block's lines with `foreach var v1 v2 …` and `repeat n` loops written out, each
+    pass's body with `$var` (and `{$var}`) replaced by the pass's value, as ngspice runs
+    them; nested loops too. Positions stay the lines'. `if`, `while`, `dowhile`, `repeat`
+    without a count and the jumps are left for `read` to refuse."""
+    out: list[ControlLine] = []
+    i = 0
+    while i < len(lines):
+        line = _bind(lines[i], bound)
+        words = line.text.split()
+        word = words[0].lower()
+        if word not in UNROLLED:
+            out.append(line)
+            i += 1
+            continue
+        end = _block_end(lines, i)
+        body = lines[i + 1 : end]
+        if word == "foreach":
+            if len(words) < 3:
+                raise NetlistSyntaxError("foreach needs a variable and its values", line.pos)
+            passes = [{**bound, words[1]: v} for v in words[2:]]
+        else:
+            count = words[1] if len(words) == 2 else None
+            if count is None or not count.isdigit():
+                raise NotSupportedError(
+                    "not supported yet: 'repeat' without a whole count in a .control block",
+                    line.pos,
+                )
+            passes = [bound] * int(count)
+        for env in passes:
+            out += _unrolled(body, env)
+            if len(out) > _MAX_UNROLLED:
+                raise NotSupportedError(
+                    f"not supported yet: a .control loop of over {_MAX_UNROLLED} commands",
+                    line.pos,
+                )
+        i = end + 1
+    return out
+
+
+def _block_end(lines: list[ControlLine], start: int) -> int:
+    """The index of the `end` that closes the block opened at `start`."""
+    depth = 0
+    for k in range(start, len(lines)):
+        word = lines[k].text.split(None, 1)[0].lower()
+        if word in _BLOCKS:
+            depth += 1
+        elif word == "end":
+            depth -= 1
+            if depth == 0:
+                return k
+    first = lines[start]
+    raise NetlistSyntaxError(f"'{first.text.split()[0]}' without its 'end'", first.pos)
+
+
+def _bind(line: ControlLine, bound: dict[str, str]) -> ControlLine:
+    if not bound or "$" not in line.text:
+        return line
+    # ngspice's forms: `$name` (a name runs on over letters, digits, _ and .) and
+    # `{$name}` (to write `op_{$name}.txt`); one pass, so a value is never read again
+    names = "|".join(re.escape(n) for n in sorted(bound, key=len, reverse=True))
+    pattern = r"\{\$(" + names + r")\}|\$(" + names + r")(?![\w.])"
+    text = re.sub(pattern, lambda m: bound[m.group(1) or m.group(2)], line.text)
+    return ControlLine(text, line.pos)
 
 
 def _vector_expression(word: str, text: str, pos):

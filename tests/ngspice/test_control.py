@@ -153,7 +153,9 @@ def test_commands_circsim_does_not_carry_out(tmp_path, capsys):
     assert f"{net}:10:1: warning: .control: 'plot' is not carried out by circsim; ignored" in err
     assert circsim.read(tmp_path / "d.csv").analysis == "tran"  # `run`: the .tran
     for bad, what in (
-        ("foreach r 1k 2k\nop\nend", "not supported yet: 'foreach' in a .control block"),
+        ("while 1\nop\nend", "not supported yet: 'while' in a .control block"),
+        ("foreach r 1k\nif 1\nop\nend\nend", "not supported yet: 'if' in a .control block"),
+        ("repeat\nop\nend", "not supported yet: 'repeat' without a whole count"),
         ("alter C1 capacitance = 2u\nalter I2 acmag = 1", "not supported yet: alter of i2's"),
         ("alter R9 = 1k", "alter: no element named 'r9'"),
         ("alterparam nosuch = 1", "alterparam: no parameter named 'nosuch'"),
@@ -217,3 +219,27 @@ def test_write_and_wrdata_of_vector_expressions_as_ngspice_writes_them(tmp_path,
         np.testing.assert_allclose(ours[n], ref[n], rtol=1e-9, atol=1e-15, err_msg=n)
     assert "deck.cir:14:1: wrdata acbad.txt" in err and "only linear combinations" in err
     assert not (cs / "acbad.txt").exists()
+
+
+def test_foreach_and_repeat_loops_run_as_ngspice_runs_them(tmp_path, capsys):
+    """`foreach var v1 v2 …` and `repeat n` (nested too): each pass runs its body with
+    `$var` (and `{$var}`) replaced, alter/alterparam/reset and analyses inside."""
+    deck = BODY + (
+        ".control\nset filetype=ascii\nforeach rv 1k 3k\n  alter R1 = $rv\n  op\n"
+        "  wrdata op_{$rv}.txt v(b)\n  foreach cv 1u 2u\n    alterparam rv=$rv\n    reset\n"
+        "    alter C1 = $cv\n    tran 20u 2m\n    wrdata tran_{$cv}_{$rv} v(b)\n  end\nend\n"
+        "repeat 2\n  dc V1 0 1 0.5\n  set appendwrite\n  wrdata dc.txt v(b)\nend\n.endc\n.end\n"
+    )
+    ng, cs, err = _both(tmp_path, deck, capsys)
+    for rv in ("1k", "3k"):
+        np.testing.assert_allclose(
+            np.loadtxt(cs / f"op_{rv}.txt"), np.loadtxt(ng / f"op_{rv}.txt"), rtol=1e-9
+        )
+        for cv in ("1u", "2u"):
+            a, b = np.loadtxt(ng / f"tran_{cv}_{rv}"), np.loadtxt(cs / f"tran_{cv}_{rv}")
+            span = np.ptp(a[:, 1])
+            err_ = np.interp(a[:, 0], b[:, 0], b[:, 1]) - a[:, 1]
+            assert np.sqrt(np.mean(err_**2)) <= 1e-2 * span, (cv, rv)
+    dc_ng, dc_cs = np.loadtxt(ng / "dc.txt"), np.loadtxt(cs / "dc.txt")
+    assert dc_cs.shape == dc_ng.shape == (6, 2)  # two passes appended
+    np.testing.assert_allclose(dc_cs, dc_ng, rtol=1e-9, atol=1e-15)
