@@ -164,6 +164,8 @@ class _Printer:
         for s in c.steps:
             vals = " ".join(_num(v) for v in s.values)
             name = s.name if s.is_param else self.ref(s.name)
+            if s.device and "." in s.name:  # a model parameter's step, read back as Xyce's
+                name = s.name.replace(".", ":", 1)
             param = "param " if s.is_param and s.name != "temp" and not s.device else ""
             lines.append(f".step {param}{name} LIST {vals}")
         if c.temp != 27.0:
