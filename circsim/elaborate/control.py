@@ -10,10 +10,10 @@ of the analysis before them, for circsim.results.control_files), `set`/`unset` o
 `filetype`, `appendwrite`, `wr_singlescale`, `wr_vecnames`, `option`, `alter` (R, C, L
 values, V/I DC values, E, F, G, H gains), `alterparam` with `reset` (as in ngspice, a
 parameter changes at the next `reset`, which also undoes the alters), `quit`/`exit`. The
-loops `foreach` and `repeat n` are written out pass by pass (`_unrolled`, `$var`
-substituted); the conditions and other loops (`if`, `while`, …) fail loudly (not
-supported yet): running their bodies once would be wrong. Any other command is a
-warning naming it and its line.
+loops and conditions are carried out before the commands are read (`_unrolled`:
+`foreach`, `repeat n`, and `while`, `dowhile`, `if`/`else` over `let` scalars); what
+they cannot decide fails loudly (not supported yet): running a body once would be wrong.
+Any other command is a warning naming it and its line.
 
 A block that runs an analysis makes the deck's analyses its own, in its order (ngspice
 runs the analysis cards only through `run`; cards beside such a block that never says
@@ -49,8 +49,8 @@ ANALYSES = ("op", "tran", "dc", "ac", "run")
 SETTINGS = ("filetype", "appendwrite", "wr_singlescale", "wr_vecnames")
 FLOW = ("if", "else", "end", "foreach", "while", "repeat", "dowhile", "label", "goto", "break")
 FLOW += ("continue",)
-# the loops `_unrolled` writes out (their bodies once per pass); the rest of FLOW fails loudly
-UNROLLED = ("foreach", "repeat")
+# the loops and conditions `_unrolled` carries out; the rest of FLOW fails loudly
+UNROLLED = ("foreach", "repeat", "while", "dowhile", "if")
 _BLOCKS = ("if", "foreach", "while", "repeat", "dowhile")  # each closed by its own `end`
 _MAX_UNROLLED = 10_000  # lines: a loop that writes out more is refused, not run
 KNOWN = (*ANALYSES, "write", "wrdata", "set", "unset", "option", "options", "opt")
@@ -344,44 +344,143 @@ def _write(word: str, card: Card, st: _State, after: int, script: Script):
     )
 
 
-def _unrolled(lines: list[ControlLine], bound: dict[str, str]) -> list[ControlLine]:
-    """The block's lines with `foreach var v1 v2 …` and `repeat n` loops written out, each
-    pass's body with `$var` (and `{$var}`) replaced by the pass's value, as ngspice runs
-    them; nested loops too. Positions stay the lines'. `if`, `while`, `dowhile`, `repeat`
-    without a count and the jumps are left for `read` to refuse."""
+def _unrolled(
+    lines: list[ControlLine], bound: dict[str, str], lets: dict[str, float] | None = None
+) -> list[ControlLine]:
+    """The block's lines with its loops and conditions carried out as ngspice runs them:
+    `foreach var v1 v2 …` and `repeat n` write their body out once per pass, `$var` (and
+    `{$var}`) replaced by the pass's value; `let name = expr` of numbers sets a scalar
+    (`lets`, shared by the whole block) that `while`, `dowhile` and `if … [else] … end`
+    conditions and the values of `alter`, `alterparam` and `option` read. A `let` of
+    anything else (an analysis's vector) stays a line for `read` to warn of; a condition
+    that is not arithmetic of scalars, `repeat` without a count and the jumps (`goto`,
+    `break`, …) fail loudly. Positions stay the lines'."""
+    lets = {} if lets is None else lets
     out: list[ControlLine] = []
     i = 0
     while i < len(lines):
         line = _bind(lines[i], bound)
         words = line.text.split()
         word = words[0].lower()
+        if word == "let" and _let(line, lets):
+            i += 1
+            continue
         if word not in UNROLLED:
-            out.append(line)
+            out.append(_with_lets(line, lets))
             i += 1
             continue
         end = _block_end(lines, i)
         body = lines[i + 1 : end]
-        if word == "foreach":
-            if len(words) < 3:
-                raise NetlistSyntaxError("foreach needs a variable and its values", line.pos)
-            passes = [{**bound, words[1]: v} for v in words[2:]]
+        if word == "if":
+            yes, no = _branches(body)
+            out += _unrolled(yes if _condition(line, lets) else no, bound, lets)
+        elif word in ("while", "dowhile"):
+            passes = 0
+            while word == "dowhile" and passes == 0 or _condition(line, lets):
+                out += _unrolled(body, bound, lets)
+                passes += 1
+                if passes > _MAX_UNROLLED or len(out) > _MAX_UNROLLED:
+                    raise NotSupportedError(
+                        f"not supported yet: a .control loop of over {_MAX_UNROLLED} passes "
+                        "or commands",
+                        line.pos,
+                    )
         else:
-            count = words[1] if len(words) == 2 else None
-            if count is None or not count.isdigit():
-                raise NotSupportedError(
-                    "not supported yet: 'repeat' without a whole count in a .control block",
-                    line.pos,
-                )
-            passes = [bound] * int(count)
-        for env in passes:
-            out += _unrolled(body, env)
-            if len(out) > _MAX_UNROLLED:
-                raise NotSupportedError(
-                    f"not supported yet: a .control loop of over {_MAX_UNROLLED} commands",
-                    line.pos,
-                )
+            if word == "foreach":
+                if len(words) < 3:
+                    raise NetlistSyntaxError("foreach needs a variable and its values", line.pos)
+                passes_ = [{**bound, words[1]: v} for v in words[2:]]
+            else:
+                count = words[1] if len(words) == 2 else None
+                if count is None or not count.isdigit():
+                    raise NotSupportedError(
+                        "not supported yet: 'repeat' without a whole count in a .control block",
+                        line.pos,
+                    )
+                passes_ = [bound] * int(count)
+            for env in passes_:
+                out += _unrolled(body, env, lets)
+                if len(out) > _MAX_UNROLLED:
+                    raise NotSupportedError(
+                        f"not supported yet: a .control loop of over {_MAX_UNROLLED} commands",
+                        line.pos,
+                    )
         i = end + 1
     return out
+
+
+# ngspice's word operators in conditions, as the expression engine writes them
+_WORD_OPS = {"le": "<=", "lt": "<", "ge": ">=", "gt": ">", "eq": "==", "ne": "!="}
+_WORD_OPS |= {"and": "&&", "or": "||", "not": "!"}
+
+
+def _scalar(text: str, lets: dict[str, float], pos) -> float | None:
+    """`text` as arithmetic of numbers and scalars, or None when it is anything else."""
+    from circsim.expr import evaluate, free_names, parse_expr, signals_of
+
+    text = re.sub(r"(?<![\w.])(le|lt|ge|gt|eq|ne|and|or|not)(?![\w.])",
+                  lambda m: f" {_WORD_OPS[m.group(1).lower()]} ", text, flags=re.I)  # fmt: skip
+    text = re.sub(r"(?<![<>=!])=(?!=)", "==", text).replace("<>", "!=")
+    # circsim runs every block as ngspice -b does: its `batchmode` variable is set
+    text = re.sub(r"\$\?batchmode\b", "1", text, flags=re.I)
+    try:
+        tree = parse_expr(text, pos)
+        if signals_of(tree) or free_names(tree) - set(lets):
+            return None
+        return float(evaluate(tree, lets, pos))
+    except NetlistError:
+        return None
+
+
+def _let(line: ControlLine, lets: dict[str, float]) -> bool:
+    """Carry out `let name = expr` when expr is arithmetic of scalars; False otherwise."""
+    m = re.fullmatch(r"let\s+([a-z_][\w]*)\s*=\s*(.+)", line.text.strip(), re.I)
+    if m is None:
+        return False
+    value = _scalar(m.group(2), lets, line.pos)
+    if value is None:
+        return False
+    lets[m.group(1).lower()] = value
+    return True
+
+
+def _condition(line: ControlLine, lets: dict[str, float]) -> bool:
+    word, _, cond = line.text.strip().partition(" ")
+    value = _scalar(cond, lets, line.pos) if cond.strip() else None
+    if value is None:
+        raise NotSupportedError(
+            f"not supported yet: '{word.lower()}' on '{cond.strip()}' in a .control block "
+            "(circsim evaluates conditions of numbers and `let` scalars only)",
+            line.pos,
+        )
+    return value != 0.0
+
+
+def _branches(body: list[ControlLine]) -> tuple[list[ControlLine], list[ControlLine]]:
+    """An `if` body split at its own `else` (nested blocks skipped)."""
+    depth = 0
+    for k, line in enumerate(body):
+        word = line.text.split(None, 1)[0].lower()
+        if word in _BLOCKS:
+            depth += 1
+        elif word == "end":
+            depth -= 1
+        elif word == "else" and depth == 0:
+            return body[:k], body[k + 1 :]
+    return body, []
+
+
+def _with_lets(line: ControlLine, lets: dict[str, float]) -> ControlLine:
+    """An alter/alterparam/option line with the `let` scalars it names as values written
+    as numbers (ngspice: `alter r1 r_act`)."""
+    word = line.text.split(None, 1)[0].lower()
+    if not lets or word not in ("alter", "alterparam", "option", "options", "opt"):
+        return line
+    names = "|".join(re.escape(n) for n in sorted(lets, key=len, reverse=True))
+    head, _, rest = line.text.partition(" ")
+    rest = re.sub(r"(?<![\w.@$])(" + names + r")(?![\w.(\[])(?!\s*=)",
+                  lambda m: repr(lets[m.group(1).lower()]), rest, flags=re.I)  # fmt: skip
+    return ControlLine(f"{head} {rest}", line.pos)
 
 
 def _block_end(lines: list[ControlLine], start: int) -> int:

@@ -11,6 +11,7 @@ file:line:col; loops fail loudly.
 
 from __future__ import annotations
 
+import re
 import subprocess
 from pathlib import Path
 
@@ -153,16 +154,18 @@ def test_commands_circsim_does_not_carry_out(tmp_path, capsys):
     assert f"{net}:10:1: warning: .control: 'plot' is not carried out by circsim; ignored" in err
     assert circsim.read(tmp_path / "d.csv").analysis == "tran"  # `run`: the .tran
     for bad, what in (
-        ("while 1\nop\nend", "not supported yet: 'while' in a .control block"),
-        ("foreach r 1k\nif 1\nop\nend\nend", "not supported yet: 'if' in a .control block"),
+        ("while v(a) > 1\nop\nend", "not supported yet: 'while' on 'v(a) > 1'"),
+        ("if $?nosuchvar\nop\nend", "not supported yet: 'if' on '$?nosuchvar'"),
+        ("let n = 0\nwhile n < 1\nop\nend", "a .control loop of over 10000"),
         ("repeat\nop\nend", "not supported yet: 'repeat' without a whole count"),
+        ("op\ngoto here", "not supported yet: 'goto' in a .control block"),
         ("alter C1 capacitance = 2u\nalter I2 acmag = 1", "not supported yet: alter of i2's"),
         ("alter R9 = 1k", "alter: no element named 'r9'"),
         ("alterparam nosuch = 1", "alterparam: no parameter named 'nosuch'"),
         ("write x.raw @r1[i]", "arithmetic expressions of them"),
     ):
         net.write_text(BODY + f".control\n{bad}\nop\n.endc\n.end\n")
-        with pytest.raises(circsim.NetlistError, match=what.replace("(", r"\(")) as exc:
+        with pytest.raises(circsim.NetlistError, match=re.escape(what)) as exc:
             circsim.simulate(net)
         assert exc.value.pos is not None and exc.value.pos.line >= 8
 
@@ -243,3 +246,29 @@ def test_foreach_and_repeat_loops_run_as_ngspice_runs_them(tmp_path, capsys):
     dc_ng, dc_cs = np.loadtxt(ng / "dc.txt"), np.loadtxt(cs / "dc.txt")
     assert dc_cs.shape == dc_ng.shape == (6, 2)  # two passes appended
     np.testing.assert_allclose(dc_cs, dc_ng, rtol=1e-9, atol=1e-15)
+
+
+def test_while_if_and_let_scalars_run_as_ngspice_runs_them(tmp_path, capsys):
+    """ngspice's own examples/various/param_sweep.cir pattern: `let` scalars, a `while`
+    with word operators, `alter r1 r_act` reading a scalar, `run` and an appended `write`
+    inside; `if`/`else` and `dowhile` choose and repeat as ngspice does. (The `let`s come
+    before the analyses: ngspice keeps a `let` made after one in that analysis's plot.)"""
+    deck = BODY + (
+        ".dc V1 0 1 0.5\n.control\nset filetype=ascii\nlet n = 0\nlet r_act = 1k\n"
+        "let stop_r = 3k\ndowhile n < 2\n  let n = n + 1\nend\n"
+        "while r_act le stop_r\n  alter R1 r_act\n  run\n  write sweep.raw v(b)\n"
+        "  set appendwrite\n  let r_act = r_act + 1k\nend\nunset appendwrite\n"
+        "if n eq 2\n  alterparam rv = 5k\nelse\n  alterparam rv = 7k\nend\nreset\nop\n"
+        "wrdata op_1.txt v(b)\nif $?batchmode\n  op\n  wrdata batch.txt v(b)\nend\n"
+        ".endc\n.end\n"
+    )
+    ng, cs, err = _both(tmp_path, deck, capsys)
+    ours, ref = circsim.read(cs / "sweep.raw"), circsim.read(ng / "sweep.raw")
+    assert len(ours.runs) == len(ref.runs) == 3
+    for a, b in zip(ours.runs, ref.runs, strict=True):
+        np.testing.assert_allclose(a["v(b)"], b["v(b)"], rtol=1e-9, atol=1e-15)
+    assert np.loadtxt(cs / "op_1.txt")[1] == pytest.approx(2 + 5)  # V1 + I2·rv, rv = 5k: n = 2
+    for name in ("op_1.txt", "batch.txt"):
+        np.testing.assert_allclose(
+            np.loadtxt(cs / name), np.loadtxt(ng / name), rtol=1e-9, err_msg=name
+        )
