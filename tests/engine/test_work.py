@@ -20,13 +20,16 @@ CASES = Path(__file__).parents[1] / "ngspice" / "cases"
 # error and an opening valve got a short first step (issue 12): before, 610/0/1297
 # (diode_rectifier), 708/3/801 (ideal_bridge), 2406/0/3610 (lv_closed_loop, Shockley
 # valves: the LTE now rejects the steps that jump over a valve's opening), 2480/0/2522
-# (lv_ideal_valves), 1012/0/2206 (zener).
+# (lv_ideal_valves), 1012/0/2206 (zener). diode_synonyms, diode_temp_charge, isource_m
+# and table_parens measured when they were added (2026-12-18).
 MEASURED = {
     "abm": (2006, 0, 2841),
     "capmode_ngspice": (1524, 1, 1525),
     "charge_cap": (3006, 0, 3180),
     "controlled": (806, 0, 1447),
     "diode_recovery": (2424, 0, 2627),
+    "diode_synonyms": (678, 18, 905),
+    "diode_temp_charge": (1027, 0, 1102),
     "diode_rectifier": (699, 2, 1479),
     "elastance_cap": (1606, 0, 1606),
     "func_params": (2421, 0, 2758),
@@ -35,6 +38,7 @@ MEASURED = {
     "if_blocks": (411, 1, 412),
     "ideal_bridge": (789, 5, 876),
     "inverse_hyperbolic": (411, 1, 792),
+    "isource_m": (827, 0, 827),
     "lv_closed_loop": (2726, 46, 4412),
     "ltspice_parasitics": (4091, 38, 4129),
     "lv_ideal_valves": (2529, 1, 2567),
@@ -45,6 +49,7 @@ MEASURED = {
     "rlc_sin": (1509, 0, 1509),
     "rotary_pump": (2406, 0, 3076),
     "sources": (1154, 3, 1157),
+    "table_parens": (406, 0, 831),
     "subckt_params": (1026, 2, 1028),
     "tline_cascade": (2076, 0, 2076),
     "tline_mismatch": (2284, 0, 2284),
