@@ -94,16 +94,17 @@ def _rewrite_models(cards: list[Card], errors: list[CircsimError]) -> tuple[list
                 card = new
                 done.add(key)
         out.append(card)
+    elements = {c.name for c in cards if not c.name.startswith(".")}
     for key, steps in wanted.items():
         if key not in done:
             done.add(key)
-            errors.append(
-                NotSupportedError(
-                    f"not supported yet: .STEP of a parameter of model "
-                    f"{key.split('.', 1)[0]!r}: no top-level .MODEL of that name",
-                    steps[0].pos,
-                )
+            owner = key.split(".", 1)[0]
+            what = (
+                f"an instance parameter ({key.replace('.', ':').upper()})"
+                if owner in elements
+                else f"a parameter of model {owner!r}: no top-level .MODEL of that name"
             )
+            errors.append(NotSupportedError(f"not supported yet: .STEP of {what}", steps[0].pos))
     return params + out, done
 
 

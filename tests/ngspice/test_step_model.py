@@ -69,6 +69,7 @@ def test_what_cannot_be_stepped_fails_loudly_at_the_step() -> None:
     for steps, what in (
         (".STEP DMOD:BOGUS LIST 1 2", "the model does not read that parameter"),
         (".STEP NOMOD:IS LIST 1 2", "no top-level .MODEL of that name"),
+        (".STEP R1:W LIST 1u 2u", "not supported yet: .STEP of an instance parameter (R1:W)"),
     ):
         with pytest.raises(CircsimError) as e:
             api.simulate(DECK.format(steps=steps))
