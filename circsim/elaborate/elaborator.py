@@ -26,7 +26,6 @@ from circsim.circuit import (
     Capacitor,
     Circuit,
     Coupling,
-    Diode,
     Element,
     Inductor,
     Model,
@@ -62,7 +61,7 @@ from circsim.errors import (
     UnresolvedNameError,
 )
 from circsim.netlist.deck import Card, Deck, KeyValue, Word
-from circsim.registry import UNSUPPORTED, builder, letters, model_kinds
+from circsim.registry import UNSUPPORTED, builder, letters, model_kinds, model_params
 
 MAX_ERRORS = 50
 MAX_ELEMENTS = 500_000
@@ -618,6 +617,13 @@ class Elaborator:
             from circsim.elaborate import meascards
 
             c.measures = meascards.default_analysis(c.measures, c.analyses)
+        if isinstance(c.options.get("temp"), float):
+            # ngspice's `.OPTIONS TEMP=t` is a `.TEMP t`; beside a `.TEMP` card, the card's
+            t, at = c.options.pop("temp"), c.option_pos.pop("temp", None)
+            if temps:
+                self.warn(f".OPTIONS TEMP={t:g} beside .TEMP: the .TEMP card's is simulated", at)
+            else:
+                c.temp = t
         if c.options:
             from circsim.solve.options import checked_options
 
@@ -656,26 +662,26 @@ class Elaborator:
                     )
             else:
                 s.is_param = True
-        self._warn_junction_temperature()
+        self._warn_unread_model_params()
 
-    def _warn_junction_temperature(self) -> None:
-        """ngspice also moves a diode's CJO and VJ with the temperature; circsim only IS
-        and Vt, so a junction charge away from TNOM is said to differ (once per model)."""
-        c = self.circuit
-        temps = {c.temp, *(v for s in c.steps if s.name == "temp" for v in s.values)}
-        seen = set()
-        for el in c.elements:
+    def _warn_unread_model_params(self) -> None:
+        """A model parameter no circsim device of its type reads (ngspice's noise KF/AF,
+        PSPICE's LEVEL, …) is ignored with a warning, once per model: a silently ignored
+        ISR once made a Zener model 2.5 % off ngspice with no word."""
+        tables = model_params()
+        seen: set[str] = set()
+        for el in self.circuit.elements:
             m = getattr(el, "model", None)
-            if not isinstance(el, Diode) or m is None or m.name in seen:
+            if m is None or m.name in seen or m.kind not in tables:
                 continue
-            p = m.params
-            tnom = p.get("tnom", 27.0)
-            if p.get("cjo", p.get("cj0", 0.0)) and any(t != tnom for t in temps):
-                seen.add(m.name)
+            seen.add(m.name)
+            read = {n for p in tables[m.kind] for n in (p.name, *p.aliases)}
+            unread = [k for k in m.params if k not in read]
+            if unread:
+                names = ", ".join(k.upper() for k in unread)
+                kind = m.kind.upper()
                 self.warn(
-                    f"{el.name}: the junction capacitance (CJO, VJ) of model {m.name} is not "
-                    f"adjusted for temperature (ngspice adjusts it); only IS and Vt are",
-                    el.pos,
+                    f"model {m.name}: {names} not read by circsim's {kind} model; ignored", m.pos
                 )
 
     def check(self) -> None:
@@ -794,7 +800,7 @@ class Elaborator:
                 self.warn(f"{s}: {why} in the circuit; not written", pos)
                 bad.add(s)
         for w in self.script.writes:
-            keep = [k for k, s in enumerate(w.signals) if s not in bad]
+            keep = [k for k, s in enumerate(w.signals) if not bad.intersection(w.reads(s))]
             w.signals = [w.signals[k] for k in keep]
             w.names = [w.names[k] for k in keep]
         self.circuit.control_writes = self.script.writes

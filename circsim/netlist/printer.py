@@ -164,6 +164,8 @@ class _Printer:
         for s in c.steps:
             vals = " ".join(_num(v) for v in s.values)
             name = s.name if s.is_param else self.ref(s.name)
+            if s.device and "." in s.name:  # a model parameter's step, read back as Xyce's
+                name = s.name.replace(".", ":", 1)
             param = "param " if s.is_param and s.name != "temp" and not s.device else ""
             lines.append(f".step {param}{name} LIST {vals}")
         if c.temp != 27.0:
@@ -213,6 +215,8 @@ def source_card(el: Source, p: _Printer) -> str:
         s += f" AC {_num(el.ac[0])} {_num(el.ac[1])}"
     if el.waveform is not None:
         s += " " + _waveform(el.waveform)
+    if getattr(el, "m", 1.0) != 1.0:
+        s += f" M={_num(el.m)}"
     return s
 
 

@@ -229,7 +229,7 @@ def run_analyses(
 def _with_measured(circuit: C.Circuit, system, outputs: list[str] | None):
     """The outputs with the signals `.MEAS`/`.FOUR` read added (ngspice saves them too) and
     those a `.control` block's write/wrdata write, and the measured signals' names."""
-    written = [s for w in circuit.control_writes for s in w.signals]
+    written = [x for w in circuit.control_writes for s in w.signals for x in w.reads(s)]
     if not circuit.measures and not circuit.fouriers and not written:
         return outputs, []
     from circsim.measure import signal_label, signals_needed

@@ -11,6 +11,7 @@ file:line:col; loops fail loudly.
 
 from __future__ import annotations
 
+import re
 import subprocess
 from pathlib import Path
 
@@ -153,14 +154,18 @@ def test_commands_circsim_does_not_carry_out(tmp_path, capsys):
     assert f"{net}:10:1: warning: .control: 'plot' is not carried out by circsim; ignored" in err
     assert circsim.read(tmp_path / "d.csv").analysis == "tran"  # `run`: the .tran
     for bad, what in (
-        ("foreach r 1k 2k\nop\nend", "not supported yet: 'foreach' in a .control block"),
+        ("while v(a) > 1\nop\nend", "not supported yet: 'while' on 'v(a) > 1'"),
+        ("if $?nosuchvar\nop\nend", "not supported yet: 'if' on '$?nosuchvar'"),
+        ("let n = 0\nwhile n < 1\nop\nend", "a .control loop of over 10000"),
+        ("repeat\nop\nend", "not supported yet: 'repeat' without a whole count"),
+        ("op\ngoto here", "not supported yet: 'goto' in a .control block"),
         ("alter C1 capacitance = 2u\nalter I2 acmag = 1", "not supported yet: alter of i2's"),
         ("alter R9 = 1k", "alter: no element named 'r9'"),
         ("alterparam nosuch = 1", "alterparam: no parameter named 'nosuch'"),
-        ("write x.raw v(a)*2", "not expressions"),
+        ("write x.raw @r1[i]", "arithmetic expressions of them"),
     ):
         net.write_text(BODY + f".control\n{bad}\nop\n.endc\n.end\n")
-        with pytest.raises(circsim.NetlistError, match=what.replace("(", r"\(")) as exc:
+        with pytest.raises(circsim.NetlistError, match=re.escape(what)) as exc:
             circsim.simulate(net)
         assert exc.value.pos is not None and exc.value.pos.line >= 8
 
@@ -195,3 +200,75 @@ def test_ac_in_a_control_block_runs_the_ac_analysis_as_ngspice_does(tmp_path, ca
         np.loadtxt(cs_lines[1:]), np.loadtxt(ng_lines[1:]), rtol=1e-9, atol=1e-15
     )
     assert circsim.read(cs / "deck.csv").analysis == "ac"  # circsim's own output
+
+
+def test_write_and_wrdata_of_vector_expressions_as_ngspice_writes_them(tmp_path, capsys):
+    """`wrdata f v(a)-v(b) 2*i(v1)` and `write f v(b)/(v(a)+1)`: arithmetic of signals,
+    evaluated on the analysis's vectors, named as written; in an AC plot a linear
+    combination of phasors (a product is refused, with the write's position)."""
+    deck = BODY + (
+        ".control\nset filetype=ascii\ndc V1 0 5 1\nwrdata dc.txt v(a)-v(b) 2*i(v1) v(b)\n"
+        "write dc.raw v(a)-v(b) v(b)/(v(a)+1)\nac dec 2 10 1k\nwrdata ac.txt v(a)-v(b) 2*v(b)\n"
+        "wrdata acbad.txt v(a)*v(b)\n.endc\n.end\n"
+    ).replace("V1 a 0 DC 2", "V1 a 0 DC 2 AC 1")
+    ng, cs, err = _both(tmp_path, deck, capsys)
+    for name in ("dc.txt", "ac.txt"):
+        np.testing.assert_allclose(
+            np.loadtxt(cs / name), np.loadtxt(ng / name), rtol=1e-9, atol=1e-15, err_msg=name
+        )
+    ours, ref = circsim.read(cs / "dc.raw"), circsim.read(ng / "dc.raw")
+    assert list(ours.signals) == ["v(a)-v(b)", "v(b)/(v(a)+1)"]
+    for n in ours.signals:
+        np.testing.assert_allclose(ours[n], ref[n], rtol=1e-9, atol=1e-15, err_msg=n)
+    assert "deck.cir:14:1: wrdata acbad.txt" in err and "only linear combinations" in err
+    assert not (cs / "acbad.txt").exists()
+
+
+def test_foreach_and_repeat_loops_run_as_ngspice_runs_them(tmp_path, capsys):
+    """`foreach var v1 v2 …` and `repeat n` (nested too): each pass runs its body with
+    `$var` (and `{$var}`) replaced, alter/alterparam/reset and analyses inside."""
+    deck = BODY + (
+        ".control\nset filetype=ascii\nforeach rv 1k 3k\n  alter R1 = $rv\n  op\n"
+        "  wrdata op_{$rv}.txt v(b)\n  foreach cv 1u 2u\n    alterparam rv=$rv\n    reset\n"
+        "    alter C1 = $cv\n    tran 20u 2m\n    wrdata tran_{$cv}_{$rv} v(b)\n  end\nend\n"
+        "repeat 2\n  dc V1 0 1 0.5\n  set appendwrite\n  wrdata dc.txt v(b)\nend\n.endc\n.end\n"
+    )
+    ng, cs, err = _both(tmp_path, deck, capsys)
+    for rv in ("1k", "3k"):
+        np.testing.assert_allclose(
+            np.loadtxt(cs / f"op_{rv}.txt"), np.loadtxt(ng / f"op_{rv}.txt"), rtol=1e-9
+        )
+        for cv in ("1u", "2u"):
+            a, b = np.loadtxt(ng / f"tran_{cv}_{rv}"), np.loadtxt(cs / f"tran_{cv}_{rv}")
+            span = np.ptp(a[:, 1])
+            err_ = np.interp(a[:, 0], b[:, 0], b[:, 1]) - a[:, 1]
+            assert np.sqrt(np.mean(err_**2)) <= 1e-2 * span, (cv, rv)
+    dc_ng, dc_cs = np.loadtxt(ng / "dc.txt"), np.loadtxt(cs / "dc.txt")
+    assert dc_cs.shape == dc_ng.shape == (6, 2)  # two passes appended
+    np.testing.assert_allclose(dc_cs, dc_ng, rtol=1e-9, atol=1e-15)
+
+
+def test_while_if_and_let_scalars_run_as_ngspice_runs_them(tmp_path, capsys):
+    """ngspice's own examples/various/param_sweep.cir pattern: `let` scalars, a `while`
+    with word operators, `alter r1 r_act` reading a scalar, `run` and an appended `write`
+    inside; `if`/`else` and `dowhile` choose and repeat as ngspice does. (The `let`s come
+    before the analyses: ngspice keeps a `let` made after one in that analysis's plot.)"""
+    deck = BODY + (
+        ".dc V1 0 1 0.5\n.control\nset filetype=ascii\nlet n = 0\nlet r_act = 1k\n"
+        "let stop_r = 3k\ndowhile n < 2\n  let n = n + 1\nend\n"
+        "while r_act le stop_r\n  alter R1 r_act\n  run\n  write sweep.raw v(b)\n"
+        "  set appendwrite\n  let r_act = r_act + 1k\nend\nunset appendwrite\n"
+        "if n eq 2\n  alterparam rv = 5k\nelse\n  alterparam rv = 7k\nend\nreset\nop\n"
+        "wrdata op_1.txt v(b)\nif $?batchmode\n  op\n  wrdata batch.txt v(b)\nend\n"
+        ".endc\n.end\n"
+    )
+    ng, cs, err = _both(tmp_path, deck, capsys)
+    ours, ref = circsim.read(cs / "sweep.raw"), circsim.read(ng / "sweep.raw")
+    assert len(ours.runs) == len(ref.runs) == 3
+    for a, b in zip(ours.runs, ref.runs, strict=True):
+        np.testing.assert_allclose(a["v(b)"], b["v(b)"], rtol=1e-9, atol=1e-15)
+    assert np.loadtxt(cs / "op_1.txt")[1] == pytest.approx(2 + 5)  # V1 + I2·rv, rv = 5k: n = 2
+    for name in ("op_1.txt", "batch.txt"):
+        np.testing.assert_allclose(
+            np.loadtxt(cs / name), np.loadtxt(ng / name), rtol=1e-9, err_msg=name
+        )
