@@ -77,6 +77,10 @@ def _both(tmp_path: Path, text: str, capsys) -> tuple[Path, Path, str]:
     return ng, cs, capsys.readouterr().err
 
 
+def _unsigned_zeros(line: str) -> str:
+    return line.replace("-0.00000000e+00", " 0.00000000e+00")
+
+
 def _close_on_ngspice_grid(ref, ours, names) -> None:
     for n in names:
         y = np.asarray(ref[n], float)
@@ -101,7 +105,8 @@ def test_a_deck_whose_analyses_are_only_in_control_runs_as_ngspice_runs_it(tmp_p
     ng_named = (ng / "dc_named.txt").read_text().splitlines()
     cs_named = (cs / "dc_named.txt").read_text().splitlines()
     assert cs_named[0] == ng_named[0]  # " v-sweep         v(b)            v(a)           "
-    assert cs_named[1] == ng_named[1]  # every number "% .8e "
+    # every number "% .8e " (a zero's sign is the LU's rounding, in either simulator)
+    assert _unsigned_zeros(cs_named[1]) == _unsigned_zeros(ng_named[1])
     np.testing.assert_allclose(np.loadtxt(cs_named[1:]), np.loadtxt(ng_named[1:]), rtol=1e-9)
     # the transients: before and after `alter R1 = 2k` (v(b) starts at I2·R1)
     t1 = (circsim.read(ng / "tran.raw"), circsim.read(cs / "tran.raw"))
