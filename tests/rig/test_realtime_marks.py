@@ -20,6 +20,22 @@ NOT_PACED = {  # (file, test): why it needs no mark
     ("rig/test_rig_udp_stream.py", "test_falling_behind_stops_loudly_and_safely"): (
         "stalls the model itself for 0.5 s against a 0.05 s limit: falls behind on any load"
     ),
+    # paced, but judging counts, values, losses on loopback and lags with wide bounds,
+    # through maps that allow packets 0.5-2 s late: they run beside the other worker
+    # (passed at load 10-18); the three that judge pacing or stream through rig.toml's
+    # live 10 ms limit keep the mark
+    ("rig/test_rig_loop.py", "test_model_rig_sim_model_loop_recorded_viewed_and_reported"): (
+        "wide bounds"
+    ),
+    ("rig/test_rig_recording.py", "test_stream_record_measured_inputs_and_model_vs_measured"): (
+        "wide bounds"
+    ),
+    ("rig/test_rig_recording.py", "test_answers_after_the_last_command_are_recorded"): (
+        "wide bounds"
+    ),
+    ("view/test_view_protocol.py", "test_alarms_reach_the_viewers_and_no_roles_means_no_beats"): (
+        "wide bounds"
+    ),
 }  # fmt: skip
 
 
