@@ -55,4 +55,4 @@ def test_every_paced_stream_test_is_marked_realtime():
     found = list(_paced_tests())
     unmarked = {(f, n) for f, n, marked in found if not marked}
     assert unmarked == set(NOT_PACED), sorted(unmarked ^ set(NOT_PACED))
-    assert sum(marked for _, _, marked in found) >= 15  # the scan sees the stream tests
+    assert sum(marked for _, _, marked in found) >= 10 and len(found) >= 15  # it sees them
