@@ -48,7 +48,7 @@ def run(path: Path, threshold: int, cold: bool = False) -> dict:
     tr = make_transient(system, c.tran, [], None)
     tr.lib = _TimedLib(tr.lib)
     replan_s = [0.0]
-    replan = tr._replan
+    replan = tr.kernel._replan  # the C callback looks it up on the kernel
 
     def timed_replan(ctx):
         t0 = time.thread_time()
@@ -60,7 +60,7 @@ def run(path: Path, threshold: int, cold: bool = False) -> dict:
     if cold and tr.plans is not None:
         tr.plans._plans = []  # as if nothing were on disk
 
-    tr._replan = timed_replan
+    tr.kernel._replan = timed_replan
     c0 = time.thread_time()
     st = tr.run()
     engine_s = time.thread_time() - c0

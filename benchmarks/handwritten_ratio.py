@@ -191,7 +191,7 @@ def run_kernel(case: dict, tstop: float, sparse_threshold: int | None) -> dict:
     tr = make_transient(system, c.tran, [rec], case["outputs"])
     tr.lib = _TimedLib(tr.lib)
     replan_s = [0.0, 0.0]
-    replan = tr._replan
+    replan = tr.kernel._replan  # the C callback looks it up on the kernel
 
     def timed_replan(ctx):
         t0, c0 = time.perf_counter(), time.thread_time()
@@ -201,7 +201,7 @@ def run_kernel(case: dict, tstop: float, sparse_threshold: int | None) -> dict:
             replan_s[0] += time.perf_counter() - t0
             replan_s[1] += time.thread_time() - c0
 
-    tr._replan = timed_replan
+    tr.kernel._replan = timed_replan
     st = tr.run()
     loop = tr.lib.seconds - replan_s[0]
     cpu = tr.lib.cpu_seconds - replan_s[1]

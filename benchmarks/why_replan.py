@@ -67,7 +67,7 @@ def main() -> None:
             system = compile_circuit(c)
             tr = make_transient(system, c.tran, [], None)
             period = 60 / c.params["hr"] if "hr" in c.params else None
-            inner, seen = tr._replan, []
+            inner, seen = tr.kernel._replan, []
             tr.plans._plans = []  # not the plans on disk: see the docstring
 
             def replan(ctx, inner=inner, seen=seen, system=system, tr=tr, period=period):
@@ -86,7 +86,7 @@ def main() -> None:
                         seen.append((round(phase, 3), "accepted now" if r == 0 else "bad plan"))
                 return inner(ctx)
 
-            tr._replan = replan
+            tr.kernel._replan = replan
             tr.run()
             print(
                 f"{path.name}: {tr.plans.made} plans made, {tr.replans} taken into use,"
