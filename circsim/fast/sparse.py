@@ -67,6 +67,14 @@ def make_plan(
         factors.append(_order(matrix, spec))
     if min(f[0] for f in factors) > ROW_GROWTH_OK:
         factors.append(_order(matrix, FALLBACK_ORDERING))
+        # the two-stage order (less fill) only where it also cuts the natural order's
+        # growth ROW_GROWTH_SPREAD-fold: at equal growth its different pivots were less
+        # accurate on random ill-scaled MNA (tests/fast/test_sparse_lu.py, 2x SuperLU's
+        # residual), while on lvad_hm3 the natural order's growth reaches 2e6 and its own
+        # stays below 1e2
+        staged = _order(matrix, FALLBACK_ORDERING, _diagonal_first(matrix))
+        if staged[0] * ROW_GROWTH_SPREAD <= factors[-1][0]:
+            factors.append(staged)
     least = min(f[0] for f in factors)
     best = None
     for growth, pr, pc in factors:
@@ -104,19 +112,51 @@ def make_plan(
     return plan, nnz_lu + 2 * n
 
 
-def _order(matrix, spec: str) -> tuple[float, np.ndarray, np.ndarray]:
-    """(U's row growth, perm_r, perm_c) of SuperLU's factor of `matrix` in ordering `spec`."""
+def _order(
+    matrix, spec: str, first: np.ndarray | None = None
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """(U's row growth, perm_r, perm_c) of SuperLU's factor of `matrix` in ordering `spec`;
+    with `first`, of matrix[first][:, first] (a symmetric permutation, so that SuperLU's
+    preferred "diagonal" stays the true one), mapped back to `matrix`."""
     from scipy.sparse.linalg import splu
 
+    m = matrix if first is None else matrix[first][:, first].tocsc()
     try:
-        lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
+        lu = splu(m, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
     except RuntimeError as exc:
         raise SingularSample(str(exc)) from None
     u = abs(lu.U.tocsr())
     diag = u.diagonal()
     growth = float(np.max(u.max(axis=1).toarray().ravel() / diag))
     # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
-    return growth, np.asarray(lu.perm_r, dtype=np.int64), np.asarray(lu.perm_c, dtype=np.int64)
+    pr, pc = np.asarray(lu.perm_r, dtype=np.int64), np.asarray(lu.perm_c, dtype=np.int64)
+    if first is not None:
+        pr[first], pc[first] = pr.copy(), pc.copy()
+    return growth, pr, pc
+
+
+def _diagonal_first(matrix) -> np.ndarray:
+    """A two-stage column order: the unknowns with a nonzero diagonal (the nodes, valve
+    branches) in minimum degree order of their block's A+Aᵀ pattern, then those without
+    one (voltage sources' currents) in their own order. It eliminates as the natural order
+    does (no singleton branch column pivoted on a node's row first, whose C/h then stays
+    in U: the natural order's point) with the fill of a minimum degree order inside the
+    node block. The block's order comes from SuperLU on a diagonally dominant matrix of its
+    pattern (dominant: every pivot on the diagonal, so the column order is the ordering's)."""
+    import scipy.sparse as sp
+
+    d = np.abs(matrix.diagonal())
+    has = np.flatnonzero(d > 0)
+    rest = np.flatnonzero(d == 0)
+    if len(has) == 0 or len(rest) == 0:
+        return np.arange(matrix.shape[0])
+    block = matrix[has][:, has]
+    pattern = (abs(block) + abs(block.T)).tocsr()
+    pattern.data[:] = 1.0
+    degree = np.asarray(pattern.sum(axis=1)).ravel()
+    dominant = (pattern + sp.diags(2.0 * degree + 1.0)).tocsc()
+    _, _, pc = _order(dominant, "MMD_AT_PLUS_A")
+    return np.concatenate([has[_inverse(pc)], rest])
 
 
 def _symbolic(
