@@ -137,26 +137,31 @@ def _order(
 
 def _diagonal_first(matrix) -> np.ndarray:
     """A two-stage column order: the unknowns with a nonzero diagonal (the nodes, valve
-    branches) in minimum degree order of their block's A+Aᵀ pattern, then those without
-    one (voltage sources' currents) in their own order. It eliminates as the natural order
-    does (no singleton branch column pivoted on a node's row first, whose C/h then stays
-    in U: the natural order's point) with the fill of a minimum degree order inside the
-    node block. The block's order comes from SuperLU on a diagonally dominant matrix of its
-    pattern (dominant: every pivot on the diagonal, so the column order is the ordering's)."""
-    import scipy.sparse as sp
-
+    branches) first, then those without one (voltage sources' currents), each stage in
+    minimum degree order on the whole A+Aᵀ graph (a constrained minimum degree: the
+    currents count as neighbours while the first stage runs, so nodes next to a current
+    go late and the current's row and column fill less). It eliminates as the natural
+    order does (no current pivoted on a node's row first, whose C/h then stays in U: the
+    natural order's point) with a fraction of its fill. Plain Python on the elimination
+    graph: a plan is made a few times a run, on circuits of tens to hundreds of unknowns."""
+    n = matrix.shape[0]
     d = np.abs(matrix.diagonal())
-    has = np.flatnonzero(d > 0)
-    rest = np.flatnonzero(d == 0)
-    if len(has) == 0 or len(rest) == 0:
-        return np.arange(matrix.shape[0])
-    block = matrix[has][:, has]
-    pattern = (abs(block) + abs(block.T)).tocsr()
-    pattern.data[:] = 1.0
-    degree = np.asarray(pattern.sum(axis=1)).ravel()
-    dominant = (pattern + sp.diags(2.0 * degree + 1.0)).tocsc()
-    _, _, pc = _order(dominant, "MMD_AT_PLUS_A")
-    return np.concatenate([has[_inverse(pc)], rest])
+    sym = (abs(matrix) + abs(matrix.T)).tocsr()
+    adj = [set(sym.indices[sym.indptr[i] : sym.indptr[i + 1]].tolist()) - {i} for i in range(n)]
+    order: list[int] = []
+    for stage in (np.flatnonzero(d > 0), np.flatnonzero(d == 0)):
+        left = set(stage.tolist())
+        while left:
+            v = min(left, key=lambda i: (len(adj[i]), i))
+            left.discard(v)
+            order.append(v)
+            near = adj[v]
+            for u in near:
+                adj[u] |= near
+                adj[u].discard(u)
+                adj[u].discard(v)
+            adj[v] = set()
+    return np.asarray(order, dtype=np.int64)
 
 
 def _symbolic(
