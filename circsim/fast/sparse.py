@@ -3,7 +3,8 @@
 Between `Layout` (the Jacobian's fixed CSC pattern) and the C kernel: `make_plan` runs once
 per run (and again whenever `sp_factor` refuses a pivot), picks the row and column orders
 with SuperLU on row-equilibrated sample values (minimum degree or COLAMD columns, the
-natural order where both leave U's rows growing, threshold row pivoting),
+natural order or a two-stage one, nodes before the sources' currents, where both leave
+U's rows growing; threshold row pivoting),
 computes the fill pattern of L and U for exactly that order by a symbolic elimination on the
 pattern (not from SuperLU's factors, which may leave out entries that happen to be zero for
 these values), renumbers the steps level by level so that the C loops find independent work
@@ -30,8 +31,10 @@ LEVEL_COST = 3
 # substitution; sparse.c's SP_ROW_GROWTH): orders within ROW_GROWTH_OK, or within
 # ROW_GROWTH_SPREAD times the best order's, compete on cost; when neither fill-reducing
 # order is within ROW_GROWTH_OK the natural order (the dense LU's, which eliminates the
-# nodes before the branch currents) joins them. The plan accepts ROW_GROWTH_SPREAD times
-# its sample's growth (at least ROW_GROWTH_OK) before it refuses.
+# nodes before the branch currents) joins them, with the two-stage order of
+# `_diagonal_first` where that cuts the natural order's growth ROW_GROWTH_SPREAD-fold.
+# The plan accepts ROW_GROWTH_SPREAD times its sample's growth (at least ROW_GROWTH_OK)
+# before it refuses.
 ROW_GROWTH_OK = 1e3
 ROW_GROWTH_SPREAD = 10.0
 FALLBACK_ORDERING = "NATURAL"
