@@ -3,7 +3,8 @@
 Between `Layout` (the Jacobian's fixed CSC pattern) and the C kernel: `make_plan` runs once
 per run (and again whenever `sp_factor` refuses a pivot), picks the row and column orders
 with SuperLU on row-equilibrated sample values (minimum degree or COLAMD columns, the
-natural order where both leave U's rows growing, threshold row pivoting),
+natural order or a two-stage one, nodes before the sources' currents, where both leave
+U's rows growing; threshold row pivoting),
 computes the fill pattern of L and U for exactly that order by a symbolic elimination on the
 pattern (not from SuperLU's factors, which may leave out entries that happen to be zero for
 these values), renumbers the steps level by level so that the C loops find independent work
@@ -30,8 +31,10 @@ LEVEL_COST = 3
 # substitution; sparse.c's SP_ROW_GROWTH): orders within ROW_GROWTH_OK, or within
 # ROW_GROWTH_SPREAD times the best order's, compete on cost; when neither fill-reducing
 # order is within ROW_GROWTH_OK the natural order (the dense LU's, which eliminates the
-# nodes before the branch currents) joins them. The plan accepts ROW_GROWTH_SPREAD times
-# its sample's growth (at least ROW_GROWTH_OK) before it refuses.
+# nodes before the branch currents) joins them, with the two-stage order of
+# `_diagonal_first` where that cuts the natural order's growth ROW_GROWTH_SPREAD-fold.
+# The plan accepts ROW_GROWTH_SPREAD times its sample's growth (at least ROW_GROWTH_OK)
+# before it refuses.
 ROW_GROWTH_OK = 1e3
 ROW_GROWTH_SPREAD = 10.0
 FALLBACK_ORDERING = "NATURAL"
@@ -67,6 +70,14 @@ def make_plan(
         factors.append(_order(matrix, spec))
     if min(f[0] for f in factors) > ROW_GROWTH_OK:
         factors.append(_order(matrix, FALLBACK_ORDERING))
+        # the two-stage order (less fill) only where it also cuts the natural order's
+        # growth ROW_GROWTH_SPREAD-fold: at equal growth its different pivots were less
+        # accurate on random ill-scaled MNA (tests/fast/test_sparse_lu.py, 2x SuperLU's
+        # residual), while on lvad_hm3 the natural order's growth reaches 2e6 and its own
+        # stays below 1e2
+        staged = _order(matrix, FALLBACK_ORDERING, _diagonal_first(matrix))
+        if staged[0] * ROW_GROWTH_SPREAD <= factors[-1][0]:
+            factors.append(staged)
     least = min(f[0] for f in factors)
     best = None
     for growth, pr, pc in factors:
@@ -104,19 +115,56 @@ def make_plan(
     return plan, nnz_lu + 2 * n
 
 
-def _order(matrix, spec: str) -> tuple[float, np.ndarray, np.ndarray]:
-    """(U's row growth, perm_r, perm_c) of SuperLU's factor of `matrix` in ordering `spec`."""
+def _order(
+    matrix, spec: str, first: np.ndarray | None = None
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """(U's row growth, perm_r, perm_c) of SuperLU's factor of `matrix` in ordering `spec`;
+    with `first`, of matrix[first][:, first] (a symmetric permutation, so that SuperLU's
+    preferred "diagonal" stays the true one), mapped back to `matrix`."""
     from scipy.sparse.linalg import splu
 
+    m = matrix if first is None else matrix[first][:, first].tocsc()
     try:
-        lu = splu(matrix, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
+        lu = splu(m, permc_spec=spec, diag_pivot_thresh=PIVOT_THRESHOLD)
     except RuntimeError as exc:
         raise SingularSample(str(exc)) from None
     u = abs(lu.U.tocsr())
     diag = u.diagonal()
     growth = float(np.max(u.max(axis=1).toarray().ravel() / diag))
     # SuperLU: Pr·A·Pc = L·U, row r of A at position perm_r[r], column c at perm_c[c]
-    return growth, np.asarray(lu.perm_r, dtype=np.int64), np.asarray(lu.perm_c, dtype=np.int64)
+    pr, pc = np.asarray(lu.perm_r, dtype=np.int64), np.asarray(lu.perm_c, dtype=np.int64)
+    if first is not None:
+        pr[first], pc[first] = pr.copy(), pc.copy()
+    return growth, pr, pc
+
+
+def _diagonal_first(matrix) -> np.ndarray:
+    """A two-stage column order: the unknowns with a nonzero diagonal (the nodes, valve
+    branches) first, then those without one (voltage sources' currents), each stage in
+    minimum degree order on the whole A+Aᵀ graph (a constrained minimum degree: the
+    currents count as neighbours while the first stage runs, so nodes next to a current
+    go late and the current's row and column fill less). It eliminates as the natural
+    order does (no current pivoted on a node's row first, whose C/h then stays in U: the
+    natural order's point) with a fraction of its fill. Plain Python on the elimination
+    graph: a plan is made a few times a run, on circuits of tens to hundreds of unknowns."""
+    n = matrix.shape[0]
+    d = np.abs(matrix.diagonal())
+    sym = (abs(matrix) + abs(matrix.T)).tocsr()
+    adj = [set(sym.indices[sym.indptr[i] : sym.indptr[i + 1]].tolist()) - {i} for i in range(n)]
+    order: list[int] = []
+    for stage in (np.flatnonzero(d > 0), np.flatnonzero(d == 0)):
+        left = set(stage.tolist())
+        while left:
+            v = min(left, key=lambda i: (len(adj[i]), i))
+            left.discard(v)
+            order.append(v)
+            near = adj[v]
+            for u in near:
+                adj[u] |= near
+                adj[u].discard(u)
+                adj[u].discard(v)
+            adj[v] = set()
+    return np.asarray(order, dtype=np.int64)
 
 
 def _symbolic(
