@@ -99,18 +99,25 @@ def check_solves(
     solver: Solver, data: np.ndarray, rng: np.random.Generator, strict: bool = True
 ) -> None:
     """Factor `data` (on the solver's pattern) and solve against spsolve for a few b: the
-    relative residual below 1e-12 (`strict`), or else below 1e-12 or 100 times SuperLU's
-    own (ill-scaled random matrices, where ||A||·||x|| >> ||b||; SuperLU pivots afresh at
-    threshold 1, the plan keeps an order chosen at 0.1, typically within 1-15 times)."""
+    relative residual below 1e-12 (`strict`), or else the solve backward stable: its
+    normwise backward error ||Ax − b|| / (||A||·||x|| + ||b||) (Rigal and Gaches; ∞-norms)
+    within a few n·eps. Ill-scaled random matrices (condition 1e7–1e8, ||A||·||x|| >>
+    ||b||) have a relative residual of ~1e-11 from any backward-stable solve: there the
+    plan's order chosen at threshold 0.1 gave 3e-11 where SuperLU, pivoting afresh at
+    threshold 1, gave 2e-13, both at a backward error of ~1e-18 (hypothesis, 2026-12-18)."""
     m = sp.csc_matrix((data, solver.m.indices, solver.m.indptr), shape=solver.m.shape)
     assert solver.factor(data) == 0
+    norm_a = abs(m).sum(axis=1).max()
     for _ in range(3):
         b = rng.standard_normal(solver.n)
         x = solver.solve(b)
         ref = spsolve(m, b)
         residual = np.linalg.norm(m @ x - b) / np.linalg.norm(b)
-        bar = 1e-12 if strict else max(1e-12, 100 * np.linalg.norm(m @ ref - b) / np.linalg.norm(b))
-        assert residual < bar
+        if strict or residual < 1e-12:
+            assert residual < 1e-12
+        else:
+            r, xn, bn = (np.abs(v).max() for v in (m @ x - b, x, b))
+            assert r / (norm_a * xn + bn) <= 8 * solver.n * np.finfo(float).eps, residual
         assert np.allclose(x, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
 
 
