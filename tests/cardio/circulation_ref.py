@@ -254,7 +254,16 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
     t, X, _ = pieces.integrate(rhs, x0, spans, dt_out, rtol, max_step=2e-3)
     F = [flows(p, ti, xi) for ti, xi in zip(t, X, strict=True)]
     col = {k: np.array([d[k] for d in F]) for k in F[0]}
-    sig = {
+    res = Result(time=t, signals=body_signals(X, col), title="circulation_ref")
+    res.meta["blood_volume"] = blood_volume(p, X)
+    res.meta["state"] = X
+    return res
+
+
+def body_signals(X: np.ndarray, col: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The body's signals under the netlist's names, from the state columns X (this
+    module's layout, which reflex_ref extends) and the computed pressures and flows."""
+    return {
         "V(lv)": col["lv"],
         "V(rv)": col["rv"],
         "V(la)": col["la"],
@@ -276,10 +285,6 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
         "I(v_tr)": col["q_tv"],
         "I(v_pu)": col["q_pv"],
     }
-    res = Result(time=t, signals=sig, title="circulation_ref")
-    res.meta["blood_volume"] = blood_volume(p, X)
-    res.meta["state"] = X
-    return res
 
 
 # netlist .PARAM name -> Params field (the same names, upper case, in the netlist; the

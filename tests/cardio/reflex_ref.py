@@ -22,7 +22,7 @@ import numpy as np
 import pieces
 import ursino_ref as U
 from circulation_ref import Params as Plant
-from circulation_ref import _wall, septum_volume
+from circulation_ref import _wall, body_signals, septum_volume
 
 from circsim.results.waveforms import Result
 
@@ -247,27 +247,8 @@ def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e
     F = [plant_values(p, xi, ki) for xi, ki in zip(X, K, strict=True)]
     col = {key: np.array([d[key] for d in F]) for key in F[0]}
     sig = {
-        "V(lv)": col["lv"],
-        "V(rv)": col["rv"],
-        "V(la)": col["la"],
-        "V(ra)": col["ra"],
-        "V(vlv)": X[:, 0],
-        "V(vrv)": X[:, 1],
-        "V(vla)": X[:, 2],
-        "V(vra)": X[:, 3],
-        "V(vspt)": col["spt"],
-        "V(sa)": X[:, 4],
-        "V(per)": X[:, 6],
-        "V(sv)": X[:, 7],
-        "V(ev)": X[:, 8],
-        "V(pa)": X[:, 9],
-        "V(pp)": X[:, 11],
-        "V(pv)": X[:, 12],
+        **body_signals(X, col),
         "V(phi)": X[:, -1],
-        "I(v_mi)": col["q_mv"],
-        "I(v_ao)": col["q_av"],
-        "I(v_tr)": col["q_tv"],
-        "I(v_pu)": col["q_pv"],
         **{f"V({k})": col[k] for k in ("hp", "hr", "emlv", "emrv", "rsp", "rep", "vusv", "vuev")},
     }
     res = Result(time=t, signals=sig, title="reflex_ref")

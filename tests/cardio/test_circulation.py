@@ -6,6 +6,7 @@ changed netlist is re-validated here."""
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -51,25 +52,19 @@ NORMAL = {
     "rv_ejection_fraction": (0.50, 1.0),
 }
 
-_cache: dict = {}
 
-
+@functools.cache
 def run(**params):
-    key = tuple(sorted(params.items()))
-    if key not in _cache:
-        _cache[key] = api.simulate(NETLIST, **params)
-    return _cache[key]
+    return api.simulate(NETLIST, **params)
 
 
 def roles() -> dict[str, str]:
     return roles_from_annotations(api.load(NETLIST).annotations, str(NETLIST))
 
 
+@functools.cache
 def reference(t_end: float = 7.5):
-    key = ("ref", t_end)
-    if key not in _cache:
-        _cache[key] = simulate(from_netlist(NETLIST), t_end, X0)
-    return _cache[key]
+    return simulate(from_netlist(NETLIST), t_end, X0)
 
 
 def blood_volume(res, p) -> np.ndarray:

@@ -7,6 +7,7 @@ Ursino's closed loop, and blood-volume conservation (the unstressed volumes incl
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -45,14 +46,9 @@ def volume(res, **params) -> np.ndarray:
     return blood_volume(res, S.scenario_params(NETLIST, **params))
 
 
-_cache: dict = {}
-
-
+@functools.cache
 def run(**params):
-    key = tuple(sorted(params.items()))
-    if key not in _cache:
-        _cache[key] = api.simulate(NETLIST, **params)
-    return _cache[key]
+    return api.simulate(NETLIST, **params)
 
 
 def test_moving_heart_rate_matches_the_reproduction():
