@@ -219,6 +219,12 @@ def rhs(t: float, x: np.ndarray, p: Params) -> np.ndarray:
 
 def blood_volume(p: Params, X: np.ndarray) -> np.ndarray:
     """Total blood volume (mL) of each state row: chambers + stressed + unstressed."""
+    return chambers_and_stressed(p, X) + unstressed_volume(p)
+
+
+def chambers_and_stressed(p: Params, X: np.ndarray) -> np.ndarray:
+    """The chambers' volumes and the vessels' stressed volumes (mL) of each state row
+    (this module's first 13 columns, which reflex_ref's state starts with)."""
     v_lv, v_rv, v_la, v_ra, p_sa, _, p_per, p_sv, p_ev, p_pa, _, p_pp, p_pv = X.T
     stressed = (
         p.c_sa * p_sa
@@ -229,7 +235,7 @@ def blood_volume(p: Params, X: np.ndarray) -> np.ndarray:
         + p.c_pp * (p_pp - p.pth)
         + p.c_pv * (p_pv - p.pth)
     )
-    return v_lv + v_rv + v_la + v_ra + stressed + unstressed_volume(p)
+    return v_lv + v_rv + v_la + v_ra + stressed
 
 
 def unstressed_volume(p: Params) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 import pieces
 import ursino_ref as U
 from circulation_ref import Params as Plant
-from circulation_ref import _wall, body_signals, septum_volume
+from circulation_ref import _wall, body_signals, chambers_and_stressed, septum_volume
 
 from circsim.results.waveforms import Result
 
@@ -190,23 +190,13 @@ def reflex_steady_state(r: U.Params, pressure: float) -> np.ndarray:
 def blood_volume(p: Params, X: np.ndarray) -> np.ndarray:
     """Chambers + stressed + unstressed volumes (the venous ones the reflex's), mL."""
     pl, r = p.plant, p.reflex
-    v_lv, v_rv, v_la, v_ra, p_sa, _, p_per, p_sv, p_ev, p_pa, _, p_pp, p_pv = X[:, :N_PLANT].T
     dv = X[:, N_PLANT + 27]
-    stressed = (
-        pl.c_sa * p_sa
-        + (pl.c_sp + pl.c_ep) * p_per
-        + pl.c_sv * p_sv
-        + pl.c_ev * p_ev
-        + pl.c_pa * (p_pa - pl.pth)
-        + pl.c_pp * (p_pp - pl.pth)
-        + pl.c_pv * (p_pv - pl.pth)
-    )
     unstressed = (
         (pl.vu_sa + pl.vu_sp + pl.vu_ep + pl.vu_pa + pl.vu_pp + pl.vu_pv + pl.v0_la + pl.v0_ra)
         + (r.vusv0 + r.g_vsv * dv)
         + (r.vuev0 + r.g_vev * dv)
     )
-    return v_lv + v_rv + v_la + v_ra + stressed + unstressed
+    return chambers_and_stressed(pl, X[:, :N_PLANT]) + unstressed
 
 
 def simulate(p: Params, t_end: float, x0, dt_out: float = 1e-3, rtol: float = 1e-8) -> Result:
