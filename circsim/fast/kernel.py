@@ -103,7 +103,7 @@ def _plan_imports(system) -> None:
     beside the compiler; a plan read back may still be refused, and one made then."""
     from circsim.fast import plans
 
-    if plans._path(plans.pattern_key(system.layout, "tran")).exists():
+    if plans.kept(system.layout, "tran"):
         return
     try:
         import scipy.sparse.linalg  # noqa: F401

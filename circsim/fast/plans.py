@@ -53,6 +53,12 @@ def _path(key: str):
     return build.cache_dir() / f"plans-{key}.bin"
 
 
+def kept(layout, role: str) -> bool:
+    """Whether plans for this pattern and role are on disk (they may still be refused
+    when read: a plan is then made)."""
+    return _path(pattern_key(layout, role)).exists()
+
+
 class Checker:
     """sparse.c's plan check (`sp_valid`) bound to one pattern: whether a plan read from a
     file can run on it (bounds, permutations, fill closed under the elimination)."""
