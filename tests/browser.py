@@ -22,6 +22,7 @@ import json
 import os
 import queue
 import re
+import shutil
 import subprocess
 import tempfile
 import threading
@@ -55,14 +56,33 @@ def chromium() -> str:
     pytest.skip("no chromium on PATH (apt-get install chromium; .ci/run installs it as root)")
 
 
+def _remove_profile(profile: str) -> None:
+    """Remove a chromium profile directory. Its helper processes (GPU, crashpad, the
+    zygote) can still be writing into it for a moment after the browser process exited,
+    and then a single rmtree finds a directory not empty (CI, 2026-12-18): retry for
+    up to 5 s, then let the last error through."""
+    for _ in range(50):
+        try:
+            shutil.rmtree(profile)
+            return
+        except FileNotFoundError:
+            return
+        except OSError:
+            time.sleep(0.1)
+    shutil.rmtree(profile)
+
+
 def _cli(args: list[str], timeout: float) -> subprocess.CompletedProcess:
-    with tempfile.TemporaryDirectory(prefix="circsim-chromium-") as profile:
+    profile = tempfile.mkdtemp(prefix="circsim-chromium-")
+    try:
         return subprocess.run(
             [chromium(), *FLAGS, f"--user-data-dir={profile}", *args],
             capture_output=True,
             text=True,
             timeout=timeout,
         )
+    finally:
+        _remove_profile(profile)
 
 
 def screenshot(url: str, path: str | os.PathLike, size=(1280, 900), timeout=60.0) -> Path:
@@ -99,14 +119,14 @@ class Browser:
     def __enter__(self) -> Browser:
         from websockets.sync.client import connect
 
-        self._profile = tempfile.TemporaryDirectory(prefix="circsim-chromium-")
+        self._profile = tempfile.mkdtemp(prefix="circsim-chromium-")
         self.proc = subprocess.Popen(
             [
                 chromium(),
                 *FLAGS,
                 "--remote-debugging-port=0",
                 "--remote-allow-origins=*",
-                f"--user-data-dir={self._profile.name}",
+                f"--user-data-dir={self._profile}",
                 f"--window-size={self.size[0]},{self.size[1]}",
                 "about:blank",
             ],
@@ -158,7 +178,7 @@ class Browser:
                 self.proc.wait(10)
             self.proc = None
         if getattr(self, "_profile", None) is not None:
-            self._profile.cleanup()
+            _remove_profile(self._profile)
             self._profile = None
 
     # --- the protocol ----------------------------------------------------------------------
