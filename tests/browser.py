@@ -22,7 +22,6 @@ import json
 import os
 import queue
 import re
-import shutil
 import subprocess
 import tempfile
 import threading
@@ -30,6 +29,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from circsim.commands.report import remove_profile
 
 FLAGS = (
     "--headless",
@@ -56,22 +57,6 @@ def chromium() -> str:
     pytest.skip("no chromium on PATH (apt-get install chromium; .ci/run installs it as root)")
 
 
-def _remove_profile(profile: str) -> None:
-    """Remove a chromium profile directory. Its helper processes (GPU, crashpad, the
-    zygote) can still be writing into it for a moment after the browser process exited,
-    and then a single rmtree finds a directory not empty (CI, 2026-12-18): retry for
-    up to 5 s, then let the last error through."""
-    for _ in range(50):
-        try:
-            shutil.rmtree(profile)
-            return
-        except FileNotFoundError:
-            return
-        except OSError:
-            time.sleep(0.1)
-    shutil.rmtree(profile)
-
-
 def _cli(args: list[str], timeout: float) -> subprocess.CompletedProcess:
     profile = tempfile.mkdtemp(prefix="circsim-chromium-")
     try:
@@ -82,7 +67,7 @@ def _cli(args: list[str], timeout: float) -> subprocess.CompletedProcess:
             timeout=timeout,
         )
     finally:
-        _remove_profile(profile)
+        remove_profile(profile)
 
 
 def screenshot(url: str, path: str | os.PathLike, size=(1280, 900), timeout=60.0) -> Path:
@@ -178,7 +163,7 @@ class Browser:
                 self.proc.wait(10)
             self.proc = None
         if getattr(self, "_profile", None) is not None:
-            _remove_profile(self._profile)
+            remove_profile(self._profile)
             self._profile = None
 
     # --- the protocol ----------------------------------------------------------------------

@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from circsim.commands.check import add_param_flag
@@ -198,6 +199,23 @@ def find_browser() -> str | None:
     return None
 
 
+def remove_profile(profile: str) -> None:
+    """Remove a chromium profile directory. Its helper processes (GPU, crashpad, the
+    zygote) can still be writing into it for a moment after the browser process exited,
+    and then a single rmtree finds a directory not empty (seen in CI, 2026-12-18): retry for
+    up to 5 s, then leave what is left in the temporary directory (a PDF already written is
+    no failure of the command)."""
+    for _ in range(50):
+        try:
+            shutil.rmtree(profile)
+            return
+        except FileNotFoundError:
+            return
+        except OSError:
+            time.sleep(0.1)
+    shutil.rmtree(profile, ignore_errors=True)
+
+
 def html_to_pdf(html_path: Path, pdf_path: Path) -> None:
     """Print an HTML file to PDF with headless Chromium; a CircsimError if it cannot."""
     browser = find_browser()
@@ -206,7 +224,8 @@ def html_to_pdf(html_path: Path, pdf_path: Path) -> None:
             "--pdf needs a converter: a headless Chromium or Chrome (e.g. apt-get install "
             f"chromium); none of {', '.join(BROWSERS)} is on PATH (CIRCSIM_BROWSER names another)"
         )
-    with tempfile.TemporaryDirectory(prefix="circsim-pdf-") as profile:
+    profile = tempfile.mkdtemp(prefix="circsim-pdf-")
+    try:
         cmd = [
             browser,
             "--headless",
@@ -224,6 +243,8 @@ def html_to_pdf(html_path: Path, pdf_path: Path) -> None:
             raise CircsimError(f"--pdf: {browser} did not finish in {PDF_TIMEOUT_S} s") from None
         except OSError as exc:
             raise CircsimError(f"--pdf: cannot run {browser}: {exc.strerror or exc}") from None
+    finally:
+        remove_profile(profile)
     try:
         head = pdf_path.read_bytes()[:5]
     except OSError:
