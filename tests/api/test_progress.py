@@ -136,6 +136,8 @@ def test_the_raw_writer_tells_every_point_and_writes_the_same_file(tmp_path, mon
     from circsim.results.waveforms import Result
 
     monkeypatch.setattr(raw_io, "_ASCII_BLOCK", 700)  # many blocks
+    # the header's Date is the clock's second: two writes may straddle one (CI, 2026-12-18)
+    monkeypatch.setattr(raw_io._time, "strftime", lambda fmt: "Fri Dec 18 19:09:09  2026")
     t = np.linspace(0.0, 1.0, 5001)
     r = Result(time=t, signals={"V(a)": np.sin(t)}, analysis="tran")
     for binary in (False, True):
